@@ -1,0 +1,39 @@
+# smfbench: `make run` and `make test` do all the set-up on a fresh machine.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN     = $(VENV)/bin
+STAMP   = $(VENV)/.installed-stamp
+JOBS   ?=
+
+.PHONY: run test check bench results lint clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test,dask]"
+	touch $(STAMP)
+
+run: $(STAMP)          ## the main study on the default config
+	$(BIN)/smfbench run configs/mixed.yaml $(if $(JOBS),--jobs $(JOBS))
+
+test: $(STAMP)         ## the test suite, then the regression check on results/
+	$(BIN)/python -m pytest -q
+	$(MAKE) --no-print-directory check
+
+check: $(STAMP)        ## re-run the first trials of every stored study and compare
+	$(BIN)/smfbench check
+
+bench: $(STAMP)        ## timings: per step, per study, SQP-OSQP vs SLSQP
+	$(BIN)/python benchmarks/bench.py
+
+results: $(STAMP)      ## regenerate the stored 100-trial results on purpose
+	$(BIN)/smfbench filter configs/filter.yaml --out results/filter --save-steps 3
+	$(BIN)/smfbench run configs/gaussian.yaml --out results/gaussian --save-steps 3
+	$(BIN)/smfbench run configs/uniform.yaml --out results/uniform --save-steps 3
+	$(BIN)/smfbench run configs/mixed.yaml --out results/mixed --save-steps 3
+
+lint: $(STAMP)
+	$(BIN)/ruff check smfbench tests benchmarks
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

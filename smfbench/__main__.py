@@ -1,0 +1,5 @@
+"""python -m smfbench."""
+
+from smfbench.cli import main
+
+main()

@@ -1,0 +1,130 @@
+"""The smfbench command line: parse, call one function per verb, print errors as one line."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from smfbench.errors import UserError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Monte Carlo benchmark: SMF-MPC vs UKF-MPC vs R-MPC for AGV navigation under bounded noise.",
+)
+err_console = Console(stderr=True)
+out_console = Console(width=None if sys.stdout.isatty() else 200)
+
+
+def user_errors(fn):
+    """Turn a UserError into one line on stderr and exit code 2 (bugs stay tracebacks)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except UserError as exc:
+            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+ConfigArg = Annotated[Path, typer.Argument(help="scenario YAML file")]
+TrialsOpt = Annotated[int | None, typer.Option("--trials", "-n", min=1, help="override trials")]
+JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", help="worker processes (default all)")]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help="override a config key: a.b=value")]
+StepsOpt = Annotated[int, typer.Option("--save-steps", min=0, help="save the step table of K trials")]
+
+
+@app.command("filter")
+@user_errors
+def filter_cmd(
+    config: ConfigArg,
+    trials: TrialsOpt = None,
+    jobs: JobsOpt = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder")] = None,
+    save_steps: StepsOpt = 2,
+    set_: SetOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Run the filter study (SMF vs UKF, open-loop manoeuvre) and print its summary."""
+    from smfbench.config import load_filter
+    from smfbench.filter_study import run_filter_study
+    from smfbench.report import filter_summary_table
+
+    overrides = list(set_ or []) + ([f"trials={trials}"] if trials else [])
+    cfg = load_filter(config, overrides)
+    out_dir = out or Path("results") / cfg.name
+    summary = run_filter_study(cfg, out_dir, jobs, save_steps, not quiet, str(config))
+    out_console.print(filter_summary_table(summary))
+    err_console.print(f"wrote {out_dir}/filter_trials.parquet, filter_summary.parquet, meta.json")
+
+
+@app.command("run")
+@user_errors
+def run_cmd(
+    config: ConfigArg,
+    trials: TrialsOpt = None,
+    jobs: JobsOpt = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder")] = None,
+    save_steps: StepsOpt = 0,
+    controllers: Annotated[str | None, typer.Option(help="only these, comma-separated")] = None,
+    resume: Annotated[bool, typer.Option(help="continue a stopped study")] = False,
+    force: Annotated[bool, typer.Option(help="with --resume: start over if the config changed")]
+    = False,
+    backend: Annotated[str, typer.Option(help="loky (default) or dask")] = "loky",
+    scheduler: Annotated[str | None, typer.Option(help="dask scheduler address")] = None,
+    set_: SetOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Run a navigation study (every controller on the same noise) and print success rates."""
+    from smfbench.config import load_navigation
+    from smfbench.report import success_table
+    from smfbench.runner import StudyInterrupted, run_study
+
+    overrides = list(set_ or []) + ([f"trials={trials}"] if trials else [])
+    cfg = load_navigation(config, overrides)
+    out_dir = out or Path("results") / cfg.name
+    names = [c.strip() for c in controllers.split(",") if c.strip()] if controllers else None
+    try:
+        with _backend(backend, scheduler, jobs):
+            summary = run_study(cfg, out_dir, jobs, save_steps, names, resume, force, backend,
+                                not quiet, str(config))
+    except StudyInterrupted as exc:
+        err_console.print(str(exc), highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
+    out_console.print(success_table(summary, title=f"{cfg.name}: success rate"))
+    err_console.print(f"wrote {out_dir}/trials.parquet, summary.parquet, meta.json")
+
+
+def _backend(backend: str, scheduler: str | None, jobs: int | None):
+    """A context that provides the chosen joblib backend (a dask Client for `dask`)."""
+    import contextlib
+
+    from smfbench.errors import UserError
+
+    if backend == "loky":
+        if scheduler:
+            raise UserError("--scheduler needs --backend dask")
+        return contextlib.nullcontext()
+    if backend != "dask":
+        raise UserError(f"--backend: unknown backend {backend!r} (loky or dask)")
+    from smfbench.distributed import dask_client
+
+    return dask_client(scheduler, jobs)
+
+
+def main() -> None:  # pragma: no cover - console entry
+    """Entry point that also turns Ctrl-C into a clean exit."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        err_console.print("interrupted")
+        sys.exit(130)

@@ -1,0 +1,330 @@
+"""Scenario schema (pydantic), YAML loading with clear errors, and `--set a.b=c` overrides."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from smfbench.errors import ConfigError
+
+PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+PosInt = Annotated[int, Field(gt=0)]
+Vec4NonNeg = tuple[NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat]
+
+DEFAULT_PROCESS_BOUND = (0.01, 0.01, 0.005, 0.02)
+DEFAULT_MEASUREMENT_BOUND = (0.10, 0.10, 0.05, 0.10)
+
+
+class Strict(BaseModel):
+    """Base: unknown keys are errors, values are immutable once validated."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ModelParams(Strict):
+    """Kinematic bicycle parameters and input/state bounds (DESIGN.md section 1)."""
+
+    dt: PosFloat = 0.1
+    wheelbase: PosFloat = 0.5
+    delta_max: PosFloat = 0.5
+    accel_max: PosFloat = 1.0
+    v_min: NonNegFloat = 0.0
+    v_max: PosFloat = 1.5
+    delta_rate_max: PosFloat = 0.1
+
+    @model_validator(mode="after")
+    def _speed_range(self) -> ModelParams:
+        if self.v_min >= self.v_max:
+            raise ValueError("v_min must be below v_max")
+        return self
+
+
+class NoiseChannel(Strict):
+    """One noise channel: type, per-component bound and impulse parameters (DESIGN.md section 2)."""
+
+    type: Literal["none", "gaussian", "uniform", "mixed"] = "gaussian"
+    bound: Vec4NonNeg
+    outlier_prob: Annotated[float, Field(ge=0, le=1)] = 0.0
+    outlier_scale: tuple[NonNegFloat, NonNegFloat] = (3.0, 5.0)
+
+    @model_validator(mode="after")
+    def _scale_order(self) -> NoiseChannel:
+        lo, hi = self.outlier_scale
+        if lo > hi:
+            raise ValueError("outlier_scale must be [low, high] with low <= high")
+        return self
+
+
+class NoiseParams(Strict):
+    """Process and measurement noise channels."""
+
+    process: NoiseChannel = NoiseChannel(bound=DEFAULT_PROCESS_BOUND)
+    measurement: NoiseChannel = NoiseChannel(bound=DEFAULT_MEASUREMENT_BOUND, outlier_prob=0.05)
+
+
+class SMFParams(Strict):
+    """Set-membership filter options (DESIGN.md section 3)."""
+
+    minkowski: Literal["volume", "trace"] = "volume"
+    measurement_update: Literal["sequential", "fusion"] = "sequential"
+    tighten: bool = True
+    reset_after: PosInt = 5
+
+
+class UKFParams(Strict):
+    """Scaled unscented transform parameters (DESIGN.md section 4)."""
+
+    alpha: Annotated[float, Field(gt=0, le=1)] = 0.5
+    beta: NonNegFloat = 2.0
+    kappa: Finite = 0.0
+
+
+class Phase(Strict):
+    """One phase of the filter study's open-loop inputs: delta = offset + amp sin(2 pi j / period)."""
+
+    steps: tuple[PosInt, PosInt]
+    delta_offset: Finite = 0.0
+    delta_amplitude: Finite = 0.0
+    delta_period: PosFloat = 20.0
+    accel: Finite = 0.0
+
+
+class FilterConfig(Strict):
+    """The filter study: open-loop manoeuvre, SMF vs UKF under several noise types."""
+
+    name: str = "filter"
+    seed: Annotated[int, Field(ge=0)] = 2026
+    trials: PosInt = 100
+    steps: PosInt = 200
+    start: tuple[Finite, Finite, Finite, Finite] = (0.0, 0.0, 0.0, 1.0)
+    noise_types: list[Literal["none", "gaussian", "uniform", "mixed"]] = [
+        "gaussian",
+        "uniform",
+        "mixed",
+    ]
+    model: ModelParams = ModelParams()
+    noise: NoiseParams = NoiseParams()
+    smf: SMFParams = SMFParams()
+    ukf: UKFParams = UKFParams()
+    phases: list[Phase]
+
+    @model_validator(mode="after")
+    def _phases_cover_steps(self) -> FilterConfig:
+        expected = 1
+        for i, ph in enumerate(self.phases):
+            first, last = ph.steps
+            if first != expected or last < first:
+                raise ValueError(
+                    f"phases[{i}].steps must start at step {expected} and not run backwards"
+                )
+            expected = last + 1
+        if expected - 1 != self.steps:
+            raise ValueError(f"phases cover steps 1..{expected - 1}, but steps = {self.steps}")
+        if not self.noise_types:
+            raise ValueError("noise_types must not be empty")
+        return self
+
+
+class Scene(Strict):
+    """The navigation scene (DESIGN.md section 6); units m, rad, s."""
+
+    start: tuple[Finite, Finite, Finite, Finite] = (0.0, 0.0, math.pi / 4, 0.0)
+    goal: tuple[Finite, Finite] = (10.0, 10.0)
+    goal_tolerance: PosFloat = 0.3
+    workspace: tuple[tuple[Finite, Finite], tuple[Finite, Finite]] = ((-1.0, 11.0), (-1.0, 11.0))
+    vehicle_radius: PosFloat = 0.3
+    safety_margin: NonNegFloat = 0.2
+    max_time_s: PosFloat = 40.0
+    obstacles: list[tuple[Finite, Finite, PosFloat]] = [
+        (2.5, 2.9, 0.5),
+        (4.6, 4.1, 0.5),
+        (5.5, 7.0, 0.6),
+        (7.8, 7.2, 0.5),
+        (9.0, 9.5, 0.4),
+    ]
+    waypoints: list[tuple[Finite, Finite]] | None = None
+    planner_resolution: PosFloat = 0.05
+
+    @model_validator(mode="after")
+    def _points_are_free(self) -> Scene:
+        (x0, x1), (y0, y1) = self.workspace
+        if not (x0 < x1 and y0 < y1):
+            raise ValueError("workspace must be [[xmin, xmax], [ymin, ymax]] with min < max")
+        for label, p in (("start", self.start[:2]), ("goal", self.goal)):
+            if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+                raise ValueError(f"{label} {list(p)} lies outside the workspace")
+            for j, (ox, oy, r) in enumerate(self.obstacles):
+                if math.hypot(p[0] - ox, p[1] - oy) < r + self.vehicle_radius:
+                    raise ValueError(
+                        f"{label} {list(p)} lies inside obstacles[{j}] "
+                        f"(radius {r} plus vehicle radius {self.vehicle_radius})"
+                    )
+        return self
+
+
+class MPCParams(Strict):
+    """The SQP-linearised MPC shared by every controller (DESIGN.md section 5)."""
+
+    horizon: PosInt = 20
+    control_horizon: PosInt = 10
+    sqp_iterations: PosInt = 1
+    Q: Vec4NonNeg = (10.0, 10.0, 1.0, 1.0)
+    R: tuple[NonNegFloat, NonNegFloat] = (0.1, 0.1)
+    Rd: tuple[NonNegFloat, NonNegFloat] = (1.0, 0.1)
+    terminal_factor: NonNegFloat = 5.0
+    slack_linear: NonNegFloat = 1000.0
+    slack_quadratic: NonNegFloat = 1000.0
+    v_ref: PosFloat = 1.0
+    decel: PosFloat = 0.5
+    solver: Literal["sqp", "slsqp"] = "sqp"
+    qp_solver: str = "osqp"
+    eps_abs: PosFloat = 1e-4
+    eps_rel: PosFloat = 1e-4
+    max_iter: PosInt = 4000
+    slsqp_maxiter: PosInt = 500
+
+    @model_validator(mode="after")
+    def _horizons(self) -> MPCParams:
+        if self.control_horizon > self.horizon:
+            raise ValueError("control_horizon must not exceed horizon")
+        return self
+
+
+class ControllerSpec(Strict):
+    """A controller = {estimator, margin, risk}; `preset` fills the fields left out."""
+
+    name: str
+    preset: Literal["smf_mpc", "ukf_mpc", "r_mpc"] | None = None
+    estimator: Literal["smf", "ukf"] | None = None
+    margin: Literal["support", "sigma", "constant", "none"] | None = None
+    risk: bool | None = None
+    propagation: Literal["open_loop", "frozen"] | None = None
+    kappa_sigma: PosFloat | None = None
+    margin_constant: NonNegFloat | None = None
+    risk_weight: NonNegFloat | None = None
+    risk_gamma: NonNegFloat | None = None
+    risk_eps: PosFloat | None = None
+
+
+class NavigationConfig(Strict):
+    """A navigation study: one scene and noise, several controllers, many trials."""
+
+    name: str = "scenario"
+    seed: Annotated[int, Field(ge=0)] = 2026
+    trials: PosInt = 100
+    model: ModelParams = ModelParams()
+    noise: NoiseParams = NoiseParams()
+    smf: SMFParams = SMFParams()
+    ukf: UKFParams = UKFParams()
+    scene: Scene = Scene()
+    mpc: MPCParams = MPCParams()
+    controllers: list[str | ControllerSpec] = ["smf_mpc", "ukf_mpc", "r_mpc"]
+
+    @model_validator(mode="after")
+    def _controller_names(self) -> NavigationConfig:
+        names = [c if isinstance(c, str) else c.name for c in self.controllers]
+        if not names:
+            raise ValueError("controllers must not be empty")
+        if len(set(names)) != len(names):
+            raise ValueError(f"controller names must be unique, got {names}")
+        return self
+
+
+def config_hash(cfg: BaseModel) -> str:
+    """SHA-256 of the canonical config, excluding `trials` (trial i never depends on the count)."""
+    data = cfg.model_dump(mode="json", exclude={"trials"})
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def parse_overrides(items: list[str]) -> list[tuple[list[str], Any]]:
+    """Parse `a.b=value` strings (value read as YAML, never evaluated)."""
+    out = []
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. mpc.horizon=15")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {item!r}: value is not valid YAML ({exc})") from None
+        out.append((key.strip().split("."), value))
+    return out
+
+
+def apply_overrides(raw: dict, overrides: list[tuple[list[str], Any]]) -> dict:
+    """Return a copy of the raw mapping with each dotted key set to its value."""
+    data = copy.deepcopy(raw)
+    for path, value in overrides:
+        node = data
+        for part in path[:-1]:
+            if not isinstance(node.get(part), dict):
+                node[part] = {} if part not in node or node[part] is None else node[part]
+                if not isinstance(node[part], dict):
+                    raise ConfigError(f"--set {'.'.join(path)}: {part!r} is not a mapping")
+            node = node[part]
+        node[path[-1]] = value
+    return data
+
+
+def read_yaml(path: Path) -> dict:
+    """Read a YAML mapping, with one clear error for a missing, unreadable or malformed file."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read file ({exc.__class__.__name__}: {exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{path}: YAML syntax error{where}: {problem}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping of keys, got {type(data).__name__}")
+    return data
+
+
+def _format_validation(path: Path | str, exc: ValidationError) -> str:
+    errors = exc.errors()
+    first = errors[0]
+    loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    msg = msg.removeprefix("Value error, ")
+    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
+    return f"{path}: field '{loc}': {msg}" + (more if len(errors) > 1 else "")
+
+
+def validate(model: type[Strict], data: dict, source: Path | str) -> Any:
+    """Validate a raw mapping into `model`, raising ConfigError naming the file and field."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_validation(source, exc)) from None
+
+
+def load_navigation(path: Path, overrides: list[str] | None = None) -> NavigationConfig:
+    """Load and validate a navigation study config."""
+    raw = apply_overrides(read_yaml(path), parse_overrides(overrides or []))
+    return validate(NavigationConfig, raw, path)
+
+
+def load_filter(path: Path, overrides: list[str] | None = None) -> FilterConfig:
+    """Load and validate a filter study config."""
+    raw = apply_overrides(read_yaml(path), parse_overrides(overrides or []))
+    return validate(FilterConfig, raw, path)

@@ -1,0 +1,271 @@
+"""One closed-loop navigation trial -> one record (and optionally its step table)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from smfbench.config import NavigationConfig
+from smfbench.controllers import Controller
+from smfbench.estimators.factory import make_estimator
+from smfbench.metrics import error_summary, estimation_errors
+from smfbench.model import STATE_NAMES, THETA, step, wrap_angle
+from smfbench.mpc.problem import MPCWeights
+from smfbench.mpc.sqp import SQPController
+from smfbench.noise import channel_model, draw_trial_noise
+from smfbench.planner import ReferencePath, segment_clearance
+
+OUTCOMES = ("collision", "out_of_bounds", "reached", "timeout")
+
+
+def max_steps(cfg: NavigationConfig) -> int:
+    """Number of control steps before a timeout."""
+    return int(math.ceil(cfg.scene.max_time_s / cfg.model.dt - 1e-9))
+
+
+def true_clearance(p: np.ndarray, obstacles: np.ndarray, r_vehicle: float) -> np.ndarray:
+    """Clearance (K,) of the vehicle disc at positions p (K, 2) from the nearest obstacle, m."""
+    if len(obstacles) == 0:
+        return np.full(len(p), math.inf)
+    d = np.linalg.norm(p[:, None, :] - obstacles[None, :, :2], axis=2) - obstacles[None, :, 2]
+    return d.min(axis=1) - r_vehicle
+
+
+def classify(positions: np.ndarray, cfg: NavigationConfig) -> tuple[str, int]:
+    """Outcome of a true trajectory (K+1, 2) and the step it was decided at (first that applies).
+
+    Every step is judged in order: a collision anywhere counts, even at the last step.
+    """
+    sc = cfg.scene
+    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+    clear = true_clearance(positions, obstacles, sc.vehicle_radius)
+    (x0, x1), (y0, y1) = sc.workspace
+    outside = ((positions[:, 0] < x0) | (positions[:, 0] > x1) | (positions[:, 1] < y0)
+               | (positions[:, 1] > y1))
+    reached = np.linalg.norm(positions - np.asarray(sc.goal), axis=1) <= sc.goal_tolerance
+    for k in range(len(positions)):
+        if clear[k] < 0.0:
+            return "collision", k
+        if outside[k]:
+            return "out_of_bounds", k
+        if reached[k]:
+            return "reached", k
+    return "timeout", len(positions) - 1
+
+
+@dataclass
+class EpisodeLog:
+    """Arrays of one closed-loop run, step k = state after the update with measurement k."""
+
+    true: list = field(default_factory=list)
+    meas: list = field(default_factory=list)
+    est: list = field(default_factory=list)
+    shape: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+    outlier: list = field(default_factory=list)
+    inside: list = field(default_factory=list)
+    est_ms: list = field(default_factory=list)
+    build_ms: list = field(default_factory=list)
+    solve_ms: list = field(default_factory=list)
+
+
+def reference_path(cfg: NavigationConfig) -> ReferencePath:
+    """The scenario's waypoints or the shortest path around the inflated obstacles."""
+    from smfbench.errors import ConfigError
+    from smfbench.planner import shortest_path
+
+    sc = cfg.scene
+    if sc.waypoints:
+        pts = np.vstack([sc.start[:2], np.asarray(sc.waypoints, float), sc.goal])
+        return ReferencePath(pts)
+    try:
+        pts = shortest_path(np.asarray(sc.start[:2]), np.asarray(sc.goal),
+                            np.asarray(sc.obstacles, float).reshape(-1, 3),
+                            sc.vehicle_radius + sc.safety_margin, sc.workspace,
+                            sc.planner_resolution)
+    except ValueError as exc:
+        raise ConfigError(f"scene: no reference path ({exc})") from None
+    return ReferencePath(pts)
+
+
+def run_episode(
+    cfg: NavigationConfig,
+    ctrl: Controller,
+    trial: int,
+    path: ReferencePath,
+    keep_steps: bool = False,
+    solver=None,
+) -> tuple[dict, pd.DataFrame | None, EpisodeLog]:
+    """Run one closed-loop trial of one controller; the noise is child `trial` of the seed."""
+    sc, m = cfg.scene, cfg.model
+    K = max_steps(cfg)
+    proc, meas = channel_model(cfg.noise.process), channel_model(cfg.noise.measurement)
+    w_seq, e_seq = draw_trial_noise(proc, meas, cfg.seed, trial, K)
+    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+    weights = MPCWeights.from_config(cfg)
+    if solver is None:
+        solver = make_solver(cfg, ctrl, weights, obstacles, proc, meas)
+    x = np.asarray(sc.start, float)
+    y = x + e_seq[0]
+    est = make_estimator(ctrl.estimator, y, m, proc, meas, cfg.smf, cfg.ukf)
+    log = EpisodeLog()
+    u_prev = np.zeros(2)
+    s_hint = 0.0
+    positions = [x[:2].copy()]
+    outcome, decided = None, None
+    for k in range(K + 1):
+        t0 = time.perf_counter()
+        if k > 0:
+            est.predict(u_prev)
+            est.update(y)
+        est_ms = 1e3 * (time.perf_counter() - t0)
+        _log_state(log, x, y, est, ctrl)
+        if k > 0:
+            outcome, decided = _decide(positions, cfg)
+            if outcome is not None or k == K:
+                log.est_ms.append(est_ms)
+                break
+        s_hint = path.project(est.center[:2], s_hint)
+        theta_hat = float(est.center[THETA])
+        ref = path.horizon(s_hint, weights.N, m.dt, cfg.mpc.v_ref, cfg.mpc.decel, theta_hat)[1:]
+        res = solver.control(est.center, est.shape, u_prev, ref)
+        u = res.u
+        log.u.append(u)
+        log.est_ms.append(est_ms)
+        log.build_ms.append(res.build_ms)
+        log.solve_ms.append(res.solve_ms)
+        x = step(x, u, m.dt, m.wheelbase) + w_seq[k]
+        y = x + e_seq[k + 1]
+        positions.append(x[:2].copy())
+        u_prev = u
+    if outcome is None:
+        outcome, decided = "timeout", len(positions) - 1
+    record = _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, est)
+    steps = _step_table(ctrl, trial, log, obstacles, sc.vehicle_radius) if keep_steps else None
+    return record, steps, log
+
+
+def make_solver(cfg, ctrl, weights, obstacles, proc, meas):
+    """The controller's MPC solver for one episode (SQP-QP or the SLSQP reference)."""
+    if cfg.mpc.solver == "slsqp":
+        from smfbench.mpc.slsqp import SLSQPController
+
+        return SLSQPController(weights, ctrl, obstacles, cfg.mpc, proc.b, proc.covariance())
+    return SQPController(weights, ctrl, obstacles, cfg.mpc, proc.b, proc.covariance())
+
+
+def _decide(positions: list, cfg: NavigationConfig) -> tuple[str | None, int | None]:
+    """Outcome decided by the newest true position, or None to go on."""
+    outcome, k = classify(np.asarray(positions[-1:]), cfg)
+    if outcome == "timeout":
+        return None, None
+    return outcome, len(positions) - 1
+
+
+def _log_state(log: EpisodeLog, x, y, est, ctrl: Controller) -> None:
+    log.true.append(x.copy())
+    log.meas.append(y.copy())
+    log.est.append(est.center.copy())
+    log.shape.append(est.shape.copy())
+    log.outlier.append(bool(est.last_outlier))
+    if ctrl.estimator == "smf":
+        log.inside.append(est.contains(x))
+
+
+def _deviation(path: ReferencePath, p: np.ndarray) -> np.ndarray:
+    """Distance (K,) of each position from the reference polyline, m."""
+    a, b = path.points[:-1], path.points[1:]
+    d = segment_clearance(a, b, p)  # (m-1, K)
+    return d.min(axis=0)
+
+
+def _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, est) -> dict:
+    sc, m = cfg.scene, cfg.model
+    p = np.asarray(positions)
+    true = np.asarray(log.true)
+    est_arr = np.asarray(log.est)
+    u = np.asarray(log.u) if log.u else np.zeros((0, 2))
+    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+    dev = _deviation(path, p)
+    err = estimation_errors(true[1:], est_arr[1:]) if len(true) > 1 else np.zeros((1, 4))
+    errs = error_summary(err)
+    solve = np.asarray(log.solve_ms) + np.asarray(log.build_ms) if log.solve_ms else np.zeros(1)
+    rec = {
+        "scenario": cfg.name,
+        "noise": cfg.noise.measurement.type,
+        "controller": ctrl.name,
+        "trial": trial,
+        "seed": cfg.seed,
+        "outcome": outcome,
+        "success": outcome == "reached",
+        "steps": int(decided),
+        "time_to_goal_s": float(decided * m.dt) if outcome == "reached" else None,
+        "min_clearance_m": float(true_clearance(p, obstacles, sc.vehicle_radius).min()),
+        "path_length_m": float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))),
+        "max_deviation_m": float(dev.max()),
+        "mean_deviation_m": float(dev.mean()),
+        **{k: v for k, v in errs.items() if k.startswith("rmse")},
+        "solve_ms_mean": float(np.mean(solve)),
+        "solve_ms_p95": float(np.percentile(solve, 95)),
+        "estimator_ms_mean": float(np.mean(log.est_ms)),
+        "build_ms_mean": float(np.mean(log.build_ms)) if log.build_ms else 0.0,
+        "qp_ms_mean": float(np.mean(log.solve_ms)) if log.solve_ms else 0.0,
+        "qp_failures": int(solver.qp_failures),
+        "outliers_rejected": int(est.outliers_rejected),
+        "filter_resets": int(est.resets),
+        "containment_rate": float(np.mean(log.inside)) if log.inside else None,
+    }
+    rec.update(path_quality(u, true, p, cfg, path))
+    return rec
+
+
+def path_quality(u: np.ndarray, true: np.ndarray, p: np.ndarray, cfg, path) -> dict:
+    """The paper's path-quality figures: steering saturation, cruise speed std, braking distance."""
+    m, mp = cfg.model, cfg.mpc
+    if len(u) == 0:
+        return {"steer_saturation": 0.0, "cruise_speed_std": None, "brake_distance_m": None}
+    sat = float(np.mean(np.abs(u[:, 0]) >= m.delta_max - 1e-6))
+    v = true[: len(u), 3]
+    # cruising: after first reaching 90% of v_ref, while the reference is not yet tapering
+    taper_start = path.length - mp.v_ref**2 / (2.0 * mp.decel)
+    s_along = np.cumsum(np.r_[0.0, np.linalg.norm(np.diff(p[: len(u)], axis=0), axis=1)])
+    reached_cruise = np.flatnonzero(v >= 0.9 * mp.v_ref)
+    cruise_std = None
+    if reached_cruise.size:
+        mask = (np.arange(len(v)) >= reached_cruise[0]) & (s_along < taper_start)
+        if mask.sum() >= 2:
+            cruise_std = float(np.std(v[mask]))
+    # braking: start of the last run of negative accelerations
+    brake = None
+    neg = u[:, 1] < 0.0
+    if neg[-1]:
+        start = len(neg) - 1
+        while start > 0 and neg[start - 1]:
+            start -= 1
+        brake = float(np.linalg.norm(p[start] - np.asarray(cfg.scene.goal)))
+    return {"steer_saturation": sat, "cruise_speed_std": cruise_std, "brake_distance_m": brake}
+
+
+def _step_table(ctrl, trial, log: EpisodeLog, obstacles, r_vehicle) -> pd.DataFrame:
+    true = np.asarray(log.true)
+    K1 = len(true)
+    data = {"controller": ctrl.name, "trial": trial, "step": np.arange(K1)}
+    for prefix, arr in (("true", true), ("meas", np.asarray(log.meas)), ("est", np.asarray(log.est))):
+        for i, s in enumerate(STATE_NAMES):
+            data[f"{prefix}_{s}"] = arr[:, i]
+    flat = np.asarray(log.shape).reshape(K1, 16)
+    for idx in range(16):
+        data[f"P_{idx // 4}{idx % 4}"] = flat[:, idx]
+    u = np.full((K1, 2), np.nan)
+    if log.u:
+        u[: len(log.u)] = np.asarray(log.u)
+    data["u_delta"], data["u_a"] = u[:, 0], u[:, 1]
+    data["outlier"] = np.asarray(log.outlier, bool)
+    data["inside"] = np.asarray(log.inside, bool) if log.inside else np.zeros(K1, bool)
+    data["clearance_m"] = true_clearance(true[:, :2], obstacles, r_vehicle)
+    data["est_theta"] = wrap_angle(data["est_theta"])
+    return pd.DataFrame(data)

@@ -1,0 +1,130 @@
+"""Nonlinear ellipsoidal set-membership filter (DESIGN.md section 3, MATH.md sections 1-3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from smfbench import ellipsoid as ell
+from smfbench.model import THETA, jacobian_x, remainder_bound, step, wrap_angle
+
+_MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
+_POSITION = (0, 1)
+
+
+class SetMembershipFilter:
+    """Ellipsoid E(center, shape) meant to contain the true state whenever the noise is bounded."""
+
+    def __init__(
+        self,
+        y0: np.ndarray,
+        process_bound: np.ndarray,
+        measurement_bound: np.ndarray,
+        dt: float,
+        wheelbase: float,
+        minkowski: str = "volume",
+        measurement_update: str = "sequential",
+        tighten: bool = True,
+        reset_after: int = 5,
+    ) -> None:
+        self.dt = dt
+        self.wheelbase = wheelbase
+        self.minkowski = minkowski
+        self.measurement_update = measurement_update
+        self.tighten = tighten
+        self.reset_after = reset_after
+        self.b_meas = np.maximum(np.asarray(measurement_bound, float), _MIN_BOUND)
+        self.Q_box = ell.box_outer_shape(np.asarray(process_bound, float))
+        self.R_box = ell.box_outer_shape(self.b_meas)
+        self.outliers_rejected = 0
+        self.resets = 0
+        self.last_outlier = False
+        self._rejected_run = 0
+        self._initialise(np.asarray(y0, float))
+
+    def _initialise(self, y: np.ndarray) -> None:
+        self.center = y.astype(float).copy()
+        self.center[THETA] = wrap_angle(self.center[THETA])
+        self.shape = self.R_box.copy()
+
+    def predict(self, u: np.ndarray) -> None:
+        """Time update: centre through f; shape ((F P F') (+) D) (+) Q_box."""
+        c, P = self.center, self.shape
+        F = jacobian_x(c, u, self.dt, self.wheelbase)
+        rho = remainder_bound(c, P, self.dt)
+        P_lin = F @ P @ F.T
+        P_new = ell.minkowski_sum(P_lin, ell.box_outer_shape(rho), self.minkowski)
+        P_new = ell.minkowski_sum(P_new, self.Q_box, self.minkowski)
+        c_new = step(c, u, self.dt, self.wheelbase)
+        c_new[THETA] = wrap_angle(c_new[THETA])
+        self.center, self.shape = c_new, _sanitise(P_new)
+
+    def update(self, y: np.ndarray) -> None:
+        """Measurement update with outlier rejection and re-initialisation (DESIGN.md 3.2-3.4)."""
+        y = np.asarray(y, float)
+        c, P = self.center, self.shape
+        rejected = []
+        accepted = []
+        for i in range(4):
+            delta = y[i] - c[i]
+            if i == THETA:
+                delta = wrap_angle(delta)
+            if abs(delta) > self.b_meas[i] + np.sqrt(P[i, i]):
+                rejected.append(i)
+            else:
+                accepted.append(i)
+        if self.measurement_update == "fusion" and not rejected:
+            y_near = y.copy()
+            y_near[THETA] = c[THETA] + wrap_angle(y[THETA] - c[THETA])
+            res = ell.fuse_box(c, P, y_near, self.b_meas)
+            if res.status == ell.EMPTY:
+                rejected, accepted = [0, 1, 2, 3], []
+            else:
+                c, P = res.c, res.P
+        else:
+            h = np.zeros(4)
+            for i in accepted:
+                delta = y[i] - c[i]
+                if i == THETA:
+                    delta = wrap_angle(delta)
+                h[:] = 0.0
+                h[i] = 1.0
+                res = ell.strip_update(c, P, h, c[i] + delta, self.b_meas[i], self.tighten)
+                if res.status == ell.EMPTY:
+                    rejected.append(i)
+                    continue
+                c, P = res.c, res.P
+        c = c.copy()
+        c[THETA] = wrap_angle(c[THETA])
+        self.center, self.shape = c, _sanitise(P)
+        self.outliers_rejected += len(rejected)
+        self.last_outlier = bool(rejected)
+        if any(i in _POSITION for i in rejected):
+            self._rejected_run += 1
+            if self._rejected_run >= self.reset_after:
+                self._initialise(y)
+                self.resets += 1
+                self._rejected_run = 0
+        else:
+            self._rejected_run = 0
+
+    def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        """Whether the state x (4,) lies in the current ellipsoid (heading difference wrapped)."""
+        d = np.asarray(x, float) - self.center
+        d[THETA] = wrap_angle(d[THETA])
+        return ell.quad_form(np.zeros(4), self.shape, d) <= 1.0 + tol
+
+
+def _sanitise(P: np.ndarray) -> np.ndarray:
+    """Symmetrise and keep positive definite (tiny jitter only if a Cholesky factor fails)."""
+    P = 0.5 * (P + P.T)
+    if not np.all(np.isfinite(P)):
+        raise FloatingPointError("SMF shape matrix became non-finite")
+    jitter = 1e-12 * max(np.trace(P) / 4.0, 1e-12)
+    for _ in range(8):
+        try:
+            np.linalg.cholesky(P)
+            return P
+        except np.linalg.LinAlgError:
+            P = P + jitter * np.eye(4)
+            jitter *= 10.0
+    return P

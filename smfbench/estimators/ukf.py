@@ -1,0 +1,117 @@
+"""Unscented Kalman filter with an angle-aware mean (DESIGN.md section 4, MATH.md section 5)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from smfbench.model import THETA, step, wrap_angle
+
+
+class UnscentedKalmanFilter:
+    """Van der Merwe scaled-sigma-point UKF for x+ = fx(x, u) + w, y = x + e."""
+
+    def __init__(
+        self,
+        y0: np.ndarray,
+        Q: np.ndarray,
+        R: np.ndarray,
+        fx: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        alpha: float = 0.5,
+        beta: float = 2.0,
+        kappa: float = 0.0,
+        angle_index: int | None = THETA,
+    ) -> None:
+        n = len(y0)
+        self.n = n
+        self.fx = fx
+        self.Q = np.asarray(Q, float)
+        self.R = np.asarray(R, float)
+        self.angle_index = angle_index
+        lam = alpha * alpha * (n + kappa) - n
+        if n + lam <= 0:
+            raise ValueError(f"UKF needs n + lambda > 0; got alpha={alpha}, kappa={kappa}")
+        self.scale = n + lam
+        self.Wm = np.full(2 * n + 1, 0.5 / self.scale)
+        self.Wc = self.Wm.copy()
+        self.Wm[0] = lam / self.scale
+        self.Wc[0] = self.Wm[0] + 1.0 - alpha * alpha + beta
+        self.center = np.asarray(y0, float).copy()
+        if angle_index is not None:
+            self.center[angle_index] = wrap_angle(self.center[angle_index])
+        self.shape = self.R.copy() if np.any(self.R) else 1e-6 * np.eye(n)
+        self.outliers_rejected = 0
+        self.resets = 0
+        self.last_outlier = False
+
+    def _sigma_points(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
+        S = cholesky_jitter(self.scale * P)
+        return np.vstack([x, x + S.T, x - S.T])  # (2n+1, n): columns of S as offsets
+
+    def _mean(self, Y: np.ndarray) -> np.ndarray:
+        """Weighted mean in reference-point form, wrapping only the angle."""
+        d = Y[1:] - Y[0]
+        a = self.angle_index
+        if a is not None:
+            d[:, a] = wrap_angle(d[:, a])
+        m = Y[0] + self.Wm[1:] @ d
+        if a is not None:
+            m[a] = wrap_angle(m[a])
+        return m
+
+    def _residuals(self, Y: np.ndarray, m: np.ndarray) -> np.ndarray:
+        r = Y - m
+        if self.angle_index is not None:
+            r[:, self.angle_index] = wrap_angle(r[:, self.angle_index])
+        return r
+
+    def predict(self, u: np.ndarray) -> None:
+        """Propagate the sigma points through fx; covariance plus Q."""
+        X = self._sigma_points(self.center, self.shape)
+        Y = self.fx(X, u)
+        m = self._mean(Y)
+        r = self._residuals(Y, m)
+        P = (r.T * self.Wc) @ r + self.Q
+        self.center, self.shape = m, 0.5 * (P + P.T)
+
+    def update(self, y: np.ndarray) -> None:
+        """Measurement update with y = x + e; sigma points redrawn from the prediction."""
+        X = self._sigma_points(self.center, self.shape)
+        z_mean = self._mean(X)
+        rx = self._residuals(X, self.center)
+        rz = self._residuals(X, z_mean)
+        Pzz = (rz.T * self.Wc) @ rz + self.R
+        Pxz = (rx.T * self.Wc) @ rz
+        K = np.linalg.solve(Pzz.T, Pxz.T).T
+        innovation = np.asarray(y, float) - z_mean
+        if self.angle_index is not None:
+            innovation[self.angle_index] = wrap_angle(innovation[self.angle_index])
+        x = self.center + K @ innovation
+        if self.angle_index is not None:
+            x[self.angle_index] = wrap_angle(x[self.angle_index])
+        P = self.shape - K @ Pzz @ K.T
+        self.center, self.shape = x, 0.5 * (P + P.T)
+
+
+def cholesky_jitter(A: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor with escalating jitter, else an eigenvalue-clipped factor."""
+    A = 0.5 * (A + A.T)
+    n = A.shape[0]
+    base = 1e-12 * max(np.trace(A) / n, 1e-300)
+    for k in range(-1, 6):
+        try:
+            return np.linalg.cholesky(A if k < 0 else A + base * 10.0**k * np.eye(n))
+        except np.linalg.LinAlgError:
+            continue
+    w, V = np.linalg.eigh(A)
+    return V * np.sqrt(np.clip(w, base, None))
+
+
+def bicycle_fx(dt: float, wheelbase: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The process model as fx(X (k, 4), u (2,)) for the UKF."""
+
+    def fx(X: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return step(X, np.broadcast_to(u, X.shape[:-1] + (2,)), dt, wheelbase)
+
+    return fx

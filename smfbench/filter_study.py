@@ -1,0 +1,205 @@
+"""The filter study (paper section 5.1): SMF vs UKF on an open-loop 7-phase manoeuvre."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from smfbench.config import FilterConfig
+from smfbench.estimators.factory import make_estimator
+from smfbench.metrics import error_summary, estimation_errors
+from smfbench.model import STATE_NAMES, step
+from smfbench.noise import NoiseModel, channel_model, draw_trial_noise
+from smfbench.stats import mean_ci
+
+FILTERS = ("smf", "ukf")
+METRICS = (
+    "rmse_px",
+    "rmse_py",
+    "rmse_theta",
+    "rmse_v",
+    "rmse_pos",
+    "median_pos_err_m",
+    "p95_pos_err_m",
+    "containment_rate",
+    "outliers_rejected",
+    "filter_resets",
+)
+
+
+def open_loop_inputs(cfg: FilterConfig) -> np.ndarray:
+    """The manoeuvre's inputs u_0..u_{steps-1} (steps, 2); phase steps are 1-based input indices."""
+    u = np.zeros((cfg.steps, 2))
+    for ph in cfg.phases:
+        first, last = ph.steps
+        j = np.arange(last - first + 1)
+        rows = slice(first - 1, last)
+        u[rows, 0] = ph.delta_offset + ph.delta_amplitude * np.sin(2 * math.pi * j / ph.delta_period)
+        u[rows, 1] = ph.accel
+    return u
+
+
+def channels_for(cfg: FilterConfig, noise_type: str) -> tuple[NoiseModel, NoiseModel]:
+    """Process and measurement noise of the configured bounds with the given type."""
+    proc = channel_model(cfg.noise.process.model_copy(update={"type": noise_type}))
+    meas = channel_model(cfg.noise.measurement.model_copy(update={"type": noise_type}))
+    return proc, meas
+
+
+def simulate_truth(
+    x0: np.ndarray, u: np.ndarray, w: np.ndarray, e: np.ndarray, dt: float, wheelbase: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """True states x_0..x_K (K+1, 4) and measurements y_k = x_k + e_k (K+1, 4)."""
+    K = len(u)
+    x = np.empty((K + 1, 4))
+    x[0] = x0
+    for k in range(K):
+        x[k + 1] = step(x[k], u[k], dt, wheelbase) + w[k]
+    return x, x + e
+
+
+@dataclass
+class FilterTrial:
+    """One (noise, trial): a record per filter, and the step tables if asked for."""
+
+    noise: str
+    trial: int
+    records: list[dict]
+    steps: list[pd.DataFrame]
+
+
+def run_filter_trial(cfg: FilterConfig, noise_type: str, trial: int, save_steps: bool) -> FilterTrial:
+    """Run both filters on one pre-drawn noise sequence (common random numbers)."""
+    proc, meas = channels_for(cfg, noise_type)
+    u = open_loop_inputs(cfg)
+    w, e = draw_trial_noise(proc, meas, cfg.seed, trial, cfg.steps)
+    truth, y = simulate_truth(np.asarray(cfg.start, float), u, w, e, cfg.model.dt,
+                              cfg.model.wheelbase)
+    records, tables = [], []
+    for name in FILTERS:
+        est = make_estimator(name, y[0], cfg.model, proc, meas, cfg.smf, cfg.ukf)
+        K = cfg.steps
+        centers = np.empty((K + 1, 4))
+        shapes = np.empty((K + 1, 4, 4))
+        outlier = np.zeros(K + 1, bool)
+        inside = np.zeros(K + 1, bool)
+        centers[0], shapes[0] = est.center, est.shape
+        inside[0] = name == "smf" and est.contains(truth[0])
+        t0 = time.perf_counter()
+        for k in range(K):
+            est.predict(u[k])
+            est.update(y[k + 1])
+            centers[k + 1], shapes[k + 1] = est.center, est.shape
+            outlier[k + 1] = est.last_outlier
+            if name == "smf":
+                inside[k + 1] = est.contains(truth[k + 1])
+        elapsed = time.perf_counter() - t0
+        err = estimation_errors(truth[1:], centers[1:])
+        rec = {"filter": name, "noise": noise_type, "trial": trial, "seed": cfg.seed}
+        rec.update(error_summary(err))
+        rec["containment_rate"] = float(inside.mean()) if name == "smf" else None
+        rec["outliers_rejected"] = int(est.outliers_rejected)
+        rec["filter_resets"] = int(est.resets)
+        rec["step_us_mean"] = 1e6 * elapsed / K
+        records.append(rec)
+        if save_steps:
+            tables.append(_step_table(name, noise_type, trial, truth, y, centers, shapes, u,
+                                      outlier))
+    return FilterTrial(noise_type, trial, records, tables)
+
+
+def _step_table(filter_name, noise_type, trial, truth, y, centers, shapes, u, outlier):
+    K1 = len(truth)
+    data = {"filter": filter_name, "noise": noise_type, "trial": trial, "step": np.arange(K1)}
+    for prefix, arr in (("true", truth), ("meas", y), ("est", centers)):
+        for i, s in enumerate(STATE_NAMES):
+            data[f"{prefix}_{s}"] = arr[:, i]
+    flat = shapes.reshape(K1, 16)
+    for idx in range(16):
+        data[f"P_{idx // 4}{idx % 4}"] = flat[:, idx]
+    u_pad = np.vstack([u, np.full((1, 2), np.nan)])  # no input is applied after the last step
+    data["u_delta"], data["u_a"] = u_pad[:, 0], u_pad[:, 1]
+    data["outlier"] = outlier
+    return pd.DataFrame(data)
+
+
+def summarise(trials: pd.DataFrame) -> pd.DataFrame:
+    """A row per (filter, noise): mean and 95% interval of each metric, SMF improvement in %."""
+    rows = []
+    for (flt, noise), grp in trials.groupby(["filter", "noise"], sort=True):
+        row = {"filter": flt, "noise": noise, "n": len(grp)}
+        for m in METRICS + ("step_us_mean",):
+            vals = grp[m].dropna().to_numpy(float)
+            if vals.size == 0:
+                row[m], row[f"{m}_lo"], row[f"{m}_hi"] = None, None, None
+                continue
+            row[m], row[f"{m}_lo"], row[f"{m}_hi"] = mean_ci(vals)
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    for noise in out["noise"].unique():
+        smf = out[(out["filter"] == "smf") & (out["noise"] == noise)]
+        ukf = out[(out["filter"] == "ukf") & (out["noise"] == noise)]
+        if smf.empty or ukf.empty:
+            continue
+        for m in METRICS[:7]:
+            u_val = float(ukf[m].iloc[0])
+            imp = 100.0 * (u_val - float(smf[m].iloc[0])) / u_val if u_val > 0 else None
+            out.loc[smf.index, f"improvement_{m}_pct"] = imp
+    return out
+
+
+def run_filter_study(
+    cfg: FilterConfig,
+    out_dir,
+    jobs: int | None = None,
+    save_steps: int = 0,
+    show_progress: bool = True,
+    config_path: str | None = None,
+) -> pd.DataFrame:
+    """Run every (noise, trial), write the four outputs atomically, return the summary."""
+    from pathlib import Path
+
+    from smfbench.config import config_hash
+    from smfbench.estimators.factory import noise_given
+    from smfbench.parallel import resolve_jobs, run_with_progress
+    from smfbench.results import check_writable, git_commit, versions, write_json, write_parquet
+
+    out_dir = Path(out_dir)
+    check_writable(out_dir)
+    tasks = [(cfg, noise, i, i < save_steps) for noise in cfg.noise_types
+             for i in range(cfg.trials)]
+    t0 = time.perf_counter()
+    done = run_with_progress(run_filter_trial, tasks, "filter study", jobs, show=show_progress)
+    wall = time.perf_counter() - t0
+    trials = pd.DataFrame([r for ft in done for r in ft.records])
+    trials = trials.sort_values(["filter", "noise", "trial"], kind="stable").reset_index(drop=True)
+    summary = summarise(trials)
+    write_parquet(trials, out_dir / "filter_trials.parquet", ["filter", "noise", "trial"])
+    write_parquet(summary, out_dir / "filter_summary.parquet", ["filter", "noise"])
+    step_tables = [t for ft in done for t in ft.steps]
+    if step_tables:
+        write_parquet(pd.concat(step_tables, ignore_index=True), out_dir / "filter_steps.parquet",
+                      ["filter", "noise", "trial", "step"])
+    given = {noise: noise_given(*channels_for(cfg, noise)) for noise in cfg.noise_types}
+    meta = {
+        "study": "filter",
+        "config_path": config_path,
+        "config": cfg.model_dump(mode="json"),
+        "config_hash": config_hash(cfg),
+        "versions": versions(),
+        "git_commit": git_commit(),
+        "wall_time_s": wall,
+        "jobs": resolve_jobs(jobs),
+        "backend": "loky",
+        "trials": cfg.trials,
+        "save_steps": min(save_steps, cfg.trials),
+        "noise_given": given,
+        "ukf_noise": {k: v["ukf"] for k, v in given.items()},
+        "smf_bounds": {k: v["smf"] for k, v in given.items()},
+    }
+    write_json(meta, out_dir / "meta.json")
+    return summary

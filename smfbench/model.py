@@ -1,0 +1,110 @@
+"""Kinematic bicycle model (Euler), its Jacobian and a rigorous bound on its Taylor remainder."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+STATE_NAMES = ("px", "py", "theta", "v")
+INPUT_NAMES = ("delta", "a")
+N_STATE = 4
+N_INPUT = 2
+THETA = 2
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to (-pi, pi]."""
+    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
+
+
+def step(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """One Euler step x+ = f(x, u); x: (..., 4), u: (..., 2) -> (..., 4). Heading is not wrapped."""
+    px, py, th, v = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
+    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (4,)))
+    out[..., 0] = px + dt * v * np.cos(th)
+    out[..., 1] = py + dt * v * np.sin(th)
+    out[..., 2] = th + dt * v * np.tan(u[..., 0]) / wheelbase
+    out[..., 3] = v + dt * u[..., 1]
+    return out
+
+
+def jacobian_x(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """df/dx at (x, u): (4, 4)."""
+    _, _, th, v = x
+    c, s = math.cos(th), math.sin(th)
+    return np.array(
+        [
+            [1.0, 0.0, -dt * v * s, dt * c],
+            [0.0, 1.0, dt * v * c, dt * s],
+            [0.0, 0.0, 1.0, dt * math.tan(u[0]) / wheelbase],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def jacobian_u(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """df/du at (x, u): (4, 2)."""
+    v = x[3]
+    sec2 = 1.0 / math.cos(u[0]) ** 2
+    return np.array([[0.0, 0.0], [0.0, 0.0], [dt * v * sec2 / wheelbase, 0.0], [0.0, dt]])
+
+
+def hessian_norm_bound(v_max: float, dt: float) -> float:
+    """Exact sup over theta of the spectral norm of the px/py Hessians for |v| <= v_max."""
+    v_max = abs(v_max)
+    if v_max <= math.sqrt(2.0):
+        return 2.0 * dt / math.sqrt(4.0 - v_max * v_max)
+    return dt * v_max
+
+
+def _sup_abs_cos_sin(lo: float, hi: float) -> tuple[float, float]:
+    """sup |cos t| and sup |sin t| over t in [lo, hi]."""
+    if hi - lo >= math.pi:
+        return 1.0, 1.0
+
+    def hits(offset: float) -> bool:
+        # is there an integer k with lo <= offset + k*pi <= hi?
+        k = math.ceil((lo - offset) / math.pi)
+        return offset + k * math.pi <= hi
+
+    cos_sup = 1.0 if hits(0.0) else max(abs(math.cos(lo)), abs(math.cos(hi)))
+    sin_sup = 1.0 if hits(math.pi / 2) else max(abs(math.sin(lo)), abs(math.sin(hi)))
+    return cos_sup, sin_sup
+
+
+def remainder_bound(c: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
+    """Componentwise bound rho (4,) on |f(x) - f(c) - F (x - c)| over x in E(c, P).
+
+    The tighter of the block bound B and the interval-Hessian bound C (MATH.md section 1);
+    only px and py have a remainder.
+    """
+    P_tv = P[2:4, 2:4]
+    v_max = abs(c[3]) + math.sqrt(max(P[3, 3], 0.0))
+    # bound B: 0.5 * M(v_max) * lambda_max(P_theta_v)
+    a, b, d = P_tv[0, 0], P_tv[0, 1], P_tv[1, 1]
+    lam_max = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+    rho_b = 0.5 * hessian_norm_bound(v_max, dt) * lam_max
+    # bound C: interval Hessian over theta in c_theta +- sqrt(P_thth)
+    half = math.sqrt(max(a, 0.0))
+    cos_sup, sin_sup = _sup_abs_cos_sin(c[2] - half, c[2] + half)
+    L = _chol2(P_tv)
+    rho = np.zeros(4)
+    for i, (ai, bi) in enumerate(((dt * v_max * cos_sup, dt * sin_sup),
+                                  (dt * v_max * sin_sup, dt * cos_sup))):
+        best = 0.0
+        for s in (1.0, -1.0):
+            B = np.array([[ai, s * bi], [s * bi, 0.0]])
+            M = L.T @ B @ L
+            m00, m01, m11 = M[0, 0], M[0, 1], M[1, 1]
+            best = max(best, 0.5 * (m00 + m11) + math.sqrt(0.25 * (m00 - m11) ** 2 + m01 * m01))
+        rho[i] = min(rho_b, 0.5 * best)
+    return rho
+
+
+def _chol2(A: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a 2x2 PSD matrix (semidefinite allowed)."""
+    l00 = math.sqrt(max(A[0, 0], 0.0))
+    l10 = A[1, 0] / l00 if l00 > 0.0 else 0.0
+    l11 = math.sqrt(max(A[1, 1] - l10 * l10, 0.0))
+    return np.array([[l00, 0.0], [l10, l11]])

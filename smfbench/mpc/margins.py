@@ -1,0 +1,144 @@
+"""Per-controller obstacle margins and the SMF-MPC risk term, vectorised over stages x obstacles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from smfbench.ellipsoid import box_outer_shape
+from smfbench.model import remainder_bound
+
+_NEWTON_ITERS = 40
+
+
+def sym2_eig(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigen-decomposition of symmetric 2x2 matrices P (M, 2, 2): values (M, 2), vectors (M, 2, 2)."""
+    a, b, d = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
+    mean = 0.5 * (a + d)
+    rad = np.sqrt(0.25 * (a - d) ** 2 + b * b)
+    lam = np.stack([mean + rad, mean - rad], axis=1)
+    ang = 0.5 * np.arctan2(2.0 * b, a - d)  # direction of the major axis
+    c, s = np.cos(ang), np.sin(ang)
+    U = np.stack([np.stack([c, -s], axis=1), np.stack([s, c], axis=1)], axis=1)  # columns = axes
+    return np.maximum(lam, 1e-18), U
+
+
+def batch_ellipse_distance(
+    o: np.ndarray, c: np.ndarray, P: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (M,) from points o (M, 2) to ellipses E(c, P) and its gradient w.r.t. c (M, 2).
+
+    Outside points: secular equation (MATH.md 4) by Newton from mu = 0, which converges
+    monotonically because phi is convex and decreasing. Points inside get distance 0 and the
+    gradient of the centre distance (the risk term clamps them anyway).
+    """
+    lam, U = sym2_eig(P)
+    diff = o - c
+    dt = np.einsum("mji,mj->mi", U, diff)  # U' (o - c)
+    quad = np.sum(dt * dt / lam, axis=1)
+    outside = quad > 1.0
+    mu = np.zeros(len(o))
+    for _ in range(_NEWTON_ITERS):
+        den = lam + mu[:, None]
+        t = lam * dt * dt
+        phi = np.sum(t / den**2, axis=1) - 1.0
+        dphi = -2.0 * np.sum(t / den**3, axis=1)
+        step = np.where(outside, -phi / np.minimum(dphi, -1e-300), 0.0)
+        mu = mu + step
+        if np.all(np.abs(step) <= 1e-13 * (1.0 + mu)):
+            break
+    den = lam + mu[:, None]
+    dist = np.where(outside, mu * np.linalg.norm(dt / den, axis=1), 0.0)
+    zt = lam * dt / den
+    xstar = c + np.einsum("mij,mj->mi", U, zt)
+    g_out = (xstar - o) / np.maximum(dist, 1e-300)[:, None]
+    centre_dist = np.linalg.norm(diff, axis=1)
+    g_in = -diff / np.maximum(centre_dist, 1e-12)[:, None]
+    grad = np.where(outside[:, None], g_out, g_in)
+    return dist, grad
+
+
+def normals(points: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+    """Unit vectors (N, J, 2) from each obstacle centre to each planned position (N, 2)."""
+    d = points[:, None, :] - obstacles[None, :, :2]
+    norm = np.linalg.norm(d, axis=2, keepdims=True)
+    fallback = np.array([1.0, 0.0])
+    return np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), fallback)
+
+
+def propagate_smf_shapes(
+    P0: np.ndarray, x_nom: np.ndarray, A: np.ndarray, process_bound: np.ndarray, dt: float
+) -> np.ndarray:
+    """Open-loop SMF time update of the shape along the plan: P_1..P_N (N, 4, 4).
+
+    Trace-minimising Minkowski sums (closed form) keep it fast; each one is a valid outer bound.
+    """
+    Q = box_outer_shape(process_bound)
+    N = len(A)
+    out = np.empty((N, 4, 4))
+    P = P0
+    for k in range(N):
+        P1 = A[k] @ P @ A[k].T
+        rho = remainder_bound(x_nom[k], P, dt)
+        P = _trace_sum(_trace_sum(P1, box_outer_shape(rho)), Q)
+        out[k] = P
+    return out
+
+
+def propagate_covariance(P0: np.ndarray, A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Open-loop linearised covariance propagation along the plan: P_1..P_N (N, 4, 4)."""
+    N = len(A)
+    out = np.empty((N, 4, 4))
+    P = P0
+    for k in range(N):
+        P = A[k] @ P @ A[k].T + Q
+        out[k] = P
+    return out
+
+
+def _trace_sum(P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    t1, t2 = np.trace(P1), np.trace(P2)
+    if t2 <= 0.0:
+        return P1
+    if t1 <= 0.0:
+        return P2
+    p = math.sqrt(t1 / t2)
+    return (1.0 + 1.0 / p) * P1 + (1.0 + p) * P2
+
+
+def support_margins(P_pos: np.ndarray, n: np.ndarray, scale: float) -> np.ndarray:
+    """scale * sqrt(n' P_pos,k n) for stages k and obstacles j: P_pos (N, 2, 2), n (N, J, 2)."""
+    quad = np.einsum("kji,kil,kjl->kj", n, P_pos, n)
+    return scale * np.sqrt(np.maximum(quad, 0.0))
+
+
+def risk_terms(
+    points: np.ndarray,
+    P_pos: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    weight: float,
+    gamma: float,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Convexified risk w V^gamma / (d + eps) at the plan (MATH.md 6).
+
+    Returns per stage the value (N,), gradient (N, 2) and PSD Hessian (N, 2, 2) in the position;
+    d is the exact ellipse-to-obstacle clearance, clamped at -eps / 2, V the frozen ellipse area.
+    """
+    N, J = len(points), len(obstacles)
+    V = math.pi * np.sqrt(np.maximum(np.linalg.det(P_pos), 0.0))  # (N,)
+    K = weight * V**gamma
+    c = np.repeat(points, J, axis=0)
+    o = np.tile(obstacles[:, :2], (N, 1))
+    dist, g = batch_ellipse_distance(o, c, np.repeat(P_pos, J, axis=0))
+    s = dist - r_vehicle - np.tile(obstacles[:, 2], N)
+    sc = np.maximum(s, -0.5 * eps) + eps
+    Kr = np.repeat(K, J)
+    val = Kr / sc
+    d1 = -Kr / sc**2
+    d2 = 2.0 * Kr / sc**3
+    grad = (d1[:, None] * g).reshape(N, J, 2).sum(axis=1)
+    hess = (d2[:, None, None] * g[:, :, None] * g[:, None, :]).reshape(N, J, 2, 2).sum(axis=1)
+    return val.reshape(N, J).sum(axis=1), grad, hess

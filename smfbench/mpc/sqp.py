@@ -1,0 +1,198 @@
+"""SQP-linearised MPC: linearise about the shifted plan, assemble the QP values, solve, repeat."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from smfbench.controllers import Controller
+from smfbench.model import wrap_angle
+from smfbench.mpc.margins import normals, propagate_covariance, propagate_smf_shapes, risk_terms
+from smfbench.mpc.problem import MPCWeights, StepProblem
+from smfbench.mpc.qp import MPCStructure, make_backend
+
+
+@dataclass
+class ControlResult:
+    """The input to apply and how it was obtained."""
+
+    u: np.ndarray  # (2,) projected onto the input and rate bounds
+    plan_x: np.ndarray | None  # (N+1, 4) planned states (None on a failure)
+    qp_failed: bool
+    build_ms: float
+    solve_ms: float
+    problem: StepProblem | None = None
+
+
+def linearise(x_nom: np.ndarray, u_nom: np.ndarray, dt: float, L: float):
+    """Jacobians A_k (N, 4, 4), B_k (N, 4, 2) and f(x_k, u_k) (N, 4) along a nominal plan."""
+    th, v = x_nom[:-1, 2], x_nom[:-1, 3]
+    delta = u_nom[:, 0]
+    N = len(u_nom)
+    c, s = np.cos(th), np.sin(th)
+    A = np.tile(np.eye(4), (N, 1, 1))
+    A[:, 0, 2] = -dt * v * s
+    A[:, 0, 3] = dt * c
+    A[:, 1, 2] = dt * v * c
+    A[:, 1, 3] = dt * s
+    A[:, 2, 3] = dt * np.tan(delta) / L
+    B = np.zeros((N, 4, 2))
+    B[:, 2, 0] = dt * v / (L * np.cos(delta) ** 2)
+    B[:, 3, 1] = dt
+    return A, B, x_nom[1:]
+
+
+def project_input(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:
+    """Clip an input onto the steering, rate and acceleration bounds."""
+    lo = max(-w.delta_max, u_prev[0] - w.delta_rate_max)
+    hi = min(w.delta_max, u_prev[0] + w.delta_rate_max)
+    return np.array([min(max(u[0], lo), hi), min(max(u[1], -w.accel_max), w.accel_max)])
+
+
+class SQPController:
+    """One controller's MPC for one episode: OSQP set up at the first step, updated after."""
+
+    def __init__(
+        self,
+        weights: MPCWeights,
+        ctrl: Controller,
+        obstacles: np.ndarray,
+        mpc_params,
+        process_bound: np.ndarray,
+        process_cov: np.ndarray,
+    ) -> None:
+        self.w = weights
+        self.ctrl = ctrl
+        self.obstacles = np.asarray(obstacles, float).reshape(-1, 3)
+        self.iterations = mpc_params.sqp_iterations
+        self.st = MPCStructure(weights.N, weights.Nc, len(self.obstacles))
+        self.backend = make_backend(mpc_params.qp_solver, mpc_params.eps_abs, mpc_params.eps_rel,
+                                    mpc_params.max_iter)
+        self.process_bound = np.asarray(process_bound, float)
+        self.process_cov = np.asarray(process_cov, float)
+        self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
+        self.qp_failures = 0
+        self._Qs = weights.stage_Q()
+        self._u_count = np.ones(weights.Nc)
+        self._u_count[-1] = weights.N - weights.Nc + 1
+        self._rd_count = np.ones(weights.Nc)
+        self._rd_count[:-1] += 1.0
+
+    def _nominal_inputs(self) -> np.ndarray:
+        if self.u_plan is None:
+            return np.zeros((self.w.Nc, 2))
+        return np.vstack([self.u_plan[1:], self.u_plan[-1:]])
+
+    def stage_shapes(self, P_est: np.ndarray, x_nom: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """Position shapes per stage (N, 2, 2): frozen posterior or open-loop propagation."""
+        if self.ctrl.propagation == "frozen":
+            return np.broadcast_to(P_est[:2, :2], (self.w.N, 2, 2)).copy()
+        if self.ctrl.estimator == "smf":
+            full = propagate_smf_shapes(P_est, x_nom, A, self.process_bound, self.w.dt)
+        else:
+            full = propagate_covariance(P_est, A, self.process_cov)
+        return full[:, :2, :2].copy()
+
+    def control(
+        self, x_hat: np.ndarray, P_est: np.ndarray, u_prev: np.ndarray, ref: np.ndarray
+    ) -> ControlResult:
+        """Plan from the estimate x_hat (4,) with shape P_est (4, 4); ref (N, 4) for stages 1..N."""
+        w, st = self.w, self.st
+        u_red = self._nominal_inputs()
+        build_ms = solve_ms = 0.0
+        problem = None
+        plan_x = None
+        found = False
+        for _ in range(self.iterations):
+            t0 = time.perf_counter()
+            problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
+            x_nom = problem.rollout(u_red)
+            u_nom = problem.expand(u_red)
+            A, B, f_nom = linearise(x_nom, u_nom, w.dt, w.wheelbase)
+            problem.P_pos = self.stage_shapes(P_est, x_nom, A)
+            ref_k = ref.copy()
+            ref_k[:, 2] = x_nom[1:, 2] + wrap_angle(ref[:, 2] - x_nom[1:, 2])
+            Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k)
+            build_ms += 1e3 * (time.perf_counter() - t0)
+            sol = self.backend.solve(st, Pv, q, Av, lo, hi)
+            solve_ms += sol.solve_ms
+            if not sol.found:
+                found = False
+                break
+            found = True
+            z = sol.z
+            u_red = z[st.u0:st.s0].reshape(w.Nc, 2).copy()
+            plan_x = np.vstack([x_hat, z[:st.nx].reshape(w.N, 4)])
+        if found:
+            self.u_plan = u_red
+            u = project_input(u_red[0], u_prev, w)
+            return ControlResult(u, plan_x, False, build_ms, solve_ms, problem)
+        self.qp_failures += 1
+        if self.u_plan is not None:  # previous plan, shifted
+            self.u_plan = np.vstack([self.u_plan[1:], self.u_plan[-1:]])
+            u = project_input(self.u_plan[0], u_prev, w)
+        else:  # brake, steering towards straight within the rate bound
+            u = project_input(np.array([0.0, -w.accel_max]), u_prev, w)
+        return ControlResult(u, None, True, build_ms, solve_ms, problem)
+
+    def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
+        """QP values in the COO order of the fixed patterns (see MPCStructure)."""
+        w, st = self.w, self.st
+        N, Nc, J = w.N, w.Nc, st.n_obs
+        Qs = self._Qs
+        # ---- cost: 1/2 z'Pz + q'z
+        h00 = 2.0 * Qs[:, 0]
+        h01 = np.zeros(N)
+        h11 = 2.0 * Qs[:, 1]
+        qx = -2.0 * Qs * ref  # (N, 4)
+        p_nom = x_nom[1:, :2]
+        if self.ctrl.risk and J:
+            _, g, H = risk_terms(p_nom, pb.P_pos, self.obstacles, w.r_vehicle,
+                                 self.ctrl.risk_weight, self.ctrl.risk_gamma, self.ctrl.risk_eps)
+            h00 = h00 + H[:, 0, 0]
+            h01 = h01 + H[:, 0, 1]
+            h11 = h11 + H[:, 1, 1]
+            qx[:, :2] += g - np.einsum("kij,kj->ki", H, p_nom)
+        Pv = [h00, h01, h11, 2.0 * Qs[:, 2], 2.0 * Qs[:, 3]]
+        Pv.append(2.0 * (w.R[0] * self._u_count + w.Rd[0] * self._rd_count))
+        Pv.append(2.0 * (w.R[1] * self._u_count + w.Rd[1] * self._rd_count))
+        if Nc > 1:
+            Pv += [np.full(Nc - 1, -2.0 * w.Rd[0]), np.full(Nc - 1, -2.0 * w.Rd[1])]
+        Pv.append(np.full(st.ns, 2.0 * w.slack_quadratic))
+        qu = np.zeros((Nc, 2))
+        qu[0] = -2.0 * w.Rd * pb.u_prev
+        q = np.concatenate([qx.ravel(), qu.ravel(), np.full(st.ns, w.slack_linear)])
+        # ---- constraints
+        ones_N = np.ones(N)
+        Av = [ones_N] * 4
+        for i, j in st.dyn_A_entries:
+            Av.append(-A[1:, i, j])
+        Av += [-B[:, 2, 0], -B[:, 3, 1]]
+        Av.append(np.ones(st.nu))
+        Av.append(np.ones(Nc))
+        if Nc > 1:
+            Av.append(-np.ones(Nc - 1))
+        Av.append(ones_N)
+        n = normals(p_nom, self.obstacles) if J else np.zeros((N, 0, 2))
+        if J:
+            Av += [n[:, :, 0].ravel(), n[:, :, 1].ravel(), np.ones(st.ns)]
+        Av.append(np.ones(st.ns))
+        # dynamics right-hand side: f(x_k, u_k) - A_k x_k - B_k u_k (x_0 known: A_0 x_0 cancels)
+        u_nom = pb.expand(u_red)
+        rhs = f_nom - np.einsum("kij,kj->ki", B, u_nom)
+        rhs[1:] -= np.einsum("kij,kj->ki", A[1:], x_nom[1:-1])
+        dyn = rhs.ravel()
+        ubox = np.tile([w.delta_max, w.accel_max], Nc)
+        rate_lo = np.full(Nc, -w.delta_rate_max)
+        rate_hi = np.full(Nc, w.delta_rate_max)
+        rate_lo[0] += pb.u_prev[0]
+        rate_hi[0] += pb.u_prev[0]
+        obs_lo = (np.einsum("kjd,jd->kj", n, self.obstacles[:, :2])
+                  + pb.required_distance(n)).ravel() if J else np.zeros(0)
+        lo = np.concatenate([dyn, -ubox, rate_lo, np.full(N, w.v_min), obs_lo, np.zeros(st.ns)])
+        hi = np.concatenate([dyn, ubox, rate_hi, np.full(N, w.v_max), np.full(st.ns, math.inf),
+                             np.full(st.ns, math.inf)])
+        return np.concatenate(Pv), q, np.concatenate(Av), lo, hi

@@ -1,0 +1,109 @@
+"""Fan independent tasks out over the cores with joblib, with a rich progress bar."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
+
+from joblib import Parallel, delayed, parallel_config
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """Number of worker processes: all cores by default, at least 1."""
+    if jobs is None or jobs <= 0:
+        return max(os.cpu_count() or 1, 1)
+    return jobs
+
+
+def _pinned(fn: Callable[..., Any], *args: Any) -> Any:
+    """Run a task with BLAS threads pinned to 1 (set before numpy spawns any pool)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl ships with joblib's deps
+        return fn(*args)
+    with threadpool_limits(limits=1):
+        return fn(*args)
+
+
+class _Rate(TextColumn):
+    def __init__(self, unit: str) -> None:
+        super().__init__("")
+        self.unit = unit
+
+    def render(self, task):  # noqa: ANN001 - rich's signature
+        speed = task.finished_speed or task.speed
+        from rich.text import Text
+
+        return Text(f"{speed:.1f} {self.unit}/s" if speed else f"- {self.unit}/s")
+
+
+def progress_bar(description: str, unit: str = "trials") -> Progress:
+    """The progress bar every long command shows (to stderr, so stdout stays clean)."""
+    from rich.console import Console
+
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        _Rate(unit),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=False,
+    )
+
+
+def imap_unordered(
+    fn: Callable[..., Any],
+    tasks: Sequence[tuple],
+    jobs: int | None = None,
+    backend: str = "loky",
+) -> Iterator[Any]:
+    """Yield fn(*task) for every task as they finish (any order); serial when jobs == 1."""
+    n_jobs = resolve_jobs(jobs)
+    if n_jobs == 1 and backend == "loky":
+        for task in tasks:
+            yield _pinned(fn, *task)
+        return
+    for env in BLAS_ENV:
+        os.environ.setdefault(env, "1")
+    with parallel_config(backend=backend, n_jobs=n_jobs, inner_max_num_threads=1
+                         if backend == "loky" else None):
+        runner = Parallel(return_as="generator_unordered", batch_size=1, pre_dispatch="2*n_jobs")
+        yield from runner(delayed(_pinned)(fn, *task) for task in tasks)
+
+
+def run_with_progress(
+    fn: Callable[..., Any],
+    tasks: Sequence[tuple],
+    description: str,
+    jobs: int | None = None,
+    backend: str = "loky",
+    show: bool = True,
+    on_result: Callable[[Any], None] | None = None,
+) -> list[Any]:
+    """Run every task, showing progress; results in finishing order (not kept if on_result)."""
+    results: list[Any] = []
+    sink = on_result or results.append
+    iterator: Iterable[Any] = imap_unordered(fn, tasks, jobs, backend)
+    if not show:
+        for res in iterator:
+            sink(res)
+        return results
+    with progress_bar(description) as bar:
+        tid = bar.add_task(description, total=len(tasks))
+        for res in iterator:
+            sink(res)
+            bar.advance(tid)
+    return results

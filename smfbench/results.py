@@ -1,0 +1,129 @@
+"""Parquet and JSON outputs: atomic writes, provenance, loading with clear errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from smfbench.errors import ResultsError
+
+PACKAGES = ("smfbench", "numpy", "scipy", "osqp", "qpsolvers", "pandas", "pyarrow", "joblib")
+# columns that measure the machine, not the method: excluded from bit-for-bit comparisons
+TIMING_COLUMNS = (
+    "solve_ms_mean",
+    "solve_ms_p95",
+    "step_ms_mean",
+    "estimator_ms_mean",
+    "build_ms_mean",
+    "qp_ms_mean",
+    "step_us_mean",
+)
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through a temp file in the same folder, fsync, then rename over `path`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_parquet(df: pd.DataFrame, path: Path, sort_by: list[str] | None = None) -> None:
+    """Write a table atomically, rows sorted so that files diff cleanly."""
+    if sort_by:
+        df = df.sort_values(sort_by, kind="stable").reset_index(drop=True)
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    _atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def write_json(data: dict, path: Path) -> None:
+    """Write JSON atomically (sorted keys, indented)."""
+    text = json.dumps(data, indent=2, sort_keys=True, default=_json_default) + "\n"
+    _atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if hasattr(obj, "item"):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def read_parquet(path: Path) -> pd.DataFrame:
+    """Read a Parquet table, turning a missing or corrupt file into one clear ResultsError."""
+    path = Path(path)
+    if not path.exists():
+        raise ResultsError(f"{path}: file not found")
+    try:
+        return pq.read_table(path).to_pandas()
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise ResultsError(f"{path}: not a readable Parquet file ({exc})") from None
+
+
+def read_json(path: Path) -> dict:
+    """Read a JSON mapping with one clear ResultsError if missing or malformed."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ResultsError(f"{path}: file not found") from None
+    except (OSError, ValueError) as exc:
+        raise ResultsError(f"{path}: not readable JSON ({exc})") from None
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of Python and the packages that shape the numbers."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def git_commit() -> str | None:
+    """The commit of the source tree, if it is a git checkout."""
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
+        return out.stdout.strip() or None if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def check_writable(folder: Path) -> None:
+    """Fail early, before any trial runs, if `folder` cannot be created or written."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".probe.", dir=folder)
+        try:
+            os.write(fd, b"x" * 4096)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(tmp)
+    except OSError as exc:
+        raise ResultsError(f"{folder}: output folder is not writable ({exc.strerror or exc})") from None

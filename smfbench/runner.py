@@ -1,0 +1,257 @@
+"""The navigation study runner: seeds, joblib fan-out, progress, part files, resume, merge."""
+
+from __future__ import annotations
+
+import shutil
+import time
+import traceback
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import pandas as pd
+
+from smfbench.config import NavigationConfig, config_hash
+from smfbench.controllers import Controller, resolve_all
+from smfbench.errors import ResultsError
+from smfbench.estimators.factory import noise_given
+from smfbench.noise import channel_model
+from smfbench.parallel import resolve_jobs, run_with_progress
+from smfbench.results import (
+    check_writable,
+    git_commit,
+    read_json,
+    read_parquet,
+    versions,
+    write_json,
+    write_parquet,
+)
+from smfbench.summary import summarise_trials
+
+PARTS = "parts"
+TRIAL_KEYS = ["controller", "trial"]
+STEP_KEYS = ["controller", "trial", "step"]
+
+
+@dataclass
+class TrialResult:
+    """All controllers' records of one trial (common random numbers) and their step tables."""
+
+    trial: int
+    records: list[dict]
+    steps: pd.DataFrame | None
+
+
+@lru_cache(maxsize=8)
+def _cached_path(cfg_json: str):
+    from smfbench.episode import reference_path
+
+    return reference_path(NavigationConfig.model_validate_json(cfg_json))
+
+
+def run_trial(cfg: NavigationConfig, ctrls: list[Controller], trial: int, keep_steps: bool,
+              inject=None) -> TrialResult:
+    """Every controller on trial `trial`; an exception marks that record `error`, never the study."""
+    from smfbench.episode import run_episode
+
+    path = _cached_path(cfg.model_dump_json())
+    records, tables = [], []
+    for ctrl in ctrls:
+        try:
+            if inject is not None:
+                inject(ctrl, trial)
+            rec, steps, _ = run_episode(cfg, ctrl, trial, path, keep_steps)
+            rec["error"] = None
+        except Exception as exc:  # noqa: BLE001 - one failed trial must not stop the study
+            rec = error_record(cfg, ctrl, trial, exc)
+            steps = None
+        records.append(rec)
+        if steps is not None:
+            tables.append(steps)
+    steps = pd.concat(tables, ignore_index=True) if tables else None
+    return TrialResult(trial, records, steps)
+
+
+def error_record(cfg: NavigationConfig, ctrl: Controller, trial: int, exc: BaseException) -> dict:
+    """The record of a trial that raised: outcome `error` with the message."""
+    last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+    where = f" at {Path(last.filename).name}:{last.lineno}" if last else ""
+    return {
+        "scenario": cfg.name, "noise": cfg.noise.measurement.type, "controller": ctrl.name,
+        "trial": trial, "seed": cfg.seed, "outcome": "error", "success": False,
+        "error": f"{type(exc).__name__}: {exc}{where}",
+    }
+
+
+class PartStore:
+    """Finished trials as small atomic part files under <out>/parts/, with the config hash."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.dir = Path(out_dir) / PARTS
+
+    def manifest(self) -> dict | None:
+        """The stored {config_hash, seed} of the parts, if any."""
+        path = self.dir / "manifest.json"
+        return read_json(path) if path.exists() else None
+
+    def start(self, cfg_hash: str, seed: int) -> None:
+        """Create the folder and its manifest."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        write_json({"config_hash": cfg_hash, "seed": seed}, self.dir / "manifest.json")
+
+    def clear(self) -> None:
+        """Forget every stored part."""
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+    def write(self, res: TrialResult) -> None:
+        """Store one finished trial (steps first, so a stored trial always has its steps)."""
+        if res.steps is not None:
+            write_parquet(res.steps, self.dir / f"steps_{res.trial:07d}.parquet", STEP_KEYS)
+        write_parquet(pd.DataFrame(res.records), self.dir / f"trial_{res.trial:07d}.parquet",
+                      TRIAL_KEYS)
+
+    def done(self) -> set[int]:
+        """Trial indices stored so far."""
+        if not self.dir.exists():
+            return set()
+        return {int(p.stem.split("_")[1]) for p in self.dir.glob("trial_*.parquet")}
+
+    def load(self, kind: str = "trial") -> pd.DataFrame | None:
+        """Concatenate the stored parts of one kind ("trial" or "steps")."""
+        files = sorted(self.dir.glob(f"{kind}_*.parquet"))
+        if not files:
+            return None
+        return pd.concat([read_parquet(f) for f in files], ignore_index=True)
+
+
+def run_study(
+    cfg: NavigationConfig,
+    out_dir: Path,
+    jobs: int | None = None,
+    save_steps: int = 0,
+    controllers: list[str] | None = None,
+    resume: bool = False,
+    force: bool = False,
+    backend: str = "loky",
+    show_progress: bool = True,
+    config_path: str | None = None,
+    inject=None,
+) -> pd.DataFrame:
+    """Run (or continue) a study and write trials, summary, steps and meta; return the summary."""
+    out_dir = Path(out_dir)
+    check_writable(out_dir)
+    ctrls = resolve_all(cfg, controllers)
+    _cached_path(cfg.model_dump_json())  # plan once in the main process: a bad scene fails early
+    cfg_hash = config_hash(cfg)
+    store = PartStore(out_dir)
+    previous = _previous_rows(out_dir, store, cfg_hash, cfg.seed, resume, force)
+    store.start(cfg_hash, cfg.seed)
+    for df in previous:
+        _store_previous(store, df)
+    done = store.done()
+    todo = [i for i in range(cfg.trials) if i not in done]
+    tasks = [(cfg, ctrls, i, i < save_steps, inject) for i in todo]
+    t0 = time.perf_counter()
+    try:
+        run_with_progress(run_trial, tasks, f"{cfg.name}", jobs, backend, show_progress,
+                          on_result=store.write)
+    except KeyboardInterrupt:
+        n = len(store.done())
+        raise StudyInterrupted(
+            f"interrupted: {n} of {cfg.trials} trials are stored in {store.dir}; continue with "
+            f"`smfbench run {config_path or 'CONFIG'} --out {out_dir} --resume`"
+        ) from None
+    wall = time.perf_counter() - t0
+    return finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_path,
+                    resumed=len(done))
+
+
+class StudyInterrupted(Exception):
+    """Ctrl-C during a study: every finished trial is kept."""
+
+
+def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.DataFrame]:
+    """Rows to keep from an earlier run of this study (parts or a finished trials.parquet)."""
+    manifest = store.manifest()
+    if not resume:
+        store.clear()
+        return []
+    if manifest is not None and (manifest.get("config_hash"), manifest.get("seed")) != (
+        cfg_hash, seed
+    ):
+        if not force:
+            raise ResultsError(
+                f"{store.dir}: stored trials were run with config hash "
+                f"{manifest.get('config_hash')} (seed {manifest.get('seed')}), this config has "
+                f"{cfg_hash} (seed {seed}); refusing to mix them (use --force to start over)"
+            )
+        store.clear()
+        return []
+    meta_path = out_dir / "meta.json"
+    if manifest is None and meta_path.exists() and (out_dir / "trials.parquet").exists():
+        meta = read_json(meta_path)
+        if (meta.get("config_hash"), meta.get("seed")) != (cfg_hash, seed):
+            if not force:
+                raise ResultsError(
+                    f"{out_dir}: stored results have config hash {meta.get('config_hash')}, this "
+                    f"config has {cfg_hash}; refusing to mix them (use --force to start over)"
+                )
+            return []
+        rows = [read_parquet(out_dir / "trials.parquet")]
+        if (out_dir / "steps.parquet").exists():
+            rows.append(read_parquet(out_dir / "steps.parquet"))
+        return rows
+    return []
+
+
+def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
+    """Split a finished table back into part files (resume after a completed run)."""
+    if "step" in df.columns:
+        for trial, grp in df.groupby("trial"):
+            write_parquet(grp, store.dir / f"steps_{int(trial):07d}.parquet", STEP_KEYS)
+        return
+    for trial, grp in df.groupby("trial"):
+        write_parquet(grp, store.dir / f"trial_{int(trial):07d}.parquet", TRIAL_KEYS)
+
+
+def finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_path,
+             resumed: int = 0) -> pd.DataFrame:
+    """Merge the parts into the study's tables, write them atomically, then drop the parts."""
+    trials = store.load("trial")
+    if trials is None:
+        raise ResultsError(f"{store.dir}: no trial was stored")
+    trials = trials[trials["trial"] < cfg.trials]
+    trials = trials.sort_values(TRIAL_KEYS, kind="stable").reset_index(drop=True)
+    summary = summarise_trials(trials, [c.name for c in ctrls])
+    write_parquet(trials, out_dir / "trials.parquet", TRIAL_KEYS)
+    write_parquet(summary, out_dir / "summary.parquet", ["controller"])
+    steps = store.load("steps")
+    if steps is not None:
+        write_parquet(steps, out_dir / "steps.parquet", STEP_KEYS)
+    proc, meas = channel_model(cfg.noise.process), channel_model(cfg.noise.measurement)
+    given = noise_given(proc, meas)
+    path = _cached_path(cfg.model_dump_json())
+    meta = {
+        "study": "navigation",
+        "scenario": cfg.name,
+        "config_path": config_path,
+        "config": cfg.model_dump(mode="json"),
+        "config_hash": cfg_hash,
+        "seed": cfg.seed,
+        "trials": cfg.trials,
+        "controllers": [c.__dict__ for c in ctrls],
+        "versions": versions(),
+        "git_commit": git_commit(),
+        "wall_time_s": wall,
+        "trials_resumed": resumed,
+        "jobs": resolve_jobs(jobs),
+        "backend": backend,
+        "reference_path": path.points.tolist(),
+        "ukf_noise": {cfg.noise.measurement.type: given["ukf"]},
+        "smf_bounds": given["smf"],
+        "kl_process": given["kl_process"],
+        "kl_measurement": given["kl_measurement"],
+    }
+    write_json(meta, out_dir / "meta.json")
+    store.clear()
+    return summary

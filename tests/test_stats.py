@@ -1,0 +1,173 @@
+"""Tests of smfbench.stats against scipy as an independent peer, plus analytic edge cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats as sps
+
+from smfbench.stats import (
+    mcnemar_exact,
+    mean_ci,
+    paired_mcnemar,
+    pearson,
+    pearson_or_none,
+    wilson_interval,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    n=st.integers(1, 2000),
+    frac=st.floats(0.0, 1.0),
+    confidence=st.sampled_from([0.8, 0.9, 0.95, 0.99]),
+)
+def test_wilson_interval_matches_scipy_binomtest(n: int, frac: float, confidence: float) -> None:
+    k = round(frac * n)
+    lo, hi = wilson_interval(k, n, confidence)
+    ref = sps.binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+    assert lo == pytest.approx(ref.low, abs=1e-12)
+    assert hi == pytest.approx(ref.high, abs=1e-12)
+    assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
+def test_wilson_interval_edges_are_exact() -> None:
+    z = sps.norm.ppf(0.975)
+    lo, hi = wilson_interval(0, 20)
+    assert lo == 0.0
+    assert hi == pytest.approx(z**2 / (20 + z**2), rel=1e-12)  # analytic upper bound at 0/n
+    lo, hi = wilson_interval(20, 20)
+    assert hi == 1.0
+    assert lo == pytest.approx(20 / (20 + z**2), rel=1e-12)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_wilson_interval_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(5, 4)
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(-1, 4)
+    with pytest.raises(ValueError, match="confidence"):
+        wilson_interval(1, 4, confidence=1.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(b=st.integers(0, 300), c=st.integers(0, 300))
+def test_mcnemar_exact_matches_scipy_binomtest(b: int, c: int) -> None:
+    p = mcnemar_exact(b, c)
+    ref = 1.0 if b + c == 0 else sps.binomtest(b, b + c, 0.5, alternative="two-sided").pvalue
+    assert p == pytest.approx(ref, rel=1e-9, abs=1e-300)
+    assert 0.0 <= p <= 1.0
+    assert p == mcnemar_exact(c, b)
+
+
+def test_mcnemar_exact_known_values() -> None:
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(3, 3) == 1.0
+    assert mcnemar_exact(0, 5) == pytest.approx(2 / 32)  # 2 * P(X = 0), X ~ Bin(5, 1/2)
+    assert mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 1024)
+
+
+def test_paired_mcnemar_counts_discordant_pairs() -> None:
+    a = np.array([1, 1, 1, 0, 0, 1, 0, 1], dtype=bool)
+    b = np.array([1, 0, 0, 0, 1, 1, 0, 0], dtype=bool)
+    only_a, only_b, p = paired_mcnemar(a, b)
+    assert (only_a, only_b) == (3, 1)
+    assert p == pytest.approx(sps.binomtest(1, 4, 0.5).pvalue)
+    assert paired_mcnemar(a.astype(int), b.astype(int)) == (only_a, only_b, p)
+    assert paired_mcnemar(a, a) == (0, 0, 1.0)
+
+
+def test_paired_mcnemar_rejects_mismatched_or_non_boolean_input() -> None:
+    with pytest.raises(ValueError, match="equal lengths"):
+        paired_mcnemar(np.ones(3, bool), np.ones(4, bool))
+    with pytest.raises(ValueError, match="0/1"):
+        paired_mcnemar(np.array([0.5, 1.0]), np.array([1, 0]))
+
+
+@settings(max_examples=100, deadline=None)
+@given(n=st.integers(3, 200), seed=st.integers(0, 2**32 - 1), rho=st.floats(-0.99, 0.99))
+def test_pearson_matches_scipy_pearsonr(n: int, seed: int, rho: float) -> None:
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal(n)
+    y = rho * x + math.sqrt(1 - rho**2) * rng.standard_normal(n)
+    assert pearson(x, y) == pytest.approx(sps.pearsonr(x, y).statistic, abs=1e-12)
+
+
+def test_pearson_is_exact_on_lines_and_scale_invariant() -> None:
+    x = np.array([1.0, 2.0, 4.0, 8.0])
+    assert pearson(x, 3 * x - 2) == 1.0
+    assert pearson(x, -x) == -1.0
+    assert pearson(1e-200 * x, 1e200 * x**2) == pytest.approx(sps.pearsonr(x, x**2).statistic)
+
+
+def test_pearson_raises_and_pearson_or_none_returns_none_when_undefined() -> None:
+    cases = [([1.0, 2.0], [3.0, 4.0]), ([0.1, 0.1, 0.1], [1.0, 2.0, 3.0]), ([1, 2, 3], [5, 5, 5])]
+    for x, y in cases:
+        with pytest.raises(ValueError, match="undefined"):
+            pearson(x, y)
+        assert pearson_or_none(x, y) is None
+    assert pearson_or_none([1, 2, 3], [1, 2, 4]) == pytest.approx(
+        sps.pearsonr([1, 2, 3], [1, 2, 4]).statistic
+    )
+
+
+def test_pearson_rejects_nan_and_mismatched_lengths() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        pearson_or_none([1.0, np.nan, 3.0], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="equal length"):
+        pearson_or_none([1.0, 2.0, 3.0], [1.0, 2.0])
+
+
+def test_mean_ci_matches_scipy_t_interval_and_ignores_nan() -> None:
+    rng = np.random.default_rng(7)
+    v = rng.normal(2.0, 0.5, 25)
+    m, lo, hi = mean_ci(np.concatenate([v, [np.nan, np.nan]]))
+    ref_lo, ref_hi = sps.t.interval(0.95, v.size - 1, loc=v.mean(), scale=sps.sem(v))
+    assert m == pytest.approx(v.mean(), rel=1e-14)
+    assert (lo, hi) == pytest.approx((ref_lo, ref_hi), rel=1e-12)
+    m99, lo99, hi99 = mean_ci(v, confidence=0.99)
+    assert lo99 < lo < m < hi < hi99
+
+
+def test_mean_ci_covers_the_true_mean_at_the_nominal_rate() -> None:
+    rng = np.random.default_rng(2024)
+    trials, n, mu = 4000, 8, 1.5
+    samples = rng.normal(mu, 2.0, (trials, n))
+    covered = sum(lo <= mu <= hi for _, lo, hi in map(mean_ci, samples))
+    lo_ok, hi_ok = sps.binomtest(covered, trials).proportion_ci(0.999)
+    assert lo_ok <= 0.95 <= hi_ok
+
+
+def test_mean_ci_agrees_with_a_bootstrap_interval_for_a_large_sample() -> None:
+    rng = np.random.default_rng(11)
+    v = rng.exponential(1.0, 400)
+    m, lo, hi = mean_ci(v)
+    boot = sps.bootstrap(
+        (v,),
+        np.mean,
+        confidence_level=0.95,
+        n_resamples=4000,
+        method="percentile",
+        random_state=np.random.default_rng(3),
+    )
+    width = hi - lo
+    assert boot.confidence_interval.low == pytest.approx(lo, abs=0.1 * width)
+    assert boot.confidence_interval.high == pytest.approx(hi, abs=0.1 * width)
+
+
+def test_mean_ci_edge_cases() -> None:
+    assert mean_ci([3.25]) == (3.25, 3.25, 3.25)
+    assert mean_ci([np.nan, 3.25, np.nan]) == (3.25, 3.25, 3.25)
+    m, lo, hi = mean_ci([2.0, 2.0, 2.0])
+    assert lo == m == hi == 2.0
+    with pytest.raises(ValueError, match="non-NaN"):
+        mean_ci([np.nan, np.nan])
+    with pytest.raises(ValueError, match="non-NaN"):
+        mean_ci([])
+    with pytest.raises(ValueError, match="finite"):
+        mean_ci([1.0, np.inf])
