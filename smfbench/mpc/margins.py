@@ -125,7 +125,8 @@ def risk_terms(
     """Convexified risk w V^gamma / (d + eps) at the plan (MATH.md 6).
 
     Returns per stage the value (N,), gradient (N, 2) and PSD Hessian (N, 2, 2) in the position;
-    d is the exact ellipse-to-obstacle clearance, clamped at -eps / 2, V the frozen ellipse area.
+    d is the exact ellipse-to-obstacle clearance; below -eps / 2 phi continues as its quadratic
+    expansion (MATH.md 6, problem 9); V is the frozen ellipse area.
     """
     N, J = len(points), len(obstacles)
     V = math.pi * np.sqrt(np.maximum(np.linalg.det(P_pos), 0.0))  # (N,)
@@ -134,11 +135,14 @@ def risk_terms(
     o = np.tile(obstacles[:, :2], (N, 1))
     dist, g = batch_ellipse_distance(o, c, np.repeat(P_pos, J, axis=0))
     s = dist - r_vehicle - np.tile(obstacles[:, 2], N)
-    sc = np.maximum(s, -0.5 * eps) + eps
+    s_clamp = np.maximum(s, -0.5 * eps)
+    sc = s_clamp + eps
     Kr = np.repeat(K, J)
-    val = Kr / sc
-    d1 = -Kr / sc**2
+    # below the clamp, phi continues as its second-order expansion: convex, decreasing, C2
+    ds = s - s_clamp  # <= 0, nonzero only below the clamp
     d2 = 2.0 * Kr / sc**3
+    d1 = -Kr / sc**2 + d2 * ds
+    val = Kr / sc + (-Kr / sc**2) * ds + 0.5 * d2 * ds * ds
     grad = (d1[:, None] * g).reshape(N, J, 2).sum(axis=1)
     hess = (d2[:, None, None] * g[:, :, None] * g[:, None, :]).reshape(N, J, 2, 2).sum(axis=1)
     return val.reshape(N, J).sum(axis=1), grad, hess

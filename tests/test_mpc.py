@@ -1,0 +1,236 @@
+"""The SQP-OSQP MPC: linearisation, fixed sparsity, bounds, and agreement with independent solvers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smfbench import ellipsoid as ell
+from smfbench.config import NavigationConfig
+from smfbench.controllers import resolve_all
+from smfbench.episode import reference_path
+from smfbench.model import step
+from smfbench.mpc.margins import batch_ellipse_distance, risk_terms
+from smfbench.mpc.problem import MPCWeights
+from smfbench.mpc.qp import MPCStructure
+from smfbench.mpc.slsqp import SLSQPController
+from smfbench.mpc.sqp import SQPController, linearise
+from smfbench.noise import channel_model
+
+CFG = NavigationConfig()
+PATH = reference_path(CFG)
+W = MPCWeights.from_config(CFG)
+OBS = np.asarray(CFG.scene.obstacles, float)
+PROC = channel_model(CFG.noise.process)
+P_EST = np.diag([0.04, 0.04, 0.01, 0.04])
+STATES = [
+    np.array([0.0, 0.0, np.pi / 4, 0.0]),
+    np.array([2.0, 1.2, 0.6, 1.0]),
+    np.array([4.0, 2.6, 0.5, 1.0]),
+    np.array([8.0, 6.3, 0.8, 1.0]),
+    np.array([9.6, 9.0, 1.3, 0.6]),
+]
+
+
+def _controller(ctrl, iterations=1, **mpc):
+    params = CFG.mpc.model_copy(update={"sqp_iterations": iterations, **mpc})
+    return SQPController(W, ctrl, OBS, params, PROC.b, PROC.covariance())
+
+
+def _ref(x):
+    s = PATH.project(x[:2])
+    return PATH.horizon(s, W.N, W.dt, CFG.mpc.v_ref, CFG.mpc.decel, x[2])[1:]
+
+
+def _qp_data(x, ctrl):
+    """The assembled QP of one step (values in pattern order) and its nominal plan."""
+    sq = _controller(ctrl)
+    sq.u_plan = np.tile([0.05, 0.3], (W.Nc, 1))
+    captured = {}
+    real = sq.backend.solve
+
+    def spy(st, Pv, q, Av, lo, hi):
+        captured.update(Pv=Pv, q=q, Av=Av, lo=lo, hi=hi)
+        return real(st, Pv, q, Av, lo, hi)
+
+    sq.backend.solve = spy
+    sq.control(x, P_EST, np.zeros(2), _ref(x))
+    return sq, captured
+
+
+def test_qp_dynamics_match_the_model_to_first_order():
+    ctrl = resolve_all(CFG)[0]
+    x0 = np.array([1.0, 0.5, 0.7, 0.8])
+    sq, d = _qp_data(x0, ctrl)
+    st = sq.st
+    A = st.A.csc(d["Av"]).toarray()[: st.n_dyn]
+    rhs = d["lo"][: st.n_dyn]
+    Ax, Au = A[:, : st.nx], A[:, st.u0 : st.s0]
+    u_nom = np.vstack([np.tile([0.05, 0.3], (W.Nc - 1, 1)), [[0.05, 0.3]]])
+    direction = np.random.default_rng(0).normal(size=u_nom.shape)
+    errs = []
+    for eps in (1e-1, 5e-2, 2.5e-2):
+        u = u_nom + eps * direction
+        x_lin = np.linalg.solve(Ax, rhs - Au @ u.ravel()).reshape(W.N, 4)
+        x = x0.copy()
+        exact = []
+        for k in range(W.N):
+            x = step(x, u[min(k, W.Nc - 1)], W.dt, W.wheelbase)
+            exact.append(x)
+        errs.append(np.max(np.abs(x_lin - np.array(exact))))
+    # at the nominal inputs the QP's dynamics are exact; the error is second order in eps
+    x_lin = np.linalg.solve(Ax, rhs - Au @ u_nom.ravel()).reshape(W.N, 4)
+    xs = [x0]
+    for k in range(W.N):
+        xs.append(step(xs[-1], u_nom[min(k, W.Nc - 1)], W.dt, W.wheelbase))
+    assert np.max(np.abs(x_lin - np.array(xs[1:]))) < 1e-12
+    assert 3.0 < errs[0] / errs[1] < 5.0 and 3.0 < errs[1] / errs[2] < 5.0
+
+
+def test_linearise_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(4, 4))
+    x[:, 3] = np.abs(x[:, 3])
+    u = rng.uniform(-0.4, 0.4, (3, 2))
+    x_nom = np.vstack([x[0], [step(x[k], u[k], W.dt, W.wheelbase) for k in range(3)]])
+    A, B, f = linearise(x_nom, u, W.dt, W.wheelbase)
+    h = 1e-6
+    for k in range(3):
+        for i in range(4):
+            e = np.zeros(4)
+            e[i] = h
+            fd = (step(x_nom[k] + e, u[k], W.dt, W.wheelbase)
+                  - step(x_nom[k] - e, u[k], W.dt, W.wheelbase)) / (2 * h)
+            assert np.allclose(A[k][:, i], fd, atol=1e-8)
+        for i in range(2):
+            e = np.zeros(2)
+            e[i] = h
+            fd = (step(x_nom[k], u[k] + e, W.dt, W.wheelbase)
+                  - step(x_nom[k], u[k] - e, W.dt, W.wheelbase)) / (2 * h)
+            assert np.allclose(B[k][:, i], fd, atol=1e-8)
+    assert np.allclose(f, x_nom[1:])
+
+
+def test_sparsity_pattern_has_no_duplicates_and_osqp_is_set_up_once():
+    st = MPCStructure(20, 10, 5)
+    assert st.P.rows.size == np.unique(st.P.rows * st.nz + st.P.cols).size
+    assert np.all(st.P.rows <= st.P.cols)  # OSQP takes the upper triangle
+    ctrl = resolve_all(CFG)[0]
+    sq = _controller(ctrl, iterations=2)
+    x = STATES[1].copy()
+    u_prev = np.zeros(2)
+    for _ in range(30):
+        res = sq.control(x, P_EST, u_prev, _ref(x))
+        assert not res.qp_failed
+        x = step(x, res.u, W.dt, W.wheelbase)
+        u_prev = res.u
+    assert sq.backend.setups == 1 and sq.qp_failures == 0
+
+
+@pytest.mark.parametrize("name", ["smf_mpc", "ukf_mpc", "r_mpc"])
+def test_plan_respects_input_rate_and_speed_bounds(name):
+    ctrl = next(c for c in resolve_all(CFG) if c.name == name)
+    for x in STATES:
+        sq = _controller(ctrl)
+        u_prev = np.array([0.3, 0.0])
+        res = sq.control(x, P_EST, u_prev, _ref(x))
+        u = sq.u_plan
+        tol = 2e-3  # OSQP at eps 1e-4
+        assert np.all(np.abs(u[:, 0]) <= W.delta_max + tol)
+        assert np.all(np.abs(u[:, 1]) <= W.accel_max + tol)
+        rate = np.diff(np.r_[u_prev[0], u[:, 0]])
+        assert np.all(np.abs(rate) <= W.delta_rate_max * (1 + 0.02) + tol)
+        assert np.all(res.plan_x[1:, 3] >= W.v_min - tol) and np.all(res.plan_x[1:, 3] <= W.v_max + tol)
+        # the applied input is projected exactly
+        assert abs(res.u[0] - u_prev[0]) <= W.delta_rate_max + 1e-12
+        assert abs(res.u[0]) <= W.delta_max and abs(res.u[1]) <= W.accel_max
+
+
+SQP_VS_SLSQP_REL_TOL = 0.06  # measured worst gap 4.8% (ukf_mpc near the gap), others < 1%
+
+
+@pytest.mark.parametrize("name", ["smf_mpc", "ukf_mpc", "r_mpc"])
+def test_sqp_cost_is_close_to_the_slsqp_optimum(name):
+    ctrl = next(c for c in resolve_all(CFG) if c.name == name)
+    for x in STATES:
+        sq = _controller(ctrl, iterations=5)
+        res = sq.control(x, P_EST, np.zeros(2), _ref(x))
+        sl = SLSQPController(W, ctrl, OBS, CFG.mpc, PROC.b, PROC.covariance())
+        res2 = sl.control(x, P_EST, np.zeros(2), _ref(x))
+        j_sqp = res.problem.cost(sq.u_plan)
+        j_nlp = res2.problem.cost(sl.u_plan)
+        assert j_sqp <= j_nlp * (1 + SQP_VS_SLSQP_REL_TOL) + 1e-3, (x, j_sqp, j_nlp)
+
+
+def test_osqp_and_clarabel_solve_the_same_qp():
+    pytest.importorskip("clarabel")
+    from smfbench.mpc.qp import OSQPBackend, QpsolversBackend
+
+    for ctrl in resolve_all(CFG):
+        for x in STATES:
+            sq, d = _qp_data(x, ctrl)
+            st = sq.st
+            args = (d["Pv"], d["q"], d["Av"], d["lo"], d["hi"])
+            a = OSQPBackend(1e-6, 1e-6, 20_000).solve(st, *args)
+            b = QpsolversBackend("clarabel", 1e-8, 1e-8).solve(st, *args)
+            assert a.found and b.found
+            P = st.P.csc(d["Pv"]).toarray()
+            P = P + np.triu(P, 1).T
+
+            def obj(z, P=P, q=d["q"]):
+                return 0.5 * z @ P @ z + q @ z
+
+            assert abs(obj(a.z) - obj(b.z)) <= 1e-4 * (1 + abs(obj(b.z)))
+            assert np.max(np.abs(a.z[st.u0:st.s0] - b.z[st.u0:st.s0])) < 5e-3
+
+
+def test_missing_qp_solver_is_a_clear_config_error():
+    from smfbench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not installed.*pip install"):
+        _controller(resolve_all(CFG)[0], qp_solver="no_such_solver")
+
+
+def test_batch_ellipse_distance_matches_the_scalar_routine_and_brute_force():
+    rng = np.random.default_rng(2)
+    M = 300
+    c = rng.normal(size=(M, 2))
+    A = rng.normal(size=(M, 2, 2)) * rng.uniform(0.05, 1.0, (M, 1, 1))
+    P = A @ np.transpose(A, (0, 2, 1)) + 1e-3 * np.eye(2)
+    o = c + rng.normal(size=(M, 2)) * 3
+    dist, grad = batch_ellipse_distance(o, c, P)
+    t = np.linspace(0, 2 * np.pi, 20_000, endpoint=False)
+    circle = np.stack([np.cos(t), np.sin(t)], axis=1)
+    for m in range(M):
+        if ell.quad_form(c[m], P[m], o[m]) <= 1.0:
+            assert dist[m] == 0.0
+            continue
+        d_ref, g_ref = ell.point_ellipse_distance(o[m], c[m], P[m])
+        assert abs(dist[m] - d_ref) < 1e-9
+        assert np.allclose(grad[m], g_ref, atol=1e-6)
+        boundary = c[m] + circle @ np.linalg.cholesky(P[m]).T
+        brute = np.min(np.linalg.norm(boundary - o[m], axis=1))
+        assert dist[m] <= brute + 1e-12 and brute - dist[m] < 1e-3 * (1 + brute)
+
+
+def test_risk_gradient_matches_finite_differences_and_hessian_is_psd():
+    rng = np.random.default_rng(3)
+    N = 6
+    pts = np.array([[2.0, 1.5], [3.5, 3.0], [4.0, 5.0], [6.0, 6.5], [8.5, 8.0], [9.5, 9.0]])
+    A = rng.normal(size=(N, 2, 2)) * 0.1
+    P = A @ np.transpose(A, (0, 2, 1)) + 1e-3 * np.eye(2)
+    val, g, H = risk_terms(pts, P, OBS, 0.3, 1.0, 1.0, 0.05)
+    dist, _ = batch_ellipse_distance(np.tile(OBS[:, :2], (N, 1)), np.repeat(pts, len(OBS), 0),
+                                     np.repeat(P, len(OBS), 0))
+    smooth = (dist.reshape(N, -1) > 0).all(axis=1)  # every obstacle outside the ellipse
+    assert smooth.sum() >= 3
+    h = 1e-6
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        vp, _, _ = risk_terms(pts + e, P, OBS, 0.3, 1.0, 1.0, 0.05)
+        vm, _, _ = risk_terms(pts - e, P, OBS, 0.3, 1.0, 1.0, 0.05)
+        fd = (vp - vm) / (2 * h)
+        assert np.allclose(fd[smooth], g[smooth, i], rtol=1e-5, atol=1e-8)
+    assert np.all(np.linalg.eigvalsh(H) >= -1e-12)
+    assert np.all(np.isfinite(val)) and np.all(val > 0)
