@@ -62,7 +62,7 @@ def filter_cmd(
     overrides = list(set_ or []) + ([f"trials={trials}"] if trials else [])
     cfg = load_filter(config, overrides)
     out_dir = out or Path("results") / cfg.name
-    summary = run_filter_study(cfg, out_dir, jobs, save_steps, not quiet, str(config))
+    summary = run_filter_study(cfg, out_dir, jobs, save_steps, not quiet, str(config), overrides)
     out_console.print(filter_summary_table(summary))
     err_console.print(f"wrote {out_dir}/filter_trials.parquet, filter_summary.parquet, meta.json")
 
@@ -96,12 +96,82 @@ def run_cmd(
     try:
         with _backend(backend, scheduler, jobs):
             summary = run_study(cfg, out_dir, jobs, save_steps, names, resume, force, backend,
-                                not quiet, str(config))
+                                not quiet, str(config), overrides=overrides)
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
     out_console.print(success_table(summary, title=f"{cfg.name}: success rate"))
     err_console.print(f"wrote {out_dir}/trials.parquet, summary.parquet, meta.json")
+
+
+@app.command("sweep")
+@user_errors
+def sweep_cmd(
+    config: ConfigArg,
+    set_: Annotated[list[str], typer.Option("--set", help="KEY=V1,V2,... (grid product)")],
+    trials: TrialsOpt = None,
+    jobs: JobsOpt = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="sweep folder")] = None,
+    resume: Annotated[bool, typer.Option(help="continue a stopped sweep")] = False,
+    backend: Annotated[str, typer.Option(help="loky (default) or dask")] = "loky",
+    scheduler: Annotated[str | None, typer.Option(help="dask scheduler address")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Run one study per grid point into <out>/<point>/ and print success against the value."""
+    from smfbench.runner import StudyInterrupted
+    from smfbench.sweep import run_sweep, sweep_table
+
+    try:
+        with _backend(backend, scheduler, jobs):
+            out_dir, _ = run_sweep(config, set_, out, jobs, trials, resume, backend, not quiet)
+    except StudyInterrupted as exc:
+        err_console.print(str(exc) + " (for a sweep: `smfbench sweep ... --resume`)",
+                          highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
+    out_console.print(sweep_table(out_dir))
+
+
+@app.command("check")
+@user_errors
+def check_cmd(
+    trials: Annotated[int, typer.Option("--trials", "-n", min=1, help="trials per study")] = 10,
+    tolerance: Annotated[float, typer.Option(help="relative tolerance on metrics")] = 1e-6,
+    results: Annotated[Path, typer.Option(help="stored results folder")] = Path("results"),
+    jobs: JobsOpt = None,
+) -> None:
+    """Re-run the first trials of every stored study; exit 1 with a table of differences."""
+    from smfbench.check import check_table, run_check
+
+    checks = run_check(results, trials, tolerance, jobs=jobs)
+    out_console.print(check_table(checks))
+    if not all(c.ok for c in checks):
+        raise typer.Exit(1)
+
+
+@app.command("report")
+@user_errors
+def report_cmd(
+    dirs: Annotated[list[Path] | None, typer.Argument(help="study folders (default: results/*)")]
+    = None,
+    fmt: Annotated[str, typer.Option("--format", "-f", help="table|markdown|csv|json")] = "table",
+) -> None:
+    """Print the success-rate, McNemar, RMSE, KL and path-quality tables of stored studies."""
+    from smfbench.report import report
+
+    report(list(dirs or []), fmt, out_console)
+
+
+@app.command("plot")
+@user_errors
+def plot_cmd(
+    study: Annotated[Path, typer.Argument(help="a study folder (with steps.parquet)")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="figure folder")] = None,
+) -> None:
+    """Write the paper-style PNG figures of one study."""
+    from smfbench.plots import plot
+
+    for path in plot(study, out):
+        err_console.print(f"wrote {path}")
 
 
 def _backend(backend: str, scheduler: str | None, jobs: int | None):

@@ -159,6 +159,7 @@ def run_filter_study(
     save_steps: int = 0,
     show_progress: bool = True,
     config_path: str | None = None,
+    overrides: list[str] | None = None,
 ) -> pd.DataFrame:
     """Run every (noise, trial), write the four outputs atomically, return the summary."""
     from pathlib import Path
@@ -188,6 +189,7 @@ def run_filter_study(
     meta = {
         "study": "filter",
         "config_path": config_path,
+        "overrides": [o for o in (overrides or []) if not o.startswith("trials=")],
         "config": cfg.model_dump(mode="json"),
         "config_hash": config_hash(cfg),
         "versions": versions(),

@@ -136,6 +136,7 @@ def run_study(
     show_progress: bool = True,
     config_path: str | None = None,
     inject=None,
+    overrides: list[str] | None = None,
 ) -> pd.DataFrame:
     """Run (or continue) a study and write trials, summary, steps and meta; return the summary."""
     out_dir = Path(out_dir)
@@ -163,7 +164,7 @@ def run_study(
         ) from None
     wall = time.perf_counter() - t0
     return finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_path,
-                    resumed=len(done))
+                    resumed=len(done), overrides=overrides)
 
 
 class StudyInterrupted(Exception):
@@ -215,7 +216,7 @@ def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
 
 
 def finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_path,
-             resumed: int = 0) -> pd.DataFrame:
+             resumed: int = 0, overrides: list[str] | None = None) -> pd.DataFrame:
     """Merge the parts into the study's tables, write them atomically, then drop the parts."""
     trials = store.load("trial")
     if trials is None:
@@ -235,6 +236,7 @@ def finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_p
         "study": "navigation",
         "scenario": cfg.name,
         "config_path": config_path,
+        "overrides": [o for o in (overrides or []) if not o.startswith("trials=")],
         "config": cfg.model_dump(mode="json"),
         "config_hash": cfg_hash,
         "seed": cfg.seed,

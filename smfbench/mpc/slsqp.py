@@ -8,7 +8,13 @@ import numpy as np
 from scipy.optimize import minimize
 
 from smfbench.mpc.problem import StepProblem
-from smfbench.mpc.sqp import ControlResult, SQPController, linearise, project_input
+from smfbench.mpc.sqp import (
+    ControlResult,
+    SQPController,
+    linearise,
+    project_input,
+    reachable_speed_bounds,
+)
 
 
 def solve_nlp(problem: StepProblem, u_init: np.ndarray, maxiter: int) -> tuple[np.ndarray, bool]:
@@ -30,11 +36,12 @@ def solve_nlp(problem: StepProblem, u_init: np.ndarray, maxiter: int) -> tuple[n
         for i in range(k + 1):
             S[k, 2 * min(i, Nc - 1) + 1] += w.dt
     v0 = problem.x0[3]
+    v_lo, v_hi = reachable_speed_bounds(v0, w)
     cons = [
         {"type": "ineq", "fun": lambda z: w.delta_rate_max - (D @ z - shift), "jac": lambda z: -D},
         {"type": "ineq", "fun": lambda z: w.delta_rate_max + (D @ z - shift), "jac": lambda z: D},
-        {"type": "ineq", "fun": lambda z: w.v_max - (v0 + S @ z), "jac": lambda z: -S},
-        {"type": "ineq", "fun": lambda z: (v0 + S @ z) - w.v_min, "jac": lambda z: S},
+        {"type": "ineq", "fun": lambda z: v_hi - (v0 + S @ z), "jac": lambda z: -S},
+        {"type": "ineq", "fun": lambda z: (v0 + S @ z) - v_lo, "jac": lambda z: S},
     ]
     z0 = np.clip(u_init.ravel(), [b[0] for b in bounds], [b[1] for b in bounds])
     res = minimize(lambda z: problem.cost(z.reshape(Nc, 2)), z0, method="SLSQP", bounds=bounds,

@@ -52,6 +52,19 @@ def project_input(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarra
     return np.array([min(max(u[0], lo), hi), min(max(u[1], -w.accel_max), w.accel_max)])
 
 
+def reachable_speed_bounds(v0: float, w: MPCWeights) -> tuple[np.ndarray, np.ndarray]:
+    """Speed bounds (N,) per stage, relaxed only as far as the acceleration bound forces.
+
+    An estimate outside [v_min, v_max] (an outlier, a reset) would otherwise make the QP
+    infeasible: the bound is reached as fast as the acceleration bound allows instead.
+    """
+    k = np.arange(1, w.N + 1)
+    reach = k * w.dt * w.accel_max
+    lo = np.minimum(w.v_min, v0 + reach - 1e-9)
+    hi = np.maximum(w.v_max, v0 - reach + 1e-9)
+    return lo, hi
+
+
 class SQPController:
     """One controller's MPC for one episode: OSQP set up at the first step, updated after."""
 
@@ -192,7 +205,8 @@ class SQPController:
         rate_hi[0] += pb.u_prev[0]
         obs_lo = (np.einsum("kjd,jd->kj", n, self.obstacles[:, :2])
                   + pb.required_distance(n)).ravel() if J else np.zeros(0)
-        lo = np.concatenate([dyn, -ubox, rate_lo, np.full(N, w.v_min), obs_lo, np.zeros(st.ns)])
-        hi = np.concatenate([dyn, ubox, rate_hi, np.full(N, w.v_max), np.full(st.ns, math.inf),
+        v_lo, v_hi = reachable_speed_bounds(pb.x0[3], w)
+        lo = np.concatenate([dyn, -ubox, rate_lo, v_lo, obs_lo, np.zeros(st.ns)])
+        hi = np.concatenate([dyn, ubox, rate_hi, v_hi, np.full(st.ns, math.inf),
                              np.full(st.ns, math.inf)])
         return np.concatenate(Pv), q, np.concatenate(Av), lo, hi
