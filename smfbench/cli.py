@@ -104,6 +104,29 @@ def run_cmd(
     err_console.print(f"wrote {out_dir}/trials.parquet, summary.parquet, meta.json")
 
 
+@app.command("validate")
+@user_errors
+def validate_cmd(
+    config: ConfigArg,
+    set_: SetOpt = None,
+) -> None:
+    """Check a scenario file (schema, scene, reference path) without running it."""
+    from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
+
+    if "phases" in read_yaml(config):
+        cfg = load_filter(config, set_)
+        kind = "filter study"
+    else:
+        from smfbench.controllers import resolve_all
+        from smfbench.episode import reference_path
+
+        cfg = load_navigation(config, set_)
+        resolve_all(cfg)
+        path = reference_path(cfg)
+        kind = f"navigation study, reference path {path.length:.2f} m"
+    out_console.print(f"{config}: ok ({kind}, config hash {config_hash(cfg)})", highlight=False)
+
+
 @app.command("sweep")
 @user_errors
 def sweep_cmd(

@@ -95,8 +95,10 @@ class PartStore:
         return read_json(path) if path.exists() else None
 
     def start(self, cfg_hash: str, seed: int) -> None:
-        """Create the folder and its manifest."""
+        """Create the folder and its manifest; drop temp files of writes cut short by a kill."""
         self.dir.mkdir(parents=True, exist_ok=True)
+        for tmp in self.dir.glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
         write_json({"config_hash": cfg_hash, "seed": seed}, self.dir / "manifest.json")
 
     def clear(self) -> None:

@@ -147,8 +147,9 @@ class SQPController:
         if self.u_plan is not None:  # previous plan, shifted
             self.u_plan = np.vstack([self.u_plan[1:], self.u_plan[-1:]])
             u = project_input(self.u_plan[0], u_prev, w)
-        else:  # brake, steering towards straight within the rate bound
-            u = project_input(np.array([0.0, -w.accel_max]), u_prev, w)
+        else:  # brake to rest (never into reverse), steering towards straight
+            a = -min(w.accel_max, max(float(x_hat[3]), 0.0) / w.dt)
+            u = project_input(np.array([0.0, a]), u_prev, w)
         return ControlResult(u, None, True, build_ms, solve_ms, problem)
 
     def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):

@@ -1,0 +1,136 @@
+"""The study runner: bit-identical for any --jobs, resumable, kill-safe, Dask = loky."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from pandas.testing import assert_frame_equal
+
+from smfbench.config import NavigationConfig, load_navigation
+from smfbench.errors import ResultsError
+from smfbench.results import TIMING_COLUMNS
+from smfbench.runner import run_study
+
+from conftest import CONFIGS, ROOT
+
+SMALL = NavigationConfig.model_validate(
+    {"name": "small", "trials": 4,
+     "noise": {"measurement": {"type": "mixed", "bound": [0.1, 0.1, 0.05, 0.1],
+                               "outlier_prob": 0.05}}}
+)
+
+
+def _table(folder: Path, name: str = "trials.parquet") -> pd.DataFrame:
+    df = pd.read_parquet(folder / name)
+    return df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns])
+
+
+def test_results_are_bit_identical_for_any_number_of_jobs(tmp_path):
+    run_study(SMALL, tmp_path / "j1", jobs=1, save_steps=2, show_progress=False)
+    run_study(SMALL, tmp_path / "j2", jobs=2, save_steps=2, show_progress=False)
+    assert_frame_equal(_table(tmp_path / "j1"), _table(tmp_path / "j2"), check_exact=True)
+    assert_frame_equal(_table(tmp_path / "j1", "steps.parquet"),
+                       _table(tmp_path / "j2", "steps.parquet"), check_exact=True)
+    trials = _table(tmp_path / "j1")
+    assert len(trials) == 12 and set(trials["controller"]) == {"smf_mpc", "ukf_mpc", "r_mpc"}
+    assert not (tmp_path / "j1" / "parts").exists()  # merged, then dropped
+    summary = pd.read_parquet(tmp_path / "j1" / "summary.parquet")
+    assert (summary["n"] == 4).all()
+    assert ((summary["ci_lo"] <= summary["success_rate"])
+            & (summary["success_rate"] <= summary["ci_hi"])).all()
+
+
+def test_resume_skips_stored_trials_and_matches_an_uninterrupted_run(tmp_path):
+    full = tmp_path / "full"
+    run_study(SMALL, full, jobs=1, show_progress=False)
+    part = tmp_path / "part"
+    run_study(SMALL.model_copy(update={"trials": 2}), part, jobs=1, show_progress=False)
+    calls = []
+
+    def count(ctrl, trial):
+        calls.append(trial)
+
+    run_study(SMALL, part, jobs=1, resume=True, show_progress=False, inject=count)
+    assert sorted(set(calls)) == [2, 3]  # trials 0 and 1 were not run again
+    assert_frame_equal(_table(full), _table(part), check_exact=True)
+
+
+def test_resume_refuses_a_changed_config_unless_forced(tmp_path):
+    out = tmp_path / "s"
+    run_study(SMALL.model_copy(update={"trials": 1}), out, jobs=1, show_progress=False)
+    changed = SMALL.model_copy(update={"seed": 99, "trials": 1})
+    with pytest.raises(ResultsError, match="refusing to mix"):
+        run_study(changed, out, jobs=1, resume=True, show_progress=False)
+    run_study(changed, out, jobs=1, resume=True, force=True, show_progress=False)
+    assert (pd.read_parquet(out / "trials.parquet")["seed"] == 99).all()
+
+
+def _study_file(tmp_path: Path, trials: int) -> Path:
+    text = (CONFIGS / "mixed.yaml").read_text().replace("trials: 100", f"trials: {trials}")
+    path = tmp_path / "kill.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
+    cfg_path = _study_file(tmp_path, 10)
+    smf = [sys.executable, "-m", "smfbench"]
+    ref = tmp_path / "ref"
+    subprocess.run(smf + ["run", str(cfg_path), "--out", str(ref), "-q", "--jobs", "2"],
+                   check=True, cwd=ROOT, capture_output=True)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(smf + ["run", str(cfg_path), "--out", str(out), "-q", "--jobs", "2"],
+                            cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "parts").glob("trial_*.parquet"))) < 3:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    stored = len(list((out / "parts").glob("trial_*.parquet")))
+    assert 3 <= stored < 10, "the kill must land mid-run"
+    assert not (out / "trials.parquet").exists()
+    res = subprocess.run(smf + ["run", str(cfg_path), "--out", str(out), "-q", "--resume"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    resumed, reference = _table(out), _table(ref)
+    assert len(resumed) == len(reference) == 30
+    assert not resumed.duplicated(["controller", "trial"]).any()  # duplicated 0
+    assert set(resumed["trial"]) == set(range(10))  # lost 0
+    assert_frame_equal(resumed, reference, check_exact=True)
+    import json
+
+    assert json.loads((out / "meta.json").read_text())["trials_resumed"] == stored
+
+
+def test_dask_local_cluster_gives_the_same_trials_as_loky(tmp_path):
+    pytest.importorskip("dask.distributed")
+    from smfbench.distributed import dask_client
+
+    run_study(SMALL, tmp_path / "loky", jobs=2, show_progress=False)
+    with dask_client(None, 2):
+        run_study(SMALL, tmp_path / "dask", jobs=2, backend="dask", show_progress=False)
+    assert_frame_equal(_table(tmp_path / "loky"), _table(tmp_path / "dask"), check_exact=True)
+
+
+def test_sweep_runs_one_study_per_point(tmp_path):
+    from smfbench.sweep import run_sweep
+
+    out, results = run_sweep(CONFIGS / "mixed.yaml",
+                             ["noise.measurement.outlier_prob=0,0.2", "mpc.horizon=15"],
+                             tmp_path / "sw", jobs=1, trials=1, resume=False, backend="loky",
+                             show_progress=False)
+    names = [p.name for p, _ in results]
+    assert names == ["outlier_prob=0,horizon=15", "outlier_prob=0.2,horizon=15"]
+    for name in names:
+        meta = pd.read_json(out / name / "meta.json", typ="series")
+        assert meta["config"]["mpc"]["horizon"] == 15
+    cfg = load_navigation(CONFIGS / "mixed.yaml", meta["overrides"])
+    assert cfg.noise.measurement.outlier_prob == 0.2
