@@ -41,11 +41,13 @@ def bench_steps(lines: list[str], episodes: int) -> None:
     """Median and p95 per control step of each controller, split into its three parts."""
     cfg = load_navigation(CONFIGS / "mixed.yaml")
     path = reference_path(cfg)
-    lines += ["## Time per control step (mixed scene, "
-              f"{episodes} episodes per controller, 1 process)", "",
-              "| controller | steps | estimator median / p95 [ms] | QP build median / p95 [ms] |"
-              " QP solve median / p95 [ms] | whole step median / p95 [ms] |",
-              "|---|---|---|---|---|---|"]
+    lines += [
+        f"## Time per control step (mixed scene, {episodes} episodes per controller, 1 process)",
+        "",
+        "| controller | steps | estimator median / p95 [ms] | QP build median / p95 [ms] |"
+        " QP solve median / p95 [ms] | whole step median / p95 [ms] |",
+        "|---|---|---|---|---|---|",
+    ]
     for ctrl in resolve_all(cfg):
         est, build, solve = [], [], []
         for trial in range(episodes):
@@ -58,7 +60,8 @@ def bench_steps(lines: list[str], episodes: int) -> None:
         lines.append(
             f"| {ctrl.name} | {len(total)} | {_pct(est, 50):.3f} / {_pct(est, 95):.3f} | "
             f"{_pct(build, 50):.3f} / {_pct(build, 95):.3f} | {_pct(solve, 50):.3f} / "
-            f"{_pct(solve, 95):.3f} | **{_pct(total, 50):.3f}** / {_pct(total, 95):.3f} |")
+            f"{_pct(solve, 95):.3f} | **{_pct(total, 50):.3f}** / {_pct(total, 95):.3f} |"
+        )
     lines.append("")
 
 
@@ -97,13 +100,17 @@ def bench_slsqp(lines: list[str], n_states: int) -> None:
     w = MPCWeights.from_config(cfg)
     obstacles = np.asarray(cfg.scene.obstacles, float)
     proc, meas = channel_model(cfg.noise.process), channel_model(cfg.noise.measurement)
-    lines += [f"## SQP-OSQP vs SLSQP (maxiter {cfg.mpc.slsqp_maxiter}) on the same closed-loop "
-              f"steps (~{n_states} per controller, trial 0 of mixed)", "",
-              "Cost gap = (J_sqp - J_slsqp) / J_slsqp of the exact nonlinear MPC cost; negative: "
-              "SQP found the lower cost.", "",
-              "| controller | SQP iters | SQP median [ms] | SLSQP median [ms] | speed-up |"
-              " cost gap median | cost gap p90 | SQP better or equal |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        f"## SQP-OSQP vs SLSQP (maxiter {cfg.mpc.slsqp_maxiter}) on the same closed-loop "
+        f"steps (~{n_states} per controller, trial 0 of mixed)",
+        "",
+        "Cost gap = (J_sqp - J_slsqp) / J_slsqp of the exact nonlinear MPC cost; negative: "
+        "SQP found the lower cost.",
+        "",
+        "| controller | SQP iters | SQP median [ms] | SLSQP median [ms] | speed-up |"
+        " cost gap median | cost gap p90 | SQP better or equal |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for ctrl in resolve_all(cfg):
         for iters in (1, 3):
             c = cfg.model_copy(update={"mpc": cfg.mpc.model_copy(update={"sqp_iterations": iters})})
@@ -115,7 +122,8 @@ def bench_slsqp(lines: list[str], n_states: int) -> None:
             lines.append(
                 f"| {ctrl.name} | {iters} | {np.median(t_sqp):.2f} | {np.median(t_nlp):.1f} | "
                 f"{np.median(t_nlp) / np.median(t_sqp):.0f}x | {100 * np.median(gaps):+.2f}% | "
-                f"{100 * np.percentile(gaps, 90):+.2f}% | {int((gaps <= 1e-6).sum())}/{len(gaps)} |")
+                f"{100 * np.percentile(gaps, 90):+.2f}% | {int((gaps <= 1e-6).sum())}/{len(gaps)} |"
+            )
     lines.append("")
 
 
@@ -128,17 +136,25 @@ def bench_filter(lines: list[str], jobs: int) -> None:
     wall = time.perf_counter() - t0
     shutil.rmtree(out)
     per = summary.groupby("filter")["step_us_mean"].mean()
-    lines += ["## Filter study", "",
-              f"`smfbench filter configs/filter.yaml` ({cfg.trials} trials x "
-              f"{len(cfg.noise_types)} noises x 2 filters x {cfg.steps} steps, {jobs} jobs): "
-              f"**{wall:.1f} s** wall; per step: SMF {per['smf']:.0f} us, UKF {per['ukf']:.0f} us "
-              "(predict + update).", ""]
+    lines += [
+        "## Filter study",
+        "",
+        f"`smfbench filter configs/filter.yaml` ({cfg.trials} trials x "
+        f"{len(cfg.noise_types)} noises x 2 filters x {cfg.steps} steps, {jobs} jobs): "
+        f"**{wall:.1f} s** wall; per step: SMF {per['smf']:.0f} us, UKF {per['ukf']:.0f} us "
+        "(predict + update).",
+        "",
+    ]
 
 
 def bench_studies(lines: list[str], jobs: int, trials: int | None) -> None:
     """Wall time of the full paper study: 3 configs x 3 controllers x trials."""
-    lines += ["## Navigation studies", "", "| config | trials | jobs | wall [s] | trials/s |",
-              "|---|---|---|---|---|"]
+    lines += [
+        "## Navigation studies",
+        "",
+        "| config | trials | jobs | wall [s] | trials/s |",
+        "|---|---|---|---|---|",
+    ]
     total = 0.0
     for name in ("gaussian", "uniform", "mixed"):
         cfg = load_navigation(CONFIGS / f"{name}.yaml", [f"trials={trials}"] if trials else [])
@@ -159,9 +175,13 @@ def bench_sweep(lines: list[str], jobs: int, trials: int) -> None:
 
     probs = [0.0, 0.02, 0.05, 0.1, 0.2]
     per_point = max(trials // len(probs), 1)
-    lines += [f"## Sweep of {per_point * len(probs)} trials (outlier_prob = {probs}, smf_mpc "
-              "and ukf_mpc)", "", "| backend | wall [s] | main-process peak RSS [MiB] |",
-              "|---|---|---|"]
+    lines += [
+        f"## Sweep of {per_point * len(probs)} trials (outlier_prob = {probs}, smf_mpc "
+        "and ukf_mpc)",
+        "",
+        "| backend | wall [s] | main-process peak RSS [MiB] |",
+        "|---|---|---|",
+    ]
     for backend in ("loky", "dask"):
         out = Path(tempfile.mkdtemp())
         extra = ["controllers=[smf_mpc,ukf_mpc]"]
@@ -169,11 +189,13 @@ def bench_sweep(lines: list[str], jobs: int, trials: int) -> None:
         items = ["noise.measurement.outlier_prob=" + ",".join(map(str, probs))]
         if backend == "dask":
             with dask_client(None, jobs):
-                run_sweep(CONFIGS / "mixed.yaml", items, out, jobs, per_point, False, "dask",
-                          False, extra)
+                run_sweep(
+                    CONFIGS / "mixed.yaml", items, out, jobs, per_point, False, "dask", False, extra
+                )
         else:
-            run_sweep(CONFIGS / "mixed.yaml", items, out, jobs, per_point, False, "loky", False,
-                      extra)
+            run_sweep(
+                CONFIGS / "mixed.yaml", items, out, jobs, per_point, False, "loky", False, extra
+            )
         wall = time.perf_counter() - t0
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         shutil.rmtree(out)
@@ -192,9 +214,13 @@ def main() -> None:
     ap.add_argument("--sweep-trials", type=int, default=2000)
     args = ap.parse_args()
     sections = args.section.split(",")
-    lines = ["# smfbench benchmarks", "",
-             f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-             f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}", ""]
+    lines = [
+        "# smfbench benchmarks",
+        "",
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}",
+        "",
+    ]
     if "steps" in sections:
         bench_steps(lines, args.episodes)
     if "slsqp" in sections:

@@ -8,7 +8,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from smfbench.config import FilterConfig, NavigationConfig, config_hash, load_filter, load_navigation
+from smfbench.config import (
+    FilterConfig,
+    NavigationConfig,
+    config_hash,
+    load_filter,
+    load_navigation,
+)
 from smfbench.errors import ConfigError, ResultsError
 from smfbench.results import TIMING_COLUMNS, read_json, read_parquet
 
@@ -66,7 +72,11 @@ def _stale_reason(meta: dict, cfg_model, base: Path) -> str | None:
         return f"config file {path} no longer exists"
     try:
         overrides = meta.get("overrides") or []
-        cfg = load_filter(p, overrides) if cfg_model is FilterConfig else load_navigation(p, overrides)
+        cfg = (
+            load_filter(p, overrides)
+            if cfg_model is FilterConfig
+            else load_navigation(p, overrides)
+        )
     except ConfigError as exc:
         return f"config file no longer loads: {exc}"
     now = config_hash(cfg)
@@ -75,8 +85,9 @@ def _stale_reason(meta: dict, cfg_model, base: Path) -> str | None:
     return None
 
 
-def _compare(study: str, stored: pd.DataFrame, now: pd.DataFrame, keys: list[str], rtol: float,
-             atol: float) -> list[Difference]:
+def _compare(
+    study: str, stored: pd.DataFrame, now: pd.DataFrame, keys: list[str], rtol: float, atol: float
+) -> list[Difference]:
     diffs: list[Difference] = []
     stored = stored.set_index(keys).sort_index()
     now = now.set_index(keys).sort_index()
@@ -107,8 +118,9 @@ def _same(a, b, rtol: float, atol: float) -> bool:
         return a == b
 
 
-def check_study(folder: Path, trials: int, rtol: float, atol: float, jobs: int | None,
-                base: Path) -> StudyCheck:
+def check_study(
+    folder: Path, trials: int, rtol: float, atol: float, jobs: int | None, base: Path
+) -> StudyCheck:
     """Re-run the first `trials` trials of one stored study with its stored config and seed."""
     from smfbench.parallel import run_with_progress
 
@@ -124,8 +136,13 @@ def check_study(folder: Path, trials: int, rtol: float, atol: float, jobs: int |
         stale = _stale_reason(meta, NavigationConfig, base)
         k = min(trials, cfg.trials)
         ctrls = resolve_all(cfg, sorted(stored["controller"].unique()))
-        done = run_with_progress(run_trial, [(cfg, ctrls, i, False, None) for i in range(k)],
-                                 f"check {folder.name}", jobs, show=False)
+        done = run_with_progress(
+            run_trial,
+            [(cfg, ctrls, i, False, None) for i in range(k)],
+            f"check {folder.name}",
+            jobs,
+            show=False,
+        )
         now = pd.DataFrame([r for res in done for r in res.records])
         keys = ["controller", "trial"]
     elif kind == "filter":
@@ -152,16 +169,23 @@ def _validate(model, meta: dict, folder: Path):
     try:
         return model.model_validate(meta["config"])
     except Exception as exc:  # noqa: BLE001 - any schema drift is a results problem
-        raise ResultsError(f"{folder / 'meta.json'}: stored config no longer validates ({exc})"
-                           .splitlines()[0]) from None
+        raise ResultsError(
+            f"{folder / 'meta.json'}: stored config no longer validates ({exc})".splitlines()[0]
+        ) from None
 
 
-def run_check(root: Path, trials: int = 10, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
-              jobs: int | None = None) -> list[StudyCheck]:
+def run_check(
+    root: Path,
+    trials: int = 10,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    jobs: int | None = None,
+) -> list[StudyCheck]:
     """Check every stored study under root; the base for relative config paths is root's parent."""
     root = Path(root)
-    return [check_study(f, trials, rtol, atol, jobs, root.resolve().parent)
-            for f in find_studies(root)]
+    return [
+        check_study(f, trials, rtol, atol, jobs, root.resolve().parent) for f in find_studies(root)
+    ]
 
 
 def check_table(checks: list[StudyCheck], max_rows: int = 60):
@@ -173,9 +197,13 @@ def check_table(checks: list[StudyCheck], max_rows: int = 60):
     for col in ("study", "kind", "trials", "verdict"):
         verdicts.add_column(col)
     for c in checks:
-        verdict = ("[green]ok[/]" if c.ok else
-                   f"[red]stale[/]: {c.stale}" if c.stale else
-                   f"[red]{len(c.differences)} differences[/]")
+        verdict = (
+            "[green]ok[/]"
+            if c.ok
+            else f"[red]stale[/]: {c.stale}"
+            if c.stale
+            else f"[red]{len(c.differences)} differences[/]"
+        )
         if c.stale and c.differences:
             verdict += f"; {len(c.differences)} differences"
         verdicts.add_row(c.study, c.kind, str(c.trials_checked), verdict)
@@ -186,7 +214,9 @@ def check_table(checks: list[StudyCheck], max_rows: int = 60):
     for col in ("study", "row", "column", "stored", "now", "rel. change"):
         table.add_column(col)
     for d in diffs[:max_rows]:
-        table.add_row(d.study, d.key, d.column, _show(d.stored), _show(d.now), _rel(d.stored, d.now))
+        table.add_row(
+            d.study, d.key, d.column, _show(d.stored), _show(d.now), _rel(d.stored, d.now)
+        )
     return Group(verdicts, table)
 
 

@@ -16,7 +16,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    help="Monte Carlo benchmark: SMF-MPC vs UKF-MPC vs R-MPC for AGV navigation under bounded noise.",
+    help="Monte Carlo benchmark: SMF-MPC vs UKF-MPC vs R-MPC for AGV navigation, bounded noise.",
 )
 err_console = Console(stderr=True)
 out_console = Console(width=None if sys.stdout.isatty() else 200)
@@ -40,7 +40,9 @@ ConfigArg = Annotated[Path, typer.Argument(help="scenario YAML file")]
 TrialsOpt = Annotated[int | None, typer.Option("--trials", "-n", min=1, help="override trials")]
 JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", help="worker processes (default all)")]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="override a config key: a.b=value")]
-StepsOpt = Annotated[int, typer.Option("--save-steps", min=0, help="save the step table of K trials")]
+StepsOpt = Annotated[
+    int, typer.Option("--save-steps", min=0, help="save the step table of K trials")
+]
 
 
 @app.command("filter")
@@ -77,8 +79,9 @@ def run_cmd(
     save_steps: StepsOpt = 0,
     controllers: Annotated[str | None, typer.Option(help="only these, comma-separated")] = None,
     resume: Annotated[bool, typer.Option(help="continue a stopped study")] = False,
-    force: Annotated[bool, typer.Option(help="with --resume: start over if the config changed")]
-    = False,
+    force: Annotated[
+        bool, typer.Option(help="with --resume: start over if the config changed")
+    ] = False,
     backend: Annotated[str, typer.Option(help="loky (default) or dask")] = "loky",
     scheduler: Annotated[str | None, typer.Option(help="dask scheduler address")] = None,
     set_: SetOpt = None,
@@ -95,8 +98,19 @@ def run_cmd(
     names = [c.strip() for c in controllers.split(",") if c.strip()] if controllers else None
     try:
         with _backend(backend, scheduler, jobs):
-            summary = run_study(cfg, out_dir, jobs, save_steps, names, resume, force, backend,
-                                not quiet, str(config), overrides=overrides)
+            summary = run_study(
+                cfg,
+                out_dir,
+                jobs,
+                save_steps,
+                names,
+                resume,
+                force,
+                backend,
+                not quiet,
+                str(config),
+                overrides=overrides,
+            )
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
@@ -148,8 +162,11 @@ def sweep_cmd(
         with _backend(backend, scheduler, jobs):
             out_dir, _ = run_sweep(config, set_, out, jobs, trials, resume, backend, not quiet)
     except StudyInterrupted as exc:
-        err_console.print(str(exc) + " (for a sweep: `smfbench sweep ... --resume`)",
-                          highlight=False, soft_wrap=True)
+        err_console.print(
+            str(exc) + " (for a sweep: `smfbench sweep ... --resume`)",
+            highlight=False,
+            soft_wrap=True,
+        )
         raise typer.Exit(130) from None
     out_console.print(sweep_table(out_dir))
 
@@ -174,8 +191,9 @@ def check_cmd(
 @app.command("report")
 @user_errors
 def report_cmd(
-    dirs: Annotated[list[Path] | None, typer.Argument(help="study folders (default: results/*)")]
-    = None,
+    dirs: Annotated[
+        list[Path] | None, typer.Argument(help="study folders (default: results/*)")
+    ] = None,
     fmt: Annotated[str, typer.Option("--format", "-f", help="table|markdown|csv|json")] = "table",
 ) -> None:
     """Print the success-rate, McNemar, RMSE, KL and path-quality tables of stored studies."""

@@ -89,7 +89,7 @@ class UKFParams(Strict):
 
 
 class Phase(Strict):
-    """One phase of the filter study's open-loop inputs: delta = offset + amp sin(2 pi j / period)."""
+    """A phase of the filter study's inputs: delta = offset + amp sin(2 pi j / period), a const."""
 
     steps: tuple[PosInt, PosInt]
     delta_offset: Finite = 0.0

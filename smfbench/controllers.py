@@ -54,7 +54,7 @@ def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
             from smfbench.errors import ConfigError
 
             raise ConfigError(
-                f"controllers.{entry.name}: needs {', '.join(missing)} (or a preset to take them from)"
+                f"controllers.{entry.name}: needs {', '.join(missing)} (or a preset to take from)"
             )
     ctrl = Controller(**values)
     if ctrl.margin == "constant" and ctrl.margin_constant is None:
@@ -73,7 +73,8 @@ def resolve_all(cfg: NavigationConfig, only: list[str] | None = None) -> list[Co
             from smfbench.errors import ConfigError
 
             raise ConfigError(
-                f"--controllers: {', '.join(unknown)} not in the config ({', '.join(sorted(names))})"
+                f"--controllers: {', '.join(unknown)} not in the config "
+                f"({', '.join(sorted(names))})"
             )
         ctrls = [c for c in ctrls if c.name in only]
     return ctrls

@@ -28,6 +28,14 @@ def dask_client(scheduler: str | None, jobs: int | None) -> Iterator[object]:
     from smfbench.parallel import resolve_jobs
 
     n = resolve_jobs(jobs)
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         yield client

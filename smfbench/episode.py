@@ -44,8 +44,12 @@ def classify(positions: np.ndarray, cfg: NavigationConfig) -> tuple[str, int]:
     obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
     clear = true_clearance(positions, obstacles, sc.vehicle_radius)
     (x0, x1), (y0, y1) = sc.workspace
-    outside = ((positions[:, 0] < x0) | (positions[:, 0] > x1) | (positions[:, 1] < y0)
-               | (positions[:, 1] > y1))
+    outside = (
+        (positions[:, 0] < x0)
+        | (positions[:, 0] > x1)
+        | (positions[:, 1] < y0)
+        | (positions[:, 1] > y1)
+    )
     reached = np.linalg.norm(positions - np.asarray(sc.goal), axis=1) <= sc.goal_tolerance
     for k in range(len(positions)):
         if clear[k] < 0.0:
@@ -83,10 +87,14 @@ def reference_path(cfg: NavigationConfig) -> ReferencePath:
         pts = np.vstack([sc.start[:2], np.asarray(sc.waypoints, float), sc.goal])
         return ReferencePath(pts)
     try:
-        pts = shortest_path(np.asarray(sc.start[:2]), np.asarray(sc.goal),
-                            np.asarray(sc.obstacles, float).reshape(-1, 3),
-                            sc.vehicle_radius + sc.safety_margin, sc.workspace,
-                            sc.planner_resolution)
+        pts = shortest_path(
+            np.asarray(sc.start[:2]),
+            np.asarray(sc.goal),
+            np.asarray(sc.obstacles, float).reshape(-1, 3),
+            sc.vehicle_radius + sc.safety_margin,
+            sc.workspace,
+            sc.planner_resolution,
+        )
     except ValueError as exc:
         raise ConfigError(f"scene: no reference path ({exc})") from None
     return ReferencePath(pts)
@@ -254,7 +262,11 @@ def _step_table(ctrl, trial, log: EpisodeLog, obstacles, r_vehicle) -> pd.DataFr
     true = np.asarray(log.true)
     K1 = len(true)
     data = {"controller": ctrl.name, "trial": trial, "step": np.arange(K1)}
-    for prefix, arr in (("true", true), ("meas", np.asarray(log.meas)), ("est", np.asarray(log.est))):
+    for prefix, arr in (
+        ("true", true),
+        ("meas", np.asarray(log.meas)),
+        ("est", np.asarray(log.est)),
+    ):
         for i, s in enumerate(STATE_NAMES):
             data[f"{prefix}_{s}"] = arr[:, i]
     flat = np.asarray(log.shape).reshape(K1, 16)

@@ -38,7 +38,9 @@ def open_loop_inputs(cfg: FilterConfig) -> np.ndarray:
         first, last = ph.steps
         j = np.arange(last - first + 1)
         rows = slice(first - 1, last)
-        u[rows, 0] = ph.delta_offset + ph.delta_amplitude * np.sin(2 * math.pi * j / ph.delta_period)
+        u[rows, 0] = ph.delta_offset + ph.delta_amplitude * np.sin(
+            2 * math.pi * j / ph.delta_period
+        )
         u[rows, 1] = ph.accel
     return u
 
@@ -72,13 +74,16 @@ class FilterTrial:
     steps: list[pd.DataFrame]
 
 
-def run_filter_trial(cfg: FilterConfig, noise_type: str, trial: int, save_steps: bool) -> FilterTrial:
+def run_filter_trial(
+    cfg: FilterConfig, noise_type: str, trial: int, save_steps: bool
+) -> FilterTrial:
     """Run both filters on one pre-drawn noise sequence (common random numbers)."""
     proc, meas = channels_for(cfg, noise_type)
     u = open_loop_inputs(cfg)
     w, e = draw_trial_noise(proc, meas, cfg.seed, trial, cfg.steps)
-    truth, y = simulate_truth(np.asarray(cfg.start, float), u, w, e, cfg.model.dt,
-                              cfg.model.wheelbase)
+    truth, y = simulate_truth(
+        np.asarray(cfg.start, float), u, w, e, cfg.model.dt, cfg.model.wheelbase
+    )
     records, tables = [], []
     for name in FILTERS:
         est = make_estimator(name, y[0], cfg.model, proc, meas, cfg.smf, cfg.ukf)
@@ -107,8 +112,9 @@ def run_filter_trial(cfg: FilterConfig, noise_type: str, trial: int, save_steps:
         rec["step_us_mean"] = 1e6 * elapsed / K
         records.append(rec)
         if save_steps:
-            tables.append(_step_table(name, noise_type, trial, truth, y, centers, shapes, u,
-                                      outlier))
+            tables.append(
+                _step_table(name, noise_type, trial, truth, y, centers, shapes, u, outlier)
+            )
     return FilterTrial(noise_type, trial, records, tables)
 
 
@@ -171,8 +177,9 @@ def run_filter_study(
 
     out_dir = Path(out_dir)
     check_writable(out_dir)
-    tasks = [(cfg, noise, i, i < save_steps) for noise in cfg.noise_types
-             for i in range(cfg.trials)]
+    tasks = [
+        (cfg, noise, i, i < save_steps) for noise in cfg.noise_types for i in range(cfg.trials)
+    ]
     t0 = time.perf_counter()
     done = run_with_progress(run_filter_trial, tasks, "filter study", jobs, show=show_progress)
     wall = time.perf_counter() - t0
@@ -183,8 +190,11 @@ def run_filter_study(
     write_parquet(summary, out_dir / "filter_summary.parquet", ["filter", "noise"])
     step_tables = [t for ft in done for t in ft.steps]
     if step_tables:
-        write_parquet(pd.concat(step_tables, ignore_index=True), out_dir / "filter_steps.parquet",
-                      ["filter", "noise", "trial", "step"])
+        write_parquet(
+            pd.concat(step_tables, ignore_index=True),
+            out_dir / "filter_steps.parquet",
+            ["filter", "noise", "trial", "step"],
+        )
     given = {noise: noise_given(*channels_for(cfg, noise)) for noise in cfg.noise_types}
     meta = {
         "study": "filter",

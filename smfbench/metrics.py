@@ -16,8 +16,10 @@ def estimation_errors(true: np.ndarray, est: np.ndarray) -> np.ndarray:
 
 def error_summary(err: np.ndarray) -> dict[str, float]:
     """RMSE per state and of position, median and 95th-percentile position error (err: (K, 4))."""
-    out = {f"rmse_{name}": float(np.sqrt(np.mean(err[:, i] ** 2))) for i, name in
-           enumerate(STATE_NAMES)}
+    out = {
+        f"rmse_{name}": float(np.sqrt(np.mean(err[:, i] ** 2)))
+        for i, name in enumerate(STATE_NAMES)
+    }
     pos = np.hypot(err[:, 0], err[:, 1])
     out["rmse_pos"] = float(np.sqrt(np.mean(pos**2)))
     out["median_pos_err_m"] = float(np.median(pos))

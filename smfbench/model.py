@@ -90,8 +90,9 @@ def remainder_bound(c: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
     cos_sup, sin_sup = _sup_abs_cos_sin(c[2] - half, c[2] + half)
     L = _chol2(P_tv)
     rho = np.zeros(4)
-    for i, (ai, bi) in enumerate(((dt * v_max * cos_sup, dt * sin_sup),
-                                  (dt * v_max * sin_sup, dt * cos_sup))):
+    for i, (ai, bi) in enumerate(
+        ((dt * v_max * cos_sup, dt * sin_sup), (dt * v_max * sin_sup, dt * cos_sup))
+    ):
         best = 0.0
         for s in (1.0, -1.0):
             B = np.array([[ai, s * bi], [s * bi, 0.0]])

@@ -98,7 +98,9 @@ def _kl_mixed_unit(p: float, lo: float, hi: float) -> float:
 
             imp = (cdf(x + hi) - cdf(x + lo) + cdf(x - lo) - cdf(x - hi)) / (2.0 * width)
         else:
-            imp = 0.5 * (math.exp(-0.5 * ((x - lo) / s) ** 2) + math.exp(-0.5 * ((x + lo) / s) ** 2))
+            imp = 0.5 * (
+                math.exp(-0.5 * ((x - lo) / s) ** 2) + math.exp(-0.5 * ((x + lo) / s) ** 2)
+            )
             imp /= s * math.sqrt(2.0 * math.pi)
         return (1.0 - p) * gauss + p * imp
 

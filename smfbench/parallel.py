@@ -78,8 +78,9 @@ def imap_unordered(
         return
     for env in BLAS_ENV:
         os.environ.setdefault(env, "1")
-    with parallel_config(backend=backend, n_jobs=n_jobs, inner_max_num_threads=1
-                         if backend == "loky" else None):
+    with parallel_config(
+        backend=backend, n_jobs=n_jobs, inner_max_num_threads=1 if backend == "loky" else None
+    ):
         runner = Parallel(return_as="generator_unordered", batch_size=1, pre_dispatch="2*n_jobs")
         yield from runner(delayed(_pinned)(fn, *task) for task in tasks)
 

@@ -126,4 +126,6 @@ def check_writable(folder: Path) -> None:
             os.close(fd)
             os.unlink(tmp)
     except OSError as exc:
-        raise ResultsError(f"{folder}: output folder is not writable ({exc.strerror or exc})") from None
+        raise ResultsError(
+            f"{folder}: output folder is not writable ({exc.strerror or exc})"
+        ) from None

@@ -49,9 +49,10 @@ def _cached_path(cfg_json: str):
     return reference_path(NavigationConfig.model_validate_json(cfg_json))
 
 
-def run_trial(cfg: NavigationConfig, ctrls: list[Controller], trial: int, keep_steps: bool,
-              inject=None) -> TrialResult:
-    """Every controller on trial `trial`; an exception marks that record `error`, never the study."""
+def run_trial(
+    cfg: NavigationConfig, ctrls: list[Controller], trial: int, keep_steps: bool, inject=None
+) -> TrialResult:
+    """Every controller on trial `trial`; an exception marks that record `error`, not the study."""
     from smfbench.episode import run_episode
 
     path = _cached_path(cfg.model_dump_json())
@@ -77,8 +78,13 @@ def error_record(cfg: NavigationConfig, ctrl: Controller, trial: int, exc: BaseE
     last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
     where = f" at {Path(last.filename).name}:{last.lineno}" if last else ""
     return {
-        "scenario": cfg.name, "noise": cfg.noise.measurement.type, "controller": ctrl.name,
-        "trial": trial, "seed": cfg.seed, "outcome": "error", "success": False,
+        "scenario": cfg.name,
+        "noise": cfg.noise.measurement.type,
+        "controller": ctrl.name,
+        "trial": trial,
+        "seed": cfg.seed,
+        "outcome": "error",
+        "success": False,
         "error": f"{type(exc).__name__}: {exc}{where}",
     }
 
@@ -109,8 +115,9 @@ class PartStore:
         """Store one finished trial (steps first, so a stored trial always has its steps)."""
         if res.steps is not None:
             write_parquet(res.steps, self.dir / f"steps_{res.trial:07d}.parquet", STEP_KEYS)
-        write_parquet(pd.DataFrame(res.records), self.dir / f"trial_{res.trial:07d}.parquet",
-                      TRIAL_KEYS)
+        write_parquet(
+            pd.DataFrame(res.records), self.dir / f"trial_{res.trial:07d}.parquet", TRIAL_KEYS
+        )
 
     def done(self) -> set[int]:
         """Trial indices stored so far."""
@@ -156,8 +163,9 @@ def run_study(
     tasks = [(cfg, ctrls, i, i < save_steps, inject) for i in todo]
     t0 = time.perf_counter()
     try:
-        run_with_progress(run_trial, tasks, f"{cfg.name}", jobs, backend, show_progress,
-                          on_result=store.write)
+        run_with_progress(
+            run_trial, tasks, f"{cfg.name}", jobs, backend, show_progress, on_result=store.write
+        )
     except KeyboardInterrupt:
         n = len(store.done())
         raise StudyInterrupted(
@@ -165,11 +173,22 @@ def run_study(
             f"`smfbench run {config_path or 'CONFIG'} --out {out_dir} --resume`"
         ) from None
     wall = time.perf_counter() - t0
-    return finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_path,
-                    resumed=len(done), overrides=overrides)
+    return finalise(
+        cfg,
+        ctrls,
+        out_dir,
+        store,
+        cfg_hash,
+        wall,
+        jobs,
+        backend,
+        config_path,
+        resumed=len(done),
+        overrides=overrides,
+    )
 
 
-class StudyInterrupted(Exception):
+class StudyInterrupted(Exception):  # noqa: N818 - a signal, not an error
     """Ctrl-C during a study: every finished trial is kept."""
 
 
@@ -180,7 +199,8 @@ def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.Dat
         store.clear()
         return []
     if manifest is not None and (manifest.get("config_hash"), manifest.get("seed")) != (
-        cfg_hash, seed
+        cfg_hash,
+        seed,
     ):
         if not force:
             raise ResultsError(
@@ -217,8 +237,19 @@ def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
         write_parquet(grp, store.dir / f"trial_{int(trial):07d}.parquet", TRIAL_KEYS)
 
 
-def finalise(cfg, ctrls, out_dir, store, cfg_hash, wall, jobs, backend, config_path,
-             resumed: int = 0, overrides: list[str] | None = None) -> pd.DataFrame:
+def finalise(
+    cfg,
+    ctrls,
+    out_dir,
+    store,
+    cfg_hash,
+    wall,
+    jobs,
+    backend,
+    config_path,
+    resumed: int = 0,
+    overrides: list[str] | None = None,
+) -> pd.DataFrame:
     """Merge the parts into the study's tables, write them atomically, then drop the parts."""
     trials = store.load("trial")
     if trials is None:

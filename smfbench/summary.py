@@ -8,10 +8,26 @@ from smfbench.stats import wilson_interval
 
 OUTCOME_COLUMNS = ("collision", "out_of_bounds", "reached", "timeout", "error")
 MEAN_COLUMNS = (
-    "rmse_px", "rmse_py", "rmse_theta", "rmse_v", "rmse_pos", "min_clearance_m",
-    "time_to_goal_s", "path_length_m", "max_deviation_m", "mean_deviation_m", "solve_ms_mean",
-    "solve_ms_p95", "estimator_ms_mean", "build_ms_mean", "qp_ms_mean", "containment_rate",
-    "steer_saturation", "cruise_speed_std", "brake_distance_m", "outliers_rejected",
+    "rmse_px",
+    "rmse_py",
+    "rmse_theta",
+    "rmse_v",
+    "rmse_pos",
+    "min_clearance_m",
+    "time_to_goal_s",
+    "path_length_m",
+    "max_deviation_m",
+    "mean_deviation_m",
+    "solve_ms_mean",
+    "solve_ms_p95",
+    "estimator_ms_mean",
+    "build_ms_mean",
+    "qp_ms_mean",
+    "containment_rate",
+    "steer_saturation",
+    "cruise_speed_std",
+    "brake_distance_m",
+    "outliers_rejected",
     "filter_resets",
 )
 

@@ -50,9 +50,17 @@ def grid_points(grid: dict[str, list[object]]) -> list[SweepPoint]:
     return points
 
 
-def run_sweep(config: Path, items: list[str], out_dir: Path | None, jobs: int | None,
-              trials: int | None, resume: bool, backend: str, show_progress: bool,
-              extra: list[str] | None = None) -> tuple[Path, list[tuple[SweepPoint, object]]]:
+def run_sweep(
+    config: Path,
+    items: list[str],
+    out_dir: Path | None,
+    jobs: int | None,
+    trials: int | None,
+    resume: bool,
+    backend: str,
+    show_progress: bool,
+    extra: list[str] | None = None,
+) -> tuple[Path, list[tuple[SweepPoint, object]]]:
     """Run every point (each validated before any runs) and write sweep.json; return summaries."""
     from smfbench.results import check_writable
     from smfbench.runner import run_study
@@ -64,13 +72,29 @@ def run_sweep(config: Path, items: list[str], out_dir: Path | None, jobs: int | 
     cfgs = [load_navigation(config, ov) for ov in point_overrides]
     out_dir = Path(out_dir) if out_dir else Path("results") / cfgs[0].name
     check_writable(out_dir)
-    write_json({"config_path": str(config), "keys": list(grid),
-                "points": [{"name": p.name, "values": p.values, "dir": p.name} for p in points]},
-               out_dir / "sweep.json")
+    write_json(
+        {
+            "config_path": str(config),
+            "keys": list(grid),
+            "points": [{"name": p.name, "values": p.values, "dir": p.name} for p in points],
+        },
+        out_dir / "sweep.json",
+    )
     results = []
     for point, cfg, ov in zip(points, cfgs, point_overrides, strict=True):
-        summary = run_study(cfg, out_dir / point.name, jobs, 0, None, resume, False, backend,
-                            show_progress, str(config), overrides=ov)
+        summary = run_study(
+            cfg,
+            out_dir / point.name,
+            jobs,
+            0,
+            None,
+            resume,
+            False,
+            backend,
+            show_progress,
+            str(config),
+            overrides=ov,
+        )
         results.append((point, summary))
     return out_dir, results
 
@@ -94,8 +118,9 @@ def sweep_table(sweep_dir: Path):
         for _, r in summary.iterrows():
             if r["controller"] not in names:
                 names.append(r["controller"])
-            cells[r["controller"]] = success_cell(int(r["successes"]), int(r["n"]), r["ci_lo"],
-                                                  r["ci_hi"])
+            cells[r["controller"]] = success_cell(
+                int(r["successes"]), int(r["n"]), r["ci_lo"], r["ci_hi"]
+            )
         rows.append((point["name"], cells))
     table = Table(title=f"{Path(sweep_dir).name}: success rate against {', '.join(meta['keys'])}")
     table.add_column("point")

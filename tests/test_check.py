@@ -26,8 +26,13 @@ def store(tmp_path):
     cfg = load_navigation(cfg_file, ["trials=3"])
     run_study(cfg, results / "mixed", jobs=1, show_progress=False, config_path="configs/mixed.yaml")
     fcfg = load_filter(CONFIGS / "filter.yaml", ["trials=2"])
-    run_filter_study(fcfg, results / "filter", jobs=1, show_progress=False,
-                     config_path=str(CONFIGS / "filter.yaml"))
+    run_filter_study(
+        fcfg,
+        results / "filter",
+        jobs=1,
+        show_progress=False,
+        config_path=str(CONFIGS / "filter.yaml"),
+    )
     return results
 
 

@@ -59,12 +59,18 @@ BAD = [
     ("model: {dt: 0}\n", "model.dt"),
     ("scene: {vehicle_radius: -0.1}\n", "scene.vehicle_radius"),
     ("scene: {obstacles: [[1, 1, 0]]}\n", "scene.obstacles.0.2"),
-    ("noise: {measurement: {type: mixed, bound: [0.1, -0.1, 0.05, 0.1]}}\n",
-     "noise.measurement.bound.1"),
-    ("noise: {measurement: {type: mixed, bound: [0.1, 0.1, 0.05, 0.1], outlier_prob: 1.5}}\n",
-     "noise.measurement.outlier_prob"),
-    ("noise: {measurement: {type: cauchy, bound: [0.1, 0.1, 0.05, 0.1]}}\n",
-     "noise.measurement.type"),
+    (
+        "noise: {measurement: {type: mixed, bound: [0.1, -0.1, 0.05, 0.1]}}\n",
+        "noise.measurement.bound.1",
+    ),
+    (
+        "noise: {measurement: {type: mixed, bound: [0.1, 0.1, 0.05, 0.1], outlier_prob: 1.5}}\n",
+        "noise.measurement.outlier_prob",
+    ),
+    (
+        "noise: {measurement: {type: cauchy, bound: [0.1, 0.1, 0.05, 0.1]}}\n",
+        "noise.measurement.type",
+    ),
     ("mpc: {horizon: ten}\n", "mpc.horizon"),
     ("mpc: {horizn: 10}\n", "mpc.horizn"),
     ("colour: blue\n", "colour"),
@@ -124,7 +130,9 @@ def test_filter_phases_must_cover_the_steps(tmp_path):
 
 
 def test_set_overrides_are_yaml_not_eval(tmp_path):
-    cfg = load_navigation(CONFIGS / "mixed.yaml", ["mpc.horizon=12", "noise.measurement.outlier_prob=0.1"])
+    cfg = load_navigation(
+        CONFIGS / "mixed.yaml", ["mpc.horizon=12", "noise.measurement.outlier_prob=0.1"]
+    )
     assert cfg.mpc.horizon == 12 and cfg.noise.measurement.outlier_prob == 0.1
     with pytest.raises(ConfigError, match="mpc.horizon"):
         load_navigation(CONFIGS / "mixed.yaml", ["mpc.horizon=__import__('os')"])

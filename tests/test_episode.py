@@ -10,8 +10,12 @@ from smfbench.controllers import resolve_all
 from smfbench.episode import classify, reference_path, run_episode, true_clearance
 
 NOISELESS = NavigationConfig.model_validate(
-    {"noise": {"process": {"type": "none", "bound": [0.01, 0.01, 0.005, 0.02]},
-               "measurement": {"type": "none", "bound": [0.1, 0.1, 0.05, 0.1]}}}
+    {
+        "noise": {
+            "process": {"type": "none", "bound": [0.01, 0.01, 0.005, 0.02]},
+            "measurement": {"type": "none", "bound": [0.1, 0.1, 0.05, 0.1]},
+        }
+    }
 )
 
 
@@ -36,8 +40,10 @@ def _line(a, b, n=50):
 def test_classify_crafted_trajectories():
     cfg = NavigationConfig()
     # through obstacle 0 at (2.5, 2.9), then on to the goal: collision first
-    assert classify(np.vstack([_line([0, 0], [2.5, 2.9]), _line([2.5, 2.9], [10, 10])]), cfg)[0] \
+    assert (
+        classify(np.vstack([_line([0, 0], [2.5, 2.9]), _line([2.5, 2.9], [10, 10])]), cfg)[0]
         == "collision"
+    )
     # a clean approach that stops at the goal
     clean = np.vstack([_line([0, 0], [7, 1]), _line([7, 1], [10.5, 5]), _line([10.5, 5], [10, 10])])
     assert true_clearance(clean, np.asarray(cfg.scene.obstacles), 0.3).min() > 0

@@ -130,8 +130,9 @@ def test_smf_and_ukf_handle_the_heading_seam():
     x = np.array([0.0, 0.0, math.pi - 0.01, 1.0])
     y0 = x.copy()
     s = SetMembershipFilter(y0, BW, BE, DT, L)
-    u_ = UnscentedKalmanFilter(y0, np.diag((BW / 3) ** 2), np.diag((BE / 3) ** 2),
-                               bicycle_fx(DT, L))
+    u_ = UnscentedKalmanFilter(
+        y0, np.diag((BW / 3) ** 2), np.diag((BE / 3) ** 2), bicycle_fx(DT, L)
+    )
     u = np.array([0.05, 0.0])  # turning left: crosses +pi
     rng = np.random.default_rng(4)
     for _ in range(30):
@@ -156,8 +157,9 @@ def test_ukf_equals_kalman_filter_on_a_linear_model(alpha):
         Q = np.diag(rng.uniform(0.01, 0.1, 4))
         R = np.diag(rng.uniform(0.05, 0.2, 4))
         y0 = rng.normal(size=4)
-        ukf = UnscentedKalmanFilter(y0, Q, R, lambda X, u: X @ A.T + B @ u, alpha=alpha,
-                                    angle_index=None)
+        ukf = UnscentedKalmanFilter(
+            y0, Q, R, lambda X, u, A=A, B=B: X @ A.T + B @ u, alpha=alpha, angle_index=None
+        )
         x, P = y0.copy(), R.copy()
         for _ in range(50):
             u = rng.normal(size=2)

@@ -69,8 +69,9 @@ def test_an_unsolvable_qp_is_counted_and_the_episode_continues(monkeypatch):
 @contextlib.contextmanager
 def _tiny_tmpfs(path: Path, options: str):
     path.mkdir()
-    res = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)],
-                         capture_output=True)
+    res = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True
+    )
     try:
         yield res.returncode == 0
     finally:
@@ -88,12 +89,16 @@ def _simulate(monkeypatch, code):
     monkeypatch.setattr(results.os, "write", fail)
 
 
-@pytest.mark.parametrize(("options", "code", "words"), [
-    ("size=64k,ro", errno.EROFS, "not writable"),
-    ("size=8k", errno.ENOSPC, "not writable"),
-])
-def test_unwritable_output_folder_fails_before_any_trial(tmp_path, monkeypatch, options, code,
-                                                         words):
+@pytest.mark.parametrize(
+    ("options", "code", "words"),
+    [
+        ("size=64k,ro", errno.EROFS, "not writable"),
+        ("size=8k", errno.ENOSPC, "not writable"),
+    ],
+)
+def test_unwritable_output_folder_fails_before_any_trial(
+    tmp_path, monkeypatch, options, code, words
+):
     mnt = tmp_path / "mnt"
     ran = []
     with _tiny_tmpfs(mnt, options) as mounted:
@@ -103,16 +108,18 @@ def test_unwritable_output_folder_fails_before_any_trial(tmp_path, monkeypatch, 
         if not mounted:
             _simulate(monkeypatch, code)
         with pytest.raises(ResultsError, match=words):
-            run_study(SMALL, mnt / "study", jobs=1, show_progress=False,
-                      inject=lambda c, t: ran.append(t))
+            run_study(
+                SMALL, mnt / "study", jobs=1, show_progress=False, inject=lambda c, t: ran.append(t)
+            )
     assert ran == []
 
 
 def test_output_under_a_file_is_a_clear_cli_error(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    res = runner.invoke(app, ["run", "configs/mixed.yaml", "--trials", "1", "--out",
-                              str(blocker / "sub")])
+    res = runner.invoke(
+        app, ["run", "configs/mixed.yaml", "--trials", "1", "--out", str(blocker / "sub")]
+    )
     assert res.exit_code == 2 and "not writable" in res.output
     assert len(res.output.strip().splitlines()) == 1
 
@@ -120,34 +127,52 @@ def test_output_under_a_file_is_a_clear_cli_error(tmp_path):
 KEYS = {
     "trials": st.one_of(st.integers(-3, 5), st.text(max_size=3), st.none()),
     "seed": st.one_of(st.integers(-5, 10**6), st.floats(allow_nan=True)),
-    "mpc": st.fixed_dictionaries({}, optional={
-        "horizon": st.one_of(st.integers(-5, 40), st.floats(), st.text(max_size=2)),
-        "control_horizon": st.integers(-2, 30),
-        "Q": st.lists(st.floats(-1, 20), max_size=5),
-        "qp_solver": st.sampled_from(["osqp", "clarabel", "nope"]),
-        "bogus": st.integers(),
-    }),
-    "scene": st.fixed_dictionaries({}, optional={
-        "start": st.lists(st.floats(-3, 12, allow_nan=False), min_size=0, max_size=5),
-        "goal": st.lists(st.floats(-3, 12, allow_nan=False), min_size=1, max_size=3),
-        "vehicle_radius": st.floats(-1, 2),
-        "obstacles": st.lists(st.lists(st.floats(-2, 12), min_size=2, max_size=4), max_size=4),
-        "goal_tolerance": st.floats(-1, 1),
-    }),
-    "noise": st.fixed_dictionaries({}, optional={
-        "measurement": st.fixed_dictionaries({}, optional={
-            "type": st.sampled_from(["gaussian", "uniform", "mixed", "none", "cauchy"]),
-            "bound": st.lists(st.floats(-0.5, 0.5), max_size=5),
-            "outlier_prob": st.floats(-1, 2),
-        }),
-    }),
-    "controllers": st.lists(st.one_of(st.sampled_from(["smf_mpc", "ukf_mpc", "r_mpc", "x"]),
-                                      st.fixed_dictionaries({"name": st.text(max_size=4)})),
-                            max_size=3),
+    "mpc": st.fixed_dictionaries(
+        {},
+        optional={
+            "horizon": st.one_of(st.integers(-5, 40), st.floats(), st.text(max_size=2)),
+            "control_horizon": st.integers(-2, 30),
+            "Q": st.lists(st.floats(-1, 20), max_size=5),
+            "qp_solver": st.sampled_from(["osqp", "clarabel", "nope"]),
+            "bogus": st.integers(),
+        },
+    ),
+    "scene": st.fixed_dictionaries(
+        {},
+        optional={
+            "start": st.lists(st.floats(-3, 12, allow_nan=False), min_size=0, max_size=5),
+            "goal": st.lists(st.floats(-3, 12, allow_nan=False), min_size=1, max_size=3),
+            "vehicle_radius": st.floats(-1, 2),
+            "obstacles": st.lists(st.lists(st.floats(-2, 12), min_size=2, max_size=4), max_size=4),
+            "goal_tolerance": st.floats(-1, 1),
+        },
+    ),
+    "noise": st.fixed_dictionaries(
+        {},
+        optional={
+            "measurement": st.fixed_dictionaries(
+                {},
+                optional={
+                    "type": st.sampled_from(["gaussian", "uniform", "mixed", "none", "cauchy"]),
+                    "bound": st.lists(st.floats(-0.5, 0.5), max_size=5),
+                    "outlier_prob": st.floats(-1, 2),
+                },
+            ),
+        },
+    ),
+    "controllers": st.lists(
+        st.one_of(
+            st.sampled_from(["smf_mpc", "ukf_mpc", "r_mpc", "x"]),
+            st.fixed_dictionaries({"name": st.text(max_size=4)}),
+        ),
+        max_size=3,
+    ),
 }
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(st.fixed_dictionaries({}, optional=KEYS))
 def test_fuzzed_configs_validate_or_exit_2_never_a_traceback(tmp_path, data):
     path = tmp_path / "fuzz.yaml"

@@ -51,6 +51,10 @@ def test_filter_study_is_identical_for_any_number_of_jobs(tmp_path):
     cfg = load_filter(CONFIGS / "filter.yaml", ["trials=3"])
     run_filter_study(cfg, tmp_path / "j1", jobs=1, show_progress=False)
     run_filter_study(cfg, tmp_path / "j2", jobs=2, show_progress=False)
-    a, b = (pd.read_parquet(tmp_path / d / "filter_trials.parquet")
-            .drop(columns=list(TIMING_COLUMNS), errors="ignore") for d in ("j1", "j2"))
+    a, b = (
+        pd.read_parquet(tmp_path / d / "filter_trials.parquet").drop(
+            columns=list(TIMING_COLUMNS), errors="ignore"
+        )
+        for d in ("j1", "j2")
+    )
     assert_frame_equal(a, b, check_exact=True)

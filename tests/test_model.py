@@ -33,8 +33,8 @@ def test_jacobians_match_central_differences():
     for _ in range(50):
         x = rng.normal(size=4) * [3, 3, 2, 1]
         u = rng.uniform([-0.5, -1], [0.5, 1])
-        Fx = _fd_jacobian(lambda z: step(z, u, DT, L), x)
-        Fu = _fd_jacobian(lambda z: step(x, z, DT, L), u)
+        Fx = _fd_jacobian(lambda z, u=u: step(z, u, DT, L), x)
+        Fu = _fd_jacobian(lambda z, x=x: step(x, z, DT, L), u)
         assert np.max(np.abs(Fx - jacobian_x(x, u, DT, L))) < 1e-8
         assert np.max(np.abs(Fu - jacobian_u(x, u, DT, L))) < 1e-8
 

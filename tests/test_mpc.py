@@ -1,4 +1,4 @@
-"""The SQP-OSQP MPC: linearisation, fixed sparsity, bounds, and agreement with independent solvers."""
+"""The SQP-OSQP MPC: linearisation, fixed sparsity, bounds, agreement with independent solvers."""
 
 from __future__ import annotations
 
@@ -99,14 +99,18 @@ def test_linearise_matches_finite_differences():
         for i in range(4):
             e = np.zeros(4)
             e[i] = h
-            fd = (step(x_nom[k] + e, u[k], W.dt, W.wheelbase)
-                  - step(x_nom[k] - e, u[k], W.dt, W.wheelbase)) / (2 * h)
+            fd = (
+                step(x_nom[k] + e, u[k], W.dt, W.wheelbase)
+                - step(x_nom[k] - e, u[k], W.dt, W.wheelbase)
+            ) / (2 * h)
             assert np.allclose(A[k][:, i], fd, atol=1e-8)
         for i in range(2):
             e = np.zeros(2)
             e[i] = h
-            fd = (step(x_nom[k], u[k] + e, W.dt, W.wheelbase)
-                  - step(x_nom[k], u[k] - e, W.dt, W.wheelbase)) / (2 * h)
+            fd = (
+                step(x_nom[k], u[k] + e, W.dt, W.wheelbase)
+                - step(x_nom[k], u[k] - e, W.dt, W.wheelbase)
+            ) / (2 * h)
             assert np.allclose(B[k][:, i], fd, atol=1e-8)
     assert np.allclose(f, x_nom[1:])
 
@@ -140,7 +144,9 @@ def test_plan_respects_input_rate_and_speed_bounds(name):
         assert np.all(np.abs(u[:, 1]) <= W.accel_max + tol)
         rate = np.diff(np.r_[u_prev[0], u[:, 0]])
         assert np.all(np.abs(rate) <= W.delta_rate_max * (1 + 0.02) + tol)
-        assert np.all(res.plan_x[1:, 3] >= W.v_min - tol) and np.all(res.plan_x[1:, 3] <= W.v_max + tol)
+        assert np.all(res.plan_x[1:, 3] >= W.v_min - tol) and np.all(
+            res.plan_x[1:, 3] <= W.v_max + tol
+        )
         # the applied input is projected exactly
         assert abs(res.u[0] - u_prev[0]) <= W.delta_rate_max + 1e-12
         assert abs(res.u[0]) <= W.delta_max and abs(res.u[1]) <= W.accel_max
@@ -181,7 +187,7 @@ def test_osqp_and_clarabel_solve_the_same_qp():
                 return 0.5 * z @ P @ z + q @ z
 
             assert abs(obj(a.z) - obj(b.z)) <= 1e-4 * (1 + abs(obj(b.z)))
-            assert np.max(np.abs(a.z[st.u0:st.s0] - b.z[st.u0:st.s0])) < 5e-3
+            assert np.max(np.abs(a.z[st.u0 : st.s0] - b.z[st.u0 : st.s0])) < 5e-3
 
 
 def test_missing_qp_solver_is_a_clear_config_error():
@@ -220,8 +226,9 @@ def test_risk_gradient_matches_finite_differences_and_hessian_is_psd():
     A = rng.normal(size=(N, 2, 2)) * 0.1
     P = A @ np.transpose(A, (0, 2, 1)) + 1e-3 * np.eye(2)
     val, g, H = risk_terms(pts, P, OBS, 0.3, 1.0, 1.0, 0.05)
-    dist, _ = batch_ellipse_distance(np.tile(OBS[:, :2], (N, 1)), np.repeat(pts, len(OBS), 0),
-                                     np.repeat(P, len(OBS), 0))
+    dist, _ = batch_ellipse_distance(
+        np.tile(OBS[:, :2], (N, 1)), np.repeat(pts, len(OBS), 0), np.repeat(P, len(OBS), 0)
+    )
     smooth = (dist.reshape(N, -1) > 0).all(axis=1)  # every obstacle outside the ellipse
     assert smooth.sum() >= 3
     h = 1e-6

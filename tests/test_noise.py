@@ -65,8 +65,16 @@ def test_kl_mixed_matches_monte_carlo():
     # density by the same mixture written independently: log-density at the samples
     s = 1 / 3
     gauss = stats.norm(0, s).pdf(x)
-    imp = 0.5 * (stats.norm.cdf(x + 5, scale=s) - stats.norm.cdf(x + 3, scale=s)
-                 + stats.norm.cdf(x - 3, scale=s) - stats.norm.cdf(x - 5, scale=s)) / 2.0
+    imp = (
+        0.5
+        * (
+            stats.norm.cdf(x + 5, scale=s)
+            - stats.norm.cdf(x + 3, scale=s)
+            + stats.norm.cdf(x - 3, scale=s)
+            - stats.norm.cdf(x - 5, scale=s)
+        )
+        / 2.0
+    )
     logp = np.log(0.95 * gauss + 0.05 * imp)
     logq = stats.norm(0, math.sqrt(nm.variance()[0])).logpdf(x)
     mc = np.mean(logp - logq)

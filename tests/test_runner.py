@@ -21,9 +21,13 @@ from smfbench.runner import run_study
 from conftest import CONFIGS, ROOT
 
 SMALL = NavigationConfig.model_validate(
-    {"name": "small", "trials": 4,
-     "noise": {"measurement": {"type": "mixed", "bound": [0.1, 0.1, 0.05, 0.1],
-                               "outlier_prob": 0.05}}}
+    {
+        "name": "small",
+        "trials": 4,
+        "noise": {
+            "measurement": {"type": "mixed", "bound": [0.1, 0.1, 0.05, 0.1], "outlier_prob": 0.05}
+        },
+    }
 )
 
 
@@ -36,15 +40,20 @@ def test_results_are_bit_identical_for_any_number_of_jobs(tmp_path):
     run_study(SMALL, tmp_path / "j1", jobs=1, save_steps=2, show_progress=False)
     run_study(SMALL, tmp_path / "j2", jobs=2, save_steps=2, show_progress=False)
     assert_frame_equal(_table(tmp_path / "j1"), _table(tmp_path / "j2"), check_exact=True)
-    assert_frame_equal(_table(tmp_path / "j1", "steps.parquet"),
-                       _table(tmp_path / "j2", "steps.parquet"), check_exact=True)
+    assert_frame_equal(
+        _table(tmp_path / "j1", "steps.parquet"),
+        _table(tmp_path / "j2", "steps.parquet"),
+        check_exact=True,
+    )
     trials = _table(tmp_path / "j1")
     assert len(trials) == 12 and set(trials["controller"]) == {"smf_mpc", "ukf_mpc", "r_mpc"}
     assert not (tmp_path / "j1" / "parts").exists()  # merged, then dropped
     summary = pd.read_parquet(tmp_path / "j1" / "summary.parquet")
     assert (summary["n"] == 4).all()
-    assert ((summary["ci_lo"] <= summary["success_rate"])
-            & (summary["success_rate"] <= summary["ci_hi"])).all()
+    assert (
+        (summary["ci_lo"] <= summary["success_rate"])
+        & (summary["success_rate"] <= summary["ci_hi"])
+    ).all()
 
 
 def test_resume_skips_stored_trials_and_matches_an_uninterrupted_run(tmp_path):
@@ -83,12 +92,20 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     cfg_path = _study_file(tmp_path, 10)
     smf = [sys.executable, "-m", "smfbench"]
     ref = tmp_path / "ref"
-    subprocess.run(smf + ["run", str(cfg_path), "--out", str(ref), "-q", "--jobs", "2"],
-                   check=True, cwd=ROOT, capture_output=True)
+    subprocess.run(
+        smf + ["run", str(cfg_path), "--out", str(ref), "-q", "--jobs", "2"],
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
+    )
     out = tmp_path / "killed"
-    proc = subprocess.Popen(smf + ["run", str(cfg_path), "--out", str(out), "-q", "--jobs", "2"],
-                            cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        smf + ["run", str(cfg_path), "--out", str(out), "-q", "--jobs", "2"],
+        cwd=ROOT,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "parts").glob("trial_*.parquet"))) < 3:
         time.sleep(0.05)
@@ -97,8 +114,12 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     stored = len(list((out / "parts").glob("trial_*.parquet")))
     assert 3 <= stored < 10, "the kill must land mid-run"
     assert not (out / "trials.parquet").exists()
-    res = subprocess.run(smf + ["run", str(cfg_path), "--out", str(out), "-q", "--resume"],
-                         cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run(
+        smf + ["run", str(cfg_path), "--out", str(out), "-q", "--resume"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     resumed, reference = _table(out), _table(ref)
     assert len(resumed) == len(reference) == 30
@@ -123,10 +144,16 @@ def test_dask_local_cluster_gives_the_same_trials_as_loky(tmp_path):
 def test_sweep_runs_one_study_per_point(tmp_path):
     from smfbench.sweep import run_sweep
 
-    out, results = run_sweep(CONFIGS / "mixed.yaml",
-                             ["noise.measurement.outlier_prob=0,0.2", "mpc.horizon=15"],
-                             tmp_path / "sw", jobs=1, trials=1, resume=False, backend="loky",
-                             show_progress=False)
+    out, results = run_sweep(
+        CONFIGS / "mixed.yaml",
+        ["noise.measurement.outlier_prob=0,0.2", "mpc.horizon=15"],
+        tmp_path / "sw",
+        jobs=1,
+        trials=1,
+        resume=False,
+        backend="loky",
+        show_progress=False,
+    )
     names = [p.name for p, _ in results]
     assert names == ["outlier_prob=0,horizon=15", "outlier_prob=0.2,horizon=15"]
     for name in names:

@@ -13,7 +13,7 @@ _NEWTON_ITERS = 40
 
 
 def sym2_eig(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigen-decomposition of symmetric 2x2 matrices P (M, 2, 2): values (M, 2), vectors (M, 2, 2)."""
+    """Eigen-decomposition of symmetric 2x2 matrices P (M, 2, 2): values (M, 2), axes (M, 2, 2)."""
     a, b, d = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
     mean = 0.5 * (a + d)
     rad = np.sqrt(0.25 * (a - d) ** 2 + b * b)

@@ -1,4 +1,4 @@
-"""One control step's MPC problem: data, rollout and the exact nonlinear cost (shared by SQP and SLSQP)."""
+"""One control step's MPC problem: data, rollout and exact nonlinear cost (SQP and SLSQP)."""
 
 from __future__ import annotations
 
@@ -38,11 +38,22 @@ class MPCWeights:
         """From a NavigationConfig."""
         m, mp, sc = cfg.model, cfg.mpc, cfg.scene
         return cls(
-            N=mp.horizon, Nc=mp.control_horizon, Q=np.array(mp.Q, float), R=np.array(mp.R, float),
-            Rd=np.array(mp.Rd, float), terminal_factor=mp.terminal_factor,
-            slack_linear=mp.slack_linear, slack_quadratic=mp.slack_quadratic, dt=m.dt,
-            wheelbase=m.wheelbase, delta_max=m.delta_max, accel_max=m.accel_max, v_min=m.v_min,
-            v_max=m.v_max, delta_rate_max=m.delta_rate_max, r_vehicle=sc.vehicle_radius,
+            N=mp.horizon,
+            Nc=mp.control_horizon,
+            Q=np.array(mp.Q, float),
+            R=np.array(mp.R, float),
+            Rd=np.array(mp.Rd, float),
+            terminal_factor=mp.terminal_factor,
+            slack_linear=mp.slack_linear,
+            slack_quadratic=mp.slack_quadratic,
+            dt=m.dt,
+            wheelbase=m.wheelbase,
+            delta_max=m.delta_max,
+            accel_max=m.accel_max,
+            v_min=m.v_min,
+            v_max=m.v_max,
+            delta_rate_max=m.delta_rate_max,
+            r_vehicle=sc.vehicle_radius,
             safety_margin=sc.safety_margin,
         )
 
@@ -92,11 +103,12 @@ class StepProblem:
 
     def required_distance(self, n: np.ndarray) -> np.ndarray:
         """Centre distance each stage must keep from each obstacle centre (N, J)."""
-        return (self.obstacles[None, :, 2] + self.w.r_vehicle + self.w.safety_margin
-                + self.margins(n))
+        return (
+            self.obstacles[None, :, 2] + self.w.r_vehicle + self.w.safety_margin + self.margins(n)
+        )
 
     def cost(self, u_red: np.ndarray) -> float:
-        """The exact nonlinear MPC cost of a plan, slacks at their optimal value max(0, violation)."""
+        """The exact nonlinear MPC cost of a plan, slacks at their optimum max(0, violation)."""
         w = self.w
         x = self.rollout(u_red)[1:]
         e = x - self.ref
@@ -113,8 +125,14 @@ class StepProblem:
             viol = np.maximum(self.required_distance(n) - dist, 0.0)
             J += float(np.sum(w.slack_linear * viol + w.slack_quadratic * viol * viol))
             if self.ctrl.risk:
-                val, _, _ = risk_terms(p, self.P_pos, self.obstacles, w.r_vehicle,
-                                       self.ctrl.risk_weight, self.ctrl.risk_gamma,
-                                       self.ctrl.risk_eps)
+                val, _, _ = risk_terms(
+                    p,
+                    self.P_pos,
+                    self.obstacles,
+                    w.r_vehicle,
+                    self.ctrl.risk_weight,
+                    self.ctrl.risk_gamma,
+                    self.ctrl.risk_eps,
+                )
                 J += float(np.sum(val))
         return J

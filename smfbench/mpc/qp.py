@@ -36,8 +36,9 @@ class _Pattern:
         key = self.rows * shape[1] + self.cols
         if np.unique(key).size != key.size:
             raise ValueError("duplicate entries in a QP sparsity pattern")
-        probe = sp.csc_matrix((np.arange(1, key.size + 1, dtype=float), (self.rows, self.cols)),
-                              shape=shape)
+        probe = sp.csc_matrix(
+            (np.arange(1, key.size + 1, dtype=float), (self.rows, self.cols)), shape=shape
+        )
         probe.sort_indices()
         self.order = probe.data.astype(np.int64) - 1  # csc.data[i] = coo_values[order[i]]
         self.indices = probe.indices.copy()
@@ -102,7 +103,17 @@ class MPCStructure:
         for i in range(4):
             rows.append(r0 + i)
             cols.append(xk1 + i)
-        self.dyn_A_entries = [(0, 0), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)]
+        self.dyn_A_entries = [
+            (0, 0),
+            (0, 2),
+            (0, 3),
+            (1, 1),
+            (1, 2),
+            (1, 3),
+            (2, 2),
+            (2, 3),
+            (3, 3),
+        ]
         kk = k[1:]
         xk = self.ix(kk)
         for i, j in self.dyn_A_entries:
@@ -154,8 +165,15 @@ class OSQPBackend:
     """OSQP set up once per episode; afterwards only update() and warm-started solves."""
 
     def __init__(self, eps_abs: float, eps_rel: float, max_iter: int) -> None:
-        self.settings = dict(eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, verbose=False,
-                             warm_starting=True, polishing=False, check_termination=10)
+        self.settings = dict(
+            eps_abs=eps_abs,
+            eps_rel=eps_rel,
+            max_iter=max_iter,
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            check_termination=10,
+        )
         self.solver = None
         self.setups = 0
 

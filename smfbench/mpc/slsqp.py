@@ -1,4 +1,4 @@
-"""The nonlinear reference: the same MPC as one NLP solved by SciPy's SLSQP (the paper used fmincon)."""
+"""The nonlinear reference: the same MPC as one NLP by SciPy's SLSQP (the paper used fmincon)."""
 
 from __future__ import annotations
 
@@ -44,8 +44,14 @@ def solve_nlp(problem: StepProblem, u_init: np.ndarray, maxiter: int) -> tuple[n
         {"type": "ineq", "fun": lambda z: (v0 + S @ z) - v_lo, "jac": lambda z: S},
     ]
     z0 = np.clip(u_init.ravel(), [b[0] for b in bounds], [b[1] for b in bounds])
-    res = minimize(lambda z: problem.cost(z.reshape(Nc, 2)), z0, method="SLSQP", bounds=bounds,
-                   constraints=cons, options={"maxiter": maxiter, "ftol": 1e-9})
+    res = minimize(
+        lambda z: problem.cost(z.reshape(Nc, 2)),
+        z0,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=cons,
+        options={"maxiter": maxiter, "ftol": 1e-9},
+    )
     z = res.x if np.all(np.isfinite(res.x)) else z0
     return z.reshape(Nc, 2), bool(res.success or res.status == 9)
 

@@ -82,8 +82,9 @@ class SQPController:
         self.obstacles = np.asarray(obstacles, float).reshape(-1, 3)
         self.iterations = mpc_params.sqp_iterations
         self.st = MPCStructure(weights.N, weights.Nc, len(self.obstacles))
-        self.backend = make_backend(mpc_params.qp_solver, mpc_params.eps_abs, mpc_params.eps_rel,
-                                    mpc_params.max_iter)
+        self.backend = make_backend(
+            mpc_params.qp_solver, mpc_params.eps_abs, mpc_params.eps_rel, mpc_params.max_iter
+        )
         self.process_bound = np.asarray(process_bound, float)
         self.process_cov = np.asarray(process_cov, float)
         self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
@@ -137,8 +138,8 @@ class SQPController:
                 break
             found = True
             z = sol.z
-            u_red = z[st.u0:st.s0].reshape(w.Nc, 2).copy()
-            plan_x = np.vstack([x_hat, z[:st.nx].reshape(w.N, 4)])
+            u_red = z[st.u0 : st.s0].reshape(w.Nc, 2).copy()
+            plan_x = np.vstack([x_hat, z[: st.nx].reshape(w.N, 4)])
         if found:
             self.u_plan = u_red
             u = project_input(u_red[0], u_prev, w)
@@ -164,8 +165,15 @@ class SQPController:
         qx = -2.0 * Qs * ref  # (N, 4)
         p_nom = x_nom[1:, :2]
         if self.ctrl.risk and J:
-            _, g, H = risk_terms(p_nom, pb.P_pos, self.obstacles, w.r_vehicle,
-                                 self.ctrl.risk_weight, self.ctrl.risk_gamma, self.ctrl.risk_eps)
+            _, g, H = risk_terms(
+                p_nom,
+                pb.P_pos,
+                self.obstacles,
+                w.r_vehicle,
+                self.ctrl.risk_weight,
+                self.ctrl.risk_gamma,
+                self.ctrl.risk_eps,
+            )
             h00 = h00 + H[:, 0, 0]
             h01 = h01 + H[:, 0, 1]
             h11 = h11 + H[:, 1, 1]
@@ -204,10 +212,14 @@ class SQPController:
         rate_hi = np.full(Nc, w.delta_rate_max)
         rate_lo[0] += pb.u_prev[0]
         rate_hi[0] += pb.u_prev[0]
-        obs_lo = (np.einsum("kjd,jd->kj", n, self.obstacles[:, :2])
-                  + pb.required_distance(n)).ravel() if J else np.zeros(0)
+        obs_lo = (
+            (np.einsum("kjd,jd->kj", n, self.obstacles[:, :2]) + pb.required_distance(n)).ravel()
+            if J
+            else np.zeros(0)
+        )
         v_lo, v_hi = reachable_speed_bounds(pb.x0[3], w)
         lo = np.concatenate([dyn, -ubox, rate_lo, v_lo, obs_lo, np.zeros(st.ns)])
-        hi = np.concatenate([dyn, ubox, rate_hi, v_hi, np.full(st.ns, math.inf),
-                             np.full(st.ns, math.inf)])
+        hi = np.concatenate(
+            [dyn, ubox, rate_hi, v_hi, np.full(st.ns, math.inf), np.full(st.ns, math.inf)]
+        )
         return np.concatenate(Pv), q, np.concatenate(Av), lo, hi
