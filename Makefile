@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed-stamp
 JOBS   ?=
 
-.PHONY: run test check bench results lint clean
+.PHONY: run test check bench results readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,9 +31,15 @@ results: $(STAMP)      ## regenerate the stored 100-trial results on purpose
 	$(BIN)/smfbench run configs/gaussian.yaml --out results/gaussian --save-steps 3
 	$(BIN)/smfbench run configs/uniform.yaml --out results/uniform --save-steps 3
 	$(BIN)/smfbench run configs/mixed.yaml --out results/mixed --save-steps 3
+	$(BIN)/smfbench plot results/mixed
+	$(BIN)/smfbench plot results/filter
+	$(MAKE) --no-print-directory readme
+
+readme: $(STAMP)       ## the README's results section from `smfbench report --format markdown`
+	$(BIN)/python scripts/update_readme.py
 
 lint: $(STAMP)
-	$(BIN)/ruff check smfbench tests benchmarks
+	$(BIN)/ruff check smfbench tests benchmarks scripts
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
