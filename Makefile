@@ -31,6 +31,11 @@ results: $(STAMP)      ## regenerate the stored 100-trial results on purpose
 	$(BIN)/smfbench run configs/gaussian.yaml --out results/gaussian --save-steps 3
 	$(BIN)/smfbench run configs/uniform.yaml --out results/uniform --save-steps 3
 	$(BIN)/smfbench run configs/mixed.yaml --out results/mixed --save-steps 3
+	$(BIN)/smfbench run configs/ablation_mixed.yaml --out results/ablation_mixed
+	$(BIN)/smfbench sweep configs/mixed.yaml --out results/sweep_outlier_prob \
+	    --set noise.measurement.outlier_prob=0,0.02,0.05,0.1,0.2
+	$(BIN)/smfbench sweep configs/mixed.yaml --out results/sweep_noise_level \
+	    --set "noise.measurement.bound=[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]"
 	$(BIN)/smfbench plot results/mixed
 	$(BIN)/smfbench plot results/filter
 	$(MAKE) --no-print-directory readme

@@ -172,20 +172,15 @@ def run_study(
             f"interrupted: {n} of {cfg.trials} trials are stored in {store.dir}; continue with "
             f"`smfbench run {config_path or 'CONFIG'} --out {out_dir} --resume`"
         ) from None
-    wall = time.perf_counter() - t0
-    return finalise(
-        cfg,
-        ctrls,
-        out_dir,
-        store,
-        cfg_hash,
-        wall,
-        jobs,
-        backend,
-        config_path,
-        resumed=len(done),
-        overrides=overrides,
-    )
+    run_info = {
+        "config_path": config_path,
+        "overrides": [o for o in (overrides or []) if not o.startswith("trials=")],
+        "wall_time_s": time.perf_counter() - t0,
+        "trials_resumed": len(done),
+        "jobs": resolve_jobs(jobs),
+        "backend": backend,
+    }
+    return finalise(cfg, ctrls, out_dir, store, cfg_hash, run_info)
 
 
 class StudyInterrupted(Exception):  # noqa: N818 - a signal, not an error
@@ -238,17 +233,12 @@ def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
 
 
 def finalise(
-    cfg,
-    ctrls,
-    out_dir,
-    store,
-    cfg_hash,
-    wall,
-    jobs,
-    backend,
-    config_path,
-    resumed: int = 0,
-    overrides: list[str] | None = None,
+    cfg: NavigationConfig,
+    ctrls: list[Controller],
+    out_dir: Path,
+    store: PartStore,
+    cfg_hash: str,
+    run_info: dict,
 ) -> pd.DataFrame:
     """Merge the parts into the study's tables, write them atomically, then drop the parts."""
     trials = store.load("trial")
@@ -268,8 +258,7 @@ def finalise(
     meta = {
         "study": "navigation",
         "scenario": cfg.name,
-        "config_path": config_path,
-        "overrides": [o for o in (overrides or []) if not o.startswith("trials=")],
+        **run_info,
         "config": cfg.model_dump(mode="json"),
         "config_hash": cfg_hash,
         "seed": cfg.seed,
@@ -277,10 +266,6 @@ def finalise(
         "controllers": [c.__dict__ for c in ctrls],
         "versions": versions(),
         "git_commit": git_commit(),
-        "wall_time_s": wall,
-        "trials_resumed": resumed,
-        "jobs": resolve_jobs(jobs),
-        "backend": backend,
         "reference_path": path.points.tolist(),
         "ukf_noise": {cfg.noise.measurement.type: given["ukf"]},
         "smf_bounds": given["smf"],

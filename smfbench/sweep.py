@@ -29,7 +29,7 @@ def parse_grid(items: list[str]) -> dict[str, list[object]]:
         if not sep or not key.strip() or not raw.strip():
             raise ConfigError(f"--set {item!r}: expected KEY=V1,V2,... e.g. mpc.horizon=10,20")
         try:
-            values = [yaml.safe_load(v) for v in raw.split(",")]
+            values = [yaml.safe_load(v) for v in _split_top_level(raw)]
         except yaml.YAMLError as exc:
             raise ConfigError(f"--set {item!r}: a value is not valid YAML ({exc})") from None
         grid[key.strip()] = values
@@ -38,12 +38,30 @@ def parse_grid(items: list[str]) -> dict[str, list[object]]:
     return grid
 
 
+def _split_top_level(raw: str) -> list[str]:
+    """Split on commas outside brackets: `0.1,[1, 2],3` -> ['0.1', '[1, 2]', '3']."""
+    parts, depth, cur = [], 0, []
+    for ch in raw:
+        depth += ch in "[{"
+        depth -= ch in "]}"
+        if ch == "," and depth == 0:
+            parts.append("".join(cur))
+            cur = []
+        else:
+            cur.append(ch)
+    parts.append("".join(cur))
+    return [p.strip() for p in parts]
+
+
 def grid_points(grid: dict[str, list[object]]) -> list[SweepPoint]:
     """The grid product in the order given; folder names like `outlier_prob=0.05`."""
     keys = list(grid)
     points = []
     for combo in itertools.product(*(grid[k] for k in keys)):
-        name = ",".join(f"{k.split('.')[-1]}={v}" for k, v in zip(keys, combo, strict=True))
+        name = ",".join(
+            f"{k.split('.')[-1]}={_dump(v).replace(' ', '')}"
+            for k, v in zip(keys, combo, strict=True)
+        )
         points.append(SweepPoint(name.replace("/", "_"), dict(zip(keys, combo, strict=True))))
     if len({p.name for p in points}) != len(points):
         raise ConfigError("sweep: two grid points share a folder name; use distinct values")

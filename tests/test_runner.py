@@ -131,6 +131,46 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     assert json.loads((out / "meta.json").read_text())["trials_resumed"] == stored
 
 
+def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_path):
+    cfg_path = _study_file(tmp_path, 10)
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "smfbench", "run", str(cfg_path), "--out", str(out), "-q"],
+        cwd=ROOT,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "parts").glob("trial_*.parquet"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C sends to the whole group
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "--resume" in err and "interrupted" in err
+    kept = len(list((out / "parts").glob("trial_*.parquet")))
+    assert kept >= 2
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "smfbench",
+            "run",
+            str(cfg_path),
+            "--out",
+            str(out),
+            "-q",
+            "--resume",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    assert len(pd.read_parquet(out / "trials.parquet")) == 30
+
+
 def test_dask_local_cluster_gives_the_same_trials_as_loky(tmp_path):
     pytest.importorskip("dask.distributed")
     from smfbench.distributed import dask_client
