@@ -631,11 +631,34 @@ def kl_section(studies: list[NavStudy]) -> Section:
     )
 
 
+def _setting_key(study: NavStudy) -> str:
+    """Scene, noise and seed of a study: two studies sharing them give the same trials."""
+    cfg = study.meta.get("config") or {}
+    if not cfg.get("noise"):  # no stored config to compare: the study stands alone
+        return f"study:{study.label}"
+    return json.dumps(
+        [
+            cfg.get("scene"),
+            cfg.get("noise"),
+            cfg.get("seed"),
+            cfg.get("model"),
+            cfg.get("mpc"),
+            study.kl,
+        ],
+        sort_keys=True,
+    )
+
+
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Pearson r of each controller's success rate with the KL over the given studies."""
     rows, data = [], []
     for c in _all_controllers(studies):
-        pts = [(s.kl, _rates(s)[c]) for s in studies if c in s.controllers and s.kl is not None]
+        pts, seen = [], set()
+        for s in studies:  # a study repeating another's scene, noise and seed is one point
+            key = _setting_key(s)
+            if c in s.controllers and s.kl is not None and key not in seen:
+                seen.add(key)
+                pts.append((s.kl, _rates(s)[c]))
         kl = np.array([k for k, _ in pts], dtype=float)
         rate = np.array([r[0] / r[1] if r[1] else math.nan for _, r in pts], dtype=float)
         ok = ~np.isnan(rate)
@@ -650,7 +673,7 @@ def kl_correlation_section(studies: list[NavStudy]) -> Section:
     return _kl_correlation(
         studies,
         "kl_correlation",
-        f"Pearson r of success rate vs measurement-noise KL across scenarios "
+        f"Pearson r of success rate vs measurement-noise KL across distinct scenarios "
         f"(the paper reports r ≈ {PAPER_R_UKF} for UKF-MPC)",
         "scenarios",
     )

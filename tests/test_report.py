@@ -202,6 +202,24 @@ def test_mcnemar_without_significance_says_so(tmp_path):
     assert rec["verdict"] == "no significant difference"
 
 
+def test_kl_correlation_counts_a_repeated_setting_once(tmp_path):
+    kls = [0.0, 0.706, 3.177]
+    rates = [9, 7, 2]
+    dirs = [
+        write_nav(tmp_path / f"s{i}", f"s{i}", {"ukf_mpc": [True] * k + [False] * (10 - k)}, kl=kl)
+        for i, (kl, k) in enumerate(zip(kls, rates, strict=True))
+    ]
+    # an ablation study re-running the last setting (same scene, noise, seed, kl) is no new point
+    dirs.append(write_nav(tmp_path / "abl", "abl", {"ukf_mpc": [True] * 2 + [False] * 8}, kl=3.177))
+    meta = json.loads((dirs[2] / "meta.json").read_text())
+    abl = json.loads((dirs[3] / "meta.json").read_text())
+    abl["config"]["noise"] = meta["config"]["noise"]
+    (dirs[3] / "meta.json").write_text(json.dumps(abl))
+    by = {r["controller"]: r for r in as_json(dirs)["kl_correlation"]}
+    assert by["ukf_mpc"]["scenarios"] == 3
+    assert by["ukf_mpc"]["pearson_r"] == pytest.approx(np.corrcoef(kls, np.array(rates) / 10)[0, 1])
+
+
 def test_kl_correlation_matches_numpy_over_three_scenarios(tmp_path):
     kls = [0.0, 0.706, 3.177]
     ukf_rates = [9, 7, 2]  # of 10
