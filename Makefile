@@ -13,8 +13,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test,dask]"
 	touch $(STAMP)
 
-run: $(STAMP)          ## the main study on the default config
-	$(BIN)/smfbench run configs/mixed.yaml $(if $(JOBS),--jobs $(JOBS))
+run: $(STAMP)          ## the main study on the default config (into out/, results/ stays as stored)
+	$(BIN)/smfbench run configs/mixed.yaml --out out/mixed $(if $(JOBS),--jobs $(JOBS))
 
 test: $(STAMP)         ## the test suite, then the regression check on results/
 	$(BIN)/python -m pytest -q

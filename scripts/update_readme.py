@@ -1,4 +1,4 @@
-"""Put the `smfbench report --format markdown` output of results/ into README.md's results section."""
+"""Put `smfbench report --format markdown` of results/ into the README's results section."""
 
 from __future__ import annotations
 

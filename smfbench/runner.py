@@ -252,6 +252,8 @@ def finalise(
     steps = store.load("steps")
     if steps is not None:
         write_parquet(steps, out_dir / "steps.parquet", STEP_KEYS)
+    else:  # a step table left by an earlier run of this folder would not match these trials
+        (out_dir / "steps.parquet").unlink(missing_ok=True)
     proc, meas = channel_model(cfg.noise.process), channel_model(cfg.noise.measurement)
     given = noise_given(proc, meas)
     path = _cached_path(cfg.model_dump_json())

@@ -71,6 +71,14 @@ def test_resume_skips_stored_trials_and_matches_an_uninterrupted_run(tmp_path):
     assert_frame_equal(_table(full), _table(part), check_exact=True)
 
 
+def test_a_rerun_without_steps_drops_the_old_step_table(tmp_path):
+    cfg = SMALL.model_copy(update={"trials": 1})
+    run_study(cfg, tmp_path, jobs=1, save_steps=1, show_progress=False)
+    assert (tmp_path / "steps.parquet").exists()
+    run_study(cfg, tmp_path, jobs=1, save_steps=0, show_progress=False)
+    assert not (tmp_path / "steps.parquet").exists()
+
+
 def test_resume_refuses_a_changed_config_unless_forced(tmp_path):
     out = tmp_path / "s"
     run_study(SMALL.model_copy(update={"trials": 1}), out, jobs=1, show_progress=False)
