@@ -52,7 +52,7 @@ def filter_cmd(
     trials: TrialsOpt = None,
     jobs: JobsOpt = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder")] = None,
-    save_steps: StepsOpt = 2,
+    save_steps: StepsOpt = 0,
     set_: SetOpt = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:

@@ -17,7 +17,7 @@ from smfbench.noise import NoiseModel, channel_model, draw_trial_noise
 from smfbench.stats import mean_ci
 
 FILTERS = ("smf", "ukf")
-METRICS = (
+ERROR_METRICS = (
     "rmse_px",
     "rmse_py",
     "rmse_theta",
@@ -25,10 +25,8 @@ METRICS = (
     "rmse_pos",
     "median_pos_err_m",
     "p95_pos_err_m",
-    "containment_rate",
-    "outliers_rejected",
-    "filter_resets",
 )
+METRICS = (*ERROR_METRICS, "containment_rate", "outliers_rejected", "filter_resets")
 
 
 def open_loop_inputs(cfg: FilterConfig) -> np.ndarray:
@@ -151,7 +149,7 @@ def summarise(trials: pd.DataFrame) -> pd.DataFrame:
         ukf = out[(out["filter"] == "ukf") & (out["noise"] == noise)]
         if smf.empty or ukf.empty:
             continue
-        for m in METRICS[:7]:
+        for m in ERROR_METRICS:
             u_val = float(ukf[m].iloc[0])
             imp = 100.0 * (u_val - float(smf[m].iloc[0])) / u_val if u_val > 0 else None
             out.loc[smf.index, f"improvement_{m}_pct"] = imp

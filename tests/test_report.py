@@ -12,6 +12,7 @@ import pytest
 from rich.console import Console
 
 from smfbench.errors import ResultsError
+from smfbench.filter_study import ERROR_METRICS
 from smfbench.report import report, success_table
 from smfbench.summary import summarise_trials
 
@@ -111,15 +112,7 @@ def write_filter(folder):
     rows = []
     for filt, scale in (("smf", 1.0), ("ukf", 2.0)):
         row = {"filter": filt, "noise": "mixed", "n": 10}
-        for m in (
-            "rmse_px",
-            "rmse_py",
-            "rmse_theta",
-            "rmse_v",
-            "rmse_pos",
-            "median_pos_err_m",
-            "p95_pos_err_m",
-        ):
+        for m in ERROR_METRICS:
             row[m], row[f"{m}_lo"], row[f"{m}_hi"] = 0.01 * scale, 0.009 * scale, 0.011 * scale
         row.update(
             containment_rate=0.95 if filt == "smf" else math.nan,
@@ -128,15 +121,7 @@ def write_filter(folder):
             step_us_mean=100.0,
         )
         if filt == "smf":
-            for m in (
-                "rmse_px",
-                "rmse_py",
-                "rmse_theta",
-                "rmse_v",
-                "rmse_pos",
-                "median_pos_err_m",
-                "p95_pos_err_m",
-            ):
+            for m in ERROR_METRICS:
                 row[f"improvement_{m}_pct"] = 50.0
         rows.append(row)
     pd.DataFrame(rows).to_parquet(folder / "filter_summary.parquet")
