@@ -1,0 +1,237 @@
+"""Loading and validating the study folders a report covers (meta.json, parquet, sweep.json)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from smfbench.errors import ResultsError
+from smfbench.results import read_json, read_parquet
+
+RESULTS_ROOT = Path("results")
+
+STATE_LABELS = {
+    "rmse_px": "px [m]",
+    "rmse_py": "py [m]",
+    "rmse_theta": "theta [rad]",
+    "rmse_v": "v [m/s]",
+    "rmse_pos": "pos [m]",
+}
+NAV_REQUIRED = ("controller", "trial", "success", "outcome")
+FILTER_REQUIRED = ("filter", "noise", "n", *STATE_LABELS)
+
+
+@dataclass
+class NavStudy:
+    """A navigation study folder: its meta and trials."""
+
+    path: Path
+    meta: dict
+    trials: pd.DataFrame
+    label: str = ""
+    controllers: list[str] = field(default_factory=list)
+
+    @property
+    def kl(self) -> float | None:
+        v = self.meta.get("kl_measurement")
+        return None if v is None else float(v)
+
+    @property
+    def noise(self) -> dict:
+        return self.meta.get("config", {}).get("noise", {}).get("measurement", {})
+
+
+@dataclass
+class FilterStudy:
+    """A filter study folder: its meta and per-(filter, noise) summary."""
+
+    path: Path
+    meta: dict
+    summary: pd.DataFrame
+    label: str = ""
+
+
+@dataclass
+class SweepPoint:
+    """One point of a sweep: its name, swept values and navigation study."""
+
+    name: str
+    values: dict
+    study: NavStudy
+
+
+@dataclass
+class Sweep:
+    """A sweep folder: the swept keys and one navigation study per point."""
+
+    path: Path
+    keys: list[str]
+    points: list[SweepPoint]
+    label: str = ""
+
+
+def _read_meta(folder: Path) -> dict:
+    meta = read_json(folder / "meta.json")
+    if not isinstance(meta, dict):
+        raise ResultsError(f"{folder / 'meta.json'}: expected a JSON object")
+    return meta
+
+
+def _require_columns(df: pd.DataFrame, columns, path: Path) -> None:
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise ResultsError(f"{path}: missing column(s) {', '.join(missing)}")
+
+
+def _controller_order(meta: dict, present) -> list[str]:
+    """Controllers in the config's order, then any others found in the data (sorted)."""
+    names: list[str] = []
+    for c in meta.get("controllers") or meta.get("config", {}).get("controllers") or []:
+        name = c.get("name") if isinstance(c, dict) else c
+        if isinstance(name, str) and name not in names:
+            names.append(name)
+    present = [str(p) for p in present]
+    ordered = [n for n in names if n in present]
+    return ordered + sorted(set(present) - set(ordered))
+
+
+def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
+    """Read a navigation study folder (meta.json, trials.parquet)."""
+    folder = Path(folder)
+    meta = meta if meta is not None else _read_meta(folder)
+    path = folder / "trials.parquet"
+    trials = read_parquet(path)
+    _require_columns(trials, NAV_REQUIRED, path)
+    trials = trials.assign(
+        success=trials["success"].astype(bool), controller=trials["controller"].astype(str)
+    )
+    label = str(meta.get("scenario") or meta.get("config", {}).get("name") or folder.name)
+    return NavStudy(
+        folder, meta, trials, label, _controller_order(meta, trials["controller"].unique())
+    )
+
+
+def load_filter(folder: Path, meta: dict | None = None) -> FilterStudy:
+    """Read a filter study folder (meta.json, filter_summary.parquet)."""
+    folder = Path(folder)
+    meta = meta if meta is not None else _read_meta(folder)
+    path = folder / "filter_summary.parquet"
+    summary = read_parquet(path)
+    _require_columns(summary, FILTER_REQUIRED, path)
+    label = str(meta.get("config", {}).get("name") or folder.name)
+    return FilterStudy(folder, meta, summary, label)
+
+
+def load_sweep(folder: Path) -> Sweep:
+    """Read a sweep folder: sweep.json and the navigation study of each point."""
+    folder = Path(folder)
+    path = folder / "sweep.json"
+    spec = read_json(path)
+    try:
+        keys = [str(k) for k in spec["keys"]]
+        raw_points = list(spec["points"])
+        points = []
+        for p in raw_points:
+            name, values, sub = str(p["name"]), dict(p["values"]), str(p["dir"])
+            points.append((name, values, sub))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ResultsError(
+            f"{path}: expected keys and points [{{name, values, dir}}] "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
+    if not points:
+        raise ResultsError(f"{path}: the sweep has no points")
+    out = []
+    for name, values, sub in points:
+        study_dir = folder / sub
+        if not (study_dir / "meta.json").exists():
+            raise ResultsError(f"{study_dir}: sweep point {name!r} has no meta.json")
+        out.append(SweepPoint(name, values, load_navigation(study_dir)))
+    return Sweep(folder, keys, out, folder.name)
+
+
+def discover(root: Path) -> tuple[list[Path], list[Path]]:
+    """Study folders (with meta.json) and sweep folders (with sweep.json) under root, sorted."""
+    studies: list[Path] = []
+    sweeps: list[Path] = []
+
+    def walk(d: Path) -> None:
+        if (d / "sweep.json").is_file():
+            sweeps.append(d)
+        elif (d / "meta.json").is_file():
+            studies.append(d)
+        else:
+            for sub in sorted(p for p in d.iterdir() if p.is_dir() and not p.name.startswith(".")):
+                walk(sub)
+
+    walk(Path(root))
+    return studies, sweeps
+
+
+@dataclass
+class Loaded:
+    """Everything one report covers."""
+
+    navigation: list[NavStudy]
+    filters: list[FilterStudy]
+    sweeps: list[Sweep]
+
+
+def _unique_labels(items) -> None:
+    """Make labels unique by adding the folder name (then an index) where two collide."""
+    seen: dict[str, int] = {}
+    for it in items:
+        seen[it.label] = seen.get(it.label, 0) + 1
+    for it in items:
+        if seen[it.label] > 1 and it.path.name != it.label:
+            it.label = f"{it.label} ({it.path.name})"
+    counts: dict[str, int] = {}
+    for it in items:
+        counts[it.label] = counts.get(it.label, 0) + 1
+        if counts[it.label] > 1:
+            it.label = f"{it.label} #{counts[it.label]}"
+
+
+def load(dirs: list[Path]) -> Loaded:
+    """Load the given folders (studies, sweeps, or folders holding them); default `results/`."""
+    study_dirs: list[Path] = []
+    sweep_dirs: list[Path] = []
+    if not dirs:
+        if RESULTS_ROOT.is_dir():
+            study_dirs, sweep_dirs = discover(RESULTS_ROOT)
+        if not study_dirs and not sweep_dirs:
+            raise ResultsError(
+                f"{RESULTS_ROOT}: no stored studies (run `smfbench run CONFIG` or "
+                "`smfbench filter CONFIG` first, or name study folders)"
+            )
+    for d in dirs:
+        d = Path(d)
+        if not d.is_dir():
+            raise ResultsError(f"{d}: no such folder")
+        found = discover(d)
+        if not found[0] and not found[1]:
+            raise ResultsError(f"{d}: no study found (no meta.json or sweep.json)")
+        study_dirs += found[0]
+        sweep_dirs += found[1]
+    loaded = Loaded([], [], [])
+    for d in dict.fromkeys(study_dirs):  # keep the order, drop repeats
+        meta = _read_meta(d)
+        kind = meta.get("study")
+        if kind == "navigation":
+            loaded.navigation.append(load_navigation(d, meta))
+        elif kind == "filter":
+            loaded.filters.append(load_filter(d, meta))
+        else:
+            raise ResultsError(
+                f"{d / 'meta.json'}: unknown study kind {kind!r} (navigation or filter)"
+            )
+    loaded.sweeps = [load_sweep(d) for d in dict.fromkeys(sweep_dirs)]
+    if not dirs:  # discovered: order scenarios from the Gaussian to the heaviest tails
+        loaded.navigation.sort(key=lambda s: (s.kl if s.kl is not None else math.inf, s.label))
+    _unique_labels(loaded.navigation)
+    _unique_labels(loaded.filters)
+    _unique_labels(loaded.sweeps)
+    return loaded

@@ -1,0 +1,616 @@
+"""The report's sections: display cells and tidy data per table, built from loaded studies."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+import pandas as pd
+
+from smfbench.report_data import STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.results import PACKAGES
+from smfbench.stats import mean_ci, paired_mcnemar, pearson_or_none, wilson_interval
+
+ALPHA = 0.05  # significance level of the paired comparisons
+PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
+NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
+
+OUTCOMES = {
+    "reached": "reached",
+    "collision": "collision",
+    "timeout": "timeout",
+    "out_of_bounds": "out of bounds",
+    "error": "error",
+}
+PATH_METRICS = {  # column -> (header, scale, digits)
+    "max_deviation_m": ("max dev. [m]", 1.0, 3),
+    "mean_deviation_m": ("mean dev. [m]", 1.0, 3),
+    "time_to_goal_s": ("time to goal [s]", 1.0, 2),
+    "steer_saturation": ("steer sat. [%]", 100.0, 1),
+    "cruise_speed_std": ("cruise v std [m/s]", 1.0, 3),
+    "brake_distance_m": ("brake dist. [m]", 1.0, 2),
+    "min_clearance_m": ("min clearance [m]", 1.0, 3),
+}
+FILTER_ERRORS = {  # column -> (header, scale, digits)
+    "median_pos_err_m": ("p50 pos [m]", 1.0, 4),
+    "p95_pos_err_m": ("p95 pos [m]", 1.0, 4),
+    "containment_rate": ("contained [%]", 100.0, 1),
+    "outliers_rejected": ("outliers rejected", 1.0, 1),
+    "filter_resets": ("resets", 1.0, 2),
+    "step_us_mean": ("step [us]", 1.0, 0),
+}
+IMPROVEMENT_METRICS = {
+    "rmse_px": "px",
+    "rmse_py": "py",
+    "rmse_theta": "theta",
+    "rmse_v": "v",
+    "rmse_pos": "pos",
+    "median_pos_err_m": "p50 pos",
+    "p95_pos_err_m": "p95 pos",
+}
+TEXT_COLUMNS = frozenset({"verdict"})  # text columns after the leading label columns
+
+
+# ---------------------------------------------------------------------------------------------
+# cell formatters (shared with the rendering in smfbench.report)
+
+
+def _fmt(value, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and value != value):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def success_cell(successes: int, n: int, lo: float, hi: float) -> str:
+    """`93.0% [86.3, 96.6]`: success rate with its Wilson 95% interval."""
+    rate = 100.0 * successes / n if n else 0.0
+    return f"{rate:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+# ---------------------------------------------------------------------------------------------
+# tables
+
+
+@dataclass
+class Section:
+    """One table of the report: display cells for table/markdown and tidy data for csv/json."""
+
+    name: str
+    title: str
+    columns: list[str]
+    rows: list[list[str]]
+    data: pd.DataFrame
+    left: int = 1  # how many leading columns are labels (left-aligned)
+
+    def is_left(self, i: int) -> bool:
+        """Whether column i holds text (left-aligned) rather than numbers."""
+        return i < self.left or self.columns[i] in TEXT_COLUMNS
+
+
+def _nan_to_none(v):
+    if v is None:
+        return None
+    try:
+        return None if (isinstance(v, float | np.floating) and math.isnan(v)) else v
+    except TypeError:
+        return v
+
+
+def _fmt_p(p: float) -> str:
+    return f"{p:.4f}" if p >= 1e-3 else f"{p:.1e}"
+
+
+def _fmt_r(r: float | None) -> str:
+    return NA_PEARSON if r is None else f"{r:+.3f}"
+
+
+def _mean_ci(values) -> tuple[float, float, float, int]:
+    """(mean, lo, hi, n) of the non-NaN values; NaNs if there are none."""
+    v = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)
+    n = int(np.count_nonzero(~np.isnan(v)))
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    m, lo, hi = mean_ci(v)
+    return m, lo, hi, n
+
+
+def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
+    if m != m:
+        return "-"
+    return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
+
+
+def _rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
+    """Per controller: (successes, n, Wilson lo, Wilson hi)."""
+    out = {}
+    for name in study.controllers:
+        grp = study.trials[study.trials["controller"] == name]
+        k, n = int(grp["success"].sum()), len(grp)
+        out[name] = (k, n, *wilson_interval(k, n))
+    return out
+
+
+def _all_controllers(studies: list[NavStudy]) -> list[str]:
+    names: list[str] = []
+    for s in studies:
+        names += [c for c in s.controllers if c not in names]
+    return names
+
+
+def success_section(studies: list[NavStudy]) -> Section:
+    """Controllers x scenarios: success rate with its Wilson 95% interval."""
+    ctrls = _all_controllers(studies)
+    rates = {s.label: _rates(s) for s in studies}
+    rows, data = [], []
+    for c in ctrls:
+        row = [c]
+        for s in studies:
+            if c in rates[s.label]:
+                k, n, lo, hi = rates[s.label][c]
+                row.append(success_cell(k, n, lo, hi))
+                data.append(
+                    {
+                        "scenario": s.label,
+                        "controller": c,
+                        "n": n,
+                        "successes": k,
+                        "success_rate": k / n if n else math.nan,
+                        "ci_lo": lo,
+                        "ci_hi": hi,
+                    }
+                )
+            else:
+                row.append("-")
+        rows.append(row)
+    return Section(
+        "success",
+        "Success rate per controller and scenario (Wilson 95% interval)",
+        ["controller", *(s.label for s in studies)],
+        rows,
+        pd.DataFrame(data),
+    )
+
+
+def outcome_section(studies: list[NavStudy]) -> Section:
+    """Outcome counts per scenario and controller."""
+    rows, data = [], []
+    for s in studies:
+        for c in s.controllers:
+            grp = s.trials[s.trials["controller"] == c]
+            counts = {k: int((grp["outcome"] == k).sum()) for k in OUTCOMES}
+            rows.append([s.label, c, str(len(grp)), *(str(counts[k]) for k in OUTCOMES)])
+            data.append({"scenario": s.label, "controller": c, "n": len(grp), **counts})
+    return Section(
+        "outcomes",
+        "Trial outcomes per scenario and controller (counts)",
+        ["scenario", "controller", "n", *OUTCOMES.values()],
+        rows,
+        pd.DataFrame(data),
+        left=2,
+    )
+
+
+def paired_section(studies: list[NavStudy]) -> Section:
+    """Exact McNemar test for every pair of controllers, trials paired by index."""
+    rows, data = [], []
+    for s in studies:
+        by_trial = s.trials.pivot_table(
+            index="trial", columns="controller", values="success", aggfunc="first"
+        )
+        for a, b in combinations(s.controllers, 2):
+            both = by_trial[[a, b]].dropna()
+            a_only, b_only, p = paired_mcnemar(
+                both[a].astype(bool).to_numpy(), both[b].astype(bool).to_numpy()
+            )
+            if p < ALPHA:
+                verdict = f"{a} better" if a_only > b_only else f"{b} better"
+            else:
+                verdict = "no significant difference"
+            rows.append(
+                [s.label, a, b, str(len(both)), str(a_only), str(b_only), _fmt_p(p), verdict]
+            )
+            data.append(
+                {
+                    "scenario": s.label,
+                    "controller_a": a,
+                    "controller_b": b,
+                    "pairs": len(both),
+                    "a_only": a_only,
+                    "b_only": b_only,
+                    "p_value": p,
+                    "verdict": verdict,
+                }
+            )
+    return Section(
+        "paired",
+        f"Paired comparisons per scenario: exact McNemar test on trials "
+        f"paired by index (significance {ALPHA})",
+        ["scenario", "A", "B", "pairs", "A only", "B only", "p", "verdict"],
+        rows,
+        pd.DataFrame(data),
+        left=3,
+    )
+
+
+def rmse_section(studies: list[NavStudy]) -> Section:
+    """Estimation RMSE per state, mean over trials with a 95% t-interval."""
+    rows, data = [], []
+    for s in studies:
+        for c in s.controllers:
+            grp = s.trials[s.trials["controller"] == c]
+            row = [s.label, c]
+            for col in STATE_LABELS:
+                m, lo, hi, n = _mean_ci(grp[col]) if col in grp else (math.nan,) * 3 + (0,)
+                row.append(_fmt_ci(m, lo, hi))
+                data.append(
+                    {
+                        "scenario": s.label,
+                        "controller": c,
+                        "state": col[5:],
+                        "mean": m,
+                        "ci_lo": lo,
+                        "ci_hi": hi,
+                        "n": n,
+                    }
+                )
+            rows.append(row)
+    return Section(
+        "rmse",
+        "Estimation RMSE per state (mean over trials ± 95% t-interval)",
+        ["scenario", "controller", *STATE_LABELS.values()],
+        rows,
+        pd.DataFrame(data),
+        left=2,
+    )
+
+
+def path_section(studies: list[NavStudy]) -> Section:
+    """Path quality: deviation from the reference, time to goal, inputs, clearance."""
+    rows, data = [], []
+    for s in studies:
+        for c in s.controllers:
+            grp = s.trials[s.trials["controller"] == c]
+            row, rec = [s.label, c], {"scenario": s.label, "controller": c}
+            for col, (_, scale, digits) in PATH_METRICS.items():
+                if col not in grp:
+                    v = math.nan
+                else:
+                    vals = grp.loc[grp["success"], col] if col == "time_to_goal_s" else grp[col]
+                    v = pd.to_numeric(vals, errors="coerce").mean()
+                rec[col] = _nan_to_none(float(v))
+                row.append(_fmt(rec[col] * scale if rec[col] is not None else None, digits))
+            rows.append(row)
+            data.append(rec)
+    return Section(
+        "path",
+        "Path quality per scenario and controller (means over trials; "
+        "time to goal over successful trials)",
+        ["scenario", "controller", *(h for h, _, _ in PATH_METRICS.values())],
+        rows,
+        pd.DataFrame(data),
+        left=2,
+    )
+
+
+def kl_section(studies: list[NavStudy]) -> Section:
+    """Each scenario's measurement-noise KL divergence from the equal-variance Gaussian."""
+    rows, data = [], []
+    for s in studies:
+        noise = s.noise
+        kind = str(noise.get("type", s.trials["noise"].iloc[0] if "noise" in s.trials else "?"))
+        p = noise.get("outlier_prob") if kind == "mixed" else None
+        kl_p = _nan_to_none(s.meta.get("kl_process"))
+        rows.append([s.label, kind, "-" if p is None else f"{p:g}", _fmt(s.kl, 3), _fmt(kl_p, 3)])
+        data.append(
+            {
+                "scenario": s.label,
+                "noise": kind,
+                "outlier_prob": p,
+                "kl_measurement": s.kl,
+                "kl_process": kl_p,
+            }
+        )
+    return Section(
+        "kl",
+        "Noise KL divergence from the equal-variance Gaussian per scenario "
+        "(nats, summed over the 4 components)",
+        ["scenario", "measurement noise", "outlier prob", "KL measurement", "KL process"],
+        rows,
+        pd.DataFrame(data),
+        left=2,
+    )
+
+
+def _setting_key(study: NavStudy) -> str:
+    """Scene, noise and seed of a study: two studies sharing them give the same trials."""
+    cfg = study.meta.get("config") or {}
+    if not cfg.get("noise"):  # no stored config to compare: the study stands alone
+        return f"study:{study.label}"
+    return json.dumps(
+        [
+            cfg.get("scene"),
+            cfg.get("noise"),
+            cfg.get("seed"),
+            cfg.get("model"),
+            cfg.get("mpc"),
+            study.kl,
+        ],
+        sort_keys=True,
+    )
+
+
+def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
+    """Pearson r of each controller's success rate with the KL over the given studies."""
+    rows, data = [], []
+    for c in _all_controllers(studies):
+        pts, seen = [], set()
+        for s in studies:  # a study repeating another's scene, noise and seed is one point
+            key = _setting_key(s)
+            if c in s.controllers and s.kl is not None and key not in seen:
+                seen.add(key)
+                pts.append((s.kl, _rates(s)[c]))
+        kl = np.array([k for k, _ in pts], dtype=float)
+        rate = np.array([r[0] / r[1] if r[1] else math.nan for _, r in pts], dtype=float)
+        ok = ~np.isnan(rate)
+        r = pearson_or_none(kl[ok], rate[ok])
+        rows.append([c, _fmt_r(r), str(int(ok.sum()))])
+        data.append({"controller": c, "pearson_r": r, what: int(ok.sum())})
+    return Section(name, title, ["controller", "Pearson r", what], rows, pd.DataFrame(data))
+
+
+def kl_correlation_section(studies: list[NavStudy]) -> Section:
+    """Across scenarios: Pearson r of success rate vs measurement-noise KL per controller."""
+    return _kl_correlation(
+        studies,
+        "kl_correlation",
+        f"Pearson r of success rate vs measurement-noise KL across distinct scenarios "
+        f"(the paper reports r ≈ {PAPER_R_UKF} for UKF-MPC)",
+        "scenarios",
+    )
+
+
+def _filter_rows(study: FilterStudy) -> pd.DataFrame:
+    noises = study.meta.get("config", {}).get("noise_types") or []
+    order = {n: i for i, n in enumerate(noises)}
+    df = study.summary.copy()
+    df["_o"] = df["noise"].map(lambda n: order.get(n, len(order)))
+    df["_f"] = df["filter"].map(lambda f: {"smf": 0, "ukf": 1}.get(f, 2))
+    return df.sort_values(["_o", "noise", "_f", "filter"]).drop(columns=["_o", "_f"])
+
+
+def _title_suffix(study: FilterStudy, many: bool) -> str:
+    return f" [{study.label}]" if many else ""
+
+
+def filter_sections(studies: list[FilterStudy]) -> list[Section]:
+    """SMF vs UKF per noise: RMSE per state, error percentiles and counts, improvement."""
+    many = len(studies) > 1
+    rmse_rows, rmse_data, err_rows, err_data, imp_rows, imp_data = [], [], [], [], [], []
+    for st in studies:
+        df = _filter_rows(st)
+        given = st.meta.get("noise_given", {})
+        for _, r in df.iterrows():
+            lead = ([st.label] if many else []) + [str(r["noise"]), str(r["filter"]).upper()]
+            cells = []
+            for col in STATE_LABELS:
+                m = _nan_to_none(r[col])
+                lo, hi = r.get(f"{col}_lo", math.nan), r.get(f"{col}_hi", math.nan)
+                cells.append(
+                    _fmt_ci(m if m is not None else math.nan, lo, hi)
+                    if lo == lo and hi == hi
+                    else _fmt(m)
+                )
+                rmse_data.append(
+                    {
+                        "study": st.label,
+                        "noise": r["noise"],
+                        "filter": r["filter"],
+                        "state": col[5:],
+                        "mean": m,
+                        "ci_lo": _nan_to_none(lo),
+                        "ci_hi": _nan_to_none(hi),
+                        "n": int(r["n"]),
+                    }
+                )
+            rmse_rows.append(lead + cells)
+            rec = {"study": st.label, "noise": r["noise"], "filter": r["filter"]}
+            cells = []
+            for col, (_, scale, digits) in FILTER_ERRORS.items():
+                v = _nan_to_none(r.get(col))
+                rec[col] = v
+                cells.append(_fmt(None if v is None else v * scale, digits))
+            err_rows.append(lead + cells)
+            err_data.append(rec)
+        smf = df[df["filter"] == "smf"]
+        for _, r in smf.iterrows():
+            kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
+            rec = {"study": st.label, "noise": r["noise"], "kl_measurement": kl}
+            cells = []
+            for col in IMPROVEMENT_METRICS:
+                v = _nan_to_none(r.get(f"improvement_{col}_pct"))
+                rec[f"improvement_{col}_pct"] = v
+                cells.append("-" if v is None else f"{v:+.1f}%")
+            imp_rows.append(([st.label] if many else []) + [str(r["noise"]), _fmt(kl, 3)] + cells)
+            imp_data.append(rec)
+    lead = (["study"] if many else []) + ["noise", "filter"]
+    k = len(lead)
+    return [
+        Section(
+            "filter_rmse",
+            "Filter study: SMF vs UKF estimation RMSE per state "
+            "(mean over trials ± 95% t-interval)",
+            lead + list(STATE_LABELS.values()),
+            rmse_rows,
+            pd.DataFrame(rmse_data),
+            left=k,
+        ),
+        Section(
+            "filter_errors",
+            "Filter study: position-error percentiles, containment of the "
+            "true state, outliers rejected, resets and time per step (means over trials)",
+            lead + [h for h, _, _ in FILTER_ERRORS.values()],
+            err_rows,
+            pd.DataFrame(err_data),
+            left=k,
+        ),
+        Section(
+            "filter_improvement",
+            "Filter study: SMF improvement over UKF per noise "
+            "(100 (UKF - SMF) / UKF; positive = SMF lower error)",
+            lead[:-1] + ["KL measurement"] + list(IMPROVEMENT_METRICS.values()),
+            imp_rows,
+            pd.DataFrame(imp_data),
+            left=k - 1,
+        ),
+    ]
+
+
+def sweep_sections(sweep: Sweep) -> list[Section]:
+    """Success rate against the swept value per controller, and its KL correlation."""
+    studies = [p.study for p in sweep.points]
+    ctrls = _all_controllers(studies)
+    keys = sweep.keys
+    short = [k.rsplit(".", 1)[-1] for k in keys]
+    rows, data = [], []
+    for p in sweep.points:
+        rates = _rates(p.study)
+        row = [p.name, *(_cell_value(p.values.get(k)) for k in keys), _fmt(p.study.kl, 3)]
+        for c in ctrls:
+            if c in rates:
+                k_, n, lo, hi = rates[c]
+                row.append(success_cell(k_, n, lo, hi))
+                data.append(
+                    {
+                        "sweep": sweep.label,
+                        "point": p.name,
+                        **{k: p.values.get(k) for k in keys},
+                        "kl_measurement": p.study.kl,
+                        "controller": c,
+                        "n": n,
+                        "successes": k_,
+                        "success_rate": k_ / n if n else math.nan,
+                        "ci_lo": lo,
+                        "ci_hi": hi,
+                    }
+                )
+            else:
+                row.append("-")
+        rows.append(row)
+    success = Section(
+        f"sweep_success[{sweep.label}]",
+        f"Sweep {sweep.label}: success rate (Wilson 95% interval) against {', '.join(keys)}",
+        ["point", *short, "KL measurement", *ctrls],
+        rows,
+        pd.DataFrame(data),
+        left=1,
+    )
+    corr = _kl_correlation(
+        studies,
+        f"sweep_kl_correlation[{sweep.label}]",
+        f"Sweep {sweep.label}: Pearson r of success rate vs measurement-noise "
+        f"KL over the sweep points",
+        "points",
+    )
+    corr.data.insert(0, "sweep", sweep.label)
+    return [success, corr]
+
+
+def _cell_value(v) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_cell_value(x) for x in v) + "]"
+    return str(v)
+
+
+def studies_section(loaded: Loaded) -> Section:
+    """Where the numbers come from: one row per study folder."""
+    rows, data = [], []
+    items = (
+        [("navigation", s.label, s.meta, s.path) for s in loaded.navigation]
+        + [("filter", s.label, s.meta, s.path) for s in loaded.filters]
+        + [
+            ("sweep point", f"{sw.label}/{p.name}", p.study.meta, p.study.path)
+            for sw in loaded.sweeps
+            for p in sw.points
+        ]
+    )
+    for kind, label, meta, path in items:
+        cfg = meta.get("config", {})
+        noise = (
+            cfg.get("noise", {}).get("measurement", {}).get("type", "-")
+            if kind != "filter"
+            else ", ".join(cfg.get("noise_types") or [])
+        )
+        wall = _nan_to_none(meta.get("wall_time_s"))
+        rows.append(
+            [
+                label,
+                kind,
+                path.name,
+                noise,
+                str(meta.get("config_hash", "-")),
+                str(meta.get("trials", "-")),
+                _fmt(wall, 1),
+            ]
+        )
+        data.append(
+            {
+                "study": label,
+                "kind": kind,
+                "folder": path.name,
+                "noise": noise,
+                "trials": meta.get("trials"),
+                "config_hash": meta.get("config_hash"),
+                "git_commit": meta.get("git_commit"),
+                "wall_time_s": wall,
+                "versions": _versions_text([meta]),
+            }
+        )
+    return Section(
+        "studies",
+        "Studies in this report",
+        ["study", "kind", "folder", "noise", "config hash", "trials", "wall time [s]"],
+        rows,
+        pd.DataFrame(data),
+        left=5,
+    )
+
+
+def _versions_text(metas: list[dict]) -> str:
+    found: dict[str, set[str]] = {}
+    for m in metas:
+        for k, v in (m.get("versions") or {}).items():
+            found.setdefault(str(k), set()).add(str(v))
+    order = ["smfbench", "python", *(p for p in PACKAGES if p != "smfbench")]
+    names = [n for n in order if n in found] + sorted(set(found) - set(order))
+    return ", ".join(f"{n} {' / '.join(sorted(found[n]))}" for n in names) or "versions unknown"
+
+
+def build(loaded: Loaded) -> list[tuple[str, list[Section]]]:
+    """The report's sections, grouped under headings."""
+    groups: list[tuple[str, list[Section]]] = [("Provenance", [studies_section(loaded)])]
+    nav = loaded.navigation
+    if nav:
+        groups.append(
+            (
+                "Navigation studies",
+                [
+                    success_section(nav),
+                    outcome_section(nav),
+                    paired_section(nav),
+                    rmse_section(nav),
+                    kl_section(nav),
+                    kl_correlation_section(nav),
+                    path_section(nav),
+                ],
+            )
+        )
+    if loaded.filters:
+        groups.append(("Filter study", filter_sections(loaded.filters)))
+    for sw in loaded.sweeps:
+        groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
+    return groups
