@@ -12,8 +12,8 @@ import pandas as pd
 from smfbench.config import NavigationConfig
 from smfbench.controllers import Controller
 from smfbench.estimators.factory import make_estimator
-from smfbench.metrics import error_summary, estimation_errors
-from smfbench.model import STATE_NAMES, THETA, step, wrap_angle
+from smfbench.metrics import error_summary, estimation_errors, step_columns
+from smfbench.model import THETA, step, wrap_angle
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.sqp import SQPController
 from smfbench.noise import channel_model, draw_trial_noise
@@ -262,20 +262,7 @@ def _step_table(ctrl, trial, log: EpisodeLog, obstacles, r_vehicle) -> pd.DataFr
     true = np.asarray(log.true)
     K1 = len(true)
     data = {"controller": ctrl.name, "trial": trial, "step": np.arange(K1)}
-    for prefix, arr in (
-        ("true", true),
-        ("meas", np.asarray(log.meas)),
-        ("est", np.asarray(log.est)),
-    ):
-        for i, s in enumerate(STATE_NAMES):
-            data[f"{prefix}_{s}"] = arr[:, i]
-    flat = np.asarray(log.shape).reshape(K1, 16)
-    for idx in range(16):
-        data[f"P_{idx // 4}{idx % 4}"] = flat[:, idx]
-    u = np.full((K1, 2), np.nan)
-    if log.u:
-        u[: len(log.u)] = np.asarray(log.u)
-    data["u_delta"], data["u_a"] = u[:, 0], u[:, 1]
+    data.update(step_columns(true, log.meas, log.est, log.shape, log.u))
     data["outlier"] = np.asarray(log.outlier, bool)
     data["inside"] = np.asarray(log.inside, bool) if log.inside else np.zeros(K1, bool)
     data["clearance_m"] = true_clearance(true[:, :2], obstacles, r_vehicle)

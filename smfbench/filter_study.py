@@ -11,8 +11,8 @@ import pandas as pd
 
 from smfbench.config import FilterConfig
 from smfbench.estimators.factory import make_estimator
-from smfbench.metrics import error_summary, estimation_errors
-from smfbench.model import STATE_NAMES, step
+from smfbench.metrics import error_summary, estimation_errors, step_columns
+from smfbench.model import step
 from smfbench.noise import NoiseModel, channel_model, draw_trial_noise
 from smfbench.stats import mean_ci
 
@@ -117,16 +117,13 @@ def run_filter_trial(
 
 
 def _step_table(filter_name, noise_type, trial, truth, y, centers, shapes, u, outlier):
-    K1 = len(truth)
-    data = {"filter": filter_name, "noise": noise_type, "trial": trial, "step": np.arange(K1)}
-    for prefix, arr in (("true", truth), ("meas", y), ("est", centers)):
-        for i, s in enumerate(STATE_NAMES):
-            data[f"{prefix}_{s}"] = arr[:, i]
-    flat = shapes.reshape(K1, 16)
-    for idx in range(16):
-        data[f"P_{idx // 4}{idx % 4}"] = flat[:, idx]
-    u_pad = np.vstack([u, np.full((1, 2), np.nan)])  # no input is applied after the last step
-    data["u_delta"], data["u_a"] = u_pad[:, 0], u_pad[:, 1]
+    data = {
+        "filter": filter_name,
+        "noise": noise_type,
+        "trial": trial,
+        "step": np.arange(len(truth)),
+    }
+    data.update(step_columns(truth, y, centers, shapes, u))
     data["outlier"] = outlier
     return pd.DataFrame(data)
 

@@ -25,3 +25,24 @@ def error_summary(err: np.ndarray) -> dict[str, float]:
     out["median_pos_err_m"] = float(np.median(pos))
     out["p95_pos_err_m"] = float(np.percentile(pos, 95))
     return out
+
+
+def step_columns(
+    true: np.ndarray, meas: np.ndarray, est: np.ndarray, shapes: np.ndarray, u: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The step-table columns of DESIGN.md 7: true_*, meas_*, est_* (K+1, 4), P_00..P_33 from
+    shapes (K+1, 4, 4), and u_delta, u_a from the inputs applied after each step (<= K+1, 2),
+    NaN where no input followed (the last step)."""
+    K1 = len(true)
+    data: dict[str, np.ndarray] = {}
+    for prefix, arr in (("true", true), ("meas", meas), ("est", est)):
+        for i, s in enumerate(STATE_NAMES):
+            data[f"{prefix}_{s}"] = np.asarray(arr)[:, i]
+    flat = np.asarray(shapes).reshape(K1, 16)
+    for idx in range(16):
+        data[f"P_{idx // 4}{idx % 4}"] = flat[:, idx]
+    padded = np.full((K1, 2), np.nan)
+    if len(u):
+        padded[: len(u)] = np.asarray(u)
+    data["u_delta"], data["u_a"] = padded[:, 0], padded[:, 1]
+    return data

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -34,6 +35,11 @@ def _pinned(fn: Callable[..., Any], *args: Any) -> Any:
         return fn(*args)
     with threadpool_limits(limits=1):
         return fn(*args)
+
+
+def _ignore_sigint() -> None:
+    """Worker start-up: Ctrl-C is the main process's to handle (it keeps the finished trials)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class _Rate(TextColumn):
@@ -78,9 +84,8 @@ def imap_unordered(
         return
     for env in BLAS_ENV:
         os.environ.setdefault(env, "1")
-    with parallel_config(
-        backend=backend, n_jobs=n_jobs, inner_max_num_threads=1 if backend == "loky" else None
-    ):
+    loky = {"inner_max_num_threads": 1, "initializer": _ignore_sigint} if backend == "loky" else {}
+    with parallel_config(backend=backend, n_jobs=n_jobs, **loky):
         runner = Parallel(return_as="generator_unordered", batch_size=1, pre_dispatch="2*n_jobs")
         yield from runner(delayed(_pinned)(fn, *task) for task in tasks)
 
