@@ -219,8 +219,6 @@ def _backend(backend: str, scheduler: str | None, jobs: int | None):
     """A context that provides the chosen joblib backend (a dask Client for `dask`)."""
     import contextlib
 
-    from smfbench.errors import UserError
-
     if backend == "loky":
         if scheduler:
             raise UserError("--scheduler needs --backend dask")

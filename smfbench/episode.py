@@ -168,7 +168,7 @@ def make_solver(cfg, ctrl, weights, obstacles, proc, meas):
 
 def _decide(positions: list, cfg: NavigationConfig) -> tuple[str | None, int | None]:
     """Outcome decided by the newest true position, or None to go on."""
-    outcome, k = classify(np.asarray(positions[-1:]), cfg)
+    outcome, _ = classify(np.asarray(positions[-1:]), cfg)
     if outcome == "timeout":
         return None, None
     return outcome, len(positions) - 1

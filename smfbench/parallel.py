@@ -8,6 +8,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 from joblib import Parallel, delayed, parallel_config
+from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -16,6 +17,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
 
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -49,15 +51,11 @@ class _Rate(TextColumn):
 
     def render(self, task):  # noqa: ANN001 - rich's signature
         speed = task.finished_speed or task.speed
-        from rich.text import Text
-
         return Text(f"{speed:.1f} {self.unit}/s" if speed else f"- {self.unit}/s")
 
 
 def progress_bar(description: str, unit: str = "trials") -> Progress:
     """The progress bar every long command shows (to stderr, so stdout stays clean)."""
-    from rich.console import Console
-
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
