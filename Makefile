@@ -5,6 +5,14 @@ BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed-stamp
 JOBS   ?=
 
+# The maps (issue 9): navigation on random scenes, x = measurement-noise family, y = bound scale
+# 1, 2, 3; filter study, x = noise family, y = process bound (ratio 0.1, 0.3, 1 to the
+# measurement bound). tests/test_makefile.py checks them against the stored map.json axes.
+MAP_FAMILIES        ?= gaussian,uniform,mixed,bias,drift,adversarial
+MAP_BOUNDS          ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]
+MAP_FILTER_FAMILIES ?= [gaussian],[uniform],[mixed],[bias],[drift]
+MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.05,0.2]
+
 .PHONY: run test check bench results results-families results-zonotope maps map-random readme lint clean
 
 $(STAMP): pyproject.toml

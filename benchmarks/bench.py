@@ -411,17 +411,17 @@ class _Comparing:
     def __getattr__(self, name):
         return getattr(self.sq, name)
 
-    def control(self, x, P, u_prev, ref):
+    def control(self, x, P, u_prev, ref, generators=None):
         compare = self.k % self.every == 0
         self.k += 1
         if compare:
             self.sl.u_plan = None if self.sq.u_plan is None else self.sq.u_plan.copy()
         t0 = time.perf_counter()
-        res = self.sq.control(x, P, u_prev, ref)
+        res = self.sq.control(x, P, u_prev, ref, generators)
         t_sqp = 1e3 * (time.perf_counter() - t0)
         if compare and not res.qp_failed:
             t0 = time.perf_counter()
-            res2 = self.sl.control(x, P, u_prev, ref)
+            res2 = self.sl.control(x, P, u_prev, ref, generators)
             t_nlp = 1e3 * (time.perf_counter() - t0)
             j1, j2 = res.problem.cost(self.sq.u_plan), res2.problem.cost(self.sl.u_plan)
             self.rows.append((t_sqp, t_nlp, (j1 - j2) / max(abs(j2), 1e-9)))
