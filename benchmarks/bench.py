@@ -482,6 +482,17 @@ def bench_filter(lines: list[str], targets: Targets, jobs: int) -> None:
         f"(predict + update), ratio SMF / UKF **{ratio:.2f}**.",
         "",
     ]
+    n_steps = cfg.trials * len(cfg.noise_types) * cfg.steps  # per filter
+    smf_s, ukf_s = (1e-6 * n_steps * float(per[f]) for f in ("smf", "ukf"))
+    other = max(jobs * wall - smf_s - ukf_s, 0.0)
+    at_target = (ukf_s * (1.0 + FILTER_RATIO_TARGET) + other) / jobs
+    lines += [
+        f"Core-seconds ({jobs} jobs x {wall:.1f} s = {jobs * wall:.0f}): SMF {smf_s:.1f}, UKF "
+        f"{ukf_s:.1f}, other (noise, simulation, metrics, workers) {other:.1f}. With the SMF at "
+        f"{FILTER_RATIO_TARGET}x the UKF (the ratio target) and the UKF as it is, the study "
+        f"would take **{at_target:.1f} s** (target {FILTER_STUDY_TARGET_S:.0f} s).",
+        "",
+    ]
     targets.add("filter study: SMF step / UKF step", ratio, FILTER_RATIO_TARGET)
     if jobs == 2:
         targets.add("filter study wall on 2 jobs [s]", wall, FILTER_STUDY_TARGET_S, "{:.1f}")
@@ -497,18 +508,21 @@ def bench_studies(lines: list[str], targets: Targets, jobs: int, trials: int | N
     ]
     total = 0.0
     mixed = None
+    tables = []
     for name in ("gaussian", "uniform", "mixed"):
         cfg = load_navigation(CONFIGS / f"{name}.yaml", [f"trials={trials}"] if trials else [])
         out = Path(tempfile.mkdtemp())
         t0 = time.perf_counter()
         run_study(cfg, out, jobs=jobs, show_progress=False)
         wall = time.perf_counter() - t0
+        tables.append(pd.read_parquet(out / "trials.parquet"))
         if name == "mixed":
-            mixed = pd.read_parquet(out / "trials.parquet")
+            mixed = tables[-1]
         shutil.rmtree(out)
         total += wall
         lines.append(f"| {name} | {cfg.trials} | {jobs} | {wall:.1f} | {cfg.trials / wall:.2f} |")
     lines += ["", f"Full study (3 configs x 3 controllers): **{total:.1f} s** on {jobs} jobs.", ""]
+    lines += study_budget(pd.concat(tables, ignore_index=True), total, jobs)
     if mixed is not None:
         lines += [
             "Per-step means of the mixed study (medians over trials, ms):",
@@ -531,6 +545,31 @@ def bench_studies(lines: list[str], targets: Targets, jobs: int, trials: int | N
         lines.append("")
     if jobs == 2 and not trials:
         targets.add("full study wall on 2 jobs [s]", total, FULL_STUDY_TARGET_S, "{:.1f}")
+
+
+def study_budget(trials: pd.DataFrame, wall: float, jobs: int) -> list[str]:
+    """Where the full study's core-seconds go, and the wall time the ratio target would allow.
+
+    Each trial row holds per-step means and its step count: their products are the seconds
+    spent in OSQP (update + solve) and in the estimator + QP build; the rest of jobs x wall
+    (simulation, planner, logging, worker start) is "other". At the ratio target r the estimator
+    + build cost (r - 1) x the solve, so the study cannot take less than
+    (r x solve + other) / jobs unless OSQP's own time or "other" shrinks.
+    """
+    n = trials["steps"].fillna(0)
+    solve = float((trials["qp_ms_mean"] * n).sum()) / 1e3
+    around = float(((trials["estimator_ms_mean"] + trials["build_ms_mean"]) * n).sum()) / 1e3
+    other = max(jobs * wall - solve - around, 0.0)
+    at_target = (RATIO_TARGET * solve + other) / jobs
+    return [
+        f"Core-seconds of the full study ({jobs} jobs x {wall:.1f} s = {jobs * wall:.0f}): "
+        f"OSQP update + solve {solve:.0f}, estimator + QP build {around:.0f}, other "
+        f"(simulation, planner, logging, workers) {other:.0f}. With estimator + build at "
+        f"{RATIO_TARGET - 1:.1f}x the solve (the ratio target) the study would take "
+        f"**{at_target:.0f} s**; with estimator + build free, {(solve + other) / jobs:.0f} s "
+        f"(target {FULL_STUDY_TARGET_S:.0f} s).",
+        "",
+    ]
 
 
 def bench_sweep(lines: list[str], jobs: int, trials: int) -> None:

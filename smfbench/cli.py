@@ -255,6 +255,12 @@ def check_cmd(
     trials: Annotated[
         int, typer.Option("--trials", "-n", min=0, help="trials re-run per study (0: none)")
     ] = 10,
+    cell_trials: Annotated[
+        int,
+        typer.Option(
+            "--cell-trials", min=0, help="trials re-run per sweep point and map cell (0: none)"
+        ),
+    ] = 2,
     tolerance: Annotated[float, typer.Option(help="relative tolerance on metrics")] = 1e-6,
     results: Annotated[Path, typer.Option(help="stored results folder")] = Path("results"),
     jobs: JobsOpt = None,
@@ -262,7 +268,7 @@ def check_cmd(
     """Verify checksums, summaries and README of the stored results, re-run the first trials."""
     from smfbench.studies.check import check_table, run_check
 
-    checks = run_check(results, trials, tolerance, jobs=jobs)
+    checks = run_check(results, trials, tolerance, jobs=jobs, cell_trials=cell_trials)
     out_console.print(check_table(checks))
     if not all(c.ok for c in checks):
         raise typer.Exit(1)

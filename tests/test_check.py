@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -16,6 +17,7 @@ from smfbench.cli import app
 from smfbench.config import load_filter, load_navigation
 from smfbench.report.readme import NARRATIVE, RESULTS, update_readme
 from smfbench.store.results import sha256_file
+from smfbench.studies.check import run_check
 from smfbench.studies.filter_study import run_filter_study
 from smfbench.studies.runner import run_study
 from smfbench.studies.sweep import run_sweep
@@ -84,14 +86,19 @@ def _check(results, *extra):
         return runner.invoke(app, ["check", "--results", results.name, "--jobs", "1", *extra])
 
 
-def _verdicts(output: str) -> dict[str, str]:
-    """study -> verdict cell, read from the check table's rows."""
+def _rows(output: str) -> dict[str, list[str]]:
+    """study -> the cells of its row in the check table (study, kind, trials, verdict)."""
     out = {}
     for line in output.splitlines():
         cells = [c.strip() for c in line.split("│")]
         if len(cells) >= 6 and cells[2] in ("navigation", "filter", "sweep", "readme"):
-            out[cells[1].rsplit("/", 1)[-1]] = cells[4]
+            out[cells[1].rsplit("/", 1)[-1]] = cells[1:5]
     return out
+
+
+def _verdicts(output: str) -> dict[str, str]:
+    """study -> verdict cell, read from the check table's rows."""
+    return {k: v[3] for k, v in _rows(output).items()}
 
 
 def _rewrite_meta_checksum(folder, rel):
@@ -329,3 +336,20 @@ def test_a_filter_study_with_named_entries_is_consistent_with_its_trials(tmp_pat
     cfg = load_filter(CONFIGS / "filter_families.yaml", ["trials=1", "noise_types=[uniform]"])
     run_filter_study(cfg, tmp_path, jobs=1, show_progress=False)
     assert verify_summary(tmp_path, "filter", "families") == []
+
+
+def test_cell_trials_sets_the_re_runs_of_sweep_points_apart_from_studies(store):
+    checks = {Path(c.study).name: c for c in run_check(store, trials=3, jobs=1, cell_trials=0)}
+    assert checks["mixed"].trials_checked == 3 and checks["filter"].trials_checked == 2
+    for point in ("outlier_prob=0", "outlier_prob=0.2"):
+        assert checks[point].trials_checked == 0 and checks[point].ok  # files, summary still
+    res = _check(store, "--trials", "1", "--cell-trials", "1")
+    assert res.exit_code == 0, res.output
+    assert {k: v[2] for k, v in _rows(res.output).items()} == {
+        "mixed": "1",
+        "filter": "1",
+        "sweep_p": "0",
+        "outlier_prob=0": "1",
+        "outlier_prob=0.2": "1",
+        "README.md": "0",
+    }

@@ -280,6 +280,11 @@ def _validate(model, meta: dict, folder: Path):
         ) from None
 
 
+def is_cell(folder: Path) -> bool:
+    """Whether a folder is one point of a stored sweep or one cell of a stored map."""
+    return any((folder.parent / f).exists() for f in ("sweep.json", "map.json"))
+
+
 def run_check(
     root: Path,
     trials: int = 10,
@@ -287,17 +292,22 @@ def run_check(
     atol: float = DEFAULT_ATOL,
     jobs: int | None = None,
     readme: Path | None = None,
+    cell_trials: int | None = None,
 ) -> list[StudyCheck]:
     """Check every stored study under root, then the README beside root (or `readme`).
 
-    The base for relative config paths is root's parent.
+    Every study's files and summaries are verified in full; the first `trials` trials of each
+    study are re-run, `cell_trials` (default: `trials`) of each sweep point and map cell. The
+    base for relative config paths is root's parent.
     """
     from smfbench.report.readme import readme_problems
 
     root = Path(root)
     base = root.resolve().parent
+    per_cell = trials if cell_trials is None else cell_trials
     checks = [
-        check_study(f, trials, rtol, atol, jobs, base, _name(root, f)) for f in find_studies(root)
+        check_study(f, per_cell if is_cell(f) else trials, rtol, atol, jobs, base, _name(root, f))
+        for f in find_studies(root)
     ]
     readme = Path(readme) if readme is not None else base / "README.md"
     if readme.is_file():
