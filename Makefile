@@ -68,13 +68,14 @@ results-zonotope: $(STAMP)  ## SMF-MPC on zonotopes beside ellipsoids, UKF-MPC, 
 	$(BIN)/smfbench sweep configs/zonotope_uniform.yaml --out results/zonotope_uniform_bound \
 	    --set "noise.measurement.bound=[0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]"
 
-maps: $(STAMP)         ## the stored filter-study map (resumable)
+maps: $(STAMP)         ## the stored maps: the filter-study map, then the navigation map (resumable)
 	$(BIN)/smfbench map configs/map_filter.yaml --out results/map_filter --resume \
 	    --x "noise_types=$(MAP_FILTER_FAMILIES)" --y "noise.process.bound=$(MAP_PROCESS)" \
 	    $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_filter
+	$(MAKE) --no-print-directory map-random
 
-map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes; not stored yet)
+map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes, ~36 min on 2 cores)
 	$(BIN)/smfbench map configs/map_random.yaml --out results/map_random --resume \
 	    --x "noise.measurement.type=$(MAP_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
 	    $(if $(JOBS),--jobs $(JOBS))

@@ -27,7 +27,7 @@ def _map_commands() -> dict[str, list[str]]:
             text=True,
             check=True,
         ).stdout.replace("\\\n", " ")
-        (line,) = [ln for ln in text.splitlines() if " map configs/" in ln]
+        (line,) = {ln for ln in text.splitlines() if f" map configs/{TARGETS[target]}.yaml" in ln}
         out[target] = shlex.split(line)
     return out
 

@@ -199,6 +199,10 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     )
     assert rep.returncode == 0, rep.stderr
     assert "ukf_mpc - r_mpc" in rep.stdout and "Holm p" in rep.stdout
+    commit = json.loads((out / m.spec["cells"][0]["dir"] / "meta.json").read_text())["git_commit"]
+    provenance = rep.stdout.split("\n\n")[1]  # the line under the title: the cells' versions
+    assert "versions unknown" not in provenance and "numpy " in provenance
+    assert (commit or "unknown")[:12] in provenance
     plot = subprocess.run(
         [sys.executable, "-m", "smfbench", "plot", str(out)], cwd=ROOT, capture_output=True
     )

@@ -446,3 +446,15 @@ def test_studies_with_errored_trials_are_marked_and_listed(tmp_path):
     assert (rec["bad"]["errors"], rec["good"]["errors"]) == (2, 0)
     studies = {r["study"]: r for r in as_json([d1, d2])["studies"]}
     assert (studies["bad"]["errored_trials"], studies["good"]["errored_trials"]) == (2, 0)
+
+
+def test_the_narrative_names_the_cells_a_controller_wins_in_the_shortest_true_way():
+    from smfbench.report.narrative import _which
+
+    every = ["a", "b", "c", "d", "e"]
+    assert _which([], every) == ""
+    assert _which(["b", "d"], every) == " (b, d)"
+    assert _which(["a", "b", "c", "e"], every) == " (all but d)"
+    assert _which(every, every) == " (all)"
+    assert _which(["c", "d", "e"], every, named=["a", "b"]) == " (every other cell)"
+    assert _which(["d", "e"], every, named=["a", "b"]) == " (d, e)"  # c in neither group

@@ -7,7 +7,7 @@ it speaks about are not stored. A new study family adds one function to BULLETS.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 from smfbench.report.data import STATE_LABELS, FilterStudy, Loaded, NavStudy
 from smfbench.report.sections import OUTCOMES, _all_controllers, _paired_tests, _rates
@@ -367,9 +367,8 @@ def map_bullet(loaded: Loaded) -> str | None:
                 f"`{path.name}` (filter study, SMF/UKF position-RMSE ratio "
                 f"{df['ratio_pos'].min():.2f}"
                 f"-{df['ratio_pos'].max():.2f} over {len(df)} cells): SMF significantly lower in "
-                f"{len(lower)} cells"
-                + (f" ({', '.join(lower['cell'])})" if len(lower) else "")
-                + f", UKF in {len(higher)}"
+                f"{len(lower)} cells{_which(lower['cell'], df['cell'])}, UKF in {len(higher)}"
+                + _which(higher["cell"], df["cell"], lower["cell"])
             )
             continue
         df = paired_cells(m, DEFAULT_PAIR)
@@ -378,14 +377,26 @@ def map_bullet(loaded: Loaded) -> str | None:
         better_b = df[df["verdict"] == f"{b} better"]
         parts.append(
             f"`{path.name}` ({len(df)} cells, success {a} vs {b}, Holm over the cells): {a} "
-            f"significantly better in {len(better_a)}"
-            + (f" ({', '.join(better_a['cell'])})" if len(better_a) else "")
-            + f", {b} in {len(better_b)}"
-            + (f" ({', '.join(better_b['cell'])})" if len(better_b) else "")
+            f"significantly better in {len(better_a)}{_which(better_a['cell'], df['cell'])}, "
+            f"{b} in {len(better_b)}{_which(better_b['cell'], df['cell'], better_a['cell'])}"
         )
     if not parts:
         return None
     return "- *Maps* (where each controller or filter wins): " + "; ".join(parts) + "."
+
+
+def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = ()) -> str:
+    """` (a, b)` naming the chosen cells; ` (every other cell)` when they are all but the cells
+    `named` just before; ` (all but c, d)` when they are most of them."""
+    chosen, every, named = list(chosen), list(every), list(named)
+    if not chosen:
+        return ""
+    if named and set(chosen) == set(every) - set(named):
+        return " (every other cell)"
+    if len(chosen) > len(every) / 2:
+        rest = [c for c in every if c not in chosen]
+        return f" (all but {', '.join(rest)})" if rest else " (all)"
+    return f" ({', '.join(chosen)})"
 
 
 def payoff_bullet(loaded: Loaded) -> str | None:
