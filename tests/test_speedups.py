@@ -440,7 +440,8 @@ def test_qp_assembly_equals_the_perf2_assembly_bit_for_bit(name, propagation):
         A, B, f_nom = linearise(x_nom, pb.expand(u_red), W.dt, W.wheelbase)
         pb.P_pos = sq.stage_shapes(P_est, x_nom, A)
         pb.G_pos = sq.stage_generators(G_est, x_nom, A)
-        new = sq._assemble(pb, x_nom, u_red, A, B, f_nom, ref_states)
+        # the numpy assembly (the compiled one, sq._assemble, is checked in test_kernels.py)
+        new = sq._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref_states)
         old = ref.assemble_perf2(sq, pb, x_nom, u_red, A, B, f_nom, ref_states)
         for a, b in zip(new, old, strict=True):
             assert a.shape == b.shape

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from smfbench.estimators import ellipsoid as ell
+from smfbench.estimators import kernels
 from smfbench.estimators.outliers import make_policy
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound, step, wrap_angle
 
@@ -72,7 +73,26 @@ class SetMembershipFilter:
         self._initialise(y)
 
     def time_update(self, u: np.ndarray) -> None:
-        """Time update: centre through f; shape ((F P F') (+) D) (+) Q_box."""
+        """Time update: centre through f; shape ((F P F') (+) D) (+) Q_box (compiled kernel)."""
+        if self.minkowski in ("volume", "trace"):
+            c, P, status = kernels.smf_time_update(
+                _f64(self.center),
+                _f64(self.shape),
+                _f64(u),
+                float(self.dt),
+                float(self.wheelbase),
+                self._q_diag,
+                self.minkowski == "volume",
+            )
+            if status == kernels.OK:
+                self.center, self.shape = c, P
+                return
+            if status == kernels.NON_FINITE:
+                raise FloatingPointError("SMF shape matrix became non-finite")
+        self._time_update_numpy(u)  # the general Minkowski sum, or the numpy code's own error
+
+    def _time_update_numpy(self, u: np.ndarray) -> None:
+        """time_update in numpy (the kernel's fallback and the tests' reference)."""
         c, P = self.center, self.shape
         F = jacobian_x(c, u, self.dt, self.wheelbase)
         rho = remainder_bound(c, P, self.dt)
@@ -84,7 +104,27 @@ class SetMembershipFilter:
         self.center, self.shape = c_new, _sanitise(P_new)
 
     def apply_measurement(self, y: np.ndarray, skip: frozenset[int] = frozenset()) -> list[int]:
-        """Intersect with the strips of y (4,) but `skip`; return the rejected components."""
+        """Intersect with the strips of y (4,) but `skip`; return the rejected components.
+
+        The sequential strips run in a compiled kernel; the fusion path runs in numpy.
+        """
+        if self.measurement_update == "fusion":
+            return self._apply_measurement_numpy(y, skip)
+        mask = np.zeros(4, np.bool_)
+        for i in skip:
+            mask[i] = True
+        c, P, rejected, status = kernels.smf_sequential_update(
+            _f64(self.center), _f64(self.shape), _f64(y), self.b_meas, mask, bool(self.tighten)
+        )
+        if status == kernels.NON_FINITE:
+            raise FloatingPointError("SMF shape matrix became non-finite")
+        self.center, self.shape = c, P
+        return rejected.tolist()
+
+    def _apply_measurement_numpy(
+        self, y: np.ndarray, skip: frozenset[int] = frozenset()
+    ) -> list[int]:
+        """apply_measurement in numpy (the fusion path and the tests' reference)."""
         c, P = self.center, self.shape
         rejected = []
         accepted = []
@@ -131,6 +171,11 @@ class SetMembershipFilter:
         """The ellipsoid's interval hull c -+ sqrt(diag P) (4,), (4,) (exact)."""
         r = np.sqrt(np.maximum(np.diag(self.shape), 0.0))
         return self.center - r, self.center + r
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    """a as a C-contiguous float64 array: the one signature each kernel is compiled for."""
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _wrap(a: float) -> float:

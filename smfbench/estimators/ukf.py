@@ -8,6 +8,7 @@ import numpy as np
 from scipy import stats
 from scipy.linalg.lapack import dgesv, dpotrf
 
+from smfbench.estimators import kernels
 from smfbench.sim.model import THETA, step, wrap_angle
 
 
@@ -51,6 +52,11 @@ class UnscentedKalmanFilter:
         # chi-square(1) quantile: a component whose normalised innovation squared exceeds it is
         # skipped (y = x + e is linear, so dropping its rows is the joint update without it)
         self.gate = None if gate_prob is None else float(stats.chi2.ppf(gate_prob, 1))
+        # the compiled kernels run the bicycle model of bicycle_fx; any other fx runs in numpy
+        self._bicycle = getattr(fx, "bicycle", None) if n == 4 else None
+        self._angle = -1 if angle_index is None else int(angle_index)
+        self.Q = np.ascontiguousarray(self.Q)
+        self.R = np.ascontiguousarray(self.R)
 
     def _sigma_points(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
         St = cholesky_jitter(self.scale * P).T
@@ -79,7 +85,26 @@ class UnscentedKalmanFilter:
         return r
 
     def predict(self, u: np.ndarray) -> None:
-        """Propagate the sigma points through fx; covariance plus Q."""
+        """Propagate the sigma points through fx; covariance plus Q (compiled for bicycle_fx)."""
+        if self._bicycle is None:
+            self._predict_numpy(u)
+            return
+        dt, wheelbase = self._bicycle
+        self.center, self.shape = kernels.ukf_predict(
+            _f64(self.center),
+            _f64(self.shape),
+            _f64(u),
+            self.Q,
+            self.Wm,
+            self.Wc,
+            float(self.scale),
+            self._angle,
+            dt,
+            wheelbase,
+        )
+
+    def _predict_numpy(self, u: np.ndarray) -> None:
+        """predict in numpy (any fx; the tests' reference)."""
         X = self._sigma_points(self.center, self.shape)
         Y = self.fx(X, u)
         m = self._mean(Y)
@@ -89,6 +114,28 @@ class UnscentedKalmanFilter:
 
     def update(self, y: np.ndarray) -> None:
         """Measurement update with y = x + e; sigma points redrawn from the prediction."""
+        if self._bicycle is None or len(self.R) != self.n:
+            self._update_numpy(y)
+            return
+        x, P, n_rej = kernels.ukf_update(
+            _f64(self.center),
+            _f64(self.shape),
+            _f64(y),
+            self.R,
+            self.Wm,
+            self.Wc,
+            float(self.scale),
+            self._angle,
+            0.0 if self.gate is None else self.gate,
+            self.gate is not None,
+        )
+        if self.gate is not None:
+            self.last_outlier = n_rej > 0
+            self.outliers_rejected += n_rej
+        self.center, self.shape = x, P
+
+    def _update_numpy(self, y: np.ndarray) -> None:
+        """update in numpy (any fx; the tests' reference)."""
         X = self._sigma_points(self.center, self.shape)
         z_mean = self._mean(X)
         rx = self._residuals(X, self.center)
@@ -127,6 +174,11 @@ class UnscentedKalmanFilter:
         self.center, self.shape = x, 0.5 * (P + P.T)
 
 
+def _f64(a: np.ndarray) -> np.ndarray:
+    """a as a C-contiguous float64 array: the one signature each kernel is compiled for."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 def _solve_right(M: np.ndarray, C: np.ndarray) -> np.ndarray:
     """K = C M^-1, as np.linalg.solve(M.T, C.T).T (LAPACK dgesv called directly)."""
     _, _, K_T, info = dgesv(M.T, C.T)
@@ -157,4 +209,5 @@ def bicycle_fx(dt: float, wheelbase: float) -> Callable[[np.ndarray, np.ndarray]
     def fx(X: np.ndarray, u: np.ndarray) -> np.ndarray:
         return step(X, np.broadcast_to(u, X.shape[:-1] + (2,)), dt, wheelbase)
 
+    fx.bicycle = (float(dt), float(wheelbase))  # the UKF runs this model in its kernels
     return fx

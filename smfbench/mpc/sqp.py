@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smfbench.mpc import kernels
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import (
     normals,
@@ -19,7 +20,7 @@ from smfbench.mpc.margins import (
 )
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.qp import MPCStructure, make_backend
-from smfbench.sim.model import rollout, wrap_angle
+from smfbench.sim.model import wrap_angle
 
 
 @dataclass
@@ -148,6 +149,26 @@ class SQPController:
         self._shift_u = np.minimum(np.arange(1, Nc + 1), Nc - 1)  # a plan one stage ahead
         # StepProblem.required_distance without its margins (added last there too)
         self._clear = self.obstacles[None, :, 2] + w.r_vehicle + w.safety_margin
+        # the compiled assembly (kernels.assemble): index layout, margin rule, risk parameters
+        self._layout = np.array(
+            [4 * N, self._av_b, self._av_n, st.row_obs, st.row_rate, st.n_dyn, st.row_speed],
+            np.int64,
+        )
+        self._dyn_flat = self._dyn_flat.astype(np.int64)
+        self._clear_j = np.ascontiguousarray(self._clear[0])
+        self._obs_c = np.ascontiguousarray(self.obstacles)
+        c = self.ctrl
+        self._margin_rule = {
+            "support": (kernels.MARGIN_SUPPORT, 1.0),
+            "sigma": (kernels.MARGIN_SUPPORT, float(c.kappa_sigma)),
+            "constant": (kernels.MARGIN_CONSTANT, float(c.margin_constant or 0.0)),
+        }.get(c.margin, (kernels.MARGIN_NONE, 0.0))
+        self._risk_args = (
+            np.array([w.r_vehicle, c.risk_weight, c.risk_gamma, c.risk_eps], float)
+            if c.risk
+            else np.zeros(4)
+        )
+        self._Rd = np.ascontiguousarray(w.Rd, float)
 
     def _nominal_inputs(self) -> np.ndarray:
         if self.u_plan is None:
@@ -194,8 +215,11 @@ class SQPController:
             t0 = time.perf_counter()
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
             u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
-            x_nom = rollout(x_hat, u_nom, w.dt, w.wheelbase)  # problem.rollout(u_red)
-            A, B, f_nom = linearise(x_nom, u_nom, w.dt, w.wheelbase)
+            # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase)
+            x_nom, A, B = kernels.rollout_linearise(
+                np.ascontiguousarray(x_hat, float), u_nom, float(w.dt), float(w.wheelbase)
+            )
+            f_nom = x_nom[1:]
             problem.P_pos = self.stage_shapes(P_est, x_nom, A)
             problem.G_pos = self.stage_generators(generators, x_nom, A)
             ref_k = ref.copy()
@@ -226,6 +250,42 @@ class SQPController:
 
     def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
         """QP values in the COO order of the fixed patterns (see MPCStructure).
+
+        Ellipsoidal (or no) sets: the compiled kernels.assemble; zonotopes: _assemble_numpy.
+        f_nom must be x_nom[1:] (as linearise returns it).
+        """
+        if pb.G_pos is not None:
+            return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
+        mode, value = self._margin_rule
+        return kernels.assemble(
+            self._Pv,
+            self._q,
+            self._Av,
+            self._lo,
+            self._hi,
+            self._neg2Qs,
+            np.ascontiguousarray(ref, float),
+            np.ascontiguousarray(x_nom, float),
+            np.ascontiguousarray(u_red[self.st.u_of_stage], float),
+            np.ascontiguousarray(A, float),
+            np.ascontiguousarray(B, float),
+            np.ascontiguousarray(pb.P_pos, float),
+            self._obs_c,
+            self._clear_j,
+            np.ascontiguousarray(pb.u_prev, float),
+            self._Rd,
+            self._dyn_flat,
+            self._layout,
+            bool(self.ctrl.risk),
+            self._risk_args,
+            mode,
+            value,
+            np.array([float(pb.x0[3]), self.w.v_min, self.w.v_max]),
+            self._reach,
+        )
+
+    def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
+        """_assemble in numpy (zonotopic sets; the tests' reference).
 
         The episode's constant values come from the templates of _templates(); only the values
         that change with the linearisation point are filled in.

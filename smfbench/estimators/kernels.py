@@ -1,0 +1,661 @@
+"""Compiled (numba) per-step kernels of the SMF and the UKF (issue 10).
+
+Each kernel is the numpy code it replaces, written out as loops over 4x4 matrices: the same
+formulas in the same order where that costs nothing, so the results agree to rounding (tests/
+test_kernels.py checks 1e-12 against the numpy versions kept in tests/reference_impl.py). No
+fastmath, no parallel: the results are deterministic and do not depend on --jobs.
+
+The kernels take float64 C-contiguous arrays and float/int scalars only (the callers convert),
+so each compiles to exactly one signature: numba's on-disk cache then holds one entry per kernel,
+and two processes compiling at once write the same file (atomically, by os.replace).
+
+A kernel that meets a case the numpy code handles by a slower route (a shape that is not
+positive definite before a Minkowski sum, a non-finite input) returns a status and the caller
+runs the numpy code instead, so the exceptions and fallbacks are exactly the old ones.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+OK = 0
+FALLBACK = 1  # run the numpy code instead (it handles the case, or raises its own exception)
+NON_FINITE = 2  # the shape became non-finite: the caller raises FloatingPointError
+
+_ZERO_TRACE = 1e-32  # as smfbench.estimators.ellipsoid
+_ZERO_EIG = 1e-12
+_QG_MAX = 1e12
+_ROUND_PAD = 1e-14
+_PD_FLOOR = 1e-12
+_THETA = 2
+
+_NJIT = {"cache": True, "nogil": False, "fastmath": False, "error_model": "numpy"}
+
+
+# ----------------------------------------------------------------------------- small helpers
+
+
+@njit(**_NJIT)
+def wrap(a: float) -> float:
+    """wrap_angle of one angle: pi - mod(pi - a, 2 pi), the floor modulo of np.mod."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
+@njit(**_NJIT)
+def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Lower Cholesky factor of A (n, n) from its lower triangle, and whether A is PD."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:  # dpotrf's test: ajj <= 0 or NaN
+            return L, False
+        ljj = math.sqrt(s)
+        L[j, j] = ljj
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / ljj
+    return L, True
+
+
+@njit(**_NJIT)
+def _is_pd(A: np.ndarray) -> bool:
+    return cholesky(A)[1]
+
+
+@njit(**_NJIT)
+def _symmetrise(P: np.ndarray) -> np.ndarray:
+    n = P.shape[0]
+    S = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = 0.5 * (P[i, j] + P[j, i])
+    return S
+
+
+@njit(**_NJIT)
+def _all_finite(a: np.ndarray) -> bool:
+    for v in a.ravel():  # noqa: SIM110 (a loop that stops early; no generator in numba)
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(**_NJIT)
+def _lower_inverse(L: np.ndarray) -> np.ndarray:
+    """L^-1 (n, n) of a lower-triangular L with a positive diagonal (forward substitution)."""
+    n = L.shape[0]
+    X = np.zeros((n, n))
+    for j in range(n):
+        X[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            t = 0.0
+            for k in range(j, i):
+                t -= L[i, k] * X[k, j]
+            X[i, j] = t / L[i, i]
+    return X
+
+
+# ----------------------------------------------------------------------------- the model
+
+
+@njit(**_NJIT)
+def _hessian_norm_bound(v_max: float, dt: float) -> float:
+    v_max = abs(v_max)
+    if v_max <= math.sqrt(2.0):
+        return 2.0 * dt / math.sqrt(4.0 - v_max * v_max)
+    return dt * v_max
+
+
+@njit(**_NJIT)
+def _hits(lo: float, hi: float, offset: float) -> bool:
+    k = math.ceil((lo - offset) / math.pi)
+    return offset + k * math.pi <= hi
+
+
+@njit(**_NJIT)
+def _sup_abs_cos_sin(lo: float, hi: float) -> tuple[float, float]:
+    if hi - lo >= math.pi:
+        return 1.0, 1.0
+    cos_sup = 1.0 if _hits(lo, hi, 0.0) else max(abs(math.cos(lo)), abs(math.cos(hi)))
+    sin_sup = 1.0 if _hits(lo, hi, math.pi / 2) else max(abs(math.sin(lo)), abs(math.sin(hi)))
+    return cos_sup, sin_sup
+
+
+@njit(**_NJIT)
+def remainder_bound(c: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
+    """smfbench.sim.model.remainder_bound: rho (4,), the tighter of bounds B and C."""
+    a, b, d = P[2, 2], P[2, 3], P[3, 3]
+    v_max = abs(c[3]) + math.sqrt(max(d, 0.0))
+    lam_max = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+    rho_b = 0.5 * _hessian_norm_bound(v_max, dt) * lam_max
+    half = math.sqrt(max(a, 0.0))
+    th = c[2]
+    cos_sup, sin_sup = _sup_abs_cos_sin(th - half, th + half)
+    l00 = math.sqrt(max(a, 0.0))
+    l10 = P[3, 2] / l00 if l00 > 0.0 else 0.0
+    l11 = math.sqrt(max(d - l10 * l10, 0.0))
+    rho = np.zeros(4)
+    for i in range(2):
+        if i == 0:
+            ai, bi = dt * v_max * cos_sup, dt * sin_sup
+        else:
+            ai, bi = dt * v_max * sin_sup, dt * cos_sup
+        best = 0.0
+        for s in (1.0, -1.0):
+            sb = s * bi
+            m00 = l00 * (ai * l00 + sb * l10) + l10 * (sb * l00)
+            m01 = l00 * (sb * l11)
+            best = max(best, 0.5 * m00 + math.sqrt(0.25 * m00**2 + m01 * m01))
+        rho[i] = min(rho_b, 0.5 * best)
+    return rho
+
+
+@njit(**_NJIT)
+def jacobian_x(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """smfbench.sim.model.jacobian_x: df/dx (4, 4)."""
+    th, v = x[2], x[3]
+    c, s = math.cos(th), math.sin(th)
+    F = np.eye(4)
+    F[0, 2] = -dt * v * s
+    F[0, 3] = dt * c
+    F[1, 2] = dt * v * c
+    F[1, 3] = dt * s
+    F[2, 3] = dt * math.tan(u[0]) / wheelbase
+    return F
+
+
+@njit(**_NJIT)
+def model_step(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """smfbench.sim.model.step of one state (4,): the same operations (heading not wrapped)."""
+    out = np.empty(4)
+    px, py, th, v = x[0], x[1], x[2], x[3]
+    out[0] = px + dt * v * math.cos(th)
+    out[1] = py + dt * v * math.sin(th)
+    out[2] = th + dt * v * math.tan(u[0]) / wheelbase
+    out[3] = v + dt * u[1]
+    return out
+
+
+# ----------------------------------------------------------------------------- Minkowski sums
+
+
+@njit(**_NJIT)
+def _volume_root(ls: np.ndarray, n_zero: int) -> float:
+    """ellipsoid._volume_root: the root p > 0 of h(p) by bracketed, safeguarded Newton."""
+    l_max = ls.max()
+    lo = 1.0 / math.sqrt(l_max)
+    h_lo = -float(n_zero)
+    for li in ls:
+        h_lo += (lo * lo * li - 1.0) / (1.0 + lo * li)
+    if h_lo >= 0.0:
+        return lo
+    hi = 2.0 * lo
+    while True:
+        h_hi = -float(n_zero)
+        for li in ls:
+            h_hi += (hi * hi * li - 1.0) / (1.0 + hi * li)
+        if h_hi > 0.0:
+            break
+        lo, hi = hi, 2.0 * hi
+    p = 0.5 * (lo + hi)
+    for _ in range(100):
+        hp, dh = -float(n_zero), 0.0
+        for li in ls:
+            den = 1.0 + p * li
+            hp += (p * p * li - 1.0) / den
+            dh += li * (1.0 + 2.0 * p + p * p * li) / (den * den)
+        if hp == 0.0:
+            return p
+        if hp < 0.0:
+            lo = p
+        else:
+            hi = p
+        p_new = p - hp / dh
+        if abs(p_new - p) <= 4e-16 * p:
+            return p_new
+        if not lo < p_new < hi:
+            p_new = 0.5 * (lo + hi)
+        if hi - lo <= 4e-16 * hi:
+            return p_new
+        p = p_new
+    return p
+
+
+@njit(**_NJIT)
+def minkowski_sum_diag(P1: np.ndarray, d: np.ndarray, volume: bool) -> tuple[np.ndarray, int]:
+    """ellipsoid.minkowski_sum_diag(P1 (n, n), d (n,)): the shape and OK, or FALLBACK where the
+    numpy code calls the general minkowski_sum (P1 not PD, a zero generalised spectrum)."""
+    n = P1.shape[0]
+    t1 = 0.0
+    for i in range(n):
+        t1 += P1[i, i]
+    t2 = d.sum()
+    if not t2 > _ZERO_TRACE * max(t1, 0.0):
+        return P1.copy(), OK
+    if not t1 > _ZERO_TRACE * t2:
+        return np.diag(d), OK
+    if not volume:
+        p = math.sqrt(t1 / t2)
+    else:
+        L, ok = cholesky(P1)
+        if not ok:
+            return P1.copy(), FALLBACK
+        L_inv = _lower_inverse(L)
+        m = 0
+        for i in range(n):
+            if d[i] > 0.0:
+                m += 1
+        B = np.empty((n, m))
+        col = 0
+        for j in range(n):
+            if d[j] > 0.0:
+                r = math.sqrt(d[j])
+                for i in range(n):
+                    B[i, col] = L_inv[i, j] * r
+                col += 1
+        G = np.zeros((m, m))
+        for a in range(m):
+            for b in range(m):
+                t = 0.0
+                for i in range(n):
+                    t += B[i, a] * B[i, b]
+                G[a, b] = t
+        lam = np.empty(m)
+        if m == 1:
+            lam[0] = G[0, 0]
+        elif m == 2:
+            ga, gb, gc = G[0, 0], G[0, 1], G[1, 1]
+            mean = 0.5 * (ga + gc)
+            rad = math.sqrt(0.25 * (ga - gc) ** 2 + gb * gb)
+            lam[0] = max(mean - rad, 0.0)
+            lam[1] = mean + rad
+        else:
+            ev = np.linalg.eigvalsh(G)
+            for i in range(m):
+                lam[i] = max(ev[i], 0.0)
+        l_max = lam.max()
+        if not l_max > 0.0:
+            return P1.copy(), FALLBACK
+        k = 0
+        for v in lam:
+            if v > l_max * _ZERO_EIG:
+                k += 1
+        ls = np.empty(k)
+        k = 0
+        for v in lam:
+            if v > l_max * _ZERO_EIG:
+                ls[k] = v
+                k += 1
+        p = _volume_root(ls, n - k)
+    S = (1.0 + 1.0 / p) * P1
+    for i in range(n):
+        S[i, i] += (1.0 + p) * d[i]
+    return _symmetrise(S), OK
+
+
+@njit(**_NJIT)
+def sanitise(P: np.ndarray) -> tuple[np.ndarray, int]:
+    """smf._sanitise: symmetrised, PD by escalating jitter; NON_FINITE if not finite."""
+    P = _symmetrise(P)
+    if not _all_finite(P):
+        return P, NON_FINITE
+    if _is_pd(P):
+        return P, OK
+    tr = P[0, 0] + P[1, 1] + P[2, 2] + P[3, 3]
+    jitter = 1e-12 * max(tr / 4.0, 1e-12)
+    for _ in range(7):
+        P = P + jitter * np.eye(4)
+        if _is_pd(P):
+            return P, OK
+        jitter *= 10.0
+    return P + jitter * np.eye(4), OK
+
+
+@njit(**_NJIT)
+def smf_time_update(
+    c: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    wheelbase: float,
+    q_diag: np.ndarray,
+    volume: bool,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """SetMembershipFilter.time_update: c- = f(c, u) (heading wrapped), P- = ((F P F') (+) D)
+    (+) Q_box, sanitised; status OK, FALLBACK (run the numpy code) or NON_FINITE."""
+    if not (_all_finite(c) and _all_finite(P) and _all_finite(u)):
+        return c.copy(), P.copy(), FALLBACK
+    F = jacobian_x(c, u, dt, wheelbase)
+    rho = remainder_bound(c, P, dt)
+    P_lin = F @ P @ F.T
+    nz = 0
+    for v in rho:
+        if v != 0.0:
+            nz += 1
+    D = nz * rho * rho
+    P_new, status = minkowski_sum_diag(P_lin, D, volume)
+    if status != OK:
+        return c.copy(), P.copy(), status
+    P_new, status = minkowski_sum_diag(P_new, q_diag, volume)
+    if status != OK:
+        return c.copy(), P.copy(), status
+    c_new = model_step(c, u, dt, wheelbase)
+    c_new[_THETA] = wrap(c_new[_THETA])
+    P_out, status = sanitise(P_new)
+    return c_new, P_out, status
+
+
+# ----------------------------------------------------------------------------- strip updates
+
+
+@njit(**_NJIT)
+def _strip_weight(n: int, s: float, d: float) -> float:
+    a2 = (n - 1) * s
+    a1 = (2 * n - 1) * s + d - 1.0
+    a0 = n * (s - d) - 1.0
+    if a0 >= 0.0:
+        return 0.0
+    disc = math.sqrt(a1 * a1 - 4.0 * a2 * a0)
+    if a1 >= 0.0:
+        den = a1 + disc
+        Q = -2.0 * a0 / den if den > 0.0 else _QG_MAX
+    elif a2 > 0.0:
+        Q = (disc - a1) / (2.0 * a2)
+    else:
+        Q = _QG_MAX
+    return min(Q, _QG_MAX)
+
+
+@njit(**_NJIT)
+def ensure_pd(P: np.ndarray) -> np.ndarray:
+    """ellipsoid._ensure_pd: symmetrised; eigenvalues raised if not numerically PD."""
+    P = _symmetrise(P)
+    if _is_pd(P):
+        return P
+    w, U = np.linalg.eigh(P)
+    floor = max(w[-1] * _PD_FLOOR, 1e-300)
+    n = P.shape[0]
+    S = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            t = 0.0
+            for k in range(n):
+                t += U[i, k] * max(w[k], floor) * U[j, k]
+            S[i, j] = t
+    return _symmetrise(S)
+
+
+UPDATED = 0
+UNCHANGED = 1
+EMPTY = 2
+
+
+@njit(**_NJIT)
+def strip_update_axis(
+    c: np.ndarray, P: np.ndarray, i: int, y: float, sigma: float, tighten: bool
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """ellipsoid.strip_update_axis (sigma >= 0): c (n,), P (n, n), UPDATED/UNCHANGED/EMPTY."""
+    n = c.size
+    Ph = P[:, i].copy()
+    hc = c[i]
+    g = max(P[i, i], 0.0)
+    abs_hc = abs(hc)
+    rg = math.sqrt(g)
+    delta = y - hc
+    if abs(delta) + rg <= sigma:
+        return c.copy(), P.copy(), UNCHANGED
+    pad = _ROUND_PAD * (abs(y) + abs_hc + sigma + rg)
+    rg_out = rg + pad
+    if abs(delta) > sigma + pad + rg_out:
+        return c.copy(), P.copy(), EMPTY
+    if tighten:
+        lo = max(y - sigma - pad, hc - rg_out)
+        hi = min(y + sigma + pad, hc + rg_out)
+        delta = 0.5 * (lo + hi) - hc
+        sigma = 0.5 * (hi - lo)
+    else:
+        sigma += pad
+    s = sigma * sigma / g
+    d = delta * delta / g
+    Q = _strip_weight(n, s, d)
+    if Q <= 0.0:
+        return c.copy(), P.copy(), UNCHANGED
+    beta = 0.0
+    ok = False
+    for _ in range(60):
+        beta = (1.0 + Q * ((s - d) + 1.0) + Q * Q * s) / (1.0 + Q)
+        if beta > 1e-300:
+            ok = True
+            break
+        Q *= 0.5
+    if not ok:
+        return c.copy(), P.copy(), UNCHANGED
+    k = Q / (g * (1.0 + Q))
+    if not (math.isfinite(beta) and math.isfinite(k)):
+        return c.copy(), P.copy(), UNCHANGED
+    kd = k * delta
+    c_new = np.empty(n)
+    P_new = np.empty((n, n))
+    for a in range(n):
+        c_new[a] = c[a] + kd * Ph[a]
+        for b in range(n):
+            P_new[a, b] = beta * (P[a, b] - k * (Ph[a] * Ph[b]))
+    return c_new, ensure_pd(P_new), UPDATED
+
+
+@njit(**_NJIT)
+def smf_sequential_update(
+    c: np.ndarray,
+    P: np.ndarray,
+    y: np.ndarray,
+    b_meas: np.ndarray,
+    skip: np.ndarray,
+    tighten: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """SetMembershipFilter.apply_measurement, sequential strips: the rejection test, one strip
+    update per accepted component; returns c (heading wrapped), the sanitised P, the rejected
+    components (an int array in the numpy code's order) and OK or NON_FINITE."""
+    rejected = np.empty(4, np.int64)
+    n_rej = 0
+    accepted = np.empty(4, np.int64)
+    n_acc = 0
+    for i in range(4):
+        if skip[i]:
+            continue
+        delta = y[i] - c[i]
+        if i == _THETA:
+            delta = wrap(delta)
+        if abs(delta) > b_meas[i] + np.sqrt(P[i, i]):
+            rejected[n_rej] = i
+            n_rej += 1
+        else:
+            accepted[n_acc] = i
+            n_acc += 1
+    for a in range(n_acc):
+        i = accepted[a]
+        delta = y[i] - c[i]
+        if i == _THETA:
+            delta = wrap(delta)
+        c_new, P_new, status = strip_update_axis(c, P, i, c[i] + delta, b_meas[i], tighten)
+        if status == EMPTY:
+            rejected[n_rej] = i
+            n_rej += 1
+            continue
+        c, P = c_new, P_new
+    c = c.copy()
+    c[_THETA] = wrap(c[_THETA])
+    P_out, status = sanitise(P)
+    return c, P_out, rejected[:n_rej].copy(), status
+
+
+# ----------------------------------------------------------------------------- UKF
+
+
+@njit(**_NJIT)
+def cholesky_jitter(A: np.ndarray) -> np.ndarray:
+    """ukf.cholesky_jitter: lower factor with escalating jitter, else eigenvalue-clipped."""
+    A = _symmetrise(A)
+    L, ok = cholesky(A)
+    if ok:
+        return L
+    n = A.shape[0]
+    tr = 0.0
+    for i in range(n):
+        tr += A[i, i]
+    base = 1e-12 * max(tr / n, 1e-300)
+    for k in range(0, 6):
+        L, ok = cholesky(A + base * 10.0**k * np.eye(n))
+        if ok:
+            return L
+    w, V = np.linalg.eigh(A)
+    out = np.empty((n, n))
+    for j in range(n):
+        r = math.sqrt(max(w[j], base))
+        for i in range(n):
+            out[i, j] = V[i, j] * r
+    return out
+
+
+@njit(**_NJIT)
+def _sigma_points(x: np.ndarray, P: np.ndarray, scale: float) -> np.ndarray:
+    L = cholesky_jitter(scale * P)
+    n = x.size
+    X = np.empty((2 * n + 1, n))
+    X[0] = x
+    for i in range(n):
+        for j in range(n):
+            X[1 + i, j] = x[j] + L[j, i]
+            X[1 + n + i, j] = x[j] - L[j, i]
+    return X
+
+
+@njit(**_NJIT)
+def _mean(Y: np.ndarray, Wm1: np.ndarray, a: int) -> np.ndarray:
+    """Reference-point mean Y_0 + sum W_m,i wrap(Y_i - Y_0), heading a wrapped (a < 0: none)."""
+    n = Y.shape[1]
+    m = np.empty(n)
+    for j in range(n):
+        t = 0.0
+        for i in range(1, Y.shape[0]):
+            dij = Y[i, j] - Y[0, j]
+            if j == a:
+                dij = wrap(dij)
+            t += Wm1[i - 1] * dij
+        m[j] = Y[0, j] + t
+    if a >= 0:
+        m[a] = wrap(m[a])
+    return m
+
+
+@njit(**_NJIT)
+def _residuals(Y: np.ndarray, m: np.ndarray, a: int) -> np.ndarray:
+    r = np.empty_like(Y)
+    for i in range(Y.shape[0]):
+        for j in range(Y.shape[1]):
+            v = Y[i, j] - m[j]
+            r[i, j] = wrap(v) if j == a else v
+    return r
+
+
+@njit(**_NJIT)
+def _weighted_cross(ra: np.ndarray, rb: np.ndarray, Wc: np.ndarray) -> np.ndarray:
+    """(ra' * Wc) @ rb: (n, m)."""
+    n, m = ra.shape[1], rb.shape[1]
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            t = 0.0
+            for k in range(ra.shape[0]):
+                t += ra[k, i] * Wc[k] * rb[k, j]
+            out[i, j] = t
+    return out
+
+
+@njit(**_NJIT)
+def ukf_predict(
+    x: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    Q: np.ndarray,
+    Wm: np.ndarray,
+    Wc: np.ndarray,
+    scale: float,
+    angle: int,
+    dt: float,
+    wheelbase: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """UnscentedKalmanFilter.predict with the bicycle model: mean (4,), covariance (4, 4)."""
+    X = _sigma_points(x, P, scale)
+    Y = np.empty_like(X)
+    for i in range(X.shape[0]):
+        Y[i] = model_step(X[i], u, dt, wheelbase)
+    m = _mean(Y, Wm[1:], angle)
+    r = _residuals(Y, m, angle)
+    P_new = _weighted_cross(r, r, Wc) + Q
+    return m, _symmetrise(P_new)
+
+
+@njit(**_NJIT)
+def ukf_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    y: np.ndarray,
+    R: np.ndarray,
+    Wm: np.ndarray,
+    Wc: np.ndarray,
+    scale: float,
+    angle: int,
+    gate: float,
+    use_gate: bool,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """UnscentedKalmanFilter.update (y = x + e, gating optional): mean, covariance and the
+    number of components the gate rejected (the state unchanged if it rejected all)."""
+    n = x.size
+    X = _sigma_points(x, P, scale)
+    z_mean = _mean(X, Wm[1:], angle)
+    rx = _residuals(X, x, angle)
+    rz = _residuals(X, z_mean, angle)
+    Pzz = _weighted_cross(rz, rz, Wc) + R
+    Pxz = _weighted_cross(rx, rz, Wc)
+    innov = y - z_mean
+    if angle >= 0:
+        innov[angle] = wrap(innov[angle])
+    keep = np.ones(n, np.bool_)
+    n_rej = 0
+    if use_gate:
+        for i in range(n):
+            if not innov[i] ** 2 / Pzz[i, i] <= gate:
+                keep[i] = False
+                n_rej += 1
+        if n_rej == n:
+            return x.copy(), P.copy(), n_rej
+    m = n - n_rej
+    idx = np.empty(m, np.int64)
+    k = 0
+    for i in range(n):
+        if keep[i]:
+            idx[k] = i
+            k += 1
+    S = np.empty((m, m))
+    C = np.empty((n, m))
+    nu = np.empty(m)
+    for a in range(m):
+        nu[a] = innov[idx[a]]
+        for b in range(m):
+            S[a, b] = Pzz[idx[a], idx[b]]
+        for i in range(n):
+            C[i, a] = Pxz[i, idx[a]]
+    K = np.linalg.solve(S.T.copy(), C.T.copy()).T.copy()  # C S^-1
+    x_new = x + K @ nu
+    if angle >= 0:
+        x_new[angle] = wrap(x_new[angle])
+    P_new = P - K @ S @ K.T
+    return x_new, _symmetrise(P_new), n_rej
