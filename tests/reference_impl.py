@@ -790,3 +790,171 @@ def assemble_perf2(self, pb, x_nom, u_red, A, B, f_nom, ref):
     lo[self._row_v] = np.minimum(w.v_min, v0 + self._reach - 1e-9)
     hi[self._row_v] = np.maximum(w.v_max, v0 - self._reach + 1e-9)
     return Pv, q, Av, lo, hi
+
+
+# ---------------------------------------------------------------- the numpy code before numba
+# (perf4: the compiled kernels of smfbench/estimators/kernels.py and smfbench/mpc/kernels.py;
+# tests/test_kernels.py). The numpy functions these call (minkowski_sum_diag, remainder_bound,
+# strip_update_axis, risk_terms, rollout, linearise, ...) stay in smfbench unchanged.
+
+
+def smf_time_update_perf3(f, u: np.ndarray) -> None:
+    """SetMembershipFilter.time_update before the kernels (f changed in place)."""
+    from smfbench.estimators.smf import _sanitise as sanitise
+    from smfbench.estimators.smf import _wrap
+    from smfbench.sim.model import jacobian_x as jac
+    from smfbench.sim.model import remainder_bound as rb
+    from smfbench.sim.model import step as model_step
+
+    c, P = f.center, f.shape
+    F = jac(c, u, f.dt, f.wheelbase)
+    rho = rb(c, P, f.dt)
+    P_lin = F @ P @ F.T
+    P_new = ell.minkowski_sum_diag(P_lin, ell.box_outer_diag(rho), f.minkowski)
+    P_new = ell.minkowski_sum_diag(P_new, f._q_diag, f.minkowski)
+    c_new = model_step(c, u, f.dt, f.wheelbase)
+    c_new[THETA] = _wrap(c_new[THETA])
+    f.center, f.shape = c_new, sanitise(P_new)
+
+
+def smf_apply_measurement_perf3(f, y: np.ndarray, skip: frozenset[int] = frozenset()) -> list[int]:
+    """SetMembershipFilter.apply_measurement before the kernels (f changed in place)."""
+    from smfbench.estimators.smf import _sanitise as sanitise
+    from smfbench.estimators.smf import _wrap
+
+    c, P = f.center, f.shape
+    rejected = []
+    accepted = []
+    for i in range(4):
+        if i in skip:
+            continue
+        delta = y[i] - c[i]
+        if i == THETA:
+            delta = _wrap(delta)
+        if abs(delta) > f.b_meas[i] + np.sqrt(P[i, i]):
+            rejected.append(i)
+        else:
+            accepted.append(i)
+    if f.measurement_update == "fusion" and not rejected and not skip:
+        y_near = y.copy()
+        y_near[THETA] = c[THETA] + wrap_angle(y[THETA] - c[THETA])
+        res = ell.fuse_box(c, P, y_near, f.b_meas)
+        if res.status == ell.EMPTY:
+            rejected, accepted = [0, 1, 2, 3], []
+        else:
+            c, P = res.c, res.P
+    else:
+        for i in accepted:
+            delta = y[i] - c[i]
+            if i == THETA:
+                delta = _wrap(delta)
+            res = ell.strip_update_axis(c, P, i, c[i] + delta, f.b_meas[i], f.tighten)
+            if res.status == ell.EMPTY:
+                rejected.append(i)
+                continue
+            c, P = res.c, res.P
+    c = c.copy()
+    c[THETA] = _wrap(c[THETA])
+    f.center, f.shape = c, sanitise(P)
+    return rejected
+
+
+def ukf_predict_perf3(f, u: np.ndarray) -> None:
+    """UnscentedKalmanFilter.predict before the kernels (f changed in place)."""
+    X = f._sigma_points(f.center, f.shape)
+    Y = f.fx(X, u)
+    m = f._mean(Y)
+    r = f._residuals(Y, m)
+    P = (r.T * f.Wc) @ r + f.Q
+    f.center, f.shape = m, 0.5 * (P + P.T)
+
+
+def ukf_update_perf3(f, y: np.ndarray) -> None:
+    """UnscentedKalmanFilter.update before the kernels (f changed in place)."""
+    from smfbench.estimators.ukf import _solve_right
+
+    X = f._sigma_points(f.center, f.shape)
+    z_mean = f._mean(X)
+    rx = f._residuals(X, f.center)
+    rz = f._residuals(X, z_mean)
+    Pzz = (rz.T * f.Wc) @ rz + f.R
+    Pxz = (rx.T * f.Wc) @ rz
+    innovation = np.asarray(y, float) - z_mean
+    if f.angle_index is not None:
+        innovation[f.angle_index] = wrap_angle(innovation[f.angle_index])
+    if f.gate is not None:
+        nis = innovation**2 / np.diag(Pzz)
+        keep = nis <= f.gate
+        f.last_outlier = not bool(keep.all())
+        f.outliers_rejected += int((~keep).sum())
+        if not keep.all():
+            if not keep.any():
+                return
+            S = Pzz[np.ix_(keep, keep)]
+            C = Pxz[:, keep]
+            K = _solve_right(S, C)
+            x = f.center + K @ innovation[keep]
+            if f.angle_index is not None:
+                x[f.angle_index] = wrap_angle(x[f.angle_index])
+            P = f.shape - K @ S @ K.T
+            f.center, f.shape = x, 0.5 * (P + P.T)
+            return
+    K = _solve_right(Pzz, Pxz)
+    x = f.center + K @ innovation
+    if f.angle_index is not None:
+        x[f.angle_index] = wrap_angle(x[f.angle_index])
+    P = f.shape - K @ Pzz @ K.T
+    f.center, f.shape = x, 0.5 * (P + P.T)
+
+
+def assemble_perf3(self, pb, x_nom, u_red, A, B, f_nom, ref):
+    """SQPController._assemble before the kernels (perf3, numpy)."""
+    w, st = self.w, self.st
+    N, J, ns = w.N, st.n_obs, st.ns
+    Pv = self._Pv.copy()
+    q = self._q.copy()
+    qx = self._neg2Qs * ref  # (N, 4)
+    p_nom = x_nom[1:, :2]
+    if self.ctrl.risk and J:
+        _, g, H = (margins.risk_terms if pb.G_pos is None else margins.zonotope_risk_terms)(
+            p_nom,
+            pb.P_pos if pb.G_pos is None else pb.G_pos,
+            self.obstacles,
+            w.r_vehicle,
+            self.ctrl.risk_weight,
+            self.ctrl.risk_gamma,
+            self.ctrl.risk_eps,
+        )
+        Pv[:N] += H[:, 0, 0]
+        Pv[N : 2 * N] += H[:, 0, 1]
+        Pv[2 * N : 3 * N] += H[:, 1, 1]
+        qx[:, :2] += g - np.einsum("kij,kj->ki", H, p_nom)
+    q[: 4 * N] = qx.ravel()
+    q[4 * N : 4 * N + 2] = -2.0 * w.Rd * pb.u_prev
+    Av = self._Av.copy()
+    Av[self._av_dyn] = (-A.reshape(N, 16)[1:, self._dyn_flat]).T.ravel()
+    b0 = self._av_b
+    Av[b0 : b0 + N] = -B[:, 2, 0]
+    Av[b0 + N : b0 + 2 * N] = -B[:, 3, 1]
+    lo, hi = self._lo.copy(), self._hi.copy()
+    if J:
+        n = margins.normals(p_nom, self.obstacles)
+        k0 = self._av_n
+        Av[k0 : k0 + ns] = n[:, :, 0].ravel()
+        Av[k0 + ns : k0 + 2 * ns] = n[:, :, 1].ravel()
+        o = self.obstacles
+        n_o = n[:, :, 0] * o[:, 0] + n[:, :, 1] * o[:, 1]
+        lo[st.row_obs : st.row_obs + ns] = (n_o + (self._clear + pb.margins(n))).ravel()
+    u_nom = u_red[st.u_of_stage]
+    rhs = f_nom.copy()
+    rhs[:, 2] -= B[:, 2, 0] * u_nom[:, 0]
+    rhs[:, 3] -= B[:, 3, 1] * u_nom[:, 1]
+    rhs[1:] -= np.einsum("kij,kj->ki", A[1:], x_nom[1:-1])
+    m_dyn = st.n_dyn
+    lo[:m_dyn] = hi[:m_dyn] = rhs.ravel()
+    lo[st.row_rate] += pb.u_prev[0]
+    hi[st.row_rate] += pb.u_prev[0]
+    v0 = pb.x0[3]
+    lo[self._row_v] = np.minimum(w.v_min, v0 + self._reach - 1e-9)
+    hi[self._row_v] = np.maximum(w.v_max, v0 - self._reach + 1e-9)
+    return Pv, q, Av, lo, hi

@@ -19,7 +19,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.np.linalg import _LAPACK, F_INT_nptype
+
+# numba's own bindings to the LAPACK scipy ships (what numba's np.linalg calls), resolved by
+# symbol name so that the kernels stay cacheable: dpotrf and dgesv are the very routines that
+# ellipsoid.cholesky_lower and the numpy code's dgesv call, so their results are bit for bit the
+# numpy code's (and a shape is PD for a kernel exactly when it is for the numpy code).
+_POTRF = _LAPACK().numba_xxpotrf(types.float64)
+_GESV = _LAPACK().numba_xgesv(types.float64)
+_KIND = np.int8(ord("d"))
+_LOWER = np.int8(ord("L"))
 
 OK = 0
 FALLBACK = 1  # run the numpy code instead (it handles the case, or raises its own exception)
@@ -46,23 +56,19 @@ def wrap(a: float) -> float:
 
 @njit(**_NJIT)
 def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Lower Cholesky factor of A (n, n) from its lower triangle, and whether A is PD."""
+    """Lower Cholesky factor of A (n, n) from its lower triangle (LAPACK dpotrf, as
+    ellipsoid.cholesky_lower), and whether A is PD (the factor is meaningless if not)."""
     n = A.shape[0]
+    F = np.zeros((n, n))  # C storage of the Fortran-ordered lower triangle: F[j, i] = A[i, j]
+    for i in range(n):
+        for j in range(i + 1):
+            F[j, i] = A[i, j]
+    info = _POTRF(_KIND, _LOWER, n, F.ctypes, n)
     L = np.zeros((n, n))
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:  # dpotrf's test: ajj <= 0 or NaN
-            return L, False
-        ljj = math.sqrt(s)
-        L[j, j] = ljj
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / ljj
-    return L, True
+    for i in range(n):
+        for j in range(i + 1):
+            L[i, j] = F[j, i]
+    return L, info == 0
 
 
 @njit(**_NJIT)
@@ -90,17 +96,18 @@ def _all_finite(a: np.ndarray) -> bool:
 
 @njit(**_NJIT)
 def _lower_inverse(L: np.ndarray) -> np.ndarray:
-    """L^-1 (n, n) of a lower-triangular L with a positive diagonal (forward substitution)."""
+    """L^-1 (n, n) of a lower-triangular L with a positive diagonal, as dgesv(L, I) (the numpy
+    code's np.linalg.inv(L), bit for bit)."""
     n = L.shape[0]
-    X = np.zeros((n, n))
-    for j in range(n):
-        X[j, j] = 1.0 / L[j, j]
-        for i in range(j + 1, n):
-            t = 0.0
-            for k in range(j, i):
-                t -= L[i, k] * X[k, j]
-            X[i, j] = t / L[i, i]
-    return X
+    F = np.empty((n, n))  # Fortran order of L
+    X = np.zeros((n, n))  # Fortran order of I, overwritten by the solution
+    for i in range(n):
+        X[i, i] = 1.0
+        for j in range(n):
+            F[j, i] = L[i, j]
+    ipiv = np.empty(n, F_INT_nptype)
+    _GESV(_KIND, n, n, F.ctypes, n, ipiv.ctypes, X.ctypes, n)
+    return X.T.copy()
 
 
 # ----------------------------------------------------------------------------- the model
@@ -261,13 +268,7 @@ def minkowski_sum_diag(P1: np.ndarray, d: np.ndarray, volume: bool) -> tuple[np.
                 for i in range(n):
                     B[i, col] = L_inv[i, j] * r
                 col += 1
-        G = np.zeros((m, m))
-        for a in range(m):
-            for b in range(m):
-                t = 0.0
-                for i in range(n):
-                    t += B[i, a] * B[i, b]
-                G[a, b] = t
+        G = B.T @ B  # BLAS, as in the numpy code: bit for bit its G
         lam = np.empty(m)
         if m == 1:
             lam[0] = G[0, 0]

@@ -1,0 +1,460 @@
+"""The compiled kernels (smfbench/estimators/kernels.py, smfbench/mpc/kernels.py) equal the numpy
+code they replace to 1e-12 (relative, or absolute to the array's scale for entries near 0), on
+random cases and on the edge cases; the numpy versions are smfbench's own numpy functions (kept
+unchanged) and the copies of the replaced methods in tests/reference_impl.py (perf3)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from smfbench.config import NavigationConfig
+from smfbench.estimators import ellipsoid as ell
+from smfbench.estimators import kernels as ek
+from smfbench.estimators.smf import SetMembershipFilter, _sanitise
+from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx, cholesky_jitter
+from smfbench.mpc import kernels as mk
+from smfbench.mpc import margins
+from smfbench.mpc.controllers import resolve
+from smfbench.mpc.problem import MPCWeights, StepProblem
+from smfbench.mpc.sqp import SQPController, linearise
+from smfbench.sim import model
+from smfbench.sim.noise import channel_model
+
+import reference_impl as ref
+
+CFG = NavigationConfig()
+W = MPCWeights.from_config(CFG)
+OBS = np.asarray(CFG.scene.obstacles, float)
+PROC = channel_model(CFG.noise.process)
+B_PROC = np.array([0.01, 0.01, 0.005, 0.02])
+B_MEAS = np.array([0.10, 0.10, 0.05, 0.10])
+TOL = 1e-12
+HYP = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def assert_close(new, old, tol: float = TOL) -> None:
+    """|new - old| <= tol * max(|old|, max |old| of the array) entrywise (exactly equal if 0)."""
+    new, old = np.asarray(new, float), np.asarray(old, float)
+    assert new.shape == old.shape
+    assert np.all(np.isfinite(new)) == np.all(np.isfinite(old))
+    scale = max(float(np.abs(old).max(initial=0.0)), 1e-300)
+    np.testing.assert_allclose(new, old, rtol=tol, atol=tol * scale)
+
+
+def rand_pd(rng: np.random.Generator, n: int, log_spread: float = 2.0) -> np.ndarray:
+    """Random PD (n, n) with eigenvalues 10^U(-log_spread/2, log_spread/2) in a random basis."""
+    U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    P = (U * 10.0 ** rng.uniform(-log_spread / 2, log_spread / 2, n)) @ U.T
+    return 0.5 * (P + P.T)
+
+
+def not_pd(rng: np.random.Generator, P: np.ndarray) -> np.ndarray:
+    """P with its smallest eigenvalue set to 0, -1e-14 or -1e-3 (semidefinite or indefinite)."""
+    w, U = np.linalg.eigh(P)
+    w[0] = rng.choice([0.0, -1e-14, -1e-3])
+    return (U * w) @ U.T
+
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+# ---------------------------------------------------------------- helpers and the model
+
+
+def test_wrap_equals_wrap_angle_bit_for_bit():
+    rng = np.random.default_rng(1)
+    k = np.arange(-6, 7)
+    a = np.concatenate(
+        [rng.uniform(-50, 50, 3000), k * np.pi, np.nextafter(k * np.pi, 1e9), [0.0, -0.0, 1e-300]]
+    )
+    a = np.concatenate([a, np.nextafter(k * np.pi, -1e9), np.nextafter(a, 0.0)])
+    np.testing.assert_array_equal([ek.wrap(v) for v in a], model.wrap_angle(a))
+
+
+@given(seeds, st.sampled_from([2.0, 6.0, 12.0]))
+@HYP
+def test_cholesky_is_lapack_dpotrf_bit_for_bit_and_agrees_on_definiteness(seed, spread):
+    rng = np.random.default_rng(seed)
+    P = rand_pd(rng, 4, spread)
+    if rng.random() < 0.4:
+        P = not_pd(rng, P)
+    P = 0.5 * (P + P.T)
+    L, ok = ek.cholesky(P)
+    L_ref = ell.cholesky_lower(P)
+    assert ok == (L_ref is not None)
+    if ok:
+        np.testing.assert_array_equal(L, L_ref)
+
+
+def test_lower_inverse_is_dgesv_bit_for_bit():
+    from scipy.linalg.lapack import dgesv
+
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        L = np.linalg.cholesky(rand_pd(rng, 4, 8.0))
+        np.testing.assert_array_equal(ek._lower_inverse(L), dgesv(L, np.eye(4))[2])
+
+
+@given(seeds, st.sampled_from([1.0, 3.0, 6.0]))
+@HYP
+def test_remainder_bound_and_jacobian_equal_the_model(seed, spread):
+    rng = np.random.default_rng(seed)
+    c = rng.normal(size=4) * [5, 5, 3, 1]
+    P = rand_pd(rng, 4, spread) * 10.0 ** rng.uniform(-4, 0)
+    u = rng.uniform(-0.5, 0.5, 2)
+    assert_close(ek.remainder_bound(c, P, 0.1), model.remainder_bound(c, P, 0.1))
+    assert_close(ek.jacobian_x(c, u, 0.1, 0.5), model.jacobian_x(c, u, 0.1, 0.5))
+    np.testing.assert_array_equal(ek.model_step(c, u, 0.1, 0.5), model.step(c, u, 0.1, 0.5))
+
+
+# ---------------------------------------------------------------- Minkowski sums, sanitise
+
+
+@pytest.mark.parametrize("support", [0, 1, 2, 3, 4])
+@pytest.mark.parametrize("method", ["volume", "trace"])
+def test_minkowski_sum_diag_equals_numpy_for_every_support_size(support, method):
+    rng = np.random.default_rng(100 + support)
+    for spread in (1.0, 4.0, 8.0):
+        for _ in range(150):
+            P1 = rand_pd(rng, 4, spread) * 10.0 ** rng.uniform(-4, 0)
+            d = np.zeros(4)
+            idx = rng.choice(4, support, replace=False)
+            d[idx] = np.trace(P1) * 10.0 ** rng.uniform(-6, 1, support)
+            new, status = ek.minkowski_sum_diag(P1, d, method == "volume")
+            assert status == ek.OK
+            assert_close(new, ell.minkowski_sum_diag(P1, d, method))
+
+
+def test_minkowski_sum_diag_flags_a_first_operand_that_is_not_pd():
+    rng = np.random.default_rng(101)
+    for _ in range(100):
+        P1 = not_pd(rng, rand_pd(rng, 4))
+        d = np.abs(rng.normal(size=4)) * 0.1
+        P1 = 0.5 * (P1 + P1.T)
+        _, status = ek.minkowski_sum_diag(P1, d, True)
+        if ell.cholesky_lower(P1) is None:
+            assert status == ek.FALLBACK
+    P1 = np.diag([1.0, 2.0, 0.0, 0.0])
+    assert ek.minkowski_sum_diag(P1, np.array([0.0, 0.0, 0.5, 0.1]), True)[1] == ek.FALLBACK
+
+
+def test_sanitise_equals_numpy_on_pd_defective_and_non_finite_shapes():
+    rng = np.random.default_rng(102)
+    for _ in range(300):
+        P = rand_pd(rng, 4, 6.0)
+        if rng.random() < 0.5:  # the jitter loop runs (to its end for -1)
+            w, U = np.linalg.eigh(P)
+            w[0] = rng.choice([0.0, -1e-13, -1.0])
+            P = (U * w) @ U.T + 1e-17 * rng.normal(size=(4, 4))
+        new, status = ek.sanitise(P)
+        assert status == ek.OK
+        assert_close(new, _sanitise(P))
+    bad = np.eye(4)
+    bad[1, 2] = np.nan
+    assert ek.sanitise(bad)[1] == ek.NON_FINITE
+    with pytest.raises(FloatingPointError):
+        _sanitise(bad)
+
+
+def test_ensure_pd_equals_numpy_on_pd_and_indefinite_shapes():
+    rng = np.random.default_rng(103)
+    for _ in range(300):
+        P = rand_pd(rng, 4, 6.0)
+        if rng.random() < 0.5:
+            P = not_pd(rng, P)
+        assert_close(ek.ensure_pd(P), ell._ensure_pd(P))
+
+
+# ---------------------------------------------------------------- strips
+
+
+def test_strip_update_axis_equals_numpy_for_every_status():
+    rng = np.random.default_rng(104)
+    statuses = {}
+    for _ in range(3000):
+        c = rng.normal(size=4)
+        P = rand_pd(rng, 4, rng.choice([1.0, 4.0])) * 0.1
+        i = int(rng.integers(4))
+        sigma = rng.uniform(0.001, 0.5)
+        y = c[i] + rng.normal() * (np.sqrt(P[i, i]) + sigma) * rng.choice([0.1, 1.0, 3.0])
+        for tighten in (True, False):
+            c_new, P_new, status = ek.strip_update_axis(c, P, i, y, sigma, tighten)
+            res = ell.strip_update_axis(c, P, i, y, sigma, tighten)
+            name = {ek.UPDATED: ell.UPDATED, ek.UNCHANGED: ell.UNCHANGED, ek.EMPTY: ell.EMPTY}
+            assert name[status] == res.status
+            statuses[res.status] = statuses.get(res.status, 0) + 1
+            assert_close(c_new, res.c)
+            assert_close(P_new, res.P)
+    assert set(statuses) == {ell.UPDATED, ell.UNCHANGED, ell.EMPTY}
+
+
+def _smf(minkowski: str = "volume", tighten: bool = True, theta: float = 0.3):
+    return SetMembershipFilter(
+        np.array([1.0, 2.0, theta, 0.8]),
+        B_PROC,
+        B_MEAS,
+        0.1,
+        0.5,
+        minkowski=minkowski,
+        tighten=tighten,
+    )
+
+
+@given(seeds, st.sampled_from(["volume", "trace"]), st.sampled_from([1.0, 3.0, 6.0]))
+@HYP
+def test_smf_time_update_equals_the_numpy_method(seed, minkowski, spread):
+    rng = np.random.default_rng(seed)
+    f = _smf(minkowski)
+    f.center = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-10, 10), rng.uniform(-0.5, 2.0)])
+    f.shape = rand_pd(rng, 4, spread) * 10.0 ** rng.uniform(-5, 0)
+    g = copy.deepcopy(f)
+    u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+    f.time_update(u)
+    ref.smf_time_update_perf3(g, u)
+    assert -np.pi < f.center[2] <= np.pi
+    assert_close(f.center, g.center)
+    assert_close(f.shape, g.shape)
+
+
+def test_smf_time_update_falls_back_to_numpy_for_a_shape_that_is_not_pd():
+    rng = np.random.default_rng(105)
+    n_fallback = 0
+    for _ in range(50):
+        f = _smf()
+        f.shape = not_pd(rng, rand_pd(rng, 4) * 0.01)
+        f.shape = 0.5 * (f.shape + f.shape.T)
+        g = copy.deepcopy(f)
+        u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+        F = model.jacobian_x(f.center, u, 0.1, 0.5)
+        n_fallback += ell.cholesky_lower(F @ f.shape @ F.T) is None
+        f.time_update(u)
+        ref.smf_time_update_perf3(g, u)
+        assert_close(f.center, g.center)
+        assert_close(f.shape, g.shape)
+    assert n_fallback > 0
+
+
+def test_smf_raises_floating_point_error_on_a_non_finite_shape_as_before():
+    for method in ("time_update", "apply_measurement"):
+        f = _smf()
+        f.shape = f.shape.copy()
+        f.shape[0, 0] = np.inf
+        g = copy.deepcopy(f)
+        args = (np.array([0.1, 0.0]),) if method == "time_update" else (f.center + 0.01,)
+        with pytest.raises(FloatingPointError):
+            getattr(f, method)(*args)
+        with pytest.raises(FloatingPointError):
+            (
+                ref.smf_time_update_perf3
+                if method == "time_update"
+                else ref.smf_apply_measurement_perf3
+            )(g, *args)
+
+
+@given(
+    seeds,
+    st.sampled_from([0.0, 0.5, 1.0, 3.0]),
+    st.booleans(),
+    st.sampled_from([frozenset(), frozenset({0}), frozenset({2, 3}), frozenset({0, 1, 2, 3})]),
+)
+@HYP
+def test_smf_sequential_update_equals_the_numpy_method(seed, miss, tighten, skip):
+    """miss 0: the measurement at the centre (strips unchanged); 3: strips missing the set."""
+    rng = np.random.default_rng(seed)
+    f = _smf(tighten=tighten, theta=rng.uniform(-np.pi, np.pi))
+    f.shape = rand_pd(rng, 4, rng.choice([1.0, 4.0])) * 10.0 ** rng.uniform(-4, -1)
+    g = copy.deepcopy(f)
+    half = B_MEAS + np.sqrt(np.diag(f.shape))
+    y = f.center + miss * half * rng.uniform(-1, 1, 4)
+    y[2] += rng.choice([0.0, 2 * np.pi, -4 * np.pi])  # heading residuals are wrapped
+    rej = f.apply_measurement(y, skip)
+    rej_ref = ref.smf_apply_measurement_perf3(g, y, skip)
+    assert rej == rej_ref
+    assert -np.pi < f.center[2] <= np.pi
+    assert_close(f.center, g.center)
+    assert_close(f.shape, g.shape)
+
+
+@pytest.mark.parametrize("outliers", ["reset", "omne"])
+@pytest.mark.parametrize("minkowski", ["volume", "trace"])
+def test_smf_filter_runs_equal_the_numpy_methods_step_by_step(outliers, minkowski):
+    rng = np.random.default_rng(106)
+    counted = 0
+    for _ in range(6):
+        x = np.array([0.0, 0.0, rng.uniform(-3, 3), 1.0])
+        f = SetMembershipFilter(x, B_PROC, B_MEAS, 0.1, 0.5, minkowski=minkowski, outliers=outliers)
+        g = copy.deepcopy(f)
+        g.time_update = lambda u, g=g: ref.smf_time_update_perf3(g, u)
+        g.apply_measurement = lambda y, skip=frozenset(), g=g: ref.smf_apply_measurement_perf3(
+            g, y, skip
+        )
+        for _ in range(120):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+            x = model.step(x, u, 0.1, 0.5) + rng.uniform(-B_PROC, B_PROC)
+            e = rng.uniform(-B_MEAS, B_MEAS) * np.where(rng.random(4) < 0.05, 5.0, 1.0)
+            f.predict(u)
+            g.predict(u)
+            assert_close(f.center, g.center)
+            assert_close(f.shape, g.shape)
+            f.update(x + e)
+            g.update(x + e)
+            assert_close(f.center, g.center)
+            assert_close(f.shape, g.shape)
+            assert (f.outliers_rejected, f.resets, f.last_outlier) == (
+                g.outliers_rejected,
+                g.resets,
+                g.last_outlier,
+            )
+            g.center, g.shape = f.center.copy(), f.shape.copy()  # compare step by step
+        counted += f.outliers_rejected
+    assert counted > 0
+
+
+# ---------------------------------------------------------------- UKF
+
+
+@given(seeds, st.sampled_from([2.0, 8.0, 14.0]))
+@HYP
+def test_cholesky_jitter_equals_numpy(seed, spread):
+    rng = np.random.default_rng(seed)
+    P = rand_pd(rng, 4, spread)
+    if rng.random() < 0.4:
+        w, U = np.linalg.eigh(P)
+        w[: rng.integers(1, 3)] = rng.choice([0.0, -1e-9, -1.0])
+        P = (U * w) @ U.T
+    new, old = ek.cholesky_jitter(P), cholesky_jitter(P)
+    # the eigenvalue-clipped factor is unique only up to the eigenvectors' signs: compare L L'
+    assert_close(new @ new.T, old @ old.T)
+    if np.allclose(np.triu(old, 1), 0.0):
+        assert_close(new, old)
+
+
+@pytest.mark.parametrize("gate_prob", [None, 0.99, 1e-6])
+@pytest.mark.parametrize("spread", [1.0, 40.0])
+def test_ukf_steps_equal_the_numpy_methods(gate_prob, spread):
+    """Spread 40: sigma points wrap around pi; gate 1e-6: the gate rejects every component."""
+    rng = np.random.default_rng(107)
+    dt, L = 0.1, 0.5
+    gated = 0
+    for _ in range(5):
+        Q = np.diag(B_PROC**2 / 3.0) * spread
+        R = np.diag(B_MEAS**2 / 3.0) * spread
+        x = np.array([0.0, 0.0, rng.uniform(-3.1, 3.1), 1.0])
+        f = UnscentedKalmanFilter(x, Q, R, bicycle_fx(dt, L), gate_prob=gate_prob)
+        assert f._bicycle == (dt, L)
+        g = copy.deepcopy(f)
+        for _ in range(80):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+            x = model.step(x, u, dt, L) + rng.uniform(-B_PROC, B_PROC) * np.sqrt(spread)
+            e = rng.uniform(-B_MEAS, B_MEAS) * np.where(rng.random(4) < 0.05, 8.0 * spread, 1.0)
+            f.predict(u)
+            ref.ukf_predict_perf3(g, u)
+            assert -np.pi < f.center[2] <= np.pi
+            assert_close(f.center, g.center)
+            assert_close(f.shape, g.shape)
+            f.update(x + e)
+            ref.ukf_update_perf3(g, x + e)
+            assert_close(f.center, g.center)
+            assert_close(f.shape, g.shape)
+            assert (f.outliers_rejected, f.last_outlier) == (g.outliers_rejected, g.last_outlier)
+            g.center, g.shape = f.center.copy(), f.shape.copy()
+        gated += f.outliers_rejected
+    assert gate_prob is None or gated > 0
+
+
+def test_ukf_with_another_process_model_keeps_the_numpy_path():
+    fx = bicycle_fx(0.1, 0.5)
+    f = UnscentedKalmanFilter(
+        np.zeros(4), np.eye(4) * 1e-3, np.eye(4) * 1e-2, lambda X, u: fx(X, u)
+    )
+    assert f._bicycle is None
+    g = copy.deepcopy(f)
+    f.predict(np.array([0.1, 0.2]))
+    ref.ukf_predict_perf3(g, np.array([0.1, 0.2]))
+    np.testing.assert_array_equal(f.shape, g.shape)
+
+
+# ---------------------------------------------------------------- MPC
+
+
+def rand_pos_shapes(rng: np.random.Generator, M: int) -> np.ndarray:
+    A = rng.normal(size=(M, 2, 2)) * rng.uniform(0.01, 1.0, (M, 1, 1))
+    return A @ np.transpose(A, (0, 2, 1)) + 1e-4 * np.eye(2)
+
+
+@given(seeds, st.booleans(), st.sampled_from([0.05, 1.0, 3.0]))
+@HYP
+def test_risk_terms_equal_numpy_with_points_inside_and_outside(seed, frozen, spread):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-1, 11, (W.N, 2))
+    pts[:4] = OBS[rng.integers(len(OBS), size=4), :2] + rng.normal(size=(4, 2)) * 0.05
+    P = rand_pos_shapes(rng, 1 if frozen else W.N) * spread
+    P = np.broadcast_to(P, (W.N, 2, 2)).copy()
+    args = (pts, P, OBS, 0.3, rng.uniform(0.5, 2), rng.uniform(0.5, 1.5), 0.05)
+    for new, old in zip(mk.risk_terms(*args), margins.risk_terms(*args), strict=True):
+        assert_close(new, old, 1e-11 if spread > 1 else TOL)
+
+
+def test_ellipse_distance_equals_the_batch_version_inside_and_outside():
+    rng = np.random.default_rng(108)
+    M = 400
+    c = rng.normal(size=(M, 2)) * 5
+    P = rand_pos_shapes(rng, M)
+    o = c + rng.normal(size=(M, 2)) * rng.uniform(0.01, 5.0, (M, 1))
+    o[:5] = c[:5]  # at the centre
+    dist, g = margins.batch_ellipse_distance(o, c, P)
+    assert (dist == 0).sum() > 20 and (dist > 0).sum() > 200
+    for m in range(M):
+        d_k, g0, g1 = mk.ellipse_distance(*o[m], *c[m], P[m, 0, 0], P[m, 0, 1], P[m, 1, 1])
+        assert abs(d_k - dist[m]) <= TOL * max(dist[m], 1.0)
+        assert_close([g0, g1], g[m], 1e-11)
+
+
+def test_rollout_linearise_equals_rollout_and_linearise():
+    rng = np.random.default_rng(109)
+    for _ in range(300):
+        x0 = rng.normal(size=4) * [5, 5, 3, 1]
+        u = rng.uniform(-0.6, 0.6, (W.N, 2))
+        x, A, B = mk.rollout_linearise(x0, u, W.dt, W.wheelbase)
+        x_ref = model.rollout(x0, u, W.dt, W.wheelbase)
+        A_ref, B_ref, f_ref = linearise(x_ref, u, W.dt, W.wheelbase)
+        assert_close(x, x_ref)
+        assert_close(A, A_ref)
+        assert_close(B, B_ref)
+        assert_close(x[1:], f_ref)
+
+
+@pytest.mark.parametrize("name", ["smf_mpc", "ukf_mpc", "r_mpc"])
+@pytest.mark.parametrize("propagation", ["frozen", "open_loop"])
+@pytest.mark.parametrize("n_obs", [0, 5])
+def test_qp_assembly_kernel_equals_the_numpy_assembly(name, propagation, n_obs):
+    rng = np.random.default_rng(110)
+    ctrl = resolve(name, CFG)
+    ctrl = type(ctrl)(**{**ctrl.__dict__, "propagation": propagation})
+    obs = OBS[:n_obs]
+    sq = SQPController(W, ctrl, obs, CFG.mpc, PROC.b, PROC.covariance())
+    for i in range(30):
+        x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(-0.5, 2.0)])
+        u_prev = rng.uniform([-0.5, -1], [0.5, 1])
+        u_red = rng.uniform([-0.5, -1], [0.5, 1], (W.Nc, 2))
+        ref_states = np.column_stack(
+            [rng.uniform(0, 10, (W.N, 2)), rng.uniform(-3, 3, W.N), rng.uniform(0, 1, W.N)]
+        )
+        P_est = rand_pd(rng, 4) * 0.01
+        pb = StepProblem(W, ctrl, x0, u_prev, ref_states, obs, None)
+        x_nom = pb.rollout(u_red)
+        if i == 0 and n_obs:
+            x_nom[3, :2] = obs[1, :2]  # a stage on an obstacle centre: the fallback normal
+        A, B, f_nom = linearise(x_nom, pb.expand(u_red), W.dt, W.wheelbase)
+        pb.P_pos = sq.stage_shapes(P_est, x_nom, A)
+        new = sq._assemble(pb, x_nom, u_red, A, B, f_nom, ref_states)
+        old = ref.assemble_perf3(sq, pb, x_nom, u_red, A, B, f_nom, ref_states)
+        for a, b in zip(new, old, strict=True):
+            finite = np.isfinite(b)
+            np.testing.assert_array_equal(a[~finite], b[~finite])  # the +inf upper bounds
+            assert_close(a[finite], b[finite])
