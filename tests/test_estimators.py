@@ -57,6 +57,10 @@ def test_smf_time_update_contains_every_propagated_sample():
 def test_smf_time_update_without_remainder_loses_samples(monkeypatch):
     """Negative control (MATH.md 2h): leaving D out breaks containment on stressed cases."""
     monkeypatch.setattr(smf_module, "remainder_bound", lambda c, P, dt: np.zeros(4))
+    # D can be left out only of the numpy time update (the kernel, tests/test_kernels.py, equals
+    # it to 1e-12 with D in)
+    cls = smf_module.SetMembershipFilter
+    monkeypatch.setattr(cls, "time_update", cls._time_update_numpy)
     rng = np.random.default_rng(1)
     failures = 0
     for _ in range(100):
