@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test,dask]"
+	$(BIN)/python -m smfbench.compiled  # the numba kernels, compiled once into their cache
 	touch $(STAMP)
 
 run: $(STAMP)          ## the main study on the default config (into out/, results/ stays as stored)

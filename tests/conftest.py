@@ -22,3 +22,13 @@ def study_trials(full: int, ci: int) -> int:
 @pytest.fixture
 def root() -> Path:
     return ROOT
+
+
+def pytest_configure(config) -> None:
+    """Compile (or load) the numba kernels once, before any xdist worker starts (each would
+    otherwise compile them itself on a cold cache; smfbench/compiled.py)."""
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller has warmed up
+        return
+    from smfbench.compiled import warm_up
+
+    warm_up()

@@ -458,3 +458,21 @@ def test_qp_assembly_kernel_equals_the_numpy_assembly(name, propagation, n_obs):
             finite = np.isfinite(b)
             np.testing.assert_array_equal(a[~finite], b[~finite])  # the +inf upper bounds
             assert_close(a[finite], b[finite])
+
+
+def test_every_kernel_compiles_to_one_signature():
+    """One signature per kernel: processes compiling at once write the same cache entries."""
+    from smfbench.compiled import warm_up
+
+    warm_up()
+    rng = np.random.default_rng(111)
+    P = rand_pd(rng, 4)
+    ek.minkowski_sum_diag(P, np.ones(4), True)
+    ek.strip_update_axis(np.zeros(4), P, 1, 0.1, 0.2, True)
+    ek.sanitise(P)
+    ek.ensure_pd(P)
+    for mod in (ek, mk):
+        for name in dir(mod):
+            f = getattr(mod, name)
+            if hasattr(f, "signatures"):
+                assert len(f.signatures) <= 1, (mod.__name__, name, f.signatures)

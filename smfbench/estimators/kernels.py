@@ -87,10 +87,21 @@ def _symmetrise(P: np.ndarray) -> np.ndarray:
 
 
 @njit(**_NJIT)
-def _all_finite(a: np.ndarray) -> bool:
-    for v in a.ravel():  # noqa: SIM110 (a loop that stops early; no generator in numba)
+def _finite_vec(a: np.ndarray) -> bool:
+    """Whether every entry of a (n,) is finite (one function per rank: one signature each)."""
+    for v in a:  # noqa: SIM110 (a loop that stops early; no generator in numba)
         if not math.isfinite(v):
             return False
+    return True
+
+
+@njit(**_NJIT)
+def _finite_mat(a: np.ndarray) -> bool:
+    """Whether every entry of a (n, m) is finite."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
     return True
 
 
@@ -306,7 +317,7 @@ def minkowski_sum_diag(P1: np.ndarray, d: np.ndarray, volume: bool) -> tuple[np.
 def sanitise(P: np.ndarray) -> tuple[np.ndarray, int]:
     """smf._sanitise: symmetrised, PD by escalating jitter; NON_FINITE if not finite."""
     P = _symmetrise(P)
-    if not _all_finite(P):
+    if not _finite_mat(P):
         return P, NON_FINITE
     if _is_pd(P):
         return P, OK
@@ -332,7 +343,7 @@ def smf_time_update(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """SetMembershipFilter.time_update: c- = f(c, u) (heading wrapped), P- = ((F P F') (+) D)
     (+) Q_box, sanitised; status OK, FALLBACK (run the numpy code) or NON_FINITE."""
-    if not (_all_finite(c) and _all_finite(P) and _all_finite(u)):
+    if not (_finite_vec(c) and _finite_mat(P) and _finite_vec(u)):
         return c.copy(), P.copy(), FALLBACK
     F = jacobian_x(c, u, dt, wheelbase)
     rho = remainder_bound(c, P, dt)

@@ -1,0 +1,57 @@
+"""Compile (or load from numba's cache) every numba kernel once, in this process.
+
+The kernels (smfbench/estimators/kernels.py, smfbench/mpc/kernels.py) compile on first call and
+cache to __pycache__. Each compiles to one signature, so processes compiling at once only ever
+write the same cache files (atomically); warming up first (the Makefile's install step, the test
+session before its xdist workers start) just avoids paying the compile time in every process.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def warm_up() -> float:
+    """Run every kernel once through the code that calls it; return the seconds it took."""
+    from smfbench.config import NavigationConfig
+    from smfbench.estimators import kernels as ek
+    from smfbench.estimators.smf import SetMembershipFilter
+    from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
+    from smfbench.mpc import kernels as mk
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.mpc.problem import MPCWeights, StepProblem
+    from smfbench.mpc.sqp import SQPController
+
+    t0 = time.perf_counter()
+    x0 = np.array([0.0, 0.0, 0.7, 0.5])
+    u = np.array([0.1, 0.2])
+    b_w, b_e = np.array([0.01, 0.01, 0.005, 0.02]), np.array([0.1, 0.1, 0.05, 0.1])
+    for minkowski in ("volume", "trace"):
+        f = SetMembershipFilter(x0, b_w, b_e, 0.1, 0.5, minkowski=minkowski)
+        f.predict(u)
+        f.update(x0 + 0.01)
+    g = UnscentedKalmanFilter(
+        x0, np.diag(b_w**2), np.diag(b_e**2), bicycle_fx(0.1, 0.5), gate_prob=0.99
+    )
+    g.predict(u)
+    g.update(x0 + 0.01)
+    cfg = NavigationConfig()
+    w = MPCWeights.from_config(cfg)
+    obs = np.asarray(cfg.scene.obstacles, float)
+    P = np.diag([0.02, 0.02, 0.004, 0.01])
+    for ctrl in resolve_all(cfg):
+        sq = SQPController(w, ctrl, obs, cfg.mpc, b_w, np.diag(b_w**2))
+        u_red = np.zeros((w.Nc, 2))
+        pb = StepProblem(w, ctrl, x0, np.zeros(2), np.zeros((w.N, 4)), obs, None)
+        x_nom, A, B = mk.rollout_linearise(x0, u_red[sq.st.u_of_stage], w.dt, w.wheelbase)
+        pb.P_pos = sq.stage_shapes(P, x_nom, A)
+        sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
+    mk.risk_terms(x_nom[1:, :2].copy(), pb.P_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    ek.cholesky_jitter(P)
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    print(f"numba kernels ready in {warm_up():.1f} s")
