@@ -476,3 +476,14 @@ def test_every_kernel_compiles_to_one_signature():
             f = getattr(mod, name)
             if hasattr(f, "signatures"):
                 assert len(f.signatures) <= 1, (mod.__name__, name, f.signatures)
+
+
+def test_ukf_update_raises_linalg_error_on_a_singular_innovation_covariance_as_before():
+    f = UnscentedKalmanFilter(np.zeros(4), np.zeros((4, 4)), np.eye(4), bicycle_fx(0.1, 0.5))
+    f.R = np.zeros((4, 4))
+    f.shape = np.zeros((4, 4))
+    g = copy.deepcopy(f)
+    with pytest.raises(np.linalg.LinAlgError):
+        f.update(np.ones(4))
+    with pytest.raises(np.linalg.LinAlgError):
+        ref.ukf_update_perf3(g, np.ones(4))
