@@ -381,7 +381,7 @@ def _kernel_cases():
         ),
         (
             "rollout + linearise (20 stages)",
-            lambda: mk.rollout_linearise(x0, u_nom, w.dt, w.wheelbase),
+            lambda: mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase),
             lambda: linearise(rollout(x0, u_nom, w.dt, w.wheelbase), u_nom, w.dt, w.wheelbase),
         ),
         (

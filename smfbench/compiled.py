@@ -12,9 +12,22 @@ import time
 
 import numpy as np
 
+_LOADED: set[str] = set()
 
-def warm_up() -> float:
-    """Run every kernel once through the code that calls it; return the seconds it took."""
+
+def ensure_loaded(mpc: bool = True) -> None:
+    """warm_up once per process (the estimator kernels only unless mpc): a study calls it before
+    its first timed step, so that no trial's timing includes compiling or loading the cache."""
+    key = "all" if mpc else "estimators"
+    if key in _LOADED or "all" in _LOADED:
+        return
+    warm_up(mpc)
+    _LOADED.add(key)
+
+
+def warm_up(mpc: bool = True) -> float:
+    """Run every kernel once through the code that calls it (the MPC's too unless mpc is
+    False); return the seconds it took."""
     from smfbench.config import NavigationConfig
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
@@ -37,6 +50,9 @@ def warm_up() -> float:
     )
     g.predict(u)
     g.update(x0 + 0.01)
+    ek.cholesky_jitter(np.diag(b_w))
+    if not mpc:
+        return time.perf_counter() - t0
     cfg = NavigationConfig()
     w = MPCWeights.from_config(cfg)
     obs = np.asarray(cfg.scene.obstacles, float)
@@ -45,11 +61,11 @@ def warm_up() -> float:
         sq = SQPController(w, ctrl, obs, cfg.mpc, b_w, np.diag(b_w**2))
         u_red = np.zeros((w.Nc, 2))
         pb = StepProblem(w, ctrl, x0, np.zeros(2), np.zeros((w.N, 4)), obs, None)
-        x_nom, A, B = mk.rollout_linearise(x0, u_red[sq.st.u_of_stage], w.dt, w.wheelbase)
+        u_nom = u_red[sq.st.u_of_stage]
+        x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
         pb.P_pos = sq.stage_shapes(P, x_nom, A)
         sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
     mk.risk_terms(x_nom[1:, :2].copy(), pb.P_pos, obs, 0.3, 1.0, 1.0, 0.05)
-    ek.cholesky_jitter(P)
     return time.perf_counter() - t0
 
 

@@ -26,6 +26,7 @@ from smfbench.sim import model
 from smfbench.sim.noise import channel_model
 
 import reference_impl as ref
+from conftest import ROOT
 
 CFG = NavigationConfig()
 W = MPCWeights.from_config(CFG)
@@ -109,7 +110,9 @@ def test_remainder_bound_and_jacobian_equal_the_model(seed, spread):
     u = rng.uniform(-0.5, 0.5, 2)
     assert_close(ek.remainder_bound(c, P, 0.1), model.remainder_bound(c, P, 0.1))
     assert_close(ek.jacobian_x(c, u, 0.1, 0.5), model.jacobian_x(c, u, 0.1, 0.5))
-    np.testing.assert_array_equal(ek.model_step(c, u, 0.1, 0.5), model.step(c, u, 0.1, 0.5))
+    np.testing.assert_array_equal(
+        ek.model_step(c, u, 0.1, 0.5, float(np.tan(u[0]))), model.step(c, u, 0.1, 0.5)
+    )
 
 
 # ---------------------------------------------------------------- Minkowski sums, sanitise
@@ -389,7 +392,7 @@ def rand_pos_shapes(rng: np.random.Generator, M: int) -> np.ndarray:
 
 @given(seeds, st.booleans(), st.sampled_from([0.05, 1.0, 3.0]))
 @HYP
-def test_risk_terms_equal_numpy_with_points_inside_and_outside(seed, frozen, spread):
+def test_risk_terms_equal_numpy_bit_for_bit_with_points_inside_and_outside(seed, frozen, spread):
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-1, 11, (W.N, 2))
     pts[:4] = OBS[rng.integers(len(OBS), size=4), :2] + rng.normal(size=(4, 2)) * 0.05
@@ -397,42 +400,42 @@ def test_risk_terms_equal_numpy_with_points_inside_and_outside(seed, frozen, spr
     P = np.broadcast_to(P, (W.N, 2, 2)).copy()
     args = (pts, P, OBS, 0.3, rng.uniform(0.5, 2), rng.uniform(0.5, 1.5), 0.05)
     for new, old in zip(mk.risk_terms(*args), margins.risk_terms(*args), strict=True):
-        assert_close(new, old, 1e-11 if spread > 1 else TOL)
+        np.testing.assert_array_equal(new, old)
 
 
-def test_ellipse_distance_equals_the_batch_version_inside_and_outside():
+def test_ellipse_distance_equals_the_batch_version_bit_for_bit_inside_and_outside():
     rng = np.random.default_rng(108)
-    M = 400
-    c = rng.normal(size=(M, 2)) * 5
-    P = rand_pos_shapes(rng, M)
-    o = c + rng.normal(size=(M, 2)) * rng.uniform(0.01, 5.0, (M, 1))
-    o[:5] = c[:5]  # at the centre
-    dist, g = margins.batch_ellipse_distance(o, c, P)
-    assert (dist == 0).sum() > 20 and (dist > 0).sum() > 200
-    for m in range(M):
-        d_k, g0, g1 = mk.ellipse_distance(*o[m], *c[m], P[m, 0, 0], P[m, 0, 1], P[m, 1, 1])
-        assert abs(d_k - dist[m]) <= TOL * max(dist[m], 1.0)
-        assert_close([g0, g1], g[m], 1e-11)
+    for _ in range(20):
+        M = 200
+        c = rng.normal(size=(M, 2)) * 5
+        P = rand_pos_shapes(rng, M)
+        o = c + rng.normal(size=(M, 2)) * rng.uniform(0.01, 5.0, (M, 1))
+        o[:5] = c[:5]  # at the centre
+        dist, g = margins.batch_ellipse_distance(o, c, P)
+        assert (dist == 0).sum() > 10 and (dist > 0).sum() > 100
+        d_k, g_k = mk.batch_ellipse_distance(o, c, P, mk.major_angles(P))
+        np.testing.assert_array_equal(d_k, dist)
+        np.testing.assert_array_equal(g_k, g)
 
 
-def test_rollout_linearise_equals_rollout_and_linearise():
+def test_rollout_linearise_equals_rollout_and_linearise_bit_for_bit():
     rng = np.random.default_rng(109)
     for _ in range(300):
         x0 = rng.normal(size=4) * [5, 5, 3, 1]
         u = rng.uniform(-0.6, 0.6, (W.N, 2))
-        x, A, B = mk.rollout_linearise(x0, u, W.dt, W.wheelbase)
+        x, A, B = mk.rollout_linearise(x0, u, np.tan(u[:, 0]), W.dt, W.wheelbase)
         x_ref = model.rollout(x0, u, W.dt, W.wheelbase)
         A_ref, B_ref, f_ref = linearise(x_ref, u, W.dt, W.wheelbase)
-        assert_close(x, x_ref)
-        assert_close(A, A_ref)
-        assert_close(B, B_ref)
-        assert_close(x[1:], f_ref)
+        np.testing.assert_array_equal(x, x_ref)
+        np.testing.assert_array_equal(A, A_ref)
+        np.testing.assert_array_equal(B, B_ref)
+        np.testing.assert_array_equal(x[1:], f_ref)
 
 
 @pytest.mark.parametrize("name", ["smf_mpc", "ukf_mpc", "r_mpc"])
 @pytest.mark.parametrize("propagation", ["frozen", "open_loop"])
 @pytest.mark.parametrize("n_obs", [0, 5])
-def test_qp_assembly_kernel_equals_the_numpy_assembly(name, propagation, n_obs):
+def test_qp_assembly_kernel_equals_the_numpy_assembly_bit_for_bit(name, propagation, n_obs):
     rng = np.random.default_rng(110)
     ctrl = resolve(name, CFG)
     ctrl = type(ctrl)(**{**ctrl.__dict__, "propagation": propagation})
@@ -455,9 +458,7 @@ def test_qp_assembly_kernel_equals_the_numpy_assembly(name, propagation, n_obs):
         new = sq._assemble(pb, x_nom, u_red, A, B, f_nom, ref_states)
         old = ref.assemble_perf3(sq, pb, x_nom, u_red, A, B, f_nom, ref_states)
         for a, b in zip(new, old, strict=True):
-            finite = np.isfinite(b)
-            np.testing.assert_array_equal(a[~finite], b[~finite])  # the +inf upper bounds
-            assert_close(a[finite], b[finite])
+            np.testing.assert_array_equal(a, b)
 
 
 def test_every_kernel_compiles_to_one_signature():
@@ -487,3 +488,53 @@ def test_ukf_update_raises_linalg_error_on_a_singular_innovation_covariance_as_b
         f.update(np.ones(4))
     with pytest.raises(np.linalg.LinAlgError):
         ref.ukf_update_perf3(g, np.ones(4))
+
+
+def _numpy_route(monkeypatch) -> None:
+    """Every class back on the numpy code the kernels replaced (main before the kernels)."""
+    from smfbench.mpc import sqp as sqp_module
+
+    S, U, Q = SetMembershipFilter, UnscentedKalmanFilter, SQPController
+    monkeypatch.setattr(S, "time_update", S._time_update_numpy)
+    monkeypatch.setattr(S, "apply_measurement", S._apply_measurement_numpy)
+    monkeypatch.setattr(U, "predict", U._predict_numpy)
+    monkeypatch.setattr(U, "update", U._update_numpy)
+    monkeypatch.setattr(Q, "_assemble", Q._assemble_numpy)
+
+    def rollout_linearise(x0, u, tan_u, dt, L):
+        x = model.rollout(x0, u, dt, L)
+        A, B, _ = linearise(x, u, dt, L)
+        return x, A, B
+
+    monkeypatch.setattr(sqp_module.kernels, "rollout_linearise", rollout_linearise)
+
+
+def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
+    """On this machine the kernels change no stored result: navigation (every controller) and
+    filter trials are identical to the last bit with and without them. (If this fails on
+    another machine, its numpy and libm round apart there: the 1e-12 tests above still hold.)"""
+    from smfbench.config import load_filter, load_navigation
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.studies import filter_study as fs
+    from smfbench.studies.episode import reference_path, run_episode
+
+    cfg = load_navigation(ROOT / "configs" / "mixed.yaml")
+    path = reference_path(cfg)
+    fcfg = load_filter(ROOT / "configs" / "filter.yaml")
+    tasks = [fs.filter_tasks(fcfg)[i] for i in (0, 100, 200)]  # gaussian, uniform, mixed
+    timing = ("_ms", "_us")
+
+    def records():
+        nav = [run_episode(cfg, c, 1, path)[0] for c in resolve_all(cfg)]
+        return nav + [r for t in tasks for r in fs.run_filter_trial(*t).records]
+
+    fast = records()
+    with monkeypatch.context() as m:
+        _numpy_route(m)
+        slow = records()
+    for a, b in zip(fast, slow, strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            if not any(t in k for t in timing):
+                same = a[k] == b[k] or (a[k] != a[k] and b[k] != b[k])  # NaN == NaN here
+                assert same, (k, a[k], b[k])

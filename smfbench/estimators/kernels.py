@@ -1,13 +1,17 @@
 """Compiled (numba) per-step kernels of the SMF and the UKF (issue 10).
 
-Each kernel is the numpy code it replaces, written out as loops over 4x4 matrices: the same
-formulas in the same order where that costs nothing, so the results agree to rounding (tests/
-test_kernels.py checks 1e-12 against the numpy versions kept in tests/reference_impl.py). No
-fastmath, no parallel: the results are deterministic and do not depend on --jobs.
+Each kernel is the numpy code it replaces, written out as loops over 4x4 matrices, with the same
+floating-point operations in the same order: Cholesky, the triangular inverse and the small
+products go through the same LAPACK/BLAS routines (numba's bindings to scipy's), the tangent of
+the model comes from numpy (its SIMD tan can differ from libm's by an ulp). On this machine the
+results are the numpy code's to the last bit (tests/test_kernels.py: closed-loop and filter
+trials bit for bit; every kernel to 1e-12 against the numpy versions kept in smfbench and in
+tests/reference_impl.py). No fastmath, no parallel: deterministic whatever --jobs.
 
-The kernels take float64 C-contiguous arrays and float/int scalars only (the callers convert),
-so each compiles to exactly one signature: numba's on-disk cache then holds one entry per kernel,
-and two processes compiling at once write the same file (atomically, by os.replace).
+The kernels take float64 C-contiguous arrays and float/int/bool scalars only (the callers
+convert), so each compiles to exactly one signature: numba's on-disk cache then holds one entry
+per kernel, and two processes compiling at once write the same files (each atomically, by
+os.replace). smfbench/compiled.py compiles them all once.
 
 A kernel that meets a case the numpy code handles by a slower route (a shape that is not
 positive definite before a Minkowski sum, a non-finite input) returns a status and the caller
@@ -28,8 +32,8 @@ from numba.np.linalg import _LAPACK, F_INT_nptype
 # numpy code's (and a shape is PD for a kernel exactly when it is for the numpy code).
 _POTRF = _LAPACK().numba_xxpotrf(types.float64)
 _GESV = _LAPACK().numba_xgesv(types.float64)
-_KIND = np.int8(ord("d"))
-_LOWER = np.int8(ord("L"))
+_KIND = ord("d")  # int globals are compile-time constants (a numpy scalar global is unpickled
+_LOWER = ord("L")  # at every call); cast to the char LAPACK takes inside the kernels
 
 OK = 0
 FALLBACK = 1  # run the numpy code instead (it handles the case, or raises its own exception)
@@ -63,7 +67,7 @@ def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
     for i in range(n):
         for j in range(i + 1):
             F[j, i] = A[i, j]
-    info = _POTRF(_KIND, _LOWER, n, F.ctypes, n)
+    info = _POTRF(np.int8(_KIND), np.int8(_LOWER), n, F.ctypes, n)
     L = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1):
@@ -117,7 +121,7 @@ def _lower_inverse(L: np.ndarray) -> np.ndarray:
         for j in range(n):
             F[j, i] = L[i, j]
     ipiv = np.empty(n, F_INT_nptype)
-    _GESV(_KIND, n, n, F.ctypes, n, ipiv.ctypes, X.ctypes, n)
+    _GESV(np.int8(_KIND), n, n, F.ctypes, n, ipiv.ctypes, X.ctypes, n)
     return X.T.copy()
 
 
@@ -191,13 +195,16 @@ def jacobian_x(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.
 
 
 @njit(**_NJIT)
-def model_step(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
-    """smfbench.sim.model.step of one state (4,): the same operations (heading not wrapped)."""
+def model_step(
+    x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float, tan_delta: float
+) -> np.ndarray:
+    """smfbench.sim.model.step of one state (4,): the same operations (heading not wrapped);
+    tan_delta = np.tan(u[0]) from the caller (numpy's SIMD tan can differ from libm's by an ulp)."""
     out = np.empty(4)
     px, py, th, v = x[0], x[1], x[2], x[3]
     out[0] = px + dt * v * math.cos(th)
     out[1] = py + dt * v * math.sin(th)
-    out[2] = th + dt * v * math.tan(u[0]) / wheelbase
+    out[2] = th + dt * v * tan_delta / wheelbase
     out[3] = v + dt * u[1]
     return out
 
@@ -340,6 +347,7 @@ def smf_time_update(
     wheelbase: float,
     q_diag: np.ndarray,
     volume: bool,
+    tan_delta: float,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """SetMembershipFilter.time_update: c- = f(c, u) (heading wrapped), P- = ((F P F') (+) D)
     (+) Q_box, sanitised; status OK, FALLBACK (run the numpy code) or NON_FINITE."""
@@ -359,7 +367,7 @@ def smf_time_update(
     P_new, status = minkowski_sum_diag(P_new, q_diag, volume)
     if status != OK:
         return c.copy(), P.copy(), status
-    c_new = model_step(c, u, dt, wheelbase)
+    c_new = model_step(c, u, dt, wheelbase, tan_delta)
     c_new[_THETA] = wrap(c_new[_THETA])
     P_out, status = sanitise(P_new)
     return c_new, P_out, status
@@ -551,17 +559,15 @@ def _sigma_points(x: np.ndarray, P: np.ndarray, scale: float) -> np.ndarray:
 
 @njit(**_NJIT)
 def _mean(Y: np.ndarray, Wm1: np.ndarray, a: int) -> np.ndarray:
-    """Reference-point mean Y_0 + sum W_m,i wrap(Y_i - Y_0), heading a wrapped (a < 0: none)."""
+    """Reference-point mean Y_0 + W_m,1.. @ wrap(Y_i - Y_0), heading a wrapped (a < 0: none);
+    the weighted sum by BLAS, as in the numpy code."""
     n = Y.shape[1]
-    m = np.empty(n)
-    for j in range(n):
-        t = 0.0
-        for i in range(1, Y.shape[0]):
-            dij = Y[i, j] - Y[0, j]
-            if j == a:
-                dij = wrap(dij)
-            t += Wm1[i - 1] * dij
-        m[j] = Y[0, j] + t
+    d = np.empty((Y.shape[0] - 1, n))
+    for i in range(1, Y.shape[0]):
+        for j in range(n):
+            v = Y[i, j] - Y[0, j]
+            d[i - 1, j] = wrap(v) if j == a else v
+    m = Y[0] + Wm1 @ d
     if a >= 0:
         m[a] = wrap(m[a])
     return m
@@ -579,16 +585,12 @@ def _residuals(Y: np.ndarray, m: np.ndarray, a: int) -> np.ndarray:
 
 @njit(**_NJIT)
 def _weighted_cross(ra: np.ndarray, rb: np.ndarray, Wc: np.ndarray) -> np.ndarray:
-    """(ra' * Wc) @ rb: (n, m)."""
-    n, m = ra.shape[1], rb.shape[1]
-    out = np.empty((n, m))
-    for i in range(n):
-        for j in range(m):
-            t = 0.0
-            for k in range(ra.shape[0]):
-                t += ra[k, i] * Wc[k] * rb[k, j]
-            out[i, j] = t
-    return out
+    """(ra' * Wc) @ rb: (n, m), the product by BLAS as in the numpy code."""
+    W = np.empty((ra.shape[1], ra.shape[0]))
+    for i in range(ra.shape[1]):
+        for k in range(ra.shape[0]):
+            W[i, k] = ra[k, i] * Wc[k]
+    return W @ rb
 
 
 @njit(**_NJIT)
@@ -603,12 +605,14 @@ def ukf_predict(
     angle: int,
     dt: float,
     wheelbase: float,
+    tan_delta: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """UnscentedKalmanFilter.predict with the bicycle model: mean (4,), covariance (4, 4)."""
+    """UnscentedKalmanFilter.predict with the bicycle model (tan_delta = np.tan(u[0])): mean
+    (4,), covariance (4, 4)."""
     X = _sigma_points(x, P, scale)
     Y = np.empty_like(X)
     for i in range(X.shape[0]):
-        Y[i] = model_step(X[i], u, dt, wheelbase)
+        Y[i] = model_step(X[i], u, dt, wheelbase, tan_delta)
     m = _mean(Y, Wm[1:], angle)
     r = _residuals(Y, m, angle)
     P_new = _weighted_cross(r, r, Wc) + Q
@@ -665,7 +669,8 @@ def ukf_update(
             S[a, b] = Pzz[idx[a], idx[b]]
         for i in range(n):
             C[i, a] = Pxz[i, idx[a]]
-    K = np.linalg.solve(S.T.copy(), C.T.copy()).T.copy()  # C S^-1
+    # K = C S^-1 as the numpy code's _solve_right: solve(S', C')' in the same memory layout
+    K = np.ascontiguousarray(np.linalg.solve(S.T.copy(), C.T.copy())).T
     x_new = x + K @ nu
     if angle >= 0:
         x_new[angle] = wrap(x_new[angle])

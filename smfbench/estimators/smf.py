@@ -83,6 +83,7 @@ class SetMembershipFilter:
                 float(self.wheelbase),
                 self._q_diag,
                 self.minkowski == "volume",
+                float(np.tan(u[0])),  # numpy's tan, as step() takes it
             )
             if status == kernels.OK:
                 self.center, self.shape = c, P

@@ -101,6 +101,7 @@ class UnscentedKalmanFilter:
             self._angle,
             dt,
             wheelbase,
+            float(np.tan(u[0])),  # numpy's tan, as step() takes it
         )
 
     def _predict_numpy(self, u: np.ndarray) -> None:

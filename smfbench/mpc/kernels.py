@@ -1,9 +1,13 @@
-"""Compiled (numba) kernels of the MPC step (issue 10): the risk term and the nominal rollout.
+"""Compiled (numba) kernels of the MPC step (issue 10): risk term, rollout and QP assembly.
 
-Loops over the 20 stages x 5 obstacles instead of numpy calls on 100-element arrays; the same
-formulas as smfbench.mpc.margins.risk_terms / batch_ellipse_distance and smfbench.sim.model
-.rollout (tests/test_kernels.py: 1e-12 against the numpy versions). No fastmath, no parallel.
-Arguments are float64 C-contiguous arrays and floats: one compiled signature per kernel.
+Loops over the 20 stages x 5 obstacles instead of numpy calls on 100-element arrays, with the
+numpy code's operations in its order (its einsum's two accumulators, its sums from the first
+term, its Newton loop stopping when every point has converged); the powers and the arctan2 come
+from numpy (risk_prepare, major_angles), the tangent too, so that on this machine the results
+are smfbench.mpc.margins.risk_terms / batch_ellipse_distance, smfbench.sim.model.rollout,
+sqp.linearise and SQPController._assemble_numpy to the last bit (tests/test_kernels.py).
+No fastmath, no parallel. Arguments are float64 C-contiguous arrays and scalars: one compiled
+signature per kernel.
 """
 
 from __future__ import annotations
@@ -18,83 +22,146 @@ _NEWTON_ITERS = 40  # as margins._NEWTON_ITERS
 
 
 @njit(**_NJIT)
-def ellipse_distance(
-    ox: float, oy: float, cx: float, cy: float, a: float, b: float, d: float
-) -> tuple[float, float, float]:
-    """margins.batch_ellipse_distance for one point o and ellipse E(c, [[a, b], [b, d]]):
-    distance (0 inside) and its gradient in c (the centre distance's inside)."""
-    mean = 0.5 * (a + d)
-    rad = math.sqrt(0.25 * (a - d) ** 2 + b * b)
-    l1 = max(mean + rad, 1e-18)
-    l2 = max(mean - rad, 1e-18)
-    ang = 0.5 * math.atan2(2.0 * b, a - d)
-    cs, sn = math.cos(ang), math.sin(ang)
-    dx, dy = ox - cx, oy - cy
-    d1 = cs * dx + sn * dy
-    d2 = cs * dy - sn * dx
-    if not d1 * d1 / l1 + d2 * d2 / l2 > 1.0:
-        centre = max(math.hypot(dx, dy), 1e-12)
-        return 0.0, -dx / centre, -dy / centre
-    T1, T2 = l1 * d1**2, l2 * d2**2
-    m = max(math.sqrt(T1 + T2) - l1, 0.0)
+def batch_ellipse_distance(
+    o: np.ndarray, c: np.ndarray, P: np.ndarray, ang: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """margins.batch_ellipse_distance: distance (M,) from points o (M, 2) to the ellipses E(c, P)
+    (M, 2, 2) and its gradient in c (M, 2); the Newton loop runs on every outside point until
+    all have converged, as the vectorised numpy loop does (the same iterates, bit for bit).
+    ang (M,) = 0.5 * np.arctan2(2 P_01, P_00 - P_11) from the caller: numpy's SIMD arctan2 can
+    differ from libm's by an ulp."""
+    M = o.shape[0]
+    l1 = np.empty(M)
+    l2 = np.empty(M)
+    cs = np.empty(M)
+    sn = np.empty(M)
+    d1 = np.empty(M)
+    d2 = np.empty(M)
+    dx = np.empty(M)
+    dy = np.empty(M)
+    out = np.zeros(M, np.bool_)
+    for p in range(M):
+        a, b, d = P[p, 0, 0], P[p, 0, 1], P[p, 1, 1]
+        mean = 0.5 * (a + d)
+        rad = math.sqrt(0.25 * (a - d) ** 2 + b * b)
+        l1[p] = max(mean + rad, 1e-18)
+        l2[p] = max(mean - rad, 1e-18)
+        cs[p], sn[p] = math.cos(ang[p]), math.sin(ang[p])
+        dx[p], dy[p] = o[p, 0] - c[p, 0], o[p, 1] - c[p, 1]
+        d1[p] = cs[p] * dx[p] + sn[p] * dy[p]
+        d2[p] = cs[p] * dy[p] - sn[p] * dx[p]
+        out[p] = d1[p] * d1[p] / l1[p] + d2[p] * d2[p] / l2[p] > 1.0
+    mu = np.zeros(M)
+    T1 = l1 * d1**2
+    T2 = l2 * d2**2
+    for p in range(M):
+        if out[p]:
+            mu[p] = max(math.sqrt(T1[p] + T2[p]) - l1[p], 0.0)
     for _ in range(_NEWTON_ITERS):
-        w1, w2 = 1.0 / (l1 + m), 1.0 / (l2 + m)
-        s1, s2 = T1 * w1 * w1, T2 * w2 * w2
-        S = s1 + s2
-        step = S * (math.sqrt(S) - 1.0) / (s1 * w1 + s2 * w2)
-        m = m + step
-        if abs(step) <= 1e-13 * (1.0 + m):
+        done = True
+        for p in range(M):
+            if not out[p]:
+                continue
+            m = mu[p]
+            w1, w2 = 1.0 / (l1[p] + m), 1.0 / (l2[p] + m)
+            s1, s2 = T1[p] * w1 * w1, T2[p] * w2 * w2
+            S = s1 + s2
+            step = S * (math.sqrt(S) - 1.0) / (s1 * w1 + s2 * w2)
+            m = m + step
+            mu[p] = m
+            if not abs(step) <= 1e-13 * (1.0 + m):
+                done = False
+        if done:
             break
-    w1, w2 = d1 / (l1 + m), d2 / (l2 + m)
-    wn = math.hypot(w1, w2)
-    return m * wn, (sn * w2 - cs * w1) / wn, -(sn * w1 + cs * w2) / wn
+    dist = np.zeros(M)
+    g = np.empty((M, 2))
+    for p in range(M):
+        if out[p]:
+            w1, w2 = d1[p] / (l1[p] + mu[p]), d2[p] / (l2[p] + mu[p])
+            wn = math.hypot(w1, w2)
+            dist[p] = mu[p] * wn
+            g[p, 0] = (sn[p] * w2 - cs[p] * w1) / wn
+            g[p, 1] = -(sn[p] * w1 + cs[p] * w2) / wn
+        else:
+            centre = max(math.hypot(dx[p], dy[p]), 1e-12)
+            g[p, 0] = -dx[p] / centre
+            g[p, 1] = -dy[p] / centre
+    return dist, g
 
 
 @njit(**_NJIT)
-def risk_terms(
-    points: np.ndarray,
-    P_pos: np.ndarray,
+def risk_distances(
+    points: np.ndarray, P_pos: np.ndarray, ang_pos: np.ndarray, obstacles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The risk term's clearances before the radii: distance (N*J,) from each obstacle centre
+    to each stage's ellipse E(points_k, P_pos,k) and its gradient (N*J, 2), stage-major."""
+    N, J = points.shape[0], obstacles.shape[0]
+    o = np.empty((N * J, 2))
+    c = np.empty((N * J, 2))
+    P = np.empty((N * J, 2, 2))
+    ang = np.empty(N * J)
+    for k in range(N):
+        for j in range(J):
+            kj = k * J + j
+            o[kj, 0], o[kj, 1] = obstacles[j, 0], obstacles[j, 1]
+            c[kj, 0], c[kj, 1] = points[k, 0], points[k, 1]
+            P[kj] = P_pos[k]
+            ang[kj] = ang_pos[k]
+    return batch_ellipse_distance(o, c, P, ang)
+
+
+@njit(**_NJIT)
+def risk_finish(
+    dist: np.ndarray,
+    g: np.ndarray,
+    K: np.ndarray,
+    sc3: np.ndarray,
     obstacles: np.ndarray,
     r_vehicle: float,
-    weight: float,
-    gamma: float,
     eps: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """margins.risk_terms: value (N,), gradient (N, 2), PSD Hessian (N, 2, 2) per stage."""
-    N, J = points.shape[0], obstacles.shape[0]
+    """margins.risk_terms from the distances: value (N,), gradient (N, 2), Hessian (N, 2, 2);
+    K (N,) = w V^gamma and sc3 (N*J,) = (s_clamp + eps)^3 from numpy's power (which can differ
+    from libm's pow by an ulp). Gradient and Hessian bit for bit; the value to rounding (numpy
+    sums it pairwise)."""
+    J = obstacles.shape[0]
+    N = K.shape[0]
     val = np.zeros(N)
     grad = np.zeros((N, 2))
     hess = np.zeros((N, 2, 2))
     for k in range(N):
-        a, b, d = P_pos[k, 0, 0], P_pos[k, 0, 1], P_pos[k, 1, 1]
-        det = a * d - b * P_pos[k, 1, 0]
-        K = weight * (math.pi * math.sqrt(max(det, 0.0))) ** gamma
+        Kk = K[k]
         for j in range(J):
-            dist, g0, g1 = ellipse_distance(
-                obstacles[j, 0], obstacles[j, 1], points[k, 0], points[k, 1], a, b, d
-            )
-            s = dist - r_vehicle - obstacles[j, 2]
+            kj = k * J + j
+            s = dist[kj] - r_vehicle - obstacles[j, 2]
             s_clamp = max(s, -0.5 * eps)
             sc = s_clamp + eps
             ds = s - s_clamp
-            d2 = 2.0 * K / sc**3
-            d1 = -K / sc**2 + d2 * ds
-            val[k] += K / sc + (-K / sc**2) * ds + 0.5 * d2 * ds * ds
-            grad[k, 0] += d1 * g0
-            grad[k, 1] += d1 * g1
-            hess[k, 0, 0] += d2 * g0 * g0
-            hess[k, 0, 1] += d2 * g0 * g1
-            hess[k, 1, 0] += d2 * g1 * g0
-            hess[k, 1, 1] += d2 * g1 * g1
+            d2 = 2.0 * Kk / sc3[kj]
+            d1 = -Kk / sc**2 + d2 * ds
+            g0, g1 = g[kj, 0], g[kj, 1]
+            val[k] += Kk / sc + (-Kk / sc**2) * ds + 0.5 * d2 * ds * ds
+            if j == 0:  # numpy's sum over the obstacles starts from the first term
+                grad[k, 0], grad[k, 1] = d1 * g0, d1 * g1
+                hess[k, 0, 0], hess[k, 0, 1] = d2 * g0 * g0, d2 * g0 * g1
+                hess[k, 1, 0], hess[k, 1, 1] = d2 * g1 * g0, d2 * g1 * g1
+            else:
+                grad[k, 0] += d1 * g0
+                grad[k, 1] += d1 * g1
+                hess[k, 0, 0] += d2 * g0 * g0
+                hess[k, 0, 1] += d2 * g0 * g1
+                hess[k, 1, 0] += d2 * g1 * g0
+                hess[k, 1, 1] += d2 * g1 * g1
     return val, grad, hess
 
 
 @njit(**_NJIT)
 def rollout_linearise(
-    x0: np.ndarray, u: np.ndarray, dt: float, wheelbase: float
+    x0: np.ndarray, u: np.ndarray, tan_u: np.ndarray, dt: float, wheelbase: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """model.rollout then sqp.linearise: states x_0..x_K (K+1, 4), A_k (K, 4, 4), B_k (K, 4, 2)
-    (f(x_k, u_k) is x_{k+1}). The rollout's operations are step()'s, in its order."""
+    (f(x_k, u_k) is x_{k+1}). The rollout's operations are step()'s, in its order; tan_u (K,) =
+    np.tan(u[:, 0]) from the caller (numpy's SIMD tan can differ from libm's by an ulp)."""
     K = u.shape[0]
     x = np.empty((K + 1, 4))
     x[0] = x0
@@ -106,7 +173,7 @@ def rollout_linearise(
         c, s = math.cos(th), math.sin(th)
         x[k + 1, 0] = px + dv * c
         x[k + 1, 1] = py + dv * s
-        x[k + 1, 2] = th + dv * math.tan(u[k, 0]) / wheelbase
+        x[k + 1, 2] = th + dv * tan_u[k] / wheelbase
         x[k + 1, 3] = v + dt * u[k, 1]
         for i in range(4):
             A[k, i, i] = 1.0
@@ -114,10 +181,18 @@ def rollout_linearise(
         A[k, 0, 3] = dt * c
         A[k, 1, 2] = dv * c
         A[k, 1, 3] = dt * s
-        A[k, 2, 3] = dt * math.tan(u[k, 0]) / wheelbase
+        A[k, 2, 3] = dt * tan_u[k] / wheelbase
         B[k, 2, 0] = dv / (wheelbase * math.cos(u[k, 0]) ** 2)
         B[k, 3, 1] = dt
     return x, A, B
+
+
+@njit(**_NJIT)
+def _row_dot(A: np.ndarray, k: int, i: int, x: np.ndarray) -> float:
+    """sum_j A[k, i, j] x[k, j] in the order of np.einsum("kij,kj->ki") (two accumulators)."""
+    t0, t1 = A[k, i, 0] * x[k, 0], A[k, i, 1] * x[k, 1]
+    t2, t3 = A[k, i, 2] * x[k, 2], A[k, i, 3] * x[k, 3]
+    return (t0 + t2) + (t1 + t3)
 
 
 MARGIN_NONE = 0
@@ -146,6 +221,10 @@ def assemble(
     dyn_flat: np.ndarray,
     layout: np.ndarray,
     risk: bool,
+    risk_dist: np.ndarray,
+    risk_grad: np.ndarray,
+    risk_K: np.ndarray,
+    risk_sc3: np.ndarray,
     risk_args: np.ndarray,
     margin_mode: int,
     margin_value: float,
@@ -154,8 +233,9 @@ def assemble(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """SQPController._assemble for ellipsoidal (or no) sets: Pv, q, Av, lo, hi in COO order.
 
-    layout = [av_dyn start, av_b, av_n, row_obs, row_rate, m_dyn, row_v]; risk_args =
-    [r_vehicle, weight, gamma, eps]; speed = [v0, v_min, v_max]; reach (N,) as in _templates.
+    layout = [av_dyn start, av_b, av_n, row_obs, row_rate, m_dyn, row_v]; the risk term from
+    risk_prepare's distances, gradients, K and sc3 and risk_args = [r_vehicle, eps]; speed =
+    [v0, v_min, v_max]; reach (N,) as in _templates.
     """
     N, J = ref.shape[0], obstacles.shape[0]
     ns = N * J
@@ -171,14 +251,8 @@ def assemble(
     q = q_t.copy()
     qx = neg2Qs * ref
     if risk and J:
-        _, g, H = risk_terms(
-            x_nom[1:, :2].copy(),
-            P_pos,
-            obstacles,
-            risk_args[0],
-            risk_args[1],
-            risk_args[2],
-            risk_args[3],
+        _, g, H = risk_finish(
+            risk_dist, risk_grad, risk_K, risk_sc3, obstacles, risk_args[0], risk_args[1]
         )
         for k in range(N):
             Pv[k] += H[k, 0, 0]
@@ -233,12 +307,11 @@ def assemble(
         r1 = x_nom[k + 1, 1]
         r2 = x_nom[k + 1, 2] - B[k, 2, 0] * u_nom[k, 0]
         r3 = x_nom[k + 1, 3] - B[k, 3, 1] * u_nom[k, 1]
-        if k >= 1:
-            xk = x_nom[k]
-            r0 -= A[k, 0, 0] * xk[0] + A[k, 0, 1] * xk[1] + A[k, 0, 2] * xk[2] + A[k, 0, 3] * xk[3]
-            r1 -= A[k, 1, 0] * xk[0] + A[k, 1, 1] * xk[1] + A[k, 1, 2] * xk[2] + A[k, 1, 3] * xk[3]
-            r2 -= A[k, 2, 0] * xk[0] + A[k, 2, 1] * xk[1] + A[k, 2, 2] * xk[2] + A[k, 2, 3] * xk[3]
-            r3 -= A[k, 3, 0] * xk[0] + A[k, 3, 1] * xk[1] + A[k, 3, 2] * xk[2] + A[k, 3, 3] * xk[3]
+        if k >= 1:  # A_k x_k summed as numpy's einsum does: (t0 + t2) + (t1 + t3)
+            r0 -= _row_dot(A, k, 0, x_nom)
+            r1 -= _row_dot(A, k, 1, x_nom)
+            r2 -= _row_dot(A, k, 2, x_nom)
+            r3 -= _row_dot(A, k, 3, x_nom)
         lo[4 * k] = hi[4 * k] = r0
         lo[4 * k + 1] = hi[4 * k + 1] = r1
         lo[4 * k + 2] = hi[4 * k + 2] = r2
@@ -250,3 +323,43 @@ def assemble(
         lo[row_v + k] = min(v_min, v0 + reach[k] - 1e-9)
         hi[row_v + k] = max(v_max, v0 - reach[k] + 1e-9)
     return Pv, q, Av, lo, hi
+
+
+def major_angles(P: np.ndarray) -> np.ndarray:
+    """Major-axis angles (M,) of the ellipses P (M, 2, 2) by numpy's arctan2 (not compiled: the
+    kernels take them from here so that they equal batch_ellipse_distance's to the bit)."""
+    return 0.5 * np.arctan2(2.0 * P[:, 0, 1], P[:, 0, 0] - P[:, 1, 1])
+
+
+def risk_prepare(
+    points: np.ndarray,
+    P_pos: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    weight: float,
+    gamma: float,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """risk_finish's inputs: distances and gradients (compiled), K = w V^gamma and sc3 (numpy's
+    power and arctan2, so that the risk term equals margins.risk_terms to the bit)."""
+    N, J = len(points), len(obstacles)
+    dist, g = risk_distances(points, P_pos, major_angles(P_pos), obstacles)
+    det = P_pos[:, 0, 0] * P_pos[:, 1, 1] - P_pos[:, 0, 1] * P_pos[:, 1, 0]
+    K = weight * (math.pi * np.sqrt(np.maximum(det, 0.0))) ** gamma
+    s = (dist.reshape(N, J) - r_vehicle - obstacles[:, 2]).ravel()
+    sc3 = (np.maximum(s, -0.5 * eps) + eps) ** 3
+    return dist, g, K, sc3
+
+
+def risk_terms(
+    points: np.ndarray,
+    P_pos: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    weight: float,
+    gamma: float,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """margins.risk_terms through the kernels (the same arguments and results)."""
+    dist, g, K, sc3 = risk_prepare(points, P_pos, obstacles, r_vehicle, weight, gamma, eps)
+    return risk_finish(dist, g, K, sc3, obstacles, float(r_vehicle), float(eps))

@@ -163,11 +163,10 @@ class SQPController:
             "sigma": (kernels.MARGIN_SUPPORT, float(c.kappa_sigma)),
             "constant": (kernels.MARGIN_CONSTANT, float(c.margin_constant or 0.0)),
         }.get(c.margin, (kernels.MARGIN_NONE, 0.0))
-        self._risk_args = (
-            np.array([w.r_vehicle, c.risk_weight, c.risk_gamma, c.risk_eps], float)
-            if c.risk
-            else np.zeros(4)
-        )
+        risk = (c.risk_weight, c.risk_gamma, c.risk_eps) if c.risk else (0.0, 0.0, 0.0)
+        self._risk_args = (float(w.r_vehicle), *(float(v) for v in risk))
+        self._risk_finish_args = np.array([w.r_vehicle, risk[2]], float)
+        self._no_risk = (np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
         self._Rd = np.ascontiguousarray(w.Rd, float)
 
     def _nominal_inputs(self) -> np.ndarray:
@@ -217,7 +216,11 @@ class SQPController:
             u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
             # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase)
             x_nom, A, B = kernels.rollout_linearise(
-                np.ascontiguousarray(x_hat, float), u_nom, float(w.dt), float(w.wheelbase)
+                np.ascontiguousarray(x_hat, float),
+                u_nom,
+                np.tan(u_nom[:, 0]),  # numpy's tan, as rollout() and linearise() take it
+                float(w.dt),
+                float(w.wheelbase),
             )
             f_nom = x_nom[1:]
             problem.P_pos = self.stage_shapes(P_est, x_nom, A)
@@ -257,6 +260,14 @@ class SQPController:
         if pb.G_pos is not None:
             return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         mode, value = self._margin_rule
+        P_pos = np.ascontiguousarray(pb.P_pos, float)
+        if self.ctrl.risk and self.st.n_obs:
+            ra = self._risk_args
+            risk = kernels.risk_prepare(
+                np.ascontiguousarray(x_nom[1:, :2]), P_pos, self._obs_c, *ra
+            )
+        else:
+            risk = self._no_risk
         return kernels.assemble(
             self._Pv,
             self._q,
@@ -269,7 +280,7 @@ class SQPController:
             np.ascontiguousarray(u_red[self.st.u_of_stage], float),
             np.ascontiguousarray(A, float),
             np.ascontiguousarray(B, float),
-            np.ascontiguousarray(pb.P_pos, float),
+            P_pos,
             self._obs_c,
             self._clear_j,
             np.ascontiguousarray(pb.u_prev, float),
@@ -277,7 +288,8 @@ class SQPController:
             self._dyn_flat,
             self._layout,
             bool(self.ctrl.risk),
-            self._risk_args,
+            *risk,
+            self._risk_finish_args,
             mode,
             value,
             np.array([float(pb.x0[3]), self.w.v_min, self.w.v_max]),

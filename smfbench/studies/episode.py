@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from smfbench.compiled import ensure_loaded
 from smfbench.config import NavigationConfig
 from smfbench.estimators.factory import make_estimator
 from smfbench.mpc.controllers import Controller
@@ -122,6 +123,7 @@ def run_episode(
     solver=None,
 ) -> tuple[dict, pd.DataFrame | None, EpisodeLog]:
     """Run one closed-loop trial of one controller; the noise is child `trial` of the seed."""
+    ensure_loaded()  # the numba kernels, before the first timed step of this process
     sc, m = cfg.scene, cfg.model
     K = max_steps(cfg)
     proc = channel_model(cfg.noise.process, cfg.model.dt)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from smfbench.compiled import ensure_loaded
 from smfbench.config import FilterConfig
 from smfbench.estimators.factory import make_estimator
 from smfbench.sim.model import step
@@ -115,6 +116,7 @@ def run_filter_trial(
 
 def _run_filter(cfg, name, kind, smf, ukf, noise_type, trial, truth, y, u, proc, meas, save_steps):
     """One filter entry on one trial's measurements: its record and its step table."""
+    ensure_loaded(mpc=False)  # the numba kernels, before the first timed step of this process
     est = make_estimator(kind, y[0], cfg.model, proc, meas, smf, ukf)
     K = cfg.steps
     centers = np.empty((K + 1, 4))
