@@ -209,22 +209,24 @@ def _same(a, b, rtol: float, atol: float) -> bool:
         return a == b
 
 
-def check_study(
-    folder: Path,
-    trials: int,
-    rtol: float,
-    atol: float,
-    jobs: int | None,
-    base: Path,
-    name: str | None = None,
-) -> StudyCheck:
-    """Verify one stored study's files and summary, then re-run its first `trials` trials."""
-    from smfbench.studies.parallel import run_with_progress
+@dataclass
+class _Rerun:
+    """The re-run one study's check needs: its tasks and what to compare their rows with."""
 
+    fn: object  # run_trial or run_filter_trial
+    tasks: list[tuple]
+    stored: pd.DataFrame
+    keys: list[str]
+
+
+def plan_check(
+    folder: Path, trials: int, base: Path, name: str | None = None
+) -> tuple[StudyCheck, _Rerun | None]:
+    """Verify one stored study's files and summary; the re-run of its first `trials` trials."""
     name = name or str(folder)
     if not (folder / "meta.json").exists():  # a sweep or map folder from before checksums
         kind = "map" if (folder / "map.json").exists() else "sweep"
-        return StudyCheck(name, kind, 0, None, [], [f"{name}: {NO_CHECKSUMS}"])
+        return StudyCheck(name, kind, 0, None, [], [f"{name}: {NO_CHECKSUMS}"]), None
     meta = read_json(folder / "meta.json")
     if not isinstance(meta, dict):
         raise ResultsError(f"{folder / 'meta.json'}: expected a JSON object")
@@ -233,42 +235,38 @@ def check_study(
         raise ResultsError(f"{folder / 'meta.json'}: unknown study kind {kind!r}")
     problems = verify_files(folder, meta, name)
     if kind in ("sweep", "map") or problems:  # nothing to re-run, or files not to be trusted
-        return StudyCheck(name, str(kind), 0, None, [], problems)
+        return StudyCheck(name, str(kind), 0, None, [], problems), None
     problems = verify_summary(folder, kind, name)
     model = NavigationConfig if kind == "navigation" else FilterConfig
     cfg = _validate(model, meta, folder)
     stale = _stale_reason(meta, model, base)
     k = min(trials, cfg.trials)
+    check = StudyCheck(name, kind, k, stale, [], problems)
     if k == 0:  # integrity and consistency only
-        return StudyCheck(name, kind, 0, stale, [], problems)
+        return check, None
     if kind == "navigation":
         from smfbench.mpc.controllers import resolve_all
         from smfbench.studies.runner import run_trial
 
         stored = read_parquet(folder / "trials.parquet")
         ctrls = resolve_all(cfg, sorted(stored["controller"].unique()))
-        done = run_with_progress(
-            run_trial,
-            [(cfg, ctrls, i, False, None) for i in range(k)],
-            f"check {folder.name}",
-            jobs,
-            show=False,
-        )
-        now = pd.DataFrame([r for res in done for r in res.records])
-        keys = ["controller", "trial"]
+        tasks = [(cfg, ctrls, i, False, None) for i in range(k)]
+        rerun = _Rerun(run_trial, tasks, stored, ["controller", "trial"])
     else:
         from smfbench.studies.filter_study import run_filter_trial
 
         stored = read_parquet(folder / "filter_trials.parquet")
         tasks = [(cfg, noise, i, False) for noise in cfg.noise_types for i in range(k)]
-        done = run_with_progress(run_filter_trial, tasks, f"check {folder.name}", jobs, show=False)
-        now = pd.DataFrame([r for res in done for r in res.records])
-        keys = ["filter", "noise", "trial"]
-    stored = stored[stored["trial"] < k]
-    if stored.empty:
+        rerun = _Rerun(run_filter_trial, tasks, stored, ["filter", "noise", "trial"])
+    rerun.stored = rerun.stored[rerun.stored["trial"] < k]
+    if rerun.stored.empty:
         raise ResultsError(f"{folder}: the stored table has none of the first {k} trials")
-    diffs = _compare(name, stored, now, keys, rtol, atol)
-    return StudyCheck(name, kind, k, stale, diffs, problems)
+    return check, rerun
+
+
+def _run_task(index: int, fn, args: tuple) -> tuple[int, object]:
+    """One re-run trial of the study at `index` (a task of the check's single fan-out)."""
+    return index, fn(*args)
 
 
 def _validate(model, meta: dict, folder: Path):
@@ -301,14 +299,26 @@ def run_check(
     base for relative config paths is root's parent.
     """
     from smfbench.report.readme import readme_problems
+    from smfbench.studies.parallel import run_with_progress
 
     root = Path(root)
     base = root.resolve().parent
     per_cell = trials if cell_trials is None else cell_trials
-    checks = [
-        check_study(f, per_cell if is_cell(f) else trials, rtol, atol, jobs, base, _name(root, f))
+    plans = [
+        plan_check(f, per_cell if is_cell(f) else trials, base, _name(root, f))
         for f in find_studies(root)
     ]
+    # every study's re-run trials in one fan-out: the cores stay busy across small studies
+    tasks = [(i, r.fn, t) for i, (_, r) in enumerate(plans) if r is not None for t in r.tasks]
+    rows: dict[int, list[dict]] = {}
+    for i, res in run_with_progress(_run_task, tasks, "check", jobs, show=False):
+        rows.setdefault(i, []).extend(res.records)
+    checks = []
+    for i, (check, rerun) in enumerate(plans):
+        if rerun is not None:
+            now = pd.DataFrame(rows.get(i, []))
+            check.differences = _compare(check.study, rerun.stored, now, rerun.keys, rtol, atol)
+        checks.append(check)
     readme = Path(readme) if readme is not None else base / "README.md"
     if readme.is_file():
         try:
