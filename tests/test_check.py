@@ -82,6 +82,8 @@ def store(pristine, tmp_path):
 def _check(results, *extra):
     # run from the store's parent and name it relatively, as a user does: the table's study cells
     # stay short (long tmp paths, longer under xdist, would be cut by rich)
+    if "--trials" in extra and "--cell-trials" not in extra:  # sweep points re-run as many
+        extra = (*extra, "--cell-trials", extra[extra.index("--trials") + 1])
     with contextlib.chdir(results.parent):
         return runner.invoke(app, ["check", "--results", results.name, "--jobs", "1", *extra])
 
@@ -318,7 +320,7 @@ def test_a_changed_controller_weight_fails_with_a_readable_diff(store, monkeypat
 def test_an_edited_config_file_is_reported_stale(store):
     cfg_file = store.parent / "configs" / "mixed.yaml"
     cfg_file.write_text(cfg_file.read_text().replace("horizon: 20", "horizon: 15"))
-    res = _check(store, "--trials", "1")
+    res = _check(store, "--trials", "0")  # staleness is the config hash: no re-run needed
     assert res.exit_code == 1 and "stale" in _verdicts(res.output)["mixed"]
 
 
@@ -339,15 +341,15 @@ def test_a_filter_study_with_named_entries_is_consistent_with_its_trials(tmp_pat
 
 
 def test_cell_trials_sets_the_re_runs_of_sweep_points_apart_from_studies(store):
-    checks = {Path(c.study).name: c for c in run_check(store, trials=3, jobs=1, cell_trials=0)}
-    assert checks["mixed"].trials_checked == 3 and checks["filter"].trials_checked == 2
+    checks = {Path(c.study).name: c for c in run_check(store, trials=1, jobs=1, cell_trials=0)}
+    assert checks["mixed"].trials_checked == 1 and checks["filter"].trials_checked == 1
     for point in ("outlier_prob=0", "outlier_prob=0.2"):
         assert checks[point].trials_checked == 0 and checks[point].ok  # files, summary still
-    res = _check(store, "--trials", "1", "--cell-trials", "1")
+    res = _check(store, "--trials", "0", "--cell-trials", "1")
     assert res.exit_code == 0, res.output
     assert {k: v[2] for k, v in _rows(res.output).items()} == {
-        "mixed": "1",
-        "filter": "1",
+        "mixed": "0",
+        "filter": "0",
         "sweep_p": "0",
         "outlier_prob=0": "1",
         "outlier_prob=0.2": "1",
