@@ -1,4 +1,4 @@
-"""Shared test fixtures and the trial count of the slow studies (reduced in CI)."""
+"""Shared test fixtures and the trial count of the study-sized tests."""
 
 from __future__ import annotations
 
@@ -11,12 +11,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 
 
-def study_trials(full: int, ci: int) -> int:
-    """Trials for a study-sized test: `full` locally, `ci` when CI=true (never skipped)."""
+def study_trials(n: int) -> int:
+    """Trials for a study-sized test: n, the same locally and in CI (SMFBENCH_TEST_TRIALS
+    overrides). The 100-trial versions of their claims are asserted on the stored results
+    (test_stored_claims.py), which `smfbench check` guards."""
     override = os.environ.get("SMFBENCH_TEST_TRIALS")
-    if override:
-        return int(override)
-    return ci if os.environ.get("CI", "").lower() in ("1", "true", "yes") else full
+    return int(override) if override else n
 
 
 @pytest.fixture

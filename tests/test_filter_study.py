@@ -29,7 +29,7 @@ def test_manoeuvre_inputs_follow_the_seven_phases():
 
 @pytest.mark.slow
 def test_filter_study_outputs_and_uniform_containment(tmp_path):
-    trials = study_trials(full=100, ci=20)
+    trials = study_trials(20)
     cfg = load_filter(CONFIGS / "filter.yaml", [f"trials={trials}"])
     run_filter_study(cfg, tmp_path / "a", jobs=2, save_steps=2, show_progress=False)
     t = pd.read_parquet(tmp_path / "a" / "filter_trials.parquet")

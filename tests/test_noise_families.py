@@ -151,7 +151,7 @@ def test_filter_study_smf_contains_the_truth_under_bias_and_drift():
     cfg = load_filter(CONFIGS / "filter_families.yaml")
     assert cfg.process_type == "uniform"
     for noise in ("bias", "drift", "uniform"):
-        for trial in range(study_trials(5, 2)):
+        for trial in range(study_trials(2)):
             ft = run_filter_trial(cfg, noise, trial, False)
             smf = [r for r in ft.records if r["filter"] == "smf"]
             assert smf[0]["containment_rate"] == 1.0, (noise, trial)
@@ -168,7 +168,7 @@ def test_closed_loop_smf_contains_the_truth_and_the_error_is_bounded(family):
     ctrl = resolve("smf_mpc", cfg)
     path = reference_path(cfg)
     b = np.asarray(cfg.noise.measurement.bound)
-    for trial in range(study_trials(3, 1)):
+    for trial in range(study_trials(1)):
         rec, _, log = run_episode(cfg, ctrl, trial, path)
         e = np.asarray(log.meas) - np.asarray(log.true)
         assert np.all(np.abs(e) <= b * (1 + 1e-12))

@@ -1,4 +1,5 @@
-"""Study-sized checks of the product's claim in closed loop (reduced trial count in CI)."""
+"""Study-sized checks of the product's claim in closed loop, at a reduced trial count (the
+100-trial claim on the stored results: test_stored_claims.py)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from conftest import CONFIGS, study_trials
 
 @pytest.mark.slow
 def test_smf_contains_the_true_state_at_every_closed_loop_step_under_uniform_noise(tmp_path):
-    trials = study_trials(full=100, ci=20)
+    trials = study_trials(20)
     cfg = load_navigation(CONFIGS / "uniform.yaml", [f"trials={trials}"])
     run_study(cfg, tmp_path, jobs=2, controllers=["smf_mpc"], save_steps=2, show_progress=False)
     t = pd.read_parquet(tmp_path / "trials.parquet")

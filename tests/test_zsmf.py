@@ -170,7 +170,7 @@ def test_zonotope_is_tighter_than_the_ellipsoid_on_the_same_data():
 @pytest.mark.slow
 @pytest.mark.parametrize("noise", BOUNDED_NOISE)
 def test_zonotope_smf_mpc_contains_the_truth_at_every_closed_loop_step(tmp_path, noise):
-    trials = study_trials(full=20, ci=3)
+    trials = study_trials(3)
     cfg = load_navigation(CONFIGS / f"{noise}.yaml", [*ZONO, f"trials={trials}"])
     run_study(cfg, tmp_path, jobs=1, controllers=["smf_mpc"], save_steps=1, show_progress=False)
     t = pd.read_parquet(tmp_path / "trials.parquet")
