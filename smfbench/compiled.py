@@ -1,9 +1,10 @@
 """Compile (or load from numba's cache) every numba kernel once, in this process.
 
-The kernels (smfbench/estimators/kernels.py, smfbench/mpc/kernels.py) compile on first call and
-cache to __pycache__. Each compiles to one signature, so processes compiling at once only ever
-write the same cache files (atomically); warming up first (the Makefile's install step, the test
-session before its xdist workers start) just avoids paying the compile time in every process.
+The kernels (smfbench/estimators/kernels.py, smfbench/mpc/kernels.py, smfbench/sim/kernels.py)
+compile on first call and cache to __pycache__. Each compiles to one signature, so processes
+compiling at once only ever write the same cache files (atomically); warming up first (the
+Makefile's install step, the test session before its xdist workers start) just avoids paying the
+compile time in every process.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ def warm_up(mpc: bool = True) -> float:
     from smfbench.mpc.controllers import resolve_all
     from smfbench.mpc.problem import MPCWeights, StepProblem
     from smfbench.mpc.sqp import SQPController
+    from smfbench.sim.planner import ReferencePath
 
     t0 = time.perf_counter()
     x0 = np.array([0.0, 0.0, 0.7, 0.5])
@@ -51,6 +53,9 @@ def warm_up(mpc: bool = True) -> float:
     g.predict(u)
     g.update(x0 + 0.01)
     ek.cholesky_jitter(np.diag(b_w))
+    path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
+    path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
+    path.project(x0[:2], 0.1)
     if not mpc:
         return time.perf_counter() - t0
     cfg = NavigationConfig()

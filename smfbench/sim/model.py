@@ -30,6 +30,21 @@ def step(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarra
     return out
 
 
+def step_one(x: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """step() for one state x (4,) and input u (2,): its operations, in its order, on scalars."""
+    px, py, th, v = x.tolist()
+    delta, a = u.tolist()
+    dv = dt * v
+    return np.array(
+        [
+            px + dv * np.cos(th),  # numpy's cos, sin and tan, as step() takes them
+            py + dv * np.sin(th),
+            th + dv * np.tan(delta) / wheelbase,
+            v + dt * a,
+        ]
+    )
+
+
 def rollout(x0: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
     """States x_0..x_K (K+1, 4) of K Euler steps from x0 (4,) under inputs u (K, 2).
 

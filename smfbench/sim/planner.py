@@ -9,6 +9,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy import ndimage
 
+from smfbench.sim import kernels
+
 Workspace = tuple[tuple[float, float], tuple[float, float]]
 
 _SQRT2 = math.sqrt(2.0)
@@ -250,13 +252,9 @@ class ReferencePath:
         if s_hint is not None:
             lo = min(max(float(s_hint) - back, 0.0), self.length)
             hi = min(max(float(s_hint) + window, lo), self.length)
-        a, b = self._s[:-1], self._s[1:]
-        use = (b >= lo) & (a <= hi)
-        t = np.sum((q - self.points[:-1]) * self._d, axis=1) / self._seg**2
-        s_seg = np.clip(a + t * self._seg, np.maximum(a, lo), np.minimum(b, hi))
-        s_seg = s_seg[use]
-        dist = np.linalg.norm(self.point(s_seg) - q, axis=1)
-        return float(s_seg[int(np.argmin(dist))])
+        return kernels.path_project(
+            self.points, self._d, self._seg, self._s, self.length, float(q[0]), float(q[1]), lo, hi
+        )
 
     def speed(self, s: float | np.ndarray, v_ref: float, decel: float) -> float | np.ndarray:
         """Speed, m/s: min(v_ref, sqrt(2 decel (length - s))), 0 at and beyond the end."""
@@ -285,26 +283,27 @@ class ReferencePath:
             raise ValueError(f"theta0 must be finite, got {theta0}")
         if not (math.isfinite(v_ref) and math.isfinite(decel) and v_ref >= 0.0 and decel > 0.0):
             raise ValueError(f"need v_ref >= 0 and decel > 0, got v_ref={v_ref}, decel={decel}")
-        # the arc-length recursion in floats (the same operations as speed(), term by term)
-        length, two_decel = self.length, 2.0 * decel
-        sk = min(max(float(s0), 0.0), length)
-        s_list, v_list = [sk], []
-        for _ in range(n + 1):
-            vk = min(v_ref, math.sqrt(two_decel * max(length - sk, 0.0)))
-            v_list.append(vk)
-            if len(s_list) <= n:
-                sk = min(sk + dt * vk, length)
-                s_list.append(sk)
-        s = np.array(s_list)
-        idx = np.clip(np.searchsorted(self._s, s, side="right") - 1, 0, len(self._seg) - 1)
-        out = np.empty((n + 1, 4))
-        t = (s - self._s[idx]) / self._seg[idx]
-        out[:, :2] = self.points[idx] + t[:, None] * self._d[idx]
-        theta = self._theta[idx]
-        if n and np.any(np.abs(np.diff(theta)) >= math.pi):
-            theta = np.unwrap(theta)
-        if theta0 is not None:  # put stage 0 on the branch of the vehicle's heading
-            theta = theta + 2.0 * math.pi * np.round((float(theta0) - theta[0]) / (2.0 * math.pi))
-        out[:, 2] = theta
-        out[:, 3] = v_list
+        # the arc-length recursion, the positions and the headings: kernels.path_horizon
+        out, wrapped = kernels.path_horizon(
+            self.points,
+            self._d,
+            self._seg,
+            self._s,
+            self._theta,
+            self.length,
+            float(s0),
+            int(n),
+            float(dt),
+            float(v_ref),
+            2.0 * decel,
+            0.0 if theta0 is None else float(theta0),
+            theta0 is not None,
+        )
+        if wrapped:  # a jump >= pi between stages: the headings unwrapped, then on theta0's branch
+            theta = np.unwrap(out[:, 2])
+            if theta0 is not None:
+                theta = theta + 2.0 * math.pi * np.round(
+                    (float(theta0) - theta[0]) / (2.0 * math.pi)
+                )
+            out[:, 2] = theta
         return out

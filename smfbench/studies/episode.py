@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,7 @@ from smfbench.estimators.factory import make_estimator
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.sqp import SQPController
-from smfbench.sim.model import THETA, step, wrap_angle
+from smfbench.sim.model import THETA, step_one, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
 from smfbench.sim.planner import ReferencePath, segment_clearance
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
@@ -151,6 +152,7 @@ def run_episode(
     u_prev = np.zeros(2)
     s_hint = 0.0
     positions = [x[:2].copy()]
+    decide = _decider(cfg)
     outcome, decided = None, None
     for k in range(K + 1):
         t0 = time.perf_counter()
@@ -160,7 +162,8 @@ def run_episode(
         est_ms = 1e3 * (time.perf_counter() - t0)
         _log_state(log, x, y, est, ctrl)
         if k > 0:
-            outcome, decided = _decide(positions, cfg)
+            outcome = decide(positions[-1])
+            decided = None if outcome is None else len(positions) - 1
             if outcome is not None or k == K:
                 log.est_ms.append(est_ms)
                 break
@@ -175,7 +178,7 @@ def run_episode(
         log.est_ms.append(est_ms)
         log.build_ms.append(res.build_ms)
         log.solve_ms.append(res.solve_ms)
-        x = step(x, u, m.dt, m.wheelbase) + w_seq[k]
+        x = step_one(x, u, m.dt, m.wheelbase) + w_seq[k]
         y = x + error(x, k + 1)
         positions.append(x[:2].copy())
         u_prev = u
@@ -195,12 +198,32 @@ def make_solver(cfg, ctrl, weights, obstacles, proc, meas):
     return SQPController(weights, ctrl, obstacles, cfg.mpc, proc.b, proc.covariance())
 
 
-def _decide(positions: list, cfg: NavigationConfig) -> tuple[str | None, int | None]:
-    """Outcome decided by the newest true position, or None to go on."""
-    outcome, _ = classify(np.asarray(positions[-1:]), cfg)
-    if outcome == "timeout":
-        return None, None
-    return outcome, len(positions) - 1
+def _decider(cfg: NavigationConfig) -> Callable[[np.ndarray], str | None]:
+    """classify() of the newest true position (2,) alone, or None to go on: its comparisons and
+    its distances (sqrt(dx * dx + dy * dy), as np.linalg.norm) on floats."""
+    sc = cfg.scene
+    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3).tolist()
+    r_vehicle = sc.vehicle_radius
+    (x0, x1), (y0, y1) = sc.workspace
+    gx, gy = np.asarray(sc.goal).astype(float).tolist()
+    tol = sc.goal_tolerance
+
+    def decide(p: np.ndarray) -> str | None:
+        px, py = p.tolist()
+        if obstacles:
+            d = [
+                math.sqrt((px - ox) * (px - ox) + (py - oy) * (py - oy)) - r
+                for ox, oy, r in obstacles
+            ]
+            if min(d) - r_vehicle < 0.0:
+                return "collision"
+        if px < x0 or px > x1 or py < y0 or py > y1:
+            return "out_of_bounds"
+        if math.sqrt((px - gx) * (px - gx) + (py - gy) * (py - gy)) <= tol:
+            return "reached"
+        return None
+
+    return decide
 
 
 def _log_state(log: EpisodeLog, x, y, est, ctrl: Controller) -> None:

@@ -1,0 +1,123 @@
+"""Compiled (numba) kernels of the reference path: the horizon and the projection of a step.
+
+Scalar loops over the 20 stages and the few segments instead of numpy calls on small arrays,
+with the numpy code's operations in its order: np.clip as max-then-min (x > lo ? x : lo, then
+x < hi ? x : hi), Python's min/max (the first argument unless the second is strictly
+smaller/larger), sums of two terms from the first. Only + - * / sqrt and rint, so the results
+are ReferencePath's numpy versions to the last bit (tests/test_speedups.py). No fastmath.
+Arguments are float64 C-contiguous arrays, floats, an int and a bool: one signature per kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
+
+
+@njit(**_NJIT)
+def _segment(s_nodes: np.ndarray, s: float) -> int:
+    """np.clip(np.searchsorted(s_nodes, s, side="right") - 1, 0, len(s_nodes) - 2)."""
+    lo, hi = 0, s_nodes.shape[0]  # first index with s_nodes[i] > s, by bisection
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if s < s_nodes[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = lo - 1
+    if i < 0:
+        i = 0
+    if i > s_nodes.shape[0] - 2:
+        i = s_nodes.shape[0] - 2
+    return i
+
+
+@njit(**_NJIT)
+def path_horizon(
+    points: np.ndarray,
+    d: np.ndarray,
+    seg: np.ndarray,
+    s_nodes: np.ndarray,
+    theta_seg: np.ndarray,
+    length: float,
+    s0: float,
+    n: int,
+    dt: float,
+    v_ref: float,
+    two_decel: float,
+    theta0: float,
+    has_theta0: bool,
+) -> tuple[np.ndarray, bool]:
+    """ReferencePath.horizon's states (n+1, 4) and False, or, when the segment headings need
+    unwrapping (a jump >= pi between stages), the states with the raw headings and True."""
+    out = np.empty((n + 1, 4))
+    sk = s0 if not (s0 < 0.0) else 0.0  # min(max(s0, 0.0), length), Python's semantics
+    sk = sk if not (length < sk) else length
+    for k in range(n + 1):
+        rest = length - sk
+        rest = rest if not (rest < 0.0) else 0.0
+        vk = math.sqrt(two_decel * rest)
+        vk = v_ref if not (vk < v_ref) else vk
+        out[k, 3] = vk
+        out[k, 0] = sk  # the arc length, replaced by the position below
+        if k < n:
+            sn = sk + dt * vk
+            sk = sn if not (length < sn) else length
+    wrap = False
+    for k in range(n + 1):
+        s = out[k, 0]
+        i = _segment(s_nodes, s)
+        t = (s - s_nodes[i]) / seg[i]
+        out[k, 0] = points[i, 0] + t * d[i, 0]
+        out[k, 1] = points[i, 1] + t * d[i, 1]
+        out[k, 2] = theta_seg[i]
+        if k > 0 and abs(out[k, 2] - out[k - 1, 2]) >= math.pi:
+            wrap = True
+    if has_theta0 and not wrap:
+        c = 2.0 * math.pi * np.rint((theta0 - out[0, 2]) / (2.0 * math.pi))
+        for k in range(n + 1):
+            out[k, 2] = out[k, 2] + c
+    return out, wrap
+
+
+@njit(**_NJIT)
+def path_project(
+    points: np.ndarray,
+    d: np.ndarray,
+    seg: np.ndarray,
+    s_nodes: np.ndarray,
+    length: float,
+    q0: float,
+    q1: float,
+    lo: float,
+    hi: float,
+) -> float:
+    """ReferencePath.project's arc length of the point closest to (q0, q1) in [lo, hi]."""
+    best_s = 0.0
+    best_d = math.inf
+    found = False
+    for j in range(seg.shape[0]):
+        a, b = s_nodes[j], s_nodes[j + 1]
+        if not (b >= lo and a <= hi):
+            continue
+        t = ((q0 - points[j, 0]) * d[j, 0] + (q1 - points[j, 1]) * d[j, 1]) / (seg[j] * seg[j])
+        s = a + t * seg[j]
+        s_lo = a if a >= lo else lo  # np.maximum(a, lo)
+        s_hi = b if b <= hi else hi  # np.minimum(b, hi)
+        s = s if s > s_lo else s_lo  # np.clip
+        s = s if s < s_hi else s_hi
+        # point(s) - q
+        sc = s if s > 0.0 else 0.0
+        sc = sc if sc < length else length
+        i = _segment(s_nodes, sc)
+        u = (sc - s_nodes[i]) / seg[i]
+        ex = points[i, 0] + u * d[i, 0] - q0
+        ey = points[i, 1] + u * d[i, 1] - q1
+        dist = math.sqrt(ex * ex + ey * ey)
+        if not found or dist < best_d:
+            best_s, best_d, found = s, dist, True
+    return best_s
