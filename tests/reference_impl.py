@@ -958,3 +958,77 @@ def assemble_perf3(self, pb, x_nom, u_red, A, B, f_nom, ref):
     lo[self._row_v] = np.minimum(w.v_min, v0 + self._reach - 1e-9)
     hi[self._row_v] = np.maximum(w.v_max, v0 - self._reach + 1e-9)
     return Pv, q, Av, lo, hi
+
+
+# ---------------------------------------------------------------- the episode before sim/kernels.py
+
+
+def project_numpy(
+    path, p: np.ndarray, s_hint: float | None = None, window: float = 2.0, back: float = 0.5
+) -> float:
+    """ReferencePath.project before the kernel (sim/kernels.py)."""
+    q = np.asarray(p, dtype=float).reshape(2)
+    if not (np.isfinite(q).all() and (s_hint is None or math.isfinite(s_hint))):
+        raise ValueError(f"project needs a finite point and hint, got p={q}, s_hint={s_hint}")
+    lo, hi = 0.0, path.length
+    if s_hint is not None:
+        lo = min(max(float(s_hint) - back, 0.0), path.length)
+        hi = min(max(float(s_hint) + window, lo), path.length)
+    a, b = path._s[:-1], path._s[1:]
+    use = (b >= lo) & (a <= hi)
+    t = np.sum((q - path.points[:-1]) * path._d, axis=1) / path._seg**2
+    s_seg = np.clip(a + t * path._seg, np.maximum(a, lo), np.minimum(b, hi))
+    s_seg = s_seg[use]
+    dist = np.linalg.norm(path.point(s_seg) - q, axis=1)
+    return float(s_seg[int(np.argmin(dist))])
+
+
+def horizon_numpy(
+    path,
+    s0: float,
+    n: int,
+    dt: float,
+    v_ref: float,
+    decel: float,
+    theta0: float | None = None,
+) -> np.ndarray:
+    """ReferencePath.horizon before the kernel (sim/kernels.py): float recursion, then numpy."""
+    if n < 0 or not (math.isfinite(dt) and dt > 0.0 and math.isfinite(s0)):
+        raise ValueError(f"need n >= 0, dt > 0 and a finite s0, got n={n}, dt={dt}, s0={s0}")
+    if theta0 is not None and not math.isfinite(theta0):
+        raise ValueError(f"theta0 must be finite, got {theta0}")
+    if not (math.isfinite(v_ref) and math.isfinite(decel) and v_ref >= 0.0 and decel > 0.0):
+        raise ValueError(f"need v_ref >= 0 and decel > 0, got v_ref={v_ref}, decel={decel}")
+    # the arc-length recursion in floats (the same operations as speed(), term by term)
+    length, two_decel = path.length, 2.0 * decel
+    sk = min(max(float(s0), 0.0), length)
+    s_list, v_list = [sk], []
+    for _ in range(n + 1):
+        vk = min(v_ref, math.sqrt(two_decel * max(length - sk, 0.0)))
+        v_list.append(vk)
+        if len(s_list) <= n:
+            sk = min(sk + dt * vk, length)
+            s_list.append(sk)
+    s = np.array(s_list)
+    idx = np.clip(np.searchsorted(path._s, s, side="right") - 1, 0, len(path._seg) - 1)
+    out = np.empty((n + 1, 4))
+    t = (s - path._s[idx]) / path._seg[idx]
+    out[:, :2] = path.points[idx] + t[:, None] * path._d[idx]
+    theta = path._theta[idx]
+    if n and np.any(np.abs(np.diff(theta)) >= math.pi):
+        theta = np.unwrap(theta)
+    if theta0 is not None:  # put stage 0 on the branch of the vehicle's heading
+        theta = theta + 2.0 * math.pi * np.round((float(theta0) - theta[0]) / (2.0 * math.pi))
+    out[:, 2] = theta
+    out[:, 3] = v_list
+    return out
+
+
+def decide(positions: list, cfg) -> tuple[str | None, int | None]:
+    """episode._decide as it was: classify() of the newest true position, or None to go on."""
+    from smfbench.studies.episode import classify
+
+    outcome, _ = classify(np.asarray(positions[-1:]), cfg)
+    if outcome == "timeout":
+        return None, None
+    return outcome, len(positions) - 1

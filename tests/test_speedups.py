@@ -16,7 +16,7 @@ from smfbench.mpc import margins
 from smfbench.mpc.controllers import resolve, resolve_all
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.sqp import SQPController, linearise
-from smfbench.sim.model import remainder_bound, rollout, step
+from smfbench.sim.model import remainder_bound, rollout, step, step_one
 from smfbench.sim.noise import channel_model
 from smfbench.sim.planner import ReferencePath
 from smfbench.studies.episode import reference_path
@@ -458,3 +458,109 @@ def test_shifted_plan_and_planned_states_equal_the_old_stacking():
         np.testing.assert_array_equal(
             sq._nominal_inputs(), np.vstack([sq.u_plan[1:], sq.u_plan[-1:]])
         )
+
+
+def _bits(a) -> bytes:
+    """The exact bytes of a float or float array (tells -0.0 from 0.0)."""
+    return np.asarray(a, dtype=float).tobytes()
+
+
+def _turning_paths(rng: np.random.Generator) -> list[ReferencePath]:
+    """Paths with corners of every angle, U-turns (heading jumps >= pi) and axis-parallel legs."""
+    paths = [reference_path(CFG), ReferencePath(rng.uniform(0, 10, (12, 2)))]
+    paths.append(ReferencePath(np.array([[0, 0], [1, 0], [0, 1e-4], [2, 0], [-1, 0], [-1, -2.0]])))
+    paths.append(ReferencePath(np.array([[0, 0], [0, 1], [0, 0.5], [3, 0.5]], float)))
+    for _ in range(4):
+        paths.append(ReferencePath(np.cumsum(rng.normal(size=(int(rng.integers(2, 9)), 2)), 0)))
+    return paths
+
+
+def test_horizon_kernel_equals_the_numpy_horizon_bit_for_bit():
+    """sim/kernels.path_horizon: the same states as the float recursion and numpy interpolation,
+    on stages that start at nodes, before the start, past the end, and across U-turns."""
+    rng = np.random.default_rng(70)
+    for path in _turning_paths(rng):
+        for i in range(400):
+            s0 = rng.uniform(-1.0, path.length + 1.0)
+            if i % 5 == 0:
+                s0 = float(rng.choice(path._s))
+            theta0 = rng.uniform(-10, 10) if i % 2 else None
+            args = (s0, int(rng.integers(0, 30)), 0.1, rng.uniform(0.0, 1.5), rng.uniform(0.1, 2))
+            new, old = path.horizon(*args, theta0), ref.horizon_numpy(path, *args, theta0)
+            assert new.shape == old.shape and _bits(new) == _bits(old)
+
+
+def test_project_kernel_equals_the_numpy_projection_bit_for_bit():
+    """sim/kernels.path_project: the same arc length for points on, near and far from the path,
+    with and without a hint, the hint's window clipped at both ends."""
+    rng = np.random.default_rng(71)
+    for path in _turning_paths(rng):
+        lo, hi = path.points.min(0) - 1.0, path.points.max(0) + 1.0
+        for i in range(400):
+            p = rng.uniform(lo, hi)
+            if i % 4 == 0:
+                p = path.point(rng.uniform(0, path.length))  # on the path
+            hint = rng.uniform(-0.5, path.length + 0.5) if i % 3 else None
+            new, old = path.project(p, hint), ref.project_numpy(path, p, hint)
+            assert _bits(new) == _bits(old)
+
+
+def test_horizon_and_project_keep_their_errors():
+    path = reference_path(CFG)
+    bad_horizon = [
+        (0.0, -1, 0.1, 1.0, 1.0, None),
+        (float("nan"), 5, 0.1, 1.0, 1.0, None),
+        (0.0, 5, 0.0, 1.0, 1.0, None),
+        (0.0, 5, 0.1, 1.0, 1.0, float("inf")),
+        (0.0, 5, 0.1, 1.0, 0.0, None),
+        (0.0, 5, 0.1, -1.0, 1.0, None),
+    ]
+    for args in bad_horizon:
+        with pytest.raises(ValueError) as new:
+            path.horizon(*args)
+        with pytest.raises(ValueError) as old:
+            ref.horizon_numpy(path, *args)
+        assert str(new.value) == str(old.value)
+    for p, hint in ((np.array([np.nan, 0.0]), 0.0), (np.zeros(2), float("inf"))):
+        with pytest.raises(ValueError) as new:
+            path.project(p, hint)
+        with pytest.raises(ValueError) as old:
+            ref.project_numpy(path, p, hint)
+        assert str(new.value) == str(old.value)
+
+
+def test_step_one_equals_step_bit_for_bit():
+    """model.step_one (the episode's true state) is model.step on one state and input."""
+    rng = np.random.default_rng(72)
+    for _ in range(2000):
+        x = rng.normal(size=4) * [5, 5, 10, 2]
+        u = rng.uniform([-0.7, -2], [0.7, 2])
+        dt, wheelbase = rng.uniform(0.01, 0.5), rng.uniform(0.1, 2)
+        assert _bits(step_one(x, u, dt, wheelbase)) == _bits(step(x, u, dt, wheelbase))
+
+
+def test_episode_decider_equals_classify_of_the_newest_position():
+    """episode._decider: the outcome classify() gives the newest true position, on positions
+    near obstacles, walls and the goal, and with no obstacles."""
+    from smfbench.studies.episode import _decider
+
+    rng = np.random.default_rng(73)
+    for cfg in (
+        CFG,
+        CFG.model_copy(update={"scene": CFG.scene.model_copy(update={"obstacles": []})}),
+    ):
+        decide = _decider(cfg)
+        sc = cfg.scene
+        (x0, x1), (y0, y1) = sc.workspace
+        anchors = [np.asarray(o[:2], float) for o in sc.obstacles] + [np.asarray(sc.goal, float)]
+        anchors += [np.array([x0, y0]), np.array([x1, y1])]
+        seen = set()
+        for i in range(3000):
+            if i % 2:
+                p = anchors[i % len(anchors)] + rng.normal(scale=0.4, size=2)
+            else:
+                p = rng.uniform([x0 - 1, y0 - 1], [x1 + 1, y1 + 1])
+            old, _ = ref.decide([p.copy()], cfg)
+            assert decide(p) == old
+            seen.add(old)
+        assert {"out_of_bounds", "reached", None} <= seen
