@@ -4,6 +4,7 @@ cases: to 1e-12 where the floating-point operations were reordered, bit for bit 
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -564,3 +565,46 @@ def test_episode_decider_equals_classify_of_the_newest_position():
             assert decide(p) == old
             seen.add(old)
         assert {"out_of_bounds", "reached", None} <= seen
+
+
+def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
+    """The path kernels, step_one, the decider and the direct osqp extension calls change no
+    result: every controller's episode (record and logged arrays) equals the old code's."""
+    from smfbench.config import load_navigation
+    from smfbench.mpc.qp import OSQPBackend
+    from smfbench.sim import planner
+    from smfbench.studies import episode
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_navigation(root / "configs" / "mixed.yaml")
+    path = reference_path(cfg)
+
+    def run():
+        out = []
+        for c in resolve_all(cfg):
+            rec, _, log = episode.run_episode(cfg, c, 2, path)
+            arrays = [np.asarray(getattr(log, f)) for f in ("true", "meas", "est", "shape", "u")]
+            out.append((rec, arrays))
+        return out
+
+    def old_decider(cfg):
+        def decide(p):
+            return ref.decide([p], cfg)[0]
+
+        return decide
+
+    new = run()
+    with monkeypatch.context() as m:
+        m.setattr(planner.ReferencePath, "horizon", ref.horizon_numpy)
+        m.setattr(planner.ReferencePath, "project", ref.project_numpy)
+        m.setattr(episode, "step_one", step)
+        m.setattr(episode, "_decider", old_decider)
+        m.setattr(OSQPBackend, "use_extension", False)
+        old = run()
+    for (ra, aa), (rb, ab) in zip(new, old, strict=True):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            if not k.endswith("_ms_mean") and not k.endswith("_ms_p95"):
+                assert ra[k] == rb[k] or (ra[k] != ra[k] and rb[k] != rb[k]), k
+        for a, b in zip(aa, ab, strict=True):
+            assert a.shape == b.shape and _bits(a) == _bits(b)

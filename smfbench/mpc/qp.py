@@ -7,6 +7,7 @@ l <= Az <= u; P is stored upper-triangular.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -183,7 +184,15 @@ class MPCStructure:
 
 
 class OSQPBackend:
-    """OSQP set up once per episode; afterwards only update() and warm-started solves."""
+    """OSQP set up once per episode; afterwards only update() and warm-started solves.
+
+    The updates and solves call the osqp extension's solver (OSQP._solver) directly: the same
+    calls with the same arrays as OSQP.update and OSQP.solve, without their Python bookkeeping
+    (the derivative cache, the info namespace). With use_extension False, or an osqp without
+    _solver, they go through OSQP.update and OSQP.solve (the tests' reference).
+    """
+
+    use_extension = True
 
     def __init__(
         self,
@@ -208,6 +217,8 @@ class OSQPBackend:
         self.solver = None
         self.setups = 0
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._ext = None  # the osqp extension's solver behind self.solver (its update and solve)
+        self._inf = math.inf
 
     def solve(self, st: MPCStructure, Pv, q, Av, lo, hi) -> QPSolution:
         """Solve with the values given in COO order of the fixed patterns."""
@@ -218,17 +229,30 @@ class OSQPBackend:
             self.solver = osqp.OSQP()
             self.solver.setup(P=st.P.csc(Pv), q=q, A=st.A.csc(Av), l=lo, u=hi, **self.settings)
             self.setups += 1
+            self._inf = self.solver.constant("OSQP_INFTY")
+            self._ext = getattr(self.solver, "_solver", None) if self.use_extension else None
         else:
-            self.solver.update(q=q, l=lo, u=hi, Px=st.P.data(Pv), Ax=st.A.data(Av))
+            if self._ext is None:
+                self.solver.update(q=q, l=lo, u=hi, Px=st.P.data(Pv), Ax=st.A.data(Av))
+            else:  # OSQP.update's calls to the extension, without its bookkeeping for derivatives
+                inf = self._inf
+                self._ext.update_data_vec(q=q, l=np.maximum(lo, -inf), u=np.minimum(hi, inf))
+                self._ext.update_data_mat(P_x=st.P.data(Pv), P_i=None, A_x=st.A.data(Av), A_i=None)
             if self.shift_warm_start and self._last is not None:
                 self.solver.warm_start(x=self._last[0][st.shift_z], y=self._last[1][st.shift_y])
-        res = self.solver.solve(raise_error=False)
+        if self._ext is None:
+            res = self.solver.solve(raise_error=False)
+            info, x, y = res.info, res.x, res.y
+        else:  # OSQP.solve's call, reading the info and solution it would have copied
+            self._ext.solve()
+            info, sol = self._ext.info, self._ext.solution
+            x, y = sol.x, sol.y
         ms = 1e3 * (time.perf_counter() - t0)
-        status = str(res.info.status)
-        found = res.info.status_val in (1, 2) and res.x is not None and np.all(np.isfinite(res.x))
+        status = str(info.status)
+        found = info.status_val in (1, 2) and x is not None and np.all(np.isfinite(x))
         if self.shift_warm_start:
-            self._last = (res.x.copy(), res.y.copy()) if found else None
-        return QPSolution(found, res.x if found else None, status, ms, int(res.info.iter))
+            self._last = (x.copy(), y.copy()) if found else None
+        return QPSolution(found, x if found else None, status, ms, int(info.iter))
 
 
 def qp_nonzeros(N: int, Nc: int, n_obs: int) -> int:
