@@ -1032,3 +1032,10 @@ def decide(positions: list, cfg) -> tuple[str | None, int | None]:
     if outcome == "timeout":
         return None, None
     return outcome, len(positions) - 1
+
+
+def project_input(u: np.ndarray, u_prev: np.ndarray, w) -> np.ndarray:
+    """sqp.project_input as it was: min and max on numpy scalars."""
+    lo = max(-w.delta_max, u_prev[0] - w.delta_rate_max)
+    hi = min(w.delta_max, u_prev[0] + w.delta_rate_max)
+    return np.array([min(max(u[0], lo), hi), min(max(u[1], -w.accel_max), w.accel_max)])

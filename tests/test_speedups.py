@@ -568,9 +568,10 @@ def test_episode_decider_equals_classify_of_the_newest_position():
 
 
 def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
-    """The path kernels, step_one, the decider and the direct osqp extension calls change no
+    """The path kernels, step_one, the decider, project_input and the direct osqp calls change no
     result: every controller's episode (record and logged arrays) equals the old code's."""
     from smfbench.config import load_navigation
+    from smfbench.mpc import sqp as sqp_module
     from smfbench.mpc.qp import OSQPBackend
     from smfbench.sim import planner
     from smfbench.studies import episode
@@ -600,6 +601,7 @@ def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
         m.setattr(episode, "step_one", step)
         m.setattr(episode, "_decider", old_decider)
         m.setattr(OSQPBackend, "use_extension", False)
+        m.setattr(sqp_module, "project_input", ref.project_input)
         old = run()
     for (ra, aa), (rb, ab) in zip(new, old, strict=True):
         assert ra.keys() == rb.keys()
@@ -608,3 +610,15 @@ def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
                 assert ra[k] == rb[k] or (ra[k] != ra[k] and rb[k] != rb[k]), k
         for a, b in zip(aa, ab, strict=True):
             assert a.shape == b.shape and _bits(a) == _bits(b)
+
+
+def test_project_input_equals_the_old_version_bit_for_bit():
+    from smfbench.mpc.sqp import project_input
+
+    rng = np.random.default_rng(74)
+    for _ in range(2000):
+        u = rng.uniform([-1, -3], [1, 3])
+        u_prev = rng.uniform([-1, -3], [1, 3])
+        if rng.random() < 0.2:
+            u[0] = u_prev[0] + rng.choice([-1, 1]) * W.delta_rate_max  # on the rate bound
+        assert _bits(project_input(u, u_prev, W)) == _bits(ref.project_input(u, u_prev, W))

@@ -59,9 +59,10 @@ def linearise(x_nom: np.ndarray, u_nom: np.ndarray, dt: float, L: float):
 
 def project_input(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:
     """Clip an input onto the steering, rate and acceleration bounds."""
-    lo = max(-w.delta_max, u_prev[0] - w.delta_rate_max)
-    hi = min(w.delta_max, u_prev[0] + w.delta_rate_max)
-    return np.array([min(max(u[0], lo), hi), min(max(u[1], -w.accel_max), w.accel_max)])
+    delta, a, delta_prev = float(u[0]), float(u[1]), float(u_prev[0])  # floats: numpy's values
+    lo = max(-w.delta_max, delta_prev - w.delta_rate_max)
+    hi = min(w.delta_max, delta_prev + w.delta_rate_max)
+    return np.array([min(max(delta, lo), hi), min(max(a, -w.accel_max), w.accel_max)])
 
 
 def reachable_speed_bounds(v0: float, w: MPCWeights) -> tuple[np.ndarray, np.ndarray]:

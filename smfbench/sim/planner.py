@@ -246,14 +246,17 @@ class ReferencePath:
     ) -> float:
         """Arc length, m, of the path point closest to p (2,); in [s_hint-back, s_hint+window]."""
         q = np.asarray(p, dtype=float).reshape(2)
-        if not (np.isfinite(q).all() and (s_hint is None or math.isfinite(s_hint))):
+        q0, q1 = q.tolist()
+        if not (math.isfinite(q0) and math.isfinite(q1)) or not (
+            s_hint is None or math.isfinite(s_hint)
+        ):
             raise ValueError(f"project needs a finite point and hint, got p={q}, s_hint={s_hint}")
         lo, hi = 0.0, self.length
         if s_hint is not None:
             lo = min(max(float(s_hint) - back, 0.0), self.length)
             hi = min(max(float(s_hint) + window, lo), self.length)
         return kernels.path_project(
-            self.points, self._d, self._seg, self._s, self.length, float(q[0]), float(q[1]), lo, hi
+            self.points, self._d, self._seg, self._s, self.length, q0, q1, lo, hi
         )
 
     def speed(self, s: float | np.ndarray, v_ref: float, decel: float) -> float | np.ndarray:
