@@ -27,10 +27,10 @@ run: $(STAMP)          ## the main study on the default config (into out/, resul
 
 test: $(STAMP)         ## the test suite (pytest-xdist, one worker a core), then the regression check on results/
 	$(BIN)/python -m pytest -q -n auto
-	$(MAKE) --no-print-directory check
+	$(MAKE) --no-print-directory check CHECK_ARGS="--trials 5"
 
-check: $(STAMP)        ## re-run the first trials of every stored study and compare
-	$(BIN)/smfbench check
+check: $(STAMP)        ## re-run the first trials of every stored study and compare (CHECK_ARGS to choose)
+	$(BIN)/smfbench check $(CHECK_ARGS)
 
 bench: $(STAMP)        ## timings and the issue-10 targets (BENCH_ARGS="--section steps,filter" to choose)
 	$(BIN)/python benchmarks/bench.py $(BENCH_ARGS)
