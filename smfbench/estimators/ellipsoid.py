@@ -11,7 +11,6 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dgesv, dpotrf, dsyevd
-from scipy.optimize import brentq, minimize_scalar
 
 UPDATED = "updated"
 UNCHANGED = "unchanged"
@@ -136,6 +135,8 @@ def minkowski_weight(P1: np.ndarray, P2: np.ndarray, method: str = "volume") -> 
     hi = 2.0 * lo  # doubling ends by 2/sqrt(l_min) (every term >= 0 there) or, with zero
     while h(hi) <= 0.0:  # eigenvalues, once the positive terms (~ p each) outweigh them
         lo, hi = hi, 2.0 * hi
+    from scipy.optimize import brentq  # here: scipy.optimize costs 0.15 s a process to import
+
     return float(brentq(h, lo, hi, xtol=lo * 1e-15, rtol=8.9e-16))
 
 
@@ -410,6 +411,8 @@ def fuse_box(c: np.ndarray, P: np.ndarray, y: np.ndarray, b: np.ndarray) -> Stri
         fs = [logdet_ratio(t) for t in ts]
         i = int(np.argmin(fs))
         a, z = ts[max(i - 1, 0)], ts[min(i + 1, _FUSE_GRID - 1)]
+        from scipy.optimize import minimize_scalar  # here, as brentq above
+
         res = minimize_scalar(
             logdet_ratio, bounds=(a, z), method="bounded", options={"xatol": 1e-4}
         )

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy import stats
 from scipy.linalg.lapack import dgesv, dpotrf
 
 from smfbench.estimators import kernels
@@ -51,7 +50,7 @@ class UnscentedKalmanFilter:
         self.last_outlier = False
         # chi-square(1) quantile: a component whose normalised innovation squared exceeds it is
         # skipped (y = x + e is linear, so dropping its rows is the joint update without it)
-        self.gate = None if gate_prob is None else float(stats.chi2.ppf(gate_prob, 1))
+        self.gate = None if gate_prob is None else _chi2_1_quantile(gate_prob)
         # the compiled kernels run the bicycle model of bicycle_fx; any other fx runs in numpy
         self._bicycle = getattr(fx, "bicycle", None) if n == 4 else None
         self._angle = -1 if angle_index is None else int(angle_index)
@@ -178,6 +177,13 @@ class UnscentedKalmanFilter:
 def _f64(a: np.ndarray) -> np.ndarray:
     """a as a C-contiguous float64 array: the one signature each kernel is compiled for."""
     return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _chi2_1_quantile(p: float) -> float:
+    """The chi-square(1) quantile at p (scipy.stats imported here: 0.2 s a process otherwise)."""
+    from scipy import stats
+
+    return float(stats.chi2.ppf(p, 1))
 
 
 def _solve_right(M: np.ndarray, C: np.ndarray) -> np.ndarray:

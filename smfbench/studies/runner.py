@@ -26,7 +26,6 @@ from smfbench.store.results import (
     write_json,
     write_parquet,
 )
-from smfbench.store.summary import summarise_trials
 from smfbench.studies.failures import error_message
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
 from smfbench.studies.preflight import check_navigation
@@ -333,6 +332,8 @@ def finalise(
         raise ResultsError(f"{store.dir}: no trial was stored")
     trials = trials[trials["trial"] < cfg.trials]
     trials = trials.sort_values(TRIAL_KEYS, kind="stable").reset_index(drop=True)
+    from smfbench.store.summary import summarise_trials  # scipy.stats: not in the workers
+
     summary = summarise_trials(trials, [c.name for c in ctrls])
     write_parquet(trials, out_dir / "trials.parquet", TRIAL_KEYS)
     expected = [(c.name, i) for c in ctrls for i in range(cfg.trials)]
