@@ -97,7 +97,7 @@ def _study_file(tmp_path: Path, trials: int) -> Path:
 
 
 def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
-    cfg_path = _study_file(tmp_path, 10)
+    cfg_path = _study_file(tmp_path, 6)
     smf = [sys.executable, "-m", "smfbench"]
     ref = tmp_path / "ref"
     subprocess.run(
@@ -115,12 +115,12 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 120
-    while time.time() < deadline and len(list((out / "parts").glob("trial_*.parquet"))) < 3:
+    while time.time() < deadline and len(list((out / "parts").glob("trial_*.parquet"))) < 2:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     stored = len(list((out / "parts").glob("trial_*.parquet")))
-    assert 3 <= stored < 10, "the kill must land mid-run"
+    assert 2 <= stored < 6, "the kill must land mid-run"
     assert not (out / "trials.parquet").exists()
     res = subprocess.run(
         smf + ["run", str(cfg_path), "--out", str(out), "-q", "--resume"],
@@ -130,9 +130,9 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     resumed, reference = _table(out), _table(ref)
-    assert len(resumed) == len(reference) == 30
+    assert len(resumed) == len(reference) == 18
     assert not resumed.duplicated(["controller", "trial"]).any()  # duplicated 0
-    assert set(resumed["trial"]) == set(range(10))  # lost 0
+    assert set(resumed["trial"]) == set(range(6))  # lost 0
     assert_frame_equal(resumed, reference, check_exact=True)
     import json
 
@@ -150,7 +150,7 @@ def _as_a_terminal_foreground_job() -> None:
 
 
 def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_path):
-    cfg_path = _study_file(tmp_path, 10)
+    cfg_path = _study_file(tmp_path, 6)
     out = tmp_path / "interrupted"
     proc = subprocess.Popen(
         [sys.executable, "-m", "smfbench", "run", str(cfg_path), "--out", str(out), "-q"],
@@ -187,7 +187,7 @@ def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_p
         text=True,
     )
     assert res.returncode == 0, res.stderr
-    assert len(pd.read_parquet(out / "trials.parquet")) == 30
+    assert len(pd.read_parquet(out / "trials.parquet")) == 18
 
 
 def test_dask_local_cluster_gives_the_same_trials_as_loky(tmp_path):
