@@ -182,6 +182,15 @@ class Loaded:
     filters: list[FilterStudy]
     sweeps: list[Sweep]
     maps: list[Path] = field(default_factory=list)
+    _map_data: list | None = field(default=None, repr=False, compare=False)
+
+    def map_data(self) -> list:
+        """Every map folder read once (map_sections.MapData: map.json and its cells' studies)."""
+        if self._map_data is None:
+            from smfbench.report.map_sections import load_map
+
+            self._map_data = [load_map(d) for d in self.maps]
+        return self._map_data
 
 
 def _unique_labels(items) -> None:

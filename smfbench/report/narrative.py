@@ -352,11 +352,10 @@ def outliers_bullet(loaded: Loaded) -> str | None:
 
 def map_bullet(loaded: Loaded) -> str | None:
     """Per stored map: the cells where the chosen pair differs significantly (Holm)."""
-    from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, load_map, paired_cells
+    from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, paired_cells
 
     parts = []
-    for path in loaded.maps:
-        m = load_map(path)
+    for m in loaded.map_data():
         if m.kind == "filter":
             df = filter_ratios(m)
             if df.empty:
@@ -364,7 +363,7 @@ def map_bullet(loaded: Loaded) -> str | None:
             lower = df[(df["ratio_pos"] < 1) & (df["p_holm"] < ALPHA)]
             higher = df[(df["ratio_pos"] > 1) & (df["p_holm"] < ALPHA)]
             parts.append(
-                f"`{path.name}` (filter study, SMF/UKF position-RMSE ratio "
+                f"`{m.path.name}` (filter study, SMF/UKF position-RMSE ratio "
                 f"{df['ratio_pos'].min():.2f}"
                 f"-{df['ratio_pos'].max():.2f} over {len(df)} cells): SMF significantly lower in "
                 f"{len(lower)} cells{_which(lower['cell'], df['cell'])}, UKF in {len(higher)}"
@@ -376,7 +375,7 @@ def map_bullet(loaded: Loaded) -> str | None:
         better_a = df[df["verdict"] == f"{a} better"]
         better_b = df[df["verdict"] == f"{b} better"]
         parts.append(
-            f"`{path.name}` ({len(df)} cells, success {a} vs {b}, Holm over the cells): {a} "
+            f"`{m.path.name}` ({len(df)} cells, success {a} vs {b}, Holm over the cells): {a} "
             f"significantly better in {len(better_a)}{_which(better_a['cell'], df['cell'])}, "
             f"{b} in {len(better_b)}{_which(better_b['cell'], df['cell'], better_a['cell'])}"
         )
@@ -402,13 +401,10 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
 def payoff_bullet(loaded: Loaded) -> str | None:
     """Where set-membership pays off: every stored setting where an SMF-type controller is
     significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
-    from smfbench.report.map_sections import load_map
-
     settings = list(loaded.navigation)
     for sw in loaded.sweeps:
         settings += [p.study for p in sw.points]
-    for path in loaded.maps:
-        m = load_map(path)
+    for m in loaded.map_data():
         if m.kind != "filter":
             settings += [c.study for c in m.cells]
     tests = []

@@ -103,13 +103,11 @@ def success_table(summary: pd.DataFrame, title: str = "success rate") -> Table:
 
 def header_line(loaded: Loaded) -> str:
     """Versions and git commit(s) of the studies (sweep points and map cells too), on one line."""
-    from smfbench.report.map_sections import load_map
-
     metas = (
         [s.meta for s in loaded.navigation]
         + [s.meta for s in loaded.filters]
         + [p.study.meta for sw in loaded.sweeps for p in sw.points]
-        + [c.study.meta for path in loaded.maps for c in load_map(path).cells]
+        + [c.study.meta for m in loaded.map_data() for c in m.cells]
     )
     commits = sorted({str(m.get("git_commit"))[:12] for m in metas if m.get("git_commit")})
     return f"{_versions_text(metas)}; git commit {', '.join(commits) or 'unknown'}"

@@ -715,8 +715,8 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
     for sw in loaded.sweeps:
         groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
     if loaded.maps:
-        from smfbench.report.map_sections import load_map, map_sections
+        from smfbench.report.map_sections import map_sections
 
-        for d in loaded.maps:
-            groups.append((f"Map {d.name}", map_sections(load_map(d), pair)))
+        for m in loaded.map_data():
+            groups.append((f"Map {m.path.name}", map_sections(m, pair)))
     return groups
