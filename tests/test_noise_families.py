@@ -190,6 +190,17 @@ def test_nominal_covariance_is_the_datasheet_part_and_scales():
     np.testing.assert_allclose(Q, 4.0 * np.diag(np.asarray(PROC_B) ** 2 / 3))
 
 
+def test_chi2_gate_quantile_is_bit_for_bit_scipy_chi2_ppf():
+    """The gate the stored gated-UKF results were run with came from scipy.stats.chi2.ppf."""
+    from scipy import stats
+
+    from smfbench.estimators.ukf import _chi2_1_quantile
+
+    probs = np.concatenate([np.linspace(1e-6, 1 - 1e-6, 2001), [0.9, 0.95, 0.99, 0.999, 0.9999]])
+    for p in probs:
+        assert _chi2_1_quantile(p) == float(stats.chi2.ppf(p, 1)), p
+
+
 def test_chi2_gate_skips_exactly_the_components_past_an_independent_quantile():
     prob = 0.999
     z = NormalDist().inv_cdf(0.5 + prob / 2)  # chi2(1) quantile = z^2, without scipy

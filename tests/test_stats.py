@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -46,6 +45,32 @@ def test_wilson_interval_matches_the_closed_form(n: int, frac: float, confidence
     assert 0.0 <= lo <= k / n <= hi <= 1.0
 
 
+def test_wilson_interval_is_bit_for_bit_scipy_binomtest_wilson() -> None:
+    """The stored summaries were written with scipy's binomtest; the closed form must not move
+    a bit of them (every k of the trial counts the studies use, then random k, n, confidence)."""
+    rng = np.random.default_rng(11)
+    cases = [(k, n, 0.95) for n in (1, 2, 3, 5, 6, 10, 20, 100) for k in range(n + 1)]
+    for _ in range(300):
+        n = int(rng.integers(1, 2001))
+        cases.append((int(rng.integers(0, n + 1)), n, float(rng.choice([0.8, 0.9, 0.99]))))
+    for k, n, confidence in cases:
+        ci = sps.binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+        lo = 0.0 if k == 0 else max(0.0, float(ci.low))
+        hi = 1.0 if k == n else min(1.0, float(ci.high))
+        assert wilson_interval(k, n, confidence) == (lo, hi), (k, n, confidence)
+
+
+def test_mean_ci_half_width_is_bit_for_bit_scipy_t_ppf() -> None:
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 5, 10, 30, 100, 1000):
+        v = rng.normal(1.0, 0.3, n)
+        for confidence in (0.9, 0.95, 0.99):
+            half = float(sps.t.ppf(0.5 + confidence / 2.0, n - 1)) * float(v.std(ddof=1))
+            m = float(v.mean())
+            half /= math.sqrt(n)
+            assert mean_ci(v, confidence) == (m, m - half, m + half)
+
+
 def test_wilson_interval_edges_are_exact() -> None:
     z = sps.norm.ppf(0.975)
     lo, hi = wilson_interval(0, 20)
@@ -68,11 +93,14 @@ def test_wilson_interval_rejects_bad_input() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(b=st.integers(0, 300), c=st.integers(0, 300))
-def test_mcnemar_exact_matches_the_summed_binomial_tail(b: int, c: int) -> None:
+def test_mcnemar_exact_matches_scipys_binomial_tail(b: int, c: int) -> None:
     p = mcnemar_exact(b, c)
     n = b + c
-    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1))  # exact integers
-    ref = min(1.0, float(Fraction(2 * tail, 2**n)))
+    if n:  # scipy's binomial tail as the peer (mcnemar_exact sums integers)
+        tail = sps.binomtest(min(b, c), n, 0.5, alternative="less").pvalue
+        ref = min(1.0, 2.0 * float(tail))
+    else:
+        ref = 1.0
     assert p == pytest.approx(ref, rel=1e-9, abs=1e-300)
     assert 0.0 <= p <= 1.0
     assert p == mcnemar_exact(c, b)

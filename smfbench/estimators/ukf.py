@@ -180,10 +180,11 @@ def _f64(a: np.ndarray) -> np.ndarray:
 
 
 def _chi2_1_quantile(p: float) -> float:
-    """The chi-square(1) quantile at p (scipy.stats imported here: 0.2 s a process otherwise)."""
-    from scipy import stats
+    """The chi-square(1) quantile at p: 2 gammaincinv(1/2, p), what scipy.stats.chi2.ppf(p, 1)
+    computes (bit for bit, tested), without importing scipy.stats (0.6 s a process)."""
+    from scipy.special import gammaincinv
 
-    return float(stats.chi2.ppf(p, 1))
+    return float(2 * gammaincinv(0.5, p))
 
 
 def _solve_right(M: np.ndarray, C: np.ndarray) -> np.ndarray:

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import yaml
-from scipy import stats as sps
 
 from smfbench.errors import ResultsError
 from smfbench.report.data import FilterStudy, NavStudy, load_filter, load_navigation
@@ -244,7 +243,7 @@ def filter_ratios(m: MapData) -> pd.DataFrame:
             wide = sel.pivot_table(index="trial", columns="filter", values="rmse_pos").dropna()
             d = (wide["smf"] - wide["ukf"]).to_numpy()
             row["pairs"] = len(d)
-            row["p_value"] = float(sps.wilcoxon(d).pvalue) if np.any(d != 0) else 1.0
+            row["p_value"] = _wilcoxon_p(d)
             rows.append(row)
     df = pd.DataFrame(rows)
     if len(df):
@@ -300,3 +299,13 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
         _rate_section(m, "collision", "collision rate", lambda g: g["outcome"] == "collision"),
         _paired_section(m, pair),
     ]
+
+
+def _wilcoxon_p(d: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p-value of the paired differences d; 1 if all are zero
+    (scipy.stats imported here, only for a filter map's report)."""
+    if not np.any(d != 0):
+        return 1.0
+    from scipy import stats
+
+    return float(stats.wilcoxon(d).pvalue)

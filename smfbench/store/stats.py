@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
+from fractions import Fraction
 
 import numpy as np
-from scipy import stats as sps
+from scipy.special import ndtri, stdtrit
+
+# No scipy.stats: its import costs about 0.7 s a process (a study's run, its workers, a report).
 
 
 def _check_confidence(confidence: float) -> float:
@@ -25,22 +29,30 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
         raise ValueError(f"need 0 <= successes <= n, got successes={k}, n={n}")
     if n == 0:
         return 0.0, 1.0
-    ci = sps.binomtest(k, n).proportion_ci(confidence_level=c, method="wilson")
-    lo = 0.0 if k == 0 else max(0.0, float(ci.low))
-    hi = 1.0 if k == n else min(1.0, float(ci.high))
+    # Newcombe (1998) method 3, the operations of scipy.stats.binomtest(k, n).proportion_ci(
+    # method="wilson") in its order (bit for bit; tests/test_stats.py compares the two)
+    p = k / n
+    z = ndtri(0.5 + 0.5 * c)
+    denom = 2 * (n + z**2)
+    center = (2 * n * p + z**2) / denom
+    delta = z / denom * math.sqrt(4 * n * p * (1 - p) + z**2)
+    lo = 0.0 if k == 0 else max(0.0, float(center - delta))
+    hi = 1.0 if k == n else min(1.0, float(center + delta))
     return lo, hi
 
 
+@functools.lru_cache(maxsize=4096)
 def mcnemar_exact(b: int, c: int) -> float:
-    """Exact two-sided McNemar p-value from the discordant counts: min(1, 2 P(X <= min(b, c)))."""
+    """Exact two-sided McNemar p-value from the discordant counts: min(1, 2 P(X <= min(b, c))),
+    X ~ Binomial(b + c, 1/2), summed in integers and rounded once (no scipy.stats import)."""
     b, c = operator.index(b), operator.index(c)
     if b < 0 or c < 0:
         raise ValueError(f"discordant counts must be >= 0, got b={b}, c={c}")
     n = b + c
     if n == 0:
         return 1.0
-    tail = sps.binomtest(min(b, c), n, 0.5, alternative="less").pvalue  # P(X <= min(b, c))
-    return min(1.0, 2.0 * float(tail))
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1))  # 2^n P(X <= min(b, c))
+    return min(1.0, float(Fraction(2 * tail, 2**n)))
 
 
 def holm(p_values) -> np.ndarray:
@@ -128,5 +140,5 @@ def mean_ci(values: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
     m = float(v.mean())
     if v.size == 1:
         return m, m, m
-    half = float(sps.t.ppf(0.5 + c / 2.0, v.size - 1)) * float(v.std(ddof=1)) / math.sqrt(v.size)
+    half = float(stdtrit(v.size - 1, 0.5 + c / 2.0)) * float(v.std(ddof=1)) / math.sqrt(v.size)
     return m, m - half, m + half
