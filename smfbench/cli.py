@@ -108,9 +108,10 @@ def run_cmd(
 ) -> None:
     """Run a navigation study (every controller on the same noise) and print success rates."""
     from smfbench.config import load_navigation
+    from smfbench.errors import StudyInterrupted
     from smfbench.report.render import success_table
     from smfbench.studies.failures import study_errors
-    from smfbench.studies.runner import StudyInterrupted, run_study
+    from smfbench.studies.runner import run_study
 
     overrides = list(set_ or []) + ([f"trials={trials}"] if trials else [])
     cfg = load_navigation(config, overrides)
@@ -189,8 +190,8 @@ def sweep_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Run one study per grid point into <out>/<point>/ and print success against the value."""
+    from smfbench.errors import StudyInterrupted
     from smfbench.studies.failures import study_errors
-    from smfbench.studies.runner import StudyInterrupted
     from smfbench.studies.sweep import run_sweep, sweep_table
 
     try:
@@ -227,9 +228,8 @@ def map_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Run a study per cell of an x-by-y grid into <out>/<cell>/ (navigation or filter config)."""
-    from smfbench.report.render import report
+    from smfbench.errors import StudyInterrupted
     from smfbench.studies.map import run_map
-    from smfbench.studies.runner import StudyInterrupted
 
     try:
         with _backend(backend, scheduler, jobs):
@@ -244,6 +244,8 @@ def map_cmd(
 
     errors = study_errors(*cell_folders(out_dir))
     if not errors.nothing_measured:
+        from smfbench.report.render import report
+
         report([out_dir], "table", out_console)
     err_console.print(f"wrote {out_dir}/map.json and one study folder per cell")
     exit_on_trial_errors(errors)

@@ -1,4 +1,5 @@
-"""Errors a user can cause; the CLI prints them as one line and exits with code 2."""
+"""Errors a user can cause (the CLI prints them as one line and exits with code 2), and the
+Ctrl-C signal of a study (exit 130)."""
 
 from __future__ import annotations
 
@@ -13,3 +14,7 @@ class ConfigError(UserError):
 
 class ResultsError(UserError):
     """A results folder that is missing, unreadable or inconsistent."""
+
+
+class StudyInterrupted(Exception):  # noqa: N818 - a signal, not an error
+    """Ctrl-C during a study: every finished trial is kept."""

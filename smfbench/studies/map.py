@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
-from smfbench.errors import ConfigError
+from smfbench.errors import ConfigError, StudyInterrupted
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import check_writable, file_checksums, read_json, write_json
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
@@ -138,8 +138,6 @@ def _cell_trial(cell: int, cfg, ctrls, trial: int, keep_steps: bool, inject=None
 
 
 def _interrupted(out_dir: Path, config: Path, done: int, total: int, what: str):
-    from smfbench.studies.runner import StudyInterrupted
-
     return StudyInterrupted(
         f"interrupted: {done} of {total} {what} of the map are stored under {out_dir}; continue "
         f"with `smfbench map {config} --x ... --y ... --out {out_dir} --resume`"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from smfbench.config import NavigationConfig, config_hash
-from smfbench.errors import ConfigError, ResultsError
+from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
 from smfbench.estimators.factory import noise_given, ukf_given
 from smfbench.mpc.controllers import Controller, resolve_all
 from smfbench.sim.noise import channel_model
@@ -262,10 +262,6 @@ def study_info(config_path, overrides, wall_s: float, prep: PreparedStudy, jobs,
         "jobs": resolve_jobs(jobs),
         "backend": backend,
     }
-
-
-class StudyInterrupted(Exception):  # noqa: N818 - a signal, not an error
-    """Ctrl-C during a study: every finished trial is kept."""
 
 
 def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.DataFrame]:
