@@ -112,15 +112,20 @@ def test_bad_arguments_are_one_line_and_write_nothing(tmp_path, monkeypatch, arg
     assert not (tmp_path / "out").exists() and not (tmp_path / "results").exists()
 
 
-def test_a_dask_scheduler_that_does_not_answer_is_refused_quickly(tmp_path):
+def test_a_dask_scheduler_that_does_not_answer_is_refused_quickly(tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
+    import smfbench.studies.distributed as distributed
+
+    monkeypatch.setattr(distributed, "SCHEDULER_TIMEOUT_S", 1)  # the wait, not the behaviour
     out = tmp_path / "out"
     res = runner.invoke(
         app,
         ["run", MIXED, "--trials", "1", "--backend", "dask", "--scheduler", "tcp://127.0.0.1:9"]
         + ["--out", str(out), "-q"],
     )
-    _one_line_error(res, "--scheduler", "tcp://127.0.0.1:9", "no Dask scheduler answered")
+    _one_line_error(
+        res, "--scheduler", "tcp://127.0.0.1:9", "no Dask scheduler answered within 1 s"
+    )
     assert not out.exists()
 
 

@@ -126,10 +126,10 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     cfg_path = _config_file(tmp_path, 3)
     y_one = "noise.measurement.bound=[0.2,0.2,0.1,0.2]"
     smf = [sys.executable, "-m", "smfbench", "map", str(cfg_path), "--x", X, "--y", y_one, "-q"]
-    ref = tmp_path / "ref"
-    subprocess.run(
-        smf + ["--out", str(ref), "--jobs", "2"], check=True, cwd=ROOT, capture_output=True
-    )
+    from smfbench.studies.map import run_map
+
+    ref = tmp_path / "ref"  # uninterrupted, in this process (bit-identical for any --jobs)
+    run_map(cfg_path, X, y_one, ref, jobs=1, show_progress=False)
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         smf + ["--out", str(out), "--jobs", "2"],

@@ -99,13 +99,8 @@ def _study_file(tmp_path: Path, trials: int) -> Path:
 def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     cfg_path = _study_file(tmp_path, 6)
     smf = [sys.executable, "-m", "smfbench"]
-    ref = tmp_path / "ref"
-    subprocess.run(
-        smf + ["run", str(cfg_path), "--out", str(ref), "-q", "--jobs", "2"],
-        check=True,
-        cwd=ROOT,
-        capture_output=True,
-    )
+    ref = tmp_path / "ref"  # uninterrupted, in this process (bit-identical for any --jobs)
+    run_study(load_navigation(cfg_path), ref, jobs=1, show_progress=False)
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         smf + ["run", str(cfg_path), "--out", str(out), "-q", "--jobs", "2"],
@@ -123,7 +118,7 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     assert 2 <= stored < 6, "the kill must land mid-run"
     assert not (out / "trials.parquet").exists()
     res = subprocess.run(
-        smf + ["run", str(cfg_path), "--out", str(out), "-q", "--resume"],
+        smf + ["run", str(cfg_path), "--out", str(out), "-q", "--resume", "--jobs", "1"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -181,6 +176,8 @@ def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_p
             str(out),
             "-q",
             "--resume",
+            "--jobs",
+            "1",
         ],
         cwd=ROOT,
         capture_output=True,
