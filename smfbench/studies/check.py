@@ -187,13 +187,27 @@ def _compare(
         diffs.append(Difference(study, str(key), "(row)", "missing", "present"))
     common = stored.index.intersection(now.index)
     cols = [c for c in stored.columns if c in now.columns and (timing or c not in TIMING_COLUMNS)]
+    stored, now = stored.loc[common, cols], now.loc[common, cols]
     for col in cols:
-        a, b = stored.loc[common, col], now.loc[common, col]
-        for key, va, vb in zip(common, a, b, strict=True):
+        a, b = stored[col].to_numpy(), now[col].to_numpy()
+        for i in _unequal(a, b):  # equal values are the same; the rest get the tolerances
+            va, vb = a[i], b[i]
             if not _same(va, vb, rtol, atol):
+                key = common[i]
                 shown = "/".join(map(str, key)) if isinstance(key, tuple) else str(key)
                 diffs.append(Difference(study, shown, col, va, vb))
     return diffs
+
+
+def _unequal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Indices where a[i] == b[i] does not hold (every index if the arrays do not compare)."""
+    try:
+        eq = np.asarray(a == b, dtype=bool)
+    except (TypeError, ValueError):
+        eq = np.zeros(len(a), dtype=bool)
+    if eq.shape != (len(a),):
+        eq = np.zeros(len(a), dtype=bool)
+    return np.flatnonzero(~eq)
 
 
 def _same(a, b, rtol: float, atol: float) -> bool:
@@ -298,34 +312,44 @@ def run_check(
     study are re-run, `cell_trials` (default: `trials`) of each sweep point and map cell. The
     base for relative config paths is root's parent.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from smfbench.report.readme import readme_problems
     from smfbench.studies.parallel import run_with_progress
 
     root = Path(root)
     base = root.resolve().parent
     per_cell = trials if cell_trials is None else cell_trials
-    plans = [
-        plan_check(f, per_cell if is_cell(f) else trials, base, _name(root, f))
-        for f in find_studies(root)
-    ]
-    # every study's re-run trials in one fan-out: the cores stay busy across small studies
-    tasks = [(i, r.fn, t) for i, (_, r) in enumerate(plans) if r is not None for t in r.tasks]
-    rows: dict[int, list[dict]] = {}
-    for i, res in run_with_progress(_run_task, tasks, "check", jobs, show=False):
-        rows.setdefault(i, []).extend(res.records)
-    checks = []
-    for i, (check, rerun) in enumerate(plans):
-        if rerun is not None:
-            now = pd.DataFrame(rows.get(i, []))
-            check.differences = _compare(check.study, rerun.stored, now, rerun.keys, rtol, atol)
-        checks.append(check)
+    folders = find_studies(root)
+    plans: list[tuple[StudyCheck, _Rerun | None]] = []
+
+    def tasks():
+        """Each study's re-run trials, planned (files and summary verified) as the fan-out asks
+        for more work: the workers start on the first study while the rest are verified."""
+        for f in folders:
+            plans.append(plan_check(f, per_cell if is_cell(f) else trials, base, _name(root, f)))
+            rerun = plans[-1][1]
+            for t in rerun.tasks if rerun is not None else ():
+                yield len(plans) - 1, rerun.fn, t
+
     readme = Path(readme) if readme is not None else base / "README.md"
-    if readme.is_file():
-        try:
-            problems = readme_problems(readme, root)
-        except ResultsError as exc:  # a stored file that fails its checksum may not even load
-            problems = [f"{readme}: not checked, the stored results do not load ({exc})"]
-        checks.append(StudyCheck(str(readme), "readme", 0, None, [], problems))
+    with ThreadPoolExecutor(1) as pool:  # the README's generated parts, beside the re-runs
+        readme_check = pool.submit(readme_problems, readme, root) if readme.is_file() else None
+        rows: dict[int, list[dict]] = {}
+        for i, res in run_with_progress(_run_task, tasks(), "check", jobs, show=False):
+            rows.setdefault(i, []).extend(res.records)
+        checks = []
+        for i, (check, rerun) in enumerate(plans):
+            if rerun is not None:
+                now = pd.DataFrame(rows.get(i, []))
+                check.differences = _compare(check.study, rerun.stored, now, rerun.keys, rtol, atol)
+            checks.append(check)
+        if readme_check is not None:
+            try:
+                problems = readme_check.result()
+            except ResultsError as exc:  # a stored file that fails its checksum may not load
+                problems = [f"{readme}: not checked, the stored results do not load ({exc})"]
+            checks.append(StudyCheck(str(readme), "readme", 0, None, [], problems))
     return checks
 
 

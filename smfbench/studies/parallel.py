@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sized
 from typing import Any
 
 from joblib import Parallel, delayed, parallel_config
@@ -70,11 +70,12 @@ def progress_bar(description: str, unit: str = "trials") -> Progress:
 
 def imap_unordered(
     fn: Callable[..., Any],
-    tasks: Sequence[tuple],
+    tasks: Iterable[tuple],
     jobs: int | None = None,
     backend: str = "loky",
 ) -> Iterator[Any]:
-    """Yield fn(*task) for every task as they finish (any order); serial when jobs == 1."""
+    """Yield fn(*task) for every task as they finish (any order); serial when jobs == 1. Tasks
+    are drawn from the iterable as workers free up (a generator may plan them as it goes)."""
     n_jobs = resolve_jobs(jobs)
     if n_jobs == 1 and backend == "loky":
         for task in tasks:
@@ -90,7 +91,7 @@ def imap_unordered(
 
 def run_with_progress(
     fn: Callable[..., Any],
-    tasks: Sequence[tuple],
+    tasks: Iterable[tuple],
     description: str,
     jobs: int | None = None,
     backend: str = "loky",
@@ -106,7 +107,7 @@ def run_with_progress(
             sink(res)
         return results
     with progress_bar(description) as bar:
-        tid = bar.add_task(description, total=len(tasks))
+        tid = bar.add_task(description, total=len(tasks) if isinstance(tasks, Sized) else None)
         for res in iterator:
             sink(res)
             bar.advance(tid)
