@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy import integrate, special
+from scipy import special
 
 NOISE_TYPES = ("none", "gaussian", "uniform", "mixed", "bias", "drift", "adversarial")
 BOUNDED_CORRELATED = ("bias", "drift")  # |e_i| <= b_i, not white: drawn by _sample_correlated
@@ -212,6 +212,8 @@ def _kl_mixed_unit(p: float, lo: float, hi: float) -> float:
             return 0.0
         log_q = -0.5 * x * x / var - 0.5 * math.log(2.0 * math.pi * var)
         return d * (math.log(d) - log_q)
+
+    from scipy import integrate  # here: it imports scipy.optimize, 0.14 s a worker otherwise
 
     edge = hi + 10.0 * s
     points = sorted({-hi, -lo, 0.0, lo, hi})

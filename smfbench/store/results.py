@@ -10,13 +10,12 @@ import subprocess
 import tempfile
 from importlib import metadata
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
+from typing import TYPE_CHECKING, Any
 
 from smfbench.errors import ResultsError
+
+if TYPE_CHECKING:  # pandas and pyarrow are imported where used: a worker needs neither
+    import pandas as pd
 
 PACKAGES = ("smfbench", "numpy", "scipy", "osqp", "qpsolvers", "pandas", "pyarrow", "joblib")
 # columns that measure the machine, not the method: excluded from bit-for-bit comparisons
@@ -49,6 +48,9 @@ def _atomic_write(path: Path, write) -> None:
 
 def write_parquet(df: pd.DataFrame, path: Path, sort_by: list[str] | None = None) -> None:
     """Write a table atomically, rows sorted so that files diff cleanly."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     if sort_by:
         df = df.sort_values(sort_by, kind="stable").reset_index(drop=True)
     table = pa.Table.from_pandas(df, preserve_index=False)
@@ -101,6 +103,9 @@ def add_checksums(folder: Path, names) -> None:
 
 def read_parquet(path: Path) -> pd.DataFrame:
     """Read a Parquet table, turning a missing or corrupt file into one clear ResultsError."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     path = Path(path)
     if not path.exists():
         raise ResultsError(f"{path}: file not found")

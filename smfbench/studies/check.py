@@ -278,11 +278,6 @@ def plan_check(
     return check, rerun
 
 
-def _run_task(index: int, fn, args: tuple) -> tuple[int, object]:
-    """One re-run trial of the study at `index` (a task of the check's single fan-out)."""
-    return index, fn(*args)
-
-
 def _validate(model, meta: dict, folder: Path):
     try:
         return model.model_validate(meta["config"])
@@ -315,7 +310,7 @@ def run_check(
     from concurrent.futures import ThreadPoolExecutor
 
     from smfbench.report.readme import readme_problems
-    from smfbench.studies.parallel import run_with_progress
+    from smfbench.studies.parallel import run_with_progress, tagged
 
     root = Path(root)
     base = root.resolve().parent
@@ -336,7 +331,7 @@ def run_check(
     with ThreadPoolExecutor(1) as pool:  # the README's generated parts, beside the re-runs
         readme_check = pool.submit(readme_problems, readme, root) if readme.is_file() else None
         rows: dict[int, list[dict]] = {}
-        for i, res in run_with_progress(_run_task, tasks(), "check", jobs, show=False):
+        for i, res in run_with_progress(tagged, tasks(), "check", jobs, show=False):
             rows.setdefault(i, []).extend(res.records)
         checks = []
         for i, (check, rerun) in enumerate(plans):

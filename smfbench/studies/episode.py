@@ -6,9 +6,9 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from smfbench.compiled import ensure_loaded
 from smfbench.config import NavigationConfig
@@ -20,6 +20,9 @@ from smfbench.sim.model import THETA, step_one, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
 from smfbench.sim.planner import ReferencePath, segment_clearance
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
+
+if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
+    import pandas as pd
 
 OUTCOMES = ("collision", "out_of_bounds", "reached", "timeout")
 
@@ -323,4 +326,6 @@ def _step_table(ctrl, trial, log: EpisodeLog, obstacles, r_vehicle) -> pd.DataFr
     data["inside"] = np.asarray(log.inside, bool) if log.inside else np.zeros(K1, bool)
     data["clearance_m"] = true_clearance(true[:, :2], obstacles, r_vehicle)
     data["est_theta"] = wrap_angle(data["est_theta"])
+    import pandas as pd
+
     return pd.DataFrame(data)

@@ -5,10 +5,12 @@ from __future__ import annotations
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from smfbench.store.results import read_parquet
+
+if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
+    import pandas as pd
 
 MAX_MESSAGES = 3
 TRIAL_TABLES = ("trials.parquet", "filter_trials.parquet")
@@ -77,4 +79,6 @@ def study_errors(*folders: Path) -> TrialErrors:
                 tables.append(read_parquet(Path(folder) / name))
     if not tables:
         return TrialErrors(0, 0, ())
+    import pandas as pd
+
     return trial_errors(pd.concat(tables, ignore_index=True))

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from smfbench.compiled import ensure_loaded
 from smfbench.config import FilterConfig
@@ -17,6 +17,9 @@ from smfbench.sim.noise import NoiseModel, channel_model, draw_trial_noise
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
 from smfbench.store.stats import mean_ci
 from smfbench.studies.failures import error_message
+
+if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
+    import pandas as pd
 
 FILTER_FILES = ("filter_trials.parquet", "filter_summary.parquet", "filter_steps.parquet")
 ERROR_METRICS = (
@@ -167,6 +170,8 @@ def _step_table(filter_name, noise_type, trial, truth, y, centers, shapes, u, ou
     }
     data.update(step_columns(truth, y, centers, shapes, u, hulls))
     data["outlier"] = outlier
+    import pandas as pd
+
     return pd.DataFrame(data)
 
 
@@ -176,6 +181,8 @@ def summarise(trials: pd.DataFrame, kinds: dict[str, str] | None = None) -> pd.D
     `kinds` maps filter name -> estimator (default: the names smf and ukf). The improvement of
     every SMF-type filter is taken over the first UKF-type filter of the config.
     """
+    import pandas as pd
+
     kinds = kinds or {"smf": "smf", "ukf": "ukf"}
     rows = []
     for (flt, noise), grp in trials.groupby(["filter", "noise"], sort=True):
@@ -251,6 +258,8 @@ def write_filter_study(
 ) -> pd.DataFrame:
     """Write the finished trials' four outputs atomically; return the summary."""
     from pathlib import Path
+
+    import pandas as pd
 
     from smfbench.config import config_hash
     from smfbench.estimators.factory import noise_given, ukf_given

@@ -39,6 +39,11 @@ def _pinned(fn: Callable[..., Any], *args: Any) -> Any:
         return fn(*args)
 
 
+def tagged(tag: object, fn: Callable[..., Any], args: tuple) -> tuple[object, Any]:
+    """(tag, fn(*args)): a task whose result says which of several fan-ins it belongs to."""
+    return tag, fn(*args)
+
+
 def _ignore_sigint() -> None:
     """Worker start-up: Ctrl-C is the main process's to handle (it keeps the finished trials)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)

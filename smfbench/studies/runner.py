@@ -7,8 +7,7 @@ import time
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from smfbench.config import NavigationConfig, config_hash
 from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
@@ -29,6 +28,9 @@ from smfbench.store.results import (
 from smfbench.studies.failures import error_message
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
 from smfbench.studies.preflight import check_navigation
+
+if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
+    import pandas as pd
 
 PARTS = "parts"
 TRIAL_KEYS = ["controller", "trial"]
@@ -90,8 +92,11 @@ def run_trial(
         records.append(rec)
         if steps is not None:
             tables.append(steps)
-    steps = pd.concat(tables, ignore_index=True) if tables else None
-    return TrialResult(trial, records, steps, scene)
+    if not tables:
+        return TrialResult(trial, records, None, scene)
+    import pandas as pd
+
+    return TrialResult(trial, records, pd.concat(tables, ignore_index=True), scene)
 
 
 def error_record(cfg: NavigationConfig, ctrl: Controller, trial: int, exc: BaseException) -> dict:
@@ -132,6 +137,8 @@ class PartStore:
 
     def write(self, res: TrialResult) -> None:
         """Store one finished trial (steps and scene first: a stored trial has both)."""
+        import pandas as pd
+
         if res.scene is not None:
             write_parquet(
                 pd.DataFrame([res.scene]), self.dir / f"scene_{res.trial:07d}.parquet", SCENE_KEYS
@@ -153,6 +160,8 @@ class PartStore:
         files = sorted(self.dir.glob(f"{kind}_*.parquet"))
         if not files:
             return None
+        import pandas as pd
+
         return pd.concat([read_parquet(f) for f in files], ignore_index=True)
 
 
@@ -328,7 +337,7 @@ def finalise(
         raise ResultsError(f"{store.dir}: no trial was stored")
     trials = trials[trials["trial"] < cfg.trials]
     trials = trials.sort_values(TRIAL_KEYS, kind="stable").reset_index(drop=True)
-    from smfbench.store.summary import summarise_trials  # scipy.stats: not in the workers
+    from smfbench.store.summary import summarise_trials  # the main process's, not a worker's
 
     summary = summarise_trials(trials, [c.name for c in ctrls])
     write_parquet(trials, out_dir / "trials.parquet", TRIAL_KEYS)
