@@ -8,12 +8,8 @@ import numpy as np
 
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.kernels import risk_terms as kernel_risk_terms
-from smfbench.mpc.margins import (
-    normals,
-    support_margins,
-    zonotope_risk_terms,
-    zonotope_support_margins,
-)
+from smfbench.mpc.margins import normals, support_margins, zonotope_support_margins
+from smfbench.mpc.zkernels import zonotope_risk_terms  # compiled, bit for bit margins' own
 from smfbench.sim.model import rollout, wrap_angle
 
 
@@ -129,7 +125,8 @@ class StepProblem:
             viol = np.maximum(self.required_distance(n) - dist, 0.0)
             J += float(np.sum(w.slack_linear * viol + w.slack_quadratic * viol * viol))
             if self.ctrl.risk:
-                # the compiled risk term (bit for bit margins.risk_terms: tests/test_kernels.py)
+                # the compiled risk terms (bit for bit margins.risk_terms and
+                # margins.zonotope_risk_terms: tests/test_kernels.py)
                 val, _, _ = (kernel_risk_terms if self.G_pos is None else zonotope_risk_terms)(
                     p,
                     self.P_pos if self.G_pos is None else self.G_pos,

@@ -10,16 +10,17 @@ import numpy as np
 
 from smfbench.mpc import kernels
 from smfbench.mpc.controllers import Controller
-from smfbench.mpc.margins import (
-    normals,
-    propagate_covariance,
-    propagate_smf_shapes,
-    propagate_zonotope_generators,
-    risk_terms,
-    zonotope_risk_terms,
-)
+from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.qp import MPCStructure, make_backend
+
+# the compiled versions of margins.propagate_smf_shapes, propagate_zonotope_generators and
+# zonotope_risk_terms (bit for bit the numpy code: tests/test_kernels.py)
+from smfbench.mpc.zkernels import (
+    propagate_smf_shapes,
+    propagate_zonotope_generators,
+    zonotope_risk_terms,
+)
 from smfbench.sim.model import wrap_angle
 
 

@@ -1,0 +1,562 @@
+"""Compiled (numba) kernels of the open-loop and zonotopic MPC margins.
+
+margins.zonotope_risk_terms (the zonotope clearances: vertices_2d and point_distance_2d per
+stage, the areas), margins.propagate_zonotope_generators (remainder_bound_box, from_box,
+reduce_order with Girard's score) and margins.propagate_smf_shapes (remainder_bound,
+box_outer_shape, two trace sums per stage) as loops, with the numpy code's operations in its
+order: numpy's pairwise summation where it sums a row (_pairwise_sum), rows added in order where
+it sums a column, its stable argsort as a stable insertion sort, the small products by BLAS
+(A_k @ G as numpy's gemm, or gemv for one column), the arctan2 and the powers from numpy (its
+SIMD arctan2 and pow can differ from libm's by an ulp). On this machine the results are the
+numpy code's to the last bit (tests/test_kernels.py). No fastmath, no parallel. Arguments are
+float64 C-contiguous arrays, floats, ints and bools: one compiled signature per kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from smfbench.estimators import kernels as ek
+from smfbench.estimators import zonotope as zono
+from smfbench.mpc import kernels as mk
+from smfbench.mpc import margins
+
+_NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
+_ZERO = 1e-15  # as zonotope._ZERO
+_PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+@njit(**_NJIT)
+def _block_sum(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo : lo + n] for n <= 128: sequential below 8 terms, else 8
+    accumulators, combined as a tree, then the rest added in order."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(**_NJIT)
+def _pairwise_sum(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo : lo + n] (a (k,) contiguous), what np.add.reduce does along
+    a contiguous axis: blocks of at most 128 terms, longer runs split in two halves (at a multiple
+    of 8) and summed left + right. Written without recursion (an explicit stack of the halves:
+    numba's cache and recursion do not mix well)."""
+    if n <= _PW_BLOCKSIZE:
+        return _block_sum(a, lo, n)
+    depth = 64
+    f_lo = np.empty(depth, np.int64)
+    f_n = np.empty(depth, np.int64)
+    f_n2 = np.empty(depth, np.int64)
+    f_state = np.empty(depth, np.int64)  # 0: new, 1: left half pending, 2: right half pending
+    f_left = np.empty(depth)
+    top = 0
+    f_lo[0], f_n[0], f_state[0] = lo, n, 0
+    result = 0.0
+    while True:
+        if f_state[top] == 0 and f_n[top] > _PW_BLOCKSIZE:
+            n2 = f_n[top] // 2
+            n2 -= n2 % 8
+            f_n2[top], f_state[top] = n2, 1
+            top += 1
+            f_lo[top], f_n[top], f_state[top] = f_lo[top - 1], n2, 0
+            continue
+        r = _block_sum(a, f_lo[top], f_n[top])
+        top -= 1
+        while top >= 0:  # hand r up: a left half starts its right half, a right half combines
+            if f_state[top] == 1:
+                f_left[top], f_state[top] = r, 2
+                break
+            r = f_left[top] + r
+            top -= 1
+        if top < 0:
+            result = r
+            break
+        lo2, n2 = f_lo[top] + f_n2[top], f_n[top] - f_n2[top]
+        top += 1
+        f_lo[top], f_n[top], f_state[top] = lo2, n2, 0
+    return result
+
+
+@njit(**_NJIT)
+def _row_abs_sums(G: np.ndarray, pairwise: bool) -> np.ndarray:
+    """np.abs(G).sum(axis=1) of G (n, m): each row summed pairwise if numpy's G is C-ordered,
+    else (an F-ordered G, as fancy indexing along axis 1 returns) the columns added in order."""
+    n, m = G.shape
+    out = np.empty(n)
+    row = np.empty(m)
+    for i in range(n):
+        for j in range(m):
+            row[j] = abs(G[i, j])
+        if pairwise:
+            out[i] = _pairwise_sum(row, 0, m)
+        else:
+            out[i] = _sequential_sum(row, m)
+    return out
+
+
+@njit(**_NJIT)
+def _sequential_sum(a: np.ndarray, n: int) -> float:
+    """a[0] + a[1] + ... + a[n - 1] in order (0.0 if n == 0)."""
+    res = 0.0
+    for i in range(n):
+        res = a[i] if i == 0 else res + a[i]
+    return res
+
+
+@njit(**_NJIT)
+def _lt(a: float, b: float) -> bool:
+    """numpy's sort order of floats: NaN last."""
+    return a < b or (b != b and a == a)
+
+
+@njit(**_NJIT)
+def _stable_argsort(key: np.ndarray) -> np.ndarray:
+    """np.argsort(key, kind="stable") (insertion sort: ties keep their order)."""
+    m = key.shape[0]
+    idx = np.arange(m)
+    for i in range(1, m):
+        j = i
+        t = idx[i]
+        while j > 0 and _lt(key[t], key[idx[j - 1]]):
+            idx[j] = idx[j - 1]
+            j -= 1
+        idx[j] = t
+    return idx
+
+
+@njit(**_NJIT)
+def _compact(G: np.ndarray) -> np.ndarray:
+    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
+    n, m = G.shape
+    keep = np.zeros(m, np.bool_)
+    k = 0
+    for j in range(m):
+        big = 0.0
+        for i in range(n):
+            big = max(big, abs(G[i, j]))
+        if big > _ZERO:
+            keep[j] = True
+            k += 1
+    out = np.empty((n, k))
+    c = 0
+    for j in range(m):
+        if keep[j]:
+            for i in range(n):
+                out[i, c] = G[i, j]
+            c += 1
+    return out
+
+
+@njit(**_NJIT)
+def _box_generators(half: np.ndarray) -> np.ndarray:
+    """zonotope.from_box(0, half)'s generators: diag(|half|) without the zero widths."""
+    n = half.shape[0]
+    k = 0
+    for i in range(n):
+        if abs(half[i]) > _ZERO:
+            k += 1
+    G = np.zeros((n, k))
+    c = 0
+    for i in range(n):
+        if abs(half[i]) > _ZERO:
+            G[i, c] = abs(half[i])
+            c += 1
+    return G
+
+
+# ----------------------------------------------------------------------------- zonotope clearance
+
+
+@njit(**_NJIT)
+def vertices_2d(G: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """zonotope.vertices_2d(0, G) for G (2, m): the vertices (2m', 2) counter-clockwise (m' the
+    nonzero generators; one vertex, the origin, if none). ang (m,) = np.arctan2(H[1], H[0]) of
+    every column of G oriented into the upper half-plane (H), from numpy."""
+    m = G.shape[1]
+    keep = np.empty(m, np.int64)
+    k = 0
+    for j in range(m):
+        if max(abs(G[0, j]), abs(G[1, j])) > _ZERO:
+            keep[k] = j
+            k += 1
+    if k == 0:
+        return np.zeros((1, 2))
+    Hx = np.empty(k)
+    Hy = np.empty(k)
+    a = np.empty(k)
+    for c in range(k):
+        j = keep[c]
+        g0, g1 = G[0, j], G[1, j]
+        if g1 < 0 or (g1 == 0 and g0 < 0):
+            g0, g1 = -g0, -g1
+        Hx[c], Hy[c], a[c] = g0, g1, ang[j]
+    order = _stable_argsort(a)
+    Sx = np.empty(k)
+    Sy = np.empty(k)
+    for c in range(k):
+        Sx[c], Sy[c] = Hx[order[c]], Hy[order[c]]
+    # H.sum(axis=1) of numpy's H, F-ordered (compact's fancy indexing): columns added in order
+    start0 = 0.0 - _sequential_sum(Sx, k)
+    start1 = 0.0 - _sequential_sum(Sy, k)
+    V = np.empty((2 * k, 2))
+    V[0, 0], V[0, 1] = start0 + 0.0, start1 + 0.0
+    cx = cy = 0.0
+    for i in range(2 * k - 1):
+        if i < k:
+            sx, sy = 2.0 * Sx[i], 2.0 * Sy[i]
+        else:
+            sx, sy = -2.0 * Sx[i - k], -2.0 * Sy[i - k]
+        if i == 0:
+            cx, cy = sx, sy
+        else:
+            cx, cy = cx + sx, cy + sy
+        V[i + 1, 0], V[i + 1, 1] = start0 + cx, start1 + cy
+    return V
+
+
+@njit(**_NJIT)
+def _clearance(V: np.ndarray, d0: float, d1: float, out_g: np.ndarray, row: int) -> float:
+    """margins.zonotope_clearance of one point: the distance from diff = o - c = (d0, d1) to the
+    polygon V (zonotope.point_distance_2d), its gradient in c written to out_g[row]."""
+    nv = V.shape[0]
+    if nv == 1:
+        e0, e1 = d0 - V[0, 0], d1 - V[0, 1]
+        dist = math.sqrt(e0 * e0 + e1 * e1)
+        n0, n1 = V[0, 0], V[0, 1]
+    else:
+        best = math.inf
+        kbest = -1
+        n0 = n1 = 0.0
+        inside = True
+        for v in range(nv):
+            w = v + 1 if v + 1 < nv else 0
+            a0, a1 = V[v, 0], V[v, 1]
+            ab0, ab1 = V[w, 0] - a0, V[w, 1] - a1
+            ap0, ap1 = d0 - a0, d1 - a1
+            L2 = max(ab0 * ab0 + ab1 * ab1, 1e-300)
+            t = (ap0 * ab0 + ap1 * ab1) / L2
+            t = t if t > 0.0 else 0.0  # np.clip(t, 0, 1)
+            t = t if t < 1.0 else 1.0
+            p0, p1 = a0 + t * ab0, a1 + t * ab1
+            e0, e1 = d0 - p0, d1 - p1
+            d2 = e0 * e0 + e1 * e1
+            if kbest < 0 or d2 < best:  # np.argmin: the first smallest
+                best, kbest, n0, n1 = d2, v, p0, p1
+            if not ab0 * ap1 - ab1 * ap0 >= -1e-12:
+                inside = False
+        dist = math.sqrt(best)
+        if inside:
+            dist, n0, n1 = 0.0, d0, d1
+    if dist > 0.0:
+        den = max(dist, 1e-300)
+        out_g[row, 0] = (n0 - d0) / den
+        out_g[row, 1] = (n1 - d1) / den
+    else:
+        centre = max(math.sqrt(d0 * d0 + d1 * d1), 1e-12)
+        out_g[row, 0] = -d0 / centre
+        out_g[row, 1] = -d1 / centre
+    return dist
+
+
+@njit(**_NJIT)
+def zonotope_clearances(
+    points: np.ndarray, G_pos: np.ndarray, ang: np.ndarray, obstacles: np.ndarray, frozen: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The clearances of margins.zonotope_risk_terms before the radii: distance (N*J,) from each
+    obstacle centre o_j to points_k + Z(0, G_pos,k) and its gradient in points_k (N*J, 2),
+    stage-major; frozen: every stage's set is stage 0's (ang (1, m) then, else (N, m))."""
+    N, J = points.shape[0], obstacles.shape[0]
+    dist = np.empty(N * J)
+    g = np.empty((N * J, 2))
+    V = vertices_2d(G_pos[0], ang[0])
+    for k in range(N):
+        if k > 0 and not frozen:
+            V = vertices_2d(G_pos[k], ang[k])
+        for j in range(J):
+            kj = k * J + j
+            d0, d1 = obstacles[j, 0] - points[k, 0], obstacles[j, 1] - points[k, 1]
+            dist[kj] = _clearance(V, d0, d1, g, kj)
+    return dist, g
+
+
+@njit(**_NJIT)
+def area_2d(G: np.ndarray) -> float:
+    """zonotope.area_2d of G (2, m): 2 sum_ij |G_0i G_1j - G_1i G_0j| (numpy's pairwise sum)."""
+    m = G.shape[1]
+    if m < 2:
+        return 0.0
+    cross = np.empty(m * m)
+    for i in range(m):
+        for j in range(m):
+            cross[i * m + j] = abs(G[0, i] * G[1, j] - G[1, i] * G[0, j])
+    return 2.0 * _pairwise_sum(cross, 0, m * m)
+
+
+@njit(**_NJIT)
+def zonotope_areas(G_pos: np.ndarray, frozen: bool) -> np.ndarray:
+    """The areas (N,) of the stages' position zonotopes (stage 0's for all if frozen)."""
+    N = G_pos.shape[0]
+    V = np.empty(N)
+    a0 = area_2d(G_pos[0])
+    for k in range(N):
+        V[k] = a0 if (frozen or k == 0) else area_2d(G_pos[k])
+    return V
+
+
+def upper_angles(G: np.ndarray) -> np.ndarray:
+    """np.arctan2(H[1], H[0]) (n, m) for generators G (n, 2, m), H each column turned into the
+    upper half-plane as vertices_2d does (numpy's arctan2, not compiled: see the docstring)."""
+    g0, g1 = G[:, 0], G[:, 1]
+    flip = (g1 < 0) | ((g1 == 0) & (g0 < 0))
+    return np.arctan2(np.where(flip, -g1, g1), np.where(flip, -g0, g0))
+
+
+def zonotope_risk_terms(
+    points: np.ndarray,
+    G_pos: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    weight: float,
+    gamma: float,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """margins.zonotope_risk_terms through the kernels (the same arguments and results)."""
+    N, J = len(points), len(obstacles)
+    G = np.ascontiguousarray(G_pos, float)
+    first = G[:1]
+    frozen = bool(np.all(first == G))
+    ang = upper_angles(first if frozen else G)
+    pts = np.ascontiguousarray(points, float)
+    obs = np.ascontiguousarray(obstacles, float)
+    dist, g = zonotope_clearances(pts, G, ang, obs, frozen)
+    K = weight * zonotope_areas(G, frozen) ** gamma  # numpy's power
+    s = (dist.reshape(N, J) - r_vehicle - obs[:, 2]).ravel()
+    sc3 = (np.maximum(s, -0.5 * eps) + eps) ** 3
+    val, grad, hess = mk.risk_finish(dist, g, K, sc3, obs, float(r_vehicle), float(eps))
+    if not (np.isfinite(val).all() and np.isfinite(hess).all()):  # non-finite sets: as before
+        return margins.zonotope_risk_terms(points, G_pos, obstacles, r_vehicle, weight, gamma, eps)
+    return val, grad, hess
+
+
+# ----------------------------------------------------------------------------- propagation
+
+
+@njit(**_NJIT)
+def remainder_bound_box(c: np.ndarray, half: np.ndarray, dt: float) -> np.ndarray:
+    """smfbench.sim.model.remainder_bound_box: rho (4,) over the box |x - c| <= half."""
+    r_th, r_v = abs(half[2]), abs(half[3])
+    v_max = abs(c[3]) + r_v
+    rho_b = 0.5 * ek._hessian_norm_bound(v_max, dt) * (r_th * r_th + r_v * r_v)
+    cos_sup, sin_sup = ek._sup_abs_cos_sin(c[2] - r_th, c[2] + r_th)
+    rho = np.zeros(4)
+    b0 = 0.5 * dt * (v_max * cos_sup * r_th * r_th + 2.0 * sin_sup * r_th * r_v)
+    b1 = 0.5 * dt * (v_max * sin_sup * r_th * r_th + 2.0 * cos_sup * r_th * r_v)
+    rho[0] = b0 if b0 < rho_b else rho_b  # Python's min(rho_b, b)
+    rho[1] = b1 if b1 < rho_b else rho_b
+    return rho
+
+
+@njit(**_NJIT)
+def reduce_girard(G: np.ndarray, limit: int) -> np.ndarray:
+    """zonotope.reduce_order(c, G, order) with Girard's score, limit = max(floor(order n), n)."""
+    n = G.shape[0]
+    G = _compact(G)
+    m = G.shape[1]
+    if m <= limit:
+        return G
+    key = np.empty(m)  # -score: ||g||_1 - ||g||_inf, the column summed row by row
+    for j in range(m):
+        s = abs(G[0, j])
+        big = abs(G[0, j])
+        for i in range(1, n):
+            s = s + abs(G[i, j])
+            big = max(big, abs(G[i, j]))
+        key[j] = -(s - big)
+    idx = _stable_argsort(key)
+    n_keep = limit - n
+    nb = m - n_keep
+    boxed = np.empty(nb)
+    R = np.empty((n, n_keep + n))
+    for c in range(n_keep):
+        for i in range(n):
+            R[i, c] = G[i, idx[c]]
+    for i in range(n):
+        for c in range(nb):
+            boxed[c] = abs(G[i, idx[n_keep + c]])
+        r = _sequential_sum(boxed, nb)  # numpy's boxed is F-ordered: columns in order
+        for c in range(n):
+            R[c, n_keep + i] = r if c == i else 0.0
+    return _compact(R)
+
+
+@njit(**_NJIT)
+def _map(A: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """A @ G (n, m) as numpy's matmul: BLAS gemm, gemv for one column, nothing for none."""
+    m = G.shape[1]
+    if m == 0:
+        return np.zeros((A.shape[0], 0))
+    if m == 1:
+        return (A @ G[:, 0].copy()).reshape(A.shape[0], 1)
+    return A @ G
+
+
+@njit(**_NJIT)
+def propagate_generators(
+    G0: np.ndarray,
+    g0_c_order: bool,
+    x_nom: np.ndarray,
+    A: np.ndarray,
+    G_w: np.ndarray,
+    limit: int,
+    dt: float,
+) -> np.ndarray:
+    """margins.propagate_zonotope_generators: position generators (N, 2, m), zero-padded;
+    G_w the process box's generators, limit the reduction's generator count; g0_c_order: the
+    caller's G0 is C-ordered (numpy then sums its rows pairwise; the later G are F-ordered)."""
+    N = A.shape[0]
+    n = G0.shape[0]
+    G = G0
+    out = []
+    m_max = 0
+    for k in range(N):
+        rho = remainder_bound_box(x_nom[k], _row_abs_sums(G, g0_c_order and k == 0), dt)
+        G_r = _box_generators(rho)
+        AG = _map(A[k], G)
+        ma, mr, mw = AG.shape[1], G_r.shape[1], G_w.shape[1]
+        M = np.empty((n, ma + mr + mw))
+        M[:, :ma] = AG
+        M[:, ma : ma + mr] = G_r
+        M[:, ma + mr :] = G_w
+        G = reduce_girard(M, limit)
+        out.append(G[:2].copy())
+        m_max = max(m_max, G.shape[1])
+    pos = np.zeros((N, 2, m_max))
+    for k in range(N):
+        pos[k, :, : out[k].shape[1]] = out[k]
+    return pos
+
+
+@njit(**_NJIT)
+def _trace_sum(P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """margins._trace_sum: the trace-minimising Minkowski sum (P1 or P2 if the other is 0)."""
+    n = P1.shape[0]
+    t1 = 0.0
+    t2 = 0.0
+    for i in range(n):
+        t1 += P1[i, i]
+        t2 += P2[i, i]
+    if t2 <= 0.0:
+        return P1
+    if t1 <= 0.0:
+        return P2
+    p = math.sqrt(t1 / t2)
+    a, b = 1.0 + 1.0 / p, 1.0 + p
+    S = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = a * P1[i, j] + b * P2[i, j]
+    return S
+
+
+@njit(**_NJIT)
+def _box_outer_shape(b: np.ndarray) -> np.ndarray:
+    """ellipsoid.box_outer_shape: diag(m b b), m the number of nonzero half-widths."""
+    n = b.shape[0]
+    m = 0
+    for i in range(n):
+        if b[i] != 0.0:
+            m += 1
+    Q = np.zeros((n, n))
+    for i in range(n):
+        Q[i, i] = m * b[i] * b[i]
+    return Q
+
+
+@njit(**_NJIT)
+def propagate_shapes(
+    P0: np.ndarray, x_nom: np.ndarray, A: np.ndarray, process_bound: np.ndarray, dt: float
+) -> np.ndarray:
+    """margins.propagate_smf_shapes: P_1..P_N (N, 4, 4), A_k P A_k' by BLAS as numpy's @."""
+    Q = _box_outer_shape(process_bound)
+    N = A.shape[0]
+    out = np.empty((N, 4, 4))
+    P = P0
+    for k in range(N):
+        Ak = A[k]
+        P1 = Ak @ P @ Ak.T
+        rho = ek.remainder_bound(x_nom[k], P, dt)
+        P = _trace_sum(_trace_sum(P1, _box_outer_shape(rho)), Q)
+        out[k] = P
+    return out
+
+
+def propagate_zonotope_generators(
+    G0: np.ndarray, x_nom: np.ndarray, A: np.ndarray, process_bound: np.ndarray, dt: float
+) -> np.ndarray:
+    """margins.propagate_zonotope_generators through the kernel (the same arguments and
+    results); a G0 that is not C-contiguous float64 takes the numpy code (whose matmul would not
+    call BLAS at the first stage)."""
+    G0 = np.asarray(G0)
+    c_order = bool(G0.flags.c_contiguous)
+    if not (G0.dtype == np.float64 and G0.ndim == 2 and (c_order or G0.flags.f_contiguous)):
+        return margins.propagate_zonotope_generators(G0, x_nom, A, process_bound, dt)
+    n_gen = max(G0.shape[1], 4)
+    limit = max(int(math.floor(n_gen / 4.0 * 4 + 1e-9)), 4)  # reduce_order's, order n_gen / 4
+    _, G_w = zono.from_box(np.zeros(4), process_bound)
+    pos = propagate_generators(
+        np.ascontiguousarray(G0),
+        c_order,
+        np.ascontiguousarray(x_nom, float),
+        np.ascontiguousarray(A, float),
+        np.ascontiguousarray(G_w, float),
+        limit,
+        float(dt),
+    )
+    if not np.isfinite(pos).all():  # the numpy code's result (or exception), as before
+        return margins.propagate_zonotope_generators(G0, x_nom, A, process_bound, dt)
+    return pos
+
+
+def propagate_smf_shapes(
+    P0: np.ndarray, x_nom: np.ndarray, A: np.ndarray, process_bound: np.ndarray, dt: float
+) -> np.ndarray:
+    """margins.propagate_smf_shapes through the kernel (the same arguments and results); a P0
+    that is not C-contiguous float64 takes the numpy code."""
+    if not (P0.dtype == np.float64 and P0.shape == (4, 4) and P0.flags.c_contiguous):
+        return margins.propagate_smf_shapes(P0, x_nom, A, process_bound, dt)
+    out = propagate_shapes(
+        P0,
+        np.ascontiguousarray(x_nom, float),
+        np.ascontiguousarray(A, float),
+        np.ascontiguousarray(process_bound, float),
+        float(dt),
+    )
+    if not np.isfinite(out).all():  # remainder_bound's OverflowError, NaN: as before
+        return margins.propagate_smf_shapes(P0, x_nom, A, process_bound, dt)
+    return out
