@@ -34,6 +34,7 @@ def warm_up(mpc: bool = True) -> float:
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
     from smfbench.mpc import kernels as mk
+    from smfbench.mpc import zkernels as zk
     from smfbench.mpc.controllers import resolve_all
     from smfbench.mpc.problem import MPCWeights, StepProblem
     from smfbench.mpc.sqp import SQPController
@@ -71,6 +72,12 @@ def warm_up(mpc: bool = True) -> float:
         pb.P_pos = sq.stage_shapes(P, x_nom, A)
         sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
     mk.risk_terms(x_nom[1:, :2].copy(), pb.P_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    # the open-loop and zonotopic margins (mpc/zkernels.py)
+    zk.propagate_smf_shapes(P, x_nom, A, b_w, w.dt)
+    G0 = np.array([[0.1, 0.0, 0.02, 0.01], [0.0, 0.1, 0.01, 0.0], [0.0, 0.0, 0.05, 0.0]])
+    G0 = np.vstack([G0, [0.0, 0.0, 0.0, 0.1]])
+    G_pos = zk.propagate_zonotope_generators(G0, x_nom, A, b_w, w.dt)
+    zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
     return time.perf_counter() - t0
 
 

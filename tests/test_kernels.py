@@ -15,10 +15,12 @@ from hypothesis import strategies as st
 from smfbench.config import NavigationConfig
 from smfbench.estimators import ellipsoid as ell
 from smfbench.estimators import kernels as ek
+from smfbench.estimators import zonotope as zono
 from smfbench.estimators.smf import SetMembershipFilter, _sanitise
 from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx, cholesky_jitter
 from smfbench.mpc import kernels as mk
 from smfbench.mpc import margins
+from smfbench.mpc import zkernels as zk
 from smfbench.mpc.controllers import resolve
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.sqp import SQPController, linearise
@@ -461,6 +463,166 @@ def test_qp_assembly_kernel_equals_the_numpy_assembly_bit_for_bit(name, propagat
             np.testing.assert_array_equal(a, b)
 
 
+# ---------------------------------------------------------------- zonotopic and open-loop margins
+
+
+def test_pairwise_sum_is_numpys_sum_bit_for_bit():
+    rng = np.random.default_rng(120)
+    for n in [*range(0, 40), 127, 128, 129, 255, 256, 257, 300, 600, 1111, 5000]:
+        for _ in range(20):
+            a = rng.normal(size=n) * 10.0 ** rng.uniform(-8, 8, n)
+            assert zk._pairwise_sum(a, 0, n) == np.sum(a)
+            assert zk._sequential_sum(a, n) == (sum(a.tolist()) if n else 0.0)
+
+
+def rand_generators(rng: np.random.Generator, n: int, N: int, m: int) -> np.ndarray:
+    """Random generators (N, n, m): spread scales, some zero, some on an axis, some parallel."""
+    G = rng.normal(size=(N, n, m)) * 10.0 ** rng.uniform(-4, 0, (N, 1, m))
+    for j in range(m):
+        r = rng.random()
+        if r < 0.1:
+            G[:, :, j] = 0.0
+        elif r < 0.2:
+            G[:, 1:, j] = 0.0  # along x (a zero y: the orientation's tie rule)
+        elif r < 0.25:
+            G[:, 0, j] = -G[:, 0, j] if n == 2 else G[:, 0, j]
+            G[:, 1:, j] = 0.0
+        elif r < 0.35 and j:
+            G[:, :, j] = G[:, :, j - 1] * rng.choice([-2.0, 0.5, 1.0])  # parallel: equal angles
+        elif r < 0.4:
+            G[:, :, j] *= 1e-16  # below zonotope._ZERO: dropped
+    return G
+
+
+@given(seeds, st.booleans(), st.sampled_from([0, 1, 2, 3, 5, 8, 9, 13, 20]))
+@HYP
+def test_zonotope_risk_terms_equal_numpy_bit_for_bit(seed, frozen, m):
+    """Points inside, on and far from the sets, frozen and per-stage generators, zero,
+    parallel and dropped generators, no generator at all."""
+    rng = np.random.default_rng(seed)
+    G = rand_generators(rng, 2, 1 if frozen else W.N, m) * rng.choice([0.05, 1.0, 3.0])
+    G = np.broadcast_to(G, (W.N, 2, m)).copy()
+    pts = rng.uniform(-1, 11, (W.N, 2))
+    pts[:6] = OBS[rng.integers(len(OBS), size=6), :2] + rng.normal(size=(6, 2)) * 0.05
+    pts[6] = OBS[0, :2]  # an obstacle centre on the plan
+    args = (pts, G, OBS, 0.3, rng.uniform(0.5, 2), rng.uniform(0.5, 1.5), 0.05)
+    for new, old in zip(
+        zk.zonotope_risk_terms(*args), margins.zonotope_risk_terms(*args), strict=True
+    ):
+        np.testing.assert_array_equal(new, old)
+
+
+def test_zonotope_clearance_and_area_equal_numpy_on_edge_cases():
+    """A segment, a square, collinear generators, all-zero and dropped generators, points at
+    the centre, on a vertex, on an edge, inside and outside."""
+    cases = [
+        np.zeros((2, 3)),
+        np.array([[0.3], [0.0]]),
+        np.array([[-0.3], [0.0]]),
+        np.array([[0.0], [-0.2]]),
+        np.array([[0.2, 0.0], [0.0, 0.2]]),
+        np.array([[0.2, -0.4, 1e-16], [0.1, -0.2, 0.0]]),
+        np.array([[0.2, 0.0, -0.1, 0.3], [0.0, -0.2, 0.1, 0.3]]),
+    ]
+    rng = np.random.default_rng(121)
+    for G in cases:
+        V = zono.vertices_2d(np.zeros(2), G)
+        d = np.concatenate([np.zeros((1, 2)), V, 0.5 * (V + np.roll(V, -1, axis=0)), 0.5 * V])
+        d = np.concatenate([d, 2.0 * V, rng.normal(size=(30, 2)) * 0.3])
+        obs = np.column_stack([d, np.full(len(d), 0.4)])
+        Gs = np.ascontiguousarray(G[None])
+        dist, g = zk.zonotope_clearances(np.zeros((1, 2)), Gs, zk.upper_angles(Gs), obs, True)
+        d_ref, g_ref = margins.zonotope_clearance(d, np.zeros((len(d), 2)), G)
+        np.testing.assert_array_equal(dist, d_ref)
+        np.testing.assert_array_equal(g, g_ref)
+        assert (dist == 0).any() or not G.any()
+        np.testing.assert_array_equal(zk.vertices_2d(Gs[0], zk.upper_angles(Gs)[0]), V)
+        assert zk.area_2d(Gs[0]) == zono.area_2d(G)
+        for pts in (np.zeros((W.N, 2)), rng.uniform(-1, 1, (W.N, 2))):
+            Gn = np.broadcast_to(G, (W.N, *G.shape)).copy()
+            args = (pts, Gn, obs[:5], 0.3, 1.0, 1.0, 0.05)
+            for new, old in zip(
+                zk.zonotope_risk_terms(*args), margins.zonotope_risk_terms(*args), strict=True
+            ):
+                np.testing.assert_array_equal(new, old)
+
+
+def _plan(rng: np.random.Generator):
+    x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(-0.5, 2.0)])
+    u = rng.uniform([-0.5, -1.0], [0.5, 1.0], (W.N, 2))
+    return mk.rollout_linearise(x0, u, np.tan(u[:, 0]), W.dt, W.wheelbase)[:2]
+
+
+@given(seeds, st.sampled_from([0, 1, 2, 4, 6, 9, 12, 16]), st.booleans(), st.booleans())
+@HYP
+def test_propagate_zonotope_generators_equals_numpy_bit_for_bit(seed, m, fortran, no_process):
+    """C- and F-ordered G0 (numpy sums their rows in different orders), zero and dropped
+    generators, a zero process bound, reductions that box many generators."""
+    rng = np.random.default_rng(seed)
+    G0 = rand_generators(rng, 4, 1, m)[0] * rng.choice([0.01, 0.1, 0.5])
+    if fortran:
+        G0 = np.asfortranarray(G0)
+    x_nom, A = _plan(rng)
+    b = np.zeros(4) if no_process else B_PROC * rng.uniform(0.1, 3.0)
+    new = zk.propagate_zonotope_generators(G0, x_nom, A, b, W.dt)
+    np.testing.assert_array_equal(new, margins.propagate_zonotope_generators(G0, x_nom, A, b, W.dt))
+
+
+def test_reduce_girard_and_helpers_equal_numpy():
+    rng = np.random.default_rng(122)
+    for _ in range(500):
+        m = int(rng.integers(0, 30))
+        G = rand_generators(rng, 4, 1, m)[0]
+        G[:, rng.random(m) < 0.3] *= 1e-3  # many ties of the score among box-like columns
+        limit = int(rng.integers(4, 16))
+        np.testing.assert_array_equal(
+            zk.reduce_girard(G, limit), zono.reduce_order(np.zeros(4), G, limit / 4.0)
+        )
+        key = -np.round(rng.normal(size=m), 1)  # ties
+        np.testing.assert_array_equal(zk._stable_argsort(key), np.argsort(key, kind="stable"))
+        half = rng.normal(size=4) * (rng.random(4) < 0.6)
+        np.testing.assert_array_equal(zk._box_generators(half), zono.from_box(np.zeros(4), half)[1])
+        c = rng.normal(size=4) * [5, 5, 3, 1]
+        r = np.abs(rng.normal(size=4)) * 10.0 ** rng.uniform(-4, 1)
+        np.testing.assert_array_equal(
+            zk.remainder_bound_box(c, r, 0.1), model.remainder_bound_box(c, r, 0.1)
+        )
+
+
+@given(seeds, st.sampled_from([1.0, 4.0, 8.0]), st.booleans())
+@HYP
+def test_propagate_smf_shapes_equals_numpy_bit_for_bit(seed, spread, zero_process):
+    rng = np.random.default_rng(seed)
+    P0 = rand_pd(rng, 4, spread)
+    P0 *= 10.0 ** rng.uniform(-6, -0.5) / np.linalg.eigvalsh(P0)[-1]
+    if rng.random() < 0.1:
+        P0 = np.zeros((4, 4))
+    x_nom, A = _plan(rng)
+    b = np.zeros(4) if zero_process else B_PROC * rng.uniform(0.1, 3.0)
+    new = zk.propagate_smf_shapes(P0, x_nom, A, b, W.dt)
+    np.testing.assert_array_equal(new, margins.propagate_smf_shapes(P0, x_nom, A, b, W.dt))
+
+
+def test_propagation_kernels_fall_back_to_numpy_as_before():
+    """A non-contiguous set takes the numpy code; a shape that overflows raises its error."""
+    rng = np.random.default_rng(123)
+    x_nom, A = _plan(rng)
+    G0 = rng.normal(size=(4, 12))[:, ::2] * 0.05
+    np.testing.assert_array_equal(
+        zk.propagate_zonotope_generators(G0, x_nom, A, B_PROC, W.dt),
+        margins.propagate_zonotope_generators(G0, x_nom, A, B_PROC, W.dt),
+    )
+    P0 = (rand_pd(rng, 4) * 0.01)[:, [0, 1, 2, 3]]  # F-ordered
+    np.testing.assert_array_equal(
+        zk.propagate_smf_shapes(P0, x_nom, A, B_PROC, W.dt),
+        margins.propagate_smf_shapes(P0, x_nom, A, B_PROC, W.dt),
+    )
+    with pytest.raises(OverflowError):
+        margins.propagate_smf_shapes(np.eye(4) * 1e3, x_nom, A, B_PROC, W.dt)
+    with pytest.raises(OverflowError):
+        zk.propagate_smf_shapes(np.eye(4) * 1e3, x_nom, A, B_PROC, W.dt)
+
+
 def test_every_kernel_compiles_to_one_signature():
     """One signature per kernel: processes compiling at once write the same cache entries."""
     from smfbench.compiled import warm_up
@@ -472,7 +634,7 @@ def test_every_kernel_compiles_to_one_signature():
     ek.strip_update_axis(np.zeros(4), P, 1, 0.1, 0.2, True)
     ek.sanitise(P)
     ek.ensure_pd(P)
-    for mod in (ek, mk):
+    for mod in (ek, mk, zk):
         for name in dir(mod):
             f = getattr(mod, name)
             if hasattr(f, "signatures"):
@@ -507,6 +669,11 @@ def _numpy_route(monkeypatch) -> None:
         return x, A, B
 
     monkeypatch.setattr(sqp_module.kernels, "rollout_linearise", rollout_linearise)
+    from smfbench.mpc import problem as problem_module
+
+    for name in ("propagate_smf_shapes", "propagate_zonotope_generators", "zonotope_risk_terms"):
+        monkeypatch.setattr(sqp_module, name, getattr(margins, name))
+    monkeypatch.setattr(problem_module, "zonotope_risk_terms", margins.zonotope_risk_terms)
 
 
 def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
@@ -538,3 +705,32 @@ def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
             if not any(t in k for t in timing):
                 same = a[k] == b[k] or (a[k] != a[k] and b[k] != b[k])  # NaN == NaN here
                 assert same, (k, a[k], b[k])
+
+
+def test_open_loop_and_zonotope_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
+    """smf_open_loop and smf_zono_open_loop (ablation_mixed) and smf_zono_mpc (zonotope_mixed):
+    trial 1 with the kernels and on the numpy code, every record value but the timings."""
+    from smfbench.config import load_navigation
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.studies.episode import reference_path, run_episode
+
+    runs = [("ablation_mixed", "smf_open_loop"), ("ablation_mixed", "smf_zono_open_loop")]
+    runs.append(("zonotope_mixed", "smf_zono_mpc"))
+
+    def records():
+        out = []
+        for config, name in runs:
+            cfg = load_navigation(ROOT / "configs" / f"{config}.yaml")
+            (ctrl,) = [c for c in resolve_all(cfg) if c.name == name]
+            out.append(run_episode(cfg, ctrl, 1, reference_path(cfg))[0])
+        return out
+
+    fast = records()
+    with monkeypatch.context() as m:
+        _numpy_route(m)
+        slow = records()
+    for a, b in zip(fast, slow, strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            if not any(t in k for t in ("_ms", "_us")):
+                assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
