@@ -33,6 +33,7 @@ def warm_up(mpc: bool = True) -> float:
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
+    from smfbench.estimators.zsmf import ZonotopeSMF
     from smfbench.mpc import kernels as mk
     from smfbench.mpc import zkernels as zk
     from smfbench.mpc.controllers import resolve_all
@@ -54,6 +55,9 @@ def warm_up(mpc: bool = True) -> float:
     g.predict(u)
     g.update(x0 + 0.01)
     ek.cholesky_jitter(np.diag(b_w))
+    z = ZonotopeSMF(x0, b_w, b_e, 0.1, 0.5)  # estimators/zkernels.py
+    z.predict(u)
+    z.update(x0 + 0.01)
     path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
     path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
     path.project(x0[:2], 0.1)

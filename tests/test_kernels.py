@@ -15,9 +15,11 @@ from hypothesis import strategies as st
 from smfbench.config import NavigationConfig
 from smfbench.estimators import ellipsoid as ell
 from smfbench.estimators import kernels as ek
+from smfbench.estimators import zkernels as ezk
 from smfbench.estimators import zonotope as zono
 from smfbench.estimators.smf import SetMembershipFilter, _sanitise
 from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx, cholesky_jitter
+from smfbench.estimators.zsmf import ZonotopeSMF
 from smfbench.mpc import kernels as mk
 from smfbench.mpc import margins
 from smfbench.mpc import zkernels as zk
@@ -471,8 +473,8 @@ def test_pairwise_sum_is_numpys_sum_bit_for_bit():
     for n in [*range(0, 40), 127, 128, 129, 255, 256, 257, 300, 600, 1111, 5000]:
         for _ in range(20):
             a = rng.normal(size=n) * 10.0 ** rng.uniform(-8, 8, n)
-            assert zk._pairwise_sum(a, 0, n) == np.sum(a)
-            assert zk._sequential_sum(a, n) == (sum(a.tolist()) if n else 0.0)
+            assert ezk.pairwise_sum(a) == np.sum(a)
+            assert zk._sequential_sum(a) == (sum(a.tolist()) if n else 0.0)
 
 
 def rand_generators(rng: np.random.Generator, n: int, N: int, m: int) -> np.ndarray:
@@ -623,6 +625,50 @@ def test_propagation_kernels_fall_back_to_numpy_as_before():
         zk.propagate_smf_shapes(np.eye(4) * 1e3, x_nom, A, B_PROC, W.dt)
 
 
+@pytest.mark.parametrize("tighten", [True, False])
+def test_zonotope_smf_update_equals_the_numpy_method_step_by_step(tighten):
+    """Rejections (outliers, strips missing the set), skipped components, C- and F-ordered
+    generators (a restored snapshot is C-ordered), headings around pi: the centre, the
+    generators (their memory order too) and the rejected list bit for bit."""
+    rng = np.random.default_rng(124)
+    rejected = restored = 0
+    for _ in range(12):
+        x = np.array([0.0, 0.0, rng.uniform(-3.1, 3.1), 1.0])
+        f = ZonotopeSMF(x + rng.uniform(-B_MEAS, B_MEAS), B_PROC, B_MEAS, 0.1, 0.5, tighten=tighten)
+        for _ in range(100):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+            x = model.step(x, u, 0.1, 0.5) + rng.uniform(-B_PROC, B_PROC)
+            f.time_update(u)
+            e = rng.uniform(-B_MEAS, B_MEAS) * np.where(rng.random(4) < 0.05, 5.0, 1.0)
+            skip = frozenset(i for i in range(4) if rng.random() < 0.05)
+            if rng.random() < 0.1:
+                f.restore(f.snapshot())
+                restored += 1
+            g = copy.deepcopy(f)
+            assert f.apply_measurement(x + e, skip) == g._apply_measurement_numpy(x + e, skip)
+            np.testing.assert_array_equal(f.center, g.center)
+            np.testing.assert_array_equal(f.generators, g.generators)
+            assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
+            assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
+            rejected += f.outliers_rejected + len(g._apply_measurement_numpy(x + 3.0, skip))
+            f = g
+    assert rejected > 0 and restored > 0
+
+
+def test_zonotope_smf_other_options_keep_the_numpy_path(monkeypatch):
+    calls = []
+    monkeypatch.setattr(ezk, "zsmf_apply_measurement", lambda *a: calls.append(a))
+    for opts in ({"strip_gain": "frad"}, {"reduction": "combastel"}):
+        f = ZonotopeSMF(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5, **opts)
+        g = copy.deepcopy(f)
+        f.time_update(np.array([0.1, 0.2]))
+        g.time_update(np.array([0.1, 0.2]))
+        y = np.array([0.05, 0.0, 0.01, 0.0])
+        assert f.apply_measurement(y) == g._apply_measurement_numpy(y)
+        np.testing.assert_array_equal(f.generators, g.generators)
+    assert not calls
+
+
 def test_every_kernel_compiles_to_one_signature():
     """One signature per kernel: processes compiling at once write the same cache entries."""
     from smfbench.compiled import warm_up
@@ -634,7 +680,7 @@ def test_every_kernel_compiles_to_one_signature():
     ek.strip_update_axis(np.zeros(4), P, 1, 0.1, 0.2, True)
     ek.sanitise(P)
     ek.ensure_pd(P)
-    for mod in (ek, mk, zk):
+    for mod in (ek, mk, zk, ezk):
         for name in dir(mod):
             f = getattr(mod, name)
             if hasattr(f, "signatures"):
@@ -674,6 +720,7 @@ def _numpy_route(monkeypatch) -> None:
     for name in ("propagate_smf_shapes", "propagate_zonotope_generators", "zonotope_risk_terms"):
         monkeypatch.setattr(sqp_module, name, getattr(margins, name))
     monkeypatch.setattr(problem_module, "zonotope_risk_terms", margins.zonotope_risk_terms)
+    monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
 
 
 def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):

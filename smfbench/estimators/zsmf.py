@@ -10,8 +10,11 @@ Outliers and resets through the same policies as smf.py (estimators/outliers.py,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from smfbench.estimators import zkernels as zk
 from smfbench.estimators import zonotope as zono
 from smfbench.estimators.outliers import make_policy
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wrap_angle
@@ -111,7 +114,47 @@ class ZonotopeSMF:
         self._refresh()
 
     def apply_measurement(self, y: np.ndarray, skip: frozenset[int] = frozenset()) -> list[int]:
-        """Intersect with the strips of y (4,) but `skip`, then reduce; return the rejected."""
+        """Intersect with the strips of y (4,) but `skip`, then reduce; return the rejected.
+
+        The hull gain with Girard's reduction runs compiled (zkernels.zsmf_apply_measurement,
+        bit for bit _apply_measurement_numpy); other options, and a non-finite measurement or
+        state, run the numpy code.
+        """
+        y = np.asarray(y, float)
+        G = self.generators
+        c_order = bool(G.flags.c_contiguous)
+        if (
+            self.strip_gain == "hull"
+            and self.reduction == "girard"
+            and G.dtype == np.float64
+            and G.ndim == 2
+            and (c_order or G.flags.f_contiguous)
+            and y.shape == (4,)
+            and np.isfinite(y).all()
+            and np.isfinite(self.center).all()
+        ):
+            skip_mask = np.array([i in skip for i in range(4)])
+            limit = max(int(math.floor(self.order * G.shape[0] + 1e-9)), G.shape[0])
+            c, G_red, rejected = zk.zsmf_apply_measurement(
+                np.ascontiguousarray(self.center, float),
+                np.ascontiguousarray(G),
+                c_order,
+                np.ascontiguousarray(y),
+                skip_mask,
+                np.ascontiguousarray(self.b_meas, float),
+                bool(self.tighten),
+                limit,
+            )
+            self.center = c
+            self.generators = np.asfortranarray(G_red)  # reduce_order's (compact's) F order
+            self._refresh()
+            return [int(i) for i in rejected]
+        return self._apply_measurement_numpy(y, skip)
+
+    def _apply_measurement_numpy(
+        self, y: np.ndarray, skip: frozenset[int] = frozenset()
+    ) -> list[int]:
+        """apply_measurement in numpy (any gain and reduction; the tests' reference)."""
         y = np.asarray(y, float)
         c, G = self.center, self.generators
         r = zono.radius(G)

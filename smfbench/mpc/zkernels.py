@@ -21,173 +21,21 @@ from numba import njit
 
 from smfbench.estimators import kernels as ek
 from smfbench.estimators import zonotope as zono
+from smfbench.estimators.zkernels import (  # noqa: F401 (re-exported for the tests)
+    _box_generators,
+    _compact,
+    _pairwise_sum,
+    _row_abs_sums,
+    _sequential_sum,
+    _stable_argsort,
+    reduce_girard,
+    remainder_bound_box,
+)
 from smfbench.mpc import kernels as mk
 from smfbench.mpc import margins
 
 _NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
 _ZERO = 1e-15  # as zonotope._ZERO
-_PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-@njit(**_NJIT)
-def _block_sum(a: np.ndarray, lo: int, n: int) -> float:
-    """numpy's pairwise sum of a[lo : lo + n] for n <= 128: sequential below 8 terms, else 8
-    accumulators, combined as a tree, then the rest added in order."""
-    if n < 8:
-        res = 0.0
-        for i in range(n):
-            res += a[lo + i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    while i < n - (n % 8):
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
-
-
-@njit(**_NJIT)
-def _pairwise_sum(a: np.ndarray, lo: int, n: int) -> float:
-    """numpy's pairwise sum of a[lo : lo + n] (a (k,) contiguous), what np.add.reduce does along
-    a contiguous axis: blocks of at most 128 terms, longer runs split in two halves (at a multiple
-    of 8) and summed left + right. Written without recursion (an explicit stack of the halves:
-    numba's cache and recursion do not mix well)."""
-    if n <= _PW_BLOCKSIZE:
-        return _block_sum(a, lo, n)
-    depth = 64
-    f_lo = np.empty(depth, np.int64)
-    f_n = np.empty(depth, np.int64)
-    f_n2 = np.empty(depth, np.int64)
-    f_state = np.empty(depth, np.int64)  # 0: new, 1: left half pending, 2: right half pending
-    f_left = np.empty(depth)
-    top = 0
-    f_lo[0], f_n[0], f_state[0] = lo, n, 0
-    result = 0.0
-    while True:
-        if f_state[top] == 0 and f_n[top] > _PW_BLOCKSIZE:
-            n2 = f_n[top] // 2
-            n2 -= n2 % 8
-            f_n2[top], f_state[top] = n2, 1
-            top += 1
-            f_lo[top], f_n[top], f_state[top] = f_lo[top - 1], n2, 0
-            continue
-        r = _block_sum(a, f_lo[top], f_n[top])
-        top -= 1
-        while top >= 0:  # hand r up: a left half starts its right half, a right half combines
-            if f_state[top] == 1:
-                f_left[top], f_state[top] = r, 2
-                break
-            r = f_left[top] + r
-            top -= 1
-        if top < 0:
-            result = r
-            break
-        lo2, n2 = f_lo[top] + f_n2[top], f_n[top] - f_n2[top]
-        top += 1
-        f_lo[top], f_n[top], f_state[top] = lo2, n2, 0
-    return result
-
-
-@njit(**_NJIT)
-def _row_abs_sums(G: np.ndarray, pairwise: bool) -> np.ndarray:
-    """np.abs(G).sum(axis=1) of G (n, m): each row summed pairwise if numpy's G is C-ordered,
-    else (an F-ordered G, as fancy indexing along axis 1 returns) the columns added in order."""
-    n, m = G.shape
-    out = np.empty(n)
-    row = np.empty(m)
-    for i in range(n):
-        for j in range(m):
-            row[j] = abs(G[i, j])
-        if pairwise:
-            out[i] = _pairwise_sum(row, 0, m)
-        else:
-            out[i] = _sequential_sum(row, m)
-    return out
-
-
-@njit(**_NJIT)
-def _sequential_sum(a: np.ndarray, n: int) -> float:
-    """a[0] + a[1] + ... + a[n - 1] in order (0.0 if n == 0)."""
-    res = 0.0
-    for i in range(n):
-        res = a[i] if i == 0 else res + a[i]
-    return res
-
-
-@njit(**_NJIT)
-def _lt(a: float, b: float) -> bool:
-    """numpy's sort order of floats: NaN last."""
-    return a < b or (b != b and a == a)
-
-
-@njit(**_NJIT)
-def _stable_argsort(key: np.ndarray) -> np.ndarray:
-    """np.argsort(key, kind="stable") (insertion sort: ties keep their order)."""
-    m = key.shape[0]
-    idx = np.arange(m)
-    for i in range(1, m):
-        j = i
-        t = idx[i]
-        while j > 0 and _lt(key[t], key[idx[j - 1]]):
-            idx[j] = idx[j - 1]
-            j -= 1
-        idx[j] = t
-    return idx
-
-
-@njit(**_NJIT)
-def _compact(G: np.ndarray) -> np.ndarray:
-    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
-    n, m = G.shape
-    keep = np.zeros(m, np.bool_)
-    k = 0
-    for j in range(m):
-        big = 0.0
-        for i in range(n):
-            big = max(big, abs(G[i, j]))
-        if big > _ZERO:
-            keep[j] = True
-            k += 1
-    out = np.empty((n, k))
-    c = 0
-    for j in range(m):
-        if keep[j]:
-            for i in range(n):
-                out[i, c] = G[i, j]
-            c += 1
-    return out
-
-
-@njit(**_NJIT)
-def _box_generators(half: np.ndarray) -> np.ndarray:
-    """zonotope.from_box(0, half)'s generators: diag(|half|) without the zero widths."""
-    n = half.shape[0]
-    k = 0
-    for i in range(n):
-        if abs(half[i]) > _ZERO:
-            k += 1
-    G = np.zeros((n, k))
-    c = 0
-    for i in range(n):
-        if abs(half[i]) > _ZERO:
-            G[i, c] = abs(half[i])
-            c += 1
-    return G
 
 
 # ----------------------------------------------------------------------------- zonotope clearance
@@ -222,8 +70,8 @@ def vertices_2d(G: np.ndarray, ang: np.ndarray) -> np.ndarray:
     for c in range(k):
         Sx[c], Sy[c] = Hx[order[c]], Hy[order[c]]
     # H.sum(axis=1) of numpy's H, F-ordered (compact's fancy indexing): columns added in order
-    start0 = 0.0 - _sequential_sum(Sx, k)
-    start1 = 0.0 - _sequential_sum(Sy, k)
+    start0 = 0.0 - _sequential_sum(Sx)
+    start1 = 0.0 - _sequential_sum(Sy)
     V = np.empty((2 * k, 2))
     V[0, 0], V[0, 1] = start0 + 0.0, start1 + 0.0
     cx = cy = 0.0
@@ -315,7 +163,7 @@ def area_2d(G: np.ndarray) -> float:
     for i in range(m):
         for j in range(m):
             cross[i * m + j] = abs(G[0, i] * G[1, j] - G[1, i] * G[0, j])
-    return 2.0 * _pairwise_sum(cross, 0, m * m)
+    return 2.0 * _pairwise_sum(cross, m * m)
 
 
 @njit(**_NJIT)
@@ -365,54 +213,6 @@ def zonotope_risk_terms(
 
 
 # ----------------------------------------------------------------------------- propagation
-
-
-@njit(**_NJIT)
-def remainder_bound_box(c: np.ndarray, half: np.ndarray, dt: float) -> np.ndarray:
-    """smfbench.sim.model.remainder_bound_box: rho (4,) over the box |x - c| <= half."""
-    r_th, r_v = abs(half[2]), abs(half[3])
-    v_max = abs(c[3]) + r_v
-    rho_b = 0.5 * ek._hessian_norm_bound(v_max, dt) * (r_th * r_th + r_v * r_v)
-    cos_sup, sin_sup = ek._sup_abs_cos_sin(c[2] - r_th, c[2] + r_th)
-    rho = np.zeros(4)
-    b0 = 0.5 * dt * (v_max * cos_sup * r_th * r_th + 2.0 * sin_sup * r_th * r_v)
-    b1 = 0.5 * dt * (v_max * sin_sup * r_th * r_th + 2.0 * cos_sup * r_th * r_v)
-    rho[0] = b0 if b0 < rho_b else rho_b  # Python's min(rho_b, b)
-    rho[1] = b1 if b1 < rho_b else rho_b
-    return rho
-
-
-@njit(**_NJIT)
-def reduce_girard(G: np.ndarray, limit: int) -> np.ndarray:
-    """zonotope.reduce_order(c, G, order) with Girard's score, limit = max(floor(order n), n)."""
-    n = G.shape[0]
-    G = _compact(G)
-    m = G.shape[1]
-    if m <= limit:
-        return G
-    key = np.empty(m)  # -score: ||g||_1 - ||g||_inf, the column summed row by row
-    for j in range(m):
-        s = abs(G[0, j])
-        big = abs(G[0, j])
-        for i in range(1, n):
-            s = s + abs(G[i, j])
-            big = max(big, abs(G[i, j]))
-        key[j] = -(s - big)
-    idx = _stable_argsort(key)
-    n_keep = limit - n
-    nb = m - n_keep
-    boxed = np.empty(nb)
-    R = np.empty((n, n_keep + n))
-    for c in range(n_keep):
-        for i in range(n):
-            R[i, c] = G[i, idx[c]]
-    for i in range(n):
-        for c in range(nb):
-            boxed[c] = abs(G[i, idx[n_keep + c]])
-        r = _sequential_sum(boxed, nb)  # numpy's boxed is F-ordered: columns in order
-        for c in range(n):
-            R[c, n_keep + i] = r if c == i else 0.0
-    return _compact(R)
 
 
 @njit(**_NJIT)

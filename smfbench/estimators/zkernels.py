@@ -1,0 +1,369 @@
+"""Compiled (numba) kernels of the zonotope algebra (smfbench/estimators/zonotope.py) and of the
+zonotopic SMF's measurement update (ZonotopeSMF.apply_measurement).
+
+The numpy code's operations in its order, which for sums depends on the memory order numpy
+gives an array: a row of a C-ordered array is summed pairwise (_pairwise_sum, numpy's
+np.add.reduce), a row of an F-ordered one (what fancy indexing along axis 1, so compact and
+reduce_order, return) column by column (_sequential_sum); np.argsort(kind="stable") is a stable
+insertion sort. Only + - * / abs, sqrt, floor and libm's cos/sin (as Python's math) are
+computed here, so on this machine the results are the numpy code's to the last bit
+(tests/test_kernels.py). No fastmath, no parallel. Arguments are float64 C-contiguous arrays,
+floats, ints and bools: one compiled signature per kernel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from smfbench.estimators import kernels as ek
+
+_NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
+_ZERO = 1e-15  # as zonotope._ZERO
+_PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
+_THETA = 2
+
+
+@njit(**_NJIT)
+def _block_sum(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo : lo + n] for n <= 128: sequential below 8 terms, else 8
+    accumulators, combined as a tree, then the rest added in order."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(**_NJIT)
+def _pairwise_sum(a: np.ndarray, n: int) -> float:
+    """numpy's pairwise sum of a[:n] (a (k,) contiguous), what np.add.reduce does along
+    a contiguous axis: blocks of at most 128 terms, longer runs split in two halves (at a multiple
+    of 8) and summed left + right. Written without recursion (an explicit stack of the halves:
+    numba's cache and recursion do not mix well)."""
+    lo = n - n  # 0, as an int64 rather than a literal: one signature for _block_sum
+    if n <= _PW_BLOCKSIZE:
+        return _block_sum(a, lo, n)
+    depth = 64
+    f_lo = np.empty(depth, np.int64)
+    f_n = np.empty(depth, np.int64)
+    f_n2 = np.empty(depth, np.int64)
+    f_state = np.empty(depth, np.int64)  # 0: new, 1: left half pending, 2: right half pending
+    f_left = np.empty(depth)
+    top = 0
+    f_lo[0], f_n[0], f_state[0] = lo, n, 0
+    result = 0.0
+    while True:
+        if f_state[top] == 0 and f_n[top] > _PW_BLOCKSIZE:
+            n2 = f_n[top] // 2
+            n2 -= n2 % 8
+            f_n2[top], f_state[top] = n2, 1
+            top += 1
+            f_lo[top], f_n[top], f_state[top] = f_lo[top - 1], n2, 0
+            continue
+        r = _block_sum(a, f_lo[top], f_n[top])
+        top -= 1
+        while top >= 0:  # hand r up: a left half starts its right half, a right half combines
+            if f_state[top] == 1:
+                f_left[top], f_state[top] = r, 2
+                break
+            r = f_left[top] + r
+            top -= 1
+        if top < 0:
+            result = r
+            break
+        lo2, n2 = f_lo[top] + f_n2[top], f_n[top] - f_n2[top]
+        top += 1
+        f_lo[top], f_n[top], f_state[top] = lo2, n2, 0
+    return result
+
+
+@njit(**_NJIT)
+def pairwise_sum(a: np.ndarray) -> float:
+    """np.sum(a) of a (k,) contiguous, bit for bit (tests/test_kernels.py)."""
+    return _pairwise_sum(a, a.shape[0])
+
+
+@njit(**_NJIT)
+def _row_abs_sums(G: np.ndarray, pairwise: bool) -> np.ndarray:
+    """np.abs(G).sum(axis=1) of G (n, m): each row summed pairwise if numpy's G is C-ordered,
+    else (an F-ordered G, as fancy indexing along axis 1 returns) the columns added in order."""
+    n, m = G.shape
+    out = np.empty(n)
+    row = np.empty(m)
+    for i in range(n):
+        for j in range(m):
+            row[j] = abs(G[i, j])
+        if pairwise:
+            out[i] = _pairwise_sum(row, m)
+        else:
+            out[i] = _sequential_sum(row)
+    return out
+
+
+@njit(**_NJIT)
+def _sequential_sum(a: np.ndarray) -> float:
+    """a[0] + a[1] + ... in order (0.0 if a is empty)."""
+    res = 0.0
+    for i in range(a.shape[0]):
+        res = a[i] if i == 0 else res + a[i]
+    return res
+
+
+@njit(**_NJIT)
+def _lt(a: float, b: float) -> bool:
+    """numpy's sort order of floats: NaN last."""
+    return a < b or (b != b and a == a)
+
+
+@njit(**_NJIT)
+def _stable_argsort(key: np.ndarray) -> np.ndarray:
+    """np.argsort(key, kind="stable") (insertion sort: ties keep their order)."""
+    m = key.shape[0]
+    idx = np.arange(m)
+    for i in range(1, m):
+        j = i
+        t = idx[i]
+        while j > 0 and _lt(key[t], key[idx[j - 1]]):
+            idx[j] = idx[j - 1]
+            j -= 1
+        idx[j] = t
+    return idx
+
+
+@njit(**_NJIT)
+def _compact(G: np.ndarray) -> np.ndarray:
+    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
+    n, m = G.shape
+    keep = np.zeros(m, np.bool_)
+    k = 0
+    for j in range(m):
+        big = 0.0
+        for i in range(n):
+            big = max(big, abs(G[i, j]))
+        if big > _ZERO:
+            keep[j] = True
+            k += 1
+    out = np.empty((n, k))
+    c = 0
+    for j in range(m):
+        if keep[j]:
+            for i in range(n):
+                out[i, c] = G[i, j]
+            c += 1
+    return out
+
+
+@njit(**_NJIT)
+def _box_generators(half: np.ndarray) -> np.ndarray:
+    """zonotope.from_box(0, half)'s generators: diag(|half|) without the zero widths."""
+    n = half.shape[0]
+    k = 0
+    for i in range(n):
+        if abs(half[i]) > _ZERO:
+            k += 1
+    G = np.zeros((n, k))
+    c = 0
+    for i in range(n):
+        if abs(half[i]) > _ZERO:
+            G[i, c] = abs(half[i])
+            c += 1
+    return G
+
+
+@njit(**_NJIT)
+def remainder_bound_box(c: np.ndarray, half: np.ndarray, dt: float) -> np.ndarray:
+    """smfbench.sim.model.remainder_bound_box: rho (4,) over the box |x - c| <= half."""
+    r_th, r_v = abs(half[2]), abs(half[3])
+    v_max = abs(c[3]) + r_v
+    rho_b = 0.5 * ek._hessian_norm_bound(v_max, dt) * (r_th * r_th + r_v * r_v)
+    cos_sup, sin_sup = ek._sup_abs_cos_sin(c[2] - r_th, c[2] + r_th)
+    rho = np.zeros(4)
+    b0 = 0.5 * dt * (v_max * cos_sup * r_th * r_th + 2.0 * sin_sup * r_th * r_v)
+    b1 = 0.5 * dt * (v_max * sin_sup * r_th * r_th + 2.0 * cos_sup * r_th * r_v)
+    rho[0] = b0 if b0 < rho_b else rho_b  # Python's min(rho_b, b)
+    rho[1] = b1 if b1 < rho_b else rho_b
+    return rho
+
+
+@njit(**_NJIT)
+def reduce_girard(G: np.ndarray, limit: int) -> np.ndarray:
+    """zonotope.reduce_order(c, G, order) with Girard's score, limit = max(floor(order n), n)."""
+    n = G.shape[0]
+    G = _compact(G)
+    m = G.shape[1]
+    if m <= limit:
+        return G
+    key = np.empty(m)  # -score: ||g||_1 - ||g||_inf, the column summed row by row
+    for j in range(m):
+        s = abs(G[0, j])
+        big = abs(G[0, j])
+        for i in range(1, n):
+            s = s + abs(G[i, j])
+            big = max(big, abs(G[i, j]))
+        key[j] = -(s - big)
+    idx = _stable_argsort(key)
+    n_keep = limit - n
+    nb = m - n_keep
+    boxed = np.empty(nb)
+    R = np.empty((n, n_keep + n))
+    for c in range(n_keep):
+        for i in range(n):
+            R[i, c] = G[i, idx[c]]
+    for i in range(n):
+        for c in range(nb):
+            boxed[c] = abs(G[i, idx[n_keep + c]])
+        r = _sequential_sum(boxed)  # numpy's boxed is F-ordered: columns in order
+        for c in range(n):
+            R[c, n_keep + i] = r if c == i else 0.0
+    return _compact(R)
+
+
+# ----------------------------------------------------------------------------- ZonotopeSMF update
+
+
+@njit(**_NJIT)
+def _hull_gain(G: np.ndarray, a: np.ndarray, sigma: float) -> np.ndarray:
+    """zonotope._hull_gain: per row the weighted median of the breakpoints G_ij / a_j (weights
+    |a_j|) and 0 (weight sigma): the stable argsort of the row, the running sum of the weights
+    in that order, the first breakpoint where it reaches half the total."""
+    n, m = G.shape
+    k = 0
+    for j in range(m):
+        if abs(a[j]) > _ZERO:
+            k += 1
+    lam = np.zeros(n)
+    if k == 0:
+        return lam
+    w = np.empty(k + 1)
+    cols = np.empty(k, np.int64)
+    c = 0
+    for j in range(m):
+        if abs(a[j]) > _ZERO:
+            cols[c] = j
+            w[c] = abs(a[j])
+            c += 1
+    w[k] = sigma
+    t = np.zeros(k + 1)
+    for i in range(n):
+        for c in range(k):
+            t[c] = G[i, cols[c]] / a[cols[c]]
+        t[k] = 0.0
+        order = _stable_argsort(t)
+        cum = np.empty(k + 1)
+        for c in range(k + 1):
+            cum[c] = w[order[c]] if c == 0 else cum[c - 1] + w[order[c]]
+        half = 0.5 * cum[k]
+        first = 0  # np.argmax of the booleans: the first True, else 0
+        for c in range(k + 1):
+            if cum[c] >= half:
+                first = c
+                break
+        lam[i] = t[order[first]]
+    return lam
+
+
+STRIP_UPDATED = 0
+STRIP_UNCHANGED = 1
+STRIP_EMPTY = 2
+
+
+@njit(**_NJIT)
+def strip_intersection_axis(
+    c: np.ndarray, G: np.ndarray, i: int, y: float, sigma: float, tighten: bool
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """zonotope.strip_intersection with h = e_i and the hull gain: the new (c, G) and
+    STRIP_UPDATED, (c, G) and STRIP_UNCHANGED (a strip containing Z) or STRIP_EMPTY (None)."""
+    n, m = G.shape
+    a = np.empty(m)
+    for j in range(m):
+        a[j] = G[i, j] + 0.0  # h @ G (BLAS): G_ij, a zero as +0
+    hc = c[i] + 0.0  # h @ c
+    absa = np.empty(m)
+    for j in range(m):
+        absa[j] = abs(a[j])
+    r = _pairwise_sum(absa, m)
+    lo, hi = y - sigma, y + sigma
+    if lo > hc + r or hi < hc - r:
+        return c, G, STRIP_EMPTY
+    if lo <= hc - r and hi >= hc + r:
+        return c, G, STRIP_UNCHANGED
+    if tighten:
+        lo = lo if not (hc - r > lo) else hc - r  # Python's max(lo, hc - r)
+        hi = hi if not (hc + r < hi) else hc + r  # min(hi, hc + r)
+        y, sigma = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    lam = _hull_gain(G, a, sigma)
+    G_new = np.empty((n, m + 1))
+    for p in range(n):
+        for j in range(m):
+            G_new[p, j] = G[p, j] - lam[p] * a[j]
+        G_new[p, m] = sigma * lam[p]
+    c_new = np.empty(n)
+    for p in range(n):
+        c_new[p] = c[p] + lam[p] * (y - hc)
+    return c_new, G_new, STRIP_UPDATED
+
+
+@njit(**_NJIT)
+def zsmf_apply_measurement(
+    c: np.ndarray,
+    G: np.ndarray,
+    g_c_order: bool,
+    y: np.ndarray,
+    skip: np.ndarray,
+    b_meas: np.ndarray,
+    tighten: bool,
+    limit: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZonotopeSMF.apply_measurement (hull gain, Girard reduction): the centre (heading wrapped),
+    the reduced generators and the rejected components in the numpy code's order. g_c_order:
+    numpy's G is C-ordered (its radius sums the rows pairwise, else column by column)."""
+    r = _row_abs_sums(G, g_c_order)
+    rejected = np.empty(4, np.int64)
+    n_rej = 0
+    accepted = np.empty(4, np.int64)
+    n_acc = 0
+    for i in range(4):
+        if skip[i]:
+            continue
+        delta = y[i] - c[i]
+        if i == _THETA:
+            delta = ek.wrap(delta)
+        if abs(delta) > b_meas[i] + r[i]:
+            rejected[n_rej] = i
+            n_rej += 1
+        else:
+            accepted[n_acc] = i
+            n_acc += 1
+    for q in range(n_acc):
+        i = accepted[q]
+        delta = y[i] - c[i]
+        if i == _THETA:
+            delta = ek.wrap(delta)
+        c_new, G_new, status = strip_intersection_axis(c, G, i, c[i] + delta, b_meas[i], tighten)
+        if status == STRIP_EMPTY:
+            rejected[n_rej] = i
+            n_rej += 1
+            continue
+        c, G = c_new, G_new
+    c = c.copy()
+    c[_THETA] = ek.wrap(c[_THETA])
+    return c, reduce_girard(G, limit), rejected[:n_rej].copy()
