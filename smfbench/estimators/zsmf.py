@@ -128,8 +128,10 @@ class ZonotopeSMF:
             and self.reduction == "girard"
             and G.dtype == np.float64
             and G.ndim == 2
+            and G.shape[0] == 4
             and (c_order or G.flags.f_contiguous)
             and y.shape == (4,)
+            and self.center.shape == (4,)
             and np.isfinite(y).all()
             and np.isfinite(self.center).all()
         ):

@@ -4,12 +4,14 @@ margins.zonotope_risk_terms (the zonotope clearances: vertices_2d and point_dist
 stage, the areas), margins.propagate_zonotope_generators (remainder_bound_box, from_box,
 reduce_order with Girard's score) and margins.propagate_smf_shapes (remainder_bound,
 box_outer_shape, two trace sums per stage) as loops, with the numpy code's operations in its
-order: numpy's pairwise summation where it sums a row (_pairwise_sum), rows added in order where
-it sums a column, its stable argsort as a stable insertion sort, the small products by BLAS
-(A_k @ G as numpy's gemm, or gemv for one column), the arctan2 and the powers from numpy (its
-SIMD arctan2 and pow can differ from libm's by an ulp). On this machine the results are the
-numpy code's to the last bit (tests/test_kernels.py). No fastmath, no parallel. Arguments are
-float64 C-contiguous arrays, floats, ints and bools: one compiled signature per kernel.
+order: a row of a C-ordered array summed pairwise as numpy does (_pairwise_sum), a row of an
+F-ordered one (what compact's fancy indexing returns) and a column added in order, its stable
+argsort as a stable insertion sort, the small products by BLAS (A_k @ G as numpy's gemm, or gemv
+for one column), the arctan2 and the powers from numpy (its SIMD arctan2 and pow can differ from
+libm's by an ulp); a non-finite result reruns the numpy code (its result, or its exception).
+On this machine the results are the numpy code's to the last bit (tests/test_kernels.py). No
+fastmath, no parallel. Arguments are float64 C-contiguous arrays, floats, ints and bools: one
+compiled signature per kernel.
 """
 
 from __future__ import annotations
