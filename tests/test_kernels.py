@@ -669,6 +669,47 @@ def test_zonotope_smf_other_options_keep_the_numpy_path(monkeypatch):
     assert not calls
 
 
+@pytest.mark.parametrize("propagation", ["frozen", "open_loop"])
+@pytest.mark.parametrize("variant", [{}, {"risk": False}, {"margin": "constant"}])
+@pytest.mark.parametrize("n_obs", [0, 5])
+def test_zonotope_qp_assembly_kernel_equals_the_numpy_assembly_bit_for_bit(
+    monkeypatch, propagation, variant, n_obs
+):
+    """smf_zono_mpc's assembly through kernels.assemble (zonotope support margins, zkernels'
+    risk inputs) against _assemble_numpy on margins' numpy risk term."""
+    from smfbench.mpc import sqp as sqp_module
+
+    rng = np.random.default_rng(125)
+    ctrl = resolve("smf_zono_mpc", CFG)
+    extra = {"margin_constant": 0.14} if variant.get("margin") == "constant" else {}
+    ctrl = type(ctrl)(**{**ctrl.__dict__, "propagation": propagation, **variant, **extra})
+    obs = OBS[:n_obs]
+    sq = SQPController(W, ctrl, obs, CFG.mpc, PROC.b, PROC.covariance())
+    for i in range(25):
+        x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(-0.5, 2.0)])
+        u_prev = rng.uniform([-0.5, -1], [0.5, 1])
+        u_red = rng.uniform([-0.5, -1], [0.5, 1], (W.Nc, 2))
+        ref_states = np.column_stack(
+            [rng.uniform(0, 10, (W.N, 2)), rng.uniform(-3, 3, W.N), rng.uniform(0, 1, W.N)]
+        )
+        G_est = rand_generators(rng, 4, 1, int(rng.integers(1, 17)))[0] * 0.1
+        if i % 2:
+            G_est = np.asfortranarray(G_est)
+        pb = StepProblem(W, ctrl, x0, u_prev, ref_states, obs, None)
+        x_nom = pb.rollout(u_red)
+        if i == 0 and n_obs:
+            x_nom[3, :2] = obs[1, :2]  # a stage on an obstacle centre: inside the set
+        A, B, f_nom = linearise(x_nom, pb.expand(u_red), W.dt, W.wheelbase)
+        pb.P_pos = sq.stage_shapes(zono.outer_ellipsoid(G_est), x_nom, A)
+        pb.G_pos = sq.stage_generators(G_est, x_nom, A)
+        new = sq._assemble(pb, x_nom, u_red, A, B, f_nom, ref_states)
+        with monkeypatch.context() as m:
+            m.setattr(sqp_module, "zonotope_risk_terms", margins.zonotope_risk_terms)
+            old = sq._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref_states)
+        for a, b in zip(new, old, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_every_kernel_compiles_to_one_signature():
     """One signature per kernel: processes compiling at once write the same cache entries."""
     from smfbench.compiled import warm_up

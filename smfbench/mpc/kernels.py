@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
+from smfbench.estimators.zkernels import _pairwise_sum
+
 _NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
 _NEWTON_ITERS = 40  # as margins._NEWTON_ITERS
 
@@ -198,6 +200,7 @@ def _row_dot(A: np.ndarray, k: int, i: int, x: np.ndarray) -> float:
 MARGIN_NONE = 0
 MARGIN_SUPPORT = 1  # scale * sqrt(n' P_pos n): "support" (scale 1) and "sigma" (kappa_sigma)
 MARGIN_CONSTANT = 2
+MARGIN_ZONOTOPE = 3  # ||G_pos,k' n||_1: "support" on a zonotopic SMF's sets (G_pos given)
 
 
 @njit(**_NJIT)
@@ -230,12 +233,16 @@ def assemble(
     margin_value: float,
     speed: np.ndarray,
     reach: np.ndarray,
+    G_pos: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """SQPController._assemble for ellipsoidal (or no) sets: Pv, q, Av, lo, hi in COO order.
+    """SQPController._assemble: Pv, q, Av, lo, hi in COO order.
 
     layout = [av_dyn start, av_b, av_n, row_obs, row_rate, m_dyn, row_v]; the risk term from
     risk_prepare's distances, gradients, K and sc3 and risk_args = [r_vehicle, eps]; speed =
-    [v0, v_min, v_max]; reach (N,) as in _templates.
+    [v0, v_min, v_max]; reach (N,) as in _templates; G_pos (N, 2, m) the zonotope position
+    generators for MARGIN_ZONOTOPE (margins.zonotope_support_margins: the einsum's two products
+    added, the absolute values summed pairwise as numpy's sum), else unused. For zonotopic sets
+    the risk inputs come from zkernels.zonotope_risk_prepare.
     """
     N, J = ref.shape[0], obstacles.shape[0]
     ns = N * J
@@ -277,6 +284,8 @@ def assemble(
         Av[av_b + k] = -B[k, 2, 0]
         Av[av_b + N + k] = -B[k, 3, 1]
     lo, hi = lo_t.copy(), hi_t.copy()
+    mg = G_pos.shape[2]
+    buf = np.empty(mg)
     for k in range(N):
         px, py = x_nom[k + 1, 0], x_nom[k + 1, 1]
         p00, p11 = P_pos[k, 0, 0], P_pos[k, 1, 1]
@@ -298,6 +307,10 @@ def assemble(
                 m = margin_value * math.sqrt(max(quad, 0.0))
             elif margin_mode == MARGIN_CONSTANT:
                 m = margin_value
+            elif margin_mode == MARGIN_ZONOTOPE:
+                for gi in range(mg):
+                    buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
+                m = _pairwise_sum(buf, mg)
             else:
                 m = 0.0
             lo[row_obs + kj] = n_o + (clear[j] + m)

@@ -19,6 +19,7 @@ from smfbench.mpc.qp import MPCStructure, make_backend
 from smfbench.mpc.zkernels import (
     propagate_smf_shapes,
     propagate_zonotope_generators,
+    zonotope_risk_prepare,
     zonotope_risk_terms,
 )
 from smfbench.sim.model import wrap_angle
@@ -170,6 +171,7 @@ class SQPController:
         self._risk_finish_args = np.array([w.r_vehicle, risk[2]], float)
         self._no_risk = (np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
         self._Rd = np.ascontiguousarray(w.Rd, float)
+        self._no_G = np.zeros((1, 2, 0))  # kernels.assemble's G_pos for ellipsoidal sets
 
     def _nominal_inputs(self) -> np.ndarray:
         if self.u_plan is None:
@@ -256,18 +258,29 @@ class SQPController:
     def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
         """QP values in the COO order of the fixed patterns (see MPCStructure).
 
-        Ellipsoidal (or no) sets: the compiled kernels.assemble; zonotopes: _assemble_numpy.
+        The compiled kernels.assemble, for zonotopic sets with zkernels' risk inputs and the
+        zonotope support margin (bit for bit _assemble_numpy); a zonotope set that is not
+        C-contiguous float64, or non-finite risk inputs, take _assemble_numpy.
         f_nom must be x_nom[1:] (as linearise returns it).
         """
-        if pb.G_pos is not None:
-            return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         mode, value = self._margin_rule
         P_pos = np.ascontiguousarray(pb.P_pos, float)
+        G_pos = self._no_G
+        if pb.G_pos is not None:
+            G_pos = pb.G_pos
+            if not (G_pos.dtype == np.float64 and G_pos.ndim == 3 and G_pos.flags.c_contiguous):
+                return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
+            if self.ctrl.margin == "support":  # StepProblem.margins: the zonotope's support
+                mode = kernels.MARGIN_ZONOTOPE
         if self.ctrl.risk and self.st.n_obs:
             ra = self._risk_args
-            risk = kernels.risk_prepare(
-                np.ascontiguousarray(x_nom[1:, :2]), P_pos, self._obs_c, *ra
-            )
+            points = np.ascontiguousarray(x_nom[1:, :2])
+            if pb.G_pos is None:
+                risk = kernels.risk_prepare(points, P_pos, self._obs_c, *ra)
+            else:
+                risk = zonotope_risk_prepare(points, G_pos, self._obs_c, *ra)
+                if not all(np.isfinite(r).all() for r in risk):
+                    return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         else:
             risk = self._no_risk
         return kernels.assemble(
@@ -296,10 +309,11 @@ class SQPController:
             value,
             np.array([float(pb.x0[3]), self.w.v_min, self.w.v_max]),
             self._reach,
+            G_pos,
         )
 
     def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
-        """_assemble in numpy (zonotopic sets; the tests' reference).
+        """_assemble in numpy (the tests' reference; zonotopic sets it cannot take).
 
         The episode's constant values come from the templates of _templates(); only the values
         that change with the linearisation point are filled in.

@@ -187,6 +187,30 @@ def upper_angles(G: np.ndarray) -> np.ndarray:
     return np.arctan2(np.where(flip, -g1, g1), np.where(flip, -g0, g0))
 
 
+def zonotope_risk_prepare(
+    points: np.ndarray,
+    G_pos: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    weight: float,
+    gamma: float,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """kernels.risk_finish's inputs for zonotopic sets (as kernels.risk_prepare's for ellipses):
+    the clearances and gradients (compiled), K = w V^gamma and sc3 (numpy's power)."""
+    N, J = len(points), len(obstacles)
+    G = np.ascontiguousarray(G_pos, float)
+    first = G[:1]
+    frozen = bool(np.all(first == G))
+    ang = upper_angles(first if frozen else G)
+    obs = np.ascontiguousarray(obstacles, float)
+    dist, g = zonotope_clearances(np.ascontiguousarray(points, float), G, ang, obs, frozen)
+    K = weight * zonotope_areas(G, frozen) ** gamma  # numpy's power
+    s = (dist.reshape(N, J) - r_vehicle - obs[:, 2]).ravel()
+    sc3 = (np.maximum(s, -0.5 * eps) + eps) ** 3
+    return dist, g, K, sc3
+
+
 def zonotope_risk_terms(
     points: np.ndarray,
     G_pos: np.ndarray,
@@ -197,17 +221,8 @@ def zonotope_risk_terms(
     eps: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """margins.zonotope_risk_terms through the kernels (the same arguments and results)."""
-    N, J = len(points), len(obstacles)
-    G = np.ascontiguousarray(G_pos, float)
-    first = G[:1]
-    frozen = bool(np.all(first == G))
-    ang = upper_angles(first if frozen else G)
-    pts = np.ascontiguousarray(points, float)
+    dist, g, K, sc3 = zonotope_risk_prepare(points, G_pos, obstacles, r_vehicle, weight, gamma, eps)
     obs = np.ascontiguousarray(obstacles, float)
-    dist, g = zonotope_clearances(pts, G, ang, obs, frozen)
-    K = weight * zonotope_areas(G, frozen) ** gamma  # numpy's power
-    s = (dist.reshape(N, J) - r_vehicle - obs[:, 2]).ravel()
-    sc3 = (np.maximum(s, -0.5 * eps) + eps) ** 3
     val, grad, hess = mk.risk_finish(dist, g, K, sc3, obs, float(r_vehicle), float(eps))
     if not (np.isfinite(val).all() and np.isfinite(hess).all()):  # non-finite sets: as before
         return margins.zonotope_risk_terms(points, G_pos, obstacles, r_vehicle, weight, gamma, eps)
