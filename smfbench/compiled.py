@@ -33,7 +33,9 @@ def warm_up(mpc: bool = True) -> float:
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
+    from smfbench.estimators.zsmf import ZonotopeSMF
     from smfbench.mpc import kernels as mk
+    from smfbench.mpc import zkernels as zk
     from smfbench.mpc.controllers import resolve_all
     from smfbench.mpc.problem import MPCWeights, StepProblem
     from smfbench.mpc.sqp import SQPController
@@ -53,6 +55,9 @@ def warm_up(mpc: bool = True) -> float:
     g.predict(u)
     g.update(x0 + 0.01)
     ek.cholesky_jitter(np.diag(b_w))
+    z = ZonotopeSMF(x0, b_w, b_e, 0.1, 0.5)  # estimators/zkernels.py
+    z.predict(u)
+    z.update(x0 + 0.01)
     path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
     path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
     path.project(x0[:2], 0.1)
@@ -71,6 +76,12 @@ def warm_up(mpc: bool = True) -> float:
         pb.P_pos = sq.stage_shapes(P, x_nom, A)
         sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
     mk.risk_terms(x_nom[1:, :2].copy(), pb.P_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    # the open-loop and zonotopic margins (mpc/zkernels.py)
+    zk.propagate_smf_shapes(P, x_nom, A, b_w, w.dt)
+    G0 = np.array([[0.1, 0.0, 0.02, 0.01], [0.0, 0.1, 0.01, 0.0], [0.0, 0.0, 0.05, 0.0]])
+    G0 = np.vstack([G0, [0.0, 0.0, 0.0, 0.1]])
+    G_pos = zk.propagate_zonotope_generators(G0, x_nom, A, b_w, w.dt)
+    zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
     return time.perf_counter() - t0
 
 
