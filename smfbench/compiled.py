@@ -9,11 +9,45 @@ compile time in every process.
 
 from __future__ import annotations
 
+import hashlib
 import time
+from pathlib import Path
 
 import numpy as np
 
 _LOADED: set[str] = set()
+_PACKAGE = Path(__file__).resolve().parent
+KERNEL_SOURCES = (
+    "estimators/kernels.py",
+    "estimators/zkernels.py",
+    "mpc/kernels.py",
+    "mpc/zkernels.py",
+    "sim/kernels.py",
+)
+_STAMP = _PACKAGE / "__pycache__" / "numba_kernels.sha256"
+
+
+def refresh_cache() -> bool:
+    """Drop numba's cached kernels if any kernel source changed since they were compiled.
+
+    numba invalidates a cached function when its own file changes, not when a kernel it calls
+    from another file does (mpc/zkernels.py inlines estimators/kernels.py): a stale entry would
+    silently run the old code. Called where one process runs before any worker (the install
+    step, the test session); returns whether the cache was dropped.
+    """
+    digest = hashlib.sha256()
+    for rel in KERNEL_SOURCES:
+        digest.update(rel.encode() + b"\0" + (_PACKAGE / rel).read_bytes())
+    now = digest.hexdigest()
+    if _STAMP.is_file() and _STAMP.read_text().strip() == now:
+        return False
+    for cached in [*_PACKAGE.rglob("*.nbi"), *_PACKAGE.rglob("*.nbc")]:
+        cached.unlink(missing_ok=True)
+    _STAMP.parent.mkdir(exist_ok=True)
+    tmp = _STAMP.with_suffix(".tmp")
+    tmp.write_text(now + "\n")
+    tmp.replace(_STAMP)
+    return True
 
 
 def ensure_loaded(mpc: bool = True) -> None:
@@ -86,4 +120,5 @@ def warm_up(mpc: bool = True) -> float:
 
 
 if __name__ == "__main__":
-    print(f"numba kernels ready in {warm_up():.1f} s")
+    dropped = refresh_cache()
+    print(f"numba kernels ready in {warm_up():.1f} s" + (" (cache rebuilt)" if dropped else ""))

@@ -29,6 +29,7 @@ def pytest_configure(config) -> None:
     otherwise compile them itself on a cold cache; smfbench/compiled.py)."""
     if hasattr(config, "workerinput"):  # an xdist worker: the controller has warmed up
         return
-    from smfbench.compiled import warm_up
+    from smfbench.compiled import refresh_cache, warm_up
 
+    refresh_cache()  # a kernel edited since the cache was built: no stale compiled code
     warm_up()

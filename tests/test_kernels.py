@@ -137,6 +137,40 @@ def test_minkowski_sum_diag_equals_numpy_for_every_support_size(support, method)
             assert_close(new, ell.minkowski_sum_diag(P1, d, method))
 
 
+def test_py_pow_is_cpythons_float_power_bit_for_bit():
+    """x ** 2 on a Python float is libm's pow, not x * x (0.1% of these x differ): the kernels
+    restating Python-float code use py_pow."""
+    rng = np.random.default_rng(7)
+    xs = rng.normal(size=100_000) * 10.0 ** rng.uniform(-4, 4, 100_000)
+    assert sum(float(x) ** 2 != float(x) * float(x) for x in xs) > 0  # the case exists here
+    for y in (2.0, 3.0, 0.5, -1.5):
+        assert all(ek.py_pow(abs(float(x)), y) == abs(float(x)) ** y for x in xs[:20_000])
+    assert all(ek.py_pow(float(x), 2.0) == float(x) ** 2 for x in xs)
+
+
+def test_remainder_bound_and_rank_two_minkowski_sums_equal_the_numpy_code_bit_for_bit():
+    """The Python-float code paths (model.remainder_bound, the 2x2 eigenvalues of a rank-2
+    volume Minkowski sum) to the last bit, over enough cases to meet pow's rare ulp."""
+    from numba import njit
+
+    @njit
+    def remainder(c, P, dt):  # the kernel as the compiled callers inline it
+        return ek.remainder_bound(c, P, dt)
+
+    rng = np.random.default_rng(8)
+    for _ in range(20_000):
+        L = rng.normal(size=(4, 4)) * 0.1
+        P, c = L @ L.T, rng.normal(size=4)
+        np.testing.assert_array_equal(remainder(c, P, 0.1), model.remainder_bound(c, P, 0.1))
+    for _ in range(3_000):
+        P1 = rand_pd(rng, 4, 4.0) * 10.0 ** rng.uniform(-4, 0)
+        d = np.zeros(4)
+        d[rng.choice(4, 2, replace=False)] = np.trace(P1) * 10.0 ** rng.uniform(-6, 1, 2)
+        new, status = ek.minkowski_sum_diag(P1, d, True)
+        assert status == ek.OK
+        np.testing.assert_array_equal(new, ell.minkowski_sum_diag(P1, d, "volume"))
+
+
 def test_minkowski_sum_diag_flags_a_first_operand_that_is_not_pd():
     rng = np.random.default_rng(101)
     for _ in range(100):
@@ -822,3 +856,25 @@ def test_open_loop_and_zonotope_trials_equal_the_numpy_code_bit_for_bit(monkeypa
         for k in a:
             if not any(t in k for t in ("_ms", "_us")):
                 assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
+
+
+def test_the_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path, monkeypatch):
+    """numba keys a cached kernel on its own file only; refresh_cache covers the callees."""
+    import smfbench.compiled as compiled
+
+    for rel in compiled.KERNEL_SOURCES:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(f"# {rel}\n")
+    monkeypatch.setattr(compiled, "_PACKAGE", tmp_path)
+    monkeypatch.setattr(compiled, "_STAMP", tmp_path / "__pycache__" / "numba_kernels.sha256")
+    cached = tmp_path / "mpc" / "__pycache__" / "zkernels.f-1.py311.nbi"
+    cached.parent.mkdir()
+
+    def refresh_with_cache_file() -> bool:
+        cached.write_text("index")
+        return compiled.refresh_cache()
+
+    assert refresh_with_cache_file() and not cached.exists()  # no stamp yet: rebuilt
+    assert not refresh_with_cache_file() and cached.exists()  # nothing changed: kept
+    (tmp_path / "estimators" / "kernels.py").write_text("# edited\n")  # a callee, another file
+    assert refresh_with_cache_file() and not cached.exists()

@@ -49,6 +49,36 @@ _THETA = 2
 _NJIT = {"cache": True, "nogil": False, "fastmath": False, "error_model": "numpy"}
 
 
+def _has_glibc_powf64() -> bool:
+    import ctypes
+    import ctypes.util
+
+    try:
+        return hasattr(ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6"), "powf64")
+    except OSError:
+        return False
+
+
+# A Python float's x ** 2 is libm's pow(x, 2.0), which is not always x * x (glibc's pow is
+# within 1 ulp, not correctly rounded: 0.1% of random x differ here); numba and LLVM turn
+# x ** 2 and pow(x, 2.0) into x * x. The kernels that restate Python-float arithmetic call glibc's
+# pow under its other name, powf64, which LLVM does not rewrite (tests/test_kernels.py).
+if _has_glibc_powf64():
+    _POWF64 = types.ExternalFunction("powf64", types.float64(types.float64, types.float64))
+
+    @njit(**_NJIT)
+    def py_pow(x: float, y: float) -> float:
+        """x ** y as CPython computes it for floats (libm's pow)."""
+        return _POWF64(x, y)
+
+else:  # pragma: no cover - not glibc: numba's pow (results may then differ by an ulp)
+
+    @njit(**_NJIT)
+    def py_pow(x: float, y: float) -> float:
+        """x ** y as CPython computes it for floats (libm's pow)."""
+        return math.pow(x, y)
+
+
 # ----------------------------------------------------------------------------- small helpers
 
 
@@ -156,7 +186,7 @@ def remainder_bound(c: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
     """smfbench.sim.model.remainder_bound: rho (4,), the tighter of bounds B and C."""
     a, b, d = P[2, 2], P[2, 3], P[3, 3]
     v_max = abs(c[3]) + math.sqrt(max(d, 0.0))
-    lam_max = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+    lam_max = 0.5 * (a + d) + math.sqrt(0.25 * py_pow(a - d, 2.0) + b * b)
     rho_b = 0.5 * _hessian_norm_bound(v_max, dt) * lam_max
     half = math.sqrt(max(a, 0.0))
     th = c[2]
@@ -175,7 +205,7 @@ def remainder_bound(c: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
             sb = s * bi
             m00 = l00 * (ai * l00 + sb * l10) + l10 * (sb * l00)
             m01 = l00 * (sb * l11)
-            best = max(best, 0.5 * m00 + math.sqrt(0.25 * m00**2 + m01 * m01))
+            best = max(best, 0.5 * m00 + math.sqrt(0.25 * py_pow(m00, 2.0) + m01 * m01))
         rho[i] = min(rho_b, 0.5 * best)
     return rho
 
@@ -293,7 +323,7 @@ def minkowski_sum_diag(P1: np.ndarray, d: np.ndarray, volume: bool) -> tuple[np.
         elif m == 2:
             ga, gb, gc = G[0, 0], G[0, 1], G[1, 1]
             mean = 0.5 * (ga + gc)
-            rad = math.sqrt(0.25 * (ga - gc) ** 2 + gb * gb)
+            rad = math.sqrt(0.25 * py_pow(ga - gc, 2.0) + gb * gb)
             lam[0] = max(mean - rad, 0.0)
             lam[1] = mean + rad
         else:
