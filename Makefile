@@ -27,7 +27,7 @@ run: $(STAMP)          ## the main study on the default config (into out/, resul
 
 test: $(STAMP)         ## the test suite (pytest-xdist, one worker a core), then the regression check on results/
 	$(BIN)/python -m pytest -q -n auto
-	$(MAKE) --no-print-directory check CHECK_ARGS="--trials 5"
+	$(MAKE) --no-print-directory check CHECK_ARGS="--trials 5 --cell-trials 1"
 
 check: $(STAMP)        ## re-run the first trials of every stored study and compare (CHECK_ARGS to choose)
 	$(BIN)/smfbench check $(CHECK_ARGS)

@@ -181,32 +181,21 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
         assert r.p_value == mcnemar_exact(a_only, b_only)
         assert r.difference == pytest.approx(t["smf_mpc"].mean() - t["ukf_mpc"].mean())
     assert list(df["p_holm"]) == pytest.approx(list(holm(df["p_value"])))
-    rep = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "smfbench",
-            "report",
-            str(out),
-            "-f",
-            "markdown",
-            "--pair",
-            "ukf_mpc,r_mpc",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-    )
-    assert rep.returncode == 0, rep.stderr
+    from typer.testing import CliRunner
+
+    from smfbench.cli import app
+
+    # the report and the plots in this process (the CLI as a user calls it, without a new
+    # interpreter: the kill above is what needs subprocesses)
+    rep = CliRunner().invoke(app, ["report", str(out), "-f", "markdown", "--pair", "ukf_mpc,r_mpc"])
+    assert rep.exit_code == 0, rep.output
     assert "ukf_mpc - r_mpc" in rep.stdout and "Holm p" in rep.stdout
     commit = json.loads((out / m.spec["cells"][0]["dir"] / "meta.json").read_text())["git_commit"]
     provenance = rep.stdout.split("\n\n")[1]  # the line under the title: the cells' versions
     assert "versions unknown" not in provenance and "numpy " in provenance
     assert (commit or "unknown")[:12] in provenance
-    plot = subprocess.run(
-        [sys.executable, "-m", "smfbench", "plot", str(out)], cwd=ROOT, capture_output=True
-    )
-    assert plot.returncode == 0
+    plot = CliRunner().invoke(app, ["plot", str(out)])
+    assert plot.exit_code == 0, plot.output
     assert (out / "plots" / "map_success_difference.png").stat().st_size > 0
     assert (out / "plots" / "map_collision_rate.png").stat().st_size > 0
 
