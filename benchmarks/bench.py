@@ -746,6 +746,23 @@ def bench_test(lines: list[str], targets: Targets) -> None:
     targets.add("make test without CI [s]", wall, TEST_TARGET_S, "{:.0f}")
 
 
+def speed_probe() -> float:
+    """Seconds of a fixed job (matmuls and a Python loop), best of 3. This VM's speed drifts
+    (one session measured the same code up to 1.6x slower for minutes): compare timings from runs
+    whose probes agree."""
+    a = np.random.default_rng(0).random((300, 300))
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(200):
+            a @ a
+        s = 0
+        for i in range(3_000_000):
+            s += i
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def main() -> None:
     """Run the chosen sections and write the report."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -766,7 +783,7 @@ def main() -> None:
         "",
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M')}, load average at "
-        f"start {load:.2f}",
+        f"start {load:.2f}, machine-speed probe {speed_probe():.2f} s",
         "",
     ]
     targets = Targets()
