@@ -17,11 +17,10 @@ import numpy as np
 from numba import njit
 
 from smfbench.estimators import kernels as ek
+from smfbench.estimators.kernels import _NJIT, _THETA, EMPTY, UNCHANGED, UPDATED
+from smfbench.estimators.zonotope import _ZERO
 
-_NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
-_ZERO = 1e-15  # as zonotope._ZERO
 _PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
-_THETA = 2
 
 
 @njit(**_NJIT)
@@ -281,17 +280,12 @@ def _hull_gain(G: np.ndarray, a: np.ndarray, sigma: float) -> np.ndarray:
     return lam
 
 
-STRIP_UPDATED = 0
-STRIP_UNCHANGED = 1
-STRIP_EMPTY = 2
-
-
 @njit(**_NJIT)
 def strip_intersection_axis(
     c: np.ndarray, G: np.ndarray, i: int, y: float, sigma: float, tighten: bool
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """zonotope.strip_intersection with h = e_i and the hull gain: the new (c, G) and
-    STRIP_UPDATED, (c, G) and STRIP_UNCHANGED (a strip containing Z) or STRIP_EMPTY (None)."""
+    """zonotope.strip_intersection with h = e_i and the hull gain: the new (c, G) and UPDATED,
+    (c, G) and UNCHANGED (a strip containing Z) or EMPTY (None): strip_update_axis's statuses."""
     n, m = G.shape
     a = np.empty(m)
     for j in range(m):
@@ -303,9 +297,9 @@ def strip_intersection_axis(
     r = _pairwise_sum(absa, m)
     lo, hi = y - sigma, y + sigma
     if lo > hc + r or hi < hc - r:
-        return c, G, STRIP_EMPTY
+        return c, G, EMPTY
     if lo <= hc - r and hi >= hc + r:
-        return c, G, STRIP_UNCHANGED
+        return c, G, UNCHANGED
     if tighten:
         lo = lo if not (hc - r > lo) else hc - r  # Python's max(lo, hc - r)
         hi = hi if not (hc + r < hi) else hc + r  # min(hi, hc + r)
@@ -319,7 +313,7 @@ def strip_intersection_axis(
     c_new = np.empty(n)
     for p in range(n):
         c_new[p] = c[p] + lam[p] * (y - hc)
-    return c_new, G_new, STRIP_UPDATED
+    return c_new, G_new, UPDATED
 
 
 @njit(**_NJIT)
@@ -359,7 +353,7 @@ def zsmf_apply_measurement(
         if i == _THETA:
             delta = ek.wrap(delta)
         c_new, G_new, status = strip_intersection_axis(c, G, i, c[i] + delta, b_meas[i], tighten)
-        if status == STRIP_EMPTY:
+        if status == EMPTY:
             rejected[n_rej] = i
             n_rej += 1
             continue

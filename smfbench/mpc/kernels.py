@@ -17,9 +17,9 @@ import math
 import numpy as np
 from numba import njit
 
+from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import _pairwise_sum
 
-_NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
 _NEWTON_ITERS = 40  # as margins._NEWTON_ITERS
 
 
@@ -355,13 +355,19 @@ def risk_prepare(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """risk_finish's inputs: distances and gradients (compiled), K = w V^gamma and sc3 (numpy's
     power and arctan2, so that the risk term equals margins.risk_terms to the bit)."""
-    N, J = len(points), len(obstacles)
     dist, g = risk_distances(points, P_pos, major_angles(P_pos), obstacles)
     det = P_pos[:, 0, 0] * P_pos[:, 1, 1] - P_pos[:, 0, 1] * P_pos[:, 1, 0]
     K = weight * (math.pi * np.sqrt(np.maximum(det, 0.0))) ** gamma
-    s = (dist.reshape(N, J) - r_vehicle - obstacles[:, 2]).ravel()
-    sc3 = (np.maximum(s, -0.5 * eps) + eps) ** 3
-    return dist, g, K, sc3
+    return dist, g, K, clamped_cubes(dist, len(points), obstacles, r_vehicle, eps)
+
+
+def clamped_cubes(
+    dist: np.ndarray, N: int, obstacles: np.ndarray, r_vehicle: float, eps: float
+) -> np.ndarray:
+    """risk_finish's sc3 (N*J,): (max(s, -eps/2) + eps)^3 of the clearances s = dist - r_vehicle
+    - r_o, with numpy's power (as margins.risk_terms computes it)."""
+    s = (dist.reshape(N, len(obstacles)) - r_vehicle - obstacles[:, 2]).ravel()
+    return (np.maximum(s, -0.5 * eps) + eps) ** 3
 
 
 def risk_terms(

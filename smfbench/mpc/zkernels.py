@@ -23,6 +23,7 @@ from numba import njit
 
 from smfbench.estimators import kernels as ek
 from smfbench.estimators import zonotope as zono
+from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import (  # noqa: F401 (re-exported for the tests)
     _box_generators,
     _compact,
@@ -33,12 +34,9 @@ from smfbench.estimators.zkernels import (  # noqa: F401 (re-exported for the te
     reduce_girard,
     remainder_bound_box,
 )
+from smfbench.estimators.zonotope import _ZERO
 from smfbench.mpc import kernels as mk
 from smfbench.mpc import margins
-
-_NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
-_ZERO = 1e-15  # as zonotope._ZERO
-
 
 # ----------------------------------------------------------------------------- zonotope clearance
 
@@ -198,7 +196,6 @@ def zonotope_risk_prepare(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """kernels.risk_finish's inputs for zonotopic sets (as kernels.risk_prepare's for ellipses):
     the clearances and gradients (compiled), K = w V^gamma and sc3 (numpy's power)."""
-    N, J = len(points), len(obstacles)
     G = np.ascontiguousarray(G_pos, float)
     first = G[:1]
     frozen = bool(np.all(first == G))
@@ -206,9 +203,7 @@ def zonotope_risk_prepare(
     obs = np.ascontiguousarray(obstacles, float)
     dist, g = zonotope_clearances(np.ascontiguousarray(points, float), G, ang, obs, frozen)
     K = weight * zonotope_areas(G, frozen) ** gamma  # numpy's power
-    s = (dist.reshape(N, J) - r_vehicle - obs[:, 2]).ravel()
-    sc3 = (np.maximum(s, -0.5 * eps) + eps) ** 3
-    return dist, g, K, sc3
+    return dist, g, K, mk.clamped_cubes(dist, len(points), obs, r_vehicle, eps)
 
 
 def zonotope_risk_terms(
