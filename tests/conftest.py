@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -17,6 +18,18 @@ def study_trials(n: int) -> int:
     (test_stored_claims.py), which `smfbench check` guards."""
     override = os.environ.get("SMFBENCH_TEST_TRIALS")
     return int(override) if override else n
+
+
+def random_step_inputs(rng: np.random.Generator, N: int, Nc: int, speeds: tuple[float, float]):
+    """One random MPC step: x0 (4,) with its speed uniform in `speeds`, u_prev (2,), held inputs
+    (Nc, 2) and a reference (N, 4)."""
+    x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(*speeds)])
+    u_prev = rng.uniform([-0.5, -1], [0.5, 1])
+    u_red = rng.uniform([-0.5, -1], [0.5, 1], (Nc, 2))
+    ref_states = np.column_stack(
+        [rng.uniform(0, 10, (N, 2)), rng.uniform(-3, 3, N), rng.uniform(0, 1, N)]
+    )
+    return x0, u_prev, u_red, ref_states
 
 
 @pytest.fixture

@@ -30,7 +30,7 @@ from smfbench.sim import model
 from smfbench.sim.noise import channel_model
 
 import reference_impl as ref
-from conftest import ROOT
+from conftest import ROOT, random_step_inputs
 
 CFG = NavigationConfig()
 W = MPCWeights.from_config(CFG)
@@ -480,12 +480,7 @@ def test_qp_assembly_kernel_equals_the_numpy_assembly_bit_for_bit(name, propagat
     obs = OBS[:n_obs]
     sq = SQPController(W, ctrl, obs, CFG.mpc, PROC.b, PROC.covariance())
     for i in range(30):
-        x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(-0.5, 2.0)])
-        u_prev = rng.uniform([-0.5, -1], [0.5, 1])
-        u_red = rng.uniform([-0.5, -1], [0.5, 1], (W.Nc, 2))
-        ref_states = np.column_stack(
-            [rng.uniform(0, 10, (W.N, 2)), rng.uniform(-3, 3, W.N), rng.uniform(0, 1, W.N)]
-        )
+        x0, u_prev, u_red, ref_states = random_step_inputs(rng, W.N, W.Nc, (-0.5, 2.0))
         P_est = rand_pd(rng, 4) * 0.01
         pb = StepProblem(W, ctrl, x0, u_prev, ref_states, obs, None)
         x_nom = pb.rollout(u_red)
@@ -720,12 +715,7 @@ def test_zonotope_qp_assembly_kernel_equals_the_numpy_assembly_bit_for_bit(
     obs = OBS[:n_obs]
     sq = SQPController(W, ctrl, obs, CFG.mpc, PROC.b, PROC.covariance())
     for i in range(25):
-        x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(-0.5, 2.0)])
-        u_prev = rng.uniform([-0.5, -1], [0.5, 1])
-        u_red = rng.uniform([-0.5, -1], [0.5, 1], (W.Nc, 2))
-        ref_states = np.column_stack(
-            [rng.uniform(0, 10, (W.N, 2)), rng.uniform(-3, 3, W.N), rng.uniform(0, 1, W.N)]
-        )
+        x0, u_prev, u_red, ref_states = random_step_inputs(rng, W.N, W.Nc, (-0.5, 2.0))
         G_est = rand_generators(rng, 4, 1, int(rng.integers(1, 17)))[0] * 0.1
         if i % 2:
             G_est = np.asfortranarray(G_est)

@@ -23,6 +23,7 @@ from smfbench.sim.planner import ReferencePath
 from smfbench.studies.episode import reference_path
 
 import reference_impl as ref
+from conftest import random_step_inputs
 
 CFG = NavigationConfig()
 W = MPCWeights.from_config(CFG)
@@ -202,12 +203,7 @@ def test_qp_assembly_equals_the_old_assembly(name, propagation):
     ctrl = type(ctrl)(**{**ctrl.__dict__, "propagation": propagation})
     sq = SQPController(W, ctrl, OBS, CFG.mpc, PROC.b, PROC.covariance())
     for _ in range(20):
-        x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(0, 1.5)])
-        u_prev = rng.uniform([-0.5, -1], [0.5, 1])
-        u_red = rng.uniform([-0.5, -1], [0.5, 1], (W.Nc, 2))
-        ref_states = np.column_stack(
-            [rng.uniform(0, 10, (W.N, 2)), rng.uniform(-3, 3, W.N), rng.uniform(0, 1, W.N)]
-        )
+        x0, u_prev, u_red, ref_states = random_step_inputs(rng, W.N, W.Nc, (0, 1.5))
         P_est = rand_pd(rng, 4) * 0.01
         pb = StepProblem(W, ctrl, x0, u_prev, ref_states, OBS, None)
         x_nom = pb.rollout(u_red)
@@ -428,12 +424,7 @@ def test_qp_assembly_equals_the_perf2_assembly_bit_for_bit(name, propagation):
     ctrl = type(ctrl)(**{**ctrl.__dict__, "propagation": propagation})
     sq = SQPController(W, ctrl, OBS, CFG.mpc, PROC.b, PROC.covariance())
     for _ in range(20):
-        x0 = np.array([*rng.uniform(0, 10, 2), rng.uniform(-3, 3), rng.uniform(0, 1.5)])
-        u_prev = rng.uniform([-0.5, -1], [0.5, 1])
-        u_red = rng.uniform([-0.5, -1], [0.5, 1], (W.Nc, 2))
-        ref_states = np.column_stack(
-            [rng.uniform(0, 10, (W.N, 2)), rng.uniform(-3, 3, W.N), rng.uniform(0, 1, W.N)]
-        )
+        x0, u_prev, u_red, ref_states = random_step_inputs(rng, W.N, W.Nc, (0, 1.5))
         P_est = rand_pd(rng, 4) * 0.01
         G_est = np.linalg.cholesky(P_est) if name == "smf_zono_mpc" else None
         pb = StepProblem(W, ctrl, x0, u_prev, ref_states, OBS, None)
