@@ -82,7 +82,7 @@ map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes, ~
 	    $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_random
 
-readme: $(STAMP)       ## the README's results section from `smfbench report --format markdown`
+readme: $(STAMP)       ## results/REPORT.md (every table, the narrative) and the README's answer
 	$(BIN)/python scripts/update_readme.py
 
 lint: $(STAMP)

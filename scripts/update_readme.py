@@ -1,4 +1,4 @@
-"""Write the README's generated parts (results tables, narrative) from the stored results/."""
+"""Write results/REPORT.md and the README's answer bullets from the stored results/."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> None:
-    """Replace the text between the README's generated-part markers."""
+    """Write results/REPORT.md and the README's answer between its markers."""
     update_readme(ROOT / "README.md", ROOT / "results")
 
 

@@ -267,7 +267,7 @@ def check_cmd(
     results: Annotated[Path, typer.Option(help="stored results folder")] = Path("results"),
     jobs: JobsOpt = None,
 ) -> None:
-    """Verify checksums, summaries and README of the stored results, re-run the first trials."""
+    """Verify checksums, summaries, REPORT.md and the README's answer, re-run the first trials."""
     from smfbench.studies.check import check_table, run_check
 
     checks = run_check(results, trials, tolerance, jobs=jobs, cell_trials=cell_trials)

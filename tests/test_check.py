@@ -1,5 +1,6 @@
-"""`smfbench check`: every stored figure is guarded (checksums, recomputed summaries, README,
-re-run trials); a changed weight, a stale config, each kind of tampered file."""
+"""`smfbench check`: every stored figure is guarded (checksums, recomputed summaries, REPORT.md
+and the README's answer, re-run trials); a changed weight, a stale config, each kind of tampered
+file."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from typer.testing import CliRunner
 import smfbench.mpc.controllers as controllers
 from smfbench.cli import app
 from smfbench.config import load_filter, load_navigation
-from smfbench.report.readme import NARRATIVE, RESULTS, update_readme
+from smfbench.report.readme import ANSWER, update_readme
 from smfbench.store.results import sha256_file
 from smfbench.studies.check import run_check
 from smfbench.studies.filter_study import run_filter_study
@@ -30,7 +31,7 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def pristine(tmp_path_factory):
     """A small store: navigation (4 trials, 1 with steps), filter (2 trials), a 2-point sweep
-    (1 trial each), and a README whose generated parts come from it."""
+    (1 trial each), a README whose answer and a REPORT.md that come from it."""
     base = tmp_path_factory.mktemp("store")
     cfg_file = base / "configs" / "mixed.yaml"
     cfg_file.parent.mkdir()
@@ -65,9 +66,7 @@ def pristine(tmp_path_factory):
         False,
     )
     readme = base / "README.md"
-    readme.write_text(
-        f"# test\n\n{RESULTS[0]}\n{RESULTS[1]}\n\nprose\n\n{NARRATIVE[0]}\n{NARRATIVE[1]}\n"
-    )
+    readme.write_text(f"# test\n\n{ANSWER[0]}\n{ANSWER[1]}\n\nprose\n")
     update_readme(readme, results)
     return results
 
@@ -93,7 +92,7 @@ def _rows(output: str) -> dict[str, list[str]]:
     out = {}
     for line in output.splitlines():
         cells = [c.strip() for c in line.split("│")]
-        if len(cells) >= 6 and cells[2] in ("navigation", "filter", "sweep", "readme"):
+        if len(cells) >= 6 and cells[2] in ("navigation", "filter", "sweep", "document"):
             out[cells[1].rsplit("/", 1)[-1]] = cells[1:5]
     return out
 
@@ -124,6 +123,7 @@ def test_check_passes_on_unchanged_code_config_and_readme(store):
         "sweep_p": "ok",
         "outlier_prob=0": "ok",
         "outlier_prob=0.2": "ok",
+        "REPORT.md": "ok",
         "README.md": "ok",
     }
     assert not _fail_lines(res.output)
@@ -187,8 +187,8 @@ def test_a_tampered_table_fails_naming_the_file(store, what):
     assert res.exit_code == 1, res.output
     fails = _fail_lines(res.output)
     assert f"{rel}: edited or truncated" in fails[0], res.output
-    # the only other failures allowed: README parts that show a figure of the edited file
-    assert all("README.md: " in f for f in fails[1:]), res.output
+    # the only other failures allowed: generated documents that show a figure of the edited file
+    assert all("README.md: " in f or "REPORT.md: " in f for f in fails[1:]), res.output
 
 
 def test_an_edited_sweep_json_fails_naming_it(store):
@@ -260,40 +260,62 @@ def test_a_summary_edited_with_its_checksum_fails_against_the_stored_trials(stor
     _rewrite_meta_checksum(folder, (store / rel).name)
     res = _check(store, "--trials", "0")
     assert res.exit_code == 1, res.output
-    fails = [f for f in _fail_lines(res.output) if "README.md: " not in f]
+    fails = [
+        f for f in _fail_lines(res.output) if "README.md: " not in f and "REPORT.md: " not in f
+    ]
     assert len(fails) == 1 and f"{rel}: {key} " in fails[0], res.output
     assert "the summary of" in fails[0]
 
 
-def _readme_lines(store):
-    readme = store.parent / "README.md"
-    return readme, readme.read_text().splitlines()
+def _document_lines(store, name):
+    path = store / "REPORT.md" if name == "REPORT.md" else store.parent / "README.md"
+    return path, path.read_text().splitlines()
 
 
-def test_an_edited_number_in_the_generated_results_section_fails(store):
-    readme, lines = _readme_lines(store)
-    i = next(i for i, ln in enumerate(lines) if ln.startswith("| smf_mpc |") and "%" in ln)
-    lines[i] = lines[i].replace("%", "1%", 1)
-    readme.write_text("\n".join(lines) + "\n")
-    res = _check(store, "--trials", "0")
-    assert res.exit_code == 1
-    fails = _fail_lines(res.output)
-    assert len(fails) == 1 and "README.md: the results section differs" in fails[0]
-    assert f"at line {i + 1} " in fails[0]
-
-
-def test_an_edited_number_in_the_narrative_fails(store):
-    readme, lines = _readme_lines(store)
-    i = next(i for i, ln in enumerate(lines) if ln.startswith("- *Filter study.*"))
+def _edit_first(store, name, starts):
+    """Edit a figure in the first line of a generated document starting with `starts`."""
+    path, lines = _document_lines(store, name)
+    i = next(i for i, ln in enumerate(lines) if ln.startswith(starts))
     old = lines[i]
-    lines[i] = old.replace("0.0", "0.9", 1)
+    lines[i] = next(old.replace(d, str((int(d) + 1) % 10), 1) for d in "0123456789" if d in old)
     assert lines[i] != old
-    readme.write_text("\n".join(lines) + "\n")
+    path.write_text("\n".join(lines) + "\n")
+    return i
+
+
+def test_an_edited_number_in_a_report_table_fails(store):
+    i = _edit_first(store, "REPORT.md", "| smf_mpc |")
     res = _check(store, "--trials", "0")
     assert res.exit_code == 1
     fails = _fail_lines(res.output)
-    assert len(fails) == 1 and "README.md: the narrative differs" in fails[0]
+    assert len(fails) == 1 and "REPORT.md: the report differs" in fails[0], res.output
     assert f"at line {i + 1} " in fails[0]
+
+
+def test_an_edited_number_in_the_report_narrative_fails(store):
+    i = _edit_first(store, "REPORT.md", "- *Filter study.*")
+    res = _check(store, "--trials", "0")
+    assert res.exit_code == 1
+    fails = _fail_lines(res.output)
+    assert len(fails) == 1 and "REPORT.md: the report differs" in fails[0], res.output
+    assert f"at line {i + 1} " in fails[0]
+
+
+def test_an_edited_number_in_the_readme_answer_fails(store):
+    i = _edit_first(store, "README.md", "- **The paper's scene")
+    res = _check(store, "--trials", "0")
+    assert res.exit_code == 1
+    fails = _fail_lines(res.output)
+    assert len(fails) == 1 and "README.md: the answer differs" in fails[0], res.output
+    assert f"at line {i + 1} " in fails[0]
+
+
+def test_a_missing_report_fails_naming_it(store):
+    (store / "REPORT.md").unlink()
+    res = _check(store, "--trials", "0")
+    assert res.exit_code == 1
+    fails = _fail_lines(res.output)
+    assert len(fails) == 1 and "REPORT.md: missing; run `make readme`" in fails[0], res.output
 
 
 def test_unreadable_meta_exits_2_with_one_line(store):
@@ -353,5 +375,6 @@ def test_cell_trials_sets_the_re_runs_of_sweep_points_apart_from_studies(store):
         "sweep_p": "0",
         "outlier_prob=0": "1",
         "outlier_prob=0.2": "1",
+        "REPORT.md": "0",
         "README.md": "0",
     }

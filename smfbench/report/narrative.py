@@ -1,4 +1,4 @@
-"""The README's "What the results say": bullets computed from the loaded studies, never typed.
+"""REPORT.md's "What the results say": bullets computed from the loaded studies, never typed.
 
 Each bullet is a function `(Loaded) -> str | None` in BULLETS; it returns None when the studies
 it speaks about are not stored. A new study family adds one function to BULLETS.
@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
+from typing import NamedTuple
 
-from smfbench.report.data import STATE_LABELS, FilterStudy, Loaded, NavStudy
+from smfbench.report.data import FilterStudy, Loaded, NavStudy
 from smfbench.report.sections import OUTCOMES, _all_controllers, _paired_tests, _rates
 from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none
 
@@ -19,6 +20,7 @@ ZONO_SET = {"smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"}  # the zonotope compa
 SMF_TYPE = ("smf_mpc", "smf_zono_mpc", "smf_mpc_omne")
 ALPHA = 0.05
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
+STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
 
 
 def _pct(k: int, n: int) -> str:
@@ -116,7 +118,7 @@ def filter_bullet(loaded: Loaded) -> str | None:
         rows = _filter_rows(study)
         if not rows:
             continue
-        wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATE_LABELS)
+        wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
         pos = ", ".join(
             f"{float(s['rmse_pos']):.3f} vs {float(u['rmse_pos']):.3f} m {noise}"
             for noise, s, u in rows
@@ -136,7 +138,7 @@ def filter_bullet(loaded: Loaded) -> str | None:
                 "not recognised as an outlier: it is fused as data and pulls the set off the truth."
             )
         parts.append(
-            f"- {lead} The SMF centre has the lower RMSE in {wins} of {len(rows) * 4} "
+            f"- {lead} The SMF centre has the lower RMSE in {wins} of {len(rows) * len(STATES)} "
             f"(state, noise) pairs; position RMSE SMF vs UKF: {pos}. Share of steps with the true "
             f"state in the SMF ellipsoid: {contained} (the guarantee holds where the noise is "
             f"truly bounded: uniform).{why}"
@@ -398,9 +400,22 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
     return f" ({', '.join(chosen)})"
 
 
-def payoff_bullet(loaded: Loaded) -> str | None:
-    """Where set-membership pays off: every stored setting where an SMF-type controller is
-    significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
+class PayoffTest(NamedTuple):
+    """One paired comparison of an SMF-type controller with UKF-MPC in one setting."""
+
+    label: str
+    study: NavStudy
+    controller: str
+    what: str  # "fewer collisions" | "more arrivals"
+    a_only: int
+    b_only: int
+    p_value: float
+    smf_better: bool
+
+
+def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
+    """Every stored setting's paired tests of an SMF-type controller against UKF-MPC, on
+    collisions and on arrivals (exact McNemar), and their Holm adjustment over all of them."""
     settings = list(loaded.navigation)
     for sw in loaded.sweeps:
         settings += [p.study for p in sw.points]
@@ -418,16 +433,26 @@ def payoff_bullet(loaded: Loaded) -> str | None:
             ):
                 a_only, b_only, p = _paired(s, c, "ukf_mpc", column, value)
                 smf_better = (a_only > b_only) if good else (a_only < b_only)
-                tests.append((_label(s), c, what, a_only, b_only, p, smf_better))
+                tests.append(PayoffTest(_label(s), s, c, what, a_only, b_only, p, smf_better))
     if not tests:
         return None
-    adj = holm([t[5] for t in tests])
+    return tests, [float(q) for q in holm([t.p_value for t in tests])]
+
+
+def payoff_bullet(loaded: Loaded) -> str | None:
+    """Where set-membership pays off: every stored setting where an SMF-type controller is
+    significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
+    found = payoff_tests(loaded)
+    if found is None:
+        return None
+    tests, adj = found
     wins = [
-        f"`{lab}` {c} {what} (discordant trials {c} {a} vs UKF-MPC {b}, Holm p = {_p(float(q))})"
-        for (lab, c, what, a, b, _, better), q in zip(tests, adj, strict=True)
-        if better and q < ALPHA
+        f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
+        f"UKF-MPC {t.b_only}, Holm p = {_p(q)})"
+        for t, q in zip(tests, adj, strict=True)
+        if t.smf_better and q < ALPHA
     ]
-    losses = sum(1 for (*_, better), q in zip(tests, adj, strict=True) if not better and q < ALPHA)
+    losses = sum(1 for t, q in zip(tests, adj, strict=True) if not t.smf_better and q < ALPHA)
     head = (
         f"- *Where set-membership pays off* ({len(tests)} paired comparisons of an SMF-type "
         f"controller with UKF-MPC on collisions and on arrivals, Holm-adjusted together): "

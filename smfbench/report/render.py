@@ -154,6 +154,12 @@ def to_markdown(
     return "\n".join(out)
 
 
+def report_markdown(loaded: Loaded, pair: tuple[str, str] | None = None) -> str:
+    """The markdown report of loaded studies (what `smfbench report --format markdown` prints)."""
+    notes = [n for n in [errored_line(loaded)] if n]
+    return to_markdown(header_line(loaded), build(loaded, pair), notes)
+
+
 def _tidy(groups: list[tuple[str, list[Section]]]) -> list[tuple[str, pd.DataFrame]]:
     return [(sec.name, sec.data) for _, secs in groups for sec in secs]
 

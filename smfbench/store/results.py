@@ -60,6 +60,11 @@ def write_parquet(df: pd.DataFrame, path: Path, sort_by: list[str] | None = None
 def write_json(data: dict, path: Path) -> None:
     """Write JSON atomically (sorted keys, indented)."""
     text = json.dumps(data, indent=2, sort_keys=True, default=_json_default) + "\n"
+    write_text_atomic(path, text)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a text file (UTF-8) atomically."""
     _atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 

@@ -1,8 +1,9 @@
 """`smfbench check`: every figure a reader sees is guarded.
 
 Integrity (each stored file against the SHA-256 in its study's meta.json), consistency (stored
-summaries against the summaries recomputed from the stored trials; the README's generated parts
-against the stored results) and regression (the first K trials re-run from config and seed).
+summaries against the summaries recomputed from the stored trials; the generated documents,
+results/REPORT.md and the README's answer, against the stored results) and regression (the
+first K trials re-run from config and seed).
 """
 
 from __future__ import annotations
@@ -301,7 +302,8 @@ def run_check(
     readme: Path | None = None,
     cell_trials: int | None = None,
 ) -> list[StudyCheck]:
-    """Check every stored study under root, then the README beside root (or `readme`).
+    """Check every stored study under root, then the generated documents: root/REPORT.md and the
+    answer of the README beside root (or `readme`), when that README exists.
 
     Every study's files and summaries are verified in full; the first `trials` trials of each
     study are re-run, `cell_trials` (default: `trials`) of each sweep point and map cell. The
@@ -309,7 +311,7 @@ def run_check(
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from smfbench.report.readme import readme_problems
+    from smfbench.report.readme import REPORT_NAME, document_problems
     from smfbench.studies.parallel import run_with_progress, tagged
 
     root = Path(root)
@@ -328,8 +330,8 @@ def run_check(
                 yield len(plans) - 1, rerun.fn, t
 
     readme = Path(readme) if readme is not None else base / "README.md"
-    with ThreadPoolExecutor(1) as pool:  # the README's generated parts, beside the re-runs
-        readme_check = pool.submit(readme_problems, readme, root) if readme.is_file() else None
+    with ThreadPoolExecutor(1) as pool:  # the generated documents, beside the re-runs
+        readme_check = pool.submit(document_problems, readme, root) if readme.is_file() else None
         rows: dict[int, list[dict]] = {}
         for i, res in run_with_progress(tagged, tasks(), "check", jobs, show=False):
             rows.setdefault(i, []).extend(res.records)
@@ -341,10 +343,12 @@ def run_check(
             checks.append(check)
         if readme_check is not None:
             try:
-                problems = readme_check.result()
+                found = readme_check.result()
             except ResultsError as exc:  # a stored file that fails its checksum may not load
-                problems = [f"{readme}: not checked, the stored results do not load ({exc})"]
-            checks.append(StudyCheck(str(readme), "readme", 0, None, [], problems))
+                why = f"not checked, the stored results do not load ({exc})"
+                found = {doc: [f"{doc}: {why}"] for doc in (root / REPORT_NAME, readme)}
+            for doc, problems in found.items():
+                checks.append(StudyCheck(str(doc), "document", 0, None, [], problems))
     return checks
 
 

@@ -1,6 +1,6 @@
 """Checks of everything knowable before the first trial: solver, episode length, QP size.
 
-The limits are measured, not guessed (`benchmarks/limits.py`, README "Limits"):
+The limits are measured, not guessed (`benchmarks/limits.py`, docs/usage.md "Limits"):
 - an episode step holds about 1.3 kB of Python heap (noise, log, step table) and costs about
   2 ms: 100 000 steps (250 x the default 400) are about 0.13 GiB and 3 minutes per episode and
   worker, beyond which a study of 100 trials x 3 controllers stops being a run one waits for;
@@ -34,7 +34,8 @@ def check_navigation(cfg: NavigationConfig, source: str) -> None:
         raise ConfigError(
             f"{source}: field 'model.dt': scene.max_time_s / model.dt = "
             f"{cfg.scene.max_time_s:g} / {cfg.model.dt:g} = {steps:.3g} steps per episode, above "
-            f"the limit of {MAX_EPISODE_STEPS} (about 1.3 kB and 2 ms per step; see README, Limits)"
+            f"the limit of {MAX_EPISODE_STEPS} (about 1.3 kB and 2 ms per step; see docs/usage.md, "
+            "Limits)"
         )
     n_obs = len(cfg.scene.obstacles)
     nnz = qp_nonzeros(cfg.mpc.horizon, cfg.mpc.control_horizon, n_obs)
@@ -43,7 +44,7 @@ def check_navigation(cfg: NavigationConfig, source: str) -> None:
         raise ConfigError(
             f"{source}: field '{field}': a QP of horizon {cfg.mpc.horizon} with {n_obs} "
             f"obstacles has {nnz} nonzeros, above the limit of {MAX_QP_NONZEROS} (the default "
-            "has 988; time per step grows faster than the size; see README, Limits)"
+            "has 988; time per step grows faster than the size; see docs/usage.md, Limits)"
         )
     if cfg.mpc.solver == "sqp":
         try:
@@ -57,5 +58,5 @@ def check_filter(cfg: FilterConfig, source: str) -> None:
     if cfg.steps > MAX_EPISODE_STEPS:
         raise ConfigError(
             f"{source}: field 'steps': {cfg.steps} steps, above the limit of "
-            f"{MAX_EPISODE_STEPS} (see README, Limits)"
+            f"{MAX_EPISODE_STEPS} (see docs/usage.md, Limits)"
         )

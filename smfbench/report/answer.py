@@ -1,0 +1,240 @@
+"""The README's answer: at most eight short bullets, each a measured figure and a link to the
+table of results/REPORT.md behind it. Computed from the loaded studies, never typed.
+
+Each bullet is a function `(Loaded, Links) -> str | None` in ANSWERS; it returns None when the
+studies it speaks about are not stored.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from smfbench.report.data import Loaded, NavStudy
+from smfbench.report.narrative import (
+    ALPHA,
+    PAPER_SMF_MIXED,
+    STATES,
+    _counts,
+    _filter_rows,
+    _label,
+    _p,
+    _paired,
+    _paper_scenes,
+    _pct,
+    _zono_studies,
+    payoff_tests,
+)
+from smfbench.report.sections import _rates
+
+MAX_BULLETS = 8
+
+
+def github_slug(heading: str) -> str:
+    """The anchor GitHub gives a markdown heading: lower case, punctuation dropped, spaces to -."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def heading_anchors(markdown: str) -> list[tuple[str, str]]:
+    """(heading text, anchor) of every heading, repeated anchors numbered as GitHub does."""
+    seen: dict[str, int] = {}
+    out = []
+    for line in markdown.splitlines():
+        m = re.match(r"^#{1,6} (.+)$", line)
+        if not m:
+            continue
+        slug = github_slug(m.group(1))
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.append((m.group(1), slug if n == 0 else f"{slug}-{n}"))
+    return out
+
+
+@dataclass
+class Links:
+    """Links into the report: `target` is REPORT.md as the README names it."""
+
+    target: str
+    anchors: list[tuple[str, str]]
+
+    def to(self, heading_start: str, text: str = "table") -> str:
+        """A markdown link to the first heading starting with `heading_start` (else the file)."""
+        anchor = next((a for h, a in self.anchors if h.startswith(heading_start)), None)
+        return f"[{text}]({self.target}#{anchor})" if anchor else f"[{text}]({self.target})"
+
+
+def _ci(study: NavStudy, name: str) -> str:
+    k, n, lo, hi = _rates(study)[name]
+    return f"{_pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
+
+
+def paper_answer(loaded: Loaded, links: Links) -> str | None:
+    """The paper's headline scene (mixed noise): the three presets' success rates."""
+    mixed = {s.label: s for s in _paper_scenes(loaded)}.get("mixed")
+    if mixed is None:
+        return None
+    smf, n = _rates(mixed)["smf_mpc"][:2]
+    held = smf / n > PAPER_SMF_MIXED if n else False
+    return (
+        f"- **The paper's scene, mixed (impulsive) noise:** SMF-MPC reaches the goal in "
+        f"{_ci(mixed, 'smf_mpc')} of {n} trials, UKF-MPC in {_ci(mixed, 'ukf_mpc')}, R-MPC in "
+        f"{_ci(mixed, 'r_mpc')} (Wilson 95%). The paper's \"SMF-MPC above "
+        f"{PAPER_SMF_MIXED:.0%}\" is {'reproduced' if held else 'not reproduced'}. "
+        + links.to("Success rate per controller and scenario")
+    )
+
+
+def _widest_filter_study(loaded: Loaded):
+    studies = [s for s in loaded.filters if _filter_rows(s)]
+    return max(studies, key=lambda s: (len(_filter_rows(s)), s.path.name), default=None)
+
+
+def estimate_answer(loaded: Loaded, links: Links) -> str | None:
+    """Which filter is the better point estimator (filter study, RMSE per state and noise)."""
+    study = _widest_filter_study(loaded)
+    if study is None:
+        return None
+    rows = _filter_rows(study)
+    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+    pos = ", ".join(
+        f"{noise} {float(s['rmse_pos']):.3f}/{float(u['rmse_pos']):.3f}" for noise, s, u in rows
+    )
+    return (
+        f"- **Point estimate:** the SMF's centre beats the UKF's mean in {wins} of "
+        f"{len(rows) * len(STATES)} (state, noise) pairs of the filter study `{study.path.name}`; "
+        f"position RMSE SMF/UKF in m: {pos}. "
+        + links.to("Filter study: SMF vs UKF estimation RMSE per state")
+    )
+
+
+def guarantee_answer(loaded: Loaded, links: Links) -> str | None:
+    """Where the SMF's set held the true state (filter study containment per noise)."""
+    study = _widest_filter_study(loaded)
+    if study is None:
+        return None
+    cells = [
+        f"{noise} {100 * float(s['containment_rate']):.0f}%"
+        for noise, s, _ in _filter_rows(study)
+        if s.get("containment_rate") == s.get("containment_rate")
+    ]
+    if not cells:
+        return None
+    return (
+        f"- **The set's guarantee:** share of filter-study steps with the true state inside the "
+        f"SMF's set: {', '.join(cells)}. It holds wherever the noise respects its bound; mixed "
+        f"impulses exceed it. " + links.to("Filter study: position-error percentiles")
+    )
+
+
+def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
+    """The zonotopic SMF-MPC against the ellipsoidal one on the zonotope study with the most
+    discordant trials."""
+    best = None
+    for s in _zono_studies(loaded):
+        a_only, b_only, p = _paired(s, "smf_zono_mpc", "smf_mpc", "success", True)
+        if best is None or (a_only + b_only, _label(s)) > (best[1] + best[2], _label(best[0])):
+            best = (s, a_only, b_only, p)
+    if best is None:
+        return None
+    s, a_only, b_only, p = best
+    heading = (
+        f"Sweep {s.path.parent.name}: success rate"
+        if (s.path.parent / "sweep.json").is_file()
+        else "Success rate per controller and scenario"
+    )
+    return (
+        f"- **Tight sets:** on `{_label(s)}` SMF-MPC on zonotopes arrives in "
+        f"{_ci(s, 'smf_zono_mpc')}, on ellipsoids in {_ci(s, 'smf_mpc')} (paired trials "
+        f"{a_only}:{b_only}, exact McNemar p = {_p(p)}). " + links.to(heading)
+    )
+
+
+def map_answer(loaded: Loaded, links: Links) -> str | None:
+    """The navigation map on random scenes: in how many cells each of the pair wins."""
+    from smfbench.report.map_sections import DEFAULT_PAIR, paired_cells
+
+    maps = [m for m in loaded.map_data() if m.kind != "filter"]
+    if not maps:
+        return None
+    m = maps[0]
+    df = paired_cells(m, DEFAULT_PAIR)
+    a, b = DEFAULT_PAIR
+    wins_a = int((df["verdict"] == f"{a} better").sum())
+    wins_b = int((df["verdict"] == f"{b} better").sum())
+    return (
+        f"- **Random scenes** (`{m.path.name}`, {len(df)} settings of noise family x bound): "
+        f"{b} arrives significantly more often than {a} in {wins_b} settings, {a} than {b} in "
+        f"{wins_a} (exact McNemar, Holm over the settings). "
+        + links.to(f"Map {m.path.name}: success rate {a} - {b}")
+    )
+
+
+def payoff_answer(loaded: Loaded, links: Links) -> str | None:
+    """Where set membership pays off: the count, and the clearest SMF win on collisions."""
+    found = payoff_tests(loaded)
+    if found is None:
+        return None
+    tests, adj = found
+    wins = [(t, q) for t, q in zip(tests, adj, strict=True) if t.smf_better and q < ALPHA]
+    losses = sum(1 for t, q in zip(tests, adj, strict=True) if not t.smf_better and q < ALPHA)
+    text = (
+        f"- **Where set membership pays off:** of {len(tests)} paired comparisons of an SMF-type "
+        f"controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
+        f"significantly better in {len(wins)} and worse in {losses}."
+    )
+    safer = [(t, q) for t, q in wins if t.what == "fewer collisions"]
+    if safer:
+        t, q = min(safer, key=lambda tq: (tq[1], tq[0].label))
+        _, col_smf, n = _counts(t.study, t.controller)
+        _, col_ukf, _ = _counts(t.study, "ukf_mpc")
+        text += (
+            f" Clearest: `{t.label}`, {t.controller} collides in {_pct(col_smf, n)}, UKF-MPC in "
+            f"{_pct(col_ukf, n)} (Holm p = {_p(float(q))})."
+        )
+    return text + " " + links.to("Paired comparisons per scenario", "tables")
+
+
+def failures_answer(loaded: Loaded, links: Links) -> str | None:
+    """How SMF-MPC fails on the random-scene map: the shares of its failure outcomes."""
+    maps = [m for m in loaded.map_data() if m.kind != "filter"]
+    if not maps:
+        return None
+    m = maps[0]
+    trials = [c.study.trials for c in m.cells if "smf_mpc" in c.study.controllers]
+    if not trials:
+        return None
+    import pandas as pd
+
+    t = pd.concat(trials)
+    failed = t[(t["controller"] == "smf_mpc") & ~t["success"].astype(bool)]
+    if failed.empty:
+        return None
+    counts = failed["outcome"].value_counts()
+    shares = ", ".join(
+        f"{_pct(int(v), len(failed))} {k}"
+        for k, v in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    )
+    return (
+        f"- **How SMF-MPC fails** on `{m.path.name}`: {len(failed)} of "
+        f"{int((t['controller'] == 'smf_mpc').sum())} trials fail: {shares}. "
+        + links.to(f"Map {m.path.name}: collision rate")
+    )
+
+
+ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
+    paper_answer,
+    estimate_answer,
+    guarantee_answer,
+    zonotope_answer,
+    map_answer,
+    payoff_answer,
+    failures_answer,
+]
+
+
+def answer(loaded: Loaded, links: Links) -> str:
+    """The README's answer bullets (at most MAX_BULLETS), from the stored studies."""
+    bullets = [b for b in (fn(loaded, links) for fn in ANSWERS) if b][:MAX_BULLETS]
+    return "\n".join(bullets) if bullets else "No stored studies yet: run `make results`."
