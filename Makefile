@@ -12,8 +12,10 @@ MAP_FAMILIES        ?= gaussian,uniform,mixed,bias,drift,adversarial
 MAP_BOUNDS          ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]
 MAP_FILTER_FAMILIES ?= [gaussian],[uniform],[mixed],[bias],[drift]
 MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.05,0.2]
+# The frontier (issue 20): every controller at every margin scale, per measurement-noise family.
+FRONTIER_SCALES     ?= 0.5,0.75,1,1.5,2,3
 
-.PHONY: run test check bench results results-families results-zonotope maps map-random readme lint clean
+.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -81,6 +83,12 @@ map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes, ~
 	    --x "noise.measurement.type=$(MAP_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
 	    $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_random
+
+frontier-random: $(STAMP)  ## the frontier on random scenes (6 families x 6 scales x 5 controllers x 100 trials)
+	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random --resume \
+	    --scale $(FRONTIER_SCALES) --x "noise.measurement.type=$(MAP_FAMILIES)" \
+	    $(if $(JOBS),--jobs $(JOBS))
+	$(BIN)/smfbench plot results/frontier_random
 
 readme: $(STAMP)       ## results/REPORT.md (every table, the narrative) and the README's answer
 	$(BIN)/python scripts/update_readme.py

@@ -239,16 +239,56 @@ def map_cmd(
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(130) from None
-    from smfbench.studies.failures import study_errors
-    from smfbench.studies.map import cell_folders
+    _report_map(out_dir, "one study folder per cell")
 
-    errors = study_errors(*cell_folders(out_dir))
-    if not errors.nothing_measured:
-        from smfbench.report.render import report
 
-        report([out_dir], "table", out_console)
-    err_console.print(f"wrote {out_dir}/map.json and one study folder per cell")
-    exit_on_trial_errors(errors)
+@app.command("frontier")
+@user_errors
+def frontier_cmd(
+    config: ConfigArg,
+    scale: Annotated[
+        str, typer.Option("--scale", help="margin scales S1,S2,... (every controller's margin x S)")
+    ] = "0.5,0.75,1,1.5,2,3",
+    x: Annotated[
+        str | None,
+        typer.Option("--x", help="KEY=V1,V2,... the settings (default: the config's noise type)"),
+    ] = None,
+    budget: Annotated[
+        str, typer.Option("--budget", help="collision budgets B1,B2,... (shares, e.g. 0.01)")
+    ] = "0.01,0.05",
+    trials: TrialsOpt = None,
+    jobs: JobsOpt = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="frontier folder")] = None,
+    resume: Annotated[bool, typer.Option(help="continue a stopped frontier")] = False,
+    backend: Annotated[str, typer.Option(help="loky (default) or dask")] = "loky",
+    scheduler: Annotated[str | None, typer.Option(help="dask scheduler address")] = None,
+    set_: SetOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Every controller at every margin scale on the same paired trials, per setting of --x."""
+    from smfbench.errors import StudyInterrupted
+    from smfbench.studies.frontier import parse_budgets, parse_scales, run_frontier
+
+    scales, budgets = parse_scales(scale), parse_budgets(budget)
+    try:
+        with _backend(backend, scheduler, jobs):
+            out_dir = run_frontier(
+                config,
+                scales,
+                x,
+                budgets,
+                out,
+                jobs,
+                trials,
+                resume,
+                backend,
+                not quiet,
+                list(set_ or []),
+            )
+    except StudyInterrupted as exc:
+        err_console.print(str(exc), highlight=False, soft_wrap=True)
+        raise typer.Exit(130) from None
+    _report_map(out_dir, "one study folder per setting and scale")
 
 
 @app.command("check")
@@ -314,6 +354,21 @@ def plot_cmd(
             highlight=False,
             soft_wrap=True,
         )
+
+
+def _report_map(out_dir: Path, folders: str) -> None:
+    """After a map or frontier: its tables (unless nothing was measured), what was written, and
+    the exit code for trials that raised."""
+    from smfbench.studies.failures import study_errors
+    from smfbench.studies.map import cell_folders
+
+    errors = study_errors(*cell_folders(out_dir))
+    if not errors.nothing_measured:
+        from smfbench.report.render import report
+
+        report([out_dir], "table", out_console)
+    err_console.print(f"wrote {out_dir}/map.json and {folders}")
+    exit_on_trial_errors(errors)
 
 
 def _backend(backend: str, scheduler: str | None, jobs: int | None):

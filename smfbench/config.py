@@ -332,6 +332,7 @@ class MPCParams(Strict):
     eps_rel: PosFloat = 1e-4
     max_iter: PosInt = 4000
     slsqp_maxiter: PosInt = 500
+    margin_scale: PosFloat = 1.0  # every controller's own margin times this (issue 20)
 
     @model_validator(mode="after")
     def _horizons(self) -> MPCParams:
@@ -365,6 +366,7 @@ class ControllerSpec(Strict):
     risk_weight: NonNegFloat | None = None
     risk_gamma: NonNegFloat | None = None
     risk_eps: PosFloat | None = None
+    margin_scale: PosFloat | None = None  # None: mpc.margin_scale
     smf: dict[str, Any] | None = None  # partial override of the study's smf: section
     ukf: dict[str, Any] | None = None  # partial override of the study's ukf: section
 
@@ -416,6 +418,8 @@ HASH_NEUTRAL: dict[tuple[str, str], Any] = {
     ("measurement", "correlation_time_s"): 2.0,
     ("controllers", "smf"): None,
     ("controllers", "ukf"): None,
+    ("controllers", "margin_scale"): None,
+    ("mpc", "margin_scale"): 1.0,
     ("", "process_type"): None,
     ("", "filters"): ["smf", "ukf"],
     ("scene", "generator"): None,

@@ -28,6 +28,7 @@ class Controller:
     risk_weight: float = 1.0
     risk_gamma: float = 1.0
     risk_eps: float = 0.05
+    margin_scale: float = 1.0  # multiplies the margin (support value, k sigma, the constant)
     smf: SMFParams | None = None  # the study's smf: section with this controller's overrides
     ukf: UKFParams | None = None  # the study's ukf: section with this controller's overrides
 
@@ -84,6 +85,7 @@ def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
         values["ukf"] = merged_params(cfg.ukf, values.get("ukf"), f"{where}.ukf")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    values.setdefault("margin_scale", cfg.mpc.margin_scale)
     ctrl = Controller(**values)
     if ctrl.margin == "constant" and ctrl.margin_constant is None:
         bx, by = cfg.noise.measurement.bound[:2]

@@ -200,7 +200,7 @@ def _row_dot(A: np.ndarray, k: int, i: int, x: np.ndarray) -> float:
 MARGIN_NONE = 0
 MARGIN_SUPPORT = 1  # scale * sqrt(n' P_pos n): "support" (scale 1) and "sigma" (kappa_sigma)
 MARGIN_CONSTANT = 2
-MARGIN_ZONOTOPE = 3  # ||G_pos,k' n||_1: "support" on a zonotopic SMF's sets (G_pos given)
+MARGIN_ZONOTOPE = 3  # scale * ||G_pos,k' n||_1: "support" on a zonotopic SMF's sets (G_pos given)
 
 
 @njit(**_NJIT)
@@ -310,7 +310,7 @@ def assemble(
             elif margin_mode == MARGIN_ZONOTOPE:
                 for gi in range(mg):
                     buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
-                m = _pairwise_sum(buf, mg)
+                m = margin_value * _pairwise_sum(buf, mg)
             else:
                 m = 0.0
             lo[row_obs + kj] = n_o + (clear[j] + m)

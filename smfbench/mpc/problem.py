@@ -91,14 +91,15 @@ class StepProblem:
     def margins(self, n: np.ndarray) -> np.ndarray:
         """Controller margins m_kj (N, J) for unit normals n (N, J, 2)."""
         c = self.ctrl
+        s = float(c.margin_scale)  # x * 1.0 is x: the default leaves every margin bit for bit
         if c.margin == "support" and self.G_pos is not None:
-            return zonotope_support_margins(self.G_pos, n)
+            return s * zonotope_support_margins(self.G_pos, n)
         if c.margin == "support":
-            return support_margins(self.P_pos, n, 1.0)
+            return support_margins(self.P_pos, n, 1.0 * s)
         if c.margin == "sigma":
-            return support_margins(self.P_pos, n, c.kappa_sigma)
+            return support_margins(self.P_pos, n, c.kappa_sigma * s)
         if c.margin == "constant":
-            return np.full(n.shape[:2], float(c.margin_constant))
+            return np.full(n.shape[:2], float(c.margin_constant) * s)
         return np.zeros(n.shape[:2])
 
     def required_distance(self, n: np.ndarray) -> np.ndarray:

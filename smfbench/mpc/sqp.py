@@ -161,10 +161,11 @@ class SQPController:
         self._clear_j = np.ascontiguousarray(self._clear[0])
         self._obs_c = np.ascontiguousarray(self.obstacles)
         c = self.ctrl
+        s = float(c.margin_scale)  # x * 1.0 is x: the default leaves every margin bit for bit
         self._margin_rule = {
-            "support": (kernels.MARGIN_SUPPORT, 1.0),
-            "sigma": (kernels.MARGIN_SUPPORT, float(c.kappa_sigma)),
-            "constant": (kernels.MARGIN_CONSTANT, float(c.margin_constant or 0.0)),
+            "support": (kernels.MARGIN_SUPPORT, 1.0 * s),
+            "sigma": (kernels.MARGIN_SUPPORT, float(c.kappa_sigma) * s),
+            "constant": (kernels.MARGIN_CONSTANT, float(c.margin_constant or 0.0) * s),
         }.get(c.margin, (kernels.MARGIN_NONE, 0.0))
         risk = (c.risk_weight, c.risk_gamma, c.risk_eps) if c.risk else (0.0, 0.0, 0.0)
         self._risk_args = (float(w.r_vehicle), *(float(v) for v in risk))

@@ -81,7 +81,7 @@ def paper_answer(loaded: Loaded, links: Links) -> str | None:
         f"- **The paper's scene, mixed (impulsive) noise:** SMF-MPC reaches the goal in "
         f"{_ci(mixed, 'smf_mpc')} of {n} trials, UKF-MPC in {_ci(mixed, 'ukf_mpc')}, R-MPC in "
         f"{_ci(mixed, 'r_mpc')} (Wilson 95%). The paper's \"SMF-MPC above "
-        f"{PAPER_SMF_MIXED:.0%}\" is {'reproduced' if held else 'not reproduced'}. "
+        f'{PAPER_SMF_MIXED:.0%}" is {"reproduced" if held else "not reproduced"}. '
         + links.to("Success rate per controller and scenario")
     )
 
@@ -155,7 +155,7 @@ def map_answer(loaded: Loaded, links: Links) -> str | None:
     """The navigation map on random scenes: in how many cells each of the pair wins."""
     from smfbench.report.map_sections import DEFAULT_PAIR, paired_cells
 
-    maps = [m for m in loaded.map_data() if m.kind != "filter"]
+    maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
     if not maps:
         return None
     m = maps[0]
@@ -198,7 +198,7 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
 
 def failures_answer(loaded: Loaded, links: Links) -> str | None:
     """How SMF-MPC fails on the random-scene map: the shares of its failure outcomes."""
-    maps = [m for m in loaded.map_data() if m.kind != "filter"]
+    maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
     if not maps:
         return None
     m = maps[0]
@@ -223,7 +223,26 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
     )
 
 
+def frontier_answer(loaded: Loaded, links: Links) -> str | None:
+    """The first stored frontier at its tightest budget: who arrives most, per setting."""
+    from smfbench.report.frontier import budget_summary, budgets
+
+    frontiers = [m for m in loaded.map_data() if m.is_frontier]
+    if not frontiers or not budgets(frontiers[0]):
+        return None
+    m = frontiers[0]
+    b = min(budgets(m))
+    return (
+        f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`, each controller at its best "
+        f"margin scale chosen on tuning trials, arrivals on held-out trials): "
+        + "; ".join(budget_summary(m, b))
+        + ". "
+        + links.to(f"Frontier {m.label}: arrivals at a collision budget")
+    )
+
+
 ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
+    frontier_answer,
     paper_answer,
     estimate_answer,
     guarantee_answer,

@@ -50,6 +50,11 @@ class MapData:
     def y_key(self) -> str:
         return str(self.spec["y"]["key"])
 
+    @property
+    def is_frontier(self) -> bool:
+        """A frontier (`smfbench frontier`): the margin scale is its y axis (report/frontier.py)."""
+        return isinstance(self.spec.get("frontier"), dict)
+
 
 def value_label(v: object) -> str:
     """An axis value as a short string (`[0.1,0.1,0.05,0.1]`, `uniform`, `0.05`)."""

@@ -358,6 +358,8 @@ def map_bullet(loaded: Loaded) -> str | None:
 
     parts = []
     for m in loaded.map_data():
+        if m.is_frontier:  # its own section and bullet (report/frontier.py)
+            continue
         if m.kind == "filter":
             df = filter_ratios(m)
             if df.empty:
@@ -420,7 +422,7 @@ def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
     for sw in loaded.sweeps:
         settings += [p.study for p in sw.points]
     for m in loaded.map_data():
-        if m.kind != "filter":
+        if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
             settings += [c.study for c in m.cells]
     tests = []
     for s in settings:
@@ -467,7 +469,28 @@ def payoff_bullet(loaded: Loaded) -> str | None:
     )
 
 
+def frontier_bullet(loaded: Loaded) -> str | None:
+    """Per stored frontier and budget: who arrives most within the budget, per setting."""
+    from smfbench.report.frontier import at_budget, budget_summary, budgets
+
+    parts = []
+    for m in (m for m in loaded.map_data() if m.is_frontier):
+        chosen = at_budget(m)
+        for b in budgets(m):
+            parts.append(
+                f"`{m.path.name}` at a {100 * b:g}% collision budget: "
+                + "; ".join(budget_summary(m, b, chosen))
+            )
+    if not parts:
+        return None
+    return (
+        "- *Arrivals at a collision budget* (each controller at the margin scale chosen on the "
+        "tuning trials, rates on the held-out trials): " + ". ".join(parts) + "."
+    )
+
+
 BULLETS: list[Callable[[Loaded], str | None]] = [
+    frontier_bullet,
     paper_claims_bullet,
     filter_bullet,
     navigation_bullet,

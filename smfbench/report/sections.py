@@ -715,8 +715,12 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
     for sw in loaded.sweeps:
         groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
     if loaded.maps:
+        from smfbench.report.frontier import frontier_sections
         from smfbench.report.map_sections import map_sections
 
         for m in loaded.map_data():
-            groups.append((f"Map {m.path.name}", map_sections(m, pair)))
+            if m.is_frontier:
+                groups.append((f"Frontier {m.path.name}", frontier_sections(m)))
+            else:
+                groups.append((f"Map {m.path.name}", map_sections(m, pair)))
     return groups

@@ -65,8 +65,13 @@ def run_map(
     backend: str = "loky",
     show_progress: bool = True,
     extra: list[str] | None = None,
+    spec_extra: dict | None = None,
+    resume_hint: str | None = None,
 ) -> Path:
-    """Validate every cell, then run them all under one progress bar; return the map folder."""
+    """Validate every cell, then run them all under one progress bar; return the map folder.
+
+    `spec_extra` goes into map.json beside the axes (a frontier's budgets); `resume_hint` is the
+    command an interrupted run names (default: this `smfbench map`)."""
     x, y = parse_axis(x_item, "--x"), parse_axis(y_item, "--y")
     cells = map_cells(x, y)
     kind = study_kind(config)
@@ -98,14 +103,31 @@ def run_map(
             resume,
             backend,
             show_progress,
+            spec_extra or {},
+            resume_hint or f"smfbench map {config} --x ... --y ... --out {out_dir} --resume",
         )
 
 
 def _run_locked(
-    config, kind, x, y, cells, cfgs, overrides, extra, out_dir, jobs, resume, backend, show_progress
+    config,
+    kind,
+    x,
+    y,
+    cells,
+    cfgs,
+    overrides,
+    extra,
+    out_dir,
+    jobs,
+    resume,
+    backend,
+    show_progress,
+    spec_extra,
+    resume_hint,
 ) -> Path:
     """The map's run once its folder is locked: map.json, the cells, the map's checksums."""
     spec = {
+        **spec_extra,
         "study": kind,
         "config_path": str(config),
         "overrides": list(extra or []),
@@ -119,7 +141,19 @@ def _run_locked(
     write_json(spec, out_dir / MAP_FILE)
     t0 = time.perf_counter()
     run = _run_filter_cells if kind == "filter" else _run_navigation_cells
-    run(config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show_progress, t0)
+    run(
+        config,
+        cells,
+        cfgs,
+        overrides,
+        out_dir,
+        jobs,
+        resume,
+        backend,
+        show_progress,
+        t0,
+        resume_hint,
+    )
     spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(jobs)})
     spec["backend"] = backend
     write_json(spec, out_dir / MAP_FILE)
@@ -137,15 +171,15 @@ def _cell_trial(cell: int, cfg, ctrls, trial: int, keep_steps: bool, inject=None
     return cell, run_trial(cfg, ctrls, trial, keep_steps, inject)
 
 
-def _interrupted(out_dir: Path, config: Path, done: int, total: int, what: str):
+def _interrupted(out_dir: Path, done: int, total: int, what: str, hint: str):
     return StudyInterrupted(
         f"interrupted: {done} of {total} {what} of the map are stored under {out_dir}; continue "
-        f"with `smfbench map {config} --x ... --y ... --out {out_dir} --resume`"
+        f"with `{hint}`"
     )
 
 
 def _run_navigation_cells(
-    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0, inject=None
+    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0, hint, inject=None
 ) -> None:
     """Every cell's missing trials in one fan-out; each cell's parts merged when all are in."""
     from smfbench.studies.runner import finalise, prepare_study, study_info
@@ -170,7 +204,7 @@ def _run_navigation_cells(
         )
     except KeyboardInterrupt:
         done = sum(len(p.store.done()) for p in preps)
-        raise _interrupted(out_dir, config, done, sum(c.trials for c in cfgs), "trials") from None
+        raise _interrupted(out_dir, done, sum(c.trials for c in cfgs), "trials", hint) from None
     wall = time.perf_counter() - t0
     for cfg, prep, ov in zip(cfgs, preps, overrides, strict=True):
         info = study_info(str(config), ov, wall, prep, jobs, backend)
@@ -193,7 +227,7 @@ def _filter_cell_trial(cell: int, cfg, noise: str, trial: int, save: bool):
 
 
 def _run_filter_cells(
-    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0
+    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0, hint
 ) -> None:
     """Filter-study cells in one fan-out; a cell is written as soon as its last trial is in.
 
@@ -230,7 +264,7 @@ def _run_filter_cells(
             _filter_cell_trial, tasks, f"map {out_dir.name}", jobs, backend, show, on_result=store
         )
     except KeyboardInterrupt:
-        raise _interrupted(out_dir, config, written, len(cells), "cells") from None
+        raise _interrupted(out_dir, written, len(cells), "cells", hint) from None
 
 
 def cell_folders(map_dir: Path) -> list[Path]:

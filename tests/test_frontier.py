@@ -1,0 +1,340 @@
+"""Frontiers (issue 20): the margin-scale knob, the held-out choice at a collision budget, the
+verdict's paired test, and `smfbench frontier` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from smfbench.cli import app
+from smfbench.config import load_navigation
+from smfbench.mpc.controllers import resolve_all
+from smfbench.report.data import NavStudy
+from smfbench.report.frontier import (
+    at_budget,
+    choose_scale,
+    frontier_points,
+    set_minus_covariance,
+)
+from smfbench.report.map_sections import MapCell, MapData, load_map
+from smfbench.store.stats import mcnemar_exact
+
+from conftest import CONFIGS, study_trials
+
+runner = CliRunner()
+
+
+# ---- the knob
+
+
+def test_margin_scale_defaults_to_the_mpc_value_and_a_controller_overrides_it():
+    cfg = load_navigation(CONFIGS / "mixed.yaml", ["mpc.margin_scale=2"])
+    assert {c.name: c.margin_scale for c in resolve_all(cfg)} == {
+        "smf_mpc": 2.0,
+        "ukf_mpc": 2.0,
+        "r_mpc": 2.0,
+    }
+    cfg = load_navigation(
+        CONFIGS / "mixed.yaml",
+        ["controllers=[smf_mpc, {name: wide, preset: ukf_mpc, margin_scale: 3}]"],
+    )
+    assert {c.name: c.margin_scale for c in resolve_all(cfg)} == {"smf_mpc": 1.0, "wide": 3.0}
+
+
+def test_margin_scale_left_at_1_keeps_the_config_hash():
+    from smfbench.config import config_hash
+
+    plain = load_navigation(CONFIGS / "mixed.yaml")
+    stored = json.loads((CONFIGS.parent / "results" / "mixed" / "meta.json").read_text())
+    assert config_hash(plain) == stored["config_hash"]
+    assert (
+        config_hash(load_navigation(CONFIGS / "mixed.yaml", ["mpc.margin_scale=1"]))
+        == (stored["config_hash"])
+    )
+    assert (
+        config_hash(load_navigation(CONFIGS / "mixed.yaml", ["mpc.margin_scale=2"]))
+        != (stored["config_hash"])
+    )
+
+
+@pytest.mark.parametrize("name", ["smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"])
+def test_the_scale_multiplies_each_controllers_margin_in_the_qp_rows(name):
+    """At scale s the obstacle rows of the QP (compiled and numpy assembly alike) ask for the
+    clearance plus s times the scale-1 margin: the support value, k sigma or the constant."""
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc.controllers import resolve
+    from smfbench.mpc.problem import MPCWeights, StepProblem
+    from smfbench.mpc.sqp import SQPController, linearise
+    from smfbench.sim.noise import channel_model
+
+    from conftest import random_step_inputs
+
+    cfg = NavigationConfig()
+    W, obs = MPCWeights.from_config(cfg), np.asarray(cfg.scene.obstacles, float)
+    proc = channel_model(cfg.noise.process)
+    rng = np.random.default_rng(20)
+    base = resolve(name, cfg)
+    for _ in range(10):
+        x0, u_prev, u_red, ref_states = random_step_inputs(rng, W.N, W.Nc, (0, 1.5))
+        A0 = rng.normal(size=(4, 4))
+        P_est = 0.01 * (A0 @ A0.T + 0.1 * np.eye(4))
+        G_est = np.linalg.cholesky(P_est) if name == "smf_zono_mpc" else None
+        lows = {}
+        for s in (1.0, 2.5):
+            ctrl = type(base)(**{**base.__dict__, "margin_scale": s})
+            sq = SQPController(W, ctrl, obs, cfg.mpc, proc.b, proc.covariance())
+            pb = StepProblem(W, ctrl, x0, u_prev, ref_states, obs, None)
+            x_nom = pb.rollout(u_red)
+            A, B, f_nom = linearise(x_nom, pb.expand(u_red), W.dt, W.wheelbase)
+            pb.P_pos = sq.stage_shapes(P_est, x_nom, A)
+            pb.G_pos = sq.stage_generators(G_est, x_nom, A)
+            rows = slice(sq.st.row_obs, sq.st.row_obs + W.N * len(obs))
+            compiled = sq._assemble(pb, x_nom, u_red, A, B, f_nom, ref_states)[3][rows].copy()
+            numpy = sq._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref_states)[3][rows]
+            np.testing.assert_allclose(compiled, numpy, rtol=1e-12, atol=1e-12)
+            n = margins_normals(pb, x_nom, obs)
+            n_o = (n * obs[None, :, :2]).sum(axis=2)
+            clear = obs[None, :, 2] + W.r_vehicle + W.safety_margin
+            lows[s] = (compiled.reshape(W.N, len(obs)) - n_o - clear, pb.margins(n))
+        (m1_rows, m1), (m2_rows, m2) = lows[1.0], lows[2.5]
+        assert np.all(m1 > 0)
+        np.testing.assert_allclose(m1_rows, m1, atol=1e-9)
+        np.testing.assert_allclose(m2, 2.5 * m1, rtol=1e-12)
+        np.testing.assert_allclose(m2_rows, 2.5 * m1_rows, rtol=1e-6, atol=1e-9)
+
+
+def margins_normals(pb, x_nom, obs):
+    """The unit normals the assembly uses: from each obstacle to the planned positions."""
+    from smfbench.mpc.margins import normals
+
+    return normals(x_nom[1:, :2], obs)
+
+
+# ---- choosing on tuning trials, reporting on held-out ones
+
+
+def _study(rows: list[tuple[str, int, bool, str]], kinds: dict[str, str]) -> NavStudy:
+    t = pd.DataFrame(rows, columns=["controller", "trial", "success", "outcome"])
+    meta = {"controllers": [{"name": c, "margin": k} for c, k in kinds.items()]}
+    return NavStudy(Path("synthetic"), meta, t, "synthetic", list(kinds))
+
+
+def _outcomes(ctrl: str, tuning: list[str], held_out: list[str]):
+    """Rows of one controller: tuning outcomes on even trials, held-out ones on odd trials."""
+    rows = [(ctrl, 2 * i, o == "reached", o) for i, o in enumerate(tuning)]
+    return rows + [(ctrl, 2 * i + 1, o == "reached", o) for i, o in enumerate(held_out)]
+
+
+KINDS = {"smf_like": "support", "ukf_like": "sigma", "reckless": "sigma"}
+
+
+def _synthetic_frontier() -> MapData:
+    """One setting, scales 1 and 2, 10 tuning and 10 held-out trials per controller.
+
+    smf_like: the best tuning (scale 1, 10/10 arrivals) is not the best held out (scale 1 has
+    3/10 held out, scale 2 has 9/10). ukf_like: scale 1 collides on the tuning trials (2/10),
+    scale 2 arrives 5/10 on both halves. reckless: collides at every scale.
+    """
+    R, C, T = "reached", "collision", "timeout"
+    by_scale = {
+        1.0: _outcomes("smf_like", [R] * 10, [R] * 3 + [T] * 7)
+        + _outcomes("ukf_like", [C] * 2 + [R] * 8, [R] * 10)
+        + _outcomes("reckless", [C] * 5 + [R] * 5, [C] * 5 + [R] * 5),
+        2.0: _outcomes("smf_like", [R] * 6 + [T] * 4, [R] * 9 + [T])
+        + _outcomes("ukf_like", [R] * 5 + [T] * 5, [T] * 5 + [R] * 5)
+        + _outcomes("reckless", [C] * 3 + [R] * 7, [C] * 3 + [R] * 7),
+    }
+    cells = [
+        MapCell(f"type=A,margin_scale={s:g}", 0, iy, "A", s, _study(rows, KINDS))
+        for iy, (s, rows) in enumerate(by_scale.items())
+    ]
+    spec = {
+        "x": {"key": "noise.measurement.type", "values": ["A"]},
+        "y": {"key": "mpc.margin_scale", "values": [1.0, 2.0]},
+        "frontier": {"budgets": [0.05]},
+    }
+    return MapData(Path("synthetic"), spec, "navigation", cells, "synthetic")
+
+
+def test_the_scale_is_chosen_on_tuning_trials_and_its_rate_reported_held_out():
+    m = _synthetic_frontier()
+    chosen = at_budget(m).set_index("controller")
+    smf = chosen.loc["smf_like"]
+    assert smf.scale == 1.0  # best on the tuning trials (10/10), not on the held-out (3/10)
+    assert smf.tuning_arrival_rate == 1.0 and smf.arrival_rate == pytest.approx(0.3)
+    assert smf.arrivals == 3 and smf.n_held_out == 10
+    ukf = chosen.loc["ukf_like"]
+    assert ukf.scale == 2.0 and ukf.arrival_rate == pytest.approx(0.5)  # scale 1 over budget
+    reckless = chosen.loc["reckless"]
+    assert math.isnan(reckless.scale) and reckless.arrival_rate == 0.0  # nothing within budget
+
+
+def test_the_verdict_is_an_exact_mcnemar_on_the_held_out_trials_at_the_chosen_scales():
+    m = _synthetic_frontier()
+    v = at_budget(m).iloc[0]
+    assert (v.best, v.runner_up) == ("ukf_like", "smf_like")
+    # held out, ukf_like at scale 2 arrives on trials 11,13,...,19 (the last five); smf_like at
+    # scale 1 on the first three: 5 vs 3 discordant trials
+    ukf = np.array([False] * 5 + [True] * 5)
+    smf = np.array([True] * 3 + [False] * 7)
+    b, c = int((ukf & ~smf).sum()), int((smf & ~ukf).sum())
+    assert (v.best_only, v.runner_up_only) == (b, c) == (5, 3)
+    assert v.p_value == pytest.approx(mcnemar_exact(b, c))
+    assert v.verdict == "none significantly"  # one setting: Holm leaves p as it is, p = 0.73
+
+
+def test_choose_scale_breaks_ties_to_fewer_collisions_then_the_larger_scale():
+    rows = pd.DataFrame(
+        {
+            "scale": [0.5, 1.0, 2.0, 3.0],
+            "collision_rate": [0.02, 0.0, 0.0, 0.0],
+            "arrival_rate": [0.9, 0.9, 0.9, 0.8],
+        }
+    )
+    assert choose_scale(rows, 0.05) == 2.0
+    assert choose_scale(rows, 0.0) == 2.0
+    assert choose_scale(rows.assign(collision_rate=0.1), 0.05) is None
+
+
+def test_pareto_points_are_exactly_the_undominated_ones():
+    m = _synthetic_frontier()
+    pts = frontier_points(m)
+    allp = pts[pts["part"] == "all"].set_index(["controller", "scale"])
+    # smf_like: scale 1 (0 col, 65% arr) and 2 (0 col, 75%): 2 dominates 1
+    assert not allp.loc[("smf_like", 1.0), "pareto"] and allp.loc[("smf_like", 2.0), "pareto"]
+    # ukf_like: scale 1 (10% col, 90% arr), scale 2 (0%, 50%): neither dominates
+    assert allp.loc[("ukf_like", 1.0), "pareto"] and allp.loc[("ukf_like", 2.0), "pareto"]
+    assert allp.loc[("smf_like", 1.0), "arrival_rate"] == pytest.approx(13 / 20)
+
+
+def test_set_minus_covariance_compares_the_best_of_each_family():
+    m = _synthetic_frontier()
+    df = set_minus_covariance(m, at_budget(m), 0.05)
+    r = df.iloc[0]
+    assert r.best_set_based == pytest.approx(0.3) and r.best_covariance_based == pytest.approx(0.5)
+    assert r.difference == pytest.approx(-0.2)
+
+
+# ---- the command
+
+
+def _small_config(tmp_path: Path) -> Path:
+    raw = yaml.safe_load((CONFIGS / "mixed.yaml").read_text())
+    raw["scene"]["max_time_s"] = 6.0
+    path = tmp_path / "frontier.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+@pytest.mark.slow
+def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path):
+    config, out = _small_config(tmp_path), tmp_path / "fr"
+    n = study_trials(2)
+    args = [
+        "frontier",
+        str(config),
+        "--scale",
+        "1,2",
+        "--x",
+        "noise.measurement.type=uniform,mixed",
+    ]
+    res = runner.invoke(app, [*args, "--trials", str(n), "--jobs", "2", "--out", str(out), "-q"])
+    assert res.exit_code == 0, res.output
+    spec = json.loads((out / "map.json").read_text())
+    assert spec["frontier"]["budgets"] == [0.01, 0.05]
+    assert spec["y"] == {"key": "mpc.margin_scale", "values": [1, 2]}
+    m = load_map(out)
+    assert len(m.cells) == 4
+    for c in m.cells:  # every controller, every trial, the cell's scale in its config
+        assert c.study.meta["config"]["mpc"]["margin_scale"] == float(c.y)
+        assert sorted(c.study.trials.groupby("controller").size()) == [n, n, n]
+    # trial i sees the same noise at every scale: the true start state and scene agree
+    a, b = (c.study.trials for c in m.cells if c.x == "mixed")
+    assert (a["seed"].to_numpy() == b["seed"].to_numpy()).all()
+    from smfbench.report.render import report
+
+    text = report([out], "markdown", console=None_console())
+    assert "arrivals at a collision budget" in text and "verdict per setting" in text
+    res = runner.invoke(app, ["plot", str(out)])
+    assert res.exit_code == 0, res.output
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert pngs == [
+        "frontier_mixed.png",
+        "frontier_set_minus_covariance.png",
+        "frontier_uniform.png",
+    ]
+    # resumable: a second run with --resume runs nothing new and keeps the tables
+    before = (out / "type=mixed,margin_scale=2" / "trials.parquet").read_bytes()
+    res = runner.invoke(app, [*args, "--trials", str(n), "--out", str(out), "--resume", "-q"])
+    assert res.exit_code == 0, res.output
+    after = pd.read_parquet(out / "type=mixed,margin_scale=2" / "trials.parquet")
+    assert len(after) == 3 * n and before
+
+
+def None_console():  # noqa: N802 - a console that prints nowhere
+    import io
+
+    from rich.console import Console
+
+    return Console(file=io.StringIO())
+
+
+@pytest.mark.parametrize(
+    "extra, field",
+    [
+        (["--scale", "0,1"], "--scale"),
+        (["--scale", "1,abc"], "--scale"),
+        (["--scale", "1,1"], "--scale"),
+        (["--budget", "1.5"], "--budget"),
+        (["--x", "mpc.margin_scale=1,2"], "--x"),
+    ],
+)
+def test_frontier_input_errors_exit_2_naming_the_flag_and_write_nothing(tmp_path, extra, field):
+    out = tmp_path / "fr"
+    res = runner.invoke(app, ["frontier", str(CONFIGS / "mixed.yaml"), "--out", str(out), *extra])
+    assert res.exit_code == 2, res.output
+    assert field in res.output and "Traceback" not in res.output
+    assert not out.exists()
+
+
+def test_frontier_refuses_a_filter_config(tmp_path):
+    res = runner.invoke(
+        app, ["frontier", str(CONFIGS / "filter.yaml"), "--out", str(tmp_path / "f")]
+    )
+    assert res.exit_code == 2 and "navigation config" in res.output
+
+
+def test_the_make_target_runs_the_frontier_config_with_every_family_and_scale():
+    import shlex
+    import subprocess
+
+    from smfbench.studies.frontier import DEFAULT_SCALES, parse_scales
+    from smfbench.studies.map import parse_axis
+
+    text = subprocess.run(
+        ["make", "-n", "--no-print-directory", "frontier-random"],
+        cwd=CONFIGS.parent,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.replace("\\\n", " ")
+    (line,) = {ln for ln in text.splitlines() if " frontier configs/frontier_random.yaml" in ln}
+    argv = shlex.split(line)
+    assert parse_scales(argv[argv.index("--scale") + 1]) == list(DEFAULT_SCALES)
+    key, values = parse_axis(argv[argv.index("--x") + 1], "--x")
+    assert key == "noise.measurement.type" and len(values) == 6
+    cfg = load_navigation(CONFIGS / "frontier_random.yaml")
+    assert [c.name for c in resolve_all(cfg)] == [
+        "smf_mpc",
+        "smf_zono_mpc",
+        "ukf_mpc",
+        "ukf_mpc_gated",
+        "r_mpc",
+    ]
