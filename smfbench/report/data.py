@@ -1,4 +1,5 @@
-"""Loading and validating the study folders a report covers (meta.json, parquet, sweep.json)."""
+"""Loading and validating the study folders a report covers (meta.json, parquet, sweep.json,
+map.json)."""
 
 from __future__ import annotations
 
@@ -175,6 +176,64 @@ def discover(root: Path) -> tuple[list[Path], list[Path], list[Path]]:
 
 
 @dataclass
+class MapCell:
+    """One cell of a map: its grid position, axis values and study."""
+
+    name: str
+    ix: int
+    iy: int
+    x: object
+    y: object
+    study: NavStudy | FilterStudy
+
+
+@dataclass
+class MapData:
+    """A map folder: map.json and one study per cell."""
+
+    path: Path
+    spec: dict
+    kind: str
+    cells: list[MapCell]
+    label: str = ""
+
+    @property
+    def x_key(self) -> str:
+        return str(self.spec["x"]["key"])
+
+    @property
+    def y_key(self) -> str:
+        return str(self.spec["y"]["key"])
+
+
+def load_map(folder: Path) -> MapData:
+    """Read a map folder: map.json and every cell's study (all cells must be finished)."""
+    folder = Path(folder)
+    spec = read_json(folder / "map.json")
+    try:
+        kind = str(spec["study"])
+        raw = [
+            (str(c["name"]), str(c["dir"]), int(c["ix"]), int(c["iy"]), c["x"], c["y"])
+            for c in spec["cells"]
+        ]
+        for axis in ("x", "y"):
+            spec[axis] = {"key": str(spec[axis]["key"]), "values": list(spec[axis]["values"])}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ResultsError(
+            f"{folder / 'map.json'}: expected study, x, y and cells [{{name, dir, ix, iy, x, y}}] "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
+    cells = []
+    for name, sub, ix, iy, x, y in raw:
+        d = folder / sub
+        if not (d / "meta.json").exists():
+            raise ResultsError(f"{d}: map cell {name!r} has no meta.json (unfinished: --resume)")
+        study = load_filter(d) if kind == "filter" else load_navigation(d)
+        cells.append(MapCell(name, ix, iy, x, y, study))
+    return MapData(folder, spec, kind, cells, folder.name)
+
+
+@dataclass
 class Loaded:
     """Everything one report covers."""
 
@@ -182,13 +241,11 @@ class Loaded:
     filters: list[FilterStudy]
     sweeps: list[Sweep]
     maps: list[Path] = field(default_factory=list)
-    _map_data: list | None = field(default=None, repr=False, compare=False)
+    _map_data: list[MapData] | None = field(default=None, repr=False, compare=False)
 
-    def map_data(self) -> list:
-        """Every map folder read once (map_sections.MapData: map.json and its cells' studies)."""
+    def map_data(self) -> list[MapData]:
+        """Every map folder read once (map.json and its cells' studies)."""
         if self._map_data is None:
-            from smfbench.report.map_sections import load_map
-
             self._map_data = [load_map(d) for d in self.maps]
         return self._map_data
 

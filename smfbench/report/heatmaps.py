@@ -12,11 +12,10 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, TwoSlopeNorm  # noqa: E402
 from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
+from smfbench.report.data import MapData, load_map  # noqa: E402
 from smfbench.report.map_sections import (  # noqa: E402
     DEFAULT_PAIR,
-    MapData,
     filter_ratios,
-    load_map,
     paired_cells,
     value_label,
 )

@@ -3,85 +3,25 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import yaml
 
 from smfbench.errors import ResultsError
-from smfbench.report.data import FilterStudy, NavStudy, load_filter, load_navigation
+from smfbench.report.data import MapCell, MapData
 from smfbench.report.sections import ALPHA, Section, _fmt_p, success_cell
-from smfbench.store.results import read_json, read_parquet
+from smfbench.store.results import read_parquet
 from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 
 DEFAULT_PAIR = ("smf_mpc", "ukf_mpc")
 STATES = ("px", "py", "theta", "v", "pos")
 
 
-@dataclass
-class MapCell:
-    """One cell of a map: its grid position, axis values and study."""
-
-    name: str
-    ix: int
-    iy: int
-    x: object
-    y: object
-    study: NavStudy | FilterStudy
-
-
-@dataclass
-class MapData:
-    """A map folder: map.json and one study per cell."""
-
-    path: Path
-    spec: dict
-    kind: str
-    cells: list[MapCell]
-    label: str = ""
-
-    @property
-    def x_key(self) -> str:
-        return str(self.spec["x"]["key"])
-
-    @property
-    def y_key(self) -> str:
-        return str(self.spec["y"]["key"])
-
-
 def value_label(v: object) -> str:
     """An axis value as a short string (`[0.1,0.1,0.05,0.1]`, `uniform`, `0.05`)."""
     text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
     return text.replace(" ", "")
-
-
-def load_map(folder: Path) -> MapData:
-    """Read a map folder: map.json and every cell's study (all cells must be finished)."""
-    folder = Path(folder)
-    spec = read_json(folder / "map.json")
-    try:
-        kind = str(spec["study"])
-        raw = [
-            (str(c["name"]), str(c["dir"]), int(c["ix"]), int(c["iy"]), c["x"], c["y"])
-            for c in spec["cells"]
-        ]
-        for axis in ("x", "y"):
-            spec[axis] = {"key": str(spec[axis]["key"]), "values": list(spec[axis]["values"])}
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ResultsError(
-            f"{folder / 'map.json'}: expected study, x, y and cells [{{name, dir, ix, iy, x, y}}] "
-            f"({type(exc).__name__}: {exc})"
-        ) from None
-    cells = []
-    for name, sub, ix, iy, x, y in raw:
-        d = folder / sub
-        if not (d / "meta.json").exists():
-            raise ResultsError(f"{d}: map cell {name!r} has no meta.json (unfinished: --resume)")
-        study = load_filter(d) if kind == "filter" else load_navigation(d)
-        cells.append(MapCell(name, ix, iy, x, y, study))
-    return MapData(folder, spec, kind, cells, folder.name)
 
 
 def _short(key: str) -> str:

@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable, Iterable
 
 from smfbench.report.data import STATE_LABELS, FilterStudy, Loaded, NavStudy
+from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, paired_cells
 from smfbench.report.sections import OUTCOMES, _all_controllers, _paired_tests, _rates
 from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none
 
@@ -352,8 +353,6 @@ def outliers_bullet(loaded: Loaded) -> str | None:
 
 def map_bullet(loaded: Loaded) -> str | None:
     """Per stored map: the cells where the chosen pair differs significantly (Holm)."""
-    from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, paired_cells
-
     parts = []
     for m in loaded.map_data():
         if m.kind == "filter":

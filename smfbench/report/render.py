@@ -15,13 +15,13 @@ from rich.table import Table
 from rich.text import Text
 
 from smfbench.errors import ResultsError
+from smfbench.report.contents import build
 from smfbench.report.data import STATE_LABELS, Loaded, load
 from smfbench.report.sections import (
     Section,
     _fmt,
     _nan_to_none,
     _versions_text,
-    build,
     errored_line,
     success_cell,
 )

@@ -687,36 +687,3 @@ def _versions_text(metas: list[dict]) -> str:
     order = ["smfbench", "python", *(p for p in PACKAGES if p != "smfbench")]
     names = [n for n in order if n in found] + sorted(set(found) - set(order))
     return ", ".join(f"{n} {' / '.join(sorted(found[n]))}" for n in names) or "versions unknown"
-
-
-def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str, list[Section]]]:
-    """The report's sections, grouped under headings (`pair`: the two controllers maps compare)."""
-    groups: list[tuple[str, list[Section]]] = []
-    if loaded.navigation or loaded.filters or loaded.sweeps:  # a map's cells list their own
-        groups.append(("Provenance", [studies_section(loaded)]))
-    nav = loaded.navigation
-    if nav:
-        groups.append(
-            (
-                "Navigation studies",
-                [
-                    success_section(nav),
-                    outcome_section(nav),
-                    paired_section(nav),
-                    rmse_section(nav),
-                    kl_section(nav),
-                    kl_correlation_section(nav),
-                    path_section(nav),
-                ],
-            )
-        )
-    if loaded.filters:
-        groups.append(("Filter study", filter_sections(loaded.filters)))
-    for sw in loaded.sweeps:
-        groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
-    if loaded.maps:
-        from smfbench.report.map_sections import map_sections
-
-        for m in loaded.map_data():
-            groups.append((f"Map {m.path.name}", map_sections(m, pair)))
-    return groups

@@ -1,0 +1,49 @@
+"""The report's contents: every table of the loaded studies and maps, grouped under headings."""
+
+from __future__ import annotations
+
+from smfbench.report.data import Loaded
+from smfbench.report.map_sections import map_sections
+from smfbench.report.sections import (
+    Section,
+    filter_sections,
+    kl_correlation_section,
+    kl_section,
+    outcome_section,
+    paired_section,
+    path_section,
+    rmse_section,
+    studies_section,
+    success_section,
+    sweep_sections,
+)
+
+
+def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str, list[Section]]]:
+    """The report's sections, grouped under headings (`pair`: the two controllers maps compare)."""
+    groups: list[tuple[str, list[Section]]] = []
+    if loaded.navigation or loaded.filters or loaded.sweeps:  # a map's cells list their own
+        groups.append(("Provenance", [studies_section(loaded)]))
+    nav = loaded.navigation
+    if nav:
+        groups.append(
+            (
+                "Navigation studies",
+                [
+                    success_section(nav),
+                    outcome_section(nav),
+                    paired_section(nav),
+                    rmse_section(nav),
+                    kl_section(nav),
+                    kl_correlation_section(nav),
+                    path_section(nav),
+                ],
+            )
+        )
+    if loaded.filters:
+        groups.append(("Filter study", filter_sections(loaded.filters)))
+    for sw in loaded.sweeps:
+        groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
+    for m in loaded.map_data():
+        groups.append((f"Map {m.path.name}", map_sections(m, pair)))
+    return groups
