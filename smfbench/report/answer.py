@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from smfbench.report.data import Loaded, NavStudy
+from smfbench.report.map_sections import DEFAULT_PAIR, paired_cells
 from smfbench.report.narrative import (
     ALPHA,
     PAPER_SMF_MIXED,
@@ -153,8 +154,6 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
 
 def map_answer(loaded: Loaded, links: Links) -> str | None:
     """The navigation map on random scenes: in how many cells each of the pair wins."""
-    from smfbench.report.map_sections import DEFAULT_PAIR, paired_cells
-
     maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
     if not maps:
         return None

@@ -18,7 +18,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from smfbench.report.map_sections import MapData, value_label
+from smfbench.report.data import MapData
+from smfbench.report.map_sections import value_label
 from smfbench.report.sections import ALPHA, Section, _fmt_p, success_cell
 from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 

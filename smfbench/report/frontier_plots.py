@@ -13,9 +13,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
+from smfbench.report.data import MapData  # noqa: E402
 from smfbench.report.frontier import at_budget, budgets, frontier_points, set_minus_covariance  # noqa: E402
 from smfbench.report.heatmaps import _annotate  # noqa: E402
-from smfbench.report.map_sections import MapData  # noqa: E402
 
 
 def _file_part(setting: str) -> str:
