@@ -143,8 +143,4 @@ def plot_map(
     out.mkdir(parents=True, exist_ok=True)
     if m.kind == "filter":
         return [_rmse_ratio(m, out)]
-    if m.is_frontier:
-        from smfbench.report.frontier_plots import plot_frontier
-
-        return plot_frontier(m, out)
     return [_success_difference(m, pair or DEFAULT_PAIR, out), _collision(m, out)]

@@ -64,9 +64,7 @@ def render(study_dir: Path, out_dir: Path | None = None) -> Rendered:
     if not study_dir.is_dir():
         raise ResultsError(f"{study_dir}: no such folder")
     if (study_dir / "map.json").is_file():
-        from smfbench.report.heatmaps import plot_map
-
-        paths = plot_map(study_dir, out_dir)
+        paths = _plot_map_folder(study_dir, out_dir)
         _checksum_inside(study_dir, paths)
         return Rendered([Drawn(p, None) for p in paths])
     meta = _meta(study_dir)
@@ -81,6 +79,22 @@ def render(study_dir: Path, out_dir: Path | None = None) -> Rendered:
     drawn = PLOTTERS[kind](study_dir, meta, out, skipped)
     _checksum_inside(study_dir, [d.path for d in drawn])
     return Rendered(drawn, skipped)
+
+
+def _plot_map_folder(map_dir: Path, out_dir: Path | None) -> list[Path]:
+    """A map's heatmaps, or a frontier's figures (its map.json has a `frontier` entry)."""
+    from smfbench.store.results import read_json
+
+    if not isinstance(read_json(map_dir / "map.json").get("frontier"), dict):
+        from smfbench.report.heatmaps import plot_map
+
+        return plot_map(map_dir, out_dir)
+    from smfbench.report.data import load_map
+    from smfbench.report.frontier_plots import plot_frontier
+
+    out = Path(out_dir) if out_dir is not None else map_dir / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    return plot_frontier(load_map(map_dir), out)
 
 
 def _checksum_inside(study_dir: Path, paths: list[Path]) -> None:
