@@ -10,15 +10,25 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from smfbench.errors import ConfigError
+from smfbench.names import safe_component
 
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 PosInt = Annotated[int, Field(gt=0)]
 Vec4NonNeg = tuple[NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat]
+# a study's `name` is its default folder under results/: one safe path component (names.py)
+FolderName = Annotated[str, AfterValidator(safe_component)]
 
 DEFAULT_PROCESS_BOUND = (0.01, 0.01, 0.005, 0.02)
 DEFAULT_MEASUREMENT_BOUND = (0.10, 0.10, 0.05, 0.10)
@@ -148,7 +158,7 @@ class Phase(Strict):
 class FilterConfig(Strict):
     """The filter study: open-loop manoeuvre, SMF vs UKF under several noise types."""
 
-    name: str = "filter"
+    name: FolderName = "filter"
     seed: Annotated[int, Field(ge=0)] = 2026
     trials: PosInt = 100
     steps: PosInt = 200
@@ -372,7 +382,7 @@ class ControllerSpec(Strict):
 class NavigationConfig(Strict):
     """A navigation study: one scene and noise, several controllers, many trials."""
 
-    name: str = "scenario"
+    name: FolderName = "scenario"
     seed: Annotated[int, Field(ge=0)] = 2026
     trials: PosInt = 100
     model: ModelParams = ModelParams()

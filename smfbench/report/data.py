@@ -10,6 +10,7 @@ from pathlib import Path
 import pandas as pd
 
 from smfbench.errors import ResultsError
+from smfbench.names import unsafe_reason
 from smfbench.store.results import read_json, read_parquet
 
 RESULTS_ROOT = Path("results")
@@ -99,6 +100,13 @@ def _controller_order(meta: dict, present) -> list[str]:
     return ordered + sorted(set(present) - set(ordered))
 
 
+def _check_dir(sub: str, path: Path, field: str) -> None:
+    """A stored sub-folder name must be one safe path component: reading stays inside."""
+    reason = unsafe_reason(sub)
+    if reason is not None:
+        raise ResultsError(f"{path}: field '{field}': {reason}")
+
+
 def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
     """Read a navigation study folder (meta.json, trials.parquet)."""
     folder = Path(folder)
@@ -135,8 +143,9 @@ def load_sweep(folder: Path) -> Sweep:
         keys = [str(k) for k in spec["keys"]]
         raw_points = list(spec["points"])
         points = []
-        for p in raw_points:
+        for i, p in enumerate(raw_points):
             name, values, sub = str(p["name"]), dict(p["values"]), str(p["dir"])
+            _check_dir(sub, path, f"points[{i}].dir")
             points.append((name, values, sub))
     except (KeyError, TypeError, ValueError) as exc:
         raise ResultsError(
@@ -223,6 +232,8 @@ def load_map(folder: Path) -> MapData:
             f"{folder / 'map.json'}: expected study, x, y and cells [{{name, dir, ix, iy, x, y}}] "
             f"({type(exc).__name__}: {exc})"
         ) from None
+    for i, (_, sub, *_rest) in enumerate(raw):
+        _check_dir(sub, folder / "map.json", f"cells[{i}].dir")
     cells = []
     for name, sub, ix, iy, x, y in raw:
         d = folder / sub

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
 from smfbench.errors import ConfigError, StudyInterrupted
+from smfbench.names import unsafe_reason
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import check_writable, file_checksums, read_json, write_json
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
@@ -41,7 +42,7 @@ def map_cells(x: tuple[str, list], y: tuple[str, list]) -> list[Cell]:
     """The cells of the grid, x outer, y inner; folder names as in `sweep` (`key=v,key=w`)."""
     if x[0] == y[0]:
         raise ConfigError(f"map: --x and --y name the same key {x[0]!r}")
-    points = grid_points({x[0]: x[1], y[0]: y[1]})
+    points = grid_points({x[0]: x[1], y[0]: y[1]}, {x[0]: "--x", y[0]: "--y"})
     cells = []
     for k, p in enumerate(points):
         ix, iy = divmod(k, len(y[1]))
@@ -74,7 +75,13 @@ def run_map(
     base = list(extra or []) + ([f"trials={trials}"] if trials else [])
     overrides = [base + [f"{x[0]}={_dump(c.x)}", f"{y[0]}={_dump(c.y)}"] for c in cells]
     cfgs = [load(config, ov) for ov in overrides]
-    out_dir = Path(out_dir) if out_dir else Path("results") / f"map_{cfgs[0].name}"
+    if out_dir is None:
+        folder = f"map_{cfgs[0].name}"
+        reason = unsafe_reason(folder)
+        if reason is not None:  # `name` itself is checked when the config is read
+            raise ConfigError(f"{config}: field 'name': the map's folder {reason}")
+        out_dir = Path("results") / folder
+    out_dir = Path(out_dir)
     from smfbench.studies.runner import check_study
 
     for cfg in cfgs:  # everything knowable before the first trial, before anything is written

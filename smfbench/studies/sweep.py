@@ -10,6 +10,7 @@ import yaml
 
 from smfbench.config import load_navigation
 from smfbench.errors import ConfigError
+from smfbench.names import unsafe_reason
 from smfbench.store.results import file_checksums, write_json
 
 
@@ -53,19 +54,33 @@ def _split_top_level(raw: str) -> list[str]:
     return [p.strip() for p in parts]
 
 
-def grid_points(grid: dict[str, list[object]]) -> list[SweepPoint]:
-    """The grid product in the order given; folder names like `outlier_prob=0.05`."""
+def grid_points(
+    grid: dict[str, list[object]], flags: dict[str, str] | None = None
+) -> list[SweepPoint]:
+    """The grid product in the order given; folder names like `outlier_prob=0.05`, each one safe
+    path component (else ConfigError naming the flag and key: `flags` maps key -> `--x`, ...)."""
     keys = list(grid)
     points = []
     for combo in itertools.product(*(grid[k] for k in keys)):
-        name = ",".join(
+        parts = [
             f"{k.split('.')[-1]}={_dump(v).replace(' ', '')}"
             for k, v in zip(keys, combo, strict=True)
-        )
-        points.append(SweepPoint(name.replace("/", "_"), dict(zip(keys, combo, strict=True))))
+        ]
+        for k, part in zip(keys, parts, strict=True):
+            _check_folder(part, k, (flags or {}).get(k, "--set"))
+        name = ",".join(parts)
+        _check_folder(name, ",".join(keys), "--set" if flags is None else "/".join(flags.values()))
+        points.append(SweepPoint(name, dict(zip(keys, combo, strict=True))))
     if len({p.name for p in points}) != len(points):
         raise ConfigError("sweep: two grid points share a folder name; use distinct values")
     return points
+
+
+def _check_folder(name: str, key: str, flag: str) -> None:
+    """A grid point's folder name must be one safe path component (smfbench.names)."""
+    reason = unsafe_reason(name)
+    if reason is not None:
+        raise ConfigError(f"{flag} {key}: the folder name of a grid point: {reason}")
 
 
 def run_sweep(
