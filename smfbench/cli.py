@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -134,7 +135,7 @@ def run_cmd(
             )
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupt_exit()) from None
     errors = study_errors(out_dir)
     if not errors.nothing_measured:
         out_console.print(success_table(summary, title=f"{cfg.name}: success rate"))
@@ -205,7 +206,7 @@ def sweep_cmd(
             highlight=False,
             soft_wrap=True,
         )
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupt_exit()) from None
     errors = study_errors(*(out_dir / point.name for point, _ in results))
     if not errors.nothing_measured:
         out_console.print(sweep_table(out_dir))
@@ -238,7 +239,7 @@ def map_cmd(
             )
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupt_exit()) from None
     from smfbench.studies.failures import study_errors
     from smfbench.studies.map import cell_folders
 
@@ -331,10 +332,29 @@ def _backend(backend: str, scheduler: str | None, jobs: int | None):
     return dask_client(scheduler, jobs)
 
 
+INTERRUPT_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number
+_stopped_by: list[int] = []  # the stop signal received, if any
+
+
+def _stop(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
+    """SIGTERM (what a batch scheduler sends) as Ctrl-C: the study keeps its finished trials."""
+    _stopped_by.append(signum)
+    raise KeyboardInterrupt
+
+
+def interrupt_exit() -> int:
+    """The exit code of an interrupted command: 130 after Ctrl-C, 143 after SIGTERM."""
+    return INTERRUPT_EXIT[_stopped_by[0] if _stopped_by else signal.SIGINT]
+
+
 def main() -> None:  # pragma: no cover - console entry
-    """Entry point that also turns Ctrl-C into a clean exit."""
+    """Entry point: Ctrl-C and SIGTERM end a command cleanly (parts kept, the resume hint, exit
+    130 or 143), and no worker process outlives the command."""
+    signal.signal(signal.SIGTERM, _stop)
     try:
         app()
     except KeyboardInterrupt:
         err_console.print("interrupted")
-        sys.exit(130)
+        sys.exit(interrupt_exit())
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM: stop at once

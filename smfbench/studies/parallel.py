@@ -22,11 +22,18 @@ from rich.text import Text
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def resolve_jobs(jobs: int | None) -> int:
-    """Number of worker processes: all cores by default, at least 1."""
-    if jobs is None or jobs <= 0:
-        return max(os.cpu_count() or 1, 1)
-    return jobs
+def resolve_jobs(jobs: int | None, tasks: int | None = None) -> int:
+    """Worker processes for `--jobs`: None or 0 all cores, n > 0 n, n < 0 joblib's convention
+    (cores + 1 + n: -1 all cores, -2 all but one), at least 1; at most `tasks` when given
+    (a worker without a task would only cost its start-up)."""
+    cores = max(os.cpu_count() or 1, 1)
+    if jobs is None or jobs == 0:
+        n = cores
+    elif jobs < 0:
+        n = max(cores + 1 + jobs, 1)
+    else:
+        n = jobs
+    return max(min(n, tasks), 1) if tasks is not None else n
 
 
 def _pinned(fn: Callable[..., Any], *args: Any) -> Any:
@@ -44,9 +51,11 @@ def tagged(tag: object, fn: Callable[..., Any], args: tuple) -> tuple[object, An
     return tag, fn(*args)
 
 
-def _ignore_sigint() -> None:
-    """Worker start-up: Ctrl-C is the main process's to handle (it keeps the finished trials)."""
+def _ignore_stop_signals() -> None:
+    """Worker start-up: Ctrl-C and SIGTERM are the main process's to handle (it keeps the
+    finished trials, then ends the workers itself), whether sent to it or to its whole group."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 class _Rate(TextColumn):
@@ -80,15 +89,20 @@ def imap_unordered(
     backend: str = "loky",
 ) -> Iterator[Any]:
     """Yield fn(*task) for every task as they finish (any order); serial when jobs == 1. Tasks
-    are drawn from the iterable as workers free up (a generator may plan them as it goes)."""
-    n_jobs = resolve_jobs(jobs)
+    are drawn from the iterable as workers free up (a generator may plan them as it goes); a
+    sized task list caps the workers at its length."""
+    n_jobs = resolve_jobs(jobs, len(tasks) if isinstance(tasks, Sized) else None)
+    if isinstance(tasks, Sized) and not len(tasks):
+        return
     if n_jobs == 1 and backend == "loky":
         for task in tasks:
             yield _pinned(fn, *task)
         return
     for env in BLAS_ENV:
         os.environ.setdefault(env, "1")
-    loky = {"inner_max_num_threads": 1, "initializer": _ignore_sigint} if backend == "loky" else {}
+    loky = {"inner_max_num_threads": 1, "initializer": _ignore_stop_signals}
+    if backend != "loky":
+        loky = {}
     with parallel_config(backend=backend, n_jobs=n_jobs, **loky):
         runner = Parallel(return_as="generator_unordered", batch_size=1, pre_dispatch="2*n_jobs")
         yield from runner(delayed(_pinned)(fn, *task) for task in tasks)
