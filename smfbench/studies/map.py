@@ -12,7 +12,7 @@ from smfbench.names import unsafe_reason
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import check_writable, file_checksums, read_json, write_json
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
-from smfbench.studies.preflight import check_filter
+from smfbench.studies.preflight import check_filter, check_memory, filter_bytes, navigation_bytes
 from smfbench.studies.sweep import _dump, grid_points, parse_grid
 
 MAP_FILE = "map.json"
@@ -50,6 +50,12 @@ def map_cells(x: tuple[str, list], y: tuple[str, list]) -> list[Cell]:
     return cells
 
 
+def _cell_bytes(cfg, kind: str) -> int:
+    if kind == "filter":
+        return filter_bytes(cfg.trials, len(cfg.noise_types), len(cfg.filters))
+    return navigation_bytes(cfg.trials, len(cfg.controllers))
+
+
 def study_kind(config: Path) -> str:
     """`filter` for a filter-study config (it has phases), else `navigation`."""
     return "filter" if "phases" in read_yaml(config) else "navigation"
@@ -84,6 +90,11 @@ def run_map(
     out_dir = Path(out_dir)
     from smfbench.studies.runner import check_study
 
+    check_memory(  # every cell's tasks share one fan-out
+        sum(_cell_bytes(cfg, kind) for cfg in cfgs),
+        str(config),
+        f"the {len(cells)} cells of {cfgs[0].trials} trials",
+    )
     for cfg in cfgs:  # everything knowable before the first trial, before anything is written
         if kind == "filter":
             check_filter(cfg, str(config))

@@ -12,12 +12,23 @@ The limits are measured, not guessed (`benchmarks/limits.py`, README "Limits"):
 
 from __future__ import annotations
 
+import os
+
 from smfbench.config import FilterConfig, NavigationConfig
 from smfbench.errors import ConfigError
 from smfbench.mpc.qp import check_qp_solver, qp_nonzeros
 
 MAX_EPISODE_STEPS = 100_000
 MAX_QP_NONZEROS = 10_000
+# Main-process memory per trial, a lower bound from measurements (tracemalloc, pandas 2; tested
+# in tests/test_limits.py): a task and its to-do entry take 128 B; merging the part files holds
+# one small frame per trial and the concatenated rows, 16.0 kB per trial of 3 controllers before
+# the sort and re-read of finalise add theirs. A filter study keeps every record until it writes
+# (470 B as a dict, more with its table rows). A study refused needs more memory than this.
+TASK_BYTES = 120
+PART_FRAME_BYTES = 10_000
+NAV_ROW_BYTES = 1_500
+FILTER_ROW_BYTES = 1_000
 
 
 def episode_steps(cfg: NavigationConfig) -> int:
@@ -27,8 +38,41 @@ def episode_steps(cfg: NavigationConfig) -> int:
     return max_steps(cfg)
 
 
+def memory_bytes() -> int | None:
+    """This machine's physical memory in bytes (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def navigation_bytes(trials: int, controllers: int) -> int:
+    """A lower bound of a navigation study's main-process memory: its tasks and merged tables."""
+    return trials * (TASK_BYTES + PART_FRAME_BYTES + controllers * NAV_ROW_BYTES)
+
+
+def filter_bytes(trials: int, noise_types: int, filters: int) -> int:
+    """A lower bound of a filter study's main-process memory: its tasks and every record."""
+    return trials * noise_types * (TASK_BYTES + filters * FILTER_ROW_BYTES)
+
+
+def check_memory(need: int, source: str, what: str, limit: int | None = None) -> None:
+    """Refuse, before anything runs, a study whose tasks and tables would not fit in memory."""
+    limit = memory_bytes() if limit is None else limit
+    if limit is not None and need > limit:
+        raise ConfigError(
+            f"{source}: field 'trials': {what} need at least {need / 2**30:.3g} GiB of memory "
+            f"in the main process (tasks and tables, docs/cli.md), above this machine's "
+            f"{limit / 2**30:.3g} GiB; run fewer trials"
+        )
+
+
 def check_navigation(cfg: NavigationConfig, source: str) -> None:
     """Raise ConfigError naming the file and field if a trial of `cfg` cannot sensibly run."""
+    n_ctrl = len(cfg.controllers)
+    check_memory(
+        navigation_bytes(cfg.trials, n_ctrl), source, f"{cfg.trials} trials x {n_ctrl} controllers"
+    )
     steps = cfg.scene.max_time_s / cfg.model.dt
     if steps > MAX_EPISODE_STEPS:
         raise ConfigError(
@@ -54,6 +98,12 @@ def check_navigation(cfg: NavigationConfig, source: str) -> None:
 
 def check_filter(cfg: FilterConfig, source: str) -> None:
     """Raise ConfigError naming the file and field if the filter study is too long to run."""
+    n_noise, n_filt = len(cfg.noise_types), len(cfg.filters)
+    check_memory(
+        filter_bytes(cfg.trials, n_noise, n_filt),
+        source,
+        f"{cfg.trials} trials x {n_noise} noise types x {n_filt} filters",
+    )
     if cfg.steps > MAX_EPISODE_STEPS:
         raise ConfigError(
             f"{source}: field 'steps': {cfg.steps} steps, above the limit of "

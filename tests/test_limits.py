@@ -1,0 +1,86 @@
+"""A study whose tasks and tables would not fit in memory is refused up front with the estimate
+(issue 22, item 5); the estimate is a lower bound, checked against the code path it models."""
+
+from __future__ import annotations
+
+import time
+import tracemalloc
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from smfbench.cli import app
+from smfbench.errors import ConfigError
+from smfbench.store.results import write_parquet
+from smfbench.studies.preflight import (
+    TASK_BYTES,
+    check_memory,
+    memory_bytes,
+    navigation_bytes,
+)
+from smfbench.studies.runner import TRIAL_KEYS, PartStore
+
+from conftest import CONFIGS, ROOT
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize(
+    ("verb", "src", "extra"),
+    [
+        ("run", "mixed.yaml", []),
+        ("filter", "filter.yaml", []),
+        ("sweep", "mixed.yaml", ["--set", "seed=1,2"]),
+        ("map", "mixed.yaml", ["--x", "seed=1,2", "--y", "mpc.horizon=10,15"]),
+    ],
+)
+def test_a_study_too_big_for_memory_is_refused_before_anything_runs(tmp_path, verb, src, extra):
+    out = tmp_path / "out"
+    t0 = time.process_time()
+    res = runner.invoke(
+        app, [verb, str(CONFIGS / src), "--trials", "1000000000", "-q", "--out", str(out), *extra]
+    )
+    assert res.exit_code == 2, res.output
+    line = res.output.strip()
+    assert len(line.splitlines()) == 1 and "Traceback" not in line
+    assert src in line and "field 'trials'" in line and "GiB" in line, line
+    assert not out.exists()
+    assert time.process_time() - t0 < 30  # not a run of 1e9 task tuples first (CPU, not wall)
+
+
+def test_the_limit_is_the_machine_memory_and_the_estimate_grows_with_the_study():
+    total = memory_bytes()
+    assert total is not None and total > 2**28  # Linux says
+    need = navigation_bytes(1000, 3)
+    check_memory(need, "x.yaml", "1000 trials", limit=need)  # exactly fits: accepted
+    with pytest.raises(ConfigError, match=r"x.yaml: field 'trials': 1000 trials need at least"):
+        check_memory(need, "x.yaml", "1000 trials", limit=need - 1)
+    assert navigation_bytes(2000, 3) == 2 * need
+    assert navigation_bytes(1000, 6) > need
+
+
+def test_the_per_trial_constants_cover_the_measured_merge(tmp_path):
+    """Part files of 200 trials written as the runner writes them, merged as finalise merges
+    them: the estimate is a lower bound of the traced peak per trial, and not a loose one."""
+    stored = pd.read_parquet(ROOT / "results" / "mixed" / "trials.parquet")
+    store = PartStore(tmp_path)
+    store.dir.mkdir()
+    n = 200
+    for t in range(n):
+        rows = stored[stored["trial"] == t % 100].assign(trial=t)
+        write_parquet(rows, store.dir / f"trial_{t:07d}.parquet", TRIAL_KEYS)
+    tracemalloc.start()
+    try:
+        tasks = [(object, [], i, i < 3, None) for i in list(range(n))]  # as run_study's
+        peak_tasks = tracemalloc.get_traced_memory()[0]
+        merged = store.load("trial")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert len(merged) == 3 * n and len(tasks) == n
+    per_trial = peak / n
+    estimate = navigation_bytes(1, 3)
+    print(f"merge peak {per_trial:.0f} B per trial of 3 controllers, estimate {estimate} B")
+    assert estimate <= per_trial <= 1.5 * estimate
+    assert TASK_BYTES <= peak_tasks / n <= 2 * TASK_BYTES
