@@ -72,7 +72,8 @@ def test_the_per_trial_constants_cover_the_measured_merge(tmp_path):
         write_parquet(rows, store.dir / f"trial_{t:07d}.parquet", TRIAL_KEYS)
     tracemalloc.start()
     try:
-        tasks = [(object, [], i, i < 3, None) for i in list(range(n))]  # as run_study's
+        todo = list(range(10**6, 10**6 + n))  # trial numbers past the small-int cache
+        tasks = [(object, [], i, i < 3, None) for i in todo]  # as run_study builds them
         peak_tasks = tracemalloc.get_traced_memory()[0]
         merged = store.load("trial")
         _, peak = tracemalloc.get_traced_memory()
