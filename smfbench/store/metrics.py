@@ -27,6 +27,23 @@ def error_summary(err: np.ndarray) -> dict[str, float]:
     return out
 
 
+def heading_in_interval(theta, lo, hi, tol: float = 1e-12) -> np.ndarray:
+    """Whether each heading lies in [lo, hi] modulo 2 pi: the step tables' convention (true and
+    measured headings unwrapped, est_theta wrapped to (-pi, pi], lo/hi_theta = est_theta -+ the
+    half-width, so past +-pi by up to that; docs/cli.md "Step tables")."""
+    d = np.mod(np.asarray(theta, float) - np.asarray(lo, float), 2.0 * np.pi)
+    width = np.asarray(hi, float) - np.asarray(lo, float)
+    return (d <= width + tol) | (d >= 2.0 * np.pi - tol)
+
+
+def in_hull(true: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Whether each state (K, 4) lies in its interval hull [lo, hi] (K, 4), heading modulo 2 pi."""
+    true, lo, hi = (np.asarray(a, float) for a in (true, lo, hi))
+    others = [i for i in range(true.shape[1]) if i != THETA]
+    inside = np.all((true[:, others] >= lo[:, others]) & (true[:, others] <= hi[:, others]), 1)
+    return inside & heading_in_interval(true[:, THETA], lo[:, THETA], hi[:, THETA])
+
+
 def step_columns(
     true: np.ndarray,
     meas: np.ndarray,
