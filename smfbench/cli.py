@@ -54,7 +54,14 @@ def exit_on_trial_errors(errors: TrialErrors) -> None:
 
 ConfigArg = Annotated[Path, typer.Argument(help="scenario YAML file")]
 TrialsOpt = Annotated[int | None, typer.Option("--trials", "-n", min=1, help="override trials")]
-JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", help="worker processes (default all)")]
+JobsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--jobs",
+        "-j",
+        help="worker processes: 0 or unset all cores, -1 all, -2 all but one; at most one a task",
+    ),
+]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="override a config key: a.b=value")]
 StepsOpt = Annotated[
     int, typer.Option("--save-steps", min=0, help="save the step table of K trials")
@@ -337,8 +344,10 @@ _stopped_by: list[int] = []  # the stop signal received, if any
 
 
 def _stop(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
-    """SIGTERM (what a batch scheduler sends) as Ctrl-C: the study keeps its finished trials."""
+    """SIGTERM (what a batch scheduler sends) as Ctrl-C: the study keeps its finished trials.
+    Further SIGTERMs are ignored while the command cleans up (a SIGKILL still stops it)."""
     _stopped_by.append(signum)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
@@ -356,5 +365,3 @@ def main() -> None:  # pragma: no cover - console entry
     except KeyboardInterrupt:
         err_console.print("interrupted")
         sys.exit(interrupt_exit())
-    finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM: stop at once
