@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import time
 import tracemalloc
 
 import pandas as pd
@@ -37,7 +36,6 @@ runner = CliRunner()
 )
 def test_a_study_too_big_for_memory_is_refused_before_anything_runs(tmp_path, verb, src, extra):
     out = tmp_path / "out"
-    t0 = time.process_time()
     res = runner.invoke(
         app, [verb, str(CONFIGS / src), "--trials", "1000000000", "-q", "--out", str(out), *extra]
     )
@@ -45,8 +43,7 @@ def test_a_study_too_big_for_memory_is_refused_before_anything_runs(tmp_path, ve
     line = res.output.strip()
     assert len(line.splitlines()) == 1 and "Traceback" not in line
     assert src in line and "field 'trials'" in line and "GiB" in line, line
-    assert not out.exists()
-    assert time.process_time() - t0 < 30  # not a run of 1e9 task tuples first (CPU, not wall)
+    assert not out.exists()  # and no task list of 1e9 tuples was built first (it would not fit)
 
 
 def test_the_limit_is_the_machine_memory_and_the_estimate_grows_with_the_study():

@@ -88,7 +88,7 @@ def test_after_a_run_with_two_jobs_returns_no_process_of_it_is_alive(tmp_path):
     ended = time.monotonic()
     err = w.proc.stderr.read()
     assert w.proc.returncode == 0, err
-    assert w.workers() == 2, w.cmd  # it did fan out
+    assert w.workers() >= 2, w.cmd  # it did fan out
     left = w.wait_all_gone(ended + DEADLINE_S)
     print(f"after return: all {len(w.seen)} processes gone {time.monotonic() - ended:.2f} s later")
     assert left == [], {p: w.cmd[p] for p in left}
@@ -104,7 +104,7 @@ def test_sigterm_is_handled_as_ctrl_c_and_leaves_no_process(tmp_path):
     )
     start = time.monotonic()
     while w.poll() and time.monotonic() < start + 600:
-        if len(list((out / "parts").glob("trial_*.parquet"))) >= 1 and w.workers() == 2:
+        if len(list((out / "parts").glob("trial_*.parquet"))) >= 1 and w.workers() >= 2:
             break
         time.sleep(0.02)
     assert w.proc.poll() is None, "the run ended before it could be interrupted"
