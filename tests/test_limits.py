@@ -82,3 +82,29 @@ def test_the_per_trial_constants_cover_the_measured_merge(tmp_path):
     print(f"merge peak {per_trial:.0f} B per trial of 3 controllers, estimate {estimate} B")
     assert estimate <= per_trial <= 1.5 * estimate
     assert TASK_BYTES <= peak_tasks / n <= 2 * TASK_BYTES
+
+
+def test_the_filter_constants_cover_the_kept_records():
+    """A filter study keeps every trial's records until it writes: 8 trials of the shipped
+    config, traced, keep at least the estimate per (trial, noise) and not far more."""
+    import gc
+
+    from smfbench.config import load_filter
+    from smfbench.studies.filter_study import filter_tasks, run_filter_trial
+    from smfbench.studies.preflight import filter_bytes
+
+    cfg = load_filter(CONFIGS / "filter.yaml", ["trials=8", "noise_types=[gaussian]"])
+    tasks = filter_tasks(cfg)
+    run_filter_trial(*tasks[0])  # kernels and caches loaded before the count
+    gc.collect()
+    tracemalloc.start()
+    try:
+        done = [run_filter_trial(*t) for t in tasks]
+        gc.collect()
+        kept = tracemalloc.get_traced_memory()[0] / len(tasks)
+    finally:
+        tracemalloc.stop()
+    assert len(done) == 8
+    estimate = filter_bytes(1, 1, len(cfg.filters))
+    print(f"filter study: {kept:.0f} B kept per (trial, noise), estimate {estimate} B")
+    assert estimate <= kept <= 2 * estimate

@@ -23,8 +23,8 @@ MAX_QP_NONZEROS = 10_000
 # Main-process memory per trial, a lower bound from measurements (tracemalloc, pandas 2; tested
 # in tests/test_limits.py): a task and its to-do entry take 128 B; merging the part files holds
 # one small frame per trial and the concatenated rows, 16.0 kB per trial of 3 controllers before
-# the sort and re-read of finalise add theirs. A filter study keeps every record until it writes
-# (470 B as a dict, more with its table rows). A study refused needs more memory than this.
+# the sort and re-read of finalise add theirs. A filter study keeps every trial's records until
+# it writes (2.7 kB per (trial, noise) with 2 filters). A study refused needs more than this.
 TASK_BYTES = 120
 PART_FRAME_BYTES = 10_000
 NAV_ROW_BYTES = 1_500
