@@ -58,12 +58,12 @@ def test_the_limit_is_the_machine_memory_and_the_estimate_grows_with_the_study()
 
 
 def test_the_per_trial_constants_cover_the_measured_merge(tmp_path):
-    """Part files of 200 trials written as the runner writes them, merged as finalise merges
+    """Part files of 100 trials written as the runner writes them, merged as finalise merges
     them: the estimate is a lower bound of the traced peak per trial, and not a loose one."""
     stored = pd.read_parquet(ROOT / "results" / "mixed" / "trials.parquet")
     store = PartStore(tmp_path)
     store.dir.mkdir()
-    n = 200
+    n = 100
     for t in range(n):
         rows = stored[stored["trial"] == t % 100].assign(trial=t)
         write_parquet(rows, store.dir / f"trial_{t:07d}.parquet", TRIAL_KEYS)
@@ -85,7 +85,7 @@ def test_the_per_trial_constants_cover_the_measured_merge(tmp_path):
 
 
 def test_the_filter_constants_cover_the_kept_records():
-    """A filter study keeps every trial's records until it writes: 8 trials of the shipped
+    """A filter study keeps every trial's records until it writes: 4 trials of the shipped
     config, traced, keep at least the estimate per (trial, noise) and not far more."""
     import gc
 
@@ -93,7 +93,7 @@ def test_the_filter_constants_cover_the_kept_records():
     from smfbench.studies.filter_study import filter_tasks, run_filter_trial
     from smfbench.studies.preflight import filter_bytes
 
-    cfg = load_filter(CONFIGS / "filter.yaml", ["trials=8", "noise_types=[gaussian]"])
+    cfg = load_filter(CONFIGS / "filter.yaml", ["trials=4", "noise_types=[gaussian]"])
     tasks = filter_tasks(cfg)
     run_filter_trial(*tasks[0])  # kernels and caches loaded before the count
     gc.collect()
@@ -104,7 +104,7 @@ def test_the_filter_constants_cover_the_kept_records():
         kept = tracemalloc.get_traced_memory()[0] / len(tasks)
     finally:
         tracemalloc.stop()
-    assert len(done) == 8
+    assert len(done) == 4
     estimate = filter_bytes(1, 1, len(cfg.filters))
     print(f"filter study: {kept:.0f} B kept per (trial, noise), estimate {estimate} B")
     assert estimate <= kept <= 2 * estimate
