@@ -8,10 +8,11 @@ from pathlib import Path
 
 from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
 from smfbench.errors import ConfigError, StudyInterrupted
+from smfbench.names import unsafe_reason
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import check_writable, file_checksums, read_json, write_json
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
-from smfbench.studies.preflight import check_filter
+from smfbench.studies.preflight import check_filter, check_memory, filter_bytes, navigation_bytes
 from smfbench.studies.sweep import _dump, grid_points, parse_grid
 
 MAP_FILE = "map.json"
@@ -41,12 +42,18 @@ def map_cells(x: tuple[str, list], y: tuple[str, list]) -> list[Cell]:
     """The cells of the grid, x outer, y inner; folder names as in `sweep` (`key=v,key=w`)."""
     if x[0] == y[0]:
         raise ConfigError(f"map: --x and --y name the same key {x[0]!r}")
-    points = grid_points({x[0]: x[1], y[0]: y[1]})
+    points = grid_points({x[0]: x[1], y[0]: y[1]}, {x[0]: "--x", y[0]: "--y"})
     cells = []
     for k, p in enumerate(points):
         ix, iy = divmod(k, len(y[1]))
         cells.append(Cell(p.name, ix, iy, p.values[x[0]], p.values[y[0]]))
     return cells
+
+
+def _cell_bytes(cfg, kind: str) -> int:
+    if kind == "filter":
+        return filter_bytes(cfg.trials, len(cfg.noise_types), len(cfg.filters))
+    return navigation_bytes(cfg.trials, len(cfg.controllers))
 
 
 def study_kind(config: Path) -> str:
@@ -79,9 +86,20 @@ def run_map(
     base = list(extra or []) + ([f"trials={trials}"] if trials else [])
     overrides = [base + [f"{x[0]}={_dump(c.x)}", f"{y[0]}={_dump(c.y)}"] for c in cells]
     cfgs = [load(config, ov) for ov in overrides]
-    out_dir = Path(out_dir) if out_dir else Path("results") / f"map_{cfgs[0].name}"
+    if out_dir is None:
+        folder = f"map_{cfgs[0].name}"
+        reason = unsafe_reason(folder)
+        if reason is not None:  # `name` itself is checked when the config is read
+            raise ConfigError(f"{config}: field 'name': the map's folder {reason}")
+        out_dir = Path("results") / folder
+    out_dir = Path(out_dir)
     from smfbench.studies.runner import check_study
 
+    check_memory(  # every cell's tasks share one fan-out
+        sum(_cell_bytes(cfg, kind) for cfg in cfgs),
+        str(config),
+        f"the {len(cells)} cells of {cfgs[0].trials} trials",
+    )
     for cfg in cfgs:  # everything knowable before the first trial, before anything is written
         if kind == "filter":
             check_filter(cfg, str(config))
