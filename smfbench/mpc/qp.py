@@ -267,11 +267,14 @@ def check_qp_solver(name: str) -> None:
     """Raise ConfigError unless the QP solver `name` is installed and importable."""
     from smfbench.errors import ConfigError
 
-    if name == "osqp":
+    if name in ("osqp", "daqp"):  # the direct backends (daqp: the condensed QP, mpc/dense.py)
         try:
-            import osqp  # noqa: F401
+            __import__(name)
         except ImportError as exc:
-            raise ConfigError(f"field 'mpc.qp_solver': 'osqp' cannot be imported ({exc})") from None
+            raise ConfigError(
+                f"field 'mpc.qp_solver': {name!r} cannot be imported ({exc}); "
+                f"install it with `pip install {name}`"
+            ) from None
         return
     import qpsolvers
 
@@ -315,7 +318,13 @@ class QpsolversBackend:
 
 
 def make_backend(name: str, eps_abs: float, eps_rel: float, max_iter: int):
-    """OSQP (direct, set up once) or a qpsolvers solver by name."""
+    """OSQP (direct, set up once), DAQP on the condensed QP (mpc/dense.py, hot-started) or a
+    qpsolvers solver by name (a fresh sparse solve each time)."""
     if name == "osqp":
         return OSQPBackend(eps_abs, eps_rel, max_iter)
+    if name == "daqp":
+        from smfbench.mpc.dense import DAQPBackend
+
+        check_qp_solver(name)
+        return DAQPBackend(iter_limit=max_iter)
     return QpsolversBackend(name, eps_abs, eps_rel)
