@@ -46,6 +46,7 @@ ALL_SECTIONS = (
     "hotspots",
     "kernels",
     "osqp",
+    "backends",
     "planner",
     "slsqp",
     "filter",
@@ -53,7 +54,7 @@ ALL_SECTIONS = (
     "sweep",
     "test",
 )
-DEFAULT_SECTIONS = "steps,hotspots,kernels,osqp,planner,slsqp,filter,studies,test"
+DEFAULT_SECTIONS = "steps,hotspots,kernels,osqp,backends,planner,slsqp,filter,studies,test"
 
 # the targets of issue 10 (and the planner's, moved here from test_planner)
 RATIO_TARGET = 1.5  # (estimator + QP build + QP solve) / QP solve, median over trials
@@ -492,6 +493,124 @@ def bench_osqp(lines: list[str], episodes: int) -> None:
     lines.append("")
 
 
+def record_qps(cfg, episodes: int) -> dict[str, list[list[tuple]]]:
+    """The QP sequences of closed-loop episodes (trials 0..episodes-1 of each controller, OSQP
+    in the loop): per controller, per episode, every (structure, Pv, q, Av, lo, hi) in order."""
+    cfg = cfg.model_copy(update={"mpc": cfg.mpc.model_copy(update={"qp_solver": "osqp"})})
+    path = reference_path(cfg)
+    w = MPCWeights.from_config(cfg)
+    obstacles = np.asarray(cfg.scene.obstacles, float)
+    proc, meas = channel_model(cfg.noise.process), channel_model(cfg.noise.measurement)
+    out: dict[str, list[list[tuple]]] = {}
+    for ctrl in resolve_all(cfg):
+        out[ctrl.name] = []
+        for trial in range(episodes):
+            solver = make_solver(cfg, ctrl, w, obstacles, proc, meas)
+            seq: list[tuple] = []
+            real = solver.backend.solve
+
+            def solve(st, *args, real=real, seq=seq):
+                seq.append((st, *(np.array(a, copy=True) for a in args)))
+                return real(st, *args)
+
+            solver.backend.solve = solve
+            run_episode(cfg, ctrl, trial, path, solver=solver)
+            out[ctrl.name].append(seq)
+    return out
+
+
+def qp_backends(mp) -> dict:
+    """Every installed backend by name: a factory of a fresh one (one per episode, as a study
+    builds them): osqp and daqp direct, the other qpsolvers solvers through QpsolversBackend."""
+    import qpsolvers
+
+    from smfbench.mpc.qp import make_backend
+
+    names = ["osqp"]
+    try:
+        import daqp  # noqa: F401
+
+        names.append("daqp")
+    except ImportError:
+        pass
+    names += sorted(set(qpsolvers.available_solvers) - {"osqp", "daqp"})
+    return {n: (lambda n=n: make_backend(n, mp.eps_abs, mp.eps_rel, mp.max_iter)) for n in names}
+
+
+def _qp_cost_violation(st, z, Pv, q, Av, lo, hi) -> tuple[float, float]:
+    """The sparse QP's cost 1/2 z'Pz + q'z and its largest bound violation at z."""
+    P = st.P.csc(Pv)
+    Pz = P @ z + P.T @ z - P.diagonal() * z  # P stored upper-triangular
+    Az = st.A.csc(Av) @ z
+    viol = max(float(np.max(lo - Az)), float(np.max(Az - hi)), 0.0)
+    return 0.5 * float(z @ Pz) + float(q @ z), viol
+
+
+def bench_backends(lines: list[str], episodes: int) -> None:
+    """Every installed QP backend on the identical recorded QP sequences of the mixed study.
+
+    The sequences are recorded with OSQP in the loop; each backend then solves each episode's
+    sequence in order with its own fresh state (its warm or hot starts as in a study), the
+    backends taking turns episode by episode in one process (interleaved QP by QP, each would
+    run on caches the others had just filled) so that load drifts hit them alike. Time per
+    solve is the CPU (process) time of the backend's solve() (for daqp: condensing, DAQP's
+    update and solve, the states and slacks recovered), less disturbed by other processes than
+    wall time (given too); the cost gap is (J - J_osqp) / max(1, |J_osqp|) on the sparse QP.
+    """
+    cfg = load_navigation(CONFIGS / "mixed.yaml")
+    seqs = record_qps(cfg, episodes)
+    makers = qp_backends(cfg.mpc)
+    n_qp = sum(len(s) for per in seqs.values() for s in per)
+    lines += [
+        f"## QP backends on the recorded QP sequences (mixed, trials 0-{episodes - 1}, "
+        f"{n_qp} QPs, 1 process)",
+        "",
+        "Per solve: CPU ms median / p95 of the backend's whole solve (daqp: condensing included;"
+        " of it, DAQP's own update + solve), wall ms of the whole solve, iterations median / "
+        "p95, relative cost gap to OSQP median / max (negative: lower cost), largest "
+        "constraint violation, failed solves.",
+        "",
+        "| controller | backend | QPs | solve CPU median / p95 [ms] | DAQP part CPU [ms] |"
+        " solve wall median / p95 [ms] | iterations median / p95 | cost gap median / max |"
+        " max violation | failed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, per in seqs.items():
+        res = {
+            b: {"ms": [], "wall": [], "dq": [], "it": [], "J": [], "viol": [], "fail": 0}
+            for b in makers
+        }
+        for seq in per:
+            for b, mk in makers.items():
+                be, r, zs = mk(), res[b], []
+                for st, *args in seq:  # solves only: the costs after, not to stir the caches
+                    c0 = time.process_time()
+                    sol = be.solve(st, *args)
+                    r["ms"].append(1e3 * (time.process_time() - c0))
+                    r["wall"].append(sol.solve_ms)
+                    r["it"].append(sol.iterations)
+                    if hasattr(be, "last_solver_cpu_ms"):
+                        r["dq"].append(be.last_solver_cpu_ms)
+                    zs.append(sol.z if sol.found else None)
+                for (st, *args), z in zip(seq, zs, strict=True):
+                    J, v = _qp_cost_violation(st, z, *args) if z is not None else (np.nan, np.nan)
+                    r["fail"] += z is None
+                    r["J"].append(J)
+                    r["viol"].append(v)
+        J0 = np.asarray(res["osqp"]["J"], float)
+        for b, r in res.items():
+            gap = (np.asarray(r["J"], float) - J0) / np.maximum(1.0, np.abs(J0))
+            ok = np.isfinite(gap)
+            dq = f"{_pair(r['dq'])}" if r["dq"] else "-"
+            lines.append(
+                f"| {name} | {b} | {len(r['ms'])} | {_pair(r['ms'])} | {dq} | {_pair(r['wall'])} | "
+                f"{_pct(r['it'], 50):.0f} / {_pct(r['it'], 95):.0f} | "
+                f"{np.median(gap[ok]):.1e} / {np.max(gap[ok]):.1e} | "
+                f"{np.nanmax(r['viol']):.1e} | {r['fail']} |"
+            )
+    lines.append("")
+
+
 def bench_planner(lines: list[str], targets: Targets) -> None:
     """Wall time of the scene's shortest path (A* on a 0.05 m grid plus shortcuts), best of 3."""
     from smfbench.sim.planner import shortest_path
@@ -795,6 +914,8 @@ def main() -> None:
         bench_hotspots(lines)
     if "osqp" in sections:
         bench_osqp(lines, min(args.episodes, 3))
+    if "backends" in sections:
+        bench_backends(lines, min(args.episodes, 5))
     if "planner" in sections:
         bench_planner(lines, targets)
     if "slsqp" in sections:

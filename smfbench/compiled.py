@@ -20,6 +20,7 @@ _PACKAGE = Path(__file__).resolve().parent
 KERNEL_SOURCES = (
     "estimators/kernels.py",
     "estimators/zkernels.py",
+    "mpc/condensed.py",
     "mpc/kernels.py",
     "mpc/zkernels.py",
     "sim/kernels.py",
@@ -108,7 +109,8 @@ def warm_up(mpc: bool = True) -> float:
         u_nom = u_red[sq.st.u_of_stage]
         x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
         pb.P_pos = sq.stage_shapes(P, x_nom, A)
-        sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
+        qp = sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
+    _warm_condensed(sq.st, qp)
     mk.risk_terms(x_nom[1:, :2].copy(), pb.P_pos, obs, 0.3, 1.0, 1.0, 0.05)
     # the open-loop and zonotopic margins (mpc/zkernels.py)
     zk.propagate_smf_shapes(P, x_nom, A, b_w, w.dt)
@@ -117,6 +119,22 @@ def warm_up(mpc: bool = True) -> float:
     G_pos = zk.propagate_zonotope_generators(G0, x_nom, A, b_w, w.dt)
     zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
     return time.perf_counter() - t0
+
+
+def _warm_condensed(st, qp) -> None:
+    """The condensed QP's kernels (mpc/condensed.py), through the DAQP backend when daqp is
+    installed, else directly."""
+    from smfbench.mpc import condensed as ck
+    from smfbench.mpc.dense import DAQPBackend
+
+    be = DAQPBackend()
+    try:
+        be.solve(st, *qp)
+    except ImportError:
+        be._layout(st)
+        out = be.condensed(st, *qp)
+        ck.expand_solution(out[7], out[8], np.zeros(st.nu), *out[9:13], st.ns)
+    ck.same_weights(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
 
 
 if __name__ == "__main__":

@@ -29,8 +29,18 @@ def condense(
     Av: np.ndarray,
     lo: np.ndarray,
     dims: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-           np.ndarray, np.ndarray, int]:
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    int,
+]:
     """Condense the sparse QP (P upper-triangular, COO) onto the inputs.
 
     dims = [N, nu, ns, n_dyn, m]. Returns T (4N, nu), t (4N) (x = T u + t); H (nu, nu), f (nu)
@@ -86,27 +96,37 @@ def condense(
                     err = 1
                 srow[i] = c - nx - nu
                 scoef[i] = a
-    # ---- x_{k+1} = c_k - D_prev,k x_k - D_u,k u  (x_1 from x_0 known: c_0 carries it)
-    T = np.empty((nx, nu))
+    # ---- x_{k+1} = c_k - D_prev,k x_k - D_u,k u  (x_1 from x_0 known: c_0 carries it); block
+    # k depends on the inputs before nz[k] only (causality: the loops below skip the zeros)
+    nz = np.zeros(N, np.int64)
+    for r in range(nx):
+        for j in range(nu - 1, -1, -1):
+            if Du[r, j] != 0.0:
+                nz[r // 4] = max(nz[r // 4], j + 1)
+                break
+    for k in range(1, N):
+        nz[k] = max(nz[k], nz[k - 1])
+    T = np.zeros((nx, nu))
     t = np.empty(nx)
     for k in range(N):
+        nk = nz[k]
         for i in range(4):
             r = 4 * k + i
             t[r] = lo[r]
-            for j in range(nu):
+            for j in range(nk):
                 T[r, j] = -Du[r, j]
             if k > 0:
-                for l in range(4):
-                    d = Dprev[k, i, l]
+                for h in range(4):
+                    d = Dprev[k, i, h]
                     if d != 0.0:
-                        p = 4 * (k - 1) + l
+                        p = 4 * (k - 1) + h
                         t[r] -= d * t[p]
-                        for j in range(nu):
+                        for j in range(nz[k - 1]):
                             T[r, j] -= d * T[p, j]
     for e in range(n_gx):
         i, c, a = gx_r[e], gx_c[e], gx_v[e]
         g0[i] += a * t[c]
-        for j in range(nu):
+        for j in range(nz[c // 4]):
             G[i, j] += a * T[c, j]
     # ---- the cost: stage blocks Q_k (symmetric), P_uu, the slack diagonal
     Qb = np.zeros((N, 4, 4))
@@ -135,20 +155,21 @@ def condense(
     QT = np.empty((4, nu))
     for k in range(N):
         b = 4 * k
+        nk = nz[k]
         for i in range(4):
-            for j in range(nu):
+            for j in range(nk):
                 s = 0.0
-                for l in range(4):
-                    s += Qb[k, i, l] * T[b + l, j]
+                for h in range(4):
+                    s += Qb[k, i, h] * T[b + h, j]
                 QT[i, j] = s
         for i in range(4):  # f += T_k' (Q_k t_k + q_k)
             s = q[b + i]
-            for l in range(4):
-                s += Qb[k, i, l] * t[b + l]
-            for j in range(nu):
+            for h in range(4):
+                s += Qb[k, i, h] * t[b + h]
+            for j in range(nk):
                 f[j] += T[b + i, j] * s
-        for a in range(nu):  # H += T_k' Q_k T_k
-            for j in range(a, nu):
+        for a in range(nk):  # H += T_k' Q_k T_k
+            for j in range(a, nk):
                 s = 0.0
                 for i in range(4):
                     s += T[b + i, a] * QT[i, j]
@@ -162,13 +183,109 @@ def condense(
     return T, t, H, f, G, g0, srow, scoef, Ps, qs, err
 
 
+@njit(**_NJIT)
+def condense_select(
+    Prow: np.ndarray,
+    Pcol: np.ndarray,
+    Pv: np.ndarray,
+    q: np.ndarray,
+    Arow: np.ndarray,
+    Acol: np.ndarray,
+    Av: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    dims: np.ndarray,
+    sel: np.ndarray,
+    n_bounds: int,
+    n_soft: int,
+    inf: float,
+):
+    """condense, then the rows sel (indices into G, in the solver's order: n_bounds simple
+    bounds first, the last n_soft soft rows with one slack each) in a solver's form.
+
+    Returns H, f, A (the general rows of sel), bu, bl (sel's bounds clipped to +-inf), the soft
+    rows' weights w (linear) and rho (reciprocal quadratic), T, t, the soft rows' G, b_lo and
+    slack coefficients, their slack indices, and condense's error code (3: a simple bound that
+    is not a unit row on its input, a soft row without a slack)."""
+    T, t, H, f, G, g0, srow, scoef, Ps, qs, err = condense(
+        Prow, Pcol, Pv, q, Arow, Acol, Av, lo, dims
+    )
+    n_dyn, nu = dims[3], dims[1]
+    ms = sel.shape[0]
+    bu = np.empty(ms)
+    bl = np.empty(ms)
+    for i in range(ms):
+        r = sel[i]
+        bl[i] = max(lo[n_dyn + r] - g0[r], -inf)
+        bu[i] = min(hi[n_dyn + r] - g0[r], inf)
+        if i < n_bounds:
+            for j in range(nu):
+                if G[r, j] != (1.0 if j == i else 0.0):
+                    err = 3
+    A = np.empty((ms - n_bounds, nu))
+    for i in range(n_bounds, ms):
+        A[i - n_bounds] = G[sel[i]]
+    Gs = np.empty((n_soft, nu))
+    bs = np.empty(n_soft)
+    cs = np.empty(n_soft)
+    slack = np.empty(n_soft, np.int64)
+    w = np.empty(n_soft)
+    rho = np.empty(n_soft)
+    for i in range(n_soft):
+        r = sel[ms - n_soft + i]
+        Gs[i] = G[r]
+        bs[i] = lo[n_dyn + r] - g0[r]
+        c = scoef[r]
+        if srow[r] < 0 or c == 0.0:
+            err = 3
+            c = 1.0
+        cs[i] = c
+        slack[i] = max(srow[r], 0)
+        w[i] = qs[slack[i]] / c
+        rho[i] = c * c / Ps[slack[i]]
+    return H, f, A, bu, bl, w, rho, T, t, Gs, bs, cs, slack, err
+
+
+@njit(**_NJIT)
 def expand_solution(
-    T: np.ndarray, t: np.ndarray, u: np.ndarray, Gs: np.ndarray, bs: np.ndarray,
-    cs: np.ndarray, slack: np.ndarray, ns: int,
+    T: np.ndarray,
+    t: np.ndarray,
+    u: np.ndarray,
+    Gs: np.ndarray,
+    bs: np.ndarray,
+    cs: np.ndarray,
+    slack: np.ndarray,
+    ns: int,
 ) -> np.ndarray:
     """The sparse QP's z = [x, u, s] from the inputs u: x = T u + t and each slack at its
     optimum max(0, (b_r - G_r u) / c_r) on its soft row r (Gs, bs = lo - g0, cs of those rows,
-    slack their slack indices)."""
-    s = np.zeros(ns)
-    s[slack] = np.maximum((bs - Gs @ u) / cs, 0.0)
-    return np.concatenate([T @ u + t, u, s])
+    slack their slack indices; the other slacks 0). An empty z if u is not finite."""
+    nx, nu = T.shape
+    for j in range(nu):
+        if not np.isfinite(u[j]):
+            return np.empty(0)
+    z = np.zeros(nx + nu + ns)
+    for i in range(nx):
+        acc = t[i]
+        for j in range(nu):
+            acc += T[i, j] * u[j]
+        z[i] = acc
+    for j in range(nu):
+        z[nx + j] = u[j]
+    for i in range(Gs.shape[0]):
+        acc = bs[i]
+        for j in range(nu):
+            acc -= Gs[i, j] * u[j]
+        z[nx + nu + slack[i]] = max(acc / cs[i], 0.0)
+    return z
+
+
+@njit(**_NJIT)
+def same_weights(w: np.ndarray, rho: np.ndarray, w0: np.ndarray, rho0: np.ndarray) -> bool:
+    """Whether the soft rows' weights (w, rho) equal (w0, rho0)."""
+    if w.shape[0] != w0.shape[0]:
+        return False
+    same = True
+    for i in range(w.shape[0]):
+        same = same and w[i] == w0[i] and rho[i] == rho0[i]
+    return same

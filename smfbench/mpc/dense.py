@@ -15,13 +15,21 @@ import time
 
 import numpy as np
 
-from smfbench.mpc.condensed import condense, expand_solution
+from smfbench.mpc.condensed import condense_select, expand_solution, same_weights
 from smfbench.mpc.qp import MPCStructure, QPSolution
 
 DAQP_INF = 1e30  # DAQP's infinity (a bound at or beyond it is absent)
 SOFT = 8  # DAQP's sense flag of a soft constraint
-_EXIT = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
-         -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}
+_EXIT = {
+    1: "optimal",
+    2: "soft optimal",
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "initial working set overdetermined",
+}
 
 
 class DAQPBackend:
@@ -33,59 +41,56 @@ class DAQPBackend:
         self.model = None
         self.setups = 0
         self._st: MPCStructure | None = None
+        self.last_solver_ms = self.last_solver_cpu_ms = 0.0
 
     def _layout(self, st: MPCStructure) -> None:
         """DAQP's constraint order: input box (simple bounds), rate, speed, obstacles (soft)."""
         d = st.n_dyn
         box = np.arange(st.row_ubox, st.row_ubox + st.nu) - d
-        hard = np.concatenate(
-            [np.arange(st.row_rate, st.row_rate + st.Nc), np.arange(st.row_speed, st.row_speed + st.N)]
-        ) - d
-        self._obs = np.arange(st.row_obs, st.row_obs + st.ns) - d
-        self._gen = np.concatenate([hard, self._obs])
-        self._rows = np.concatenate([box, self._gen])
-        self._box = box
+        rate = np.arange(st.row_rate, st.row_rate + st.Nc)
+        hard = np.concatenate([rate, np.arange(st.row_speed, st.row_speed + st.N)]) - d
+        obs = np.arange(st.row_obs, st.row_obs + st.ns) - d
+        self._rows = np.concatenate([box, hard, obs]).astype(np.int64)
         self._sense = np.zeros(len(self._rows), np.int32)
         self._sense[len(self._rows) - st.ns :] = SOFT
         self._dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
         self._st = st
-        self._unchecked = True
 
-    def condensed(self, st: MPCStructure, Pv, q, Av, lo, hi):
-        """The condensed QP in DAQP's form: H, f, A (general rows), bu, bl (bounds, then rows),
-        the soft rows' weights (w, rho) and what expand_solution needs."""
+    def condensed(self, st: MPCStructure, Pv, q, Av, lo, hi) -> tuple:
+        """The condensed QP in DAQP's form (condensed.condense_select's results, checked)."""
         if self._st is not st:
             self._layout(st)
-        T, t, H, f, G, g0, srow, scoef, Ps, qs, err = condense(
-            st.P.rows, st.P.cols, Pv, q, st.A.rows, st.A.cols, Av, lo, self._dims
+        out = condense_select(
+            st.P.rows,
+            st.P.cols,
+            Pv,
+            q,
+            st.A.rows,
+            st.A.cols,
+            Av,
+            lo,
+            hi,
+            self._dims,
+            self._rows,
+            st.nu,
+            st.ns,
+            DAQP_INF,
         )
-        if err:
-            raise ValueError(f"the QP is not MPCStructure's (condense error {err})")
-        if self._unchecked:
-            self._check_simple_bounds(G)
-            self._unchecked = False
-        d = st.n_dyn
-        b_lo = lo[d:] - g0
-        b_hi = hi[d:] - g0
-        bl = np.maximum(b_lo[self._rows], -DAQP_INF)
-        bu = np.minimum(b_hi[self._rows], DAQP_INF)
-        obs = self._obs
-        slack = srow[obs]
-        c = scoef[obs]
-        w = qs[slack] / c
-        rho = c * c / Ps[slack]
-        return H, f, G[self._gen], bu, bl, w, rho, (T, t, G[obs], b_lo[obs], c, slack)
-
-    def _check_simple_bounds(self, G: np.ndarray) -> None:
-        if not np.array_equal(G[self._box], np.eye(len(self._box))):
-            raise ValueError("the input box rows are not unit rows on the inputs")
+        if out[-1]:
+            raise ValueError(f"the QP is not MPCStructure's (condense error {out[-1]})")
+        return out
 
     def solve(self, st: MPCStructure, Pv, q, Av, lo, hi) -> QPSolution:
         """Solve with the values given in COO order of the fixed patterns."""
         import daqp
 
         t0 = time.perf_counter()
-        H, f, A, bu, bl, w, rho, back = self.condensed(st, Pv, q, Av, lo, hi)
+        H, f, A, bu, bl, w, rho, *back, _ = self.condensed(st, Pv, q, Av, lo, hi)
+        t1, c1 = time.perf_counter(), time.process_time()
+        if np.any(bl > bu):  # DAQP does not check it: an empty row is infeasible as it stands
+            self.last_solver_ms = self.last_solver_cpu_ms = 0.0
+            ms = 1e3 * (time.perf_counter() - t0)
+            return QPSolution(False, None, "infeasible (a lower bound above its upper)", ms)
         m = len(bu)
         hot = self.model is not None and self.hot_start
         if self.model is None:
@@ -99,7 +104,7 @@ class DAQPBackend:
                 self.model.update(H=H, f=f, A=A, bupper=bu, blower=bl)
             else:
                 self.model.update(H=H, f=f, A=A, bupper=bu, blower=bl, sense=self._sense.copy())
-            if not (np.array_equal(w, self._w) and np.array_equal(rho, self._rho)):
+            if not same_weights(w, rho, self._w, self._rho):
                 self._set_weights(w, rho, m)
         x, _, flag, info = self.model.solve()
         iters = int(info["iterations"])
@@ -107,12 +112,14 @@ class DAQPBackend:
             self.model.update(sense=self._sense.copy())  # once more from an empty working set
             x, _, flag, info = self.model.solve()
             iters += int(info["iterations"])
-        found = flag > 0 and np.all(np.isfinite(x))
-        z = expand_solution(*back[:2], np.asarray(x, float), *back[2:], st.ns) if found else None
+        self.last_solver_ms = 1e3 * (time.perf_counter() - t1)  # DAQP's update and solve
+        self.last_solver_cpu_ms = 1e3 * (time.process_time() - c1)
+        z = expand_solution(back[0], back[1], x, *back[2:], st.ns) if flag > 0 else None
+        found = z is not None and z.size > 0
         if not found:
             self.model = None
         ms = 1e3 * (time.perf_counter() - t0)
-        return QPSolution(bool(found), z, _EXIT.get(int(flag), str(flag)), ms, iters)
+        return QPSolution(found, z if found else None, _EXIT.get(int(flag), str(flag)), ms, iters)
 
     def _set_weights(self, w: np.ndarray, rho: np.ndarray, m: int) -> None:
         """Soft weights of the obstacle rows (the other rows are hard: their weights unused)."""
