@@ -2,12 +2,15 @@
 
 Usage: python benchmarks/bench.py [--section steps,hotspots,planner,slsqp,filter,studies,test]
        [--jobs J] [--episodes E] [--trials N]
-Sections: steps (per-step breakdown, OSQP iterations, the Python-around-OSQP ratio), hotspots
+Sections: steps (per-step breakdown per backend, solver iterations, the Python-around-the-solver
+ratio), hotspots
 (each optimised function against its reference implementation in tests/reference_impl.py),
 kernels (each compiled numba kernel against the numpy code it replaced, and its compile time), osqp
-(OSQP settings and warm starts on the identical QP sequence of closed-loop episodes),
+(OSQP settings and warm starts on the identical QP sequence of closed-loop episodes), backends
+(every installed QP backend on recorded QP sequences: time, iterations, cost gap, violation),
 planner (the scene's A* path), slsqp (SQP-OSQP vs SLSQP), filter (filter study), studies (the
-full paper study), sweep (loky vs dask, long), test (`make test` without CI, long), all.
+full paper study, with osqp and with daqp), sweep (loky vs dask, long), test (`make test`
+without CI, long), all.
 Writes a markdown report to stdout and benchmarks/last_run.md, ending with every target that the
 chosen sections measure and whether it is "met" or "not met". Timings are of this machine.
 """
@@ -63,6 +66,8 @@ FULL_STUDY_TARGET_S = 60.0
 FILTER_STUDY_TARGET_S = 6.0
 TEST_TARGET_S = 180.0
 PLANNER_TARGET_S = 0.2
+DENSE_MEDIAN_MS = 0.1  # issue 21: the dense backend's solve on recorded QPs, per controller
+DENSE_P95_MS = 0.25
 
 
 class Targets:
@@ -107,48 +112,64 @@ def _counting(solver):
     return iters
 
 
+def _installed_direct_backends() -> tuple[str, ...]:
+    """osqp, and daqp when it is installed (the backends a study can run on directly)."""
+    try:
+        import daqp  # noqa: F401
+    except ImportError:
+        return ("osqp",)
+    return ("osqp", "daqp")
+
+
 def bench_steps(lines: list[str], targets: Targets, episodes: int) -> None:
-    """Median and p95 per control step of each controller, split into its three parts."""
-    cfg = load_navigation(CONFIGS / "mixed.yaml")
-    path = reference_path(cfg)
-    w = MPCWeights.from_config(cfg)
-    obstacles = np.asarray(cfg.scene.obstacles, float)
-    proc, meas = channel_model(cfg.noise.process), channel_model(cfg.noise.measurement)
+    """Median and p95 per control step of each controller and backend, split into its three
+    parts (the QP solve: OSQP's update + solve; daqp's condensing + update + solve)."""
+    cfg0 = load_navigation(CONFIGS / "mixed.yaml")
+    path = reference_path(cfg0)
+    w = MPCWeights.from_config(cfg0)
+    obstacles = np.asarray(cfg0.scene.obstacles, float)
+    proc, meas = channel_model(cfg0.noise.process), channel_model(cfg0.noise.measurement)
     lines += [
         f"## Time per control step (mixed scene, trials 0-{episodes - 1}, 1 process)",
         "",
         "Ratio = (estimator + QP build + QP solve) / QP solve of each trial's per-step means, "
-        "median over the trials (the Python around OSQP against OSQP itself).",
+        "median over the trials (the Python around the QP solver against the solver itself).",
         "",
-        "| controller | steps | estimator median / p95 [ms] | QP build median / p95 [ms] |"
-        " QP solve median / p95 [ms] | whole step median / p95 [ms] | OSQP iterations"
-        " mean / median / p95 | ratio |",
-        "|---|---|---|---|---|---|---|---|",
+        "| controller | backend | steps | estimator median / p95 [ms] |"
+        " QP build median / p95 [ms] | QP solve median / p95 [ms] |"
+        " whole step median / p95 [ms] | solver iterations mean / median / p95 | ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for ctrl in resolve_all(cfg):
-        est, build, solve, iters, ratios = [], [], [], [], []
-        for trial in range(episodes):
-            solver = make_solver(cfg, ctrl, w, obstacles, proc, meas)
-            counted = _counting(solver)
-            _, _, log = run_episode(cfg, ctrl, trial, path, solver=solver)
-            n = len(log.solve_ms)
-            e, b, s = (np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms))
-            est += e.tolist()
-            build += b.tolist()
-            solve += s.tolist()
-            iters += counted
-            ratios.append((e.mean() + b.mean() + s.mean()) / s.mean())
-        total = np.asarray(est) + np.asarray(build) + np.asarray(solve)
-        it = np.asarray(iters, float)
-        ratio = float(np.median(ratios))
-        lines.append(
-            f"| {ctrl.name} | {len(total)} | {_pair(est)} | {_pair(build)} | {_pair(solve)} | "
-            f"**{_pct(total, 50):.3f}** / {_pct(total, 95):.3f} | {it.mean():.1f} / "
-            f"{np.median(it):.0f} / {_pct(it, 95):.0f} | {ratio:.2f} |"
-        )
-        targets.add(
-            f"{ctrl.name}: (estimator + build + solve) / solve (steps)", ratio, RATIO_TARGET
-        )
+    for ctrl in resolve_all(cfg0):
+        for backend in _installed_direct_backends():
+            mp = cfg0.mpc.model_copy(update={"qp_solver": backend})
+            cfg = cfg0.model_copy(update={"mpc": mp})
+            est, build, solve, iters, ratios = [], [], [], [], []
+            for trial in range(episodes):
+                solver = make_solver(cfg, ctrl, w, obstacles, proc, meas)
+                counted = _counting(solver)
+                _, _, log = run_episode(cfg, ctrl, trial, path, solver=solver)
+                n = len(log.solve_ms)
+                e, b, s = (
+                    np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms)
+                )
+                est += e.tolist()
+                build += b.tolist()
+                solve += s.tolist()
+                iters += counted
+                ratios.append((e.mean() + b.mean() + s.mean()) / s.mean())
+            total = np.asarray(est) + np.asarray(build) + np.asarray(solve)
+            it = np.asarray(iters, float)
+            ratio = float(np.median(ratios))
+            lines.append(
+                f"| {ctrl.name} | {backend} | {len(total)} | {_pair(est)} | {_pair(build)} | "
+                f"{_pair(solve)} | **{_pct(total, 50):.3f}** / {_pct(total, 95):.3f} | "
+                f"{it.mean():.1f} / {np.median(it):.0f} / {_pct(it, 95):.0f} | {ratio:.2f} |"
+            )
+            if backend == "osqp":
+                targets.add(
+                    f"{ctrl.name}: (estimator + build + solve) / solve (steps)", ratio, RATIO_TARGET
+                )
     lines.append("")
 
 
@@ -546,7 +567,7 @@ def _qp_cost_violation(st, z, Pv, q, Av, lo, hi) -> tuple[float, float]:
     return 0.5 * float(z @ Pz) + float(q @ z), viol
 
 
-def bench_backends(lines: list[str], episodes: int) -> None:
+def bench_backends(lines: list[str], targets: Targets, episodes: int) -> None:
     """Every installed QP backend on the identical recorded QP sequences of the mixed study.
 
     The sequences are recorded with OSQP in the loop; each backend then solves each episode's
@@ -608,6 +629,19 @@ def bench_backends(lines: list[str], episodes: int) -> None:
                 f"{np.median(gap[ok]):.1e} / {np.max(gap[ok]):.1e} | "
                 f"{np.nanmax(r['viol']):.1e} | {r['fail']} |"
             )
+            if b == "daqp":
+                targets.add(
+                    f"{name}: daqp solve CPU median [ms] (backends)",
+                    _pct(r["ms"], 50),
+                    DENSE_MEDIAN_MS,
+                    "{:.3f}",
+                )
+                targets.add(
+                    f"{name}: daqp solve CPU p95 [ms] (backends)",
+                    _pct(r["ms"], 95),
+                    DENSE_P95_MS,
+                    "{:.3f}",
+                )
     lines.append("")
 
 
@@ -739,9 +773,17 @@ def bench_filter(lines: list[str], targets: Targets, jobs: int) -> None:
 
 
 def bench_studies(lines: list[str], targets: Targets, jobs: int, trials: int | None) -> None:
-    """Wall time of the full paper study: 3 configs x 3 controllers x trials."""
+    """Wall time of the full paper study (3 configs x 3 controllers x trials), OSQP's and, when
+    daqp is installed, daqp's after it (the per-step means and the budget: OSQP's)."""
+    for backend in _installed_direct_backends():
+        _bench_study(lines, targets, jobs, trials, backend)
+
+
+def _bench_study(
+    lines: list[str], targets: Targets, jobs: int, trials: int | None, backend: str
+) -> None:
     lines += [
-        "## Navigation studies",
+        f"## Navigation studies (mpc.qp_solver {backend})",
         "",
         "| config | trials | jobs | wall [s] | trials/s |",
         "|---|---|---|---|---|",
@@ -750,7 +792,8 @@ def bench_studies(lines: list[str], targets: Targets, jobs: int, trials: int | N
     mixed = None
     tables = []
     for name in ("gaussian", "uniform", "mixed"):
-        cfg = load_navigation(CONFIGS / f"{name}.yaml", [f"trials={trials}"] if trials else [])
+        sets = [f"mpc.qp_solver={backend}", *([f"trials={trials}"] if trials else [])]
+        cfg = load_navigation(CONFIGS / f"{name}.yaml", sets)
         out = Path(tempfile.mkdtemp())
         t0 = time.perf_counter()
         run_study(cfg, out, jobs=jobs, show_progress=False)
@@ -761,7 +804,13 @@ def bench_studies(lines: list[str], targets: Targets, jobs: int, trials: int | N
         shutil.rmtree(out)
         total += wall
         lines.append(f"| {name} | {cfg.trials} | {jobs} | {wall:.1f} | {cfg.trials / wall:.2f} |")
-    lines += ["", f"Full study (3 configs x 3 controllers): **{total:.1f} s** on {jobs} jobs.", ""]
+    lines += [
+        "",
+        f"Full study (3 configs x 3 controllers, {backend}): **{total:.1f} s** on {jobs} jobs.",
+        "",
+    ]
+    if backend != "osqp":
+        return
     lines += study_budget(pd.concat(tables, ignore_index=True), total, jobs)
     if mixed is not None:
         lines += [
@@ -915,7 +964,7 @@ def main() -> None:
     if "osqp" in sections:
         bench_osqp(lines, min(args.episodes, 3))
     if "backends" in sections:
-        bench_backends(lines, min(args.episodes, 5))
+        bench_backends(lines, targets, min(args.episodes, 5))
     if "planner" in sections:
         bench_planner(lines, targets)
     if "slsqp" in sections:
