@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from test_mpc import CFG, STATES, _controller, _qp_data, _ref, resolve_all
+from test_mpc import CFG, PATH, STATES, _controller, _qp_data, _ref, resolve_all
 
 from smfbench.mpc.condensed import condense, expand_solution
 
@@ -209,3 +209,41 @@ def test_a_missing_daqp_is_a_clear_config_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "daqp", None)  # import daqp now raises ImportError
     with pytest.raises(ConfigError, match=r"mpc\.qp_solver.*'daqp' cannot be imported"):
         check_qp_solver("daqp")
+
+
+@pytest.mark.parametrize(("N", "Nc", "n_obs"), [(8, 1, 1), (12, 12, 5), (10, 4, 0), (20, 10, 2)])
+def test_other_horizons_and_obstacle_counts_condense_and_solve_as_clarabel(N, Nc, n_obs):
+    pytest.importorskip("clarabel")
+    from dataclasses import replace
+
+    from test_mpc import OBS, PROC, W
+
+    from smfbench.mpc.qp import QpsolversBackend
+    from smfbench.mpc.sqp import SQPController
+
+    w = replace(W, N=N, Nc=Nc)
+    params = CFG.mpc.model_copy(update={"horizon": N, "control_horizon": Nc})
+    ctrl = resolve_all(CFG)[0]
+    for x in STATES[1:4]:
+        sq = SQPController(w, ctrl, OBS[:n_obs], params, PROC.b, PROC.covariance())
+        sq.u_plan = np.tile([0.05, 0.3], (Nc, 1))
+        got = {}
+        real = sq.backend.solve
+
+        def spy(st, *args, got=got, real=real):
+            got["qp"] = (st, args)
+            return real(st, *args)
+
+        sq.backend.solve = spy
+        s = PATH.project(x[:2])
+        ref = PATH.horizon(s, N, W.dt, CFG.mpc.v_ref, CFG.mpc.decel, x[2])[1:]
+        sq.control(x, np.diag([0.04, 0.04, 0.01, 0.04]), np.zeros(2), ref)
+        st, args = got["qp"]
+        a = DAQPBackend().solve(st, *args)
+        b = QpsolversBackend("clarabel", 1e-10, 1e-10).solve(st, *args)
+        assert a.found and b.found
+        P, q, A = _dense(st, *args[:3])
+        ja, jb = (0.5 * z @ P @ z + q @ z for z in (a.z, b.z))
+        assert abs(ja - jb) <= 1e-8 * (1 + abs(jb))
+        Az = A @ a.z
+        assert max(np.max(args[3] - Az), np.max(Az - args[4])) <= 1e-9

@@ -133,7 +133,7 @@ KEYS = {
             "horizon": st.one_of(st.integers(-5, 40), st.floats(), st.text(max_size=2)),
             "control_horizon": st.integers(-2, 30),
             "Q": st.lists(st.floats(-1, 20), max_size=5),
-            "qp_solver": st.sampled_from(["osqp", "clarabel", "nope"]),
+            "qp_solver": st.sampled_from(["osqp", "daqp", "clarabel", "nope"]),
             "bogus": st.integers(),
         },
     ),
