@@ -131,9 +131,8 @@ def _warm_condensed(st, qp) -> None:
     try:
         be.solve(st, *qp)
     except ImportError:
-        be._layout(st)
-        out = be.condensed(st, *qp)
-        ck.expand_solution(out[7], out[8], np.zeros(st.nu), *out[9:13], st.ns)
+        be.condensed(st, *qp)
+        ck.expand_solution(be._layout_ix, be._ws, be._slack, np.zeros(st.nu))
     ck.same_weights(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
 
 

@@ -177,10 +177,11 @@ def test_an_infeasible_qp_is_a_failure_and_the_next_step_starts_afresh(how):
 
 
 def test_expand_solution_returns_nothing_for_a_non_finite_input():
-    _, st, (Pv, q, Av, lo, hi) = CASES[0]
-    out = DAQPBackend().condensed(st, Pv, q, Av, lo, hi)
+    _, st, args = CASES[0]
+    be = DAQPBackend()
+    be.condensed(st, *args)
     u = np.full(st.nu, np.nan)
-    assert expand_solution(out[7], out[8], u, *out[9:13], st.ns).size == 0
+    assert expand_solution(be._layout_ix, be._ws, be._slack, u).size == 0
 
 
 def test_daqp_in_the_closed_loop_plans_as_osqp_does():

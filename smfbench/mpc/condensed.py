@@ -183,100 +183,172 @@ def condense(
     return T, t, H, f, G, g0, srow, scoef, Ps, qs, err
 
 
-@njit(**_NJIT)
-def condense_select(
+# the header of a workspace layout (workspace_layout): its sizes, then the index arrays
+_HEAD = 10  # nP, nA, ms, n_bounds, n_soft, N, nu, ns, n_dyn, m
+
+
+def workspace_layout(
     Prow: np.ndarray,
     Pcol: np.ndarray,
-    Pv: np.ndarray,
-    q: np.ndarray,
     Arow: np.ndarray,
     Acol: np.ndarray,
-    Av: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
     dims: np.ndarray,
     sel: np.ndarray,
     n_bounds: int,
     n_soft: int,
-    inf: float,
-):
-    """condense, then the rows sel (indices into G, in the solver's order: n_bounds simple
-    bounds first, the last n_soft soft rows with one slack each) in a solver's form.
+) -> tuple[np.ndarray, dict[str, tuple[int, tuple[int, ...]]]]:
+    """One int64 array with everything condense_into needs besides the values (the patterns,
+    the dimensions, the rows sel in the solver's order: n_bounds simple bounds first, the last
+    n_soft soft rows with one slack each), and where each output lies in the float workspace
+    (name -> (offset, shape)), in workspace_offsets' order."""
+    N, nu, ns, n_dyn, m = (int(v) for v in dims)
+    head = [len(Prow), len(Arow), len(sel), n_bounds, n_soft, N, nu, ns, n_dyn, m]
+    layout = np.concatenate([np.array(head), Prow, Pcol, Arow, Acol, sel]).astype(np.int64)
+    ms, nx = len(sel), 4 * N
+    shapes = {
+        "H": (nu, nu),
+        "f": (nu,),
+        "A": (ms - n_bounds, nu),
+        "bu": (ms,),
+        "bl": (ms,),
+        "w": (n_soft,),
+        "rho": (n_soft,),
+        "T": (nx, nu),
+        "t": (nx,),
+        "Gs": (n_soft, nu),
+        "bs": (n_soft,),
+        "cs": (n_soft,),
+    }
+    where, off = {}, 0
+    for name, shape in shapes.items():
+        where[name] = (off, shape)
+        off += int(np.prod(shape))
+    return layout, where
 
-    Returns H, f, A (the general rows of sel), bu, bl (sel's bounds clipped to +-inf), the soft
-    rows' weights w (linear) and rho (reciprocal quadratic), T, t, the soft rows' G, b_lo and
-    slack coefficients, their slack indices, and condense's error code (3: a simple bound that
-    is not a unit row on its input, a soft row without a slack)."""
-    T, t, H, f, G, g0, srow, scoef, Ps, qs, err = condense(
+
+@njit(**_NJIT)
+def workspace_offsets(
+    layout: np.ndarray,
+) -> tuple[int, int, int, int, int, int, int, int, int, int, int, int, int]:
+    """The offsets of H, f, A, bu, bl, w, rho, T, t, Gs, bs, cs in the float workspace (as
+    workspace_layout lays them out), and its size."""
+    ms, nb, n_soft, N, nu = layout[2], layout[3], layout[4], layout[5], layout[6]
+    sizes = (
+        nu * nu,
+        nu,
+        (ms - nb) * nu,
+        ms,
+        ms,
+        n_soft,
+        n_soft,
+        4 * N * nu,
+        4 * N,
+        n_soft * nu,
+        n_soft,
+        n_soft,
+    )
+    o = [0] * 13
+    for i in range(12):
+        o[i + 1] = o[i] + sizes[i]
+    return o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12]
+
+
+@njit(**_NJIT)
+def condense_into(
+    layout: np.ndarray,
+    Pv: np.ndarray,
+    q: np.ndarray,
+    Av: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    inf: float,
+    ws: np.ndarray,
+    slack: np.ndarray,
+) -> int:
+    """condense, then the rows of the layout in a solver's form, written into the float
+    workspace ws (workspace_layout's views: H, f, A the general rows, bu, bl the bounds clipped
+    to +-inf, the soft rows' weights w (linear) and rho (reciprocal quadratic), T, t, the soft
+    rows' G, b_lo and slack coefficients) and slack (n_soft,: their slack indices). Returns
+    condense's error code, or 3 (a simple bound that is not a unit row on its input, a soft row
+    without a slack), or 4 (a lower bound above its upper: infeasible as it stands)."""
+    nP, nA, ms, nb, n_soft = layout[0], layout[1], layout[2], layout[3], layout[4]
+    p = _HEAD
+    Prow, Pcol = layout[p : p + nP], layout[p + nP : p + 2 * nP]
+    p += 2 * nP
+    Arow, Acol = layout[p : p + nA], layout[p + nA : p + 2 * nA]
+    p += 2 * nA
+    sel = layout[p : p + ms]
+    dims = layout[5:10]
+    T0, t0, H0, f0, G, g0, srow, scoef, Ps, qs, err = condense(
         Prow, Pcol, Pv, q, Arow, Acol, Av, lo, dims
     )
     n_dyn, nu = dims[3], dims[1]
-    ms = sel.shape[0]
-    bu = np.empty(ms)
-    bl = np.empty(ms)
+    oH, of, oA, obu, obl, ow, orho, oT, ot, oG, obs, ocs, _ = workspace_offsets(layout)
+    for i in range(nu):
+        for j in range(nu):
+            ws[oH + i * nu + j] = H0[i, j]
+        ws[of + i] = f0[i]
     for i in range(ms):
         r = sel[i]
-        bl[i] = max(lo[n_dyn + r] - g0[r], -inf)
-        bu[i] = min(hi[n_dyn + r] - g0[r], inf)
-        if i < n_bounds:
+        b_lo = max(lo[n_dyn + r] - g0[r], -inf)
+        b_hi = min(hi[n_dyn + r] - g0[r], inf)
+        ws[obl + i] = b_lo
+        ws[obu + i] = b_hi
+        if b_lo > b_hi:
+            err = 4
+        if i < nb:
             for j in range(nu):
                 if G[r, j] != (1.0 if j == i else 0.0):
                     err = 3
-    A = np.empty((ms - n_bounds, nu))
-    for i in range(n_bounds, ms):
-        A[i - n_bounds] = G[sel[i]]
-    Gs = np.empty((n_soft, nu))
-    bs = np.empty(n_soft)
-    cs = np.empty(n_soft)
-    slack = np.empty(n_soft, np.int64)
-    w = np.empty(n_soft)
-    rho = np.empty(n_soft)
+        else:
+            for j in range(nu):
+                ws[oA + (i - nb) * nu + j] = G[r, j]
+    for i in range(4 * dims[0]):
+        for j in range(nu):
+            ws[oT + i * nu + j] = T0[i, j]
+        ws[ot + i] = t0[i]
     for i in range(n_soft):
         r = sel[ms - n_soft + i]
-        Gs[i] = G[r]
-        bs[i] = lo[n_dyn + r] - g0[r]
+        for j in range(nu):
+            ws[oG + i * nu + j] = G[r, j]
+        ws[obs + i] = lo[n_dyn + r] - g0[r]
         c = scoef[r]
         if srow[r] < 0 or c == 0.0:
             err = 3
             c = 1.0
-        cs[i] = c
+        ws[ocs + i] = c
         slack[i] = max(srow[r], 0)
-        w[i] = qs[slack[i]] / c
-        rho[i] = c * c / Ps[slack[i]]
-    return H, f, A, bu, bl, w, rho, T, t, Gs, bs, cs, slack, err
+        ws[ow + i] = qs[slack[i]] / c
+        ws[orho + i] = c * c / Ps[slack[i]]
+    return err
 
 
 @njit(**_NJIT)
 def expand_solution(
-    T: np.ndarray,
-    t: np.ndarray,
-    u: np.ndarray,
-    Gs: np.ndarray,
-    bs: np.ndarray,
-    cs: np.ndarray,
-    slack: np.ndarray,
-    ns: int,
+    layout: np.ndarray, ws: np.ndarray, slack: np.ndarray, u: np.ndarray
 ) -> np.ndarray:
-    """The sparse QP's z = [x, u, s] from the inputs u: x = T u + t and each slack at its
-    optimum max(0, (b_r - G_r u) / c_r) on its soft row r (Gs, bs = lo - g0, cs of those rows,
-    slack their slack indices; the other slacks 0). An empty z if u is not finite."""
-    nx, nu = T.shape
+    """The sparse QP's z = [x, u, s] from the inputs u and condense_into's workspace: x = T u + t
+    and each soft row's slack at its optimum max(0, (b_r - G_r u) / c_r) (the other slacks 0).
+    An empty z if u is not finite."""
+    n_soft, N, nu, ns = layout[4], layout[5], layout[6], layout[7]
+    nx = 4 * N
+    _, _, _, _, _, _, _, oT, ot, oG, obs, ocs, _ = workspace_offsets(layout)
     for j in range(nu):
         if not np.isfinite(u[j]):
             return np.empty(0)
     z = np.zeros(nx + nu + ns)
     for i in range(nx):
-        acc = t[i]
+        acc = ws[ot + i]
         for j in range(nu):
-            acc += T[i, j] * u[j]
+            acc += ws[oT + i * nu + j] * u[j]
         z[i] = acc
     for j in range(nu):
         z[nx + j] = u[j]
-    for i in range(Gs.shape[0]):
-        acc = bs[i]
+    for i in range(n_soft):
+        acc = ws[obs + i]
         for j in range(nu):
-            acc -= Gs[i, j] * u[j]
-        z[nx + nu + slack[i]] = max(acc / cs[i], 0.0)
+            acc -= ws[oG + i * nu + j] * u[j]
+        z[nx + nu + slack[i]] = max(acc / ws[ocs + i], 0.0)
     return z
 
 

@@ -15,7 +15,12 @@ import time
 
 import numpy as np
 
-from smfbench.mpc.condensed import condense_select, expand_solution, same_weights
+from smfbench.mpc.condensed import (
+    condense_into,
+    expand_solution,
+    same_weights,
+    workspace_layout,
+)
 from smfbench.mpc.qp import MPCStructure, QPSolution
 
 DAQP_INF = 1e30  # DAQP's infinity (a bound at or beyond it is absent)
@@ -53,41 +58,39 @@ class DAQPBackend:
         self._rows = np.concatenate([box, hard, obs]).astype(np.int64)
         self._sense = np.zeros(len(self._rows), np.int32)
         self._sense[len(self._rows) - st.ns :] = SOFT
-        self._dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
+        dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
+        self._layout_ix, where = workspace_layout(
+            st.P.rows, st.P.cols, st.A.rows, st.A.cols, dims, self._rows, st.nu, st.ns
+        )
+        size = sum(int(np.prod(shape)) for _, shape in where.values())
+        self._ws = np.empty(size)
+        self._slack = np.empty(st.ns, np.int64)
+        views = {
+            name: self._ws[off : off + int(np.prod(shape))].reshape(shape)
+            for name, (off, shape) in where.items()
+        }
+        self._out = tuple(views[k] for k in ("H", "f", "A", "bu", "bl", "w", "rho"))
         self._st = st
 
     def condensed(self, st: MPCStructure, Pv, q, Av, lo, hi) -> tuple:
-        """The condensed QP in DAQP's form (condensed.condense_select's results, checked)."""
+        """The condensed QP in DAQP's form: H, f, A (general rows), bu, bl (simple bounds, then
+        the rows), the soft rows' weights w, rho (views into the workspace, valid until the
+        next call) and condense_into's code (0, or 4: a lower bound above its upper)."""
         if self._st is not st:
             self._layout(st)
-        out = condense_select(
-            st.P.rows,
-            st.P.cols,
-            Pv,
-            q,
-            st.A.rows,
-            st.A.cols,
-            Av,
-            lo,
-            hi,
-            self._dims,
-            self._rows,
-            st.nu,
-            st.ns,
-            DAQP_INF,
-        )
-        if out[-1]:
-            raise ValueError(f"the QP is not MPCStructure's (condense error {out[-1]})")
-        return out
+        err = condense_into(self._layout_ix, Pv, q, Av, lo, hi, DAQP_INF, self._ws, self._slack)
+        if err and err != 4:
+            raise ValueError(f"the QP is not MPCStructure's (condense error {err})")
+        return (*self._out, err)
 
     def solve(self, st: MPCStructure, Pv, q, Av, lo, hi) -> QPSolution:
         """Solve with the values given in COO order of the fixed patterns."""
         import daqp
 
         t0 = time.perf_counter()
-        H, f, A, bu, bl, w, rho, *back, _ = self.condensed(st, Pv, q, Av, lo, hi)
+        H, f, A, bu, bl, w, rho, err = self.condensed(st, Pv, q, Av, lo, hi)
         t1, c1 = time.perf_counter(), time.process_time()
-        if np.any(bl > bu):  # DAQP does not check it: an empty row is infeasible as it stands
+        if err:  # a lower bound above its upper (DAQP does not check it): infeasible as it stands
             self.last_solver_ms = self.last_solver_cpu_ms = 0.0
             ms = 1e3 * (time.perf_counter() - t0)
             return QPSolution(False, None, "infeasible (a lower bound above its upper)", ms)
@@ -114,7 +117,7 @@ class DAQPBackend:
             iters += int(info["iterations"])
         self.last_solver_ms = 1e3 * (time.perf_counter() - t1)  # DAQP's update and solve
         self.last_solver_cpu_ms = 1e3 * (time.process_time() - c1)
-        z = expand_solution(back[0], back[1], x, *back[2:], st.ns) if flag > 0 else None
+        z = expand_solution(self._layout_ix, self._ws, self._slack, x) if flag > 0 else None
         found = z is not None and z.size > 0
         if not found:
             self.model = None
