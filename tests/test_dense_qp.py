@@ -248,3 +248,33 @@ def test_other_horizons_and_obstacle_counts_condense_and_solve_as_clarabel(N, Nc
         assert abs(ja - jb) <= 1e-8 * (1 + abs(jb))
         Az = A @ a.z
         assert max(np.max(args[3] - Az), np.max(Az - args[4])) <= 1e-9
+
+
+def test_the_workspace_views_are_where_the_kernel_writes():
+    """workspace_layout's views (Python) and workspace_offsets (compiled) place the outputs
+    alike: the views hold the values condense computes."""
+    from smfbench.mpc.condensed import workspace_layout, workspace_offsets
+
+    _, st, (Pv, q, Av, lo, hi) = CASES[4]
+    be = DAQPBackend()
+    H, f, A, bu, bl, w, rho, err = be.condensed(st, Pv, q, Av, lo, hi)
+    assert err == 0
+    dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
+    layout, where = workspace_layout(
+        st.P.rows, st.P.cols, st.A.rows, st.A.cols, dims, be._rows, st.nu, st.ns
+    )
+    offsets = workspace_offsets(layout)
+    assert [where[k][0] for k in where] == list(offsets[:-1])
+    assert offsets[-1] == be._ws.size
+    T, t, H0, f0, G, g0, *_ = condense(
+        st.P.rows, st.P.cols, Pv, q, st.A.rows, st.A.cols, Av, lo, dims
+    )
+    np.testing.assert_array_equal(H, H0)
+    np.testing.assert_array_equal(f, f0)
+    np.testing.assert_array_equal(A, G[be._rows[st.nu :]])
+    np.testing.assert_array_equal(bl, lo[st.n_dyn :][be._rows] - g0[be._rows])
+    top = np.minimum(hi[st.n_dyn :][be._rows] - g0[be._rows], 1e30)
+    np.testing.assert_array_equal(bu, top)
+    # the slack costs: linear weight slack_linear, quadratic 1 / (2 slack_quadratic)
+    np.testing.assert_array_equal(w, np.full(st.ns, CFG.mpc.slack_linear))
+    np.testing.assert_array_equal(rho, np.full(st.ns, 1.0 / (2.0 * CFG.mpc.slack_quadratic)))
