@@ -1,0 +1,135 @@
+"""The dense backend (issue 21): the condensed QP (mpc/condensed.py) solved by DAQP.
+
+One daqp.Model per episode, set up at the first step and updated after; DAQP keeps the previous
+solve's working set, so each step is hot-started from the last one. The input box rows are
+DAQP's simple bounds, the rate and speed rows hard rows, the obstacle rows soft rows with
+per-row linear and quadratic weights equal to the slack costs: the problem is exactly the sparse
+one OSQP solves (docs/condensed_qp.md). A failed hot-started solve is retried once from an empty
+working set; a second failure is a counted QP failure, as for OSQP, and the next step sets the
+model up afresh.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from smfbench.mpc.condensed import (
+    condense_into,
+    expand_solution,
+    same_weights,
+    workspace_layout,
+)
+from smfbench.mpc.qp import MPCStructure, QPSolution
+
+DAQP_INF = 1e30  # DAQP's infinity (a bound at or beyond it is absent)
+SOFT = 8  # DAQP's sense flag of a soft constraint
+_EXIT = {
+    1: "optimal",
+    2: "soft optimal",
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "initial working set overdetermined",
+}
+
+
+class DAQPBackend:
+    """Condense the sparse QP onto the inputs and solve it with a hot-started daqp.Model."""
+
+    def __init__(self, iter_limit: int = 1000, hot_start: bool = True) -> None:
+        self.iter_limit = iter_limit
+        self.hot_start = hot_start
+        self.model = None
+        self.setups = 0
+        self._st: MPCStructure | None = None
+        self.last_solver_ms = self.last_solver_cpu_ms = 0.0
+
+    def _layout(self, st: MPCStructure) -> None:
+        """DAQP's constraint order: input box (simple bounds), rate, speed, obstacles (soft)."""
+        d = st.n_dyn
+        box = np.arange(st.row_ubox, st.row_ubox + st.nu) - d
+        rate = np.arange(st.row_rate, st.row_rate + st.Nc)
+        hard = np.concatenate([rate, np.arange(st.row_speed, st.row_speed + st.N)]) - d
+        obs = np.arange(st.row_obs, st.row_obs + st.ns) - d
+        self._rows = np.concatenate([box, hard, obs]).astype(np.int64)
+        self._sense = np.zeros(len(self._rows), np.int32)
+        self._sense[len(self._rows) - st.ns :] = SOFT
+        dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
+        self._layout_ix, where = workspace_layout(
+            st.P.rows, st.P.cols, st.A.rows, st.A.cols, dims, self._rows, st.nu, st.ns
+        )
+        size = sum(int(np.prod(shape)) for _, shape in where.values())
+        self._ws = np.empty(size)
+        self._slack = np.empty(st.ns, np.int64)
+        views = {
+            name: self._ws[off : off + int(np.prod(shape))].reshape(shape)
+            for name, (off, shape) in where.items()
+        }
+        self._out = tuple(views[k] for k in ("H", "f", "A", "bu", "bl", "w", "rho"))
+        self._st = st
+
+    def condensed(self, st: MPCStructure, Pv, q, Av, lo, hi) -> tuple:
+        """The condensed QP in DAQP's form: H, f, A (general rows), bu, bl (simple bounds, then
+        the rows), the soft rows' weights w, rho (views into the workspace, valid until the
+        next call) and condense_into's code (0, or 4: a lower bound above its upper)."""
+        if self._st is not st:
+            self._layout(st)
+        err = condense_into(self._layout_ix, Pv, q, Av, lo, hi, DAQP_INF, self._ws, self._slack)
+        if err and err != 4:
+            raise ValueError(f"the QP is not MPCStructure's (condense error {err})")
+        return (*self._out, err)
+
+    def solve(self, st: MPCStructure, Pv, q, Av, lo, hi) -> QPSolution:
+        """Solve with the values given in COO order of the fixed patterns."""
+        import daqp
+
+        t0 = time.perf_counter()
+        H, f, A, bu, bl, w, rho, err = self.condensed(st, Pv, q, Av, lo, hi)
+        t1, c1 = time.perf_counter(), time.process_time()
+        if err:  # a lower bound above its upper (DAQP does not check it): infeasible as it stands
+            self.last_solver_ms = self.last_solver_cpu_ms = 0.0
+            ms = 1e3 * (time.perf_counter() - t0)
+            return QPSolution(False, None, "infeasible (a lower bound above its upper)", ms)
+        m = len(bu)
+        hot = self.model is not None and self.hot_start
+        if self.model is None:
+            self.model = daqp.Model()
+            self.model.settings = {"iter_limit": self.iter_limit}
+            self.model.setup(H, f, A, bu, bl, self._sense.copy())
+            self._set_weights(w, rho, m)
+            self.setups += 1
+        else:
+            if self.hot_start:
+                self.model.update(H=H, f=f, A=A, bupper=bu, blower=bl)
+            else:
+                self.model.update(H=H, f=f, A=A, bupper=bu, blower=bl, sense=self._sense.copy())
+            if not same_weights(w, rho, self._w, self._rho):
+                self._set_weights(w, rho, m)
+        x, _, flag, info = self.model.solve()
+        iters = int(info["iterations"])
+        if flag < 0 and hot:
+            self.model.update(sense=self._sense.copy())  # once more from an empty working set
+            x, _, flag, info = self.model.solve()
+            iters += int(info["iterations"])
+        self.last_solver_ms = 1e3 * (time.perf_counter() - t1)  # DAQP's update and solve
+        self.last_solver_cpu_ms = 1e3 * (time.process_time() - c1)
+        z = expand_solution(self._layout_ix, self._ws, self._slack, x) if flag > 0 else None
+        found = z is not None and z.size > 0
+        if not found:
+            self.model = None
+        ms = 1e3 * (time.perf_counter() - t0)
+        return QPSolution(found, z if found else None, _EXIT.get(int(flag), str(flag)), ms, iters)
+
+    def _set_weights(self, w: np.ndarray, rho: np.ndarray, m: int) -> None:
+        """Soft weights of the obstacle rows (the other rows are hard: their weights unused)."""
+        n_soft = len(w)
+        wl = np.zeros(m)
+        rl = np.ones(m)
+        wl[m - n_soft :] = w
+        rl[m - n_soft :] = rho
+        self.model.soft_weights(rho_l=rl, w_l=wl)
+        self._w, self._rho = w.copy(), rho.copy()
