@@ -12,6 +12,9 @@ MAP_FAMILIES        ?= gaussian,uniform,mixed,bias,drift,adversarial
 MAP_BOUNDS          ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]
 MAP_FILTER_FAMILIES ?= [gaussian],[uniform],[mixed],[bias],[drift]
 MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.05,0.2]
+# The random-scene map's QP backend: DAQP solves OSQP's problem exactly and is 2x faster per
+# study; on all 18 cells its success rates equal OSQP's (exact McNemar, Holm p = 1; docs/condensed_qp.md)
+MAP_RANDOM_QP       ?= daqp
 # The frontier (issue 20): every controller at every margin scale, per measurement-noise family.
 FRONTIER_SCALES     ?= 0.5,0.75,1,1.5,2,3
 
@@ -78,9 +81,10 @@ maps: $(STAMP)         ## the stored maps: the filter-study map, then the naviga
 	$(BIN)/smfbench plot results/map_filter
 	$(MAKE) --no-print-directory map-random
 
-map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes, ~36 min on 2 cores)
+map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes; QP by DAQP, docs/condensed_qp.md)
 	$(BIN)/smfbench map configs/map_random.yaml --out results/map_random --resume \
 	    --x "noise.measurement.type=$(MAP_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
+	    --set mpc.qp_solver=$(MAP_RANDOM_QP) \
 	    $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_random
 
