@@ -13,7 +13,9 @@ MAP_BOUNDS          ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]
 MAP_FILTER_FAMILIES ?= [gaussian],[uniform],[mixed],[bias],[drift]
 MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.05,0.2]
 
-.PHONY: run test check bench results results-families results-zonotope maps map-random readme lint clean
+SAFETY_FAMILIES     ?= uniform,bias,drift,adversarial,mixed
+
+.PHONY: run test check bench results results-families results-zonotope maps map-random map-safety readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -81,6 +83,12 @@ map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes, ~
 	    --x "noise.measurement.type=$(MAP_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
 	    $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_random
+
+map-safety: $(STAMP)   ## the safety-filter map (issue 19; 9,000 episodes, paired with map_random)
+	$(BIN)/smfbench map configs/map_safety.yaml --out results/map_safety --resume \
+	    --x "noise.measurement.type=$(SAFETY_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
+	    $(if $(JOBS),--jobs $(JOBS))
+	$(BIN)/smfbench plot results/map_safety
 
 readme: $(STAMP)       ## the README's results section from `smfbench report --format markdown`
 	$(BIN)/python scripts/update_readme.py

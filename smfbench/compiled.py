@@ -22,6 +22,7 @@ KERNEL_SOURCES = (
     "estimators/zkernels.py",
     "mpc/kernels.py",
     "mpc/zkernels.py",
+    "mpc/skernels.py",
     "sim/kernels.py",
 )
 _STAMP = _PACKAGE / "__pycache__" / "numba_kernels.sha256"
@@ -116,6 +117,15 @@ def warm_up(mpc: bool = True) -> float:
     G0 = np.vstack([G0, [0.0, 0.0, 0.0, 0.1]])
     G_pos = zk.propagate_zonotope_generators(G0, x_nom, A, b_w, w.dt)
     zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    # the safety filter's certificate (mpc/skernels.py)
+    from smfbench.mpc.safety import SafetyFilter
+
+    sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, b_w, "smf", "zonotope")
+    sf.certify(x0, np.ascontiguousarray(G0), u)
+    sk_sets = sf.backup_after(x0, u)
+    from smfbench.mpc import skernels as sk
+
+    sk.propagate_sets(x0, np.ascontiguousarray(G0), sk_sets, b_w, w.dt, w.wheelbase, 16)
     return time.perf_counter() - t0
 
 

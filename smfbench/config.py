@@ -353,6 +353,10 @@ class ControllerSpec(Strict):
             "ukf_mpc_gated",
             "smf_mpc_omne",
             "smf_zono_mpc",
+            "smf_mpc_safe",
+            "smf_zono_mpc_safe",
+            "ukf_mpc_safe",
+            "r_mpc_safe",
         ]
         | None
     ) = None
@@ -365,8 +369,26 @@ class ControllerSpec(Strict):
     risk_weight: NonNegFloat | None = None
     risk_gamma: NonNegFloat | None = None
     risk_eps: PosFloat | None = None
+    safety: Literal["none", "backup"] | None = None  # the predictive safety filter (safety:)
     smf: dict[str, Any] | None = None  # partial override of the study's smf: section
     ukf: dict[str, Any] | None = None  # partial override of the study's ukf: section
+
+
+class SafetyParams(Strict):
+    """The predictive safety filter of the controllers with `safety: backup` (docs/safety.md).
+
+    The backup brakes at the full rate to nominal rest (a = clip(-v/dt, -a_max, a_max) of the
+    nominal speed), the steering returned towards 0 at the rate limit, then holds (a = 0) for
+    `rest_steps` steps; the certificate propagates the estimate's set through the candidate input
+    and the whole backup and demands every position set clear of every obstacle and inside the
+    workspace.
+    """
+
+    rest_steps: Annotated[int, Field(ge=0)] = 5  # steps at rest certified after the nominal stop
+    max_backup_steps: PosInt = 60  # the backup's length is capped here (braking + rest)
+    margin_m: NonNegFloat = 0.0  # clearance the certificate demands beyond vehicle + obstacle, m
+    order: Annotated[float, Field(ge=1, le=50, allow_inf_nan=False)] = 4.0  # generators / dim
+    kappa_sigma: PosFloat = 3.0  # UKF-based controllers: the k-sigma box certified (heuristic)
 
 
 class NavigationConfig(Strict):
@@ -381,6 +403,7 @@ class NavigationConfig(Strict):
     ukf: UKFParams = UKFParams()
     scene: Scene = Scene()
     mpc: MPCParams = MPCParams()
+    safety: SafetyParams = SafetyParams()
     controllers: list[str | ControllerSpec] = ["smf_mpc", "ukf_mpc", "r_mpc"]
 
     @model_validator(mode="after")
@@ -416,6 +439,8 @@ HASH_NEUTRAL: dict[tuple[str, str], Any] = {
     ("measurement", "correlation_time_s"): 2.0,
     ("controllers", "smf"): None,
     ("controllers", "ukf"): None,
+    ("controllers", "safety"): None,
+    ("", "safety"): SafetyParams().model_dump(mode="json"),
     ("", "process_type"): None,
     ("", "filters"): ["smf", "ukf"],
     ("scene", "generator"): None,

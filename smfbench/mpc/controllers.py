@@ -28,6 +28,7 @@ class Controller:
     risk_weight: float = 1.0
     risk_gamma: float = 1.0
     risk_eps: float = 0.05
+    safety: str = "none"  # "none" | "backup": the predictive safety filter (mpc/safety.py)
     smf: SMFParams | None = None  # the study's smf: section with this controller's overrides
     ukf: UKFParams | None = None  # the study's ukf: section with this controller's overrides
 
@@ -43,6 +44,17 @@ PRESETS: dict[str, dict] = {
     "smf_zono_mpc": dict(
         estimator="smf", margin="support", risk=True, smf={"representation": "zonotope"}
     ),
+    # the same controllers behind the predictive safety filter (mpc/safety.py, docs/safety.md)
+    "smf_mpc_safe": dict(estimator="smf", margin="support", risk=True, safety="backup"),
+    "smf_zono_mpc_safe": dict(
+        estimator="smf",
+        margin="support",
+        risk=True,
+        smf={"representation": "zonotope"},
+        safety="backup",
+    ),
+    "ukf_mpc_safe": dict(estimator="ukf", margin="sigma", risk=False, safety="backup"),
+    "r_mpc_safe": dict(estimator="ukf", margin="constant", risk=False, safety="backup"),
 }
 
 

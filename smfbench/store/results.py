@@ -27,6 +27,7 @@ TIMING_COLUMNS = (
     "build_ms_mean",
     "qp_ms_mean",
     "step_us_mean",
+    "safety_ms_mean",
 )
 
 

@@ -15,6 +15,7 @@ from smfbench.config import NavigationConfig
 from smfbench.estimators.factory import make_estimator
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.problem import MPCWeights
+from smfbench.mpc.safety import make_safety_filter
 from smfbench.mpc.sqp import SQPController
 from smfbench.sim.model import THETA, step_one, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
@@ -152,6 +153,7 @@ def run_episode(
     smf, ukf = ctrl.smf or cfg.smf, ctrl.ukf or cfg.ukf
     est = make_estimator(ctrl.estimator, y, m, proc, meas, smf, ukf)
     log = EpisodeLog()
+    sfilter = make_safety_filter(cfg, ctrl, proc.b)
     u_prev = np.zeros(2)
     s_hint = 0.0
     positions = [x[:2].copy()]
@@ -177,6 +179,8 @@ def run_episode(
             est.center, est.shape, u_prev, ref, generators=getattr(est, "generators", None)
         )
         u = res.u
+        if sfilter is not None:  # safety: backup (mpc/safety.py); none: today's loop unchanged
+            u = sfilter.filter(est, u, u_prev)
         log.u.append(u)
         log.est_ms.append(est_ms)
         log.build_ms.append(res.build_ms)
@@ -188,8 +192,34 @@ def run_episode(
     if outcome is None:
         outcome, decided = "timeout", len(positions) - 1
     record = _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, est)
+    record.update(_safety_columns(sfilter))
     steps = _step_table(ctrl, trial, log, obstacles, sc.vehicle_radius) if keep_steps else None
+    if steps is not None:
+        override = np.zeros(len(steps), bool)  # step k: the input applied from k was the backup's
+        if sfilter is not None:
+            override[: len(sfilter.stats.override)] = sfilter.stats.override
+        steps["override"] = override
     return record, steps, log
+
+
+def _safety_columns(sfilter) -> dict:
+    """The safety filter's per-trial figures (zeros for a controller without one)."""
+    if sfilter is None:
+        return {
+            "safety_overrides": 0,
+            "safety_max_run": 0,
+            "safety_uncertified": 0,
+            "safety_lapse_step": None,
+            "safety_ms_mean": 0.0,
+        }
+    st = sfilter.stats
+    return {
+        "safety_overrides": int(st.overrides),
+        "safety_max_run": int(st.max_run),
+        "safety_uncertified": int(st.uncertified),
+        "safety_lapse_step": st.lapse_step,  # the input applied from this step was uncertified
+        "safety_ms_mean": float(np.mean(st.ms)) if st.ms else 0.0,
+    }
 
 
 def make_solver(cfg, ctrl, weights, obstacles, proc, meas):

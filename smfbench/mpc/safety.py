@@ -1,0 +1,260 @@
+"""Predictive safety filter (DESIGN.md 10, docs/safety.md): a controller's input is applied only
+when the backup manoeuvre from the state it leads to is certified safe for every state in the
+estimate's set; otherwise the next input of the last certified backup is applied.
+
+The backup (skernels.backup_inputs): full braking to nominal rest with the steering returned
+towards 0 at the rate limit, then `rest_steps` steps at rest. The certificate
+(skernels.propagate_certify): the set through the candidate input and the backup with the
+zonotopic SMF's rigorous time update, every position set clear of every obstacle and inside the
+workspace. The set: the zonotope of the zonotopic SMF; for the ellipsoidal SMF the outer
+parallelotope of its ellipsoid along its principal axes (both rigorous); for a UKF-based
+controller a k-sigma box (R-MPC: its constant margin on position) -- a heuristic.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from smfbench.config import ModelParams, SafetyParams, Scene
+from smfbench.estimators import zonotope as zono
+from smfbench.mpc import skernels as sk
+from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wrap_angle
+
+
+def ellipsoid_zonotope(P: np.ndarray) -> np.ndarray:
+    """Generators (n, n) of a zonotope containing E(0, P): P's principal axes times sqrt(eig).
+
+    E = {V diag(sqrt(lam)) z : ||z||_2 <= 1} lies in {V diag(sqrt(lam)) z : ||z||_inf <= 1}.
+    """
+    lam, V = np.linalg.eigh(0.5 * (P + P.T))
+    return V * np.sqrt(np.maximum(lam, 0.0))[None, :]
+
+
+def box_generators(half: np.ndarray) -> np.ndarray:
+    """Generators (4, 4) of the box |x| <= half (zero widths kept as zero columns)."""
+    return np.diag(np.abs(np.asarray(half, float)))
+
+
+def estimate_sets(
+    est,
+    estimator: str,
+    representation: str,
+    margin: str,
+    params: SafetyParams,
+    margin_constant: float | None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The sets (centre (4,), generators (4, m)) the certificate may start from, in turn.
+
+    Zonotopic SMF: its zonotope. Ellipsoidal SMF: two outer zonotopes of its ellipsoid, the
+    principal-axes parallelotope and the interval hull (each contains the ellipsoid, so a
+    certificate from either is rigorous). UKF: the k-sigma box (R-MPC: its constant margin on
+    each position axis), a heuristic.
+    """
+    c = np.ascontiguousarray(est.center, float).copy()
+    if estimator == "smf" and representation == "zonotope":
+        return [(c, np.ascontiguousarray(est.generators, float))]
+    P = np.asarray(est.shape, float)
+    half = np.sqrt(np.maximum(np.diag(P), 0.0))
+    if estimator == "smf":
+        return [
+            (c, np.ascontiguousarray(ellipsoid_zonotope(P))),
+            (c, np.ascontiguousarray(box_generators(half))),
+        ]
+    half = params.kappa_sigma * half
+    if margin == "constant" and margin_constant is not None:
+        half[:2] = margin_constant  # R-MPC: its constant worst-case margin on each position axis
+    return [(c, np.ascontiguousarray(box_generators(half)))]
+
+
+@dataclass
+class SafetyStats:
+    """What the filter did in one episode."""
+
+    overrides: int = 0  # steps at which the controller's input was replaced
+    max_run: int = 0  # the longest run of consecutive overrides
+    uncertified: int = 0  # overrides with no certified backup left (the backup ran out)
+    lapse_step: int | None = None  # the first control step with no certificate covering it
+    run: int = 0
+    ms: list = field(default_factory=list)  # the filter's time per control step, ms
+    override: list = field(default_factory=list)  # per control step: whether it overrode
+
+
+class SafetyFilter:
+    """The predictive safety filter of one episode (its state: the last certified backup)."""
+
+    def __init__(
+        self,
+        params: SafetyParams,
+        model: ModelParams,
+        scene: Scene,
+        process_bound: np.ndarray,
+        estimator: str,
+        representation: str = "ellipsoid",
+        margin: str = "support",
+        margin_constant: float | None = None,
+    ) -> None:
+        self.p = params
+        self.m = model
+        self.estimator, self.representation = estimator, representation
+        self.margin, self.margin_constant = margin, margin_constant
+        self.obstacles = np.ascontiguousarray(np.asarray(scene.obstacles, float).reshape(-1, 3))
+        self.r_vehicle = float(scene.vehicle_radius)
+        (x0, x1), (y0, y1) = scene.workspace
+        self.workspace = np.array([x0, x1, y0, y1], float)
+        self.b_w = np.ascontiguousarray(np.asarray(process_bound, float))
+        self.limit = max(int(math.floor(params.order * 4 + 1e-9)), 4)
+        self.backup = np.zeros((0, 2))  # the remaining inputs of the last certified backup
+        self.stats = SafetyStats()
+
+    def backup_after(self, c: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The backup's inputs (M, 2) after applying u (2,) from the nominal state c (4,)."""
+        v1 = float(c[3]) + self.m.dt * float(u[1])
+        return sk.backup_inputs(
+            v1,
+            float(u[0]),
+            self.m.dt,
+            self.m.accel_max,
+            self.m.delta_rate_max,
+            self.p.rest_steps,
+            self.p.max_backup_steps,
+        )
+
+    def certify(self, c: np.ndarray, G: np.ndarray, u: np.ndarray) -> tuple[bool, np.ndarray]:
+        """Whether u (2,) then its backup is safe from Z(c, G); and that backup (M, 2)."""
+        backup = self.backup_after(c, u)
+        inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
+        verdict = sk.propagate_certify(
+            c,
+            G,
+            inputs,
+            self.b_w,
+            self.m.dt,
+            self.m.wheelbase,
+            self.limit,
+            self.obstacles,
+            self.r_vehicle,
+            self.p.margin_m,
+            self.workspace,
+        )
+        return verdict == sk.CERTIFIED, backup
+
+    def certify_any(
+        self, sets: list[tuple[np.ndarray, np.ndarray]], u: np.ndarray
+    ) -> tuple[bool, np.ndarray]:
+        """certify from the first of several outer sets of the estimate that passes."""
+        backup = None
+        for c, G in sets:
+            ok, backup = self.certify(c, G, u)
+            if ok:
+                return True, backup
+        return False, backup
+
+    def filter(self, est, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The input to apply (2,): u if certified, else a backup input (docs/safety.md).
+
+        Overriding, the filter tries in turn: the backup's input from the estimate (steering
+        towards 0 from u_prev at the rate limit, a = clip(-v_hat/dt)) with a fresh certificate,
+        then the next input of the last certified backup (certified by it); with neither, the
+        first, uncertified (counted).
+        """
+        t0 = time.perf_counter()
+        sets = estimate_sets(
+            est, self.estimator, self.representation, self.margin, self.p, self.margin_constant
+        )
+        st = self.stats
+        ok, backup = self.certify_any(sets, u)
+        if ok:
+            self.backup = backup
+            applied, overrode = u, False
+        else:
+            overrode = True
+            c = sets[0][0]
+            fresh = sk.backup_inputs(
+                float(c[3]),
+                float(u_prev[0]),
+                self.m.dt,
+                self.m.accel_max,
+                self.m.delta_rate_max,
+                1,
+                1,
+            )[0].copy()
+            renewed, backup = self.certify_any(sets, fresh)
+            if renewed:
+                self.backup, applied = backup, fresh
+            elif len(self.backup):
+                applied, self.backup = self.backup[0].copy(), self.backup[1:]
+            else:
+                if st.lapse_step is None:
+                    st.lapse_step = len(st.override)
+                st.uncertified += 1
+                applied = fresh
+        st.override.append(overrode)
+        st.run = st.run + 1 if overrode else 0
+        st.overrides += int(overrode)
+        st.max_run = max(st.max_run, st.run)
+        st.ms.append(1e3 * (time.perf_counter() - t0))
+        return applied
+
+
+def make_safety_filter(cfg, ctrl, process_bound: np.ndarray) -> SafetyFilter | None:
+    """The controller's safety filter for one episode, or None for `safety: none`."""
+    if ctrl.safety == "none":
+        return None
+    smf = ctrl.smf or cfg.smf
+    return SafetyFilter(
+        cfg.safety,
+        cfg.model,
+        cfg.scene,
+        process_bound,
+        ctrl.estimator,
+        smf.representation,
+        ctrl.margin,
+        ctrl.margin_constant,
+    )
+
+
+# ----------------------------------------------------------------------- numpy references (tests)
+
+
+def propagate_numpy(
+    c: np.ndarray, G: np.ndarray, inputs: np.ndarray, b_w: np.ndarray, dt: float, L: float,
+    limit: int,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """skernels.propagate_sets in numpy (zonotope.py's algebra): the sets R_1..R_M."""
+    _, G_w = zono.from_box(np.zeros(4), b_w)
+    out = []
+    for u in inputs:
+        F = jacobian_x(c, u, dt, L)
+        rho = remainder_bound_box(c, zono.radius(G), dt)
+        _, G_r = zono.from_box(np.zeros(4), rho)
+        G = zono.reduce_order(c, np.hstack([F @ G, G_r, G_w]), limit / 4.0)
+        c = step(c, u, dt, L)
+        c[THETA] = wrap_angle(c[THETA])
+        out.append((c.copy(), G.copy()))
+    return out
+
+
+def certify_numpy(
+    sets: list[tuple[np.ndarray, np.ndarray]],
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+) -> int:
+    """skernels.propagate_certify's verdict on given sets, in numpy (zonotope.py's clearance)."""
+    for j, (c, G) in enumerate(sets):
+        lo, hi = zono.interval_hull(c[:2], G[:2])
+        if lo[0] < workspace[0] or hi[0] > workspace[1]:
+            return j
+        if lo[1] < workspace[2] or hi[1] > workspace[3]:
+            return j
+        if len(obstacles):
+            V = zono.vertices_2d(c[:2], G[:2])
+            dist, _ = zono.point_distance_2d(V, obstacles[:, :2])
+            if np.any(~(dist > obstacles[:, 2] + r_vehicle + margin)):
+                return j
+    return sk.CERTIFIED

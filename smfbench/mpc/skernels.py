@@ -1,0 +1,211 @@
+"""Compiled (numba) kernels of the predictive safety filter's certificate (mpc/safety.py).
+
+backup_inputs: the fixed backup manoeuvre from a nominal state; propagate_certify: the
+zonotope's rigorous time update (estimators/zsmf.ZonotopeSMF.time_update: centre through f,
+generators through the Jacobian at the centre, the Taylor-remainder box over the interval hull,
+the process box; Girard's reduction) through a sequence of inputs, every position set checked
+against the obstacles (exact zonogon-to-disc distance, mpc/zkernels._clearance) and the
+workspace. safety.propagate_numpy / safety.certify_numpy are the numpy references
+(tests/test_safety.py compares them). No fastmath, no parallel; float64 C-contiguous arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from smfbench.estimators import kernels as ek
+from smfbench.estimators.kernels import _NJIT
+from smfbench.estimators.zkernels import _box_generators, reduce_girard, remainder_bound_box
+from smfbench.mpc.zkernels import _clearance, vertices_2d
+
+CERTIFIED = -1  # propagate_certify's verdict when every set passed
+_REST_SPEED = 1e-9  # |nominal v| below this is rest
+
+
+@njit(**_NJIT)
+def backup_inputs(
+    v0: float,
+    delta0: float,
+    dt: float,
+    accel_max: float,
+    rate_max: float,
+    rest_steps: int,
+    max_steps: int,
+) -> np.ndarray:
+    """The backup's inputs (M, 2) from nominal speed v0 with steering delta0 last applied.
+
+    Each step: the steering moves towards 0 by at most rate_max, the acceleration is
+    clip(-v/dt, -a_max, a_max) of the nominal speed v (full braking, the last braking step lands
+    on v = 0; a negative v is brought up to 0); once |v| <= 1e-9 the backup holds rest_steps
+    more steps (a = clip(-v/dt), 0 up to rounding). At most max_steps inputs.
+    """
+    out = np.empty((max_steps, 2))
+    v, delta = v0, delta0
+    rest = 0
+    n = 0
+    while n < max_steps:
+        if abs(v) <= _REST_SPEED:
+            if rest >= rest_steps:
+                break
+            rest += 1
+        step = delta if abs(delta) <= rate_max else math.copysign(rate_max, delta)
+        delta = delta - step
+        a = -v / dt
+        a = a if a <= accel_max else accel_max
+        a = a if a >= -accel_max else -accel_max
+        out[n, 0], out[n, 1] = delta, a
+        v = v + dt * a
+        n += 1
+    return out[:n].copy()
+
+
+@njit(**_NJIT)
+def _time_update(
+    c: np.ndarray, G: np.ndarray, u: np.ndarray, G_w: np.ndarray, dt: float, L: float, limit: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """ZonotopeSMF.time_update: (f(c, u), reduce([F G, box(rho), box(b_w)])), theta wrapped."""
+    n, m = G.shape
+    th, v = c[2], c[3]
+    cs, sn = math.cos(th), math.sin(th)
+    tn = math.tan(u[0])
+    half = np.empty(n)
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += abs(G[i, j])
+        half[i] = s
+    rho = remainder_bound_box(c, half, dt)
+    G_r = _box_generators(rho)
+    mw = G_w.shape[1]
+    mr = G_r.shape[1]
+    out = np.zeros((n, m + mr + mw))
+    for j in range(m):  # F @ G with F = model.jacobian_x(c, u)
+        g0, g1, g2, g3 = G[0, j], G[1, j], G[2, j], G[3, j]
+        out[0, j] = g0 - dt * v * sn * g2 + dt * cs * g3
+        out[1, j] = g1 + dt * v * cs * g2 + dt * sn * g3
+        out[2, j] = g2 + dt * tn / L * g3
+        out[3, j] = g3
+    for j in range(mr):
+        for i in range(n):
+            out[i, m + j] = G_r[i, j]
+    for j in range(mw):
+        for i in range(n):
+            out[i, m + mr + j] = G_w[i, j]
+    c_new = np.empty(n)
+    dv = dt * v
+    c_new[0] = c[0] + dv * cs
+    c_new[1] = c[1] + dv * sn
+    c_new[2] = ek.wrap(th + dv * tn / L)
+    c_new[3] = v + dt * u[1]
+    return c_new, reduce_girard(out, limit)
+
+
+@njit(**_NJIT)
+def _position_clear(
+    c: np.ndarray,
+    G: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+) -> bool:
+    """Whether the position zonogon c[:2] + Z(0, G[:2]) keeps the vehicle disc clear of every
+    obstacle by more than margin and lies inside the workspace [x0, x1, y0, y1]."""
+    m = G.shape[1]
+    r0 = 0.0
+    r1 = 0.0
+    for j in range(m):
+        r0 += abs(G[0, j])
+        r1 += abs(G[1, j])
+    if c[0] - r0 < workspace[0] or c[0] + r0 > workspace[1]:
+        return False
+    if c[1] - r1 < workspace[2] or c[1] + r1 > workspace[3]:
+        return False
+    V = np.empty((0, 2))
+    have_v = False
+    dummy = np.empty((1, 2))
+    for k in range(obstacles.shape[0]):
+        need = obstacles[k, 2] + r_vehicle + margin
+        d0, d1 = obstacles[k, 0] - c[0], obstacles[k, 1] - c[1]
+        e0 = max(abs(d0) - r0, 0.0)  # distance to the interval hull: a lower bound
+        e1 = max(abs(d1) - r1, 0.0)
+        if math.sqrt(e0 * e0 + e1 * e1) > need:
+            continue
+        if not have_v:
+            G2 = np.empty((2, m))
+            ang = np.empty(m)
+            for j in range(m):
+                g0, g1 = G[0, j], G[1, j]
+                G2[0, j], G2[1, j] = g0, g1
+                if g1 < 0 or (g1 == 0 and g0 < 0):
+                    g0, g1 = -g0, -g1
+                ang[j] = math.atan2(g1, g0)
+            V = vertices_2d(G2, ang)
+            have_v = True
+        if not _clearance(V, d0, d1, dummy, 0) > need:
+            return False
+    return True
+
+
+@njit(**_NJIT)
+def propagate_certify(
+    c: np.ndarray,
+    G: np.ndarray,
+    inputs: np.ndarray,
+    b_w: np.ndarray,
+    dt: float,
+    L: float,
+    limit: int,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+) -> int:
+    """CERTIFIED if every set R_1..R_M of Z(c, G) through inputs (M, 2) passes _position_clear,
+    else the index j (0-based: R_{j+1}) of the first that does not."""
+    G_w = _box_generators(b_w)
+    cj, Gj = c.copy(), G.copy()
+    for j in range(inputs.shape[0]):
+        cj, Gj = _time_update(cj, Gj, inputs[j], G_w, dt, L, limit)
+        for i in range(4):
+            if not (math.isfinite(cj[i])):
+                return j
+        if not _position_clear(cj, Gj, obstacles, r_vehicle, margin, workspace):
+            return j
+    return CERTIFIED
+
+
+@njit(**_NJIT)
+def propagate_sets(
+    c: np.ndarray,
+    G: np.ndarray,
+    inputs: np.ndarray,
+    b_w: np.ndarray,
+    dt: float,
+    L: float,
+    limit: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The sets R_1..R_M of propagate_certify: centres (M, 4), generators (M, 4, m) padded with
+    zero columns to a common m (for the tests and the plots)."""
+    M = inputs.shape[0]
+    G_w = _box_generators(b_w)
+    cs = np.empty((M, 4))
+    gens = []
+    cj, Gj = c.copy(), G.copy()
+    width = 0
+    for j in range(M):
+        cj, Gj = _time_update(cj, Gj, inputs[j], G_w, dt, L, limit)
+        cs[j] = cj
+        gens.append(Gj)
+        width = max(width, Gj.shape[1])
+    out = np.zeros((M, 4, width))
+    for j in range(M):
+        g = gens[j]
+        for i in range(4):
+            for q in range(g.shape[1]):
+                out[j, i, q] = g[i, q]
+    return cs, out
+

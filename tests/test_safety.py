@@ -1,0 +1,207 @@
+"""The predictive safety filter (smfbench/mpc/safety.py, skernels.py; docs/safety.md)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smfbench.config import NavigationConfig, SafetyParams, config_hash, load_navigation
+from smfbench.estimators.zsmf import ZonotopeSMF
+from smfbench.mpc import skernels as sk
+from smfbench.mpc.controllers import resolve
+from smfbench.mpc.safety import (
+    SafetyFilter,
+    certify_numpy,
+    ellipsoid_zonotope,
+    propagate_numpy,
+)
+from smfbench.sim.model import step_one, wrap_angle
+
+ROOT = Path(__file__).resolve().parents[1]
+DT, L = 0.1, 0.5
+B_W = np.array([0.01, 0.01, 0.005, 0.02])
+B_E = np.array([0.1, 0.1, 0.05, 0.1])
+
+
+def _filtered_set(rng: np.random.Generator, x0: np.ndarray, steps: int = 8):
+    """A zonotopic SMF's set after `steps` steps of bounded noise (the truth inside), the truth."""
+    x = x0.copy()
+    z = ZonotopeSMF(x + rng.uniform(-B_E, B_E), B_W, B_E, DT, L)
+    u = np.array([0.05, 0.0])
+    for _ in range(steps):
+        x = step_one(x, u, DT, L) + rng.uniform(-B_W, B_W)
+        z.predict(u)
+        z.update(x + rng.uniform(-B_E, B_E))
+        assert z.contains(x)
+    return np.ascontiguousarray(z.center), np.ascontiguousarray(z.generators), x
+
+
+def _facets(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half-space representation {x : |N'x| <= b} of Z(0, G), G (4, m) of full rank: every facet
+    normal is the generalised cross product of 3 generators (Althoff et al. 2010)."""
+    cols = [G[:, list(t)] for t in itertools.combinations(range(G.shape[1]), 3)]
+    N = []
+    for A in cols:
+        n = np.array([(-1) ** i * np.linalg.det(np.delete(A, i, axis=0)) for i in range(4)])
+        if np.linalg.norm(n) > 1e-14:
+            N.append(n / np.linalg.norm(n))
+    N = np.array(N).T
+    return N, np.abs(N.T @ G).sum(axis=1)
+
+
+def _inside(c: np.ndarray, G: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Whether each state of X (S, 4) lies in Z(c, G) (heading difference wrapped)."""
+    D = X - c
+    D[:, 2] = wrap_angle(D[:, 2])
+    N, b = _facets(G)
+    return np.all(np.abs(D @ N) <= b * (1.0 + 1e-9) + 1e-12, axis=1)
+
+
+def _samples(rng, m: int, S: int) -> np.ndarray:
+    """S points xi (S, m) of [-1, 1]^m: a quarter at corners, the rest uniform."""
+    xi = rng.uniform(-1.0, 1.0, (S, m))
+    xi[: S // 4] = rng.choice([-1.0, 1.0], (S // 4, m))
+    return xi
+
+
+def test_backup_brakes_within_the_limits_and_holds_at_rest():
+    rest = 4
+    b = sk.backup_inputs(1.2, 0.4, DT, 1.0, 0.1, rest, 60)
+    # 12 braking steps (1.2 m/s at 1 m/s^2 in 0.1 s steps), then `rest` steps at rest
+    assert len(b) == 12 + rest
+    assert np.all(np.abs(b[:, 1]) <= 1.0 + 1e-12)
+    steer = np.r_[0.4, b[:, 0]]
+    assert np.all(np.abs(np.diff(steer)) <= 0.1 + 1e-12)
+    assert np.allclose(b[:4, 0], [0.3, 0.2, 0.1, 0.0]) and np.all(b[4:, 0] == 0.0)
+    v = 1.2 + DT * np.cumsum(b[:, 1])
+    assert abs(v[11]) <= 1e-9 and np.all(np.abs(b[12:, 1]) <= 1e-8)
+    # a negative nominal speed (the plant does not clamp v) is brought up to 0
+    up = sk.backup_inputs(-0.05, 0.0, DT, 1.0, 0.1, 0, 60)
+    assert len(up) == 1 and up[0, 1] == pytest.approx(0.5)
+    assert len(sk.backup_inputs(5.0, 0.0, DT, 1.0, 0.1, 5, 7)) == 7  # the cap
+
+
+@pytest.mark.parametrize("v0", [1.0, 0.05, 0.0])
+def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets(v0):
+    """Truths sampled in the set (corners included) and process noise in its box (corners
+    included), run through the candidate input and the backup on the plant: every state lies
+    in the set propagated for its step. v0 = 0.05 and 0 put negative speeds in the set (the
+    set's speed interval straddles 0) and exercise the steps at rest."""
+    rng = np.random.default_rng(19)
+    c, G, _ = _filtered_set(rng, np.array([2.0, 1.0, 0.6, v0]))
+    u = np.array([0.1, 0.5 if v0 < 0.5 else -0.3])
+    sf = SafetyFilter(SafetyParams(rest_steps=6), NavigationConfig().model, NavigationConfig().scene,
+                      B_W, "smf", "zonotope")
+    inputs = np.vstack([u, sf.backup_after(c, u)])
+    cs, gs = sk.propagate_sets(c, G, np.ascontiguousarray(inputs), B_W, DT, L, sf.limit)
+    S = 4000
+    X = c + _samples(rng, G.shape[1], S) @ G.T
+    assert _inside(c, G, X).all()
+    if v0 < 0.5:
+        assert (X[:, 3] < 0).any()  # the trap: negative speeds the set allows are sampled
+    for j, uj in enumerate(inputs):
+        W = _samples(rng, 4, S) * B_W
+        X = np.array([step_one(x, uj, DT, L) for x in X]) + W
+        assert _inside(cs[j], gs[j], X).all(), f"step {j + 1}: a sampled state left the set"
+
+
+def test_compiled_certificate_matches_the_numpy_reference():
+    rng = np.random.default_rng(7)
+    scene = NavigationConfig().scene
+    workspace = np.array([-1.0, 11.0, -1.0, 11.0])
+    verdicts = []
+    for case in range(30):
+        x0 = np.array([rng.uniform(1, 8), rng.uniform(1, 8), rng.uniform(-3, 3), rng.uniform(0, 1.4)])
+        c, G, _ = _filtered_set(rng, x0, steps=int(rng.integers(1, 10)))
+        u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)])
+        sf = SafetyFilter(SafetyParams(), NavigationConfig().model, scene, B_W, "smf", "zonotope")
+        inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
+        cs, gs = sk.propagate_sets(c, G, inputs, B_W, DT, L, sf.limit)
+        ref = propagate_numpy(c, G, inputs, B_W, DT, L, sf.limit)
+        for j, (cr, Gr) in enumerate(ref):
+            assert np.allclose(cs[j], cr, rtol=0, atol=1e-12)
+            assert np.allclose(gs[j][:, : Gr.shape[1]], Gr, rtol=0, atol=1e-12)
+            assert np.all(gs[j][:, Gr.shape[1]:] == 0.0)
+        # an obstacle placed near the braking path, so that both verdicts occur
+        j = int(rng.integers(0, len(ref)))
+        p = ref[j][0][:2] + rng.normal(0.0, 0.6, 2)
+        obstacles = np.array([[p[0], p[1], rng.uniform(0.3, 0.7)]])
+        got = sk.propagate_certify(c, G, inputs, B_W, DT, L, sf.limit, obstacles, 0.3, 0.0,
+                                   workspace)
+        want = certify_numpy(ref, obstacles, 0.3, 0.0, workspace)
+        assert got == want
+        verdicts.append(got == sk.CERTIFIED)
+    assert 0 < sum(verdicts) < len(verdicts)
+
+
+def test_ellipsoid_zonotope_contains_the_ellipsoid():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(4, 4))
+    P = A @ A.T + 0.01 * np.eye(4)
+    G = ellipsoid_zonotope(P)
+    z = rng.normal(size=(20000, 4))
+    z /= np.linalg.norm(z, axis=1)[:, None]  # the ellipsoid's boundary
+    X = z @ np.linalg.cholesky(P).T
+    xi = np.linalg.solve(G, X.T).T
+    assert np.all(np.abs(xi) <= 1.0 + 1e-9)
+
+
+def test_default_safety_block_leaves_the_hash_unchanged():
+    cfg = NavigationConfig()
+    explicit = NavigationConfig(safety=SafetyParams(**SafetyParams().model_dump()))
+    assert config_hash(cfg) == config_hash(explicit)
+    assert config_hash(NavigationConfig(safety=SafetyParams(rest_steps=9))) != config_hash(cfg)
+    assert resolve("smf_mpc", cfg).safety == "none"
+    assert resolve("smf_zono_mpc_safe", cfg).safety == "backup"
+
+
+def _map_random_cell(family: str, scale: int) -> NavigationConfig:
+    b = [0.1 * scale, 0.1 * scale, 0.05 * scale, 0.1 * scale]
+    return load_navigation(
+        ROOT / "configs" / "map_random.yaml",
+        [f"noise.measurement.type={family}", f"noise.measurement.bound={b}"],
+    )
+
+
+@pytest.mark.parametrize("family,scale,trial", [("bias", 1, 29)])
+def test_filter_turns_a_stored_collision_into_a_safe_trial(family, scale, trial):
+    """results/map_random: smf_mpc collides in this trial (bias, bound x1, trial 29); behind the
+    filter the same controller on the same scene and noise does not."""
+    import pandas as pd
+
+    from smfbench.studies.episode import run_episode, trial_scene
+
+    cell = ROOT / "results" / "map_random" / f"type={family},bound=[0.1,0.1,0.05,0.1]"
+    stored = pd.read_parquet(cell / "trials.parquet")
+    row = stored[(stored.controller == "smf_mpc") & (stored.trial == trial)].iloc[0]
+    assert row.outcome == "collision"
+    cfg = _map_random_cell(family, scale)
+    tcfg, path, _ = trial_scene(cfg, trial)
+    plain, _, _ = run_episode(tcfg, resolve("smf_mpc", tcfg), trial, path)
+    assert plain["outcome"] == "collision" and plain["safety_overrides"] == 0
+    safe, steps, _ = run_episode(tcfg, resolve("smf_mpc_safe", tcfg), trial, path, keep_steps=True)
+    assert safe["outcome"] != "collision" and safe["min_clearance_m"] >= 0.0
+    assert safe["safety_overrides"] > 0
+    assert int(steps["override"].sum()) == safe["safety_overrides"]
+    assert safe["safety_max_run"] <= safe["safety_overrides"]
+
+
+def test_safety_none_runs_todays_controller():
+    """A controller without the filter gives the stored trial's figures (bit for bit)."""
+    import pandas as pd
+
+    from smfbench.studies.episode import run_episode, trial_scene
+
+    cell = ROOT / "results" / "map_random" / "type=uniform,bound=[0.1,0.1,0.05,0.1]"
+    stored = pd.read_parquet(cell / "trials.parquet")
+    cfg = _map_random_cell("uniform", 1)
+    tcfg, path, _ = trial_scene(cfg, 0)
+    rec, _, _ = run_episode(tcfg, resolve("smf_mpc", tcfg), 0, path)
+    row = stored[(stored.controller == "smf_mpc") & (stored.trial == 0)].iloc[0]
+    for col in ("outcome", "steps", "min_clearance_m", "path_length_m", "rmse_pos"):
+        a, b = rec[col], row[col]
+        assert a == b or (isinstance(a, float) and math.isclose(a, b, rel_tol=0, abs_tol=0))
