@@ -2,7 +2,8 @@
 
 Usage: python benchmarks/bench.py [--section steps,hotspots,planner,slsqp,filter,studies,test]
        [--jobs J] [--episodes E] [--trials N]
-Sections: steps (per-step breakdown, OSQP iterations, the Python-around-OSQP ratio), hotspots
+Sections: steps (per-step breakdown, OSQP iterations, the Python-around-OSQP ratio), safety (time
+per control step of each safety-filtered controller against its unfiltered self), hotspots
 (each optimised function against its reference implementation in tests/reference_impl.py),
 kernels (each compiled numba kernel against the numpy code it replaced, and its compile time), osqp
 (OSQP settings and warm starts on the identical QP sequence of closed-loop episodes),
@@ -43,6 +44,7 @@ from smfbench.studies.runner import run_study  # noqa: E402
 CONFIGS = ROOT / "configs"
 ALL_SECTIONS = (
     "steps",
+    "safety",
     "hotspots",
     "kernels",
     "osqp",
@@ -53,7 +55,7 @@ ALL_SECTIONS = (
     "sweep",
     "test",
 )
-DEFAULT_SECTIONS = "steps,hotspots,kernels,osqp,planner,slsqp,filter,studies,test"
+DEFAULT_SECTIONS = "steps,safety,hotspots,kernels,osqp,planner,slsqp,filter,studies,test"
 
 # the targets of issue 10 (and the planner's, moved here from test_planner)
 RATIO_TARGET = 1.5  # (estimator + QP build + QP solve) / QP solve, median over trials
@@ -62,6 +64,7 @@ FULL_STUDY_TARGET_S = 60.0
 FILTER_STUDY_TARGET_S = 6.0
 TEST_TARGET_S = 180.0
 PLANNER_TARGET_S = 0.2
+SAFETY_RATIO_TARGET = 2.0  # time per control step, filtered / unfiltered (issue 19)
 
 
 class Targets:
@@ -147,6 +150,63 @@ def bench_steps(lines: list[str], targets: Targets, episodes: int) -> None:
         )
         targets.add(
             f"{ctrl.name}: (estimator + build + solve) / solve (steps)", ratio, RATIO_TARGET
+        )
+    lines.append("")
+
+
+def bench_safety(lines: list[str], targets: Targets, episodes: int) -> None:
+    """Time per control step of each filtered controller against its unfiltered self."""
+    from smfbench.studies.episode import trial_scene
+
+    cfg = load_navigation(
+        CONFIGS / "map_random.yaml", ["noise.measurement.type=bias"]
+    )  # random scenes, bias x1: the cell where the filter overrides
+    pairs = [
+        ("smf_zono_mpc", "smf_zono_mpc_safe"),
+        ("smf_mpc", "smf_mpc_safe"),
+        ("ukf_mpc", "ukf_mpc_safe"),
+    ]
+    lines += [
+        f"## Safety filter: time per control step (map_random scenes, bias x1, trials "
+        f"0-{episodes - 1}, 1 process)",
+        "",
+        "Whole step = estimator + QP build + QP solve (+ the safety filter: its certificates "
+        "of the MPC input and, when overriding, of the backup input). Ratio = filtered median "
+        "/ unfiltered median (different trajectories: the filter changes where the vehicle "
+        "goes).",
+        "",
+        "| controller | steps | whole step median / p95 [ms] | filter median / p95 [ms] |"
+        " ratio to unfiltered |",
+        "|---|---|---|---|---|",
+    ]
+    from smfbench.mpc.controllers import resolve
+
+    for plain, safe in pairs:
+        medians = {}
+        for name in (plain, safe):
+            total, filt = [], []
+            for trial in range(episodes):
+                tcfg, tpath, _ = trial_scene(cfg, trial)
+                _, _, log = run_episode(tcfg, resolve(name, tcfg), trial, tpath)
+                n = len(log.solve_ms)
+                parts = [np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms)]
+                step = parts[0] + parts[1] + parts[2]
+                if log.safety_ms:
+                    sf = np.asarray(log.safety_ms, float)
+                    step = step + sf
+                    filt += sf.tolist()
+                total += step.tolist()
+            medians[name] = _pct(total, 50)
+            ratio = medians[name] / medians[plain]
+            lines.append(
+                f"| {name} | {len(total)} | **{_pct(total, 50):.3f}** / {_pct(total, 95):.3f} | "
+                + (f"{_pair(filt)} | " if filt else "- | ")
+                + (f"{ratio:.2f} |" if name == safe else "1 |")
+            )
+        targets.add(
+            f"{safe}: time per control step / {plain}'s (safety)",
+            medians[safe] / medians[plain],
+            SAFETY_RATIO_TARGET,
         )
     lines.append("")
 
@@ -789,6 +849,8 @@ def main() -> None:
     targets = Targets()
     if "steps" in sections:
         bench_steps(lines, targets, args.episodes)
+    if "safety" in sections:
+        bench_safety(lines, targets, args.episodes)
     if "kernels" in sections:
         bench_kernels(lines)
     if "hotspots" in sections:

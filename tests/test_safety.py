@@ -94,8 +94,14 @@ def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets(v0):
     rng = np.random.default_rng(19)
     c, G, _ = _filtered_set(rng, np.array([2.0, 1.0, 0.6, v0]))
     u = np.array([0.1, 0.5 if v0 < 0.5 else -0.3])
-    sf = SafetyFilter(SafetyParams(rest_steps=6), NavigationConfig().model, NavigationConfig().scene,
-                      B_W, "smf", "zonotope")
+    sf = SafetyFilter(
+        SafetyParams(rest_steps=6),
+        NavigationConfig().model,
+        NavigationConfig().scene,
+        B_W,
+        "smf",
+        "zonotope",
+    )
     inputs = np.vstack([u, sf.backup_after(c, u)])
     cs, gs = sk.propagate_sets(c, G, np.ascontiguousarray(inputs), B_W, DT, L, sf.limit)
     S = 4000
@@ -114,24 +120,31 @@ def test_compiled_certificate_matches_the_numpy_reference():
     scene = NavigationConfig().scene
     workspace = np.array([-1.0, 11.0, -1.0, 11.0])
     verdicts = []
-    for case in range(30):
-        x0 = np.array([rng.uniform(1, 8), rng.uniform(1, 8), rng.uniform(-3, 3), rng.uniform(0, 1.4)])
+    for _ in range(30):
+        x0 = np.array(
+            [rng.uniform(1, 8), rng.uniform(1, 8), rng.uniform(-3, 3), rng.uniform(0, 1.4)]
+        )
         c, G, _ = _filtered_set(rng, x0, steps=int(rng.integers(1, 10)))
         u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)])
         sf = SafetyFilter(SafetyParams(), NavigationConfig().model, scene, B_W, "smf", "zonotope")
         inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
         cs, gs = sk.propagate_sets(c, G, inputs, B_W, DT, L, sf.limit)
         ref = propagate_numpy(c, G, inputs, B_W, DT, L, sf.limit)
+        dirs = rng.normal(size=(64, 4))
         for j, (cr, Gr) in enumerate(ref):
+            # the same set (the column order may differ where Girard's scores tie): the same
+            # centre and support function in every direction
             assert np.allclose(cs[j], cr, rtol=0, atol=1e-12)
-            assert np.allclose(gs[j][:, : Gr.shape[1]], Gr, rtol=0, atol=1e-12)
-            assert np.all(gs[j][:, Gr.shape[1]:] == 0.0)
+            h_kernel = np.abs(dirs @ gs[j]).sum(axis=1)
+            h_numpy = np.abs(dirs @ Gr).sum(axis=1)
+            assert np.allclose(h_kernel, h_numpy, rtol=0, atol=1e-12)
         # an obstacle placed near the braking path, so that both verdicts occur
         j = int(rng.integers(0, len(ref)))
         p = ref[j][0][:2] + rng.normal(0.0, 0.6, 2)
         obstacles = np.array([[p[0], p[1], rng.uniform(0.3, 0.7)]])
-        got = sk.propagate_certify(c, G, inputs, B_W, DT, L, sf.limit, obstacles, 0.3, 0.0,
-                                   workspace)
+        got = sk.propagate_certify(
+            c, G, inputs, B_W, DT, L, sf.limit, obstacles, 0.3, 0.0, workspace
+        )
         want = certify_numpy(ref, obstacles, 0.3, 0.0, workspace)
         assert got == want
         verdicts.append(got == sk.CERTIFIED)

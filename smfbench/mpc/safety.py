@@ -221,7 +221,12 @@ def make_safety_filter(cfg, ctrl, process_bound: np.ndarray) -> SafetyFilter | N
 
 
 def propagate_numpy(
-    c: np.ndarray, G: np.ndarray, inputs: np.ndarray, b_w: np.ndarray, dt: float, L: float,
+    c: np.ndarray,
+    G: np.ndarray,
+    inputs: np.ndarray,
+    b_w: np.ndarray,
+    dt: float,
+    L: float,
     limit: int,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """skernels.propagate_sets in numpy (zonotope.py's algebra): the sets R_1..R_M."""

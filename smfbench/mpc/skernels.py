@@ -208,4 +208,3 @@ def propagate_sets(
             for q in range(g.shape[1]):
                 out[j, i, q] = g[i, q]
     return cs, out
-

@@ -82,6 +82,7 @@ class EpisodeLog:
     est_ms: list = field(default_factory=list)
     build_ms: list = field(default_factory=list)
     solve_ms: list = field(default_factory=list)
+    safety_ms: list = field(default_factory=list)  # the safety filter's time per step (if any)
 
 
 def reference_path(cfg: NavigationConfig) -> ReferencePath:
@@ -193,6 +194,8 @@ def run_episode(
         outcome, decided = "timeout", len(positions) - 1
     record = _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, est)
     record.update(_safety_columns(sfilter))
+    if sfilter is not None:
+        log.safety_ms = list(sfilter.stats.ms)
     steps = _step_table(ctrl, trial, log, obstacles, sc.vehicle_radius) if keep_steps else None
     if steps is not None:
         override = np.zeros(len(steps), bool)  # step k: the input applied from k was the backup's
