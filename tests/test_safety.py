@@ -203,10 +203,12 @@ def test_filter_turns_a_stored_collision_into_a_safe_trial(family, scale, trial)
     assert safe["safety_max_run"] <= safe["safety_overrides"]
 
 
-def test_safety_none_runs_todays_controller():
-    """A controller without the filter gives the stored trial's figures (bit for bit)."""
+def test_safety_none_reproduces_the_stored_trial():
+    """A controller without the filter reproduces the stored trial (to smfbench check's
+    tolerance: the stored map_random differs from today's main in the 12th digit already)."""
     import pandas as pd
 
+    from smfbench.studies.check import DEFAULT_ATOL, DEFAULT_RTOL
     from smfbench.studies.episode import run_episode, trial_scene
 
     cell = ROOT / "results" / "map_random" / "type=uniform,bound=[0.1,0.1,0.05,0.1]"
@@ -215,6 +217,7 @@ def test_safety_none_runs_todays_controller():
     tcfg, path, _ = trial_scene(cfg, 0)
     rec, _, _ = run_episode(tcfg, resolve("smf_mpc", tcfg), 0, path)
     row = stored[(stored.controller == "smf_mpc") & (stored.trial == 0)].iloc[0]
-    for col in ("outcome", "steps", "min_clearance_m", "path_length_m", "rmse_pos"):
-        a, b = rec[col], row[col]
-        assert a == b or (isinstance(a, float) and math.isclose(a, b, rel_tol=0, abs_tol=0))
+    assert rec["outcome"] == row["outcome"] and rec["steps"] == row["steps"]
+    for col in ("min_clearance_m", "path_length_m", "rmse_pos", "max_deviation_m"):
+        assert math.isclose(rec[col], row[col], rel_tol=DEFAULT_RTOL, abs_tol=DEFAULT_ATOL)
+    assert rec["safety_overrides"] == 0 and rec["safety_lapse_step"] is None
