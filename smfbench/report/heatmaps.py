@@ -12,11 +12,10 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, TwoSlopeNorm  # noqa: E402
 from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
+from smfbench.report.data import MapData, load_map  # noqa: E402
 from smfbench.report.map_sections import (  # noqa: E402
     DEFAULT_PAIR,
-    MapData,
     filter_ratios,
-    load_map,
     paired_cells,
     value_label,
 )
@@ -144,4 +143,8 @@ def plot_map(
     out.mkdir(parents=True, exist_ok=True)
     if m.kind == "filter":
         return [_rmse_ratio(m, out)]
+    if m.is_frontier:
+        from smfbench.report.frontier_plots import plot_frontier
+
+        return plot_frontier(m, out)
     return [_success_difference(m, pair or DEFAULT_PAIR, out), _collision(m, out)]

@@ -15,13 +15,13 @@ from rich.table import Table
 from rich.text import Text
 
 from smfbench.errors import ResultsError
+from smfbench.report.contents import build
 from smfbench.report.data import STATE_LABELS, Loaded, load
 from smfbench.report.sections import (
     Section,
     _fmt,
     _nan_to_none,
     _versions_text,
-    build,
     errored_line,
     success_cell,
 )
@@ -152,6 +152,12 @@ def to_markdown(
                 out.append("| " + " | ".join("-" for _ in sec.columns) + " |")
             out.append("")
     return "\n".join(out)
+
+
+def report_markdown(loaded: Loaded, pair: tuple[str, str] | None = None) -> str:
+    """The markdown report of loaded studies (what `smfbench report --format markdown` prints)."""
+    notes = [n for n in [errored_line(loaded)] if n]
+    return to_markdown(header_line(loaded), build(loaded, pair), notes)
 
 
 def _tidy(groups: list[tuple[str, list[Section]]]) -> list[tuple[str, pd.DataFrame]]:
