@@ -324,12 +324,19 @@ def report_cmd(
     ] = None,
     fmt: Annotated[str, typer.Option("--format", "-f", help="table|markdown|csv|json")] = "table",
     pair: Annotated[
-        str, typer.Option(help="maps: the two controllers compared per cell, A,B")
-    ] = "smf_mpc,ukf_mpc",
+        str | None,
+        typer.Option(
+            help="maps: the two controllers compared per cell, A,B (default smf_mpc,ukf_mpc; "
+            "a map without them: its first *_safe controller and its unfiltered self)"
+        ),
+    ] = None,
 ) -> None:
     """Print the success-rate, McNemar, RMSE, KL and path-quality tables of stored studies."""
     from smfbench.report.render import report
 
+    if pair is None:
+        report(list(dirs or []), fmt, out_console, None)
+        return
     names = [p.strip() for p in pair.split(",")]
     if len(names) != 2 or not all(names) or names[0] == names[1]:
         raise UserError(f"--pair {pair!r}: expected two different controllers A,B")

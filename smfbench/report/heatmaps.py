@@ -14,7 +14,7 @@ from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
 from smfbench.report.data import MapData, load_map  # noqa: E402
 from smfbench.report.map_sections import (  # noqa: E402
-    DEFAULT_PAIR,
+    default_pair,
     filter_ratios,
     paired_cells,
     value_label,
@@ -147,4 +147,4 @@ def plot_map(
         from smfbench.report.frontier_plots import plot_frontier
 
         return plot_frontier(m, out)
-    return [_success_difference(m, pair or DEFAULT_PAIR, out), _collision(m, out)]
+    return [_success_difference(m, pair or default_pair(m), out), _collision(m, out)]

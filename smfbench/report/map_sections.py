@@ -77,6 +77,21 @@ def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
     )
 
 
+def default_pair(m: MapData) -> tuple[str, str]:
+    """The pair a map's report compares unless told: smf_mpc vs ukf_mpc where every cell has
+    both, else (a map without them, e.g. configs/map_safety.yaml) the first controller behind
+    the safety filter against its unfiltered self, else the first two controllers."""
+    sets = [set(c.study.trials["controller"]) for c in m.cells]
+    common = set.intersection(*sets) if sets else set()
+    if set(DEFAULT_PAIR) <= common:
+        return DEFAULT_PAIR
+    names = sorted(common)
+    for name in names:
+        if name.endswith("_safe") and name.removesuffix("_safe") in common:
+            return name, name.removesuffix("_safe")
+    return (names[0], names[1]) if len(names) >= 2 else DEFAULT_PAIR
+
+
 def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
     """Per cell: A-only, B-only, success-rate difference A - B, McNemar p and Holm-adjusted p."""
     a, b = pair
@@ -233,7 +248,7 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
     """The tables of one map: rates and the paired difference, or the filter RMSE ratios."""
     if m.kind == "filter":
         return [_filter_section(m)]
-    pair = pair or DEFAULT_PAIR
+    pair = pair or default_pair(m)
     return [
         _rate_section(m, "success", "success rate", lambda g: g["success"].astype(bool)),
         _rate_section(m, "collision", "collision rate", lambda g: g["outcome"] == "collision"),

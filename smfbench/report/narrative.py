@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
 from smfbench.report.data import FilterStudy, Loaded, NavStudy
-from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, paired_cells
+from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
 from smfbench.report.sections import OUTCOMES, _all_controllers, _paired_tests, _rates
 from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none
 
@@ -373,8 +373,8 @@ def map_bullet(loaded: Loaded) -> str | None:
                 + _which(higher["cell"], df["cell"], lower["cell"])
             )
             continue
-        df = paired_cells(m, DEFAULT_PAIR)
-        a, b = DEFAULT_PAIR
+        a, b = default_pair(m)
+        df = paired_cells(m, (a, b))
         better_a = df[df["verdict"] == f"{a} better"]
         better_b = df[df["verdict"] == f"{b} better"]
         parts.append(
