@@ -3,9 +3,10 @@ collisions counted from the true trajectories (with the Wilson 95% upper bound),
 with a certificate covering them, arrivals, timeouts and overrides, and every filtered controller
 against its unfiltered self on the same trials (exact McNemar on arrivals and on collisions).
 
-Usage: python scripts/safety_summary.py MAP_DIR [--pair-with OTHER_MAP_DIR]
+Usage: python scripts/safety_summary.py MAP_DIR [--pair-with OTHER_MAP_DIR ...]
 An unfiltered controller missing from MAP_DIR (e.g. smf_mpc in map_safety) is taken from the
-same cell of OTHER_MAP_DIR (results/map_random: the trials are paired, same seed and scenes).
+same cell of the first OTHER_MAP_DIR that has it (results/map_random: the trials are paired,
+same seed and scenes).
 Reads each cell's trials.parquet, or its parts/ while a map is still running.
 """
 
@@ -37,7 +38,7 @@ def covered(row) -> bool:
     return lapse is None or pd.isna(lapse) or int(row["steps"]) <= int(lapse)
 
 
-def summarise(map_dir: Path, pair_dir: Path | None) -> list[str]:
+def summarise(map_dir: Path, pair_dirs: list[Path]) -> list[str]:
     """The markdown lines of both tables."""
     lines = [
         "| cell | controller | n | collisions | Wilson 95% upper | collisions covered by a "
@@ -55,7 +56,9 @@ def summarise(map_dir: Path, pair_dir: Path | None) -> list[str]:
             continue
         n_min = t.groupby("controller").size().min()
         t = t[t.trial < n_min]  # a running map: the trials every controller has finished
-        if pair_dir is not None and (pair_dir / cell.name).is_dir():
+        for pair_dir in pair_dirs:
+            if not (pair_dir / cell.name).is_dir():
+                continue
             other = cell_trials(pair_dir / cell.name)
             missing = {c[: -len("_safe")] for c in t.controller.unique() if c.endswith("_safe")}
             missing -= set(t.controller.unique())
@@ -110,7 +113,7 @@ def main() -> None:
     """Print both tables as markdown."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("map_dir", type=Path)
-    ap.add_argument("--pair-with", type=Path, default=None)
+    ap.add_argument("--pair-with", type=Path, action="append", default=[])
     args = ap.parse_args()
     print("\n".join(summarise(args.map_dir, args.pair_with)))
 

@@ -386,7 +386,7 @@ class SafetyParams(Strict):
     workspace.
     """
 
-    rest_steps: Annotated[int, Field(ge=0)] = 5  # steps at rest certified after the nominal stop
+    rest_steps: Annotated[int, Field(ge=0)] = 1  # steps at rest certified after the nominal stop
     max_backup_steps: PosInt = 60  # the backup's length is capped here (braking + rest)
     margin_m: NonNegFloat = 0.0  # clearance the certificate demands beyond vehicle + obstacle, m
     order: Annotated[float, Field(ge=1, le=50, allow_inf_nan=False)] = 4.0  # generators / dim
