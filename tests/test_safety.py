@@ -180,23 +180,26 @@ def _map_random_cell(family: str, scale: int) -> NavigationConfig:
     )
 
 
-@pytest.mark.parametrize("family,scale,trial", [("bias", 1, 29)])
-def test_filter_turns_a_stored_collision_into_a_safe_trial(family, scale, trial):
-    """results/map_random: smf_mpc collides in this trial (bias, bound x1, trial 29); behind the
-    filter the same controller on the same scene and noise does not."""
+@pytest.mark.parametrize("plain_name", ["smf_mpc", "smf_zono_mpc"])
+def test_filter_turns_a_stored_collision_into_a_safe_trial(plain_name):
+    """results/map_random: smf_mpc collides in drift x2, trial 10 (and so does smf_zono_mpc on
+    the same trial); behind the filter the same controller on the same scene and noise does
+    not."""
     import pandas as pd
 
     from smfbench.studies.episode import run_episode, trial_scene
 
-    cell = ROOT / "results" / "map_random" / f"type={family},bound=[0.1,0.1,0.05,0.1]"
+    family, scale, trial = "drift", 2, 10
+    cell = ROOT / "results" / "map_random" / f"type={family},bound=[0.2,0.2,0.1,0.2]"
     stored = pd.read_parquet(cell / "trials.parquet")
     row = stored[(stored.controller == "smf_mpc") & (stored.trial == trial)].iloc[0]
     assert row.outcome == "collision"
     cfg = _map_random_cell(family, scale)
     tcfg, path, _ = trial_scene(cfg, trial)
-    plain, _, _ = run_episode(tcfg, resolve("smf_mpc", tcfg), trial, path)
+    plain, _, _ = run_episode(tcfg, resolve(plain_name, tcfg), trial, path)
     assert plain["outcome"] == "collision" and plain["safety_overrides"] == 0
-    safe, steps, _ = run_episode(tcfg, resolve("smf_mpc_safe", tcfg), trial, path, keep_steps=True)
+    safe_ctrl = resolve(f"{plain_name}_safe", tcfg)
+    safe, steps, _ = run_episode(tcfg, safe_ctrl, trial, path, keep_steps=True)
     assert safe["outcome"] != "collision" and safe["min_clearance_m"] >= 0.0
     assert safe["safety_overrides"] > 0
     assert int(steps["override"].sum()) == safe["safety_overrides"]
