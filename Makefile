@@ -18,7 +18,9 @@ MAP_RANDOM_QP       ?= daqp
 # The frontier (issue 20): every controller at every margin scale, per measurement-noise family.
 FRONTIER_SCALES     ?= 0.5,0.75,1,1.5,2,3
 
-.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random readme lint clean
+SAFETY_FAMILIES     ?= uniform,bias,drift,adversarial,mixed
+
+.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random map-safety readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -87,6 +89,12 @@ map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes; Q
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) \
 	    $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_random
+
+map-safety: $(STAMP)   ## the safety-filter map (issue 19; 9,000 episodes, paired with map_random)
+	$(BIN)/smfbench map configs/map_safety.yaml --out results/map_safety --resume \
+	    --x "noise.measurement.type=$(SAFETY_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
+	    $(if $(JOBS),--jobs $(JOBS))
+	$(BIN)/smfbench plot results/map_safety
 
 frontier-random: $(STAMP)  ## the frontier on random scenes (6 families x 6 scales x 5 controllers x 100 trials)
 	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random --resume \

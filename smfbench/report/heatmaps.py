@@ -14,7 +14,7 @@ from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
 from smfbench.report.data import MapData, load_map  # noqa: E402
 from smfbench.report.map_sections import (  # noqa: E402
-    DEFAULT_PAIR,
+    default_pair,
     filter_ratios,
     paired_cells,
     value_label,
@@ -143,4 +143,4 @@ def plot_map(
     out.mkdir(parents=True, exist_ok=True)
     if m.kind == "filter":
         return [_rmse_ratio(m, out)]
-    return [_success_difference(m, pair or DEFAULT_PAIR, out), _collision(m, out)]
+    return [_success_difference(m, pair or default_pair(m), out), _collision(m, out)]
