@@ -104,6 +104,10 @@ class SQPController:
         self.process_cov = np.asarray(process_cov, float)
         self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
         self.qp_failures = 0
+        # the last SQP iteration's linearisation point (N+1, 4) and QP solution: read by the
+        # failure diagnostics (studies/diagnostics.py), never by the controller itself
+        self.last_x_nom: np.ndarray | None = None
+        self.last_sol = None
         self._Qs = weights.stage_Q()
         self._u_count = np.ones(weights.Nc)
         self._u_count[-1] = weights.N - weights.Nc + 1
@@ -235,6 +239,7 @@ class SQPController:
             build_ms += 1e3 * (time.perf_counter() - t0)
             sol = self.backend.solve(st, Pv, q, Av, lo, hi)
             solve_ms += sol.solve_ms
+            self.last_x_nom, self.last_sol = x_nom, sol
             if not sol.found:
                 found = False
                 break

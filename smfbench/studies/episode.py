@@ -125,8 +125,13 @@ def run_episode(
     path: ReferencePath,
     keep_steps: bool = False,
     solver=None,
+    probe=None,
 ) -> tuple[dict, pd.DataFrame | None, EpisodeLog]:
-    """Run one closed-loop trial of one controller; the noise is child `trial` of the seed."""
+    """Run one closed-loop trial of one controller; the noise is child `trial` of the seed.
+
+    `probe(k, x, est, res, solver)`, if given, is called after each control step k with the
+    true state x (4,) at k and the ControlResult res; it only reads (studies/diagnostics.py).
+    """
     ensure_loaded()  # the numba kernels, before the first timed step of this process
     sc, m = cfg.scene, cfg.model
     K = max_steps(cfg)
@@ -177,6 +182,8 @@ def run_episode(
             est.center, est.shape, u_prev, ref, generators=getattr(est, "generators", None)
         )
         u = res.u
+        if probe is not None:
+            probe(k, x, est, res, solver)
         log.u.append(u)
         log.est_ms.append(est_ms)
         log.build_ms.append(res.build_ms)

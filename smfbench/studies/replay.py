@@ -1,0 +1,205 @@
+"""Replay a stored trial with every diagnostic logged; the causes table of a stored study.
+
+A trial is bit for bit reproducible from its study's stored config and seed, so nothing more is
+stored: the replay re-runs it with a StepProbe and checks that it reproduces the stored outcome
+and deciding step before anything is concluded from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from smfbench.config import NavigationConfig
+from smfbench.errors import ResultsError
+from smfbench.studies.causes import Cause, trial_cause
+from smfbench.studies.diagnostics import StepProbe
+
+CAUSES_FILE = "causes.parquet"
+
+
+@dataclass
+class Replay:
+    """One replayed trial: its config on its scene, path, record, log, probe and cause."""
+
+    folder: Path
+    cfg: NavigationConfig  # the trial's concrete config (its drawn scene)
+    controller: str
+    trial: int
+    path: object  # ReferencePath
+    record: dict
+    log: object  # EpisodeLog
+    probe: StepProbe
+    cause: Cause | None
+
+    def steps(self):
+        """The per-step diagnostics table (a row per control step)."""
+        return self.probe.table(np.asarray(self.log.true))
+
+
+def study_config(folder: Path) -> NavigationConfig:
+    """The stored navigation config of a study folder."""
+    from smfbench.store.results import read_json
+
+    meta = read_json(Path(folder) / "meta.json")
+    if meta.get("study") != "navigation":
+        raise ResultsError(f"{folder}/meta.json: not a navigation study (study: {meta.get('study')})")
+    try:
+        return NavigationConfig.model_validate(meta["config"])
+    except Exception as exc:  # noqa: BLE001 - schema drift is a results problem
+        msg = f"{folder}/meta.json: stored config no longer validates ({exc})"
+        raise ResultsError(msg.splitlines()[0]) from None
+
+
+def replay(folder: Path, controller: str, trial: int, stored: dict | None = None) -> Replay:
+    """Re-run `controller` on `trial` of the stored study in `folder` with full diagnostics.
+
+    `stored` is the trial's stored row (outcome, steps), read from trials.parquet if omitted;
+    a replay that does not reproduce it is a ResultsError.
+    """
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.store.results import read_parquet
+    from smfbench.studies.episode import run_episode
+    from smfbench.studies.runner import trial_setup
+
+    folder = Path(folder)
+    cfg = study_config(folder)
+    if stored is None:
+        trials = read_parquet(folder / "trials.parquet")
+        row = trials[(trials["controller"] == controller) & (trials["trial"] == trial)]
+        if row.empty:
+            names = ", ".join(sorted(trials["controller"].unique()))
+            raise ResultsError(
+                f"{folder}/trials.parquet: no trial {trial} of controller {controller!r} "
+                f"(controllers: {names}; trials 0..{int(trials['trial'].max())})"
+            )
+        stored = row.iloc[0].to_dict()
+    if stored.get("outcome") == "error":
+        raise ResultsError(f"{folder}: trial {trial} of {controller} is stored as an error")
+    from smfbench.errors import ConfigError
+
+    try:
+        ctrl = resolve_all(cfg, [controller])[0]
+    except ConfigError as exc:
+        raise ResultsError(f"{folder}/meta.json: {exc}") from None
+    tcfg, path, _ = trial_setup(cfg, trial)
+    probe = StepProbe.for_config(tcfg)
+    record, _, log = run_episode(tcfg, ctrl, trial, path, probe=probe)
+    if record["outcome"] != stored["outcome"] or int(record["steps"]) != int(stored["steps"]):
+        raise ResultsError(
+            f"{folder}: the replay of trial {trial} of {controller} gives {record['outcome']} at "
+            f"step {record['steps']}, the stored trial {stored['outcome']} at step "
+            f"{stored['steps']} (run `smfbench check`)"
+        )
+    cause = trial_cause(record["outcome"], int(record["steps"]), probe, np.asarray(log.true), path, tcfg)
+    return Replay(folder, tcfg, controller, trial, path, record, log, probe, cause)
+
+
+def cause_row(folder: str, controller: str, trial: int, outcome: str, steps: int) -> dict:
+    """The causes-table row of one failed trial (a worker task: plain arguments in and out)."""
+    r = replay(Path(folder), controller, trial, {"outcome": outcome, "steps": steps})
+    c = r.cause
+    fig = c.figures
+    return {
+        "controller": controller,
+        "trial": int(trial),
+        "outcome": outcome,
+        "steps": int(steps),
+        "cause": c.cause,
+        "cause_step": int(c.step),
+        "obstacle": int(fig["obstacle"]) if "obstacle" in fig else -1,
+        "slack_max_m": float(fig.get("slack_max_m", 0.0)),
+        "error_normal_m": float(fig.get("error_normal_m", np.nan)),
+        "margin_m": float(fig.get("margin_m", np.nan)),
+        "speed": float(fig.get("speed", r.log.true[c.step][3] if c.step < len(r.log.true) else np.nan)),
+        "goal_distance_m": float(np.hypot(*(np.asarray(r.log.true[-1])[:2] - r.probe.goal))),
+    }
+
+
+class _Rows:
+    """A worker result with the records attribute the fan-outs collect."""
+
+    def __init__(self, records: list[dict]) -> None:
+        self.records = records
+
+
+def cause_task(folder: str, controller: str, trial: int, outcome: str, steps: int) -> _Rows:
+    """cause_row as a fan-out task (check's and `causes`' workers)."""
+    return _Rows([cause_row(folder, controller, trial, outcome, steps)])
+
+
+def failed_trials(folder: Path, controllers: list[str] | None = None, limit: int | None = None):
+    """(controller, trial, outcome, steps) of the stored failed trials (first `limit` per
+    controller), sorted by controller and trial; stored errors are left out."""
+    from smfbench.store.results import read_parquet
+
+    t = read_parquet(Path(folder) / "trials.parquet")
+    t = t[~t["outcome"].isin(["reached", "error"])]
+    if controllers:
+        t = t[t["controller"].isin(controllers)]
+    t = t.sort_values(["controller", "trial"])
+    if limit is not None:
+        t = t.groupby("controller", sort=True).head(limit)
+    return [
+        (str(r.controller), int(r.trial), str(r.outcome), int(r.steps))
+        for r in t.itertuples(index=False)
+    ]
+
+
+def study_folders(folder: Path) -> list[Path]:
+    """The navigation studies at or below folder (a study, or a sweep's or map's cells)."""
+    folder = Path(folder)
+    if (folder / "trials.parquet").exists():
+        return [folder]
+    found = sorted(p.parent for p in folder.rglob("trials.parquet") if p.parent.name != "parts")
+    if not found:
+        raise ResultsError(f"{folder}: no navigation study (trials.parquet) at or below it")
+    return found
+
+
+def write_causes(
+    folder: Path, controllers: list[str] | None = None, jobs: int | None = None, show: bool = True
+) -> dict[Path, object]:
+    """Replay every failed trial of each study at or below folder; write its causes.parquet.
+
+    The checksum of each table goes into its study's meta.json (check guards it).
+    """
+    import pandas as pd
+
+    from smfbench.store.results import add_checksums, write_parquet
+    from smfbench.studies.parallel import run_with_progress, tagged
+
+    studies = study_folders(folder)
+    tasks = [
+        (i, cause_task, (str(f), *t))
+        for i, f in enumerate(studies)
+        for t in failed_trials(f, controllers)
+    ]
+    rows: dict[int, list[dict]] = {i: [] for i in range(len(studies))}
+    for i, res in run_with_progress(tagged, tasks, "causes", jobs, show=show):
+        rows[i].extend(res.records)
+    out = {}
+    for i, f in enumerate(studies):
+        df = pd.DataFrame(rows[i], columns=CAUSE_COLUMNS)
+        write_parquet(df, f / CAUSES_FILE, sort_by=["controller", "trial"])
+        add_checksums(f, [CAUSES_FILE])
+        out[f] = df
+    return out
+
+
+CAUSE_COLUMNS = [
+    "controller",
+    "trial",
+    "outcome",
+    "steps",
+    "cause",
+    "cause_step",
+    "obstacle",
+    "slack_max_m",
+    "error_normal_m",
+    "margin_m",
+    "speed",
+    "goal_distance_m",
+]
