@@ -316,6 +316,85 @@ def plot_cmd(
         )
 
 
+@app.command("explain")
+@user_errors
+def explain_cmd(
+    study: Annotated[Path, typer.Argument(help="a stored navigation study (or map cell) folder")],
+    controller: Annotated[str, typer.Option("--controller", "-c", help="controller name")],
+    trial: Annotated[int, typer.Option("--trial", "-t", min=0, help="trial index")],
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="figure (PNG; default explained/...)")
+    ] = None,
+) -> None:
+    """Replay one stored trial with every diagnostic: its cause, a timeline and a figure."""
+    from smfbench.report.plots.explain import explain_figure
+    from smfbench.studies.replay import replay, timeline
+
+    rp = replay(study, controller, trial)
+    rec = rp.record
+    if not rp.reproduced:
+        err_console.print(
+            f"[bold yellow]warning:[/] {escape(rp.mismatch())}; explaining the replay",
+            highlight=False,
+            soft_wrap=True,
+        )
+    if rp.cause is None:
+        out_console.print(f"{controller} trial {trial}: reached the goal at step {rec['steps']}")
+    else:
+        figs = ", ".join(f"{k} {_fmt(v)}" for k, v in rp.cause.figures.items())
+        out_console.print(
+            f"{controller} trial {trial}: {rec['outcome']} at step {rec['steps']}; "
+            f"cause [bold]{rp.cause.cause}[/] at step {rp.cause.step} ({figs})",
+            highlight=False,
+            soft_wrap=True,
+        )
+    out_console.print(_frame_table(timeline(rp), "timeline"))
+    path = out or Path("explained") / f"{study.resolve().name}-{controller}-trial{trial}.png"
+    if path.suffix.lower() != ".png":
+        raise UserError(f"--out {path}: the figure is a PNG (give a .png path)")
+    explain_figure(rp, path)
+    steps_path = path.with_suffix(".parquet")
+    from smfbench.store.results import write_parquet
+
+    write_parquet(rp.steps(), steps_path)
+    err_console.print(f"wrote {path} and {steps_path}")
+
+
+@app.command("causes")
+@user_errors
+def causes_cmd(
+    study: Annotated[Path, typer.Argument(help="a stored study, sweep or map folder")],
+    controllers: Annotated[
+        str | None, typer.Option(help="only these controllers, A,B (default all)")
+    ] = None,
+    jobs: JobsOpt = None,
+) -> None:
+    """Replay every failed trial and store its cause (causes.parquet in each study folder)."""
+    from smfbench.studies.replay import cause_counts, write_causes
+
+    only = [c.strip() for c in controllers.split(",")] if controllers else None
+    tables = write_causes(study, only, jobs)
+    for folder in tables:
+        err_console.print(f"wrote {folder / 'causes.parquet'}")
+    out_console.print(_frame_table(cause_counts(tables), "causes of the failed trials"))
+
+
+def _fmt(v) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def _frame_table(df, title: str):
+    """A DataFrame as a rich table (floats to 3 significant digits)."""
+    from rich.table import Table
+
+    table = Table(title=title)
+    for c in df.columns:
+        table.add_column(str(c))
+    for row in df.itertuples(index=False):
+        table.add_row(*(_fmt(v) for v in row))
+    return table
+
+
 def _backend(backend: str, scheduler: str | None, jobs: int | None):
     """A context that provides the chosen joblib backend (a dask Client for `dask`)."""
     import contextlib

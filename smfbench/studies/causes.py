@@ -26,14 +26,17 @@ PATH_STEP_M = 0.05  # spacing of the reference-path samples tested for a cut
 COLLISION_CAUSES = (
     "qp_failure",
     "estimate_outside_margin",
+    "speed_underestimated",
     "cannot_brake",
     "constraint_relaxed",
     "linearisation",
 )
-TIMEOUT_CAUSES = ("stopped_off_goal", "blocked", "qp_failure", "slow")
+TIMEOUT_CAUSES = ("stopped_off_goal", "blocked", "estimate_reached", "qp_failure", "slow")
 OUT_OF_BOUNDS_CAUSES = ("qp_failure", "no_edge_constraint")
 CAUSES = tuple(
-    dict.fromkeys(COLLISION_CAUSES + TIMEOUT_CAUSES + OUT_OF_BOUNDS_CAUSES + ("other",))
+    dict.fromkeys(
+        COLLISION_CAUSES + TIMEOUT_CAUSES + OUT_OF_BOUNDS_CAUSES + ("other", "not_reproduced")
+    )
 )
 
 
@@ -47,7 +50,7 @@ class Cause:
 
 
 def _window(decided: int, seconds: float, dt: float) -> range:
-    """Control steps of the last `seconds` before position `decided` (steps decided-n..decided-1)."""
+    """Control steps decided-n .. decided-1: the last `seconds` before position `decided`."""
     n = max(1, int(math.ceil(seconds / dt - 1e-9)))
     return range(max(0, decided - n), decided)
 
@@ -78,6 +81,16 @@ def collision_cause(
             worst[1],
             {**fig, "error_normal_m": worst[2], "margin_m": worst[3], "steps_exceeded": len(bad)},
         )
+    creep = [k for k in win if steps[k].x_est[3] < V_REST <= steps[k].x_true[3]]
+    if len(creep) * 2 > len(win):
+        k = creep[0]
+        v_true = float(np.mean([steps[i].x_true[3] for i in creep]))
+        v_est = float(np.mean([steps[i].x_est[3] for i in creep]))
+        return Cause(
+            "speed_underestimated",
+            k,
+            {**fig, "steps_creeping": len(creep), "speed": v_true, "est_speed": v_est},
+        )
     need = [k for k in win if steps[k].s_max[j] > SLACK_TOL_M]
     if need:
         k0 = need[-1]
@@ -98,7 +111,9 @@ def collision_cause(
     lin = [k for k in win if steps[k].f_hat is not None and _model_gap(probe, steps[k], j) < 0]
     if lin:
         k = lin[0]
-        return Cause("linearisation", k, {**fig, "model_halfplane_m": _model_gap(probe, steps[k], j)})
+        return Cause(
+            "linearisation", k, {**fig, "model_halfplane_m": _model_gap(probe, steps[k], j)}
+        )
     return Cause("other", decided, fig)
 
 
@@ -113,7 +128,7 @@ def _model_gap(probe: StepProbe, st, j: int) -> float:
     return gap if gap < -SLACK_TOL_M else math.inf
 
 
-def timeout_cause(probe: StepProbe, true: np.ndarray, path: ReferencePath) -> Cause:
+def timeout_cause(probe: StepProbe, true: np.ndarray, path: ReferencePath, cfg) -> Cause:
     """The cause of a timeout: the true states true (K+1, 4) ran out of time."""
     dt = probe.dt
     end = len(true) - 1
@@ -129,6 +144,16 @@ def timeout_cause(probe: StepProbe, true: np.ndarray, path: ReferencePath) -> Ca
         if cut is not None:
             return Cause("blocked", end, {**fig, "obstacle": cut[0], "cut_depth_m": cut[1]})
     steps = probe.steps
+    tol = float(cfg.scene.goal_tolerance)
+    at_goal = [
+        st.k
+        for st in steps
+        if np.hypot(*(st.x_est[:2] - probe.goal)) <= tol < np.hypot(*(st.x_true[:2] - probe.goal))
+    ]
+    if at_goal:
+        return Cause(
+            "estimate_reached", at_goal[0], {**fig, "steps_estimate_at_goal": len(at_goal)}
+        )
     qp = [k for k in win if k < len(steps) and steps[k].qp_failed]
     if v_mean < V_CRAWL and len(qp) * 2 >= len(win):
         return Cause("qp_failure", qp[0], {**fig, "qp_failures": len(qp)})
@@ -180,7 +205,7 @@ def trial_cause(
         limits = (cfg.model.delta_max, cfg.model.delta_rate_max)
         return collision_cause(probe, true, decided, cfg, limits)
     if outcome == "timeout":
-        return timeout_cause(probe, true, path)
+        return timeout_cause(probe, true, path, cfg)
     if outcome == "out_of_bounds":
         return out_of_bounds_cause(probe, decided)
     return Cause("other", decided)

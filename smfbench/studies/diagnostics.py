@@ -148,9 +148,7 @@ class StepProbe:
                         "halfplane_clearance_m": float(n1 @ (nxt[:2] - oj) - base),
                         "true_clearance_m": float(np.linalg.norm(nxt[:2] - oj) - base),
                         # the model's own successor of the estimate against the half-plane
-                        "model_halfplane_m": float(
-                            n1 @ (st.f_hat[:2] - oj) - base - sm - st.m1[j]
-                        ),
+                        "model_halfplane_m": float(n1 @ (st.f_hat[:2] - oj) - base - sm - st.m1[j]),
                     }
                 )
                 row["margin_exceeded"] = row["error_normal_m"] > row["margin_m"] + ERROR_TOL_M

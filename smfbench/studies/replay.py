@@ -33,6 +33,26 @@ class Replay:
     log: object  # EpisodeLog
     probe: StepProbe
     cause: Cause | None
+    sigma_scale: float = 1.0  # the drawn set: the SMF's shape, or k^2 times the UKF covariance
+    stored: dict | None = None  # the stored trial's outcome and deciding step
+
+    @property
+    def reproduced(self) -> bool:
+        """Whether the replay gives the stored outcome at the stored step (True if none)."""
+        s = self.stored
+        return s is None or (
+            s["outcome"] == self.record["outcome"] and s["steps"] == int(self.record["steps"])
+        )
+
+    def mismatch(self) -> str:
+        """One line on how the replay differs from the stored trial ('' when it does not)."""
+        if self.reproduced:
+            return ""
+        return (
+            f"the replay of trial {self.trial} of {self.controller} gives "
+            f"{self.record['outcome']} at step {self.record['steps']}, the stored trial "
+            f"{self.stored['outcome']} at step {self.stored['steps']}"
+        )
 
     def steps(self):
         """The per-step diagnostics table (a row per control step)."""
@@ -45,7 +65,9 @@ def study_config(folder: Path) -> NavigationConfig:
 
     meta = read_json(Path(folder) / "meta.json")
     if meta.get("study") != "navigation":
-        raise ResultsError(f"{folder}/meta.json: not a navigation study (study: {meta.get('study')})")
+        raise ResultsError(
+            f"{folder}/meta.json: not a navigation study (study: {meta.get('study')})"
+        )
     try:
         return NavigationConfig.model_validate(meta["config"])
     except Exception as exc:  # noqa: BLE001 - schema drift is a results problem
@@ -57,12 +79,10 @@ def replay(folder: Path, controller: str, trial: int, stored: dict | None = None
     """Re-run `controller` on `trial` of the stored study in `folder` with full diagnostics.
 
     `stored` is the trial's stored row (outcome, steps), read from trials.parquet if omitted;
-    a replay that does not reproduce it is a ResultsError.
+    the Replay says whether it reproduced them (`reproduced`, `mismatch()`).
     """
     from smfbench.mpc.controllers import resolve_all
     from smfbench.store.results import read_parquet
-    from smfbench.studies.episode import run_episode
-    from smfbench.studies.runner import trial_setup
 
     folder = Path(folder)
     cfg = study_config(folder)
@@ -84,36 +104,79 @@ def replay(folder: Path, controller: str, trial: int, stored: dict | None = None
         ctrl = resolve_all(cfg, [controller])[0]
     except ConfigError as exc:
         raise ResultsError(f"{folder}/meta.json: {exc}") from None
+    rp = diagnose(cfg, ctrl, trial, folder)
+    rp.stored = {"outcome": str(stored["outcome"]), "steps": int(stored["steps"])}
+    return rp
+
+
+def diagnose(cfg: NavigationConfig, ctrl, trial: int, folder: Path | None = None) -> Replay:
+    """Run controller `ctrl` on `trial` of the study config `cfg` with a StepProbe; its cause."""
+    from smfbench.studies.episode import run_episode
+    from smfbench.studies.runner import trial_setup
+
     tcfg, path, _ = trial_setup(cfg, trial)
     probe = StepProbe.for_config(tcfg)
     record, _, log = run_episode(tcfg, ctrl, trial, path, probe=probe)
-    if record["outcome"] != stored["outcome"] or int(record["steps"]) != int(stored["steps"]):
-        raise ResultsError(
-            f"{folder}: the replay of trial {trial} of {controller} gives {record['outcome']} at "
-            f"step {record['steps']}, the stored trial {stored['outcome']} at step "
-            f"{stored['steps']} (run `smfbench check`)"
-        )
-    cause = trial_cause(record["outcome"], int(record["steps"]), probe, np.asarray(log.true), path, tcfg)
-    return Replay(folder, tcfg, controller, trial, path, record, log, probe, cause)
+    true = np.asarray(log.true)
+    cause = trial_cause(record["outcome"], int(record["steps"]), probe, true, path, tcfg)
+    scale = 1.0 if ctrl.estimator == "smf" else float(ctrl.kappa_sigma) ** 2
+    folder = Path(folder) if folder is not None else Path(cfg.name)
+    return Replay(folder, tcfg, ctrl.name, trial, path, record, log, probe, cause, scale)
+
+
+TIMELINE_COLUMNS = (
+    "step",
+    "true_v",
+    "goal_distance_m",
+    "obstacle",
+    "slack_stage1_m",
+    "slack_horizon_m",
+    "margin_m",
+    "error_normal_m",
+    "true_clearance_m",
+    "qp_status",
+    "fallback",
+)
+
+
+def timeline(rp: Replay, rows: int = 12):
+    """A short table of the steps that led to the outcome: around the cause step, then up to
+    the deciding step, at most `rows` rows evenly spaced over that span."""
+    steps = rp.steps()
+    if steps.empty:
+        return steps
+    last = int(steps["step"].iloc[-1])
+    first = max(0, min(rp.cause.step if rp.cause else last, last - 40) - 5)
+    span = steps[steps["step"] >= first]
+    idx = np.unique(np.linspace(0, len(span) - 1, min(rows, len(span))).round().astype(int))
+    if rp.cause is not None:  # the cause step itself is always shown
+        at = np.flatnonzero(span["step"].to_numpy() == rp.cause.step)
+        idx = np.unique(np.r_[idx, at])
+    cols = [c for c in TIMELINE_COLUMNS if c in span]
+    return span.iloc[idx][cols].reset_index(drop=True)
 
 
 def cause_row(folder: str, controller: str, trial: int, outcome: str, steps: int) -> dict:
     """The causes-table row of one failed trial (a worker task: plain arguments in and out)."""
     r = replay(Path(folder), controller, trial, {"outcome": outcome, "steps": steps})
     c = r.cause
-    fig = c.figures
+    fig = c.figures if c is not None else {}
+    same_outcome = r.record["outcome"] == outcome
     return {
         "controller": controller,
         "trial": int(trial),
         "outcome": outcome,
         "steps": int(steps),
-        "cause": c.cause,
-        "cause_step": int(c.step),
+        "replay_outcome": str(r.record["outcome"]),
+        "replay_steps": int(r.record["steps"]),
+        "reproduced": bool(r.reproduced),
+        "cause": c.cause if (c is not None and same_outcome) else "not_reproduced",
+        "cause_step": int(c.step) if c is not None else -1,
         "obstacle": int(fig["obstacle"]) if "obstacle" in fig else -1,
         "slack_max_m": float(fig.get("slack_max_m", 0.0)),
         "error_normal_m": float(fig.get("error_normal_m", np.nan)),
         "margin_m": float(fig.get("margin_m", np.nan)),
-        "speed": float(fig.get("speed", r.log.true[c.step][3] if c.step < len(r.log.true) else np.nan)),
+        "speed": float(fig.get("speed", np.nan)),
         "goal_distance_m": float(np.hypot(*(np.asarray(r.log.true[-1])[:2] - r.probe.goal))),
     }
 
@@ -194,6 +257,9 @@ CAUSE_COLUMNS = [
     "trial",
     "outcome",
     "steps",
+    "replay_outcome",
+    "replay_steps",
+    "reproduced",
     "cause",
     "cause_step",
     "obstacle",
@@ -203,3 +269,19 @@ CAUSE_COLUMNS = [
     "speed",
     "goal_distance_m",
 ]
+
+
+def cause_counts(tables: dict):
+    """Counts and shares of each cause per study, controller and outcome."""
+    import pandas as pd
+
+    parts = []
+    for folder, df in tables.items():
+        if len(df):
+            parts.append(df.assign(study=Path(folder).name))
+    if not parts:
+        return pd.DataFrame(columns=["study", "controller", "outcome", "cause", "n", "share"])
+    all_ = pd.concat(parts, ignore_index=True)
+    g = all_.groupby(["study", "controller", "outcome", "cause"]).size().rename("n").reset_index()
+    tot = g.groupby(["study", "controller"])["n"].transform("sum")
+    return g.assign(share=g["n"] / tot)
