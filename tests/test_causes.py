@@ -8,6 +8,7 @@ short); the rules no closed loop reaches cheaply are checked on hand-built step 
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from smfbench.config import NavigationConfig
@@ -226,3 +227,86 @@ def test_rule_out_of_bounds_without_a_failure_is_no_edge_constraint():
     assert causes.out_of_bounds_cause(probe, 20).cause == "no_edge_constraint"
     probe.steps[15].qp_failed = True
     assert causes.out_of_bounds_cause(probe, 20).cause == "qp_failure"
+
+
+# ---- the stored causes table: `smfbench causes`, `explain`, guarded by check ----------------
+
+
+@pytest.fixture(scope="module")
+def gap_study(tmp_path_factory):
+    """A 2-trial study on the gap: the zero-margin R-MPC collides, R-MPC stands at the gap."""
+    from smfbench.studies.runner import run_study
+
+    root = tmp_path_factory.mktemp("causes") / "results"
+    cfg = NavigationConfig.model_validate(
+        {
+            "name": "gap",
+            "trials": 2,
+            "noise": QUIET,
+            "scene": GAP,
+            "controllers": [*ZERO_MARGIN, "r_mpc"],
+            "mpc": {"Q": [100.0, 100.0, 1.0, 1.0]},
+        }
+    )
+    run_study(cfg, root / "gap", jobs=1, show_progress=False)
+    return root
+
+
+def test_causes_command_writes_a_checksummed_table_that_check_guards(gap_study, tmp_path):
+    import json
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from smfbench.cli import app
+    from smfbench.store.results import sha256_file
+    from smfbench.studies.check import run_check
+
+    root = tmp_path / "results"
+    shutil.copytree(gap_study, root)
+    out = CliRunner().invoke(app, ["causes", str(root / "gap"), "--jobs", "1"])
+    assert out.exit_code == 0, out.output
+    table = pd.read_parquet(root / "gap" / "causes.parquet")
+    trials = pd.read_parquet(root / "gap" / "trials.parquet")
+    failed = trials[trials["outcome"] != "reached"]
+    assert len(table) == len(failed) == 4  # both controllers fail both trials
+    assert table["reproduced"].all()
+    by = dict(zip(table["controller"], table["cause"], strict=False))
+    assert by == {"r0": "constraint_relaxed", "r_mpc": "blocked"}
+    meta = json.loads((root / "gap" / "meta.json").read_text())
+    assert meta["files"]["causes.parquet"] == sha256_file(root / "gap" / "causes.parquet")
+    assert all(c.ok for c in run_check(root, trials=2)), "check fails on a fresh causes table"
+    # a forged cause, its checksum rewritten: the re-derivation catches it
+    table.loc[table["controller"] == "r0", "cause"] = "linearisation"
+    table.to_parquet(root / "gap" / "causes.parquet", index=False)
+    meta["files"]["causes.parquet"] = sha256_file(root / "gap" / "causes.parquet")
+    (root / "gap" / "meta.json").write_text(json.dumps(meta))
+    (check,) = run_check(root, trials=2)
+    # the two soonest-ended failed trials are re-derived: both forged r0 rows
+    assert [(d.key, d.column, d.stored, d.now) for d in check.differences] == [
+        (f"r0/{t}", "cause", "linearisation", "constraint_relaxed") for t in (0, 1)
+    ]
+
+
+def test_explain_prints_the_cause_and_writes_the_figure(gap_study, tmp_path):
+    from typer.testing import CliRunner
+
+    from smfbench.cli import app
+
+    png = tmp_path / "fig.png"
+    args = ["explain", str(gap_study / "gap"), "-c", "r0", "-t", "1", "-o", str(png)]
+    out = CliRunner().invoke(app, args)
+    assert out.exit_code == 0, out.output
+    assert "cause constraint_relaxed" in out.output and "timeline" in out.output
+    assert png.stat().st_size > 10_000 and png.with_suffix(".parquet").exists()
+    steps = pd.read_parquet(png.with_suffix(".parquet"))
+    assert (steps["slack_max_m"] > causes.SLACK_TOL_M).any()
+
+
+def test_explain_of_an_unknown_trial_exits_2_naming_the_file(gap_study):
+    from typer.testing import CliRunner
+
+    from smfbench.cli import app
+
+    out = CliRunner().invoke(app, ["explain", str(gap_study / "gap"), "-c", "r0", "-t", "7"])
+    assert out.exit_code == 2 and "trials.parquet" in out.output and "Traceback" not in out.output

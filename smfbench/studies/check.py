@@ -231,6 +231,7 @@ class _Rerun:
     tasks: list[tuple]
     stored: pd.DataFrame
     keys: list[str]
+    causes: _Rerun | None = None  # the causes table's re-derivation (a navigation study's)
 
 
 def plan_check(
@@ -266,6 +267,7 @@ def plan_check(
         ctrls = resolve_all(cfg, sorted(stored["controller"].unique()))
         tasks = [(cfg, ctrls, i, False, None) for i in range(k)]
         rerun = _Rerun(run_trial, tasks, stored, ["controller", "trial"])
+        rerun.causes = _plan_causes(folder, min(k, CAUSE_TRIALS))
     else:
         from smfbench.studies.filter_study import run_filter_trial
 
@@ -276,6 +278,28 @@ def plan_check(
     if rerun.stored.empty:
         raise ResultsError(f"{folder}: the stored table has none of the first {k} trials")
     return check, rerun
+
+
+CAUSE_TRIALS = 2  # failed trials per study whose stored cause is re-derived (at most)
+
+
+def _plan_causes(folder: Path, k: int) -> _Rerun | None:
+    """Re-derive the stored causes of the k failed trials of causes.parquet that end soonest
+    (the cheapest replays; ties by controller and trial)."""
+    from smfbench.studies.replay import CAUSES_FILE, cause_task
+
+    path = folder / CAUSES_FILE
+    if k == 0 or not path.exists():
+        return None
+    stored = read_parquet(path)
+    if stored.empty:
+        return None
+    stored = stored.sort_values(["steps", "controller", "trial"], kind="stable").head(k)
+    tasks = [
+        (str(folder), str(r.controller), int(r.trial), str(r.outcome), int(r.steps))
+        for r in stored.itertuples(index=False)
+    ]
+    return _Rerun(cause_task, tasks, stored, ["controller", "trial"])
 
 
 def _validate(model, meta: dict, folder: Path):
@@ -325,19 +349,27 @@ def run_check(
             plans.append(plan_check(f, per_cell if is_cell(f) else trials, base, _name(root, f)))
             rerun = plans[-1][1]
             for t in rerun.tasks if rerun is not None else ():
-                yield len(plans) - 1, rerun.fn, t
+                yield (len(plans) - 1, 0), rerun.fn, t
+            causes = rerun.causes if rerun is not None else None
+            for t in causes.tasks if causes is not None else ():
+                yield (len(plans) - 1, 1), causes.fn, t
 
     readme = Path(readme) if readme is not None else base / "README.md"
     with ThreadPoolExecutor(1) as pool:  # the README's generated parts, beside the re-runs
         readme_check = pool.submit(readme_problems, readme, root) if readme.is_file() else None
-        rows: dict[int, list[dict]] = {}
-        for i, res in run_with_progress(tagged, tasks(), "check", jobs, show=False):
-            rows.setdefault(i, []).extend(res.records)
+        rows: dict[tuple[int, int], list[dict]] = {}
+        for tag, res in run_with_progress(tagged, tasks(), "check", jobs, show=False):
+            rows.setdefault(tag, []).extend(res.records)
         checks = []
         for i, (check, rerun) in enumerate(plans):
             if rerun is not None:
-                now = pd.DataFrame(rows.get(i, []))
+                now = pd.DataFrame(rows.get((i, 0), []))
                 check.differences = _compare(check.study, rerun.stored, now, rerun.keys, rtol, atol)
+            if rerun is not None and rerun.causes is not None:
+                c = rerun.causes
+                now = pd.DataFrame(rows.get((i, 1), []))
+                found = _compare(f"{check.study}/causes", c.stored, now, c.keys, rtol, atol)
+                check.differences += found
             checks.append(check)
         if readme_check is not None:
             try:
