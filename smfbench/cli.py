@@ -376,6 +376,13 @@ def causes_cmd(
     tables = write_causes(study, only, jobs)
     for folder in tables:
         err_console.print(f"wrote {folder / 'causes.parquet'}")
+    if (study / "map.json").is_file():  # the map's cause heatmaps, checksummed in its meta
+        from smfbench.report.heatmaps import plot_map_causes
+        from smfbench.store.results import add_checksums
+
+        for path in plot_map_causes(study):
+            add_checksums(study, [str(path.relative_to(study))])
+            err_console.print(f"wrote {path}")
     out_console.print(_frame_table(cause_counts(tables), "causes of the failed trials"))
 
 

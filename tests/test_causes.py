@@ -310,3 +310,29 @@ def test_explain_of_an_unknown_trial_exits_2_naming_the_file(gap_study):
 
     out = CliRunner().invoke(app, ["explain", str(gap_study / "gap"), "-c", "r0", "-t", "7"])
     assert out.exit_code == 2 and "trials.parquet" in out.output and "Traceback" not in out.output
+
+
+def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, tmp_path):
+    import shutil
+
+    from smfbench.report.data import Loaded, load_navigation
+    from smfbench.report.heatmaps import _causes
+    from smfbench.report.map_sections import MapCell, MapData, map_causes_section
+    from smfbench.report.narrative import causes_bullet
+    from smfbench.studies.replay import write_causes
+
+    root = tmp_path / "results"
+    shutil.copytree(gap_study, root)
+    write_causes(root / "gap", jobs=1, show=False)
+    spec = {"x": {"key": "scene.kind", "values": ["gap"]}, "y": {"key": "k", "values": [1]}}
+    cell = MapCell("gap", 0, 0, "gap", 1, load_navigation(root / "gap"))
+    m = MapData(root, spec, "navigation", [cell], "gapmap")
+    sec = map_causes_section(m)
+    assert sec.columns == ["kind", "k", "controller", "failed", "blocked", "constraint_relaxed"]
+    assert sec.rows == [["gap", "1", "r0", "2", "0 (0%)", "2 (100%)"],
+                        ["gap", "1", "r_mpc", "2", "2 (100%)", "0 (0%)"]]  # fmt: skip
+    png = _causes(m, tmp_path)
+    assert png.name == "map_causes.png" and png.stat().st_size > 10_000
+    text = causes_bullet(Loaded([], [], [], _map_data=[m]))
+    assert "r0: 2 collisions, most constraint_relaxed (100%)" in text
+    assert "r_mpc: 2 timeouts, most blocked (100%)" in text

@@ -135,6 +135,55 @@ def _rmse_ratio(m: MapData, out: Path) -> Path:
     return _save(fig, out / "map_rmse_ratio.png")
 
 
+def _causes(m: MapData, out: Path) -> Path | None:
+    """A heatmap per cause (rows) and controller (columns): the share of each cell's trials
+    that failed with that cause; None when no cell has a causes table."""
+    from smfbench.report.causes import load_causes
+
+    tables = {(c.iy, c.ix): (c, load_causes(c.study.path)) for c in m.cells}
+    found = [t for _, t in tables.values() if t is not None and len(t)]
+    if not found:
+        return None
+    causes = sorted({str(v) for t in found for v in t["cause"]})
+    ctrls = list(dict.fromkeys(str(v) for t in found for v in t["controller"]))
+    nx, ny = len(m.spec["x"]["values"]), len(m.spec["y"]["values"])
+    fig, axes = plt.subplots(
+        len(causes),
+        len(ctrls),
+        figsize=(2.0 + 1.5 * nx * len(ctrls), 0.6 + (0.9 + 0.55 * ny) * len(causes)),
+        squeeze=False,
+        layout="constrained",
+    )
+    for i, cause in enumerate(causes):
+        for j, ctrl in enumerate(ctrls):
+            grid = np.full((ny, nx), np.nan)
+            for c, t in tables.values():
+                n = int((c.study.trials["controller"] == ctrl).sum())
+                if t is not None and n:
+                    k = int(((t["controller"] == ctrl) & (t["cause"] == cause)).sum())
+                    grid[c.iy, c.ix] = 100.0 * k / n
+            ax = axes[i, j]
+            im = ax.imshow(grid, cmap="Purples", vmin=0, vmax=100, origin="lower")
+            _annotate(ax, im, grid, "{:.0f}")
+            _axes_labels(ax, m, j == 0)
+            if i < len(causes) - 1:
+                ax.set_xticks([])
+                ax.set_xlabel("")
+            ax.set_title(f"{ctrl}: {cause}", fontsize=9)
+    fig.colorbar(im, ax=list(axes.ravel()), label="share of the cell's trials [%]", shrink=0.5)
+    fig.suptitle(f"{m.label}: causes of the failed trials per cell", fontsize=11)
+    return _save(fig, out / "map_causes.png")
+
+
+def plot_map_causes(map_dir: Path, out_dir: Path | None = None) -> list[Path]:
+    """Write a map's cause heatmaps (if its cells have causes tables); return the paths."""
+    m = load_map(Path(map_dir))
+    out = Path(out_dir) if out_dir is not None else m.path / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    done = _causes(m, out) if m.kind != "filter" else None
+    return [] if done is None else [done]
+
+
 def plot_map(
     map_dir: Path, out_dir: Path | None = None, pair: tuple[str, str] | None = None
 ) -> list[Path]:
@@ -144,4 +193,6 @@ def plot_map(
     out.mkdir(parents=True, exist_ok=True)
     if m.kind == "filter":
         return [_rmse_ratio(m, out)]
-    return [_success_difference(m, pair or DEFAULT_PAIR, out), _collision(m, out)]
+    paths = [_success_difference(m, pair or DEFAULT_PAIR, out), _collision(m, out)]
+    causes = _causes(m, out)
+    return paths if causes is None else [*paths, causes]

@@ -294,11 +294,27 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
     if m.kind == "filter":
         return [_filter_section(m)]
     pair = pair or DEFAULT_PAIR
-    return [
+    sections = [
         _rate_section(m, "success", "success rate", lambda g: g["success"].astype(bool)),
         _rate_section(m, "collision", "collision rate", lambda g: g["outcome"] == "collision"),
         _paired_section(m, pair),
     ]
+    causes = map_causes_section(m)
+    return sections if causes is None else [*sections, causes]
+
+
+def map_causes_section(m: MapData) -> Section | None:
+    """Per cell and controller: the causes of the failed trials (cells with causes.parquet)."""
+    from smfbench.report.causes import causes_section, load_causes
+
+    labelled = [(_labels(m, c), load_causes(c.study.path)) for c in m.cells]
+    return causes_section(
+        "map_causes",
+        f"Map {m.label}: causes of the failed trials per cell and controller, count (share of "
+        "the failed; `smfbench causes`, docs/causes.md)",
+        labelled,
+        [_short(m.x_key), _short(m.y_key)],
+    )
 
 
 def _wilcoxon_p(d: np.ndarray) -> float:

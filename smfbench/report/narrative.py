@@ -386,6 +386,40 @@ def map_bullet(loaded: Loaded) -> str | None:
     return "- *Maps* (where each controller or filter wins): " + "; ".join(parts) + "."
 
 
+def causes_bullet(loaded: Loaded) -> str | None:
+    """Per stored map with causes tables: each controller's leading cause per failure kind."""
+    import pandas as pd
+
+    from smfbench.report.causes import load_causes
+
+    parts = []
+    for m in loaded.map_data():
+        if m.kind == "filter":
+            continue
+        tables = [t for t in (load_causes(c.study.path) for c in m.cells) if t is not None]
+        if not tables:
+            continue
+        df = pd.concat(tables, ignore_index=True)
+        if df.empty:
+            continue
+        per = []
+        for ctrl, grp in df.groupby("controller", sort=True):
+            kinds = []
+            for outcome, g in grp.groupby("outcome", sort=True):
+                vc = g["cause"].value_counts()
+                top = sorted(vc.items(), key=lambda kv: (-kv[1], kv[0]))[0]
+                kinds.append(f"{len(g)} {outcome}s, most {top[0]} ({_pct(int(top[1]), len(g))})")
+            other = int((grp["cause"] == "other").sum())
+            per.append(f"{ctrl}: " + ", ".join(kinds) + f"; `other` {_pct(other, len(grp))}")
+        parts.append(f"`{m.path.name}` ({len(m.cells)} cells) " + "; ".join(per))
+    if not parts:
+        return None
+    return (
+        "- *Why trials fail* (every failed trial replayed, one cause each by the rules of "
+        "docs/causes.md): " + "; ".join(parts) + "."
+    )
+
+
 def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = ()) -> str:
     """` (a, b)` naming the chosen cells; ` (every other cell)` when they are all but the cells
     `named` just before; ` (all but c, d)` when they are most of them."""
@@ -477,6 +511,7 @@ BULLETS: list[Callable[[Loaded], str | None]] = [
     zonotope_bullet,
     outliers_bullet,
     map_bullet,
+    causes_bullet,
     payoff_bullet,
 ]
 
