@@ -119,11 +119,11 @@ def test_probe_slacks_are_the_qp_solution_and_clearances_agree_with_the_geometry
     for _, row in t.iloc[::7].iterrows():
         k, j = int(row["step"]), int(row["obstacle"])
         p = true[k + 1, :2]
-        assert row["true_clearance_m"] == pytest.approx(
+        assert row["next_clearance_m"] == pytest.approx(
             np.linalg.norm(p - o[j, :2]) - o[j, 2] - 0.3
         )
         # a half-plane through a unit normal never exceeds the disc (Cauchy-Schwarz)
-        assert row["halfplane_clearance_m"] <= row["true_clearance_m"] + 1e-12
+        assert row["next_halfplane_clearance_m"] <= row["next_clearance_m"] + 1e-12
         assert row["slack_stage1_m"] <= row["slack_horizon_m"] <= row["slack_max_m"]
     assert (t["slack_max_m"] > causes.SLACK_TOL_M).any()
 
@@ -336,3 +336,17 @@ def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, 
     text = causes_bullet(Loaded([], [], [], _map_data=[m]))
     assert "r0: 2 collisions, most constraint_relaxed (100%)" in text
     assert "r_mpc: 2 timeouts, most blocked (100%)" in text
+
+
+def test_save_steps_joins_the_diagnostics_to_the_step_table():
+    cfg = _cfg(scene={"max_time_s": 3.0})
+    ctrl = resolve_all(cfg, ["r_mpc"])[0]
+    rec, steps, log = run_episode(cfg, ctrl, 0, reference_path(cfg), keep_steps=True)
+    assert len(steps) == rec["steps"] + 1  # one row per logged state, as before
+    probe = StepProbe.for_config(cfg)
+    run_episode(cfg, ctrl, 0, reference_path(cfg), probe=probe)
+    diag = probe.table(np.asarray(log.true))
+    for col in ("slack_max_m", "margin_m", "error_normal_m", "next_clearance_m"):
+        assert np.array_equal(steps[col].to_numpy(float)[:-1], diag[col].to_numpy(float))
+        assert np.isnan(steps[col].iloc[-1])  # after the last control step: nothing
+    assert steps["qp_failed"].iloc[:-1].eq(False).all() and steps["qp_failed"].isna().iloc[-1]

@@ -145,8 +145,8 @@ class StepProbe:
                         # > 0: the truth lies nearer the obstacle than the estimate, along n
                         "error_normal_m": float(-(err @ n1)),
                         "required_clearance_m": float(sm + st.m1[j]),
-                        "halfplane_clearance_m": float(n1 @ (nxt[:2] - oj) - base),
-                        "true_clearance_m": float(np.linalg.norm(nxt[:2] - oj) - base),
+                        "next_halfplane_clearance_m": float(n1 @ (nxt[:2] - oj) - base),
+                        "next_clearance_m": float(np.linalg.norm(nxt[:2] - oj) - base),
                         # the model's own successor of the estimate against the half-plane
                         "model_halfplane_m": float(n1 @ (st.f_hat[:2] - oj) - base - sm - st.m1[j]),
                     }

@@ -131,9 +131,14 @@ def run_episode(
 
     `probe(k, x, est, res, solver)`, if given, is called after each control step k with the
     true state x (4,) at k and the ControlResult res; it only reads (studies/diagnostics.py).
+    With keep_steps and no probe, a StepProbe runs and its diagnostics join the step table.
     """
     ensure_loaded()  # the numba kernels, before the first timed step of this process
     sc, m = cfg.scene, cfg.model
+    if keep_steps and probe is None:
+        from smfbench.studies.diagnostics import StepProbe
+
+        probe = StepProbe.for_config(cfg)
     K = max_steps(cfg)
     proc = channel_model(cfg.noise.process, cfg.model.dt)
     meas = channel_model(cfg.noise.measurement, cfg.model.dt)
@@ -195,7 +200,10 @@ def run_episode(
     if outcome is None:
         outcome, decided = "timeout", len(positions) - 1
     record = _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, est)
-    steps = _step_table(ctrl, trial, log, obstacles, sc.vehicle_radius) if keep_steps else None
+    steps = None
+    if keep_steps:
+        steps = _step_table(ctrl, trial, log, obstacles, sc.vehicle_radius)
+        steps = _with_diagnostics(steps, probe.table(np.asarray(log.true)))
     return record, steps, log
 
 
@@ -321,6 +329,21 @@ def path_quality(u: np.ndarray, true: np.ndarray, p: np.ndarray, cfg, path) -> d
             start -= 1
         brake = float(np.linalg.norm(p[start] - np.asarray(cfg.scene.goal)))
     return {"steer_saturation": sat, "cruise_speed_std": cruise_std, "brake_distance_m": brake}
+
+
+def _with_diagnostics(steps: pd.DataFrame, diag: pd.DataFrame) -> pd.DataFrame:
+    """The step table with the probe's columns it lacks (by step; the last row, which has no
+    control step, left empty: nullable booleans and integers)."""
+    new = [c for c in diag.columns if c not in steps.columns]
+    if diag.empty or not new:
+        return steps
+    out = steps.merge(diag[["step", *new]], on="step", how="left")
+    for c in new:
+        if diag[c].dtype == bool:
+            out[c] = out[c].astype("boolean")
+        elif diag[c].dtype.kind == "i":
+            out[c] = out[c].astype("Int64")
+    return out
 
 
 def _step_table(ctrl, trial, log: EpisodeLog, obstacles, r_vehicle) -> pd.DataFrame:

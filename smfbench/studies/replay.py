@@ -133,7 +133,7 @@ TIMELINE_COLUMNS = (
     "slack_horizon_m",
     "margin_m",
     "error_normal_m",
-    "true_clearance_m",
+    "next_clearance_m",
     "qp_status",
     "fallback",
 )

@@ -77,8 +77,8 @@ def plot_explained(
         (
             axes[4],
             [
-                ("true_clearance_m", "true clearance"),
-                ("halfplane_clearance_m", "half-plane clearance"),
+                ("next_clearance_m", "true clearance"),
+                ("next_halfplane_clearance_m", "half-plane clearance"),
                 ("required_clearance_m", "required (safety + margin)"),
             ],
             "m",
