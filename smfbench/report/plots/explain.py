@@ -37,7 +37,7 @@ def plot_explained(
     {p: (p - c)' (scale P)^-1 (p - c) <= 1}; steps the diagnostics table; tightened (J, 3) the
     obstacles grown by r_vehicle + safety + the margin at the cause step (None: not drawn).
     """
-    fig, axes = _figure(5, 1, figsize=(7.5, 13.0), gridspec_kw={"height_ratios": [3.2, 1, 1, 1, 1]})
+    fig, axes = _figure(5, 1, figsize=(9.0, 13.0), gridspec_kw={"height_ratios": [3.2, 1, 1, 1, 1]})
     ax = axes[0]
     _draw_scene(ax, cfg, reference)
     if tightened is not None:
@@ -64,7 +64,7 @@ def plot_explained(
         ax.plot(*true[cause_step, :2], "o", color="tab:orange", ms=6, label="cause step")
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     t = steps["step"].to_numpy() * dt
     panels = [
         (axes[1], [("slack_stage1_m", "slack, stage 1"), ("slack_max_m", "slack, horizon")], "m"),
@@ -118,7 +118,7 @@ def explain_figure(rp, out: Path) -> Path:
     cfg = rp.cfg.model_dump(mode="json")
     said = f"cause {cause.cause} (step {cause.step})" if cause else "no failure"
     title = (
-        f"{rp.folder.name}: {rp.controller} trial {rp.trial}, {rp.record['outcome']} at step "
+        f"{rp.folder.name}\n{rp.controller} trial {rp.trial}, {rp.record['outcome']} at step "
         f"{rp.record['steps']}; {said}"
     )
     return plot_explained(
