@@ -221,12 +221,17 @@ def test_rule_estimate_reached_when_the_estimate_was_at_the_goal_and_the_truth_w
     assert cause.cause == "estimate_reached" and cause.step == 40
 
 
-def test_rule_out_of_bounds_without_a_failure_is_no_edge_constraint():
+def test_rules_out_of_bounds_in_their_order():
     probe = _probe()
     probe.steps, _ = _approach(20)
-    assert causes.out_of_bounds_cause(probe, 20).cause == "no_edge_constraint"
+    assert causes.out_of_bounds_cause(probe, 20, 0.3).cause == "no_edge_constraint"
+    probe.steps[3].x_est = np.array([9.9, 0.0, 0.0, 0.5])  # the estimate once at the goal
+    assert causes.out_of_bounds_cause(probe, 20, 0.3).cause == "estimate_reached"
+    for st in probe.steps:  # the estimate stands, the truth creeps on at 0.5 m/s
+        st.x_est[3] = 0.0
+    assert causes.out_of_bounds_cause(probe, 20, 0.3).cause == "speed_underestimated"
     probe.steps[15].qp_failed = True
-    assert causes.out_of_bounds_cause(probe, 20).cause == "qp_failure"
+    assert causes.out_of_bounds_cause(probe, 20, 0.3).cause == "qp_failure"
 
 
 # ---- the stored causes table: `smfbench causes`, `explain`, guarded by check ----------------

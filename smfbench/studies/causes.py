@@ -32,7 +32,12 @@ COLLISION_CAUSES = (
     "linearisation",
 )
 TIMEOUT_CAUSES = ("stopped_off_goal", "blocked", "estimate_reached", "qp_failure", "slow")
-OUT_OF_BOUNDS_CAUSES = ("qp_failure", "no_edge_constraint")
+OUT_OF_BOUNDS_CAUSES = (
+    "qp_failure",
+    "speed_underestimated",
+    "estimate_reached",
+    "no_edge_constraint",
+)
 CAUSES = tuple(
     dict.fromkeys(
         COLLISION_CAUSES + TIMEOUT_CAUSES + OUT_OF_BOUNDS_CAUSES + ("other", "not_reproduced")
@@ -81,16 +86,9 @@ def collision_cause(
             worst[1],
             {**fig, "error_normal_m": worst[2], "margin_m": worst[3], "steps_exceeded": len(bad)},
         )
-    creep = [k for k in win if steps[k].x_est[3] < V_REST <= steps[k].x_true[3]]
-    if len(creep) * 2 > len(win):
-        k = creep[0]
-        v_true = float(np.mean([steps[i].x_true[3] for i in creep]))
-        v_est = float(np.mean([steps[i].x_est[3] for i in creep]))
-        return Cause(
-            "speed_underestimated",
-            k,
-            {**fig, "steps_creeping": len(creep), "speed": v_true, "est_speed": v_est},
-        )
+    creep = _creeping(steps, win, fig)
+    if creep is not None:
+        return creep
     need = [k for k in win if steps[k].s_max[j] > SLACK_TOL_M]
     if need:
         k0 = need[-1]
@@ -115,6 +113,27 @@ def collision_cause(
             "linearisation", k, {**fig, "model_halfplane_m": _model_gap(probe, steps[k], j)}
         )
     return Cause("other", decided, fig)
+
+
+def _creeping(steps, win, fig: dict) -> Cause | None:
+    """speed_underestimated: in more than half of the window's steps the estimate stood
+    (v_est < V_REST) while the truth moved (v_true >= V_REST)."""
+    creep = [k for k in win if steps[k].x_est[3] < V_REST <= steps[k].x_true[3]]
+    if len(creep) * 2 <= len(win):
+        return None
+    v_true = float(np.mean([steps[i].x_true[3] for i in creep]))
+    v_est = float(np.mean([steps[i].x_est[3] for i in creep]))
+    figures = {**fig, "steps_creeping": len(creep), "speed": v_true, "est_speed": v_est}
+    return Cause("speed_underestimated", creep[0], figures)
+
+
+def _estimate_at_goal(probe: StepProbe, tol: float) -> list[int]:
+    """The steps at which the estimate was within the goal tolerance and the truth was not."""
+    return [
+        st.k
+        for st in probe.steps
+        if np.hypot(*(st.x_est[:2] - probe.goal)) <= tol < np.hypot(*(st.x_true[:2] - probe.goal))
+    ]
 
 
 def _model_gap(probe: StepProbe, st, j: int) -> float:
@@ -145,11 +164,7 @@ def timeout_cause(probe: StepProbe, true: np.ndarray, path: ReferencePath, cfg) 
             return Cause("blocked", end, {**fig, "obstacle": cut[0], "cut_depth_m": cut[1]})
     steps = probe.steps
     tol = float(cfg.scene.goal_tolerance)
-    at_goal = [
-        st.k
-        for st in steps
-        if np.hypot(*(st.x_est[:2] - probe.goal)) <= tol < np.hypot(*(st.x_true[:2] - probe.goal))
-    ]
+    at_goal = _estimate_at_goal(probe, tol)
     if at_goal:
         return Cause(
             "estimate_reached", at_goal[0], {**fig, "steps_estimate_at_goal": len(at_goal)}
@@ -186,11 +201,17 @@ def _path_points(path: ReferencePath, s0: float) -> np.ndarray:
     return np.column_stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])])
 
 
-def out_of_bounds_cause(probe: StepProbe, decided: int) -> Cause:
+def out_of_bounds_cause(probe: StepProbe, decided: int, goal_tolerance: float) -> Cause:
     """The cause of leaving the workspace at position `decided`."""
     qp = [k for k in _window(decided, QP_LOOKBACK_S, probe.dt) if probe.steps[k].qp_failed]
     if qp:
         return Cause("qp_failure", qp[0], {"qp_failures": len(qp)})
+    creep = _creeping(probe.steps, _window(decided, LOOKBACK_S, probe.dt), {})
+    if creep is not None:
+        return creep
+    at_goal = _estimate_at_goal(probe, goal_tolerance)
+    if at_goal:
+        return Cause("estimate_reached", at_goal[0], {"steps_estimate_at_goal": len(at_goal)})
     return Cause("no_edge_constraint", decided)
 
 
@@ -207,5 +228,5 @@ def trial_cause(
     if outcome == "timeout":
         return timeout_cause(probe, true, path, cfg)
     if outcome == "out_of_bounds":
-        return out_of_bounds_cause(probe, decided)
+        return out_of_bounds_cause(probe, decided, float(cfg.scene.goal_tolerance))
     return Cause("other", decided)
