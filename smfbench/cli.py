@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -53,7 +54,14 @@ def exit_on_trial_errors(errors: TrialErrors) -> None:
 
 ConfigArg = Annotated[Path, typer.Argument(help="scenario YAML file")]
 TrialsOpt = Annotated[int | None, typer.Option("--trials", "-n", min=1, help="override trials")]
-JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", help="worker processes (default all)")]
+JobsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--jobs",
+        "-j",
+        help="worker processes: 0 or unset all cores, -1 all, -2 all but one; at most one a task",
+    ),
+]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="override a config key: a.b=value")]
 StepsOpt = Annotated[
     int, typer.Option("--save-steps", min=0, help="save the step table of K trials")
@@ -134,7 +142,7 @@ def run_cmd(
             )
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupt_exit()) from None
     errors = study_errors(out_dir)
     if not errors.nothing_measured:
         out_console.print(success_table(summary, title=f"{cfg.name}: success rate"))
@@ -205,7 +213,7 @@ def sweep_cmd(
             highlight=False,
             soft_wrap=True,
         )
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupt_exit()) from None
     errors = study_errors(*(out_dir / point.name for point, _ in results))
     if not errors.nothing_measured:
         out_console.print(sweep_table(out_dir))
@@ -238,17 +246,57 @@ def map_cmd(
             )
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
-        raise typer.Exit(130) from None
-    from smfbench.studies.failures import study_errors
-    from smfbench.studies.map import cell_folders
+        raise typer.Exit(interrupt_exit()) from None
+    _report_map(out_dir, "one study folder per cell")
 
-    errors = study_errors(*cell_folders(out_dir))
-    if not errors.nothing_measured:
-        from smfbench.report.render import report
 
-        report([out_dir], "table", out_console)
-    err_console.print(f"wrote {out_dir}/map.json and one study folder per cell")
-    exit_on_trial_errors(errors)
+@app.command("frontier")
+@user_errors
+def frontier_cmd(
+    config: ConfigArg,
+    scale: Annotated[
+        str, typer.Option("--scale", help="margin scales S1,S2,... (every controller's margin x S)")
+    ] = "0.5,0.75,1,1.5,2,3",
+    x: Annotated[
+        str | None,
+        typer.Option("--x", help="KEY=V1,V2,... the settings (default: the config's noise type)"),
+    ] = None,
+    budget: Annotated[
+        str, typer.Option("--budget", help="collision budgets B1,B2,... (shares, e.g. 0.01)")
+    ] = "0.01,0.05",
+    trials: TrialsOpt = None,
+    jobs: JobsOpt = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="frontier folder")] = None,
+    resume: Annotated[bool, typer.Option(help="continue a stopped frontier")] = False,
+    backend: Annotated[str, typer.Option(help="loky (default) or dask")] = "loky",
+    scheduler: Annotated[str | None, typer.Option(help="dask scheduler address")] = None,
+    set_: SetOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Every controller at every margin scale on the same paired trials, per setting of --x."""
+    from smfbench.errors import StudyInterrupted
+    from smfbench.studies.frontier import parse_budgets, parse_scales, run_frontier
+
+    scales, budgets = parse_scales(scale), parse_budgets(budget)
+    try:
+        with _backend(backend, scheduler, jobs):
+            out_dir = run_frontier(
+                config,
+                scales,
+                x,
+                budgets,
+                out,
+                jobs,
+                trials,
+                resume,
+                backend,
+                not quiet,
+                list(set_ or []),
+            )
+    except StudyInterrupted as exc:
+        err_console.print(str(exc), highlight=False, soft_wrap=True)
+        raise typer.Exit(interrupt_exit()) from None
+    _report_map(out_dir, "one study folder per setting and scale")
 
 
 @app.command("check")
@@ -402,6 +450,21 @@ def _frame_table(df, title: str):
     return table
 
 
+def _report_map(out_dir: Path, folders: str) -> None:
+    """After a map or frontier: its tables (unless nothing was measured), what was written, and
+    the exit code for trials that raised."""
+    from smfbench.studies.failures import study_errors
+    from smfbench.studies.map import cell_folders
+
+    errors = study_errors(*cell_folders(out_dir))
+    if not errors.nothing_measured:
+        from smfbench.report.render import report
+
+        report([out_dir], "table", out_console)
+    err_console.print(f"wrote {out_dir}/map.json and {folders}")
+    exit_on_trial_errors(errors)
+
+
 def _backend(backend: str, scheduler: str | None, jobs: int | None):
     """A context that provides the chosen joblib backend (a dask Client for `dask`)."""
     import contextlib
@@ -417,10 +480,29 @@ def _backend(backend: str, scheduler: str | None, jobs: int | None):
     return dask_client(scheduler, jobs)
 
 
+INTERRUPT_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number
+_stopped_by: list[int] = []  # the stop signal received, if any
+
+
+def _stop(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
+    """SIGTERM (what a batch scheduler sends) as Ctrl-C: the study keeps its finished trials.
+    Further SIGTERMs are ignored while the command cleans up (a SIGKILL still stops it)."""
+    _stopped_by.append(signum)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def interrupt_exit() -> int:
+    """The exit code of an interrupted command: 130 after Ctrl-C, 143 after SIGTERM."""
+    return INTERRUPT_EXIT[_stopped_by[0] if _stopped_by else signal.SIGINT]
+
+
 def main() -> None:  # pragma: no cover - console entry
-    """Entry point that also turns Ctrl-C into a clean exit."""
+    """Entry point: Ctrl-C and SIGTERM end a command cleanly (parts kept, the resume hint, exit
+    130 or 143), and no worker process outlives the command."""
+    signal.signal(signal.SIGTERM, _stop)
     try:
         app()
     except KeyboardInterrupt:
         err_console.print("interrupted")
-        sys.exit(130)
+        sys.exit(interrupt_exit())

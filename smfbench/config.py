@@ -10,15 +10,25 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from smfbench.errors import ConfigError
+from smfbench.names import safe_component
 
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 PosInt = Annotated[int, Field(gt=0)]
 Vec4NonNeg = tuple[NonNegFloat, NonNegFloat, NonNegFloat, NonNegFloat]
+# a study's `name` is its default folder under results/: one safe path component (names.py)
+FolderName = Annotated[str, AfterValidator(safe_component)]
 
 DEFAULT_PROCESS_BOUND = (0.01, 0.01, 0.005, 0.02)
 DEFAULT_MEASUREMENT_BOUND = (0.10, 0.10, 0.05, 0.10)
@@ -148,7 +158,7 @@ class Phase(Strict):
 class FilterConfig(Strict):
     """The filter study: open-loop manoeuvre, SMF vs UKF under several noise types."""
 
-    name: str = "filter"
+    name: FolderName = "filter"
     seed: Annotated[int, Field(ge=0)] = 2026
     trials: PosInt = 100
     steps: PosInt = 200
@@ -332,6 +342,7 @@ class MPCParams(Strict):
     eps_rel: PosFloat = 1e-4
     max_iter: PosInt = 4000
     slsqp_maxiter: PosInt = 500
+    margin_scale: PosFloat = 1.0  # every controller's own margin times this (issue 20)
 
     @model_validator(mode="after")
     def _horizons(self) -> MPCParams:
@@ -365,6 +376,7 @@ class ControllerSpec(Strict):
     risk_weight: NonNegFloat | None = None
     risk_gamma: NonNegFloat | None = None
     risk_eps: PosFloat | None = None
+    margin_scale: PosFloat | None = None  # None: mpc.margin_scale
     smf: dict[str, Any] | None = None  # partial override of the study's smf: section
     ukf: dict[str, Any] | None = None  # partial override of the study's ukf: section
 
@@ -372,7 +384,7 @@ class ControllerSpec(Strict):
 class NavigationConfig(Strict):
     """A navigation study: one scene and noise, several controllers, many trials."""
 
-    name: str = "scenario"
+    name: FolderName = "scenario"
     seed: Annotated[int, Field(ge=0)] = 2026
     trials: PosInt = 100
     model: ModelParams = ModelParams()
@@ -416,6 +428,8 @@ HASH_NEUTRAL: dict[tuple[str, str], Any] = {
     ("measurement", "correlation_time_s"): 2.0,
     ("controllers", "smf"): None,
     ("controllers", "ukf"): None,
+    ("controllers", "margin_scale"): None,
+    ("mpc", "margin_scale"): 1.0,
     ("", "process_type"): None,
     ("", "filters"): ["smf", "ukf"],
     ("scene", "generator"): None,

@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
 from smfbench.report.data import FilterStudy, Loaded, NavStudy
+from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, paired_cells
 from smfbench.report.sections import OUTCOMES, _all_controllers, _paired_tests, _rates
 from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none
 
@@ -354,10 +355,10 @@ def outliers_bullet(loaded: Loaded) -> str | None:
 
 def map_bullet(loaded: Loaded) -> str | None:
     """Per stored map: the cells where the chosen pair differs significantly (Holm)."""
-    from smfbench.report.map_sections import DEFAULT_PAIR, filter_ratios, paired_cells
-
     parts = []
     for m in loaded.map_data():
+        if m.is_frontier:  # its own section and bullet (report/frontier.py)
+            continue
         if m.kind == "filter":
             df = filter_ratios(m)
             if df.empty:
@@ -454,7 +455,7 @@ def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
     for sw in loaded.sweeps:
         settings += [p.study for p in sw.points]
     for m in loaded.map_data():
-        if m.kind != "filter":
+        if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
             settings += [c.study for c in m.cells]
     tests = []
     for s in settings:
@@ -501,7 +502,28 @@ def payoff_bullet(loaded: Loaded) -> str | None:
     )
 
 
+def frontier_bullet(loaded: Loaded) -> str | None:
+    """Per stored frontier and budget: who arrives most within the budget, per setting."""
+    from smfbench.report.frontier import at_budget, budget_summary, budgets
+
+    parts = []
+    for m in (m for m in loaded.map_data() if m.is_frontier):
+        chosen = at_budget(m)
+        for b in budgets(m):
+            parts.append(
+                f"`{m.path.name}` at a {100 * b:g}% collision budget: "
+                + "; ".join(budget_summary(m, b, chosen))
+            )
+    if not parts:
+        return None
+    return (
+        "- *Arrivals at a collision budget* (each controller at the margin scale chosen on the "
+        "tuning trials, rates on the held-out trials): " + ". ".join(parts) + "."
+    )
+
+
 BULLETS: list[Callable[[Loaded], str | None]] = [
+    frontier_bullet,
     paper_claims_bullet,
     filter_bullet,
     navigation_bullet,

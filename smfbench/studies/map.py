@@ -8,10 +8,11 @@ from pathlib import Path
 
 from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
 from smfbench.errors import ConfigError, StudyInterrupted
+from smfbench.names import unsafe_reason
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import check_writable, file_checksums, read_json, write_json
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
-from smfbench.studies.preflight import check_filter
+from smfbench.studies.preflight import check_filter, check_memory, filter_bytes, navigation_bytes
 from smfbench.studies.sweep import _dump, grid_points, parse_grid
 
 MAP_FILE = "map.json"
@@ -41,12 +42,18 @@ def map_cells(x: tuple[str, list], y: tuple[str, list]) -> list[Cell]:
     """The cells of the grid, x outer, y inner; folder names as in `sweep` (`key=v,key=w`)."""
     if x[0] == y[0]:
         raise ConfigError(f"map: --x and --y name the same key {x[0]!r}")
-    points = grid_points({x[0]: x[1], y[0]: y[1]})
+    points = grid_points({x[0]: x[1], y[0]: y[1]}, {x[0]: "--x", y[0]: "--y"})
     cells = []
     for k, p in enumerate(points):
         ix, iy = divmod(k, len(y[1]))
         cells.append(Cell(p.name, ix, iy, p.values[x[0]], p.values[y[0]]))
     return cells
+
+
+def _cell_bytes(cfg, kind: str) -> int:
+    if kind == "filter":
+        return filter_bytes(cfg.trials, len(cfg.noise_types), len(cfg.filters))
+    return navigation_bytes(cfg.trials, len(cfg.controllers))
 
 
 def study_kind(config: Path) -> str:
@@ -65,8 +72,13 @@ def run_map(
     backend: str = "loky",
     show_progress: bool = True,
     extra: list[str] | None = None,
+    spec_extra: dict | None = None,
+    resume_hint: str | None = None,
 ) -> Path:
-    """Validate every cell, then run them all under one progress bar; return the map folder."""
+    """Validate every cell, then run them all under one progress bar; return the map folder.
+
+    `spec_extra` goes into map.json beside the axes (a frontier's budgets); `resume_hint` is the
+    command an interrupted run names (default: this `smfbench map`)."""
     x, y = parse_axis(x_item, "--x"), parse_axis(y_item, "--y")
     cells = map_cells(x, y)
     kind = study_kind(config)
@@ -74,9 +86,20 @@ def run_map(
     base = list(extra or []) + ([f"trials={trials}"] if trials else [])
     overrides = [base + [f"{x[0]}={_dump(c.x)}", f"{y[0]}={_dump(c.y)}"] for c in cells]
     cfgs = [load(config, ov) for ov in overrides]
-    out_dir = Path(out_dir) if out_dir else Path("results") / f"map_{cfgs[0].name}"
+    if out_dir is None:
+        folder = f"map_{cfgs[0].name}"
+        reason = unsafe_reason(folder)
+        if reason is not None:  # `name` itself is checked when the config is read
+            raise ConfigError(f"{config}: field 'name': the map's folder {reason}")
+        out_dir = Path("results") / folder
+    out_dir = Path(out_dir)
     from smfbench.studies.runner import check_study
 
+    check_memory(  # every cell's tasks share one fan-out
+        sum(_cell_bytes(cfg, kind) for cfg in cfgs),
+        str(config),
+        f"the {len(cells)} cells of {cfgs[0].trials} trials",
+    )
     for cfg in cfgs:  # everything knowable before the first trial, before anything is written
         if kind == "filter":
             check_filter(cfg, str(config))
@@ -98,14 +121,31 @@ def run_map(
             resume,
             backend,
             show_progress,
+            spec_extra or {},
+            resume_hint or f"smfbench map {config} --x ... --y ... --out {out_dir} --resume",
         )
 
 
 def _run_locked(
-    config, kind, x, y, cells, cfgs, overrides, extra, out_dir, jobs, resume, backend, show_progress
+    config,
+    kind,
+    x,
+    y,
+    cells,
+    cfgs,
+    overrides,
+    extra,
+    out_dir,
+    jobs,
+    resume,
+    backend,
+    show_progress,
+    spec_extra,
+    resume_hint,
 ) -> Path:
     """The map's run once its folder is locked: map.json, the cells, the map's checksums."""
     spec = {
+        **spec_extra,
         "study": kind,
         "config_path": str(config),
         "overrides": list(extra or []),
@@ -119,7 +159,19 @@ def _run_locked(
     write_json(spec, out_dir / MAP_FILE)
     t0 = time.perf_counter()
     run = _run_filter_cells if kind == "filter" else _run_navigation_cells
-    run(config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show_progress, t0)
+    run(
+        config,
+        cells,
+        cfgs,
+        overrides,
+        out_dir,
+        jobs,
+        resume,
+        backend,
+        show_progress,
+        t0,
+        resume_hint,
+    )
     spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(jobs)})
     spec["backend"] = backend
     write_json(spec, out_dir / MAP_FILE)
@@ -137,15 +189,15 @@ def _cell_trial(cell: int, cfg, ctrls, trial: int, keep_steps: bool, inject=None
     return cell, run_trial(cfg, ctrls, trial, keep_steps, inject)
 
 
-def _interrupted(out_dir: Path, config: Path, done: int, total: int, what: str):
+def _interrupted(out_dir: Path, done: int, total: int, what: str, hint: str):
     return StudyInterrupted(
         f"interrupted: {done} of {total} {what} of the map are stored under {out_dir}; continue "
-        f"with `smfbench map {config} --x ... --y ... --out {out_dir} --resume`"
+        f"with `{hint}`"
     )
 
 
 def _run_navigation_cells(
-    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0, inject=None
+    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0, hint, inject=None
 ) -> None:
     """Every cell's missing trials in one fan-out; each cell's parts merged when all are in."""
     from smfbench.studies.runner import finalise, prepare_study, study_info
@@ -170,7 +222,7 @@ def _run_navigation_cells(
         )
     except KeyboardInterrupt:
         done = sum(len(p.store.done()) for p in preps)
-        raise _interrupted(out_dir, config, done, sum(c.trials for c in cfgs), "trials") from None
+        raise _interrupted(out_dir, done, sum(c.trials for c in cfgs), "trials", hint) from None
     wall = time.perf_counter() - t0
     for cfg, prep, ov in zip(cfgs, preps, overrides, strict=True):
         info = study_info(str(config), ov, wall, prep, jobs, backend)
@@ -193,7 +245,7 @@ def _filter_cell_trial(cell: int, cfg, noise: str, trial: int, save: bool):
 
 
 def _run_filter_cells(
-    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0
+    config, cells, cfgs, overrides, out_dir, jobs, resume, backend, show, t0, hint
 ) -> None:
     """Filter-study cells in one fan-out; a cell is written as soon as its last trial is in.
 
@@ -230,7 +282,7 @@ def _run_filter_cells(
             _filter_cell_trial, tasks, f"map {out_dir.name}", jobs, backend, show, on_result=store
         )
     except KeyboardInterrupt:
-        raise _interrupted(out_dir, config, written, len(cells), "cells") from None
+        raise _interrupted(out_dir, written, len(cells), "cells", hint) from None
 
 
 def cell_folders(map_dir: Path) -> list[Path]:
