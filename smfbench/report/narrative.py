@@ -409,15 +409,16 @@ def causes_bullet(loaded: Loaded) -> str | None:
             for outcome, g in grp.groupby("outcome", sort=True):
                 vc = g["cause"].value_counts()
                 top = sorted(vc.items(), key=lambda kv: (-kv[1], kv[0]))[0]
-                kinds.append(f"{len(g)} {outcome}s, most {top[0]} ({_pct(int(top[1]), len(g))})")
+                what = {"out_of_bounds": "exits from the workspace"}.get(outcome, f"{outcome}s")
+                kinds.append(f"{len(g)} {what}, most {top[0]} ({_pct(int(top[1]), len(g))})")
             other = int((grp["cause"] == "other").sum())
             per.append(f"{ctrl}: " + ", ".join(kinds) + f"; `other` {_pct(other, len(grp))}")
         parts.append(f"`{m.path.name}` ({len(m.cells)} cells) " + "; ".join(per))
     if not parts:
         return None
     return (
-        "- *Why trials fail* (every failed trial replayed, one cause each by the rules of "
-        "docs/causes.md): " + "; ".join(parts) + "."
+        "- *Why trials fail* (the failed trials of the controllers listed replayed, one cause "
+        "each by the rules of docs/causes.md): " + "; ".join(parts) + "."
     )
 
 
