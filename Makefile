@@ -15,10 +15,11 @@ MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.
 
 .PHONY: run test check bench results results-families results-zonotope maps map-random readme lint clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml examples/smfbench-ekf/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test,dask]"
+	$(BIN)/python -m pip install --quiet -e examples/smfbench-ekf  # the example plugin (docs/plugins.md)
 	$(BIN)/python -m smfbench.compiled  # the numba kernels, compiled once into their cache
 	touch $(STAMP)
 
@@ -86,7 +87,7 @@ readme: $(STAMP)       ## the README's results section from `smfbench report --f
 	$(BIN)/python scripts/update_readme.py
 
 lint: $(STAMP)
-	$(BIN)/ruff check smfbench tests benchmarks scripts
+	$(BIN)/ruff check smfbench tests benchmarks scripts examples
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -150,7 +150,12 @@ def validate_cmd(
 ) -> None:
     """Check a scenario file (schema, scene, reference path) without running it."""
     from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
-    from smfbench.studies.preflight import check_filter, check_navigation
+    from smfbench.studies.preflight import (
+        check_controller_estimators,
+        check_filter,
+        check_navigation,
+        installed_lines,
+    )
 
     if "phases" in read_yaml(config):
         cfg = load_filter(config, set_)
@@ -162,8 +167,13 @@ def validate_cmd(
 
         cfg = load_navigation(config, set_)
         check_navigation(cfg, str(config))
-        resolve_all(cfg)
         from smfbench.errors import ConfigError
+
+        try:
+            ctrls = resolve_all(cfg)
+        except ConfigError as exc:
+            raise ConfigError(f"{config}: {exc}") from None
+        check_controller_estimators(cfg, ctrls, str(config))
 
         try:
             _, path, _ = trial_setup(cfg, 0)  # a scene family: trial 0's drawn scene
@@ -174,6 +184,8 @@ def validate_cmd(
         which = "trial 0's " if cfg.scene.generator is not None else ""
         kind = f"navigation study, {which}reference path {path.length:.2f} m"
     out_console.print(f"{config}: ok ({kind}, config hash {config_hash(cfg)})", highlight=False)
+    for line in installed_lines():
+        out_console.print(escape(line), highlight=False, soft_wrap=True)
 
 
 @app.command("sweep")

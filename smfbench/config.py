@@ -130,7 +130,7 @@ class FilterEntry(Strict):
     """One filter of the filter study: a name, its estimator and partial smf/ukf overrides."""
 
     name: str
-    estimator: Literal["smf", "ukf"]
+    estimator: str  # smf, ukf or an smfbench.estimators plugin (checked before the study runs)
     smf: dict[str, Any] | None = None
     ukf: dict[str, Any] | None = None
 
@@ -163,7 +163,7 @@ class FilterConfig(Strict):
     noise: NoiseParams = NoiseParams()
     smf: SMFParams = SMFParams()
     ukf: UKFParams = UKFParams()
-    filters: list[Literal["smf", "ukf"] | FilterEntry] = ["smf", "ukf"]
+    filters: list[str | FilterEntry] = ["smf", "ukf"]  # estimator names or entries
     phases: list[Phase]
 
     @model_validator(mode="after")
@@ -344,19 +344,8 @@ class ControllerSpec(Strict):
     """A controller = {estimator, margin, risk}; `preset` fills the fields left out."""
 
     name: str
-    preset: (
-        Literal[
-            "smf_mpc",
-            "ukf_mpc",
-            "r_mpc",
-            "ukf_mpc_nominal",
-            "ukf_mpc_gated",
-            "smf_mpc_omne",
-            "smf_zono_mpc",
-        ]
-        | None
-    ) = None
-    estimator: Literal["smf", "ukf"] | None = None
+    preset: str | None = None  # a built-in preset or one of the smfbench.controllers group
+    estimator: str | None = None  # smf, ukf or an smfbench.estimators plugin (docs/plugins.md)
     margin: Literal["support", "sigma", "constant", "none"] | None = None
     risk: bool | None = None
     propagation: Literal["open_loop", "frozen"] | None = None

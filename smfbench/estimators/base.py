@@ -1,23 +1,77 @@
-"""The estimator interface shared by the SMF and the UKF."""
+"""The estimator interface: what the episode loop, the filter study and the MPC margin use.
+
+Built-in estimators (smf, ukf) and plugins (docs/plugins.md) provide the same thing. A plugin
+registers an `EstimatorPlugin` under the entry-point group `smfbench.estimators`.
+"""
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+# What Estimator.shape is, and so how the MPC turns it into a margin along a normal n:
+# "covariance": a covariance Sigma, margin kappa_sigma sqrt(n' Sigma n) (margin: sigma), and
+#               open-loop propagation A Sigma A' + Q;
+# "ellipsoid":  the shape P of a set {x : (x - c)' P^-1 (x - c) <= 1} holding the truth, margin
+#               its support function sqrt(n' P n) (margin: support), open-loop propagation the
+#               SMF's outer time update; the estimator then also provides contains(x).
+Uncertainty = Literal["covariance", "ellipsoid"]
+UNCERTAINTIES: tuple[str, ...] = ("covariance", "ellipsoid")
 
+
+@runtime_checkable
 class Estimator(Protocol):
-    """A recursive state estimator for x = [px, py, theta, v]."""
+    """A recursive state estimator for x = [px, py, theta, v], y = x + e.
 
-    center: np.ndarray  # (4,) current estimate (SMF centre or UKF mean)
-    shape: np.ndarray  # (4, 4) SMF shape matrix or UKF covariance
+    Optional, used when present: `contains(x) -> bool` (set estimators: the containment rate),
+    `interval_hull() -> (2, 4)` (lower and upper bounds: the half-width columns), `generators`
+    (4, m) (a zonotope: the MPC takes its margin and risk from the zonotope).
+    """
+
+    center: np.ndarray  # (4,) current estimate (SMF centre or UKF mean), heading in (-pi, pi]
+    shape: np.ndarray  # (4, 4) SMF shape matrix or covariance (see Uncertainty)
     outliers_rejected: int  # measurement components rejected so far
     resets: int  # re-initialisations from a measurement so far
     last_outlier: bool  # whether the last update rejected any component
 
     def predict(self, u: np.ndarray) -> None:
-        """Time update with input u (2,)."""
+        """Time update with input u (2,) = [delta, a]."""
 
     def update(self, y: np.ndarray) -> None:
         """Measurement update with y (4,) = x + e."""
+
+
+@dataclass(frozen=True)
+class EstimatorInputs:
+    """Everything an estimator is built from, for one episode or filter trial.
+
+    model: ModelParams (dt, wheelbase, bounds); process, measurement: sim.noise.NoiseModel (bounds
+    `b`, `covariance()`, `kind`); smf, ukf: the study's SMFParams and UKFParams with the
+    controller's or filter entry's overrides.
+    """
+
+    y0: np.ndarray  # (4,) the first measurement
+    model: Any
+    process: Any
+    measurement: Any
+    smf: Any
+    ukf: Any
+
+    def kalman_covariances(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Q (4, 4) and R (4, 4) the built-in UKF is given (exact or nominal, scaled, a zero
+        variance floored): what a fair Kalman-type plugin takes."""
+        from smfbench.estimators.factory import kalman_covariances
+
+        return kalman_covariances(self.process, self.measurement, self.ukf)
+
+
+@dataclass(frozen=True)
+class EstimatorPlugin:
+    """What an entry point of the group `smfbench.estimators` refers to."""
+
+    build: Callable[[EstimatorInputs], Estimator]  # a fresh estimator for one episode
+    uncertainty: Uncertainty
+    description: str = ""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from smfbench.estimators.base import Estimator, EstimatorInputs
 from smfbench.estimators.smf import SetMembershipFilter
 from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
 from smfbench.estimators.zsmf import ZonotopeSMF
@@ -20,8 +21,9 @@ def make_estimator(
     measurement: NoiseModel,
     smf,
     ukf,
-) -> SetMembershipFilter | ZonotopeSMF | UnscentedKalmanFilter:
-    """An SMF (ellipsoid or zonotope, given the bounds) or a UKF (given the exact covariances)."""
+) -> Estimator:
+    """An SMF (ellipsoid or zonotope, given the bounds), a UKF (given the exact covariances) or
+    the plugin estimator `kind` (estimators.registry; the caller checked it exists)."""
     if kind == "smf" and smf.representation == "zonotope":
         return ZonotopeSMF(
             y0,
@@ -63,7 +65,10 @@ def make_estimator(
             kappa=ukf.kappa,
             gate_prob=ukf.gate_prob if ukf.gate == "chi2" else None,
         )
-    raise ValueError(f"unknown estimator {kind!r}")
+    from smfbench.estimators.registry import plugin
+
+    inputs = EstimatorInputs(np.asarray(y0, float).copy(), model, process, measurement, smf, ukf)
+    return plugin(kind, "estimator").build(inputs)
 
 
 def ukf_covariances(process: NoiseModel, measurement: NoiseModel, ukf) -> tuple:
@@ -75,6 +80,12 @@ def ukf_covariances(process: NoiseModel, measurement: NoiseModel, ukf) -> tuple:
     if ukf.noise_scale != 1.0:
         Q, R = ukf.noise_scale * Q, ukf.noise_scale * R
     return Q, R
+
+
+def kalman_covariances(process: NoiseModel, measurement: NoiseModel, ukf) -> tuple:
+    """The Q (4, 4) and R (4, 4) the UKF is built with: ukf_covariances, a zero variance floored."""
+    Q, R = ukf_covariances(process, measurement, ukf)
+    return _floored(Q), _floored(R)
 
 
 def ukf_given(process: NoiseModel, measurement: NoiseModel, ukf) -> dict:

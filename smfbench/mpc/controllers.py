@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
+from pydantic import ValidationError
+
+from smfbench import plugins
 from smfbench.config import (
     ControllerSpec,
     NavigationConfig,
@@ -19,7 +23,7 @@ class Controller:
     """A fully resolved controller: which estimator feeds the MPC and how it tightens."""
 
     name: str
-    estimator: str  # "smf" | "ukf"
+    estimator: str  # "smf" | "ukf" | an smfbench.estimators plugin
     margin: str  # "support" | "sigma" | "constant" | "none"
     risk: bool
     propagation: str = "frozen"  # "frozen" | "open_loop"
@@ -46,21 +50,65 @@ PRESETS: dict[str, dict] = {
 }
 
 
+def preset_names() -> list[str]:
+    """Every preset a config can name: the built-ins, then those of the installed plugins."""
+    group = plugins.names(plugins.CONTROLLERS)
+    return list(PRESETS) + [n for n in group if n not in PRESETS]
+
+
+def preset(name: str, where: str) -> dict | None:
+    """The preset `name` (built-in, else a plugin's, validated), or None if there is none."""
+    if name in PRESETS:
+        return PRESETS[name]
+    from smfbench.errors import ConfigError
+
+    group = plugins.CONTROLLERS
+    try:
+        obj = plugins.load(group, name)
+    except KeyError:
+        return None
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    label = f"{where}: entry point {group}:{name}"
+    if not isinstance(obj, Mapping):
+        raise ConfigError(f"{label} is a {type(obj).__name__}, not a mapping like PRESETS'")
+    values = dict(obj)
+    if "name" in values or "preset" in values:
+        raise ConfigError(f"{label}: a preset names neither itself nor another preset")
+    try:
+        ControllerSpec.model_validate({"name": name, **values})
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(p) for p in first["loc"])
+        raise ConfigError(f"{label}: field {loc!r}: {first['msg']}") from None
+    return values
+
+
 def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
     """Fill a controller entry of the config from its preset (a bare name must be a preset)."""
-    if isinstance(entry, str):
-        if entry not in PRESETS:
-            from smfbench.errors import ConfigError
+    from smfbench.errors import ConfigError
 
-            raise ConfigError(
-                f"controllers: unknown controller {entry!r}; presets are {', '.join(PRESETS)} "
-                "(or give a mapping with name, estimator, margin, risk)"
-            )
-        values = dict(PRESETS[entry], name=entry)
+    if isinstance(entry, str):
         where = f"controllers.{entry}"
+        values = preset(entry, where)
+        if values is None:
+            raise ConfigError(
+                f"controllers: unknown controller {entry!r}; presets are "
+                f"{', '.join(preset_names())} (or give a mapping with name, estimator, margin, "
+                "risk)"
+            )
+        values = dict(values, name=entry)
     else:
-        preset = entry.preset or (entry.name if entry.name in PRESETS else None)
-        values = dict(PRESETS.get(preset, {}), name=entry.name)
+        index = next((i for i, c in enumerate(cfg.controllers) if c is entry), None)
+        where = f"controllers[{index}]" if index is not None else f"controllers.{entry.name}"
+        name = entry.preset or entry.name
+        found = preset(name, f"{where}.preset" if entry.preset else where)
+        if entry.preset and found is None:
+            raise ConfigError(
+                f"{where}.preset: unknown preset {entry.preset!r}; presets are "
+                f"{', '.join(preset_names())}"
+            )
+        values = dict(found or {}, name=entry.name)
         for f in fields(Controller):
             v = getattr(entry, f.name, None)
             if v is not None and f.name not in ("smf", "ukf"):
@@ -68,17 +116,15 @@ def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
         for key in ("smf", "ukf"):  # the entry's overrides go on top of the preset's
             if getattr(entry, key):
                 values[key] = {**values.get(key, {}), **getattr(entry, key)}
-        index = next((i for i, c in enumerate(cfg.controllers) if c is entry), None)
-        where = f"controllers[{index}]" if index is not None else f"controllers.{entry.name}"
         missing = [k for k in ("estimator", "margin", "risk") if k not in values]
         if missing:
-            from smfbench.errors import ConfigError
-
             raise ConfigError(
                 f"controllers.{entry.name}: needs {', '.join(missing)} (or a preset to take from)"
             )
-    from smfbench.errors import ConfigError
+    from smfbench.estimators import registry
 
+    if values["estimator"] not in registry.BUILTIN:
+        registry.plugin(values["estimator"], f"{where}.estimator")  # installed and well-typed
     try:
         values["smf"] = merged_params(cfg.smf, values.get("smf"), f"{where}.smf")
         values["ukf"] = merged_params(cfg.ukf, values.get("ukf"), f"{where}.ukf")

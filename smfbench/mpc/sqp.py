@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smfbench.estimators.registry import is_set
 from smfbench.mpc import kernels
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
@@ -94,6 +95,7 @@ class SQPController:
     ) -> None:
         self.w = weights
         self.ctrl = ctrl
+        self.set_based = is_set(ctrl.estimator)  # its shape is a set's (else a covariance)
         self.obstacles = np.asarray(obstacles, float).reshape(-1, 3)
         self.iterations = mpc_params.sqp_iterations
         self.st = MPCStructure(weights.N, weights.Nc, len(self.obstacles))
@@ -182,7 +184,7 @@ class SQPController:
         """Position shapes per stage (N, 2, 2): frozen posterior or open-loop propagation."""
         if self.ctrl.propagation == "frozen":
             return np.broadcast_to(P_est[:2, :2], (self.w.N, 2, 2)).copy()
-        if self.ctrl.estimator == "smf":
+        if self.set_based:
             full = propagate_smf_shapes(P_est, x_nom, A, self.process_bound, self.w.dt)
         else:
             full = propagate_covariance(P_est, A, self.process_cov)
@@ -192,7 +194,7 @@ class SQPController:
         self, G_est: np.ndarray | None, x_nom: np.ndarray, A: np.ndarray
     ) -> np.ndarray | None:
         """Zonotope position generators per stage (N, 2, m) for a zonotopic SMF, else None."""
-        if G_est is None or self.ctrl.estimator != "smf":
+        if G_est is None or not self.set_based:
             return None
         if self.ctrl.propagation == "frozen":
             return np.broadcast_to(G_est[:2], (self.w.N, 2, G_est.shape[1])).copy()

@@ -13,6 +13,7 @@ import numpy as np
 from smfbench.compiled import ensure_loaded
 from smfbench.config import NavigationConfig
 from smfbench.estimators.factory import make_estimator
+from smfbench.estimators.registry import is_set
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.sqp import SQPController
@@ -152,6 +153,7 @@ def run_episode(
     smf, ukf = ctrl.smf or cfg.smf, ctrl.ukf or cfg.ukf
     est = make_estimator(ctrl.estimator, y, m, proc, meas, smf, ukf)
     log = EpisodeLog()
+    set_based = is_set(ctrl.estimator)
     u_prev = np.zeros(2)
     s_hint = 0.0
     positions = [x[:2].copy()]
@@ -163,7 +165,7 @@ def run_episode(
             est.predict(u_prev)
             est.update(y)
         est_ms = 1e3 * (time.perf_counter() - t0)
-        _log_state(log, x, y, est, ctrl)
+        _log_state(log, x, y, est, set_based)
         if k > 0:
             outcome = decide(positions[-1])
             decided = None if outcome is None else len(positions) - 1
@@ -229,14 +231,14 @@ def _decider(cfg: NavigationConfig) -> Callable[[np.ndarray], str | None]:
     return decide
 
 
-def _log_state(log: EpisodeLog, x, y, est, ctrl: Controller) -> None:
+def _log_state(log: EpisodeLog, x, y, est, set_based: bool) -> None:
     log.true.append(x.copy())
     log.meas.append(y.copy())
     log.est.append(est.center.copy())
     log.shape.append(est.shape.copy())
     log.outlier.append(bool(est.last_outlier))
-    if ctrl.estimator == "smf":
-        log.inside.append(est.contains(x))
+    if set_based:
+        log.inside.append(bool(est.contains(x)))
     if hasattr(est, "interval_hull"):
         log.hull.append(np.asarray(est.interval_hull()))
 

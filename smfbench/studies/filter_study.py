@@ -12,6 +12,7 @@ import numpy as np
 from smfbench.compiled import ensure_loaded
 from smfbench.config import FilterConfig
 from smfbench.estimators.factory import make_estimator
+from smfbench.estimators.registry import is_set, provenance
 from smfbench.sim.model import step
 from smfbench.sim.noise import NoiseModel, channel_model, draw_trial_noise
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
@@ -121,6 +122,7 @@ def _run_filter(cfg, name, kind, smf, ukf, noise_type, trial, truth, y, u, proc,
     """One filter entry on one trial's measurements: its record and its step table."""
     ensure_loaded(mpc=False)  # the numba kernels, before the first timed step of this process
     est = make_estimator(kind, y[0], cfg.model, proc, meas, smf, ukf)
+    contains = is_set(kind)  # a set estimator: the containment rate
     K = cfg.steps
     centers = np.empty((K + 1, 4))
     shapes = np.empty((K + 1, 4, 4))
@@ -131,7 +133,7 @@ def _run_filter(cfg, name, kind, smf, ukf, noise_type, trial, truth, y, u, proc,
     centers[0], shapes[0] = est.center, est.shape
     if set_based:
         hulls[0] = est.interval_hull()
-    inside[0] = kind == "smf" and est.contains(truth[0])
+    inside[0] = contains and est.contains(truth[0])
     elapsed = 0.0  # predict + update only: logging and the containment check are not timed
     for k in range(K):
         t0 = time.perf_counter()
@@ -142,12 +144,12 @@ def _run_filter(cfg, name, kind, smf, ukf, noise_type, trial, truth, y, u, proc,
         outlier[k + 1] = est.last_outlier
         if set_based:
             hulls[k + 1] = est.interval_hull()
-        if kind == "smf":
+        if contains:
             inside[k + 1] = est.contains(truth[k + 1])
     err = estimation_errors(truth[1:], centers[1:])
     rec = {"filter": name, "noise": noise_type, "trial": trial, "seed": cfg.seed}
     rec.update(error_summary(err))
-    rec["containment_rate"] = float(inside.mean()) if kind == "smf" else None
+    rec["containment_rate"] = float(inside.mean()) if contains else None
     rec.update(halfwidths(hulls[1:]) if set_based else halfwidths(None))
     rec["outliers_rejected"] = int(est.outliers_rejected)
     rec["filter_resets"] = int(est.resets)
@@ -317,6 +319,9 @@ def write_filter_study(
             for name, kind, _, ukf in cfg.filter_entries()
             if kind == "ukf"
         }
+    used = provenance(kind for _, kind, _, _ in cfg.filter_entries())
+    if used:  # estimators from other packages: which entry point, distribution and version
+        meta["estimator_plugins"] = used
     meta["files"] = file_checksums(out_dir, FILTER_FILES)
     write_json(meta, out_dir / "meta.json")
     return summary

@@ -12,8 +12,12 @@ The limits are measured, not guessed (`benchmarks/limits.py`, README "Limits"):
 
 from __future__ import annotations
 
+import numpy as np
+
 from smfbench.config import FilterConfig, NavigationConfig
 from smfbench.errors import ConfigError
+from smfbench.estimators import registry
+from smfbench.estimators.base import EstimatorInputs
 from smfbench.mpc.qp import check_qp_solver, qp_nonzeros
 
 MAX_EPISODE_STEPS = 100_000
@@ -53,9 +57,71 @@ def check_navigation(cfg: NavigationConfig, source: str) -> None:
 
 
 def check_filter(cfg: FilterConfig, source: str) -> None:
-    """Raise ConfigError naming the file and field if the filter study is too long to run."""
+    """Raise ConfigError naming the file and field if the filter study is too long to run or
+    names an estimator that is not installed or breaks the protocol."""
     if cfg.steps > MAX_EPISODE_STEPS:
         raise ConfigError(
             f"{source}: field 'steps': {cfg.steps} steps, above the limit of "
             f"{MAX_EPISODE_STEPS} (see README, Limits)"
         )
+    check_filter_estimators(cfg, source)
+
+
+def check_controller_estimators(cfg: NavigationConfig, ctrls, source: str) -> None:
+    """Build every plugin estimator of the resolved controllers once (registry.check_plugin)."""
+    from smfbench.sim.noise import channel_model
+
+    proc = channel_model(cfg.noise.process, cfg.model.dt)
+    meas = channel_model(cfg.noise.measurement, cfg.model.dt)
+    y0 = np.asarray(cfg.scene.start, float)
+    for c in ctrls:
+        inputs = EstimatorInputs(y0, cfg.model, proc, meas, c.smf or cfg.smf, c.ukf or cfg.ukf)
+        registry.check_plugin(c.estimator, f"{source}: field 'controllers.{c.name}'", inputs)
+
+
+def check_filter_estimators(cfg: FilterConfig, source: str) -> None:
+    """Every filter names an installed estimator, and every plugin one builds and runs a step."""
+    from smfbench.studies.filter_study import channels_for
+
+    proc, meas = channels_for(cfg, cfg.noise_types[0])
+    y0 = np.asarray(cfg.start, float)
+    for i, (_, kind, smf, ukf) in enumerate(cfg.filter_entries()):
+        isstr = isinstance(cfg.filters[i], str)
+        where = f"{source}: field 'filters[{i}]{'' if isstr else '.estimator'}'"
+        if kind not in registry.BUILTIN:
+            registry.plugin(kind, where)
+        registry.check_plugin(kind, where, EstimatorInputs(y0, cfg.model, proc, meas, smf, ukf))
+
+
+def installed_lines() -> list[str]:
+    """What `smfbench validate` lists: the estimators and controller presets a config can name,
+    each plugin with its distribution and version, or why it does not load."""
+    from smfbench import plugins
+    from smfbench.mpc.controllers import PRESETS, preset
+
+    def entry(group: str, found, check) -> str:
+        origin = f"{found.distribution} {found.version}" if found.distribution else found.value
+        try:
+            check(found.name)
+        except ConfigError as exc:
+            return f"{found.name} ({origin}; broken: {exc})"
+        return f"{found.name} ({origin})"
+
+    lines = []
+    for label, group, builtin, check in (
+        ("estimators", plugins.ESTIMATORS, list(registry.BUILTIN), registry.plugin),
+        ("controllers", plugins.CONTROLLERS, list(PRESETS), preset),
+    ):
+        extra = [
+            entry(group, f, lambda n, c=check, g=group: c(n, f"entry point {g}:{n}"))
+            for f in plugins.installed(group)
+            if f.name not in builtin
+        ]
+        shadowed = [f.name for f in plugins.installed(group) if f.name in builtin]
+        text = f"{label}: {', '.join(builtin)} (built in)"
+        if extra:
+            text += f"; plugins ({group}): {', '.join(extra)}"
+        if shadowed:
+            text += f"; ignored (a built-in has the name): {', '.join(shadowed)}"
+        lines.append(text)
+    return lines

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 from smfbench.config import NavigationConfig, config_hash
 from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
 from smfbench.estimators.factory import noise_given, ukf_given
+from smfbench.estimators.registry import provenance
 from smfbench.mpc.controllers import Controller, resolve_all
 from smfbench.sim.noise import channel_model
 from smfbench.store.lock import folder_lock
@@ -27,7 +28,7 @@ from smfbench.store.results import (
 )
 from smfbench.studies.failures import error_message
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
-from smfbench.studies.preflight import check_navigation
+from smfbench.studies.preflight import check_controller_estimators, check_navigation
 
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
     import pandas as pd
@@ -214,8 +215,13 @@ def check_study(
 ) -> list[Controller]:
     """Everything knowable before the first trial (limits, solver, controllers, trial 0's scene
     and path, planned once in the main process); return the resolved controllers."""
-    check_navigation(cfg, config_path or cfg.name)
-    ctrls = resolve_all(cfg, controllers)
+    source = config_path or cfg.name
+    check_navigation(cfg, source)
+    try:
+        ctrls = resolve_all(cfg, controllers)
+    except ConfigError as exc:
+        raise ConfigError(f"{config_path}: {exc}" if config_path else str(exc)) from None
+    check_controller_estimators(cfg, ctrls, source)
     try:
         trial_setup(cfg, 0)
     except ConfigError as exc:
@@ -381,6 +387,9 @@ def finalise(
         "kl_process": given["kl_process"],
         "kl_measurement": given["kl_measurement"],
     }
+    used = provenance(c.estimator for c in ctrls)
+    if used:  # estimators from other packages: which entry point, distribution and version
+        meta["estimator_plugins"] = used
     meta["files"] = file_checksums(
         out_dir, ("trials.parquet", "summary.parquet", "steps.parquet", "scenes.parquet")
     )
