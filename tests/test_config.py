@@ -162,14 +162,20 @@ def test_cli_missing_file_exits_2(tmp_path):
 
 
 def test_every_preset_can_be_named_as_a_preset_and_every_shipped_config_validates():
-    """The schema's `preset` choices are exactly the presets (a new preset cannot be forgotten)."""
-    import typing
+    """Every preset (built in or a plugin's) resolves when named as `preset`; others do not."""
+    from smfbench.config import NavigationConfig, load_filter, load_navigation
+    from smfbench.errors import ConfigError
+    from smfbench.estimators import registry
+    from smfbench.mpc.controllers import PRESETS, preset_names, resolve_all
 
-    from smfbench.config import ControllerSpec, load_filter, load_navigation
-    from smfbench.mpc.controllers import PRESETS
-
-    choices = typing.get_args(typing.get_args(ControllerSpec.model_fields["preset"].annotation)[0])
-    assert set(choices) == set(PRESETS)
+    assert preset_names()[: len(PRESETS)] == list(PRESETS)
+    for name in preset_names():
+        cfg = NavigationConfig.model_validate({"controllers": [{"name": "c", "preset": name}]})
+        (ctrl,) = resolve_all(cfg)
+        assert ctrl.name == "c" and ctrl.estimator in registry.names()
+    bad = NavigationConfig.model_validate({"controllers": [{"name": "c", "preset": "nope"}]})
+    with pytest.raises(ConfigError, match=r"controllers\[0\]\.preset: unknown preset 'nope'"):
+        resolve_all(bad)
     for path in sorted(CONFIGS.glob("*.yaml")):
         text = path.read_text()
         (load_filter if "phases:" in text else load_navigation)(path)

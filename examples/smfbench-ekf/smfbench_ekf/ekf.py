@@ -39,6 +39,7 @@ class ExtendedKalmanFilter:
         self.center = np.asarray(y0, float).copy()
         self._wrap(self.center)
         self.shape = self.R.copy() if np.any(self.R) else 1e-6 * np.eye(n)
+        self._eye = np.eye(n)
         self.gate = None if gate_prob is None else float(2.0 * gammaincinv(0.5, gate_prob))
         self.outliers_rejected = 0
         self.resets = 0  # an EKF never re-initialises
@@ -61,18 +62,23 @@ class ExtendedKalmanFilter:
         r = np.asarray(y, float) - self.center
         self._wrap(r)
         P, R = self.shape, self.R
-        keep = np.ones(len(r), bool)
         if self.gate is not None:
             keep = r * r / np.diag(P + R) <= self.gate
             self.last_outlier = not bool(keep.all())
             self.outliers_rejected += int((~keep).sum())
             if not keep.any():
                 return
-        H = np.eye(len(r))[keep]  # (m, n) rows of the kept components
-        S = H @ P @ H.T + R[np.ix_(keep, keep)]
-        K = np.linalg.solve(S, H @ P).T  # P H' S^-1 (S and P symmetric)
-        x = self.center + K @ r[keep]
+            if not keep.all():  # the update with only the kept rows of H = I
+                H, R_k = self._eye[keep], R[np.ix_(keep, keep)]
+                K = np.linalg.solve(H @ P @ H.T + R_k, H @ P).T  # P H' S^-1
+                self._apply(K @ r[keep], self._eye - K @ H, K, R_k)
+                return
+        K = np.linalg.solve(P + R, P).T  # P S^-1 with H = I, S = P + R (S and P symmetric)
+        self._apply(K @ r, self._eye - K, K, R)
+
+    def _apply(self, dx: np.ndarray, IKH: np.ndarray, K: np.ndarray, R: np.ndarray) -> None:
+        """x += dx (heading wrapped), Joseph form P = (I - K H) P (I - K H)' + K R K'."""
+        x = self.center + dx
         self._wrap(x)
-        IKH = np.eye(len(r)) - K @ H
-        P = IKH @ P @ IKH.T + K @ R[np.ix_(keep, keep)] @ K.T
+        P = IKH @ self.shape @ IKH.T + K @ R @ K.T
         self.center, self.shape = x, 0.5 * (P + P.T)

@@ -133,8 +133,8 @@ def _controllers(meta: dict, present) -> list[str]:
 
 def _ukf_based(meta: dict, trials: pd.DataFrame | None, name: str) -> bool:
     for c in meta.get("controllers") or []:
-        if isinstance(c, dict) and c.get("name") == name and "estimator" in c:
-            return c["estimator"] == "ukf"
+        if isinstance(c, dict) and c.get("name") == name and c.get("estimator") in ("smf", "ukf"):
+            return c["estimator"] == "ukf"  # a plugin estimator: told by its containment column
     if trials is not None and "containment_rate" in trials:
         rates = trials.loc[trials["controller"] == name, "containment_rate"]
         if len(rates):
