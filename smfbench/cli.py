@@ -148,7 +148,7 @@ def validate_cmd(
     config: ConfigArg,
     set_: SetOpt = None,
 ) -> None:
-    """Check a scenario file (schema, scene, reference path) without running it."""
+    """Check a scenario file without running it; list the installed estimators and presets."""
     from smfbench.config import config_hash, load_filter, load_navigation, read_yaml
     from smfbench.studies.preflight import (
         check_controller_estimators,
