@@ -16,14 +16,13 @@ from typer.testing import CliRunner
 from smfbench.cli import app
 from smfbench.config import load_navigation
 from smfbench.mpc.controllers import resolve_all
-from smfbench.report.data import NavStudy
+from smfbench.report.data import MapCell, MapData, NavStudy, load_map
 from smfbench.report.frontier import (
     at_budget,
     choose_scale,
     frontier_points,
     set_minus_covariance,
 )
-from smfbench.report.map_sections import MapCell, MapData, load_map
 from smfbench.store.stats import mcnemar_exact
 
 from conftest import CONFIGS, study_trials
