@@ -22,10 +22,11 @@ SAFETY_FAMILIES     ?= uniform,bias,drift,adversarial,mixed
 
 .PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random map-safety readme lint clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml examples/smfbench-ekf/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test,dask]"
+	$(BIN)/python -m pip install --quiet -e examples/smfbench-ekf  # the example plugin (docs/plugins.md)
 	$(BIN)/python -m smfbench.compiled  # the numba kernels, compiled once into their cache
 	touch $(STAMP)
 
@@ -106,7 +107,7 @@ readme: $(STAMP)       ## results/REPORT.md (every table, the narrative) and the
 	$(BIN)/python scripts/update_readme.py
 
 lint: $(STAMP)
-	$(BIN)/ruff check smfbench tests benchmarks scripts
+	$(BIN)/ruff check smfbench tests benchmarks scripts examples
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
