@@ -143,6 +143,39 @@ def versions() -> dict[str, str]:
     return out
 
 
+SIMD_FEATURES = ("AVX512_SKX", "AVX512F", "AVX2", "FMA3")  # they select numpy's float64 math
+
+
+def cpu() -> dict:
+    """What of the processor shapes the last bits: the machine and the SIMD features numpy
+    dispatches its float64 transcendental functions on (AVX512_SKX brings SVML's sin, cos, tan,
+    arctan2, exp, log and power, which differ from libm's by an ulp)."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    return {
+        "machine": platform.machine(),
+        "numpy_simd": [f for f in SIMD_FEATURES if __cpu_features__.get(f)],
+    }
+
+
+def machine_note(meta: dict) -> str | None:
+    """Why a stored run may not re-run bit for bit here: its `cpu` differs from this one's (None
+    when it is the same or the stored run did not record it)."""
+    stored = meta.get("cpu")
+    if not isinstance(stored, dict):
+        return None
+    here = cpu()
+    if stored == here:
+        return None
+    return (
+        f"stored on {stored.get('machine')} with numpy SIMD {stored.get('numpy_simd')}, re-run "
+        f"on {here['machine']} with {here['numpy_simd']}: numpy's float64 sin, cos, tan, arctan2 "
+        "and power differ by an ulp between them and a closed loop amplifies it; the stored "
+        "results reproduce bit for bit only on the processor kind they were made on "
+        "(regenerate with make results)"
+    )
+
+
 def git_commit() -> str | None:
     """The commit of the source tree, if it is a git checkout."""
     try:

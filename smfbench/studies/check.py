@@ -22,7 +22,13 @@ from smfbench.config import (
     load_navigation,
 )
 from smfbench.errors import ConfigError, ResultsError
-from smfbench.store.results import TIMING_COLUMNS, read_json, read_parquet, sha256_file
+from smfbench.store.results import (
+    TIMING_COLUMNS,
+    machine_note,
+    read_json,
+    read_parquet,
+    sha256_file,
+)
 
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-9
@@ -233,6 +239,7 @@ class _Rerun:
     stored: pd.DataFrame
     keys: list[str]
     causes: _Rerun | None = None  # the causes table's re-derivation (a navigation study's)
+    machine: str | None = None  # store.results.machine_note: why it may not re-run bit for bit
 
 
 def plan_check(
@@ -276,6 +283,7 @@ def plan_check(
         tasks = [(cfg, noise, i, False) for noise in cfg.noise_types for i in range(k)]
         rerun = _Rerun(run_filter_trial, tasks, stored, ["filter", "noise", "trial"])
     rerun.stored = rerun.stored[rerun.stored["trial"] < k]
+    rerun.machine = machine_note(meta)
     if rerun.stored.empty:
         raise ResultsError(f"{folder}: the stored table has none of the first {k} trials")
     return check, rerun
@@ -367,6 +375,8 @@ def run_check(
             if rerun is not None:
                 now = pd.DataFrame(rows.get((i, 0), []))
                 check.differences = _compare(check.study, rerun.stored, now, rerun.keys, rtol, atol)
+                if check.differences and rerun.machine:
+                    check.problems.append(f"{check.study}: {rerun.machine}")
             if rerun is not None and rerun.causes is not None:
                 c = rerun.causes
                 now = pd.DataFrame(rows.get((i, 1), []))

@@ -266,6 +266,7 @@ def write_filter_study(
     from smfbench.config import config_hash
     from smfbench.estimators.factory import noise_given, ukf_given
     from smfbench.store.results import (
+        cpu,
         file_checksums,
         git_commit,
         versions,
@@ -300,6 +301,7 @@ def write_filter_study(
         "config": cfg.model_dump(mode="json"),
         "config_hash": config_hash(cfg),
         "versions": versions(),
+        "cpu": cpu(),
         "git_commit": git_commit(),
         **run_info,
         "trials": cfg.trials,

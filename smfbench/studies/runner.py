@@ -18,6 +18,7 @@ from smfbench.sim.noise import channel_model
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import (
     check_writable,
+    cpu,
     file_checksums,
     git_commit,
     read_json,
@@ -376,6 +377,7 @@ def finalise(
         "trials": cfg.trials,
         "controllers": [c.__dict__ for c in ctrls],
         "versions": versions(),
+        "cpu": cpu(),
         "git_commit": git_commit(),
         "reference_path": path.points.tolist() if fixed else None,
         "scenes": None if fixed else "scenes.parquet (one drawn scene per trial)",
