@@ -319,6 +319,13 @@ class Scene(Strict):
                         f"{label} {list(p)} lies inside obstacles[{j}] "
                         f"(radius {r} plus vehicle radius {self.vehicle_radius})"
                     )
+        fixed = getattr(self.generator, "placement", "fixed") == "fixed"
+        gap = math.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1])
+        if fixed and gap <= self.goal_tolerance:
+            raise ValueError(
+                f"goal {list(self.goal)} lies within goal_tolerance {self.goal_tolerance} of the "
+                f"start {list(self.start[:2])}: there is nothing to navigate"
+            )
         return self
 
 

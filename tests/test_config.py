@@ -104,6 +104,16 @@ def test_start_inside_obstacle_message_says_which(tmp_path):
         load_navigation(path)
 
 
+@pytest.mark.parametrize("goal", ["[0, 0]", "[0.2, 0.2]"])
+def test_a_goal_within_tolerance_of_the_start_is_a_config_error(tmp_path, goal):
+    """Hypothesis found it: a goal at the start left the planner with one point (a traceback)."""
+    path = tmp_path / "g.yaml"
+    path.write_text(f"trials: 5\nseed: 0\nscene: {{goal: {goal}}}\n")
+    res = CliRunner().invoke(app, ["validate", str(path)])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert "field 'scene'" in res.output and "nothing to navigate" in res.output
+
+
 def test_yaml_syntax_error_gives_line_and_column(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("mpc:\n  horizon: [1, 2\n")
