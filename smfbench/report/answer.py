@@ -196,29 +196,45 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
 
 
 def failures_answer(loaded: Loaded, links: Links) -> str | None:
-    """How SMF-MPC fails on the random-scene map: the shares of its failure outcomes."""
+    """How SMF-MPC and UKF-MPC fail on the random-scene map: per failure outcome its count and,
+    where the causes are stored (`smfbench causes`), the leading cause."""
+    import pandas as pd
+
+    from smfbench.report.causes import load_causes
+
     maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
     if not maps:
         return None
     m = maps[0]
-    trials = [c.study.trials for c in m.cells if "smf_mpc" in c.study.controllers]
-    if not trials:
+    t = pd.concat([c.study.trials for c in m.cells])
+    tables = [x for x in (load_causes(c.study.path) for c in m.cells) if x is not None]
+    causes = pd.concat(tables) if tables else None
+    per = []
+    for ctrl in ("smf_mpc", "ukf_mpc"):
+        failed = t[(t["controller"] == ctrl) & ~t["success"].astype(bool)]
+        if failed.empty:
+            continue
+        kinds = []
+        for outcome, n in sorted(failed["outcome"].value_counts().items(), key=lambda kv: (-kv[1], kv[0])):
+            text = f"{n} {outcome}"
+            if causes is not None:
+                c = causes[(causes["controller"] == ctrl) & (causes["outcome"] == outcome)]
+                if len(c):
+                    top, k = sorted(c["cause"].value_counts().items(), key=lambda kv: (-kv[1], kv[0]))[0]
+                    text += f" (most {top}, {_pct(int(k), len(c))})"
+            kinds.append(text)
+        n_all = int((t["controller"] == ctrl).sum())
+        per.append(f"{ctrl} fails {len(failed)} of {n_all}: " + ", ".join(kinds))
+    if not per:
         return None
-    import pandas as pd
-
-    t = pd.concat(trials)
-    failed = t[(t["controller"] == "smf_mpc") & ~t["success"].astype(bool)]
-    if failed.empty:
-        return None
-    counts = failed["outcome"].value_counts()
-    shares = ", ".join(
-        f"{_pct(int(v), len(failed))} {k}"
-        for k, v in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
-    )
+    heading = f"Map {m.label}: causes" if causes is not None else f"Map {m.label}: collision rate"
     return (
-        f"- **How SMF-MPC fails** on `{m.path.name}`: {len(failed)} of "
-        f"{int((t['controller'] == 'smf_mpc').sum())} trials fail: {shares}. "
-        + links.to(f"Map {m.path.name}: collision rate")
+        f"- **How they fail** on `{m.path.name}`"
+        + (" (causes from replays, docs/causes.md)" if causes is not None else "")
+        + ": "
+        + "; ".join(per)
+        + ". "
+        + links.to(heading)
     )
 
 
