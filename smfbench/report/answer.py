@@ -195,6 +195,11 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
     return text + " " + links.to("Paired comparisons per scenario", "tables")
 
 
+def _by_count(values) -> list[tuple[str, int]]:
+    """(value, count) most frequent first, ties by value."""
+    return sorted(values.value_counts().items(), key=lambda kv: (-kv[1], str(kv[0])))
+
+
 def failures_answer(loaded: Loaded, links: Links) -> str | None:
     """How SMF-MPC and UKF-MPC fail on the random-scene map: per failure outcome its count and,
     where the causes are stored (`smfbench causes`), the leading cause."""
@@ -215,12 +220,12 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
         if failed.empty:
             continue
         kinds = []
-        for outcome, n in sorted(failed["outcome"].value_counts().items(), key=lambda kv: (-kv[1], kv[0])):
+        for outcome, n in _by_count(failed["outcome"]):
             text = f"{n} {outcome}"
             if causes is not None:
                 c = causes[(causes["controller"] == ctrl) & (causes["outcome"] == outcome)]
                 if len(c):
-                    top, k = sorted(c["cause"].value_counts().items(), key=lambda kv: (-kv[1], kv[0]))[0]
+                    top, k = _by_count(c["cause"])[0]
                     text += f" (most {top}, {_pct(int(k), len(c))})"
             kinds.append(text)
         n_all = int((t["controller"] == ctrl).sum())
