@@ -25,6 +25,17 @@ from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 
 SET_BASED = ("support",)  # margins from a set that holds the truth (SMF)
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
+VERDICT_COLUMNS = (
+    "budget",
+    "setting",
+    "best",
+    "runner_up",
+    "best_only",
+    "runner_up_only",
+    "p_value",
+    "p_holm",
+    "verdict",
+)
 
 
 def budgets(m: MapData) -> list[float]:
@@ -200,20 +211,7 @@ def verdicts(m: MapData, chosen: pd.DataFrame) -> pd.DataFrame:
                     "verdict": best if q < ALPHA else "none significantly",
                 }
             )
-    return pd.DataFrame(
-        rows,
-        columns=[
-            "budget",
-            "setting",
-            "best",
-            "runner_up",
-            "best_only",
-            "runner_up_only",
-            "p_value",
-            "p_holm",
-            "verdict",
-        ],
-    )
+    return pd.DataFrame(rows, columns=list(VERDICT_COLUMNS))
 
 
 def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.DataFrame:
@@ -353,19 +351,7 @@ def frontier_sections(m: MapData) -> list[Section]:
                 "verdict",
             ],
             rows,
-            v[
-                [
-                    "budget",
-                    "setting",
-                    "best",
-                    "runner_up",
-                    "best_only",
-                    "runner_up_only",
-                    "p_value",
-                    "p_holm",
-                    "verdict",
-                ]
-            ].reset_index(drop=True),
+            v[list(VERDICT_COLUMNS)].reset_index(drop=True),
             left=2,
         )
     )
