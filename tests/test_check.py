@@ -378,3 +378,24 @@ def test_cell_trials_sets_the_re_runs_of_sweep_points_apart_from_studies(store):
         "REPORT.md": "0",
         "README.md": "0",
     }
+
+
+def test_a_rerun_on_another_processor_kind_names_it():
+    """meta.json records the processor kind; a re-run that differs on another kind says why
+    (numpy's float64 SIMD math differs by an ulp between kinds), and nothing when it is the same."""
+    from smfbench.store.results import cpu, machine_note
+
+    here = cpu()
+    assert here["machine"] and set(here["numpy_simd"]) <= {"AVX512_SKX", "AVX512F", "AVX2", "FMA3"}
+    assert machine_note({"cpu": here}) is None
+    assert machine_note({}) is None  # made before the processor was recorded
+    other = {"machine": here["machine"], "numpy_simd": ["AVX512_SKX", *here["numpy_simd"]]}
+    note = machine_note({"cpu": other})
+    assert "AVX512_SKX" in note and "regenerate with make results" in note
+
+
+def test_a_fresh_study_records_the_processor_it_ran_on(pristine):
+    from smfbench.store.results import cpu
+
+    meta = json.loads((pristine / "mixed" / "meta.json").read_text())
+    assert meta["cpu"] == cpu()
