@@ -12,7 +12,7 @@ MAP_FAMILIES        ?= gaussian,uniform,mixed,bias,drift,adversarial
 MAP_BOUNDS          ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]
 MAP_FILTER_FAMILIES ?= [gaussian],[uniform],[mixed],[bias],[drift]
 MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.05,0.2]
-# The random-scene map's QP backend: DAQP solves OSQP's problem exactly and is 2x faster per
+# The QP backend of the random-scene maps (map_random, map_safety, frontier_random): DAQP solves OSQP's problem exactly and is 2x faster per
 # study; on all 18 cells its success rates equal OSQP's (exact McNemar, Holm p = 1; docs/condensed_qp.md)
 MAP_RANDOM_QP       ?= daqp
 # The frontier (issue 20): every controller at every margin scale, per measurement-noise family.
@@ -95,13 +95,13 @@ map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes; Q
 map-safety: $(STAMP)   ## the safety-filter map (issue 19; 9,000 episodes, paired with map_random)
 	$(BIN)/smfbench map configs/map_safety.yaml --out results/map_safety --resume \
 	    --x "noise.measurement.type=$(SAFETY_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
-	    $(if $(JOBS),--jobs $(JOBS))
+	    --set mpc.qp_solver=$(MAP_RANDOM_QP) $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_safety
 
 frontier-random: $(STAMP)  ## the frontier on random scenes (6 families x 6 scales x 5 controllers x 100 trials)
 	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random --resume \
 	    --scale $(FRONTIER_SCALES) --x "noise.measurement.type=$(MAP_FAMILIES)" \
-	    $(if $(JOBS),--jobs $(JOBS))
+	    --set mpc.qp_solver=$(MAP_RANDOM_QP) $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/frontier_random
 
 readme: $(STAMP)       ## results/REPORT.md (every table, the narrative) and the README's answer
