@@ -189,6 +189,18 @@ def test_the_verdict_is_an_exact_mcnemar_on_the_held_out_trials_at_the_chosen_sc
     assert v.verdict == "none significantly"  # one setting: Holm leaves p as it is, p = 0.73
 
 
+def test_a_runner_up_with_no_scale_within_the_budget_arrives_on_no_held_out_trial():
+    m = _synthetic_frontier()
+    for c in m.cells:  # only smf_like and reckless (which collides at every scale)
+        t = c.study.trials
+        c.study.trials = t[t["controller"] != "ukf_like"].reset_index(drop=True)
+        c.study.controllers = ["smf_like", "reckless"]
+    v = at_budget(m).iloc[0]
+    assert (v.best, v.runner_up) == ("smf_like", "reckless")
+    assert (v.best_only, v.runner_up_only) == (3, 0)  # smf_like's 3 held-out arrivals vs none
+    assert v.p_value == pytest.approx(mcnemar_exact(3, 0))
+
+
 def test_choose_scale_breaks_ties_to_fewer_collisions_then_the_larger_scale():
     rows = pd.DataFrame(
         {

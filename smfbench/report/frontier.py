@@ -130,7 +130,7 @@ def _held_out_arrivals(m: MapData, setting_ix: int, ctrl: str, scale: float | No
     cells = [c for c in m.cells if c.ix == setting_ix]
     trials = cells[0].study.trials
     idx = sorted(int(i) for i in trials["trial"].unique() if int(i) % 2 == 1)
-    if scale is None:
+    if scale is None or math.isnan(scale):  # no scale within the budget: never within it
         return pd.Series(False, index=idx)
     cell = next(c for c in cells if float(c.y) == scale)
     t = cell.study.trials
