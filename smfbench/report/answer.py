@@ -244,21 +244,37 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
 
 
 def frontier_answer(loaded: Loaded, links: Links) -> str | None:
-    """The first stored frontier at its tightest budget: who arrives most, per setting."""
-    from smfbench.report.frontier import budget_summary, budgets
+    """The first stored frontier at its tightest budget: where one controller arrives most
+    significantly, and the best of the rest."""
+    from smfbench.report.frontier import at_budget, budgets
 
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers or not budgets(frontiers[0]):
         return None
     m = frontiers[0]
     b = min(budgets(m))
-    return (
-        f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`, each controller at its best "
+    chosen = at_budget(m)
+    won, tied = [], []
+    for (setting, _), g in chosen[chosen["budget"] == b].groupby(["setting", "ix"], sort=False):
+        r = g.iloc[0]
+        if not isinstance(r.best, str):
+            continue
+        rate = float(g.loc[g["controller"] == r.best, "arrival_rate"].iloc[0])
+        if r.verdict == r.best:
+            won.append(
+                f"{setting}: {r.best} {100 * rate:.0f}% above {r.runner_up} "
+                f"(Holm p = {_p(float(r.p_holm))})"
+            )
+        else:
+            tied.append(f"{setting} {r.best} {100 * rate:.0f}% ~ {r.runner_up}")
+    text = (
+        f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`, each controller at the "
         f"margin scale chosen on tuning trials, arrivals on held-out trials): "
-        + "; ".join(budget_summary(m, b))
-        + ". "
-        + links.to(f"Frontier {m.label}: arrivals at a collision budget")
     )
+    text += "; ".join(won) if won else "no controller arrives significantly more than the rest"
+    if tied:
+        text += f"; no significant winner in {', '.join(tied)}"
+    return text + ". " + links.to(f"Frontier {m.label}: arrivals at a collision budget")
 
 
 ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
