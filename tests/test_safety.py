@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smfbench.config import NavigationConfig, SafetyParams, config_hash, load_navigation
+from smfbench.config import NavigationConfig, SafetyParams, config_hash
 from smfbench.estimators.zsmf import ZonotopeSMF
 from smfbench.mpc import skernels as sk
 from smfbench.mpc.controllers import resolve
@@ -173,11 +173,13 @@ def test_default_safety_block_leaves_the_hash_unchanged():
 
 
 def _map_random_cell(family: str, scale: int) -> NavigationConfig:
-    b = [0.1 * scale, 0.1 * scale, 0.05 * scale, 0.1 * scale]
-    return load_navigation(
-        ROOT / "configs" / "map_random.yaml",
-        [f"noise.measurement.type={family}", f"noise.measurement.bound={b}"],
-    )
+    """The config a stored map_random cell was run with (its meta.json: the map's --set too)."""
+    import json
+
+    b = ",".join(f"{v:g}" for v in (0.1 * scale, 0.1 * scale, 0.05 * scale, 0.1 * scale))
+    cell = ROOT / "results" / "map_random" / f"type={family},bound=[{b}]"
+    meta = json.loads((cell / "meta.json").read_text())
+    return NavigationConfig.model_validate(meta["config"])
 
 
 @pytest.mark.parametrize("plain_name", ["smf_mpc", "smf_zono_mpc"])
