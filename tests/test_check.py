@@ -283,30 +283,23 @@ def _edit_first(store, name, starts):
     return i
 
 
-def test_an_edited_number_in_a_report_table_fails(store):
-    i = _edit_first(store, "REPORT.md", "| smf_mpc |")
+@pytest.mark.parametrize(
+    "doc, starts, message",
+    [
+        ("REPORT.md", "| smf_mpc |", "REPORT.md: the report differs"),  # a table
+        ("REPORT.md", "- *Filter study.*", "REPORT.md: the report differs"),  # the narrative
+        ("README.md", "- **The paper's scene", "README.md: the answer differs"),
+    ],
+    ids=["report-table", "report-narrative", "readme-answer"],
+)
+def test_an_edited_number_in_a_generated_document_fails_naming_its_line(
+    store, doc, starts, message
+):
+    i = _edit_first(store, doc, starts)
     res = _check(store, "--trials", "0")
     assert res.exit_code == 1
     fails = _fail_lines(res.output)
-    assert len(fails) == 1 and "REPORT.md: the report differs" in fails[0], res.output
-    assert f"at line {i + 1} " in fails[0]
-
-
-def test_an_edited_number_in_the_report_narrative_fails(store):
-    i = _edit_first(store, "REPORT.md", "- *Filter study.*")
-    res = _check(store, "--trials", "0")
-    assert res.exit_code == 1
-    fails = _fail_lines(res.output)
-    assert len(fails) == 1 and "REPORT.md: the report differs" in fails[0], res.output
-    assert f"at line {i + 1} " in fails[0]
-
-
-def test_an_edited_number_in_the_readme_answer_fails(store):
-    i = _edit_first(store, "README.md", "- **The paper's scene")
-    res = _check(store, "--trials", "0")
-    assert res.exit_code == 1
-    fails = _fail_lines(res.output)
-    assert len(fails) == 1 and "README.md: the answer differs" in fails[0], res.output
+    assert len(fails) == 1 and message in fails[0], res.output
     assert f"at line {i + 1} " in fails[0]
 
 
