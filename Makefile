@@ -98,7 +98,7 @@ map-safety: $(STAMP)   ## the safety-filter map (issue 19; 9,000 episodes, paire
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/map_safety
 
-frontier-random: $(STAMP)  ## the frontier on random scenes (6 families x 6 scales x 5 controllers x 100 trials)
+frontier-random: $(STAMP)  ## the frontier on random scenes (6 families x 6 scales x 8 controllers x 100 trials)
 	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random --resume \
 	    --scale $(FRONTIER_SCALES) --x "noise.measurement.type=$(MAP_FAMILIES)" \
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) $(if $(JOBS),--jobs $(JOBS))

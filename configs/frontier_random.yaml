@@ -28,4 +28,4 @@ scene:
     placement: fixed
     max_draws: 200
 mpc: {horizon: 20, control_horizon: 10, sqp_iterations: 1, solver: sqp, qp_solver: osqp}
-controllers: [smf_mpc, smf_zono_mpc, ukf_mpc, ukf_mpc_gated, r_mpc]
+controllers: [smf_mpc, smf_zono_mpc, ukf_mpc, ukf_mpc_gated, r_mpc, smf_mpc_safe, smf_zono_mpc_safe, ukf_mpc_safe]

@@ -36,4 +36,6 @@ safety:              # the documented defaults (smfbench/config.py SafetyParams,
   margin_m: 0.0      # clearance demanded beyond vehicle + obstacle radius, m
   order: 4.0         # zonotope order kept in the propagation (generators per dimension)
   kappa_sigma: 3.0   # ukf_mpc_safe / r_mpc_safe: the k-sigma box certified (a heuristic)
+  choice: widest     # the override: the certified candidate with the widest slack, the hold near rest (brake: braking only)
+  reverse_speed: 0.3 # the candidates' nominal speed floor is -0.3 m/s (reversing away)
 controllers: [smf_zono_mpc, smf_zono_mpc_safe, smf_mpc_safe, ukf_mpc, ukf_mpc_safe, r_mpc]

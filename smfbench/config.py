@@ -393,6 +393,8 @@ class SafetyParams(Strict):
     margin_m: NonNegFloat = 0.0  # clearance the certificate demands beyond vehicle + obstacle, m
     order: Annotated[float, Field(ge=1, le=50, allow_inf_nan=False)] = 4.0  # generators / dim
     kappa_sigma: PosFloat = 3.0  # UKF-based controllers: the k-sigma box certified (heuristic)
+    choice: Literal["widest", "brake"] = "widest"  # the override (docs/safety.md)
+    reverse_speed: NonNegFloat = 0.3  # "widest": the candidates' nominal speed floor is -this, m/s
 
 
 class NavigationConfig(Strict):
@@ -468,9 +470,34 @@ def _drop_neutral(data: Any, section: str = "") -> Any:
     return out
 
 
+def _uses_safety_filter(data: dict) -> bool:
+    """Whether a dumped navigation config has a controller behind the safety filter."""
+    from smfbench.mpc.controllers import PRESETS
+
+    for c in data.get("controllers") or []:
+        if isinstance(c, str):
+            if PRESETS.get(c, {}).get("safety") == "backup":
+                return True
+        elif isinstance(c, dict):
+            base = PRESETS.get(c.get("preset") or c.get("name") or "", {})
+            if (c.get("safety") or base.get("safety")) == "backup":
+                return True
+    return False
+
+
 def config_hash(cfg: BaseModel) -> str:
-    """SHA-256 of the canonical config, excluding `trials` (trial i never depends on the count)."""
-    data = _drop_neutral(cfg.model_dump(mode="json", exclude={"trials"}))
+    """SHA-256 of the canonical config, excluding `trials` (trial i never depends on the count).
+
+    The `safety:` block counts only when a controller uses the safety filter (it cannot change
+    anything else); otherwise it is left out at its default, as before the filter existed."""
+    dumped = cfg.model_dump(mode="json", exclude={"trials"})
+    if "safety" in dumped and _uses_safety_filter(dumped):
+        safety = dumped.pop("safety")
+        data = _drop_neutral(dumped)
+        data["safety"] = safety
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+    data = _drop_neutral(dumped)
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

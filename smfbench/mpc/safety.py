@@ -153,13 +153,130 @@ class SafetyFilter:
                 return True, backup
         return False, backup
 
+    def candidates(self, c: np.ndarray, u_prev: np.ndarray) -> list[np.ndarray]:
+        """The override's candidate inputs (2,) from the centre c, the braking one first.
+
+        First the brake: steering towards 0 from u_prev at the rate limit, a = clip(-v_hat/dt).
+        With `choice: widest` also: steering towards 0, held -rate or +rate (within |delta| <=
+        delta_max) x accelerations -a_max, -a_max/2, 0, a_max/2, a_max whose nominal next speed
+        lies in [-reverse_speed, v_max]: reversing away and steering away are among them.
+        """
+        m = self.m
+        d0 = float(u_prev[0])
+        towards = d0 - (d0 if abs(d0) <= m.delta_rate_max else math.copysign(m.delta_rate_max, d0))
+        v = float(c[3])
+        brake = min(max(-v / m.dt, -m.accel_max), m.accel_max)
+        out = [np.array([towards, brake])]
+        if self.p.choice == "brake":
+            return out
+        steer = [towards]
+        for d in (d0 - m.delta_rate_max, d0 + m.delta_rate_max):
+            d = min(max(d, -m.delta_max), m.delta_max)
+            if all(d != s for s in steer):
+                steer.append(d)
+        for d in steer:
+            for f in (-1.0, -0.5, 0.0, 0.5, 1.0):
+                a = f * m.accel_max
+                v1 = v + m.dt * a
+                if -self.p.reverse_speed <= v1 <= m.v_max and not (d == towards and a == brake):
+                    out.append(np.array([d, a]))
+        return out
+
+    def slack(self, c: np.ndarray, G: np.ndarray, u: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """The slacks (m) of u then its backup from Z(c, G), (R_1's, the smallest of the later
+        sets': the part u moves), and that backup (M, 2)."""
+        backup = self.backup_after(c, u)
+        inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
+        first, rest = sk.propagate_slack(
+            c,
+            G,
+            inputs,
+            self.b_w,
+            self.m.dt,
+            self.m.wheelbase,
+            self.limit,
+            self.obstacles,
+            self.r_vehicle,
+            self.p.margin_m,
+            self.workspace,
+        )
+        return float(first), float(rest), backup
+
+    def robust_target(self, c: np.ndarray, G: np.ndarray) -> float:
+        """The nominal speed that brings the set's whole speed interval to rest on the side of the
+        nearest obstacle or workspace edge along the heading: -r_v if it lies ahead (no state of
+        the set moves towards it), +r_v if behind."""
+        r_v = float(np.abs(G[3]).sum())
+        x0, x1, y0, y1 = self.workspace
+        # the nearest point of each workspace edge, then of each obstacle, and its gap
+        points = [(x0, c[1]), (x1, c[1]), (c[0], y0), (c[0], y1)]
+        gaps = [c[0] - x0, x1 - c[0], c[1] - y0, y1 - c[1]]
+        for ox, oy, r in self.obstacles:
+            points.append((ox, oy))
+            gaps.append(math.hypot(ox - c[0], oy - c[1]) - r)
+        j = int(np.argmin(gaps))
+        ahead = (points[j][0] - c[0]) * math.cos(c[THETA]) + (points[j][1] - c[1]) * math.sin(
+            c[THETA]
+        )
+        return -r_v if ahead >= 0.0 else r_v
+
+    def hold(
+        self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
+    ) -> tuple[bool, np.ndarray, np.ndarray | None]:
+        """The override near rest: (certified, input, backup). The candidates in order of
+        preference (steering towards 0 first, then the nominal next speed nearest robust_target);
+        the first certified from any outer set; with none, the most preferred, uncertified."""
+        c0, G0 = sets[0]
+        target = self.robust_target(c0, G0)
+        cands = self.candidates(c0, u_prev)
+        dt = self.m.dt
+
+        def preference(i: int) -> tuple:
+            steer_moved = i > 0 and cands[i][0] != cands[0][0]
+            return (steer_moved, abs(c0[3] + dt * cands[i][1] - target), i)
+
+        order = sorted(range(len(cands)), key=preference)
+        for i in order:
+            for c, G in sets:
+                ok, backup = self.certify(c, G, cands[i])
+                if ok:
+                    return True, cands[i], backup
+        return False, cands[order[0]], None
+
+    def override(
+        self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
+    ) -> tuple[bool, np.ndarray, np.ndarray | None]:
+        """The input replacing an uncertified one: (certified, input, backup).
+
+        `choice: brake`: the braking candidate. `choice: widest`: while the set admits rest
+        (|v_hat| <= its speed radius), the hold; otherwise, among the candidates and the outer
+        sets (each a proof on its own), a certified one with the largest slack of the sets after
+        R_1 (the first of equals: ties go to the brake); with none certified, the hold's choice.
+        """
+        c0, G0 = sets[0]
+        cands = self.candidates(c0, u_prev)
+        if self.p.choice == "brake":
+            ok, backup = self.certify_any(sets, cands[0])
+            return ok, cands[0], backup
+        if abs(c0[3]) <= np.abs(G0[3]).sum():
+            return self.hold(sets, u_prev)
+        best = (False, -math.inf, None, None)
+        for cand in cands:
+            for c, G in sets:
+                first, rest, backup = self.slack(c, G, cand)
+                ok = first > 0.0 and rest > 0.0
+                if best[2] is None or (ok, rest) > (best[0], best[1]):
+                    best = (ok, rest, cand, backup)
+        if not best[0]:
+            return self.hold(sets, u_prev)
+        return True, best[2], best[3]
+
     def filter(self, est, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The input to apply (2,): u if certified, else a backup input (docs/safety.md).
 
-        Overriding, the filter tries in turn: the backup's input from the estimate (steering
-        towards 0 from u_prev at the rate limit, a = clip(-v_hat/dt)) with a fresh certificate,
-        then the next input of the last certified backup (certified by it); with neither, the
-        first, uncertified (counted).
+        Overriding, the filter tries in turn: a candidate input with a fresh certificate
+        (self.override); then the next input of the last certified backup (certified by it);
+        with neither, the override's input, uncertified (counted: a lapse).
         """
         t0 = time.perf_counter()
         sets = estimate_sets(
@@ -172,17 +289,7 @@ class SafetyFilter:
             applied, overrode = u, False
         else:
             overrode = True
-            c = sets[0][0]
-            fresh = sk.backup_inputs(
-                float(c[3]),
-                float(u_prev[0]),
-                self.m.dt,
-                self.m.accel_max,
-                self.m.delta_rate_max,
-                1,
-                1,
-            )[0].copy()
-            renewed, backup = self.certify_any(sets, fresh)
+            renewed, fresh, backup = self.override(sets, u_prev)
             if renewed:
                 self.backup, applied = backup, fresh
             elif len(self.backup):

@@ -179,6 +179,96 @@ def propagate_certify(
 
 
 @njit(**_NJIT)
+def _position_slack(
+    c: np.ndarray,
+    G: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+) -> float:
+    """The position zonogon's smallest slack: its interval hull's distance inside each workspace
+    edge, and the exact zonogon-to-disc distance minus (r_obstacle + r_vehicle + margin) for
+    every obstacle (positive: _position_clear passes). Obstacles whose interval-hull lower bound
+    is already above the running minimum are not computed exactly (they cannot lower it)."""
+    m = G.shape[1]
+    r0 = 0.0
+    r1 = 0.0
+    for j in range(m):
+        r0 += abs(G[0, j])
+        r1 += abs(G[1, j])
+    best = min(
+        c[0] - r0 - workspace[0],
+        workspace[1] - c[0] - r0,
+        c[1] - r1 - workspace[2],
+        workspace[3] - c[1] - r1,
+    )
+    V = np.empty((0, 2))
+    have_v = False
+    dummy = np.empty((1, 2))
+    for k in range(obstacles.shape[0]):
+        need = obstacles[k, 2] + r_vehicle + margin
+        d0, d1 = obstacles[k, 0] - c[0], obstacles[k, 1] - c[1]
+        e0 = max(abs(d0) - r0, 0.0)
+        e1 = max(abs(d1) - r1, 0.0)
+        if math.sqrt(e0 * e0 + e1 * e1) - need >= best:
+            continue
+        if not have_v:
+            G2 = np.empty((2, m))
+            ang = np.empty(m)
+            for j in range(m):
+                g0, g1 = G[0, j], G[1, j]
+                G2[0, j], G2[1, j] = g0, g1
+                if g1 < 0 or (g1 == 0 and g0 < 0):
+                    g0, g1 = -g0, -g1
+                ang[j] = math.atan2(g1, g0)
+            V = vertices_2d(G2, ang)
+            have_v = True
+        slack = _clearance(V, d0, d1, dummy, 0) - need
+        if slack < best:
+            best = slack
+    return best
+
+
+@njit(**_NJIT)
+def propagate_slack(
+    c: np.ndarray,
+    G: np.ndarray,
+    inputs: np.ndarray,
+    b_w: np.ndarray,
+    dt: float,
+    L: float,
+    limit: int,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+) -> tuple[float, float]:
+    """The smallest _position_slack of the sets of Z(c, G) through inputs (M, 2): (that of R_1,
+    the smallest over R_2..R_M; inf if M = 1). Both positive: propagate_certify certifies (up to
+    slacks of exactly 0). R_1's position does not depend on inputs[0] (the input moves the
+    heading and speed first), so the safety filter ranks candidate inputs by the second.
+    -inf for a non-finite set."""
+    G_w = _box_generators(b_w)
+    cj, Gj = c.copy(), G.copy()
+    first = math.inf
+    rest = math.inf
+    for j in range(inputs.shape[0]):
+        cj, Gj = _time_update(cj, Gj, inputs[j], G_w, dt, L, limit)
+        for i in range(4):
+            if not (math.isfinite(cj[i])):
+                return -math.inf, -math.inf
+        slack = _position_slack(cj, Gj, obstacles, r_vehicle, margin, workspace)
+        if not math.isfinite(slack):
+            return -math.inf, -math.inf
+        if j == 0:
+            first = slack
+        elif slack < rest:
+            rest = slack
+    return first, rest
+
+
+@njit(**_NJIT)
 def propagate_sets(
     c: np.ndarray,
     G: np.ndarray,
