@@ -92,7 +92,7 @@ map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes; Q
 	$(BIN)/smfbench causes results/map_random $(if $(JOBS),--jobs $(JOBS))  # why each trial failed
 	$(BIN)/smfbench plot results/map_random
 
-map-safety: $(STAMP)   ## the safety-filter map (issue 19; 9,000 episodes, paired with map_random)
+map-safety: $(STAMP)   ## the safety-filter map (issue 19; 12,000 episodes, paired with map_random)
 	$(BIN)/smfbench map configs/map_safety.yaml --out results/map_safety --resume \
 	    --x "noise.measurement.type=$(SAFETY_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) $(if $(JOBS),--jobs $(JOBS))

@@ -38,4 +38,4 @@ safety:              # the documented defaults (smfbench/config.py SafetyParams,
   kappa_sigma: 3.0   # ukf_mpc_safe / r_mpc_safe: the k-sigma box certified (a heuristic)
   choice: widest     # the override: the certified candidate with the widest slack, the hold near rest (brake: braking only)
   reverse_speed: 0.3 # the candidates' nominal speed floor is -0.3 m/s (reversing away)
-controllers: [smf_zono_mpc, smf_zono_mpc_safe, smf_mpc_safe, ukf_mpc, ukf_mpc_safe, r_mpc]
+controllers: [smf_zono_mpc, smf_zono_mpc_safe, smf_mpc, smf_mpc_safe, ukf_mpc, ukf_mpc_safe, r_mpc, r_mpc_safe]

@@ -448,7 +448,6 @@ HASH_NEUTRAL: dict[tuple[str, str], Any] = {
     ("controllers", "margin_scale"): None,
     ("mpc", "margin_scale"): 1.0,
     ("controllers", "safety"): None,
-    ("", "safety"): SafetyParams().model_dump(mode="json"),
     ("", "process_type"): None,
     ("", "filters"): ["smf", "ukf"],
     ("scene", "generator"): None,
@@ -489,15 +488,12 @@ def config_hash(cfg: BaseModel) -> str:
     """SHA-256 of the canonical config, excluding `trials` (trial i never depends on the count).
 
     The `safety:` block counts only when a controller uses the safety filter (it cannot change
-    anything else); otherwise it is left out at its default, as before the filter existed."""
+    anything else); otherwise it is left out, as before the filter existed."""
     dumped = cfg.model_dump(mode="json", exclude={"trials"})
-    if "safety" in dumped and _uses_safety_filter(dumped):
-        safety = dumped.pop("safety")
-        data = _drop_neutral(dumped)
-        data["safety"] = safety
-        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+    safety = dumped.pop("safety", None)
     data = _drop_neutral(dumped)
+    if safety is not None and _uses_safety_filter(dumped):
+        data["safety"] = safety
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

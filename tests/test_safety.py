@@ -18,6 +18,7 @@ from smfbench.mpc.safety import (
     certify_numpy,
     ellipsoid_zonotope,
     propagate_numpy,
+    slack_numpy,
 )
 from smfbench.sim.model import step_one, wrap_angle
 
@@ -85,15 +86,18 @@ def test_backup_brakes_within_the_limits_and_holds_at_rest():
     assert len(sk.backup_inputs(5.0, 0.0, DT, 1.0, 0.1, 5, 7)) == 7  # the cap
 
 
-@pytest.mark.parametrize("v0", [1.0, 0.05, 0.0])
-def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets(v0):
+@pytest.mark.parametrize(
+    "v0, u", [(1.0, [0.1, -0.3]), (0.05, [0.1, 0.5]), (0.0, [0.1, 0.5]), (0.0, [-0.1, -1.0])]
+)
+def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets(v0, u):
     """Truths sampled in the set (corners included) and process noise in its box (corners
     included), run through the candidate input and the backup on the plant: every state lies
     in the set propagated for its step. v0 = 0.05 and 0 put negative speeds in the set (the
-    set's speed interval straddles 0) and exercise the steps at rest."""
+    set's speed interval straddles 0) and exercise the steps at rest; a = -1 from rest is the
+    hold's reversing candidate (the backup then brings the nominal speed up to 0)."""
     rng = np.random.default_rng(19)
     c, G, _ = _filtered_set(rng, np.array([2.0, 1.0, 0.6, v0]))
-    u = np.array([0.1, 0.5 if v0 < 0.5 else -0.3])
+    u = np.array(u, float)
     sf = SafetyFilter(
         SafetyParams(rest_steps=6),
         NavigationConfig().model,
@@ -148,7 +152,70 @@ def test_compiled_certificate_matches_the_numpy_reference():
         want = certify_numpy(ref, obstacles, 0.3, 0.0, workspace)
         assert got == want
         verdicts.append(got == sk.CERTIFIED)
+        # the slacks the override ranks candidates by: the numpy reference's, and positive
+        # exactly when certified
+        first, rest = sk.propagate_slack(
+            c, G, inputs, B_W, DT, L, sf.limit, obstacles, 0.3, 0.0, workspace
+        )
+        want_first, want_rest = slack_numpy(ref, obstacles, 0.3, 0.0, workspace)
+        assert first == pytest.approx(want_first, abs=1e-12)
+        assert rest == pytest.approx(want_rest, abs=1e-12)
+        assert (first > 0 and rest > 0) == (got == sk.CERTIFIED)
     assert 0 < sum(verdicts) < len(verdicts)
+
+
+def _filter(**params) -> SafetyFilter:
+    cfg = NavigationConfig()
+    return SafetyFilter(SafetyParams(**params), cfg.model, cfg.scene, B_W, "smf", "zonotope")
+
+
+def test_override_candidates_respect_the_input_limits():
+    rng = np.random.default_rng(11)
+    m = NavigationConfig().model
+    sf = _filter()
+    for _ in range(200):
+        c = np.array([2.0, 2.0, rng.uniform(-3, 3), rng.uniform(-0.5, 1.5)])
+        u_prev = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)])
+        cands = sf.candidates(c, u_prev)
+        brake = cands[0]  # first: the braking input of the old override
+        assert brake[1] == pytest.approx(min(max(-c[3] / DT, -1.0), 1.0), abs=1e-15)
+        assert abs(brake[0]) <= abs(u_prev[0]) and abs(brake[0] - u_prev[0]) <= 0.1 + 1e-15
+        for d, a in cands:
+            assert abs(d) <= m.delta_max + 1e-15 and abs(d - u_prev[0]) <= m.delta_rate_max + 1e-12
+            assert abs(a) <= m.accel_max + 1e-15
+        for _, a in cands[1:]:
+            assert -0.3 - 1e-12 <= c[3] + DT * a <= m.v_max + 1e-12
+        assert len({(float(d), float(a)) for d, a in cands}) == len(cands)
+    assert len(_filter(choice="brake").candidates(c, u_prev)) == 1
+    # reversing is a candidate from rest, not with reverse_speed 0
+    rest = np.array([2.0, 2.0, 0.0, 0.0])
+    assert min(a for _, a in sf.candidates(rest, np.zeros(2))) < 0
+    assert min(a for _, a in _filter(reverse_speed=0.0).candidates(rest, np.zeros(2))) >= 0
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_hold_brings_every_state_of_the_set_to_rest_towards_the_obstacle(side):
+    """A set at rest (speed interval [-r_v, r_v]) with an obstacle ahead (side +1) or behind:
+    the hold's input moves no sampled state of the set towards it (its next speed is <= 0
+    ahead, >= 0 behind: before process noise), where the old braking override leaves states
+    of the set creeping towards it."""
+    rng = np.random.default_rng(5)
+    cfg = NavigationConfig()
+    theta = 0.7
+    c = np.array([3.0, 3.0, theta, 0.0])
+    G = np.diag([0.1, 0.1, 0.05, 0.09])
+    o = c[:2] + side * 1.2 * np.array([math.cos(theta), math.sin(theta)])
+    scene = cfg.scene.model_copy(update={"obstacles": [[o[0], o[1], 0.5]]})
+    sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
+    assert sf.robust_target(c, G) == pytest.approx(-side * 0.09)
+    ok, u, _ = sf.hold([(c, G)], np.zeros(2))
+    assert ok
+    X = c + _samples(rng, 4, 4000) @ G.T
+    v_next = np.array([step_one(x, u, DT, L)[3] for x in X])
+    assert np.all(side * v_next <= 1e-12)
+    brake = sf.candidates(c, np.zeros(2))[0]
+    v_brake = np.array([step_one(x, brake, DT, L)[3] for x in X])
+    assert np.any(side * v_brake > 0.05)
 
 
 def test_ellipsoid_zonotope_contains_the_ellipsoid():
@@ -163,11 +230,19 @@ def test_ellipsoid_zonotope_contains_the_ellipsoid():
     assert np.all(np.abs(xi) <= 1.0 + 1e-9)
 
 
-def test_default_safety_block_leaves_the_hash_unchanged():
+def test_safety_block_counts_in_the_hash_only_behind_the_filter():
     cfg = NavigationConfig()
     explicit = NavigationConfig(safety=SafetyParams(**SafetyParams().model_dump()))
     assert config_hash(cfg) == config_hash(explicit)
-    assert config_hash(NavigationConfig(safety=SafetyParams(rest_steps=9))) != config_hash(cfg)
+    # without a filtered controller the block changes nothing, so it does not count
+    assert config_hash(NavigationConfig(safety=SafetyParams(rest_steps=9))) == config_hash(cfg)
+    safe = NavigationConfig(controllers=["smf_mpc", "smf_zono_mpc_safe"])
+    for changed in (dict(rest_steps=9), dict(choice="brake"), dict(reverse_speed=0.0)):
+        other = safe.model_copy(update={"safety": SafetyParams(**changed)})
+        assert config_hash(other) != config_hash(safe)
+    spec = NavigationConfig(controllers=[{"name": "mine", "preset": "smf_mpc", "safety": "backup"}])
+    brake = spec.model_copy(update={"safety": SafetyParams(choice="brake")})
+    assert config_hash(brake) != config_hash(spec)
     assert resolve("smf_mpc", cfg).safety == "none"
     assert resolve("smf_zono_mpc_safe", cfg).safety == "backup"
 

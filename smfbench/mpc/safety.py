@@ -370,3 +370,25 @@ def certify_numpy(
             if np.any(~(dist > obstacles[:, 2] + r_vehicle + margin)):
                 return j
     return sk.CERTIFIED
+
+
+def slack_numpy(
+    sets: list[tuple[np.ndarray, np.ndarray]],
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+) -> tuple[float, float]:
+    """skernels.propagate_slack on given sets, in numpy: (R_1's slack, the smallest later one)."""
+    values = []
+    for c, G in sets:
+        lo, hi = zono.interval_hull(c[:2], G[:2])
+        s = min(
+            lo[0] - workspace[0], workspace[1] - hi[0], lo[1] - workspace[2], workspace[3] - hi[1]
+        )
+        if len(obstacles):
+            V = zono.vertices_2d(c[:2], G[:2])
+            dist, _ = zono.point_distance_2d(V, obstacles[:, :2])
+            s = min(s, float(np.min(dist - (obstacles[:, 2] + r_vehicle + margin))))
+        values.append(float(s))
+    return values[0], min(values[1:], default=math.inf)
