@@ -178,10 +178,16 @@ def bench_steps(lines: list[str], targets: Targets, episodes: int) -> None:
 
 def bench_safety(lines: list[str], targets: Targets, episodes: int) -> None:
     """Time per control step of each filtered controller against its unfiltered self."""
+    for qp in ("osqp", "daqp"):  # the stored maps with filtered controllers solve with DAQP
+        _bench_safety_qp(lines, targets, episodes, qp)
+
+
+def _bench_safety_qp(lines: list[str], targets: Targets, episodes: int, qp: str) -> None:
+    """bench_safety with one QP backend (mpc.qp_solver)."""
     from smfbench.studies.episode import trial_scene
 
     cfg = load_navigation(
-        CONFIGS / "map_random.yaml", ["noise.measurement.type=bias"]
+        CONFIGS / "map_random.yaml", ["noise.measurement.type=bias", f"mpc.qp_solver={qp}"]
     )  # random scenes, bias x1: the cell where the filter overrides
     pairs = [
         ("smf_zono_mpc", "smf_zono_mpc_safe"),
@@ -190,7 +196,7 @@ def bench_safety(lines: list[str], targets: Targets, episodes: int) -> None:
     ]
     lines += [
         f"## Safety filter: time per control step (map_random scenes, bias x1, trials "
-        f"0-{episodes - 1}, 1 process)",
+        f"0-{episodes - 1}, 1 process, QP by {qp})",
         "",
         "Whole step = estimator + QP build + QP solve (+ the safety filter: its certificates "
         "of the MPC input and, when overriding, of the backup input). Ratio = filtered median "
@@ -226,7 +232,7 @@ def bench_safety(lines: list[str], targets: Targets, episodes: int) -> None:
                 + (f"{ratio:.2f} |" if name == safe else "1 |")
             )
         targets.add(
-            f"{safe}: time per control step / {plain}'s (safety)",
+            f"{safe}: time per control step / {plain}'s (safety, {qp})",
             medians[safe] / medians[plain],
             SAFETY_RATIO_TARGET,
         )

@@ -348,4 +348,7 @@ def test_the_make_target_runs_the_frontier_config_with_every_family_and_scale():
         "ukf_mpc",
         "ukf_mpc_gated",
         "r_mpc",
+        "smf_mpc_safe",
+        "smf_zono_mpc_safe",
+        "ukf_mpc_safe",
     ]

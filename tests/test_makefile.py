@@ -13,7 +13,7 @@ import pytest
 from smfbench.studies.map import parse_axis
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGETS = {"maps": "map_filter", "map-random": "map_random"}
+TARGETS = {"maps": "map_filter", "map-random": "map_random", "map-safety": "map_safety"}
 
 
 def _map_commands() -> dict[str, list[str]]:

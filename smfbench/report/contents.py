@@ -5,6 +5,7 @@ from __future__ import annotations
 from smfbench.report.data import Loaded
 from smfbench.report.frontier import frontier_sections
 from smfbench.report.map_sections import map_sections
+from smfbench.report.safety_sections import safety_sections
 from smfbench.report.sections import (
     Section,
     filter_sections,
@@ -49,5 +50,5 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
         if m.is_frontier:
             groups.append((f"Frontier {m.path.name}", frontier_sections(m)))
         else:
-            groups.append((f"Map {m.path.name}", map_sections(m, pair)))
+            groups.append((f"Map {m.path.name}", map_sections(m, pair) + safety_sections(m)))
     return groups

@@ -523,6 +523,44 @@ def frontier_bullet(loaded: Loaded) -> str | None:
     )
 
 
+def safety_bullet(loaded: Loaded) -> str | None:
+    """Per stored map with controllers behind the safety filter: their collisions and arrivals
+    over the bounded cells (where the certificate is a proof) and over the others, beside their
+    unfiltered selves on the same trials."""
+    from smfbench.report.safety_sections import safety_rows
+    from smfbench.store.stats import wilson_interval
+
+    parts = []
+    for m in loaded.map_data():
+        df = safety_rows(m)
+        if df.empty:
+            continue
+        groups = []
+        for bounded, what in ((True, "bounded cells"), (False, "Cells outside the bounds")):
+            sub = df[df["bounded"] == bounded]
+            if sub.empty:
+                continue
+            per = []
+            for ctrl, g in sub.groupby("controller", sort=False):
+                n, k = int(g["n"].sum()), int(g["collisions"].sum())
+                hi = wilson_interval(k, n)[1]
+                text = (
+                    f"{ctrl} {k} collisions in {n} episodes (Wilson upper {100 * hi:.1f}%), "
+                    f"reached {_pct(int(g['reached'].sum()), n)}"
+                )
+                if bool(g["filtered"].iloc[0]):
+                    text += f", lapsed in {_pct(int(g['lapsed_trials'].sum()), n)} of the trials"
+                per.append(text)
+            groups.append(f"{what} ({sub['cell'].nunique()}): " + "; ".join(per))
+        parts.append(f"`{m.path.name}` " + ". ".join(groups))
+    if not parts:
+        return None
+    return (
+        "- *Behind the safety filter* (safety = collisions from the true trajectories, liveness "
+        "= arrivals, docs/safety.md): " + ". ".join(parts) + "."
+    )
+
+
 BULLETS: list[Callable[[Loaded], str | None]] = [
     frontier_bullet,
     paper_claims_bullet,
@@ -534,6 +572,7 @@ BULLETS: list[Callable[[Loaded], str | None]] = [
     zonotope_bullet,
     outliers_bullet,
     map_bullet,
+    safety_bullet,
     causes_bullet,
     payoff_bullet,
 ]
