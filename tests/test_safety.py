@@ -301,3 +301,37 @@ def test_safety_none_reproduces_the_stored_trial():
     for col in ("min_clearance_m", "path_length_m", "rmse_pos", "max_deviation_m"):
         assert math.isclose(rec[col], row[col], rel_tol=DEFAULT_RTOL, abs_tol=DEFAULT_ATOL)
     assert rec["safety_overrides"] == 0 and rec["safety_lapse_step"] is None
+
+
+def test_compiled_candidate_searches_match_a_plain_loop():
+    """skernels.first_certified / widest_certified (early stops included) choose what a loop
+    over SafetyFilter.certify and the full propagate_slack chooses."""
+    rng = np.random.default_rng(23)
+    cfg = NavigationConfig()
+    workspace = np.array([-1.0, 11.0, -1.0, 11.0])
+    found = {"brake certified": 0, "widest is not the brake": 0, "none certified": 0}
+    for _ in range(40):
+        x0 = np.array([rng.uniform(2, 8), rng.uniform(2, 8), rng.uniform(-3, 3), rng.uniform(0, 1)])
+        c, G, _ = _filtered_set(rng, x0, steps=int(rng.integers(1, 8)))
+        ahead = c[:2] + rng.uniform(0.6, 1.6) * np.array([math.cos(c[2]), math.sin(c[2])])
+        p = ahead + rng.normal(0.0, 0.3, 2)
+        scene = cfg.scene.model_copy(update={"obstacles": [[p[0], p[1], rng.uniform(0.3, 0.6)]]})
+        sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
+        sets = [(c, G)]
+        cands = np.array(sf.candidates(c, np.array([rng.uniform(-0.5, 0.5), 0.0])))
+        i, _ = sf._search(sk.first_certified, sets, cands)
+        want = next((k for k, u in enumerate(cands) if sf.certify(c, G, u)[0]), -1)
+        assert i == want
+        best, best_rest = -1, -math.inf
+        for k, u in enumerate(cands):
+            inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
+            first, rest = sk.propagate_slack(
+                c, G, inputs, B_W, DT, L, sf.limit, sf.obstacles, 0.3, 0.0, workspace
+            )
+            if first > 0 and rest > 0 and rest > best_rest:
+                best, best_rest = k, rest
+        assert sf._search(sk.widest_certified, sets, cands) == best
+        found["brake certified"] += want == 0
+        found["widest is not the brake"] += best > 0
+        found["none certified"] += want < 0
+    assert all(found.values()), found

@@ -102,6 +102,7 @@ class SafetyFilter:
         self.estimator, self.representation = estimator, representation
         self.margin, self.margin_constant = margin, margin_constant
         self.obstacles = np.ascontiguousarray(np.asarray(scene.obstacles, float).reshape(-1, 3))
+        self._obstacle_list = [tuple(o) for o in self.obstacles.tolist()]
         self.r_vehicle = float(scene.vehicle_radius)
         (x0, x1), (y0, y1) = scene.workspace
         self.workspace = np.array([x0, x1, y0, y1], float)
@@ -182,43 +183,46 @@ class SafetyFilter:
                     out.append(np.array([d, a]))
         return out
 
-    def slack(self, c: np.ndarray, G: np.ndarray, u: np.ndarray) -> tuple[float, float, np.ndarray]:
-        """The slacks (m) of u then its backup from Z(c, G), (R_1's, the smallest of the later
-        sets': the part u moves), and that backup (M, 2)."""
-        backup = self.backup_after(c, u)
-        inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
-        first, rest = sk.propagate_slack(
-            c,
-            G,
-            inputs,
-            self.b_w,
-            self.m.dt,
-            self.m.wheelbase,
-            self.limit,
-            self.obstacles,
-            self.r_vehicle,
-            self.p.margin_m,
-            self.workspace,
-        )
-        return float(first), float(rest), backup
-
     def robust_target(self, c: np.ndarray, G: np.ndarray) -> float:
         """The nominal speed that brings the set's whole speed interval to rest on the side of the
         nearest obstacle or workspace edge along the heading: -r_v if it lies ahead (no state of
         the set moves towards it), +r_v if behind."""
         r_v = float(np.abs(G[3]).sum())
-        x0, x1, y0, y1 = self.workspace
+        x0, x1, y0, y1 = self.workspace.tolist()
+        cx, cy, th = float(c[0]), float(c[1]), float(c[THETA])
         # the nearest point of each workspace edge, then of each obstacle, and its gap
-        points = [(x0, c[1]), (x1, c[1]), (c[0], y0), (c[0], y1)]
-        gaps = [c[0] - x0, x1 - c[0], c[1] - y0, y1 - c[1]]
-        for ox, oy, r in self.obstacles:
+        points = [(x0, cy), (x1, cy), (cx, y0), (cx, y1)]
+        gaps = [cx - x0, x1 - cx, cy - y0, y1 - cy]
+        for ox, oy, r in self._obstacle_list:
             points.append((ox, oy))
-            gaps.append(math.hypot(ox - c[0], oy - c[1]) - r)
-        j = int(np.argmin(gaps))
-        ahead = (points[j][0] - c[0]) * math.cos(c[THETA]) + (points[j][1] - c[1]) * math.sin(
-            c[THETA]
-        )
+            gaps.append(math.hypot(ox - cx, oy - cy) - r)
+        j = min(range(len(gaps)), key=gaps.__getitem__)  # the first smallest, as np.argmin
+        ahead = (points[j][0] - cx) * math.cos(th) + (points[j][1] - cy) * math.sin(th)
         return -r_v if ahead >= 0.0 else r_v
+
+    def _search(self, kernel, sets: list[tuple[np.ndarray, np.ndarray]], cands: np.ndarray):
+        """Run a compiled candidate search (skernels.first_certified / widest_certified) over
+        the candidates (K, 2) and the outer sets (they share the centre and the shape)."""
+        c = sets[0][0]
+        Gs = np.ascontiguousarray(np.stack([G for _, G in sets]))
+        m = self.m
+        return kernel(
+            c,
+            Gs,
+            np.ascontiguousarray(cands, dtype=float),
+            self.b_w,
+            m.dt,
+            m.wheelbase,
+            self.limit,
+            self.obstacles,
+            self.r_vehicle,
+            self.p.margin_m,
+            self.workspace,
+            m.accel_max,
+            m.delta_rate_max,
+            self.p.rest_steps,
+            self.p.max_backup_steps,
+        )
 
     def hold(
         self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
@@ -235,13 +239,11 @@ class SafetyFilter:
             steer_moved = i > 0 and cands[i][0] != cands[0][0]
             return (steer_moved, abs(c0[3] + dt * cands[i][1] - target), i)
 
-        order = sorted(range(len(cands)), key=preference)
-        for i in order:
-            for c, G in sets:
-                ok, backup = self.certify(c, G, cands[i])
-                if ok:
-                    return True, cands[i], backup
-        return False, cands[order[0]], None
+        ordered = [cands[i] for i in sorted(range(len(cands)), key=preference)]
+        i, _ = self._search(sk.first_certified, sets, np.array(ordered))
+        if i < 0:
+            return False, ordered[0], None
+        return True, ordered[i], self.backup_after(c0, ordered[i])
 
     def override(
         self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
@@ -251,7 +253,8 @@ class SafetyFilter:
         `choice: brake`: the braking candidate. `choice: widest`: while the set admits rest
         (|v_hat| <= its speed radius), the hold; otherwise, among the candidates and the outer
         sets (each a proof on its own), a certified one with the largest slack of the sets after
-        R_1 (the first of equals: ties go to the brake); with none certified, the hold's choice.
+        R_1 (skernels.widest_certified; the first of equals: ties go to the brake); with none
+        certified, the hold's choice.
         """
         c0, G0 = sets[0]
         cands = self.candidates(c0, u_prev)
@@ -260,16 +263,10 @@ class SafetyFilter:
             return ok, cands[0], backup
         if abs(c0[3]) <= np.abs(G0[3]).sum():
             return self.hold(sets, u_prev)
-        best = (False, -math.inf, None, None)
-        for cand in cands:
-            for c, G in sets:
-                first, rest, backup = self.slack(c, G, cand)
-                ok = first > 0.0 and rest > 0.0
-                if best[2] is None or (ok, rest) > (best[0], best[1]):
-                    best = (ok, rest, cand, backup)
-        if not best[0]:
+        i = self._search(sk.widest_certified, sets, np.array(cands))
+        if i < 0:
             return self.hold(sets, u_prev)
-        return True, best[2], best[3]
+        return True, cands[i], self.backup_after(c0, cands[i])
 
     def filter(self, est, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The input to apply (2,): u if certified, else a backup input (docs/safety.md).

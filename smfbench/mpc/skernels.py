@@ -243,12 +243,14 @@ def propagate_slack(
     r_vehicle: float,
     margin: float,
     workspace: np.ndarray,
+    stop_below: float = -math.inf,
 ) -> tuple[float, float]:
     """The smallest _position_slack of the sets of Z(c, G) through inputs (M, 2): (that of R_1,
     the smallest over R_2..R_M; inf if M = 1). Both positive: propagate_certify certifies (up to
     slacks of exactly 0). R_1's position does not depend on inputs[0] (the input moves the
     heading and speed first), so the safety filter ranks candidate inputs by the second.
-    -inf for a non-finite set."""
+    -inf for a non-finite set. Returns as soon as a slack after R_1's falls below stop_below
+    (the second value is then that slack: an upper bound of the smallest)."""
     G_w = _box_generators(b_w)
     cj, Gj = c.copy(), G.copy()
     first = math.inf
@@ -265,6 +267,8 @@ def propagate_slack(
             first = slack
         elif slack < rest:
             rest = slack
+        if j > 0 and slack < stop_below:
+            return first, rest
     return first, rest
 
 
@@ -298,3 +302,87 @@ def propagate_sets(
             for q in range(g.shape[1]):
                 out[j, i, q] = g[i, q]
     return cs, out
+
+
+@njit(**_NJIT)
+def _with_backup(
+    c: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    accel_max: float,
+    rate_max: float,
+    rest_steps: int,
+    max_steps: int,
+) -> np.ndarray:
+    """The inputs (M + 1, 2) of a certificate: u, then the backup after it (safety.backup_after)."""
+    backup = backup_inputs(c[3] + dt * u[1], u[0], dt, accel_max, rate_max, rest_steps, max_steps)
+    out = np.empty((backup.shape[0] + 1, 2))
+    out[0, 0], out[0, 1] = u[0], u[1]
+    out[1:] = backup
+    return out
+
+
+@njit(**_NJIT)
+def first_certified(
+    c: np.ndarray,
+    Gs: np.ndarray,
+    cands: np.ndarray,
+    b_w: np.ndarray,
+    dt: float,
+    L: float,
+    limit: int,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+    accel_max: float,
+    rate_max: float,
+    rest_steps: int,
+    max_steps: int,
+) -> tuple[int, int]:
+    """(candidate, set) of the first candidate (K, 2), in order, certified from one of the sets
+    Z(c, Gs[s]) (S, 4, m), tried in order; (-1, -1) if none: the loop of SafetyFilter.hold."""
+    for i in range(cands.shape[0]):
+        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps)
+        for s in range(Gs.shape[0]):
+            verdict = propagate_certify(
+                c, Gs[s], inputs, b_w, dt, L, limit, obstacles, r_vehicle, margin, workspace
+            )
+            if verdict == CERTIFIED:
+                return i, s
+    return -1, -1
+
+
+@njit(**_NJIT)
+def widest_certified(
+    c: np.ndarray,
+    Gs: np.ndarray,
+    cands: np.ndarray,
+    b_w: np.ndarray,
+    dt: float,
+    L: float,
+    limit: int,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    margin: float,
+    workspace: np.ndarray,
+    accel_max: float,
+    rate_max: float,
+    rest_steps: int,
+    max_steps: int,
+) -> int:
+    """The candidate (K, 2) certified from one of the sets Z(c, Gs[s]) whose slack after R_1 is
+    the largest (propagate_slack; the first of equals), -1 if none: SafetyFilter.override's
+    loop. A candidate's propagation stops once it cannot beat the best so far."""
+    best_i = -1
+    best = -math.inf
+    for i in range(cands.shape[0]):
+        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps)
+        for s in range(Gs.shape[0]):
+            floor = best if best_i >= 0 and best > 0.0 else 0.0
+            first, rest = propagate_slack(
+                c, Gs[s], inputs, b_w, dt, L, limit, obstacles, r_vehicle, margin, workspace, floor
+            )
+            if first > 0.0 and rest > 0.0 and (best_i < 0 or rest > best):
+                best_i, best = i, rest
+    return best_i
