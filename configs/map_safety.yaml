@@ -37,5 +37,8 @@ safety:              # the documented defaults (smfbench/config.py SafetyParams,
   order: 4.0         # zonotope order kept in the propagation (generators per dimension)
   kappa_sigma: 3.0   # ukf_mpc_safe / r_mpc_safe: the k-sigma box certified (a heuristic)
   choice: widest     # the override: the certified candidate with the widest slack, the hold near rest (brake: braking only)
-  reverse_speed: 0.3 # the candidates' nominal speed floor is -0.3 m/s (reversing away)
+  reverse_speed: 0.5 # the candidates' nominal speed floor is -0.5 m/s (reversing away)
+  hold_range_m: 0.5  # the hold backs away from an obstacle or edge nearer than this (beyond the vehicle radius)
+  hold_retreat: 0.1  # ... every state of the set at 0.1 m/s or more
+  hold_backup: target  # the hold's backups end at its target speed
 controllers: [smf_zono_mpc, smf_zono_mpc_safe, smf_mpc, smf_mpc_safe, ukf_mpc, ukf_mpc_safe, r_mpc, r_mpc_safe]

@@ -394,7 +394,10 @@ class SafetyParams(Strict):
     order: Annotated[float, Field(ge=1, le=50, allow_inf_nan=False)] = 4.0  # generators / dim
     kappa_sigma: PosFloat = 3.0  # UKF-based controllers: the k-sigma box certified (heuristic)
     choice: Literal["widest", "brake"] = "widest"  # the override (docs/safety.md)
-    reverse_speed: NonNegFloat = 0.3  # "widest": the candidates' nominal speed floor is -this, m/s
+    reverse_speed: NonNegFloat = 0.5  # "widest": the candidates' nominal speed floor is -this, m/s
+    hold_backup: Literal["target", "rest"] = "target"  # the hold's backup ends at its target speed
+    hold_range_m: NonNegFloat = 0.5  # the hold backs away from a threat nearer than this, m
+    hold_retreat: NonNegFloat = 0.1  # ... with every state of the set at this speed or more, m/s
 
 
 class NavigationConfig(Strict):

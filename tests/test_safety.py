@@ -184,7 +184,7 @@ def test_override_candidates_respect_the_input_limits():
             assert abs(d) <= m.delta_max + 1e-15 and abs(d - u_prev[0]) <= m.delta_rate_max + 1e-12
             assert abs(a) <= m.accel_max + 1e-15
         for _, a in cands[1:]:
-            assert -0.3 - 1e-12 <= c[3] + DT * a <= m.v_max + 1e-12
+            assert -0.5 - 1e-12 <= c[3] + DT * a <= m.v_max + 1e-12  # reverse_speed
         assert len({(float(d), float(a)) for d, a in cands}) == len(cands)
     assert len(_filter(choice="brake").candidates(c, u_prev)) == 1
     # reversing is a candidate from rest, not with reverse_speed 0
@@ -207,7 +207,7 @@ def test_hold_brings_every_state_of_the_set_to_rest_towards_the_obstacle(side):
     o = c[:2] + side * 1.2 * np.array([math.cos(theta), math.sin(theta)])
     scene = cfg.scene.model_copy(update={"obstacles": [[o[0], o[1], 0.5]]})
     sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
-    assert sf.robust_target(c, G) == pytest.approx(-side * 0.09)
+    assert sf.robust_target(c, G) == pytest.approx(-side * (0.09 + 0.1))  # r_v + hold_retreat
     ok, u, _ = sf.hold([(c, G)], np.zeros(2))
     assert ok
     X = c + _samples(rng, 4, 4000) @ G.T

@@ -24,6 +24,8 @@ from smfbench.estimators import zonotope as zono
 from smfbench.mpc import skernels as sk
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wrap_angle
 
+HOLD_PROBE_M = 0.1  # robust_target: how far the set is moved along its heading to compare gaps
+
 
 def ellipsoid_zonotope(P: np.ndarray) -> np.ndarray:
     """Generators (n, n) of a zonotope containing E(0, P): P's principal axes times sqrt(eig).
@@ -106,13 +108,15 @@ class SafetyFilter:
         self.r_vehicle = float(scene.vehicle_radius)
         (x0, x1), (y0, y1) = scene.workspace
         self.workspace = np.array([x0, x1, y0, y1], float)
+        self._workspace_list = [float(v) for v in self.workspace]
         self.b_w = np.ascontiguousarray(np.asarray(process_bound, float))
         self.limit = max(int(math.floor(params.order * 4 + 1e-9)), 4)
         self.backup = np.zeros((0, 2))  # the remaining inputs of the last certified backup
         self.stats = SafetyStats()
 
-    def backup_after(self, c: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The backup's inputs (M, 2) after applying u (2,) from the nominal state c (4,)."""
+    def backup_after(self, c: np.ndarray, u: np.ndarray, v_target: float = 0.0) -> np.ndarray:
+        """The backup's inputs (M, 2) after applying u (2,) from the nominal state c (4,), to
+        the nominal speed v_target (0: rest)."""
         v1 = float(c[3]) + self.m.dt * float(u[1])
         return sk.backup_inputs(
             v1,
@@ -122,11 +126,15 @@ class SafetyFilter:
             self.m.delta_rate_max,
             self.p.rest_steps,
             self.p.max_backup_steps,
+            v_target,
         )
 
-    def certify(self, c: np.ndarray, G: np.ndarray, u: np.ndarray) -> tuple[bool, np.ndarray]:
-        """Whether u (2,) then its backup is safe from Z(c, G); and that backup (M, 2)."""
-        backup = self.backup_after(c, u)
+    def certify(
+        self, c: np.ndarray, G: np.ndarray, u: np.ndarray, v_end: float = 0.0
+    ) -> tuple[bool, np.ndarray]:
+        """Whether u (2,) then its backup (to the nominal speed v_end) is safe from Z(c, G); and
+        that backup (M, 2)."""
+        backup = self.backup_after(c, u, v_end)
         inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
         verdict = sk.propagate_certify(
             c,
@@ -144,12 +152,12 @@ class SafetyFilter:
         return verdict == sk.CERTIFIED, backup
 
     def certify_any(
-        self, sets: list[tuple[np.ndarray, np.ndarray]], u: np.ndarray
+        self, sets: list[tuple[np.ndarray, np.ndarray]], u: np.ndarray, v_end: float = 0.0
     ) -> tuple[bool, np.ndarray]:
         """certify from the first of several outer sets of the estimate that passes."""
         backup = None
         for c, G in sets:
-            ok, backup = self.certify(c, G, u)
+            ok, backup = self.certify(c, G, u, v_end)
             if ok:
                 return True, backup
         return False, backup
@@ -183,24 +191,34 @@ class SafetyFilter:
                     out.append(np.array([d, a]))
         return out
 
-    def robust_target(self, c: np.ndarray, G: np.ndarray) -> float:
-        """The nominal speed that brings the set's whole speed interval to rest on the side of the
-        nearest obstacle or workspace edge along the heading: -r_v if it lies ahead (no state of
-        the set moves towards it), +r_v if behind."""
-        r_v = float(np.abs(G[3]).sum())
-        x0, x1, y0, y1 = self.workspace.tolist()
-        cx, cy, th = float(c[0]), float(c[1]), float(c[THETA])
-        # the nearest point of each workspace edge, then of each obstacle, and its gap
-        points = [(x0, cy), (x1, cy), (cx, y0), (cx, y1)]
-        gaps = [cx - x0, x1 - cx, cy - y0, y1 - cy]
+    def _hull_gap(self, cx: float, cy: float, r0: float, r1: float) -> float:
+        """The smallest gap (m) of the box [cx -+ r0] x [cy -+ r1] to the workspace edges and
+        to the obstacles' discs."""
+        x0, x1, y0, y1 = self._workspace_list
+        gap = min(cx - r0 - x0, x1 - cx - r0, cy - r1 - y0, y1 - cy - r1)
         for ox, oy, r in self._obstacle_list:
-            points.append((ox, oy))
-            gaps.append(math.hypot(ox - cx, oy - cy) - r)
-        j = min(range(len(gaps)), key=gaps.__getitem__)  # the first smallest, as np.argmin
-        ahead = (points[j][0] - cx) * math.cos(th) + (points[j][1] - cy) * math.sin(th)
-        return -r_v if ahead >= 0.0 else r_v
+            e0, e1 = max(abs(ox - cx) - r0, 0.0), max(abs(oy - cy) - r1, 0.0)
+            gap = min(gap, math.hypot(e0, e1) - r)
+        return gap
 
-    def _search(self, kernel, sets: list[tuple[np.ndarray, np.ndarray]], cands: np.ndarray):
+    def robust_target(self, c: np.ndarray, G: np.ndarray) -> float:
+        """The hold's nominal speed. With an obstacle or workspace edge near the set (the gap
+        of its interval hull below r_vehicle + hold_range_m): -r_v if moving the hull back along
+        the heading by HOLD_PROBE_M widens its smallest gap more than moving it forward, else
+        +r_v (r_v the set's speed radius, at most reverse_speed): no state of the set moves the
+        other way. With none near: 0 (nominal rest). Gaps from the set, not its centre: a biased
+        centre (the adversarial error) would name another threat."""
+        r_v = min(float(np.abs(G[3]).sum()) + self.p.hold_retreat, self.p.reverse_speed)
+        r0, r1 = float(np.abs(G[0]).sum()), float(np.abs(G[1]).sum())
+        cx, cy, th = float(c[0]), float(c[1]), float(c[THETA])
+        if self._hull_gap(cx, cy, r0, r1) >= self.r_vehicle + self.p.hold_range_m:
+            return 0.0
+        dx, dy = HOLD_PROBE_M * math.cos(th), HOLD_PROBE_M * math.sin(th)
+        ahead = self._hull_gap(cx + dx, cy + dy, r0, r1)
+        behind = self._hull_gap(cx - dx, cy - dy, r0, r1)
+        return -r_v if behind >= ahead else r_v
+
+    def _search(self, kernel, sets: list[tuple[np.ndarray, np.ndarray]], cands: np.ndarray, *extra):
         """Run a compiled candidate search (skernels.first_certified / widest_certified) over
         the candidates (K, 2) and the outer sets (they share the centre and the shape)."""
         c = sets[0][0]
@@ -222,7 +240,15 @@ class SafetyFilter:
             m.delta_rate_max,
             self.p.rest_steps,
             self.p.max_backup_steps,
+            *extra,
         )
+
+    def end_speed(self, sets: list[tuple[np.ndarray, np.ndarray]]) -> float:
+        """The nominal speed every backup ends at: the hold's target near a threat (`hold_backup:
+        target`, `choice: widest`), else 0 (rest)."""
+        if self.p.choice != "widest" or self.p.hold_backup != "target":
+            return 0.0
+        return self.robust_target(*sets[0])
 
     def hold(
         self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
@@ -240,10 +266,13 @@ class SafetyFilter:
             return (steer_moved, abs(c0[3] + dt * cands[i][1] - target), i)
 
         ordered = [cands[i] for i in sorted(range(len(cands)), key=preference)]
-        i, _ = self._search(sk.first_certified, sets, np.array(ordered))
+        # the hold's backups end at the target speed too (the set's interval at rest on the
+        # threat's side), not at a nominal rest that leaves part of it moving towards it
+        v_end = target if self.p.hold_backup == "target" else 0.0
+        i, _ = self._search(sk.first_certified, sets, np.array(ordered), v_end)
         if i < 0:
             return False, ordered[0], None
-        return True, ordered[i], self.backup_after(c0, ordered[i])
+        return True, ordered[i], self.backup_after(c0, ordered[i], v_end)
 
     def override(
         self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
@@ -263,10 +292,11 @@ class SafetyFilter:
             return ok, cands[0], backup
         if abs(c0[3]) <= np.abs(G0[3]).sum():
             return self.hold(sets, u_prev)
-        i = self._search(sk.widest_certified, sets, np.array(cands))
+        v_end = self.end_speed(sets)
+        i = self._search(sk.widest_certified, sets, np.array(cands), v_end)
         if i < 0:
             return self.hold(sets, u_prev)
-        return True, cands[i], self.backup_after(c0, cands[i])
+        return True, cands[i], self.backup_after(c0, cands[i], v_end)
 
     def filter(self, est, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The input to apply (2,): u if certified, else a backup input (docs/safety.md).
@@ -280,7 +310,7 @@ class SafetyFilter:
             est, self.estimator, self.representation, self.margin, self.p, self.margin_constant
         )
         st = self.stats
-        ok, backup = self.certify_any(sets, u)
+        ok, backup = self.certify_any(sets, u, self.end_speed(sets))
         if ok:
             self.backup = backup
             applied, overrode = u, False

@@ -34,26 +34,29 @@ def backup_inputs(
     rate_max: float,
     rest_steps: int,
     max_steps: int,
+    v_target: float = 0.0,
 ) -> np.ndarray:
     """The backup's inputs (M, 2) from nominal speed v0 with steering delta0 last applied.
 
     Each step: the steering moves towards 0 by at most rate_max, the acceleration is
-    clip(-v/dt, -a_max, a_max) of the nominal speed v (full braking, the last braking step lands
-    on v = 0; a negative v is brought up to 0); once |v| <= 1e-9 the backup holds rest_steps
-    more steps (a = clip(-v/dt), 0 up to rounding). At most max_steps inputs.
+    clip(-(v - v_target)/dt, -a_max, a_max) of the nominal speed v (full braking, the last
+    braking step lands on v = v_target; a speed below it is brought up); once
+    |v - v_target| <= 1e-9 the backup holds rest_steps more steps there. v_target 0 is rest;
+    the safety filter's hold uses -+ the set's speed radius (its whole speed interval at rest on
+    one side). At most max_steps inputs.
     """
     out = np.empty((max_steps, 2))
     v, delta = v0, delta0
     rest = 0
     n = 0
     while n < max_steps:
-        if abs(v) <= _REST_SPEED:
+        if abs(v - v_target) <= _REST_SPEED:
             if rest >= rest_steps:
                 break
             rest += 1
         step = delta if abs(delta) <= rate_max else math.copysign(rate_max, delta)
         delta = delta - step
-        a = -v / dt
+        a = -(v - v_target) / dt
         a = a if a <= accel_max else accel_max
         a = a if a >= -accel_max else -accel_max
         out[n, 0], out[n, 1] = delta, a
@@ -313,9 +316,12 @@ def _with_backup(
     rate_max: float,
     rest_steps: int,
     max_steps: int,
+    v_target: float = 0.0,
 ) -> np.ndarray:
     """The inputs (M + 1, 2) of a certificate: u, then the backup after it (safety.backup_after)."""
-    backup = backup_inputs(c[3] + dt * u[1], u[0], dt, accel_max, rate_max, rest_steps, max_steps)
+    backup = backup_inputs(
+        c[3] + dt * u[1], u[0], dt, accel_max, rate_max, rest_steps, max_steps, v_target
+    )
     out = np.empty((backup.shape[0] + 1, 2))
     out[0, 0], out[0, 1] = u[0], u[1]
     out[1:] = backup
@@ -339,11 +345,13 @@ def first_certified(
     rate_max: float,
     rest_steps: int,
     max_steps: int,
+    v_target: float = 0.0,
 ) -> tuple[int, int]:
     """(candidate, set) of the first candidate (K, 2), in order, certified from one of the sets
-    Z(c, Gs[s]) (S, 4, m), tried in order; (-1, -1) if none: the loop of SafetyFilter.hold."""
+    Z(c, Gs[s]) (S, 4, m), tried in order, each with its backup to v_target; (-1, -1) if none:
+    the loop of SafetyFilter.hold."""
     for i in range(cands.shape[0]):
-        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps)
+        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps, v_target)
         for s in range(Gs.shape[0]):
             verdict = propagate_certify(
                 c, Gs[s], inputs, b_w, dt, L, limit, obstacles, r_vehicle, margin, workspace
@@ -370,6 +378,7 @@ def widest_certified(
     rate_max: float,
     rest_steps: int,
     max_steps: int,
+    v_target: float = 0.0,
 ) -> int:
     """The candidate (K, 2) certified from one of the sets Z(c, Gs[s]) whose slack after R_1 is
     the largest (propagate_slack; the first of equals), -1 if none: SafetyFilter.override's
@@ -377,7 +386,7 @@ def widest_certified(
     best_i = -1
     best = -math.inf
     for i in range(cands.shape[0]):
-        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps)
+        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps, v_target)
         for s in range(Gs.shape[0]):
             floor = best if best_i >= 0 and best > 0.0 else 0.0
             first, rest = propagate_slack(

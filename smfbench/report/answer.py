@@ -12,7 +12,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from smfbench.report.data import Loaded, NavStudy
-from smfbench.report.map_sections import DEFAULT_PAIR, paired_cells
 from smfbench.report.narrative import (
     ALPHA,
     PAPER_SMF_MIXED,
@@ -152,24 +151,6 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
     )
 
 
-def map_answer(loaded: Loaded, links: Links) -> str | None:
-    """The navigation map on random scenes: in how many cells each of the pair wins."""
-    maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
-    if not maps:
-        return None
-    m = maps[0]
-    df = paired_cells(m, DEFAULT_PAIR)
-    a, b = DEFAULT_PAIR
-    wins_a = int((df["verdict"] == f"{a} better").sum())
-    wins_b = int((df["verdict"] == f"{b} better").sum())
-    return (
-        f"- **Random scenes** (`{m.path.name}`, {len(df)} settings of noise family x bound): "
-        f"{b} arrives significantly more often than {a} in {wins_b} settings, {a} than {b} in "
-        f"{wins_a} (exact McNemar, Holm over the settings). "
-        + links.to(f"Map {m.path.name}: success rate {a} - {b}")
-    )
-
-
 def payoff_answer(loaded: Loaded, links: Links) -> str | None:
     """Where set membership pays off: the count, and the clearest SMF win on collisions."""
     found = payoff_tests(loaded)
@@ -277,13 +258,46 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     return text + ". " + links.to(f"Frontier {m.label}: arrivals at a collision budget")
 
 
+def safety_answer(loaded: Loaded, links: Links) -> str | None:
+    """The first map with controllers behind the safety filter: over its bounded cells, the
+    set-based filtered controllers' collisions and arrivals beside their unfiltered selves."""
+    from smfbench.report.safety_sections import safety_rows
+    from smfbench.store.stats import wilson_interval
+
+    for m in loaded.map_data():
+        df = safety_rows(m)
+        if df.empty:
+            continue
+        bounded = df[df["bounded"]]
+        per = []
+        for ctrl, g in bounded.groupby("controller", sort=False):
+            if not ctrl.startswith("smf"):
+                continue
+            n, k = int(g["n"].sum()), int(g["collisions"].sum())
+            per.append(
+                f"{ctrl} {k} collisions in {n} (<= {100 * wilson_interval(k, n)[1]:.1f}%), "
+                f"arrives in {_pct(int(g['reached'].sum()), n)}"
+            )
+        if not per:
+            continue
+        return (
+            f"- **Behind the safety filter** (`{m.path.name}`, {bounded['cell'].nunique()} "
+            "bounded-noise settings, collisions counted from the true trajectories, Wilson 95% "
+            "upper bound): "
+            + "; ".join(per)
+            + ". "
+            + links.to(f"Map {m.path.name}: safety and liveness behind the safety filter")
+        )
+    return None
+
+
 ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
     frontier_answer,
+    safety_answer,
     paper_answer,
     estimate_answer,
     guarantee_answer,
     zonotope_answer,
-    map_answer,
     payoff_answer,
     failures_answer,
 ]
