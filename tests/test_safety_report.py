@@ -1,0 +1,114 @@
+"""The report's safety-filter tables (smfbench/report/safety_sections.py) on a synthetic map:
+the counts by hand, the McNemar p against scipy's exact binomial test, the Wilson bound against
+its closed form, and the narrative's sums over bounded and unbounded cells."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from scipy.stats import binomtest
+
+from smfbench.report.data import Loaded, MapCell, MapData, NavStudy
+from smfbench.report.narrative import safety_bullet
+from smfbench.report.safety_sections import pair_rows, safety_rows, safety_sections
+
+
+def _study(noise: str, rows: list[tuple]) -> NavStudy:
+    cols = ["controller", "trial", "outcome", "steps", "safety_overrides", "safety_max_run"]
+    t = pd.DataFrame([r[:6] for r in rows], columns=cols)
+    t["safety_lapse_step"] = [r[6] for r in rows]
+    t["success"] = t["outcome"] == "reached"
+    meta = {"config": {"noise": {"process": {"type": "uniform"}, "measurement": {"type": noise}}}}
+    return NavStudy(Path(noise), meta, t, noise, ["x_safe", "x"])
+
+
+def _rows(ctrl: str, outcomes: list[str], lapse: list[float | None], filtered: bool):
+    return [
+        (ctrl, i, o, 100, 3 if filtered else 0, 2 if filtered else 0, lapse[i])
+        for i, o in enumerate(outcomes)
+    ]
+
+
+def _map() -> MapData:
+    R, C, T = "reached", "collision", "timeout"
+    nan = None
+    # bounded cell: the filtered controller collides once, after a lapse at step 50 (deciding
+    # step 100), and times out where its unfiltered self arrives or collides
+    safe = [R, R, T, T, T, C, R, R, R, R]
+    plain = [R, R, R, C, C, C, C, R, R, R]
+    lapse = [nan] * 5 + [50.0] + [nan] * 4
+    uniform = _study(
+        "uniform", _rows("x_safe", safe, lapse, True) + _rows("x", plain, [nan] * 10, False)
+    )
+    # a cell outside the bounds: the filtered controller collides before its lapse (at 150)
+    mixed = _study(
+        "mixed",
+        _rows("x_safe", [C] + [R] * 9, [150.0] + [nan] * 9, True)
+        + _rows("x", [R] * 10, [nan] * 10, False),
+    )
+    cells = [
+        MapCell("type=uniform", 0, 0, "uniform", 1, uniform),
+        MapCell("type=mixed", 1, 0, "mixed", 1, mixed),
+    ]
+    spec = {
+        "x": {"key": "noise.measurement.type", "values": ["uniform", "mixed"]},
+        "y": {"key": "k", "values": [1]},
+    }
+    return MapData(Path("synthetic"), spec, "navigation", cells, "synthetic")
+
+
+def test_safety_rows_count_by_hand():
+    df = safety_rows(_map()).set_index(["cell", "controller"])
+    u = df.loc[("type=uniform", "x_safe")]
+    assert (u.n, u.collisions, u.collisions_after_lapse, u.reached, u.timeout) == (10, 1, 1, 6, 3)
+    assert u.bounded and u.lapsed_trials == 1 and u.overrides_mean == 3 and u.max_run == 2
+    # Wilson 95% upper bound of 1 in 10, closed form
+    z, p, n = 1.959963984540054, 0.1, 10
+    hi = (p + z * z / (2 * n) + z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))) / (
+        1 + z * z / n
+    )
+    assert u.collision_hi == pytest.approx(hi, rel=1e-9)
+    x = df.loc[("type=uniform", "x")]
+    assert (x.collisions, x.reached) == (4, 6) and math.isnan(x.overrides_mean)
+    m = df.loc[("type=mixed", "x_safe")]
+    assert not m.bounded and m.collisions == 1 and m.collisions_after_lapse == 0
+
+
+def test_pairs_are_exact_mcnemar_with_holm():
+    p = pair_rows(_map()).set_index("cell")
+    u = p.loc["type=uniform"]
+    assert (
+        u.reached_filtered,
+        u.reached_unfiltered,
+        u.collisions_filtered,
+        u.collisions_unfiltered,
+    ) == (6, 6, 1, 4)
+    # arrivals: the exact McNemar p is the two-sided binomial test on the discordant trials
+    safe = [1, 1, 0, 0, 0, 0, 1, 1, 1, 1]
+    plain = [1, 1, 1, 0, 0, 0, 0, 1, 1, 1]
+    b = sum(s and not q for s, q in zip(safe, plain, strict=True))
+    c = sum(q and not s for s, q in zip(safe, plain, strict=True))
+    want = binomtest(min(b, c), b + c, 0.5).pvalue if b + c else 1.0
+    assert u.p_reached == pytest.approx(want, rel=1e-12)
+    # collisions: discordant 0 vs 3 -> exact p = 2 * 0.5^3
+    assert u.p_collisions == pytest.approx(0.25, rel=1e-12)
+    # Holm over the two rows of each column: the smaller p times 2, then monotone
+    pc = sorted(p["p_collisions"])
+    assert sorted(p["p_collisions_holm"])[0] == pytest.approx(min(1.0, 2 * pc[0]))
+
+
+def test_sections_and_the_narrative_bullet():
+    m = _map()
+    first, second = safety_sections(m)
+    assert len(first.rows) == 4 and len(second.rows) == 2
+    assert first.rows[0][5] == "1 (<= 40.4%)"  # 1 of 10, Wilson upper 40.4%
+    text = safety_bullet(Loaded([], [], [], []))
+    assert text is None
+    loaded = Loaded([], [], [], [Path("synthetic")])
+    loaded._map_data = [m]
+    bullet = safety_bullet(loaded)
+    assert "bounded cells (1): x_safe 1 collisions in 10 episodes" in bullet
+    assert "Cells outside the bounds (1): x_safe 1 collisions in 10 episodes" in bullet
