@@ -107,6 +107,21 @@ def _time_update(
 
 
 @njit(**_NJIT)
+def _position_vertices(G: np.ndarray) -> np.ndarray:
+    """The vertices of the position zonogon Z(0, G[:2]) (mpc/zkernels.vertices_2d)."""
+    m = G.shape[1]
+    G2 = np.empty((2, m))
+    ang = np.empty(m)
+    for j in range(m):
+        g0, g1 = G[0, j], G[1, j]
+        G2[0, j], G2[1, j] = g0, g1
+        if g1 < 0 or (g1 == 0 and g0 < 0):
+            g0, g1 = -g0, -g1
+        ang[j] = math.atan2(g1, g0)
+    return vertices_2d(G2, ang)
+
+
+@njit(**_NJIT)
 def _position_clear(
     c: np.ndarray,
     G: np.ndarray,
@@ -138,15 +153,7 @@ def _position_clear(
         if math.sqrt(e0 * e0 + e1 * e1) > need:
             continue
         if not have_v:
-            G2 = np.empty((2, m))
-            ang = np.empty(m)
-            for j in range(m):
-                g0, g1 = G[0, j], G[1, j]
-                G2[0, j], G2[1, j] = g0, g1
-                if g1 < 0 or (g1 == 0 and g0 < 0):
-                    g0, g1 = -g0, -g1
-                ang[j] = math.atan2(g1, g0)
-            V = vertices_2d(G2, ang)
+            V = _position_vertices(G)
             have_v = True
         if not _clearance(V, d0, d1, dummy, 0) > need:
             return False
@@ -217,15 +224,7 @@ def _position_slack(
         if math.sqrt(e0 * e0 + e1 * e1) - need >= best:
             continue
         if not have_v:
-            G2 = np.empty((2, m))
-            ang = np.empty(m)
-            for j in range(m):
-                g0, g1 = G[0, j], G[1, j]
-                G2[0, j], G2[1, j] = g0, g1
-                if g1 < 0 or (g1 == 0 and g0 < 0):
-                    g0, g1 = -g0, -g1
-                ang[j] = math.atan2(g1, g0)
-            V = vertices_2d(G2, ang)
+            V = _position_vertices(G)
             have_v = True
         slack = _clearance(V, d0, d1, dummy, 0) - need
         if slack < best:
