@@ -112,3 +112,17 @@ def test_sections_and_the_narrative_bullet():
     bullet = safety_bullet(loaded)
     assert "bounded cells (1): x_safe 1 collisions in 10 episodes" in bullet
     assert "Cells outside the bounds (1): x_safe 1 collisions in 10 episodes" in bullet
+
+
+def test_maps_without_the_filter_have_no_safety_tables():
+    """A filter-study map (its cells have no trials) and a map without filtered controllers."""
+    from smfbench.report.data import FilterStudy
+
+    cell = MapCell("a", 0, 0, "a", 1, FilterStudy(Path("f"), {}, pd.DataFrame()))
+    filt = MapData(Path("f"), {"x": {"key": "k"}, "y": {"key": "k"}}, "filter", [cell], "f")
+    assert safety_rows(filt).empty and pair_rows(filt).empty and safety_sections(filt) == []
+    m = _map()
+    for c in m.cells:
+        c.study.trials = c.study.trials[c.study.trials["controller"] == "x"]
+        c.study.controllers = ["x"]
+    assert safety_sections(m) == []

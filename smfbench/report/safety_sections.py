@@ -51,9 +51,10 @@ def safety_rows(m: MapData) -> pd.DataFrame:
     it): episodes, collisions, Wilson upper bound, collisions after a lapse, arrivals,
     timeouts, exits, mean overrides, longest run of overrides, trials with a lapse."""
     rows = []
-    for c in m.cells:
+    names = filtered_controllers(m)
+    for c in m.cells if names else []:
         t = c.study.trials
-        for name in filtered_controllers(m):
+        for name in names:
             for ctrl, filtered in ((name, True), (name.removesuffix(SAFE_SUFFIX), False)):
                 g = t[t["controller"] == ctrl]
                 if g.empty:
@@ -91,9 +92,10 @@ def pair_rows(m: MapData) -> pd.DataFrame:
     """Per cell, each filtered controller against its unfiltered self on the trials both ran:
     arrivals and collisions of each, the exact McNemar test of each, Holm over the rows."""
     rows = []
-    for c in m.cells:
+    names = filtered_controllers(m)
+    for c in m.cells if names else []:
         t = c.study.trials
-        for name in filtered_controllers(m):
+        for name in names:
             base = name.removesuffix(SAFE_SUFFIX)
             if not {name, base} <= set(t["controller"]):
                 continue
