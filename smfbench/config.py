@@ -382,10 +382,11 @@ class SafetyParams(Strict):
     """The predictive safety filter of the controllers with `safety: backup` (docs/safety.md).
 
     The backup brakes at the full rate to nominal rest (a = clip(-v/dt, -a_max, a_max) of the
-    nominal speed), the steering returned towards 0 at the rate limit, then holds (a = 0) for
-    `rest_steps` steps; the certificate propagates the estimate's set through the candidate input
-    and the whole backup and demands every position set clear of every obstacle and inside the
-    workspace.
+    nominal speed; near a threat to the hold's backing-away speed), the steering returned towards
+    0 at the rate limit, then holds for `rest_steps` steps; the certificate propagates the
+    estimate's set through the candidate input and the whole backup and demands every position
+    set clear of every obstacle and inside the workspace. `choice`, `reverse_speed` and the
+    `hold_*` keys choose the input that replaces an uncertified one (docs/safety.md).
     """
 
     rest_steps: Annotated[int, Field(ge=0)] = 1  # steps at rest certified after the nominal stop

@@ -1,9 +1,12 @@
 """Predictive safety filter (DESIGN.md 10, docs/safety.md): a controller's input is applied only
 when the backup manoeuvre from the state it leads to is certified safe for every state in the
-estimate's set; otherwise the next input of the last certified backup is applied.
+estimate's set; otherwise a certified candidate input replaces it (steering or reversing away,
+the widest slack while moving, the hold near rest), else the next input of the last certified
+backup.
 
-The backup (skernels.backup_inputs): full braking to nominal rest with the steering returned
-towards 0 at the rate limit, then `rest_steps` steps at rest. The certificate
+The backup (skernels.backup_inputs): full braking to nominal rest (near a threat: to the hold's
+backing-away speed) with the steering returned towards 0 at the rate limit, then `rest_steps`
+steps there. The certificate
 (skernels.propagate_certify): the set through the candidate input and the backup with the
 zonotopic SMF's rigorous time update, every position set clear of every obstacle and inside the
 workspace. The set: the zonotope of the zonotopic SMF; for the ellipsoidal SMF the outer
