@@ -208,7 +208,8 @@ def test_hold_brings_every_state_of_the_set_to_rest_towards_the_obstacle(side):
     scene = cfg.scene.model_copy(update={"obstacles": [[o[0], o[1], 0.5]]})
     sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
     assert sf.robust_target(c, G) == pytest.approx(-side * (0.09 + 0.1))  # r_v + hold_retreat
-    ok, u, _ = sf.hold([(c, G)], np.zeros(2))
+    target, v_end = sf.targets([(c, G)])
+    ok, u, _ = sf.hold([(c, G)], sf.candidates(c, np.zeros(2)), target, v_end)
     assert ok
     X = c + _samples(rng, 4, 4000) @ G.T
     v_next = np.array([step_one(x, u, DT, L)[3] for x in X])

@@ -246,22 +246,26 @@ class SafetyFilter:
             *extra,
         )
 
-    def end_speed(self, sets: list[tuple[np.ndarray, np.ndarray]]) -> float:
-        """The nominal speed every backup ends at: the hold's target near a threat (`hold_backup:
-        target`, `choice: widest`), else 0 (rest)."""
-        if self.p.choice != "widest" or self.p.hold_backup != "target":
-            return 0.0
-        return self.robust_target(*sets[0])
+    def targets(self, sets: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
+        """Once per step: (the hold's speed, robust_target; the speed every backup ends at: the
+        hold's near a threat with `hold_backup: target`, else 0, rest). `choice: brake`: (0, 0)."""
+        if self.p.choice != "widest":
+            return 0.0, 0.0
+        target = self.robust_target(*sets[0])
+        return target, (target if self.p.hold_backup == "target" else 0.0)
 
     def hold(
-        self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
+        self,
+        sets: list[tuple[np.ndarray, np.ndarray]],
+        cands: list[np.ndarray],
+        target: float,
+        v_end: float,
     ) -> tuple[bool, np.ndarray, np.ndarray | None]:
         """The override near rest: (certified, input, backup). The candidates in order of
-        preference (steering towards 0 first, then the nominal next speed nearest robust_target);
-        the first certified from any outer set; with none, the most preferred, uncertified."""
-        c0, G0 = sets[0]
-        target = self.robust_target(c0, G0)
-        cands = self.candidates(c0, u_prev)
+        preference (steering towards 0 first, then the nominal next speed nearest the hold's
+        target, robust_target); the first certified from any outer set, its backup ending at
+        v_end; with none, the most preferred, uncertified."""
+        c0 = sets[0][0]
         dt = self.m.dt
 
         def preference(i: int) -> tuple:
@@ -269,18 +273,20 @@ class SafetyFilter:
             return (steer_moved, abs(c0[3] + dt * cands[i][1] - target), i)
 
         ordered = [cands[i] for i in sorted(range(len(cands)), key=preference)]
-        # the hold's backups end at the target speed too (the set's interval at rest on the
-        # threat's side), not at a nominal rest that leaves part of it moving towards it
-        v_end = target if self.p.hold_backup == "target" else 0.0
         i, _ = self._search(sk.first_certified, sets, np.array(ordered), v_end)
         if i < 0:
             return False, ordered[0], None
         return True, ordered[i], self.backup_after(c0, ordered[i], v_end)
 
     def override(
-        self, sets: list[tuple[np.ndarray, np.ndarray]], u_prev: np.ndarray
+        self,
+        sets: list[tuple[np.ndarray, np.ndarray]],
+        u_prev: np.ndarray,
+        target: float,
+        v_end: float,
     ) -> tuple[bool, np.ndarray, np.ndarray | None]:
-        """The input replacing an uncertified one: (certified, input, backup).
+        """The input replacing an uncertified one: (certified, input, backup); target is the
+        hold's speed (robust_target), v_end the speed the backups end at (SafetyFilter.targets).
 
         `choice: brake`: the braking candidate. `choice: widest`: while the set admits rest
         (|v_hat| <= its speed radius), the hold; otherwise, among the candidates and the outer
@@ -294,11 +300,10 @@ class SafetyFilter:
             ok, backup = self.certify_any(sets, cands[0])
             return ok, cands[0], backup
         if abs(c0[3]) <= np.abs(G0[3]).sum():
-            return self.hold(sets, u_prev)
-        v_end = self.end_speed(sets)
+            return self.hold(sets, cands, target, v_end)
         i = self._search(sk.widest_certified, sets, np.array(cands), v_end)
         if i < 0:
-            return self.hold(sets, u_prev)
+            return self.hold(sets, cands, target, v_end)
         return True, cands[i], self.backup_after(c0, cands[i], v_end)
 
     def filter(self, est, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -313,13 +318,14 @@ class SafetyFilter:
             est, self.estimator, self.representation, self.margin, self.p, self.margin_constant
         )
         st = self.stats
-        ok, backup = self.certify_any(sets, u, self.end_speed(sets))
+        target, v_end = self.targets(sets)
+        ok, backup = self.certify_any(sets, u, v_end)
         if ok:
             self.backup = backup
             applied, overrode = u, False
         else:
             overrode = True
-            renewed, fresh, backup = self.override(sets, u_prev)
+            renewed, fresh, backup = self.override(sets, u_prev, target, v_end)
             if renewed:
                 self.backup, applied = backup, fresh
             elif len(self.backup):
