@@ -523,5 +523,20 @@ def main() -> None:  # pragma: no cover - console entry
     try:
         app()
     except KeyboardInterrupt:
-        err_console.print("interrupted")
-        sys.exit(interrupt_exit())
+        _interrupted()
+    except SystemExit as exc:
+        if _typer_interrupt(exc):
+            _interrupted()
+        raise
+
+
+def _typer_interrupt(exc: SystemExit) -> bool:
+    """Whether typer turned a KeyboardInterrupt raised in a command (outside a study's loop,
+    e.g. while the config loads) into its silent exit 130."""
+    raised = exc.__context__
+    return exc.code == 130 and isinstance(getattr(raised, "__cause__", None), KeyboardInterrupt)
+
+
+def _interrupted() -> None:
+    err_console.print("interrupted")
+    sys.exit(interrupt_exit())

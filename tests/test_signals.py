@@ -171,3 +171,30 @@ def test_workers_are_capped_at_the_number_of_tasks(monkeypatch):
     monkeypatch.setattr(parallel, "parallel_config", spy)
     pids = list(parallel.imap_unordered(_pid, [(i,) for i in range(3)], jobs=1000))
     assert asked == [3] and len(pids) == 3 and os.getpid() not in pids
+
+
+_EARLY = """
+import os, signal, sys, time
+import smfbench.config
+def loading(*args, **kwargs):  # the stop signal arrives while the config loads
+    os.kill(os.getpid(), signal.{sig})
+    time.sleep(30)
+smfbench.config.load_navigation = loading
+from smfbench.cli import main
+sys.argv = ["smfbench", "run", {config!r}, "-q", "--out", {out!r}]
+main()
+"""
+
+
+@pytest.mark.parametrize(("sig", "code"), [("SIGTERM", 143), ("SIGINT", 130)])
+def test_a_stop_signal_before_the_study_starts_exits_with_its_code_and_says_so(tmp_path, sig, code):
+    # typer turns a KeyboardInterrupt raised in a command into a silent exit 130: SIGTERM's
+    # 143 and the message must survive it
+    out = tmp_path / "study"
+    script = _EARLY.format(sig=sig, config=GAUSSIAN, out=str(out))
+    proc = subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == code, proc.stderr
+    assert "interrupted" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not out.exists()
