@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from smfbench.errors import UserError
+from smfbench.stop import interrupt_exit, request_stop
 
 if TYPE_CHECKING:
     from smfbench.studies.failures import TrialErrors
@@ -499,27 +500,26 @@ def _backend(backend: str, scheduler: str | None, jobs: int | None):
     return dask_client(scheduler, jobs)
 
 
-INTERRUPT_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number
-_stopped_by: list[int] = []  # the stop signal received, if any
-
-
 def _stop(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
     """SIGTERM (what a batch scheduler sends) as Ctrl-C: the study keeps its finished trials.
     Further SIGTERMs are ignored while the command cleans up (a SIGKILL still stops it)."""
-    _stopped_by.append(signum)
+    request_stop(signum)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
-def interrupt_exit() -> int:
-    """The exit code of an interrupted command: 130 after Ctrl-C, 143 after SIGTERM."""
-    return INTERRUPT_EXIT[_stopped_by[0] if _stopped_by else signal.SIGINT]
+def _sigint(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
+    """Ctrl-C: recorded (smfbench.stop), then Python's KeyboardInterrupt."""
+    request_stop(signum)
+    raise KeyboardInterrupt
 
 
 def main() -> None:  # pragma: no cover - console entry
     """Entry point: Ctrl-C and SIGTERM end a command cleanly (parts kept, the resume hint, exit
     130 or 143), and no worker process outlives the command."""
     signal.signal(signal.SIGTERM, _stop)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started ignored
+        signal.signal(signal.SIGINT, _sigint)
     try:
         app()
     except KeyboardInterrupt:

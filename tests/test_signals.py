@@ -198,3 +198,42 @@ def test_a_stop_signal_before_the_study_starts_exits_with_its_code_and_says_so(t
     assert proc.returncode == code, proc.stderr
     assert "interrupted" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert not out.exists()
+
+
+_SWALLOWED = """
+import os, signal, sys
+import smfbench.cli as cli
+from smfbench.stop import request_stop
+from smfbench.studies.runner import PartStore
+
+def swallowed(signum, frame):  # the handler ran, its KeyboardInterrupt swallowed where it landed
+    request_stop(signum)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+cli._stop = swallowed
+write = PartStore.write
+
+def write_then_stop(self, res):  # SIGTERM once the first trial is stored
+    write(self, res)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+PartStore.write = write_then_stop
+sys.argv = ["smfbench", "run", {config!r}, "-n", "8", "--jobs", "2", "-q", "--out", {out!r},
+            "--set", "scene.max_time_s=2"]
+cli.main()
+"""
+
+
+@pytest.mark.slow
+def test_a_stop_whose_keyboard_interrupt_was_swallowed_still_ends_the_study(tmp_path):
+    # the handler's KeyboardInterrupt can land in any frame, and a frame may swallow it: the
+    # recorded signal ends the study at the next result all the same
+    out = tmp_path / "study"
+    script = _SWALLOWED.format(config=GAUSSIAN, out=str(out))
+    proc = subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 143, proc.stderr
+    assert "interrupted: 1 of 8 trials are stored" in proc.stderr and "--resume" in proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert not (out / "trials.parquet").exists()

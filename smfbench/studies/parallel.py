@@ -19,6 +19,8 @@ from rich.progress import (
 )
 from rich.text import Text
 
+from smfbench.stop import raise_if_stopped
+
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -117,17 +119,23 @@ def run_with_progress(
     show: bool = True,
     on_result: Callable[[Any], None] | None = None,
 ) -> list[Any]:
-    """Run every task, showing progress; results in finishing order (not kept if on_result)."""
+    """Run every task, showing progress; results in finishing order (not kept if on_result).
+    A stop signal ends it with KeyboardInterrupt even where its own was swallowed on the way
+    (smfbench.stop): at the next result, or after the last."""
     results: list[Any] = []
     sink = on_result or results.append
     iterator: Iterable[Any] = imap_unordered(fn, tasks, jobs, backend)
     if not show:
         for res in iterator:
             sink(res)
+            raise_if_stopped()
+        raise_if_stopped()
         return results
     with progress_bar(description) as bar:
         tid = bar.add_task(description, total=len(tasks) if isinstance(tasks, Sized) else None)
         for res in iterator:
             sink(res)
             bar.advance(tid)
+            raise_if_stopped()
+    raise_if_stopped()
     return results
