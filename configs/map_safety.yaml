@@ -41,4 +41,5 @@ safety:              # the documented defaults (smfbench/config.py SafetyParams,
   hold_range_m: 0.5  # the hold backs away from an obstacle or edge nearer than this (beyond the vehicle radius)
   hold_retreat: 0.1  # ... every state of the set at 0.1 m/s or more
   hold_backup: target  # the hold's backups end at its target speed
+  uncertified: widest  # with no candidate certified: the one whose tube is least violated
 controllers: [smf_zono_mpc, smf_zono_mpc_safe, smf_mpc, smf_mpc_safe, ukf_mpc, ukf_mpc_safe, r_mpc, r_mpc_safe]

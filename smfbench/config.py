@@ -399,6 +399,8 @@ class SafetyParams(Strict):
     hold_backup: Literal["target", "rest"] = "target"  # the hold's backup ends at its target speed
     hold_range_m: NonNegFloat = 0.5  # the hold backs away from a threat nearer than this, m
     hold_retreat: NonNegFloat = 0.1  # ... with every state of the set at this speed or more, m/s
+    # with no candidate certified: the one whose tube is least violated, or the hold's first
+    uncertified: Literal["widest", "preferred"] = "widest"
 
 
 class NavigationConfig(Strict):

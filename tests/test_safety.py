@@ -208,8 +208,9 @@ def test_hold_brings_every_state_of_the_set_to_rest_towards_the_obstacle(side):
     scene = cfg.scene.model_copy(update={"obstacles": [[o[0], o[1], 0.5]]})
     sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
     assert sf.robust_target(c, G) == pytest.approx(-side * (0.09 + 0.1))  # r_v + hold_retreat
+    cands = sf.candidates(c, np.zeros(2))
     target, v_end = sf.targets([(c, G)])
-    ok, u, _ = sf.hold([(c, G)], sf.candidates(c, np.zeros(2)), target, v_end)
+    ok, u, _ = sf.hold([(c, G)], cands, target, v_end)
     assert ok
     X = c + _samples(rng, 4, 4000) @ G.T
     v_next = np.array([step_one(x, u, DT, L)[3] for x in X])
@@ -324,6 +325,7 @@ def test_compiled_candidate_searches_match_a_plain_loop():
         want = next((k for k, u in enumerate(cands) if sf.certify(c, G, u)[0]), -1)
         assert i == want
         best, best_rest = -1, -math.inf
+        least, least_rest = -1, -math.inf  # certified or not: the least violated tube
         for k, u in enumerate(cands):
             inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
             first, rest = sk.propagate_slack(
@@ -331,7 +333,13 @@ def test_compiled_candidate_searches_match_a_plain_loop():
             )
             if first > 0 and rest > 0 and rest > best_rest:
                 best, best_rest = k, rest
-        assert sf._search(sk.widest_certified, sets, cands) == best
+            if rest > least_rest:
+                least, least_rest = k, rest
+        assert sf._search(sk.widest_certified, sets, cands) == (best, best_rest)
+        assert sf._search(sk.widest_certified, sets, cands, 0.0, False) == (least, least_rest)
+        if want < 0:  # none certified: the hold applies the least violated one, uncertified
+            ok, u, backup = sf.hold(sets, list(cands), 0.0, 0.0)
+            assert least >= 0 and not ok and backup is None and np.array_equal(u, cands[least])
         found["brake certified"] += want == 0
         found["widest is not the brake"] += best > 0
         found["none certified"] += want < 0

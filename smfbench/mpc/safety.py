@@ -264,7 +264,8 @@ class SafetyFilter:
         """The override near rest: (certified, input, backup). The candidates in order of
         preference (steering towards 0 first, then the nominal next speed nearest the hold's
         target, robust_target); the first certified from any outer set, its backup ending at
-        v_end; with none, the most preferred, uncertified."""
+        v_end; with none, uncertified, the candidate whose tube is least violated (the largest
+        slack after R_1, `uncertified: widest`) or the most preferred (`preferred`)."""
         c0 = sets[0][0]
         dt = self.m.dt
 
@@ -275,18 +276,22 @@ class SafetyFilter:
         ordered = [cands[i] for i in sorted(range(len(cands)), key=preference)]
         i, _ = self._search(sk.first_certified, sets, np.array(ordered), v_end)
         if i < 0:
+            if self.p.uncertified == "widest":
+                j, _ = self._search(sk.widest_certified, sets, np.array(cands), v_end, False)
+                return False, cands[max(j, 0)], None
             return False, ordered[0], None
         return True, ordered[i], self.backup_after(c0, ordered[i], v_end)
 
     def override(
         self,
         sets: list[tuple[np.ndarray, np.ndarray]],
-        u_prev: np.ndarray,
+        cands: list[np.ndarray],
         target: float,
         v_end: float,
     ) -> tuple[bool, np.ndarray, np.ndarray | None]:
-        """The input replacing an uncertified one: (certified, input, backup); target is the
-        hold's speed (robust_target), v_end the speed the backups end at (SafetyFilter.targets).
+        """The input replacing an uncertified one: (certified, input, backup); cands are the
+        candidates (self.candidates), target is the hold's speed (robust_target), v_end the speed
+        the backups end at (SafetyFilter.targets).
 
         `choice: brake`: the braking candidate. `choice: widest`: while the set admits rest
         (|v_hat| <= its speed radius), the hold; otherwise, among the candidates and the outer
@@ -295,13 +300,12 @@ class SafetyFilter:
         certified, the hold's choice.
         """
         c0, G0 = sets[0]
-        cands = self.candidates(c0, u_prev)
         if self.p.choice == "brake":
             ok, backup = self.certify_any(sets, cands[0])
             return ok, cands[0], backup
         if abs(c0[3]) <= np.abs(G0[3]).sum():
             return self.hold(sets, cands, target, v_end)
-        i = self._search(sk.widest_certified, sets, np.array(cands), v_end)
+        i, _ = self._search(sk.widest_certified, sets, np.array(cands), v_end)
         if i < 0:
             return self.hold(sets, cands, target, v_end)
         return True, cands[i], self.backup_after(c0, cands[i], v_end)
@@ -325,7 +329,8 @@ class SafetyFilter:
             applied, overrode = u, False
         else:
             overrode = True
-            renewed, fresh, backup = self.override(sets, u_prev, target, v_end)
+            cands = self.candidates(sets[0][0], u_prev)
+            renewed, fresh, backup = self.override(sets, cands, target, v_end)
             if renewed:
                 self.backup, applied = backup, fresh
             elif len(self.backup):

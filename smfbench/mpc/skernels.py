@@ -378,19 +378,26 @@ def widest_certified(
     rest_steps: int,
     max_steps: int,
     v_target: float = 0.0,
-) -> int:
-    """The candidate (K, 2) certified from one of the sets Z(c, Gs[s]) whose slack after R_1 is
-    the largest (propagate_slack; the first of equals), -1 if none: SafetyFilter.override's
-    loop. A candidate's propagation stops once it cannot beat the best so far."""
+    certified_only: bool = True,
+) -> tuple[int, float]:
+    """(The candidate (K, 2) certified from one of the sets Z(c, Gs[s]) whose slack after R_1
+    is the largest (propagate_slack; the first of equals), that slack): SafetyFilter.override's
+    loop; (-1, -inf) if none. certified_only=False: the largest slack after R_1 whether
+    certified or not (the least violated tube, for when none is certified). A candidate's
+    propagation stops once it cannot beat the best so far."""
     best_i = -1
     best = -math.inf
     for i in range(cands.shape[0]):
         inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps, v_target)
         for s in range(Gs.shape[0]):
-            floor = best if best_i >= 0 and best > 0.0 else 0.0
+            if certified_only:
+                floor = best if best_i >= 0 and best > 0.0 else 0.0
+            else:
+                floor = best if best_i >= 0 else -math.inf
             first, rest = propagate_slack(
                 c, Gs[s], inputs, b_w, dt, L, limit, obstacles, r_vehicle, margin, workspace, floor
             )
-            if first > 0.0 and rest > 0.0 and (best_i < 0 or rest > best):
+            passes = (first > 0.0 and rest > 0.0) or not certified_only
+            if passes and rest > -math.inf and (best_i < 0 or rest > best):
                 best_i, best = i, rest
-    return best_i
+    return best_i, best
