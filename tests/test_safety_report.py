@@ -110,8 +110,8 @@ def test_sections_and_the_narrative_bullet():
     loaded = Loaded([], [], [], [Path("synthetic")])
     loaded._map_data = [m]
     bullet = safety_bullet(loaded)
-    assert "bounded cells (1): x_safe 1 collisions in 10 episodes" in bullet
-    assert "Cells outside the bounds (1): x_safe 1 collisions in 10 episodes" in bullet
+    assert "bounded cells (1): x_safe 1 collision in 10 episodes" in bullet
+    assert "Cells outside the bounds (1): x_safe 1 collision in 10 episodes" in bullet
 
 
 def test_maps_without_the_filter_have_no_safety_tables():

@@ -16,6 +16,7 @@ from smfbench.report.narrative import (
     ALPHA,
     PAPER_SMF_MIXED,
     STATES,
+    _collisions,
     _counts,
     _filter_rows,
     _label,
@@ -275,7 +276,7 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
                 continue
             n, k = int(g["n"].sum()), int(g["collisions"].sum())
             per.append(
-                f"{ctrl} {k} collisions in {n} (<= {100 * wilson_interval(k, n)[1]:.1f}%), "
+                f"{ctrl} {_collisions(k)} in {n} (<= {100 * wilson_interval(k, n)[1]:.1f}%), "
                 f"arrives in {_pct(int(g['reached'].sum()), n)}"
             )
         if not per:

@@ -28,6 +28,10 @@ def _pct(k: int, n: int) -> str:
     return f"{100.0 * k / n:.0f}%" if n else "-"
 
 
+def _collisions(k: int) -> str:
+    return f"{k} collision" if k == 1 else f"{k} collisions"
+
+
 def _p(p: float) -> str:
     return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
 
@@ -545,7 +549,7 @@ def safety_bullet(loaded: Loaded) -> str | None:
                 n, k = int(g["n"].sum()), int(g["collisions"].sum())
                 hi = wilson_interval(k, n)[1]
                 text = (
-                    f"{ctrl} {k} collisions in {n} episodes (Wilson upper {100 * hi:.1f}%), "
+                    f"{ctrl} {_collisions(k)} in {n} episodes (Wilson upper {100 * hi:.1f}%), "
                     f"reached {_pct(int(g['reached'].sum()), n)}"
                 )
                 if bool(g["filtered"].iloc[0]):
