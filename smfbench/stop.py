@@ -17,11 +17,6 @@ def request_stop(signum: int) -> None:
     _received.append(signum)
 
 
-def stop_requested() -> bool:
-    """Whether a stop signal has been received."""
-    return bool(_received)
-
-
 def raise_if_stopped() -> None:
     """KeyboardInterrupt if a stop signal has been received."""
     if _received:
