@@ -501,16 +501,12 @@ def _backend(backend: str, scheduler: str | None, jobs: int | None):
 
 
 def _stop(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
-    """SIGTERM (what a batch scheduler sends) as Ctrl-C: the study keeps its finished trials.
-    Further SIGTERMs are ignored while the command cleans up (a SIGKILL still stops it)."""
+    """Ctrl-C, and SIGTERM (what a batch scheduler sends) as Ctrl-C: recorded (smfbench.stop),
+    then KeyboardInterrupt; the study keeps its finished trials. Further SIGTERMs are ignored
+    while the command cleans up (a SIGKILL still stops it)."""
     request_stop(signum)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise KeyboardInterrupt
-
-
-def _sigint(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signature
-    """Ctrl-C: recorded (smfbench.stop), then Python's KeyboardInterrupt."""
-    request_stop(signum)
+    if signum == signal.SIGTERM:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
@@ -519,7 +515,7 @@ def main() -> None:  # pragma: no cover - console entry
     130 or 143), and no worker process outlives the command."""
     signal.signal(signal.SIGTERM, _stop)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started ignored
-        signal.signal(signal.SIGINT, _sigint)
+        signal.signal(signal.SIGINT, _stop)
     try:
         app()
     except KeyboardInterrupt:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 from collections.abc import Callable, Iterable, Iterator, Sized
@@ -125,17 +126,13 @@ def run_with_progress(
     results: list[Any] = []
     sink = on_result or results.append
     iterator: Iterable[Any] = imap_unordered(fn, tasks, jobs, backend)
-    if not show:
+    with progress_bar(description) if show else contextlib.nullcontext() as bar:
+        total = len(tasks) if isinstance(tasks, Sized) else None
+        tid = bar.add_task(description, total=total) if bar is not None else None
         for res in iterator:
             sink(res)
-            raise_if_stopped()
-        raise_if_stopped()
-        return results
-    with progress_bar(description) as bar:
-        tid = bar.add_task(description, total=len(tasks) if isinstance(tasks, Sized) else None)
-        for res in iterator:
-            sink(res)
-            bar.advance(tid)
+            if bar is not None:
+                bar.advance(tid)
             raise_if_stopped()
     raise_if_stopped()
     return results
