@@ -257,7 +257,7 @@ class SafetyFilter:
     def hold(
         self,
         sets: list[tuple[np.ndarray, np.ndarray]],
-        cands: list[np.ndarray],
+        cands: np.ndarray,
         target: float,
         v_end: float,
     ) -> tuple[bool, np.ndarray, np.ndarray | None]:
@@ -268,16 +268,17 @@ class SafetyFilter:
         slack after R_1, `uncertified: widest`) or the most preferred (`preferred`)."""
         c0 = sets[0][0]
         dt = self.m.dt
+        cands = np.asarray(cands, dtype=float)
 
         def preference(i: int) -> tuple:
             steer_moved = i > 0 and cands[i][0] != cands[0][0]
             return (steer_moved, abs(c0[3] + dt * cands[i][1] - target), i)
 
-        ordered = [cands[i] for i in sorted(range(len(cands)), key=preference)]
-        i, _ = self._search(sk.first_certified, sets, np.array(ordered), v_end)
+        ordered = cands[sorted(range(len(cands)), key=preference)]
+        i, _ = self._search(sk.first_certified, sets, ordered, v_end)
         if i < 0:
             if self.p.uncertified == "widest":
-                j, _ = self._search(sk.widest_certified, sets, np.array(cands), v_end, False)
+                j, _ = self._search(sk.widest_certified, sets, cands, v_end, False)
                 return False, cands[max(j, 0)], None
             return False, ordered[0], None
         return True, ordered[i], self.backup_after(c0, ordered[i], v_end)
@@ -285,13 +286,13 @@ class SafetyFilter:
     def override(
         self,
         sets: list[tuple[np.ndarray, np.ndarray]],
-        cands: list[np.ndarray],
+        cands: np.ndarray,
         target: float,
         v_end: float,
     ) -> tuple[bool, np.ndarray, np.ndarray | None]:
         """The input replacing an uncertified one: (certified, input, backup); cands are the
-        candidates (self.candidates), target is the hold's speed (robust_target), v_end the speed
-        the backups end at (SafetyFilter.targets).
+        candidates (self.candidates, as a (K, 2) array), target is the hold's speed
+        (robust_target), v_end the speed the backups end at (SafetyFilter.targets).
 
         `choice: brake`: the braking candidate. `choice: widest`: while the set admits rest
         (|v_hat| <= its speed radius), the hold; otherwise, among the candidates and the outer
@@ -305,7 +306,7 @@ class SafetyFilter:
             return ok, cands[0], backup
         if abs(c0[3]) <= np.abs(G0[3]).sum():
             return self.hold(sets, cands, target, v_end)
-        i, _ = self._search(sk.widest_certified, sets, np.array(cands), v_end)
+        i, _ = self._search(sk.widest_certified, sets, cands, v_end)
         if i < 0:
             return self.hold(sets, cands, target, v_end)
         return True, cands[i], self.backup_after(c0, cands[i], v_end)
@@ -329,7 +330,7 @@ class SafetyFilter:
             applied, overrode = u, False
         else:
             overrode = True
-            cands = self.candidates(sets[0][0], u_prev)
+            cands = np.array(self.candidates(sets[0][0], u_prev))
             renewed, fresh, backup = self.override(sets, cands, target, v_end)
             if renewed:
                 self.backup, applied = backup, fresh
