@@ -344,3 +344,71 @@ def test_compiled_candidate_searches_match_a_plain_loop():
         found["widest is not the brake"] += best > 0
         found["none certified"] += want < 0
     assert all(found.values()), found
+
+
+def test_no_open_loop_certificate_outlasts_the_process_noise_in_a_narrow_space():
+    """Trap 1 in numbers (docs/safety.md): the position process noise is additive and feeds
+    nothing back, so under any fixed input sequence the truths driven by w = (+-b_x, 0, 0, 0)
+    at every step lie exactly k b_x either side of the noiseless one along x. In a workspace
+    of free width w along x one of them has left it by step K = ceil(w / (2 b_x)) + 1, whatever
+    the inputs and even from a known state: no sound open-loop certificate is that long.
+    Checked by brute force on the plant for random input sequences within the limits (a
+    witness leaves), against propagate_certify (it refuses every one), and the rest of a few
+    steps is certified (the certificate is not vacuous)."""
+    rng = np.random.default_rng(23)
+    m = NavigationConfig().model
+    width = 0.3
+    x0, x1 = 3.0 - width / 2, 3.0 + width / 2
+    workspace = np.array([x0, x1, 0.0, 10.0])
+    no_obstacles = np.zeros((0, 3))
+    c = np.array([3.0, 5.0, 0.0, 0.0])  # at rest, heading along x
+    G = np.diag([1e-9, 1e-9, 1e-9, 1e-9])  # a known state
+    K = math.ceil(width / (2 * B_W[0])) + 1
+    limit = 16
+
+    def certified(inputs: np.ndarray) -> bool:
+        verdict = sk.propagate_certify(
+            c,
+            G,
+            np.ascontiguousarray(inputs),
+            B_W,
+            DT,
+            L,
+            limit,
+            no_obstacles,
+            0.3,
+            0.0,
+            workspace,
+        )
+        return verdict == sk.CERTIFIED
+
+    def a_witness_leaves(inputs: np.ndarray) -> bool:
+        for sign in (1.0, -1.0):
+            x = c.copy()
+            for u in inputs:
+                x = step_one(x, u, DT, L) + np.array([sign * B_W[0], 0.0, 0.0, 0.0])
+                if not x0 <= x[0] <= x1:
+                    return True
+        return False
+
+    sequences = [np.zeros((K, 2))]  # rest
+    for _ in range(200):
+        steer = np.clip(
+            np.cumsum(rng.uniform(-1, 1, K) * m.delta_rate_max), -m.delta_max, m.delta_max
+        )
+        accel = rng.uniform(-m.accel_max, m.accel_max, K) * rng.choice([0.0, 0.1, 1.0])
+        sequences.append(np.column_stack([steer, accel]))
+    for inputs in sequences:
+        assert a_witness_leaves(inputs)
+        assert not certified(inputs)
+    assert certified(np.zeros((3, 2)))  # 3 steps at rest fit
+    # at rest the certificate is tight: the witness pushed by +b_x and +b_v at every step
+    # (x_k = k b_x + dt b_v k (k - 1) / 2) leaves at the step the certificate first refuses
+    x, leaves = c.copy(), 0
+    while x0 <= x[0] <= x1:
+        x = step_one(x, np.zeros(2), DT, L) + np.array([B_W[0], 0.0, 0.0, B_W[3]])
+        leaves += 1
+    refused = sk.propagate_certify(
+        c, G, np.zeros((K, 2)), B_W, DT, L, limit, no_obstacles, 0.3, 0.0, workspace
+    )
+    assert refused + 1 == leaves < K

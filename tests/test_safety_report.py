@@ -112,6 +112,24 @@ def test_sections_and_the_narrative_bullet():
     bullet = safety_bullet(loaded)
     assert "bounded cells (1): x_safe 1 collision in 10 episodes" in bullet
     assert "Cells outside the bounds (1): x_safe 1 collision in 10 episodes" in bullet
+    # by hand: the bounded cell's collision came after the lapse, the mixed cell's before it
+    assert "(Wilson upper 40.4%; 0 before a lapse of its certificate), reached 60%" in bullet
+    assert "(Wilson upper 40.4%; 1 before a lapse of its certificate), reached 90%" in bullet
+    assert bullet.count("before a lapse") == 2  # not for the unfiltered x
+
+
+def test_the_answer_counts_collisions_before_a_lapse_of_the_filtered_controllers():
+    from smfbench.report.answer import Links, safety_answer
+
+    m = _map()
+    for c in m.cells:  # the answer names set-based controllers only
+        c.study.trials["controller"] = "smf_" + c.study.trials["controller"]
+        c.study.controllers = ["smf_x_safe", "smf_x"]
+    loaded = Loaded([], [], [], [Path("synthetic")])
+    loaded._map_data = [m]
+    text = safety_answer(loaded, Links("REPORT.md", []))
+    assert "smf_x_safe 1 collision in 10 (<= 40.4%; 0 before a lapse of its certificate)" in text
+    assert "smf_x 4 collisions in 10 (<= " in text and text.count("before a lapse") == 1
 
 
 def test_maps_without_the_filter_have_no_safety_tables():

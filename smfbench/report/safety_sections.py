@@ -46,6 +46,14 @@ def after_lapse(g: pd.DataFrame) -> pd.Series:
     return lapse.notna() & (g["steps"] > lapse)
 
 
+def collisions_before_lapse(rows: pd.DataFrame) -> int | None:
+    """A filtered controller's collisions before its certificate's first lapse (while a
+    certificate covered every step) summed over safety_rows' rows; None if unfiltered."""
+    if not bool(rows["filtered"].iloc[0]):
+        return None
+    return int(rows["collisions"].sum() - rows["collisions_after_lapse"].sum())
+
+
 def safety_rows(m: MapData) -> pd.DataFrame:
     """Per cell and controller behind the filter (and its unfiltered self, where the cell has
     it): episodes, collisions, Wilson upper bound, collisions after a lapse, arrivals,
