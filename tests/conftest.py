@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,16 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
+
+
+def as_a_terminal_foreground_job() -> None:
+    """In the child before exec: SIGINT at its default, as in a terminal's foreground job.
+
+    A process started with SIGINT ignored (a background job of a shell without job control,
+    e.g. `make test &` in a script) passes that on through exec, and Python then installs no
+    KeyboardInterrupt handler: Ctrl-C is ignored by design and the run finishes (exit 0).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def study_trials(n: int) -> int:

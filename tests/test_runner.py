@@ -18,7 +18,7 @@ from smfbench.errors import ResultsError
 from smfbench.store.results import TIMING_COLUMNS
 from smfbench.studies.runner import run_study
 
-from conftest import CONFIGS, ROOT
+from conftest import CONFIGS, ROOT, as_a_terminal_foreground_job
 
 SMALL = NavigationConfig.model_validate(
     {
@@ -134,16 +134,6 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     assert json.loads((out / "meta.json").read_text())["trials_resumed"] == stored
 
 
-def _as_a_terminal_foreground_job() -> None:
-    """In the child before exec: SIGINT at its default, as in a terminal's foreground job.
-
-    A process started with SIGINT ignored (a background job of a shell without job control,
-    e.g. `make test &` in a script) passes that on through exec, and Python then installs no
-    KeyboardInterrupt handler: Ctrl-C is ignored by design and the run finishes (exit 0).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_path):
     cfg_path = _study_file(tmp_path, 6)
     out = tmp_path / "interrupted"
@@ -151,7 +141,7 @@ def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_p
         [sys.executable, "-m", "smfbench", "run", str(cfg_path), "--out", str(out), "-q"],
         cwd=ROOT,
         start_new_session=True,
-        preexec_fn=_as_a_terminal_foreground_job,
+        preexec_fn=as_a_terminal_foreground_job,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -17,7 +17,7 @@ import pandas as pd
 import psutil
 import pytest
 
-from conftest import CONFIGS, ROOT
+from conftest import CONFIGS, ROOT, as_a_terminal_foreground_job
 
 GAUSSIAN = str(CONFIGS / "gaussian.yaml")
 DEADLINE_S = 30.0  # for the processes to end once the run has ended (loky's idle wait is 300 s)
@@ -193,7 +193,12 @@ def test_a_stop_signal_before_the_study_starts_exits_with_its_code_and_says_so(t
     out = tmp_path / "study"
     script = _EARLY.format(sig=sig, config=GAUSSIAN, out=str(out))
     proc = subprocess.run(
-        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", script],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=as_a_terminal_foreground_job,  # SIGINT is not ignored, wherever pytest runs
     )
     assert proc.returncode == code, proc.stderr
     assert "interrupted" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
