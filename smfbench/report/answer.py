@@ -262,7 +262,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
 def safety_answer(loaded: Loaded, links: Links) -> str | None:
     """The first map with controllers behind the safety filter: over its bounded cells, the
     set-based filtered controllers' collisions and arrivals beside their unfiltered selves."""
-    from smfbench.report.safety_sections import collisions_before_lapse, safety_rows
+    from smfbench.report.safety_sections import before_lapse_note, safety_rows
     from smfbench.store.stats import wilson_interval
 
     for m in loaded.map_data():
@@ -275,11 +275,9 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
             if not ctrl.startswith("smf"):
                 continue
             n, k = int(g["n"].sum()), int(g["collisions"].sum())
-            before = collisions_before_lapse(g)
             per.append(
                 f"{ctrl} {_collisions(k)} in {n} (<= {100 * wilson_interval(k, n)[1]:.1f}%"
-                + (f"; {before} before a lapse of its certificate" if before is not None else "")
-                + f"), arrives in {_pct(int(g['reached'].sum()), n)}"
+                f"{before_lapse_note(g)}), arrives in {_pct(int(g['reached'].sum()), n)}"
             )
         if not per:
             continue

@@ -531,7 +531,7 @@ def safety_bullet(loaded: Loaded) -> str | None:
     """Per stored map with controllers behind the safety filter: their collisions and arrivals
     over the bounded cells (where the certificate is a proof) and over the others, beside their
     unfiltered selves on the same trials."""
-    from smfbench.report.safety_sections import collisions_before_lapse, safety_rows
+    from smfbench.report.safety_sections import before_lapse_note, safety_rows
     from smfbench.store.stats import wilson_interval
 
     parts = []
@@ -548,17 +548,11 @@ def safety_bullet(loaded: Loaded) -> str | None:
             for ctrl, g in sub.groupby("controller", sort=False):
                 n, k = int(g["n"].sum()), int(g["collisions"].sum())
                 hi = wilson_interval(k, n)[1]
-                before = collisions_before_lapse(g)
                 text = (
                     f"{ctrl} {_collisions(k)} in {n} episodes (Wilson upper {100 * hi:.1f}%"
-                    + (
-                        f"; {before} before a lapse of its certificate"
-                        if before is not None
-                        else ""
-                    )
-                    + f"), reached {_pct(int(g['reached'].sum()), n)}"
+                    f"{before_lapse_note(g)}), reached {_pct(int(g['reached'].sum()), n)}"
                 )
-                if before is not None:
+                if bool(g["filtered"].iloc[0]):
                     text += f", lapsed in {_pct(int(g['lapsed_trials'].sum()), n)} of the trials"
                 per.append(text)
             groups.append(f"{what} ({sub['cell'].nunique()}): " + "; ".join(per))

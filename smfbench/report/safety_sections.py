@@ -46,12 +46,13 @@ def after_lapse(g: pd.DataFrame) -> pd.Series:
     return lapse.notna() & (g["steps"] > lapse)
 
 
-def collisions_before_lapse(rows: pd.DataFrame) -> int | None:
-    """A filtered controller's collisions before its certificate's first lapse (while a
-    certificate covered every step) summed over safety_rows' rows; None if unfiltered."""
+def before_lapse_note(rows: pd.DataFrame) -> str:
+    """ "; N before a lapse of its certificate" for a filtered controller's safety_rows rows (its
+    collisions while a certificate covered every step), "" for an unfiltered one."""
     if not bool(rows["filtered"].iloc[0]):
-        return None
-    return int(rows["collisions"].sum() - rows["collisions_after_lapse"].sum())
+        return ""
+    before = int(rows["collisions"].sum() - rows["collisions_after_lapse"].sum())
+    return f"; {before} before a lapse of its certificate"
 
 
 def safety_rows(m: MapData) -> pd.DataFrame:
