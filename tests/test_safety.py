@@ -366,21 +366,13 @@ def test_no_open_loop_certificate_outlasts_the_process_noise_in_a_narrow_space()
     K = math.ceil(width / (2 * B_W[0])) + 1
     limit = 16
 
-    def certified(inputs: np.ndarray) -> bool:
-        verdict = sk.propagate_certify(
-            c,
-            G,
-            np.ascontiguousarray(inputs),
-            B_W,
-            DT,
-            L,
-            limit,
-            no_obstacles,
-            0.3,
-            0.0,
-            workspace,
+    def verdict(inputs: np.ndarray) -> int:
+        return sk.propagate_certify(
+            c, G, np.ascontiguousarray(inputs), B_W, DT, L, limit, no_obstacles, 0.3, 0.0, workspace
         )
-        return verdict == sk.CERTIFIED
+
+    def certified(inputs: np.ndarray) -> bool:
+        return verdict(inputs) == sk.CERTIFIED
 
     def a_witness_leaves(inputs: np.ndarray) -> bool:
         for sign in (1.0, -1.0):
@@ -408,7 +400,4 @@ def test_no_open_loop_certificate_outlasts_the_process_noise_in_a_narrow_space()
     while x0 <= x[0] <= x1:
         x = step_one(x, np.zeros(2), DT, L) + np.array([B_W[0], 0.0, 0.0, B_W[3]])
         leaves += 1
-    refused = sk.propagate_certify(
-        c, G, np.zeros((K, 2)), B_W, DT, L, limit, no_obstacles, 0.3, 0.0, workspace
-    )
-    assert refused + 1 == leaves < K
+    assert verdict(np.zeros((K, 2))) + 1 == leaves < K
