@@ -19,9 +19,13 @@ from smfbench.mpc.controllers import resolve_all
 from smfbench.report.data import MapCell, MapData, NavStudy, load_map
 from smfbench.report.frontier import (
     at_budget,
+    budget_summary,
+    budget_verdicts,
     choose_scale,
     frontier_points,
+    frontier_sections,
     set_minus_covariance,
+    with_guarantee,
 )
 from smfbench.store.stats import mcnemar_exact
 
@@ -119,9 +123,16 @@ def margins_normals(pb, x_nom, obs):
 # ---- choosing on tuning trials, reporting on held-out ones
 
 
-def _study(rows: list[tuple[str, int, bool, str]], kinds: dict[str, str]) -> NavStudy:
+def _study(
+    rows: list[tuple[str, int, bool, str]], kinds: dict[str, str], filtered: tuple[str, ...] = ()
+) -> NavStudy:
     t = pd.DataFrame(rows, columns=["controller", "trial", "success", "outcome"])
-    meta = {"controllers": [{"name": c, "margin": k} for c, k in kinds.items()]}
+    meta = {
+        "controllers": [
+            {"name": c, "margin": k, "safety": "backup" if c in filtered else "none"}
+            for c, k in kinds.items()
+        ]
+    }
     return NavStudy(Path("synthetic"), meta, t, "synthetic", list(kinds))
 
 
@@ -187,6 +198,75 @@ def test_the_verdict_is_an_exact_mcnemar_on_the_held_out_trials_at_the_chosen_sc
     assert (v.best_only, v.runner_up_only) == (b, c) == (5, 3)
     assert v.p_value == pytest.approx(mcnemar_exact(b, c))
     assert v.verdict == "none significantly"  # one setting: Holm leaves p as it is, p = 0.73
+
+
+def test_the_report_gives_the_held_out_rate_of_the_scale_chosen_on_the_tuning_trials():
+    m = _synthetic_frontier()
+    # smf_like's chosen scale 1 arrives on 10/10 tuning trials but 3/10 held out; the summary,
+    # the verdict record and the budget table print the held-out 30%, never the tuning 100%
+    (line,) = budget_summary(m, 0.05)
+    assert line == (
+        "A: ukf_like 50% at scale 2, not significantly above smf_like 30% at scale 1 "
+        "(Holm p = 0.7266)"
+    )
+    (v,) = budget_verdicts(m, 0.05)
+    assert (v.best_rate, v.runner_up_rate, v.tie) == (0.5, 0.3, False)
+    table = next(s for s in frontier_sections(m) if s.name == "frontier_budget")
+    smf = next(r for r in table.rows if r[2] == "smf_like")
+    assert smf[3:5] == ["1", "0% / 100%"] and smf[6].startswith("30.0%")
+
+
+def _below_1_frontier() -> MapData:
+    """One setting, scales 0.5 and 1, 4 tuning and 4 held-out trials per controller: the
+    set-based `smf_like` and the filtered `smf_safe` arrive most at 0.5; `ukf_like` ties with
+    smf_like's scale-1 rate."""
+    R, T = "reached", "timeout"
+    kinds = {"smf_like": "support", "smf_safe": "support", "ukf_like": "sigma"}
+    by_scale = {
+        0.5: _outcomes("smf_like", [R] * 4, [R] * 4)
+        + _outcomes("smf_safe", [R] * 4, [R] * 3 + [T])
+        + _outcomes("ukf_like", [R] * 2 + [T] * 2, [R] * 2 + [T] * 2),
+        1.0: _outcomes("smf_like", [R] * 2 + [T] * 2, [R] * 2 + [T] * 2)
+        + _outcomes("smf_safe", [R] + [T] * 3, [R] + [T] * 3)
+        + _outcomes("ukf_like", [R] * 3 + [T], [R] * 4),
+    }
+    cells = [
+        MapCell(f"type=A,margin_scale={s:g}", 0, iy, "A", s, _study(rows, kinds, ("smf_safe",)))
+        for iy, (s, rows) in enumerate(by_scale.items())
+    ]
+    spec = {
+        "x": {"key": "noise.measurement.type", "values": ["A"]},
+        "y": {"key": "mpc.margin_scale", "values": [0.5, 1.0]},
+        "frontier": {"budgets": [0.0]},
+    }
+    return MapData(Path("synthetic"), spec, "navigation", cells, "synthetic")
+
+
+def test_a_set_based_scale_below_1_is_marked_and_the_guarantee_table_keeps_scales_of_1_up():
+    m = _below_1_frontier()
+    table = next(s for s in frontier_sections(m) if s.name == "frontier_budget")
+    scales = {r[2]: r[3] for r in table.rows}
+    # smf_like gives its guarantee up below 1; the filtered one keeps its certificate at any
+    # scale, and a covariance margin has no guarantee to give up
+    assert scales == {"smf_like": "0.5†", "smf_safe": "0.5", "ukf_like": "1"}
+    assert "† a scale below 1 gives up the set's guarantee (smf_like)" in table.title
+    kept = with_guarantee(m).set_index("controller")
+    assert set(kept.index) == {"smf_like", "smf_safe"}  # set-based only
+    assert kept.loc["smf_like", "scale"] == 1.0 and kept.loc["smf_like", "arrival_rate"] == 0.5
+    assert kept.loc["smf_safe", "scale"] == 0.5 and kept.loc["smf_safe", "arrival_rate"] == 0.75
+    (v,) = budget_verdicts(m, 0.0)
+    assert (v.best, v.best_scale, v.runner_up) == ("smf_like", "0.5†", "ukf_like")
+    assert v.kept == "smf_safe 75% at scale 0.5"
+    assert v.set_minus_covariance == pytest.approx(0.0)  # 4/4 against ukf_like's 4/4
+
+
+def test_a_tie_on_held_out_arrivals_is_called_a_tie():
+    m = _below_1_frontier()
+    (v,) = budget_verdicts(m, 0.0)
+    assert v.best_rate == v.runner_up_rate == 1.0 and v.tie and not v.significant
+    assert budget_summary(m, 0.0) == [
+        "A: smf_like 100% at scale 0.5†, tied with ukf_like 100% at scale 1"
+    ]
 
 
 def test_a_runner_up_with_no_scale_within_the_budget_arrives_on_no_held_out_trial():

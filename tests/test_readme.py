@@ -40,9 +40,16 @@ def test_every_link_resolves_to_a_file_and_heading_of_the_repository(doc):
 def test_the_answer_has_at_most_eight_bullets_each_linking_into_the_report():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     body = text.split(ANSWER[0], 1)[1].split(ANSWER[1], 1)[0].strip().splitlines()
-    assert 1 <= len(body) <= MAX_BULLETS
-    for line in body:
+    bullets = [line for line in body if line.startswith("- ")]
+    assert 1 <= len(bullets) <= MAX_BULLETS
+    for line in bullets:
         assert line.startswith("- **") and "](results/REPORT.md#" in line, line
+    # the first bullet (the arrivals at a collision budget) leads, and its table follows it
+    assert bullets[0].startswith("- **At a ") and body[0] == bullets[0]
+    table = [line for line in body if line.startswith("|")]
+    assert table and body[1] == "" and body[2 : 2 + len(table)] == table
+    assert all(line.count("|") == table[0].count("|") for line in table)
+    assert set(body) - set(bullets) - set(table) <= {""}
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,6 @@
 """The README's answer: at most eight short bullets, each a measured figure and a link to the
-table of results/REPORT.md behind it. Computed from the loaded studies, never typed.
+table of results/REPORT.md behind it; the first (the frontier's arrivals at a collision budget)
+is followed by its table. Computed from the loaded studies, never typed.
 
 Each bullet is a function `(Loaded, Links) -> str | None` in ANSWERS; it returns None when the
 studies it speaks about are not stored.
@@ -226,37 +227,62 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
 
 
 def frontier_answer(loaded: Loaded, links: Links) -> str | None:
-    """The first stored frontier at its tightest budget: where one controller arrives most
-    significantly, and the best of the rest."""
-    from smfbench.report.frontier import at_budget, budgets
+    """The first stored frontier at its tightest budget: a bullet with the settings where one
+    controller arrives significantly most, then the table of every setting's verdict."""
+    from smfbench.report.frontier import at_scale, budget_verdicts, budgets, guarantee_note
 
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers or not budgets(frontiers[0]):
         return None
     m = frontiers[0]
     b = min(budgets(m))
-    chosen = at_budget(m)
-    won, tied = [], []
-    for (setting, _), g in chosen[chosen["budget"] == b].groupby(["setting", "ix"], sort=False):
-        r = g.iloc[0]
-        if not isinstance(r.best, str):
-            continue
-        rate = float(g.loc[g["controller"] == r.best, "arrival_rate"].iloc[0])
-        if r.verdict == r.best:
-            won.append(
-                f"{setting}: {r.best} {100 * rate:.0f}% above {r.runner_up} "
-                f"(Holm p = {_p(float(r.p_holm))})"
-            )
-        else:
-            tied.append(f"{setting} {r.best} {100 * rate:.0f}% ~ {r.runner_up}")
+    verdicts = budget_verdicts(m, b)
+    if not verdicts:
+        return None
+    won = [
+        f"{v.setting}: {at_scale(v.best, v.best_rate, v.best_scale)}, above "
+        f"{at_scale(v.runner_up, v.runner_up_rate, v.runner_up_scale)} (Holm p = {_p(v.p_holm)})"
+        for v in verdicts
+        if v.significant
+    ]
+    rest = len(verdicts) - len(won)
     text = (
-        f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`, each controller at the "
-        f"margin scale chosen on tuning trials, arrivals on held-out trials): "
+        f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "
+        f"margin scale chosen on the even-indexed tuning trials, arrivals on the "
+        f"{verdicts[0].n_held_out} odd-indexed held-out trials, Wilson 95%; best against "
+        f"runner-up by exact McNemar on the held-out trials, Holm over the {len(verdicts)} "
+        f"settings{guarantee_note(m, why=False)}): "
     )
     text += "; ".join(won) if won else "no controller arrives significantly more than the rest"
-    if tied:
-        text += f"; no significant winner in {', '.join(tied)}"
-    return text + ". " + links.to(f"Frontier {m.label}: arrivals at a collision budget")
+    if won and rest:
+        text += f"; no significant winner in the other {rest}"
+    text += ". " + links.to(f"Frontier {m.label}: arrivals at a collision budget")
+    key = m.x_key.split(".")[-1]
+    rows = [
+        f"| {key} | most held-out arrivals (scale) | runner-up (scale) | discordant | Holm p "
+        f"| verdict | best set-based minus best covariance-based | best set-based keeping "
+        f"its guarantee |",
+        "|:---|:---|:---|---:|---:|:---|---:|:---|",
+    ]
+    for v in verdicts:
+        verdict = v.best if v.significant else ("tie" if v.tie else "none significantly")
+        best = (
+            f"{v.best} {100 * v.best_rate:.0f}% ({100 * v.best_lo:.0f}-{100 * v.best_hi:.0f}%) "
+            f"at {v.best_scale}"
+        )
+        second = (
+            f"{v.runner_up} {100 * v.runner_up_rate:.0f}% at {v.runner_up_scale}"
+            if v.runner_up_scale != "none"
+            else f"{v.runner_up}: no scale within the budget"
+        )
+        diff = v.set_minus_covariance
+        rows.append(
+            f"| {v.setting} | {best} | {second} | {v.best_only}:{v.runner_up_only} "
+            f"| {_p(v.p_holm)} | {verdict} | "
+            + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
+            + f" | {v.kept.replace(' at scale ', ' at ') or '-'} |"
+        )
+    return text + "\n\n" + "\n".join(rows) + "\n"
 
 
 def safety_answer(loaded: Loaded, links: Links) -> str | None:

@@ -7,13 +7,15 @@ whose collision rate is at most c; ties to the lower collision rate, then the la
 both of its rates are reported on the held-out trials, so that picking the best of several
 tunings does not flatter anyone. A controller with no scale within the budget on the tuning
 trials arrives within budget on no trial. Per setting and budget the controller with the highest
-held-out arrival rate is compared with the runner-up on the same held-out trials (exact McNemar,
-each at its chosen scale; Holm over the settings): the verdict names it only when that holds.
+held-out arrival rate (ties: fewer held-out collisions, then the config's order) is compared with
+the runner-up on the same held-out trials (exact McNemar, each at its chosen scale; Holm over the
+settings): the verdict names it only when that holds.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -42,14 +44,45 @@ def budgets(m: MapData) -> list[float]:
     return [float(b) for b in m.spec["frontier"].get("budgets", [])]
 
 
-def margins_of(m: MapData) -> dict[str, str]:
-    """controller -> its margin kind (support, sigma, constant, none), from the cells' meta."""
-    out: dict[str, str] = {}
+def _entries(m: MapData) -> dict[str, dict]:
+    """controller -> its resolved entry (margin, safety, ...), from the cells' meta."""
+    out: dict[str, dict] = {}
     for c in m.cells:
         for entry in c.study.meta.get("controllers") or []:
             if isinstance(entry, dict) and "name" in entry:
-                out.setdefault(str(entry["name"]), str(entry.get("margin", "")))
+                out.setdefault(str(entry["name"]), entry)
     return out
+
+
+def margins_of(m: MapData) -> dict[str, str]:
+    """controller -> its margin kind (support, sigma, constant, none), from the cells' meta."""
+    return {name: str(e.get("margin", "")) for name, e in _entries(m).items()}
+
+
+def unguarded_below_1(m: MapData) -> list[str]:
+    """The controllers whose only guarantee is the set's support value in the margin: set-based
+    and not behind the safety filter (whose certificate uses the whole set at every scale). A
+    scale below 1 gives their guarantee up."""
+    return [
+        name
+        for name, e in _entries(m).items()
+        if str(e.get("margin", "")) in SET_BASED and str(e.get("safety", "none")) == "none"
+    ]
+
+
+def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
+    """The scale as the report prints it: `0.5†` where it gives up the set's guarantee."""
+    return f"{scale:g}" + ("†" if scale < 1 and ctrl in unguarded else "")
+
+
+def is_tie(chosen: pd.DataFrame, budget: float, setting: str) -> bool:
+    """Whether the best and the runner-up of one (budget, setting) arrive equally often."""
+    g = chosen[(chosen["budget"] == budget) & (chosen["setting"] == setting)]
+    r = g.iloc[0]
+    if not isinstance(r.best, str):
+        return False
+    rate = g.set_index("controller")["arrival_rate"]
+    return bool(rate[r.best] == rate[r.runner_up])
 
 
 def split_of(trials: pd.Series) -> np.ndarray:
@@ -138,44 +171,77 @@ def _held_out_arrivals(m: MapData, setting_ix: int, ctrl: str, scale: float | No
     return g.astype(bool).reindex(idx)
 
 
+def _chosen_row(budget: float, setting: str, ix: int, ctrl: str, gc: pd.DataFrame) -> dict:
+    """One controller at one budget: the scale chosen on its tuning rows of gc (the frontier
+    points of one setting and controller) and the rates of that scale, held out."""
+    tune = gc[gc["part"] == "tuning"]
+    scale = choose_scale(tune, budget)
+    row = {"budget": budget, "setting": setting, "ix": ix, "controller": ctrl, "scale": scale}
+    if scale is None:
+        held = gc[(gc["part"] == "held_out")].iloc[:1]
+        n = int(held["n"].iloc[0]) if len(held) else 0
+        row.update(n_held_out=n, arrivals=0, collisions=None)
+        row.update(arrival_rate=0.0, arrival_lo=0.0, arrival_hi=0.0)
+        row.update(collision_rate=math.nan, tuning_arrival_rate=math.nan)
+        row.update(tuning_collision_rate=math.nan)
+        return row
+    h = gc[(gc["part"] == "held_out") & (gc["scale"] == scale)].iloc[0]
+    tr = tune[tune["scale"] == scale].iloc[0]
+    row.update(
+        n_held_out=int(h.n),
+        arrivals=int(h.arrivals),
+        collisions=int(h.collisions),
+        arrival_rate=float(h.arrival_rate),
+        arrival_lo=float(h.arrival_lo),
+        arrival_hi=float(h.arrival_hi),
+        collision_rate=float(h.collision_rate),
+        tuning_arrival_rate=float(tr.arrival_rate),
+        tuning_collision_rate=float(tr.collision_rate),
+    )
+    return row
+
+
+def _chosen_rows(m: MapData, points: pd.DataFrame) -> pd.DataFrame:
+    """`_chosen_row` for every budget, setting and controller of the points."""
+    return pd.DataFrame(
+        [
+            _chosen_row(budget, setting, ix, ctrl, gc)
+            for budget in budgets(m)
+            for (setting, ix), g in points.groupby(["setting", "ix"], sort=False)
+            for ctrl, gc in g.groupby("controller", sort=False)
+        ]
+    )
+
+
 def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per (budget, setting, controller): the scale chosen on tuning trials, its tuning and
     held-out rates (Wilson), and per (budget, setting) the verdict of the paired test."""
     points = frontier_points(m) if points is None else points
-    rows = []
-    for budget in budgets(m):
-        for (setting, ix), g in points.groupby(["setting", "ix"], sort=False):
-            for ctrl, gc in g.groupby("controller", sort=False):
-                tune = gc[gc["part"] == "tuning"]
-                scale = choose_scale(tune, budget)
-                row = {"budget": budget, "setting": setting, "ix": ix, "controller": ctrl}
-                row["scale"] = scale
-                if scale is None:
-                    held = gc[(gc["part"] == "held_out")].iloc[:1]
-                    n = int(held["n"].iloc[0]) if len(held) else 0
-                    row.update(n_held_out=n, arrivals=0, collisions=None)
-                    row.update(arrival_rate=0.0, arrival_lo=0.0, arrival_hi=0.0)
-                    row.update(collision_rate=math.nan, tuning_arrival_rate=math.nan)
-                    row.update(tuning_collision_rate=math.nan)
-                else:
-                    h = gc[(gc["part"] == "held_out") & (gc["scale"] == scale)].iloc[0]
-                    tr = tune[tune["scale"] == scale].iloc[0]
-                    row.update(
-                        n_held_out=int(h.n),
-                        arrivals=int(h.arrivals),
-                        collisions=int(h.collisions),
-                        arrival_rate=float(h.arrival_rate),
-                        arrival_lo=float(h.arrival_lo),
-                        arrival_hi=float(h.arrival_hi),
-                        collision_rate=float(h.collision_rate),
-                        tuning_arrival_rate=float(tr.arrival_rate),
-                        tuning_collision_rate=float(tr.collision_rate),
-                    )
-                rows.append(row)
-    df = pd.DataFrame(rows)
+    df = _chosen_rows(m, points)
     if df.empty:
         return df
     return df.merge(verdicts(m, df), on=["budget", "setting"], how="left")
+
+
+def with_guarantee(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per (budget, setting, set-based controller): as `at_budget`, but choosing only among the
+    scales that keep the set's guarantee (at least 1, any scale behind the safety filter)."""
+    points = frontier_points(m) if points is None else points
+    kinds, unguarded = margins_of(m), unguarded_below_1(m)
+    set_based = points["controller"].map(lambda c: kinds.get(c) in SET_BASED)
+    kept = ~points["controller"].isin(unguarded) | (points["scale"] >= 1)
+    return _chosen_rows(m, points[set_based & kept])
+
+
+def ranked_held_out(chosen: pd.DataFrame) -> pd.DataFrame:
+    """Rows of `at_budget` most held-out arrivals first; ties to fewer held-out collisions
+    (none within the budget last), then the config's order."""
+    return chosen.sort_values(
+        ["arrival_rate", "collision_rate"],
+        ascending=[False, True],
+        na_position="last",
+        kind="stable",
+    )
 
 
 def verdicts(m: MapData, chosen: pd.DataFrame) -> pd.DataFrame:
@@ -185,7 +251,7 @@ def verdicts(m: MapData, chosen: pd.DataFrame) -> pd.DataFrame:
     for budget, gb in chosen.groupby("budget", sort=False):
         tests = []
         for (setting, ix), g in gb.groupby(["setting", "ix"], sort=False):
-            ranked = g.sort_values(["arrival_rate", "controller"], ascending=[False, True])
+            ranked = ranked_held_out(g)
             if len(ranked) < 2:
                 continue
             best, second = ranked.iloc[0], ranked.iloc[1]
@@ -241,48 +307,32 @@ def _pct_cell(k: int, n: int, lo: float, hi: float) -> str:
     return success_cell(k, n, lo, hi)
 
 
-def _guarantee_note(m: MapData) -> str:
-    kinds = margins_of(m)
-    set_based = sorted(c for c, k in kinds.items() if k in SET_BASED)
-    if not set_based:
+def guarantee_note(m: MapData, why: bool = True) -> str:
+    """`; † a scale below 1 gives up ...`, naming the controllers it applies to ('' if none);
+    with `why`, also what it means and that the safety filter keeps its certificate."""
+    unguarded = unguarded_below_1(m)
+    if not unguarded:
         return ""
-    return (
-        f"; † a scale below 1 gives up the set's guarantee ({', '.join(set_based)}: the margin "
-        f"is then smaller than the set's support value)"
-    )
-
-
-def frontier_sections(m: MapData) -> list[Section]:
-    """The frontier tables: every point, the arrivals at each budget, the verdicts."""
-    points = frontier_points(m)
-    chosen = at_budget(m, points)
-    kinds = margins_of(m)
-    allp = points[points["part"] == "all"]
-    rows = []
-    for r in allp.itertuples():
-        mark = "†" if r.scale < 1 and kinds.get(r.controller) in SET_BASED else ""
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                f"{r.scale:g}{mark}",
-                _pct_cell(r.collisions, r.n, r.collision_lo, r.collision_hi),
-                _pct_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi),
-                "yes" if r.pareto else "",
-            ]
-        )
-    sections = [
-        Section(
-            "frontier_points",
-            f"Frontier {m.label}: collision and arrival rate per setting, controller and margin "
-            f"scale (all trials, Wilson 95%; Pareto: no other scale of the controller has fewer "
-            f"collisions and more arrivals){_guarantee_note(m)}",
-            [m.x_key.split(".")[-1], "controller", "scale", "collision", "arrival", "Pareto"],
-            rows,
-            allp.drop(columns=["ix", "part"]),
-            left=2,
-        )
+    if not why:
+        return f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)})"
+    kinds, entries = margins_of(m), _entries(m)
+    filtered = [
+        c for c in kinds if kinds[c] in SET_BASED and str(entries[c].get("safety")) != "none"
     ]
+    note = (
+        f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}: the margin "
+        f"is then smaller than the set's support value"
+    )
+    if filtered:
+        note += (
+            f"; the safety filter of {', '.join(filtered)} certifies against the whole set at "
+            f"every scale"
+        )
+    return note + ")"
+
+
+def _budget_rows(chosen: pd.DataFrame, unguarded: list[str]) -> list[list[str]]:
+    """Rows of a budget table: the chosen scale, its tuning rates and its held-out rates."""
     rows = []
     for r in chosen.itertuples():
         if r.scale is None or (isinstance(r.scale, float) and math.isnan(r.scale)):
@@ -293,32 +343,81 @@ def frontier_sections(m: MapData) -> list[Section]:
                 f"{100 * r.budget:g}%",
                 r.setting,
                 r.controller,
-                f"{r.scale:g}",
+                scale_label(r.scale, r.controller, unguarded),
                 f"{100 * r.tuning_collision_rate:.0f}% / {100 * r.tuning_arrival_rate:.0f}%",
                 f"{100 * r.collision_rate:.0f}%",
                 _pct_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
             ]
         )
+    return rows
+
+
+def frontier_sections(m: MapData) -> list[Section]:
+    """The frontier tables: every point, the arrivals at each budget, the verdicts."""
+    points = frontier_points(m)
+    chosen = at_budget(m, points)
+    unguarded = unguarded_below_1(m)
+    allp = points[points["part"] == "all"]
+    rows = []
+    for r in allp.itertuples():
+        rows.append(
+            [
+                r.setting,
+                r.controller,
+                scale_label(r.scale, r.controller, unguarded),
+                _pct_cell(r.collisions, r.n, r.collision_lo, r.collision_hi),
+                _pct_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi),
+                "yes" if r.pareto else "",
+            ]
+        )
+    sections = [
+        Section(
+            "frontier_points",
+            f"Frontier {m.label}: collision and arrival rate per setting, controller and margin "
+            f"scale (all trials, Wilson 95%; Pareto: no other scale of the controller has fewer "
+            f"collisions and more arrivals){guarantee_note(m)}",
+            [m.x_key.split(".")[-1], "controller", "scale", "collision", "arrival", "Pareto"],
+            rows,
+            allp.drop(columns=["ix", "part"]),
+            left=2,
+        )
+    ]
+    budget_columns = [
+        "budget",
+        m.x_key.split(".")[-1],
+        "controller",
+        "scale",
+        "tuning collision / arrival",
+        "held-out collision",
+        "held-out arrival",
+    ]
     sections.append(
         Section(
             "frontier_budget",
             f"Frontier {m.label}: arrivals at a collision budget (scale chosen on the even-indexed "
             f"tuning trials: most arrivals with collisions within the budget; rates of that scale "
-            f"on the odd-indexed held-out trials, Wilson 95%; none: no scale within the budget)",
-            [
-                "budget",
-                m.x_key.split(".")[-1],
-                "controller",
-                "scale",
-                "tuning collision / arrival",
-                "held-out collision",
-                "held-out arrival",
-            ],
-            rows,
+            f"on the odd-indexed held-out trials, Wilson 95%; none: no scale within the budget"
+            f"{guarantee_note(m, why=False)})",
+            budget_columns,
+            _budget_rows(chosen, unguarded),
             chosen.drop(columns=["ix"]),
             left=3,
         )
     )
+    kept = with_guarantee(m, points)
+    if not kept.empty and unguarded:
+        sections.append(
+            Section(
+                "frontier_guarantee",
+                f"Frontier {m.label}: the set-based controllers at a collision budget keeping the "
+                f"set's guarantee (chosen as above among the scales of at least 1; behind the "
+                f"safety filter, among all scales)",
+                budget_columns,
+                _budget_rows(kept, unguarded),
+                kept.drop(columns=["ix"]),
+                left=3,
+            )
+        )
     v = chosen.drop_duplicates(["budget", "setting"])
     rows = [
         [
@@ -358,10 +457,48 @@ def frontier_sections(m: MapData) -> list[Section]:
     return sections
 
 
-def budget_summary(m: MapData, budget: float, chosen: pd.DataFrame | None = None) -> list[str]:
-    """Per setting: `setting: best <rate> (verdict)` at one budget, e.g.
-    `uniform: smf_zono_mpc 88% held out, better than ukf_mpc (Holm p = 0.003)`."""
+@dataclass(frozen=True)
+class BudgetVerdict:
+    """One setting at one budget: the best and the runner-up on held-out arrivals (each at its
+    scale, as the report prints it), their paired test and the best set-based minus the best
+    covariance-based held-out arrival rate."""
+
+    setting: str
+    best: str
+    best_scale: str
+    best_arrivals: int
+    n_held_out: int
+    best_lo: float
+    best_hi: float
+    runner_up: str
+    runner_up_scale: str
+    runner_up_arrivals: int
+    best_only: int
+    runner_up_only: int
+    p_holm: float
+    significant: bool
+    tie: bool
+    set_minus_covariance: float
+    kept: str  # the best set-based controller keeping its guarantee, `at_scale` text ('' if none)
+
+    @property
+    def best_rate(self) -> float:
+        return self.best_arrivals / self.n_held_out if self.n_held_out else math.nan
+
+    @property
+    def runner_up_rate(self) -> float:
+        return self.runner_up_arrivals / self.n_held_out if self.n_held_out else math.nan
+
+
+def budget_verdicts(
+    m: MapData, budget: float, chosen: pd.DataFrame | None = None
+) -> list[BudgetVerdict]:
+    """Per setting (in the map's order), the verdict at one budget."""
     chosen = at_budget(m) if chosen is None else chosen
+    unguarded = unguarded_below_1(m)
+    diff = set_minus_covariance(m, chosen, budget).set_index("setting")["difference"]
+    kept = with_guarantee(m)
+    kept = kept[kept["budget"] == budget] if not kept.empty else kept
     out = []
     for (setting, _), g in chosen[chosen["budget"] == budget].groupby(
         ["setting", "ix"], sort=False
@@ -369,13 +506,62 @@ def budget_summary(m: MapData, budget: float, chosen: pd.DataFrame | None = None
         r = g.iloc[0]
         if not isinstance(r.best, str):
             continue
-        rate = float(g.loc[g["controller"] == r.best, "arrival_rate"].iloc[0])
-        p = _fmt_p(float(r.p_holm))
-        if r.verdict == r.best:
-            out.append(f"{setting}: {r.best} {100 * rate:.0f}%, above {r.runner_up} (Holm p = {p})")
-        else:
-            out.append(
-                f"{setting}: {r.best} {100 * rate:.0f}%, not significantly above {r.runner_up} "
-                f"(Holm p = {p})"
+        per = g.set_index("controller")
+        best, second = per.loc[r.best], per.loc[r.runner_up]
+
+        def scale(row, ctrl: str) -> str:
+            missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
+            return "none" if missing else scale_label(float(row.scale), ctrl, unguarded)
+
+        kept_here = kept[kept["setting"] == setting] if not kept.empty else kept
+        kept_text = ""
+        if len(kept_here):
+            k = ranked_held_out(kept_here).iloc[0]
+            kept_text = at_scale(k.controller, float(k.arrival_rate), scale(k, k.controller))
+
+        out.append(
+            BudgetVerdict(
+                setting=setting,
+                best=r.best,
+                best_scale=scale(best, r.best),
+                best_arrivals=int(best.arrivals),
+                n_held_out=int(best.n_held_out),
+                best_lo=float(best.arrival_lo),
+                best_hi=float(best.arrival_hi),
+                runner_up=r.runner_up,
+                runner_up_scale=scale(second, r.runner_up),
+                runner_up_arrivals=int(second.arrivals),
+                best_only=int(r.best_only),
+                runner_up_only=int(r.runner_up_only),
+                p_holm=float(r.p_holm),
+                significant=r.verdict == r.best,
+                tie=int(best.arrivals) == int(second.arrivals),
+                set_minus_covariance=float(diff.get(setting, math.nan)),
+                kept=kept_text,
             )
+        )
+    return out
+
+
+def at_scale(ctrl: str, rate: float, scale: str) -> str:
+    """`smf_zono_mpc 92% at scale 0.5†`, or `r_mpc (no scale within the budget)`."""
+    if scale == "none":
+        return f"{ctrl} (no scale within the budget)"
+    return f"{ctrl} {100 * rate:.0f}% at scale {scale}"
+
+
+def budget_summary(m: MapData, budget: float, chosen: pd.DataFrame | None = None) -> list[str]:
+    """Per setting: `setting: best <rate> (verdict)` at one budget, e.g.
+    `uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p = 0.003)`."""
+    out = []
+    for v in budget_verdicts(m, budget, chosen):
+        best = at_scale(v.best, v.best_rate, v.best_scale)
+        second = at_scale(v.runner_up, v.runner_up_rate, v.runner_up_scale)
+        p = _fmt_p(v.p_holm)
+        if v.significant:
+            out.append(f"{v.setting}: {best}, above {second} (Holm p = {p})")
+        elif v.tie:
+            out.append(f"{v.setting}: {best}, tied with {second}")
+        else:
+            out.append(f"{v.setting}: {best}, not significantly above {second} (Holm p = {p})")
     return out
