@@ -14,7 +14,14 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
 from smfbench.report.data import MapData  # noqa: E402
-from smfbench.report.frontier import at_budget, budgets, frontier_points, set_minus_covariance  # noqa: E402
+from smfbench.report.frontier import (  # noqa: E402
+    at_budget,
+    budgets,
+    frontier_points,
+    scale_label,
+    set_minus_covariance,
+    unguarded_below_1,
+)
 from smfbench.report.heatmaps import _annotate  # noqa: E402
 
 
@@ -23,18 +30,33 @@ def _file_part(setting: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", setting).strip("_") or "setting"
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")  # a marker and a dash per controller, so
+LINESTYLES = ("-", "--", "-.", ":")  # that two controllers on the same points both show
+
+
 def _frontier_figure(m: MapData, points, setting: str, out: Path) -> Path:
     g = points[(points["part"] == "all") & (points["setting"] == setting)]
+    unguarded = unguarded_below_1(m)
     fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
-    for ctrl, gc in g.groupby("controller", sort=False):
+    for i, (ctrl, gc) in enumerate(g.groupby("controller", sort=False)):
         gc = gc.sort_values("scale")
         x, y = 100 * gc["collision_rate"].to_numpy(), 100 * gc["arrival_rate"].to_numpy()
         xerr = 100 * np.abs(gc[["collision_lo", "collision_hi"]].to_numpy().T - x / 100)
         yerr = 100 * np.abs(gc[["arrival_lo", "arrival_hi"]].to_numpy().T - y / 100)
-        line = ax.errorbar(x, y, xerr=xerr, yerr=yerr, marker="o", capsize=2, label=ctrl)
+        line = ax.errorbar(
+            x,
+            y,
+            xerr=xerr,
+            yerr=yerr,
+            marker=MARKERS[i % len(MARKERS)],
+            linestyle=LINESTYLES[i % len(LINESTYLES)],
+            markerfacecolor="none" if i % 2 else None,
+            capsize=2,
+            label=ctrl,
+        )
         for xi, yi, s in zip(x, y, gc["scale"], strict=True):
             ax.annotate(
-                f"{s:g}",
+                scale_label(float(s), ctrl, unguarded),
                 (xi, yi),
                 textcoords="offset points",
                 xytext=(4, 4),
@@ -43,13 +65,24 @@ def _frontier_figure(m: MapData, points, setting: str, out: Path) -> Path:
             )
     for b in budgets(m):
         ax.axvline(100 * b, color="grey", linestyle="--", linewidth=0.8)
-        ax.text(
-            100 * b, 1, f" budget {100 * b:g}%", rotation=90, fontsize=7, color="grey", va="bottom"
+        ax.text(  # above the axes, where no point is
+            100 * b,
+            1.005,
+            f"{100 * b:g}%",
+            transform=ax.get_xaxis_transform(),
+            fontsize=7,
+            color="grey",
+            ha="center",
+            va="bottom",
         )
-    ax.set_xlabel("collision rate [%] (Wilson 95%)")
+    ax.set_xlabel(
+        "collision rate [%] (Wilson 95%)"
+        + ("; dashed: the collision budgets" if budgets(m) else "")
+    )
     ax.set_ylabel("arrival rate [%] (Wilson 95%)")
-    ax.set_title(f"{m.label}: {m.x_key} = {setting}\nlabels: margin scale")
-    ax.set_xlim(left=-2)
+    note = "; †: below 1, the set's guarantee given up" if unguarded else ""
+    ax.set_title(f"{m.label}: {m.x_key} = {setting}\nlabels: margin scale{note}", pad=12)
+    ax.set_xlim(left=-0.03 * ax.get_xlim()[1])  # 0 just inside the frame, at any zoom
     ax.set_ylim(-2, 102)
     ax.legend(fontsize=8)
     path = out / f"frontier_{_file_part(setting)}.png"
