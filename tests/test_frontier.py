@@ -120,6 +120,38 @@ def margins_normals(pb, x_nom, obs):
     return normals(x_nom[1:, :2], obs)
 
 
+def test_the_report_names_every_controller_off_scale_1_and_marks_a_given_up_guarantee():
+    from smfbench.report.contents import build
+    from smfbench.report.data import Loaded
+
+    entries = [
+        {"name": "smf_mpc", "margin": "support", "safety": "none", "margin_scale": 0.5},
+        {"name": "smf_safe", "margin": "support", "safety": "backup", "margin_scale": 0.5},
+        {"name": "smf_wide", "margin": "support", "safety": "none", "margin_scale": 2.0},
+        {"name": "ukf_mpc", "margin": "sigma", "safety": "none", "margin_scale": 0.5},
+        {"name": "r_mpc", "margin": "constant", "safety": "none", "margin_scale": 1.0},
+    ]
+    trials = pd.DataFrame(
+        [(e["name"], 0, True, "reached") for e in entries],
+        columns=["controller", "trial", "success", "outcome"],
+    )
+    study = NavStudy(Path("s"), {"controllers": entries}, trials, "s", [e["name"] for e in entries])
+    groups = dict(build(Loaded(navigation=[study], filters=[], sweeps=[])))
+    (section,) = [s for s in groups["Navigation studies"] if s.name == "margin_scale"]
+    assert [r[1:4] for r in section.rows] == [
+        ["smf_mpc", "support", "0.5†"],  # the set's support value, scaled below itself
+        ["smf_safe", "support", "0.5"],  # the safety filter certifies on the whole set
+        ["smf_wide", "support", "2"],
+        ["ukf_mpc", "sigma", "0.5"],  # a covariance margin has no guarantee to give up
+    ]  # r_mpc runs at 1: not listed
+    assert section.data["guarantee_given_up"].tolist() == [True, False, False, False]
+    at_1 = NavStudy(Path("t"), {"controllers": entries[-1:]}, trials[-1:], "t", ["r_mpc"])
+    assert all(
+        s.name != "margin_scale"
+        for s in dict(build(Loaded(navigation=[at_1], filters=[], sweeps=[])))["Navigation studies"]
+    )
+
+
 # ---- choosing on tuning trials, reporting on held-out ones
 
 

@@ -11,6 +11,7 @@ from smfbench.report.sections import (
     filter_sections,
     kl_correlation_section,
     kl_section,
+    margin_scale_section,
     outcome_section,
     paired_section,
     path_section,
@@ -39,6 +40,7 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
                     kl_section(nav),
                     kl_correlation_section(nav),
                     path_section(nav),
+                    *_present(margin_scale_section(nav, "margin_scale", "Navigation studies")),
                 ],
             )
         )
@@ -50,5 +52,17 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
         if m.is_frontier:
             groups.append((f"Frontier {m.path.name}", frontier_sections(m)))
         else:
-            groups.append((f"Map {m.path.name}", map_sections(m, pair) + safety_sections(m)))
+            scales = margin_scale_section(
+                [c.study for c in m.cells], f"map_margin_scale[{m.label}]", f"Map {m.label}"
+            )
+            groups.append(
+                (
+                    f"Map {m.path.name}",
+                    map_sections(m, pair) + safety_sections(m) + _present(scales),
+                )
+            )
     return groups
+
+
+def _present(section: Section | None) -> list[Section]:
+    return [section] if section is not None else []

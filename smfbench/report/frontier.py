@@ -22,10 +22,17 @@ import pandas as pd
 
 from smfbench.report.data import MapData
 from smfbench.report.map_sections import value_label
-from smfbench.report.sections import ALPHA, Section, _fmt_p, success_cell
+from smfbench.report.sections import (
+    ALPHA,
+    SET_MARGINS,
+    Section,
+    _fmt_p,
+    guarantee_rests_on_margin,
+    success_cell,
+)
 from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 
-SET_BASED = ("support",)  # margins from a set that holds the truth (SMF)
+SET_BASED = SET_MARGINS  # margins from a set that holds the truth (SMF)
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
 VERDICT_COLUMNS = (
     "budget",
@@ -63,11 +70,7 @@ def unguarded_below_1(m: MapData) -> list[str]:
     """The controllers whose only guarantee is the set's support value in the margin: set-based
     and not behind the safety filter (whose certificate uses the whole set at every scale). A
     scale below 1 gives their guarantee up."""
-    return [
-        name
-        for name, e in _entries(m).items()
-        if str(e.get("margin", "")) in SET_BASED and str(e.get("safety", "none")) == "none"
-    ]
+    return [name for name, e in _entries(m).items() if guarantee_rests_on_margin(e)]
 
 
 def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:

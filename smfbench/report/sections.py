@@ -60,7 +60,8 @@ IMPROVEMENT_METRICS = {
     "p95_pos_err_m": "p95 pos",
 }
 ERROR_MARK = "ERR"  # marks a cell whose study has errored trials
-TEXT_COLUMNS = frozenset({"verdict"})  # text columns after the leading label columns
+# text columns after the leading label columns
+TEXT_COLUMNS = frozenset({"verdict", "set's guarantee"})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -596,7 +597,68 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
         [_as_point(p) for p in sweep.points], f"sweep_paired[{sweep.label}]", family="sweep"
     )
     paired.title = f"Sweep {sweep.label}: " + paired.title
-    return [success, corr, paired]
+    scales = margin_scale_section(
+        [_as_point(p) for p in sweep.points],
+        f"sweep_margin_scale[{sweep.label}]",
+        f"Sweep {sweep.label}",
+    )
+    return [success, corr, paired, *([scales] if scales else [])]
+
+
+SET_MARGINS = ("support",)  # margins from a set that holds the truth (SMF)
+
+
+def guarantee_rests_on_margin(entry: dict) -> bool:
+    """Whether a controller's (meta entry's) only guarantee is the set's support value in its
+    margin: set-based and not behind the safety filter, whose certificate uses the whole set at
+    every margin scale. A margin scale below 1 gives that guarantee up."""
+    return str(entry.get("margin", "")) in SET_MARGINS and str(entry.get("safety", "none")) == (
+        "none"
+    )
+
+
+def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
+    """The controllers run at a margin scale other than 1, with † where a scale below 1 gives
+    up the set's guarantee; None when every controller runs at 1 (the default)."""
+    rows, data = [], []
+    for s in studies:
+        for e in s.meta.get("controllers") or []:
+            if not isinstance(e, dict) or "name" not in e:
+                continue
+            scale = float(e.get("margin_scale", 1.0))
+            if scale == 1.0:
+                continue
+            given_up = scale < 1 and guarantee_rests_on_margin(e)
+            rows.append(
+                [
+                    s.label,
+                    str(e["name"]),
+                    str(e.get("margin", "")),
+                    f"{scale:g}" + ("†" if given_up else ""),
+                    "given up" if given_up else "",
+                ]
+            )
+            data.append(
+                {
+                    "study": s.label,
+                    "controller": str(e["name"]),
+                    "margin": str(e.get("margin", "")),
+                    "margin_scale": scale,
+                    "guarantee_given_up": given_up,
+                }
+            )
+    if not rows:
+        return None
+    return Section(
+        name,
+        f"{title}: controllers at a margin scale other than 1 (the scale multiplies the "
+        f"controller's own margin; † below 1 a set-based margin is smaller than the set's support "
+        f"value and gives up the set's guarantee)",
+        ["study", "controller", "margin", "scale", "set's guarantee"],
+        rows,
+        pd.DataFrame(data),
+        left=3,
+    )
 
 
 def _as_point(point) -> NavStudy:
