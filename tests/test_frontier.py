@@ -357,7 +357,7 @@ def _small_config(tmp_path: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path):
+def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path, monkeypatch):
     config, out = _small_config(tmp_path), tmp_path / "fr"
     n = study_trials(2)
     args = [
@@ -394,11 +394,21 @@ def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path
         "frontier_uniform.png",
     ]
     # resumable: a second run with --resume runs nothing new and keeps the tables
-    before = (out / "type=mixed,margin_scale=2" / "trials.parquet").read_bytes()
+    import smfbench.studies.map as map_module
+
+    fanned_out = []
+    real = map_module.run_with_progress
+
+    def counting(fn, tasks, *a, **k):
+        fanned_out.append(len(tasks))
+        return real(fn, tasks, *a, **k)
+
+    monkeypatch.setattr(map_module, "run_with_progress", counting)
+    done = out / "type=mixed,margin_scale=2" / "trials.parquet"
+    before = done.read_bytes()
     res = runner.invoke(app, [*args, "--trials", str(n), "--out", str(out), "--resume", "-q"])
     assert res.exit_code == 0, res.output
-    after = pd.read_parquet(out / "type=mixed,margin_scale=2" / "trials.parquet")
-    assert len(after) == 3 * n and before
+    assert fanned_out == [0] and done.read_bytes() == before  # no trial run again, same table
 
 
 def None_console():  # noqa: N802 - a console that prints nowhere
