@@ -351,17 +351,32 @@ def report_cmd(
             "a map without them: its first *_safe controller and its unfiltered self)"
         ),
     ] = None,
+    budget: Annotated[
+        str | None,
+        typer.Option(
+            "--budget",
+            help="frontiers: the collision budgets B1,B2,... to report (shares, e.g. 0.02; "
+            "default: those stored with the frontier; nothing is re-run)",
+        ),
+    ] = None,
 ) -> None:
     """Print the success-rate, McNemar, RMSE, KL and path-quality tables of stored studies."""
     from smfbench.report.render import report
+    from smfbench.studies.frontier import parse_budgets
 
-    if pair is None:
-        report(list(dirs or []), fmt, out_console, None)
-        return
-    names = [p.strip() for p in pair.split(",")]
-    if len(names) != 2 or not all(names) or names[0] == names[1]:
-        raise UserError(f"--pair {pair!r}: expected two different controllers A,B")
-    report(list(dirs or []), fmt, out_console, (names[0], names[1]))
+    budgets = parse_budgets(budget) if budget is not None else None
+    names = None
+    if pair is not None:
+        names = [p.strip() for p in pair.split(",")]
+        if len(names) != 2 or not all(names) or names[0] == names[1]:
+            raise UserError(f"--pair {pair!r}: expected two different controllers A,B")
+    report(
+        list(dirs or []),
+        fmt,
+        out_console,
+        (names[0], names[1]) if names else None,
+        budgets=budgets,
+    )
 
 
 @app.command("plot")

@@ -29,9 +29,10 @@ from smfbench.report.frontier import (
 )
 from smfbench.store.stats import mcnemar_exact
 
-from conftest import CONFIGS, study_trials
+from conftest import CONFIGS, ROOT, study_trials
 
 runner = CliRunner()
+RESULTS = ROOT / "results"
 
 
 # ---- the knob
@@ -409,6 +410,43 @@ def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path
     res = runner.invoke(app, [*args, "--trials", str(n), "--out", str(out), "--resume", "-q"])
     assert res.exit_code == 0, res.output
     assert fanned_out == [0] and done.read_bytes() == before  # no trial run again, same table
+
+
+def test_report_budget_reanalyses_the_stored_frontier_as_brute_force_does():
+    """`report --budget 0.02` on the stored frontier: each controller's scale and held-out
+    arrivals at a 2% budget, recomputed here from the raw trial tables."""
+    folder = RESULTS / "frontier_random"
+    res = runner.invoke(app, ["report", str(folder), "--budget", "0.02", "-f", "json"])
+    assert res.exit_code == 0, res.output
+    budget = pd.DataFrame(json.loads(res.output[res.output.index("{") :])["frontier_budget"])
+    assert set(budget["budget"]) == {0.02}
+    spec = json.loads((folder / "map.json").read_text())
+    for cell in (c for c in spec["cells"] if c["x"] == "adversarial"):
+        t = pd.read_parquet(folder / cell["dir"] / "trials.parquet")
+        t["scale"] = float(cell["y"])
+        cell["trials"] = t
+    trials = pd.concat([c["trials"] for c in spec["cells"] if "trials" in c])
+    for ctrl, g in trials.groupby("controller"):
+        tune, held = g[g["trial"] % 2 == 0], g[g["trial"] % 2 == 1]
+        per = tune.groupby("scale").agg(
+            col=("outcome", lambda o: (o == "collision").mean()), arr=("success", "mean")
+        )
+        ok = per[per["col"] <= 0.02]
+        row = budget[(budget["setting"] == "adversarial") & (budget["controller"] == ctrl)]
+        if ok.empty:
+            assert row["scale"].isna().all() and (row["arrival_rate"] == 0).all(), ctrl
+            continue
+        best = ok.sort_values(["arr", "col"], ascending=[False, True])
+        top = best[(best["arr"] == best["arr"].iloc[0]) & (best["col"] == best["col"].iloc[0])]
+        scale = float(top.index.max())  # ties: fewer collisions, then the larger scale
+        expect = held[held["scale"] == scale]["success"].mean()
+        assert row["scale"].iloc[0] == scale, ctrl
+        assert row["arrival_rate"].iloc[0] == pytest.approx(expect), ctrl
+
+
+def test_report_budget_on_folders_without_a_frontier_exits_2():
+    res = runner.invoke(app, ["report", str(RESULTS / "mixed"), "--budget", "0.02"])
+    assert res.exit_code == 2 and "--budget" in res.output and "Traceback" not in res.output
 
 
 def None_console():  # noqa: N802 - a console that prints nowhere

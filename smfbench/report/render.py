@@ -201,14 +201,23 @@ def report(
     console: Console | None = None,
     pair: tuple[str, str] | None = None,
     root: Path | None = None,
+    budgets: list[float] | None = None,
 ) -> str | None:
     """Print the tables of the given study folders (default: all under `root`, results/).
 
     `fmt` is table (rich), markdown, csv or json; the text of the last three is also returned.
+    `budgets` replaces the collision budgets the frontiers were stored with (analysis only:
+    nothing is re-run).
     """
     if fmt not in FORMATS:
         raise ResultsError(f"--format: unknown format {fmt!r} (one of {', '.join(FORMATS)})")
     loaded = load(list(dirs or []), root)
+    if budgets is not None:
+        frontiers = [m for m in loaded.map_data() if m.is_frontier]
+        if not frontiers:
+            raise ResultsError("--budget: none of the folders is a frontier (smfbench frontier)")
+        for m in frontiers:
+            m.spec["frontier"] = {**m.spec["frontier"], "budgets": list(budgets)}
     header = header_line(loaded)
     groups = build(loaded, pair)
     notes = [n for n in [errored_line(loaded)] if n]
