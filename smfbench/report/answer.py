@@ -292,8 +292,8 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
     from smfbench.store.stats import wilson_interval
 
     for m in loaded.map_data():
-        df = safety_rows(m) if not m.is_frontier else None  # a frontier mixes its scales
-        if df is None or df.empty:
+        df = safety_rows(m)
+        if df.empty:
             continue
         bounded = df[df["bounded"]]
         per = []

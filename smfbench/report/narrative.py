@@ -536,8 +536,8 @@ def safety_bullet(loaded: Loaded) -> str | None:
 
     parts = []
     for m in loaded.map_data():
-        df = safety_rows(m) if not m.is_frontier else None  # a frontier: per scale, its own
-        if df is None or df.empty:
+        df = safety_rows(m)
+        if df.empty:
             continue
         groups = []
         for bounded, what in ((True, "bounded cells"), (False, "Cells outside the bounds")):

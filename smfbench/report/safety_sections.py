@@ -58,9 +58,10 @@ def before_lapse_note(rows: pd.DataFrame) -> str:
 def safety_rows(m: MapData) -> pd.DataFrame:
     """Per cell and controller behind the filter (and its unfiltered self, where the cell has
     it): episodes, collisions, Wilson upper bound, collisions after a lapse, arrivals,
-    timeouts, exits, mean overrides, longest run of overrides, trials with a lapse."""
+    timeouts, exits, mean overrides, longest run of overrides, trials with a lapse. Empty for a
+    frontier: its cells are tunings, each scale its own controller (report/frontier.py)."""
     rows = []
-    names = filtered_controllers(m)
+    names = filtered_controllers(m) if not m.is_frontier else []
     for c in m.cells if names else []:
         t = c.study.trials
         for name in names:
