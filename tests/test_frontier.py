@@ -289,7 +289,7 @@ def test_a_set_based_scale_below_1_is_marked_and_the_guarantee_table_keeps_scale
     assert kept.loc["smf_safe", "scale"] == 0.5 and kept.loc["smf_safe", "arrival_rate"] == 0.75
     (v,) = budget_verdicts(m, 0.0)
     assert (v.best, v.best_scale, v.runner_up) == ("smf_like", "0.5†", "ukf_like")
-    assert v.kept == "smf_safe 75% at scale 0.5"
+    assert v.kept == ("smf_safe", 0.75, "0.5")
     assert v.set_minus_covariance == pytest.approx(0.0)  # 4/4 against ukf_like's 4/4
 
 

@@ -268,19 +268,15 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
         verdict = v.best if v.significant else ("tie" if v.tie else "none significantly")
         best = (
             f"{v.best} {100 * v.best_rate:.0f}% ({100 * v.best_lo:.0f}-{100 * v.best_hi:.0f}%) "
-            f"at {v.best_scale}"
+            f"at scale {v.best_scale}"
         )
-        second = (
-            f"{v.runner_up} {100 * v.runner_up_rate:.0f}% at {v.runner_up_scale}"
-            if v.runner_up_scale != "none"
-            else f"{v.runner_up}: no scale within the budget"
-        )
+        second = at_scale(v.runner_up, v.runner_up_rate, v.runner_up_scale)
         diff = v.set_minus_covariance
         rows.append(
             f"| {v.setting} | {best} | {second} | {v.best_only}:{v.runner_up_only} "
             f"| {_p(v.p_holm)} | {verdict} | "
             + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
-            + f" | {v.kept.replace(' at scale ', ' at ') or '-'} |"
+            + f" | {at_scale(*v.kept) if v.kept else '-'} |"
         )
     return text + "\n\n" + "\n".join(rows) + "\n"
 

@@ -78,16 +78,6 @@ def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
     return f"{scale:g}" + ("†" if scale < 1 and ctrl in unguarded else "")
 
 
-def is_tie(chosen: pd.DataFrame, budget: float, setting: str) -> bool:
-    """Whether the best and the runner-up of one (budget, setting) arrive equally often."""
-    g = chosen[(chosen["budget"] == budget) & (chosen["setting"] == setting)]
-    r = g.iloc[0]
-    if not isinstance(r.best, str):
-        return False
-    rate = g.set_index("controller")["arrival_rate"]
-    return bool(rate[r.best] == rate[r.runner_up])
-
-
 def split_of(trials: pd.Series) -> np.ndarray:
     """`tuning` for even trial indices, `held_out` for odd ones."""
     return np.where(trials.to_numpy() % 2 == 0, "tuning", "held_out")
@@ -318,10 +308,7 @@ def guarantee_note(m: MapData, why: bool = True) -> str:
         return ""
     if not why:
         return f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)})"
-    kinds, entries = margins_of(m), _entries(m)
-    filtered = [
-        c for c in kinds if kinds[c] in SET_BASED and str(entries[c].get("safety")) != "none"
-    ]
+    filtered = [c for c, k in margins_of(m).items() if k in SET_BASED and c not in unguarded]
     note = (
         f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}: the margin "
         f"is then smaller than the set's support value"
@@ -482,7 +469,8 @@ class BudgetVerdict:
     significant: bool
     tie: bool
     set_minus_covariance: float
-    kept: str  # the best set-based controller keeping its guarantee, `at_scale` text ('' if none)
+    kept: tuple[str, float, str] | None  # the best set-based keeping its guarantee: name,
+    # held-out arrival rate, scale (None without set-based controllers)
 
     @property
     def best_rate(self) -> float:
@@ -517,10 +505,10 @@ def budget_verdicts(
             return "none" if missing else scale_label(float(row.scale), ctrl, unguarded)
 
         kept_here = kept[kept["setting"] == setting] if not kept.empty else kept
-        kept_text = ""
+        best_kept = None
         if len(kept_here):
             k = ranked_held_out(kept_here).iloc[0]
-            kept_text = at_scale(k.controller, float(k.arrival_rate), scale(k, k.controller))
+            best_kept = (k.controller, float(k.arrival_rate), scale(k, k.controller))
 
         out.append(
             BudgetVerdict(
@@ -540,7 +528,7 @@ def budget_verdicts(
                 significant=r.verdict == r.best,
                 tie=int(best.arrivals) == int(second.arrivals),
                 set_minus_covariance=float(diff.get(setting, math.nan)),
-                kept=kept_text,
+                kept=best_kept,
             )
         )
     return out
