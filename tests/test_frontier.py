@@ -243,7 +243,7 @@ def test_the_report_gives_the_held_out_rate_of_the_scale_chosen_on_the_tuning_tr
         "(Holm p = 0.7266)"
     )
     (v,) = budget_verdicts(m, 0.05)
-    assert (v.best_rate, v.runner_up_rate, v.tie) == (0.5, 0.3, False)
+    assert (v.best.rate, v.runner_up.rate, v.tie) == (0.5, 0.3, False)
     table = next(s for s in frontier_sections(m) if s.name == "frontier_budget")
     smf = next(r for r in table.rows if r[2] == "smf_like")
     assert smf[3:5] == ["1", "0% / 100%"] and smf[6].startswith("30.0%")
@@ -288,15 +288,19 @@ def test_a_set_based_scale_below_1_is_marked_and_the_guarantee_table_keeps_scale
     assert kept.loc["smf_like", "scale"] == 1.0 and kept.loc["smf_like", "arrival_rate"] == 0.5
     assert kept.loc["smf_safe", "scale"] == 0.5 and kept.loc["smf_safe", "arrival_rate"] == 0.75
     (v,) = budget_verdicts(m, 0.0)
-    assert (v.best, v.best_scale, v.runner_up) == ("smf_like", "0.5†", "ukf_like")
-    assert v.kept == ("smf_safe", 0.75, "0.5")
+    assert (v.best.controller, v.best.scale, v.runner_up.controller) == (
+        "smf_like",
+        "0.5†",
+        "ukf_like",
+    )
+    assert (v.kept.controller, v.kept.rate, v.kept.scale) == ("smf_safe", 0.75, "0.5")
     assert v.set_minus_covariance == pytest.approx(0.0)  # 4/4 against ukf_like's 4/4
 
 
 def test_a_tie_on_held_out_arrivals_is_called_a_tie():
     m = _below_1_frontier()
     (v,) = budget_verdicts(m, 0.0)
-    assert v.best_rate == v.runner_up_rate == 1.0 and v.tie and not v.significant
+    assert v.best.rate == v.runner_up.rate == 1.0 and v.tie and not v.significant
     assert budget_summary(m, 0.0) == [
         "A: smf_like 100% at scale 0.5†, tied with ukf_like 100% at scale 1"
     ]

@@ -229,7 +229,7 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
 def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     """The first stored frontier at its tightest budget: a bullet with the settings where one
     controller arrives significantly most, then the table of every setting's verdict."""
-    from smfbench.report.frontier import at_scale, budget_verdicts, budgets, guarantee_note
+    from smfbench.report.frontier import budget_verdicts, budgets, guarantee_note
 
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers or not budgets(frontiers[0]):
@@ -240,8 +240,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     if not verdicts:
         return None
     won = [
-        f"{v.setting}: {at_scale(v.best, v.best_rate, v.best_scale)}, above "
-        f"{at_scale(v.runner_up, v.runner_up_rate, v.runner_up_scale)} (Holm p = {_p(v.p_holm)})"
+        f"{v.setting}: {v.best.text()}, above {v.runner_up.text()} (Holm p = {_p(v.p_holm)})"
         for v in verdicts
         if v.significant
     ]
@@ -249,7 +248,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     text = (
         f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "
         f"margin scale chosen on the even-indexed tuning trials, arrivals on the "
-        f"{verdicts[0].n_held_out} odd-indexed held-out trials, Wilson 95%; best against "
+        f"{verdicts[0].best.n} odd-indexed held-out trials, Wilson 95%; best against "
         f"runner-up by exact McNemar on the held-out trials, Holm over the {len(verdicts)} "
         f"settings{guarantee_note(m, why=False)}): "
     )
@@ -265,18 +264,18 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
         "|:---|:---|:---|---:|---:|:---|---:|:---|",
     ]
     for v in verdicts:
-        verdict = v.best if v.significant else ("tie" if v.tie else "none significantly")
+        b = v.best
+        verdict = b.controller if v.significant else ("tie" if v.tie else "none significantly")
         best = (
-            f"{v.best} {100 * v.best_rate:.0f}% ({100 * v.best_lo:.0f}-{100 * v.best_hi:.0f}%) "
-            f"at scale {v.best_scale}"
+            f"{b.controller} {100 * b.rate:.0f}% ({100 * b.lo:.0f}-{100 * b.hi:.0f}%) "
+            f"at scale {b.scale}"
         )
-        second = at_scale(v.runner_up, v.runner_up_rate, v.runner_up_scale)
         diff = v.set_minus_covariance
         rows.append(
-            f"| {v.setting} | {best} | {second} | {v.best_only}:{v.runner_up_only} "
+            f"| {v.setting} | {best} | {v.runner_up.text()} | {v.best_only}:{v.runner_up_only} "
             f"| {_p(v.p_holm)} | {verdict} | "
             + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
-            + f" | {at_scale(*v.kept) if v.kept else '-'} |"
+            + f" | {v.kept.text() if v.kept else '-'} |"
         )
     return text + "\n\n" + "\n".join(rows) + "\n"
 

@@ -342,6 +342,27 @@ def _budget_rows(chosen: pd.DataFrame, unguarded: list[str]) -> list[list[str]]:
     return rows
 
 
+def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
+    """A budget table (`at_budget` or `with_guarantee` rows): per budget, setting and controller
+    the chosen scale, its tuning rates and its held-out rates."""
+    return Section(
+        name,
+        f"Frontier {m.label}: {what}",
+        [
+            "budget",
+            m.x_key.split(".")[-1],
+            "controller",
+            "scale",
+            "tuning collision / arrival",
+            "held-out collision",
+            "held-out arrival",
+        ],
+        _budget_rows(chosen, unguarded_below_1(m)),
+        chosen.drop(columns=["ix"]),
+        left=3,
+    )
+
+
 def frontier_sections(m: MapData) -> list[Section]:
     """The frontier tables: every point, the arrivals at each budget, the verdicts."""
     points = frontier_points(m)
@@ -372,40 +393,27 @@ def frontier_sections(m: MapData) -> list[Section]:
             left=2,
         )
     ]
-    budget_columns = [
-        "budget",
-        m.x_key.split(".")[-1],
-        "controller",
-        "scale",
-        "tuning collision / arrival",
-        "held-out collision",
-        "held-out arrival",
-    ]
     sections.append(
-        Section(
+        _budget_section(
+            m,
             "frontier_budget",
-            f"Frontier {m.label}: arrivals at a collision budget (scale chosen on the even-indexed "
-            f"tuning trials: most arrivals with collisions within the budget; rates of that scale "
-            f"on the odd-indexed held-out trials, Wilson 95%; none: no scale within the budget"
+            f"arrivals at a collision budget (scale chosen on the even-indexed tuning trials: "
+            f"most arrivals with collisions within the budget; rates of that scale on the "
+            f"odd-indexed held-out trials, Wilson 95%; none: no scale within the budget"
             f"{guarantee_note(m, why=False)})",
-            budget_columns,
-            _budget_rows(chosen, unguarded),
-            chosen.drop(columns=["ix"]),
-            left=3,
+            chosen,
         )
     )
     kept = with_guarantee(m, points)
-    if not kept.empty and unguarded:
+    if not kept.empty and unguarded_below_1(m):
         sections.append(
-            Section(
+            _budget_section(
+                m,
                 "frontier_guarantee",
-                f"Frontier {m.label}: the set-based controllers at a collision budget keeping the "
-                f"set's guarantee (chosen as above among the scales of at least 1; behind the "
-                f"safety filter, among all scales)",
-                budget_columns,
-                _budget_rows(kept, unguarded),
-                kept.drop(columns=["ix"]),
-                left=3,
+                "the set-based controllers at a collision budget keeping the set's guarantee "
+                "(chosen as above among the scales of at least 1; behind the safety filter, "
+                "among all scales)",
+                kept,
             )
         )
     v = chosen.drop_duplicates(["budget", "setting"])
@@ -448,37 +456,47 @@ def frontier_sections(m: MapData) -> list[Section]:
 
 
 @dataclass(frozen=True)
+class Choice:
+    """One controller at the scale chosen for a budget: the scale as the report prints it
+    (`0.5†`, `none`) and its held-out arrivals with their Wilson interval."""
+
+    controller: str
+    scale: str
+    arrivals: int
+    n: int
+    lo: float
+    hi: float
+
+    @property
+    def rate(self) -> float:
+        return self.arrivals / self.n if self.n else math.nan
+
+    def text(self) -> str:
+        """`smf_zono_mpc 92% at scale 0.5†`, or `r_mpc (no scale within the budget)`."""
+        if self.scale == "none":
+            return f"{self.controller} (no scale within the budget)"
+        return f"{self.controller} {100 * self.rate:.0f}% at scale {self.scale}"
+
+
+@dataclass(frozen=True)
 class BudgetVerdict:
-    """One setting at one budget: the best and the runner-up on held-out arrivals (each at its
-    scale, as the report prints it), their paired test and the best set-based minus the best
-    covariance-based held-out arrival rate."""
+    """One setting at one budget: the best and the runner-up on held-out arrivals, their paired
+    test, the best set-based minus the best covariance-based held-out arrival rate, and the best
+    set-based controller keeping the set's guarantee (None without set-based controllers)."""
 
     setting: str
-    best: str
-    best_scale: str
-    best_arrivals: int
-    n_held_out: int
-    best_lo: float
-    best_hi: float
-    runner_up: str
-    runner_up_scale: str
-    runner_up_arrivals: int
+    best: Choice
+    runner_up: Choice
     best_only: int
     runner_up_only: int
     p_holm: float
     significant: bool
-    tie: bool
     set_minus_covariance: float
-    kept: tuple[str, float, str] | None  # the best set-based keeping its guarantee: name,
-    # held-out arrival rate, scale (None without set-based controllers)
+    kept: Choice | None
 
     @property
-    def best_rate(self) -> float:
-        return self.best_arrivals / self.n_held_out if self.n_held_out else math.nan
-
-    @property
-    def runner_up_rate(self) -> float:
-        return self.runner_up_arrivals / self.n_held_out if self.n_held_out else math.nan
+    def tie(self) -> bool:
+        return self.best.arrivals == self.runner_up.arrivals
 
 
 def budget_verdicts(
@@ -490,6 +508,13 @@ def budget_verdicts(
     diff = set_minus_covariance(m, chosen, budget).set_index("setting")["difference"]
     kept = with_guarantee(m)
     kept = kept[kept["budget"] == budget] if not kept.empty else kept
+
+    def choice(row) -> Choice:
+        missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
+        scale = "none" if missing else scale_label(float(row.scale), row.controller, unguarded)
+        n, lo, hi = int(row.n_held_out), float(row.arrival_lo), float(row.arrival_hi)
+        return Choice(str(row.controller), scale, int(row.arrivals), n, lo, hi)
+
     out = []
     for (setting, _), g in chosen[chosen["budget"] == budget].groupby(
         ["setting", "ix"], sort=False
@@ -497,48 +522,22 @@ def budget_verdicts(
         r = g.iloc[0]
         if not isinstance(r.best, str):
             continue
-        per = g.set_index("controller")
-        best, second = per.loc[r.best], per.loc[r.runner_up]
-
-        def scale(row, ctrl: str) -> str:
-            missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
-            return "none" if missing else scale_label(float(row.scale), ctrl, unguarded)
-
+        per = g.set_index("controller", drop=False)
         kept_here = kept[kept["setting"] == setting] if not kept.empty else kept
-        best_kept = None
-        if len(kept_here):
-            k = ranked_held_out(kept_here).iloc[0]
-            best_kept = (k.controller, float(k.arrival_rate), scale(k, k.controller))
-
         out.append(
             BudgetVerdict(
                 setting=setting,
-                best=r.best,
-                best_scale=scale(best, r.best),
-                best_arrivals=int(best.arrivals),
-                n_held_out=int(best.n_held_out),
-                best_lo=float(best.arrival_lo),
-                best_hi=float(best.arrival_hi),
-                runner_up=r.runner_up,
-                runner_up_scale=scale(second, r.runner_up),
-                runner_up_arrivals=int(second.arrivals),
+                best=choice(per.loc[r.best]),
+                runner_up=choice(per.loc[r.runner_up]),
                 best_only=int(r.best_only),
                 runner_up_only=int(r.runner_up_only),
                 p_holm=float(r.p_holm),
                 significant=r.verdict == r.best,
-                tie=int(best.arrivals) == int(second.arrivals),
                 set_minus_covariance=float(diff.get(setting, math.nan)),
-                kept=best_kept,
+                kept=choice(ranked_held_out(kept_here).iloc[0]) if len(kept_here) else None,
             )
         )
     return out
-
-
-def at_scale(ctrl: str, rate: float, scale: str) -> str:
-    """`smf_zono_mpc 92% at scale 0.5†`, or `r_mpc (no scale within the budget)`."""
-    if scale == "none":
-        return f"{ctrl} (no scale within the budget)"
-    return f"{ctrl} {100 * rate:.0f}% at scale {scale}"
 
 
 def budget_summary(m: MapData, budget: float, chosen: pd.DataFrame | None = None) -> list[str]:
@@ -546,9 +545,7 @@ def budget_summary(m: MapData, budget: float, chosen: pd.DataFrame | None = None
     `uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p = 0.003)`."""
     out = []
     for v in budget_verdicts(m, budget, chosen):
-        best = at_scale(v.best, v.best_rate, v.best_scale)
-        second = at_scale(v.runner_up, v.runner_up_rate, v.runner_up_scale)
-        p = _fmt_p(v.p_holm)
+        best, second, p = v.best.text(), v.runner_up.text(), _fmt_p(v.p_holm)
         if v.significant:
             out.append(f"{v.setting}: {best}, above {second} (Holm p = {p})")
         elif v.tie:
