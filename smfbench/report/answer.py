@@ -239,11 +239,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     verdicts = budget_verdicts(m, b)
     if not verdicts:
         return None
-    won = [
-        f"{v.setting}: {v.best.text()}, above {v.runner_up.text()} (Holm p = {_p(v.p_holm)})"
-        for v in verdicts
-        if v.significant
-    ]
+    won = [v.summary(_p) for v in verdicts if v.significant]
     rest = len(verdicts) - len(won)
     text = (
         f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "

@@ -28,11 +28,11 @@ from smfbench.report.sections import (
     Section,
     _fmt_p,
     guarantee_rests_on_margin,
+    scale_text,
     success_cell,
 )
 from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 
-SET_BASED = SET_MARGINS  # margins from a set that holds the truth (SMF)
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
 VERDICT_COLUMNS = (
     "budget",
@@ -75,7 +75,7 @@ def unguarded_below_1(m: MapData) -> list[str]:
 
 def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
     """The scale as the report prints it: `0.5†` where it gives up the set's guarantee."""
-    return f"{scale:g}" + ("†" if scale < 1 and ctrl in unguarded else "")
+    return scale_text(scale, ctrl in unguarded)
 
 
 def split_of(trials: pd.Series) -> np.ndarray:
@@ -221,7 +221,7 @@ def with_guarantee(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFra
     scales that keep the set's guarantee (at least 1, any scale behind the safety filter)."""
     points = frontier_points(m) if points is None else points
     kinds, unguarded = margins_of(m), unguarded_below_1(m)
-    set_based = points["controller"].map(lambda c: kinds.get(c) in SET_BASED)
+    set_based = points["controller"].map(lambda c: kinds.get(c) in SET_MARGINS)
     kept = ~points["controller"].isin(unguarded) | (points["scale"] >= 1)
     return _chosen_rows(m, points[set_based & kept])
 
@@ -280,7 +280,7 @@ def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.
     rows = []
     for (setting, ix), g in chosen[chosen["budget"] == budget].groupby(["setting", "ix"]):
         best = {}
-        for name, family in (("set", SET_BASED), ("covariance", COVARIANCE_BASED)):
+        for name, family in (("set", SET_MARGINS), ("covariance", COVARIANCE_BASED)):
             sub = g[g["controller"].map(lambda c, f=family: kinds.get(c) in f)]
             best[name] = float(sub["arrival_rate"].max()) if len(sub) else math.nan
         rows.append(
@@ -308,7 +308,7 @@ def guarantee_note(m: MapData, why: bool = True) -> str:
         return ""
     if not why:
         return f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)})"
-    filtered = [c for c, k in margins_of(m).items() if k in SET_BASED and c not in unguarded]
+    filtered = [c for c, k in margins_of(m).items() if k in SET_MARGINS and c not in unguarded]
     note = (
         f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}: the margin "
         f"is then smaller than the set's support value"
@@ -498,15 +498,30 @@ class BudgetVerdict:
     def tie(self) -> bool:
         return self.best.arrivals == self.runner_up.arrivals
 
+    def summary(self, fmt_p) -> str:
+        """`uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p =
+        0.003)`, `... tied with ...` or `... not significantly above ...` (fmt_p formats p)."""
+        best, second, p = self.best.text(), self.runner_up.text(), fmt_p(self.p_holm)
+        if self.significant:
+            return f"{self.setting}: {best}, above {second} (Holm p = {p})"
+        if self.tie:
+            return f"{self.setting}: {best}, tied with {second}"
+        return f"{self.setting}: {best}, not significantly above {second} (Holm p = {p})"
+
 
 def budget_verdicts(
-    m: MapData, budget: float, chosen: pd.DataFrame | None = None
+    m: MapData,
+    budget: float,
+    points: pd.DataFrame | None = None,
+    chosen: pd.DataFrame | None = None,
 ) -> list[BudgetVerdict]:
-    """Per setting (in the map's order), the verdict at one budget."""
-    chosen = at_budget(m) if chosen is None else chosen
+    """Per setting (in the map's order), the verdict at one budget (`points`: frontier_points,
+    `chosen`: at_budget of them, when the caller has them already)."""
+    points = frontier_points(m) if points is None else points
+    chosen = at_budget(m, points) if chosen is None else chosen
     unguarded = unguarded_below_1(m)
     diff = set_minus_covariance(m, chosen, budget).set_index("setting")["difference"]
-    kept = with_guarantee(m)
+    kept = with_guarantee(m, points)
     kept = kept[kept["budget"] == budget] if not kept.empty else kept
 
     def choice(row) -> Choice:
@@ -540,16 +555,11 @@ def budget_verdicts(
     return out
 
 
-def budget_summary(m: MapData, budget: float, chosen: pd.DataFrame | None = None) -> list[str]:
-    """Per setting: `setting: best <rate> (verdict)` at one budget, e.g.
-    `uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p = 0.003)`."""
-    out = []
-    for v in budget_verdicts(m, budget, chosen):
-        best, second, p = v.best.text(), v.runner_up.text(), _fmt_p(v.p_holm)
-        if v.significant:
-            out.append(f"{v.setting}: {best}, above {second} (Holm p = {p})")
-        elif v.tie:
-            out.append(f"{v.setting}: {best}, tied with {second}")
-        else:
-            out.append(f"{v.setting}: {best}, not significantly above {second} (Holm p = {p})")
-    return out
+def budget_summary(
+    m: MapData,
+    budget: float,
+    points: pd.DataFrame | None = None,
+    chosen: pd.DataFrame | None = None,
+) -> list[str]:
+    """Per setting, its verdict at one budget as a sentence (BudgetVerdict.summary)."""
+    return [v.summary(_fmt_p) for v in budget_verdicts(m, budget, points, chosen)]

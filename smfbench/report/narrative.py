@@ -509,15 +509,16 @@ def payoff_bullet(loaded: Loaded) -> str | None:
 
 def frontier_bullet(loaded: Loaded) -> str | None:
     """Per stored frontier and budget: who arrives most within the budget, per setting."""
-    from smfbench.report.frontier import at_budget, budget_summary, budgets
+    from smfbench.report.frontier import at_budget, budget_summary, budgets, frontier_points
 
     parts = []
     for m in (m for m in loaded.map_data() if m.is_frontier):
-        chosen = at_budget(m)
+        points = frontier_points(m)
+        chosen = at_budget(m, points)
         for b in budgets(m):
             parts.append(
                 f"`{m.path.name}` at a {100 * b:g}% collision budget: "
-                + "; ".join(budget_summary(m, b, chosen))
+                + "; ".join(budget_summary(m, b, points, chosen))
             )
     if not parts:
         return None

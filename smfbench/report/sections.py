@@ -617,6 +617,12 @@ def guarantee_rests_on_margin(entry: dict) -> bool:
     )
 
 
+def scale_text(scale: float, rests_on_margin: bool) -> str:
+    """A margin scale as the report prints it: `0.5†` where a scale below 1 gives up the set's
+    guarantee (rests_on_margin: guarantee_rests_on_margin of the controller)."""
+    return f"{scale:g}" + ("†" if scale < 1 and rests_on_margin else "")
+
+
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
     """The controllers run at a margin scale other than 1, with † where a scale below 1 gives
     up the set's guarantee; None when every controller runs at 1 (the default)."""
@@ -628,13 +634,14 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
             scale = float(e.get("margin_scale", 1.0))
             if scale == 1.0:
                 continue
-            given_up = scale < 1 and guarantee_rests_on_margin(e)
+            rests = guarantee_rests_on_margin(e)
+            given_up = scale < 1 and rests
             rows.append(
                 [
                     s.label,
                     str(e["name"]),
                     str(e.get("margin", "")),
-                    f"{scale:g}" + ("†" if given_up else ""),
+                    scale_text(scale, rests),
                     "given up" if given_up else "",
                 ]
             )
