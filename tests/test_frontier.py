@@ -194,14 +194,22 @@ def _synthetic_frontier() -> MapData:
         + _outcomes("ukf_like", [R] * 5 + [T] * 5, [T] * 5 + [R] * 5)
         + _outcomes("reckless", [C] * 3 + [R] * 7, [C] * 3 + [R] * 7),
     }
+    return _one_setting_frontier(by_scale, KINDS, 0.05)
+
+
+def _one_setting_frontier(
+    by_scale: dict[float, list], kinds: dict[str, str], budget: float, filtered=()
+) -> MapData:
+    """A frontier of one setting `A`: per scale its trial rows, the controllers' margin kinds
+    (those in `filtered` behind the safety filter), one collision budget."""
     cells = [
-        MapCell(f"type=A,margin_scale={s:g}", 0, iy, "A", s, _study(rows, KINDS))
+        MapCell(f"type=A,margin_scale={s:g}", 0, iy, "A", s, _study(rows, kinds, filtered))
         for iy, (s, rows) in enumerate(by_scale.items())
     ]
     spec = {
         "x": {"key": "noise.measurement.type", "values": ["A"]},
-        "y": {"key": "mpc.margin_scale", "values": [1.0, 2.0]},
-        "frontier": {"budgets": [0.05]},
+        "y": {"key": "mpc.margin_scale", "values": list(by_scale)},
+        "frontier": {"budgets": [budget]},
     }
     return MapData(Path("synthetic"), spec, "navigation", cells, "synthetic")
 
@@ -263,16 +271,7 @@ def _below_1_frontier() -> MapData:
         + _outcomes("smf_safe", [R] + [T] * 3, [R] + [T] * 3)
         + _outcomes("ukf_like", [R] * 3 + [T], [R] * 4),
     }
-    cells = [
-        MapCell(f"type=A,margin_scale={s:g}", 0, iy, "A", s, _study(rows, kinds, ("smf_safe",)))
-        for iy, (s, rows) in enumerate(by_scale.items())
-    ]
-    spec = {
-        "x": {"key": "noise.measurement.type", "values": ["A"]},
-        "y": {"key": "mpc.margin_scale", "values": [0.5, 1.0]},
-        "frontier": {"budgets": [0.0]},
-    }
-    return MapData(Path("synthetic"), spec, "navigation", cells, "synthetic")
+    return _one_setting_frontier(by_scale, kinds, 0.0, ("smf_safe",))
 
 
 def test_a_set_based_scale_below_1_is_marked_and_the_guarantee_table_keeps_scales_of_1_up():
