@@ -246,10 +246,10 @@ def _hotspot_cases():
         import reference_impl as ref
     except ImportError:
         return None
-    from smfbench.estimators import ellipsoid as ell
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.mpc import margins
     from smfbench.mpc.problem import StepProblem
+    from smfbench.sets import ellipsoid as ell
     from smfbench.sim.model import remainder_bound
 
     cfg = load_navigation(CONFIGS / "mixed.yaml")
@@ -387,7 +387,6 @@ def _kernel_cases():
         import reference_impl as ref
     except ImportError:
         return None
-    from smfbench.estimators import ellipsoid as ell
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter, _sanitise
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
@@ -395,6 +394,7 @@ def _kernel_cases():
     from smfbench.mpc import margins
     from smfbench.mpc.problem import StepProblem
     from smfbench.mpc.sqp import SQPController, linearise
+    from smfbench.sets import ellipsoid as ell
     from smfbench.sim.model import remainder_bound, rollout
 
     cfg = load_navigation(CONFIGS / "mixed.yaml")

@@ -64,7 +64,7 @@ def bench_zonoopt(lines: list[str]) -> None:
     import scipy.sparse as sp
     import zonoopt as zo
 
-    from smfbench.estimators import zonotope as zono
+    from smfbench.sets import zonotope as zono
 
     rng = np.random.default_rng(0)
     c, G = rng.normal(size=4), rng.normal(size=(4, 12))

@@ -122,7 +122,7 @@ def warm_up(mpc: bool = True) -> float:
     # the safety filter's certificate (mpc/skernels.py)
     from smfbench.mpc.safety import SafetyFilter
 
-    sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, b_w, "smf", "zonotope")
+    sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, b_w)
     sf.certify(x0, np.ascontiguousarray(G0), u)
     sk_sets = sf.backup_after(x0, u)
     from smfbench.mpc import skernels as sk

@@ -11,9 +11,9 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from smfbench.estimators import ellipsoid as ell
-from smfbench.estimators import zonotope as zono
 from smfbench.mpc import margins
+from smfbench.sets import ellipsoid as ell
+from smfbench.sets import zonotope as zono
 from smfbench.sim.model import THETA, hessian_norm_bound, wrap_angle
 
 # ---------------------------------------------------------------- mpc/margins.py
@@ -205,7 +205,7 @@ def remainder_bound(c: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
     return rho
 
 
-# ---------------------------------------------------------------- estimators/ellipsoid.py
+# ---------------------------------------------------------------- sets/ellipsoid.py
 
 _ZERO_TRACE = 1e-32
 _ZERO_EIG = 1e-12
@@ -360,7 +360,7 @@ def _sanitise(P: np.ndarray) -> np.ndarray:
 
 
 def ensure_pd(P: np.ndarray) -> np.ndarray:
-    """estimators/ellipsoid.py _ensure_pd before issue 10's second pass."""
+    """sets/ellipsoid.py _ensure_pd before issue 10's second pass."""
     P = 0.5 * (P + P.T)
     try:
         np.linalg.cholesky(P)

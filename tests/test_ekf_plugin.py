@@ -11,7 +11,8 @@ from smfbench_ekf import EKF_MPC, ESTIMATOR, ExtendedKalmanFilter
 
 from smfbench.config import NavigationConfig, UKFParams
 from smfbench.estimators.base import Estimator, EstimatorPlugin
-from smfbench.estimators.factory import make_estimator, ukf_covariances
+from smfbench.estimators.factory import make_estimator
+from smfbench.estimators.told import ukf_covariances
 from smfbench.estimators.ukf import UnscentedKalmanFilter
 from smfbench.sim.model import jacobian_x, step, step_one, wrap_angle
 from smfbench.sim.noise import channel_model

@@ -1,4 +1,4 @@
-"""Tests of smfbench.estimators.ellipsoid against an independent truth: brute force, sampling."""
+"""Tests of smfbench.sets.ellipsoid against an independent truth: brute force, sampling."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
-from smfbench.estimators import ellipsoid as ell
+from smfbench.sets import ellipsoid as ell
 
 TOL = 1e-9  # containment slack on the quadratic form
 

@@ -9,8 +9,8 @@ import pytest
 
 import smfbench.estimators.smf as smf_module
 from smfbench.estimators import SetMembershipFilter, UnscentedKalmanFilter
-from smfbench.estimators import ellipsoid as ell
 from smfbench.estimators.ukf import bicycle_fx, cholesky_jitter
+from smfbench.sets import ellipsoid as ell
 from smfbench.sim.model import step, wrap_angle
 
 DT, L = 0.1, 0.5

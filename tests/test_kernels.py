@@ -13,10 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from smfbench.config import NavigationConfig
-from smfbench.estimators import ellipsoid as ell
 from smfbench.estimators import kernels as ek
 from smfbench.estimators import zkernels as ezk
-from smfbench.estimators import zonotope as zono
 from smfbench.estimators.smf import SetMembershipFilter, _sanitise
 from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx, cholesky_jitter
 from smfbench.estimators.zsmf import ZonotopeSMF
@@ -26,6 +24,8 @@ from smfbench.mpc import zkernels as zk
 from smfbench.mpc.controllers import resolve
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.sqp import SQPController, linearise
+from smfbench.sets import ellipsoid as ell
+from smfbench.sets import zonotope as zono
 from smfbench.sim import model
 from smfbench.sim.noise import channel_model
 

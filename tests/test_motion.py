@@ -25,6 +25,7 @@ from smfbench.estimators.ukf import MotionUKF
 from smfbench.estimators.zsmf import ZonotopeSMF
 from smfbench.mpc import skernels as sk
 from smfbench.mpc.safety import SafetyFilter, propagate_numpy
+from smfbench.sets import Zonotope
 from smfbench.sim import motion
 from smfbench.sim.model import jacobian_x, wrap_angle
 from smfbench.sim.noise import NoiseModel, channel_model
@@ -84,9 +85,7 @@ def _motion_set(rng: np.random.Generator, x0: np.ndarray, u: np.ndarray, steps: 
 
 def _filter(**params) -> SafetyFilter:
     cfg = NavigationConfig()
-    return SafetyFilter(
-        SafetyParams(**params), cfg.model, cfg.scene, B, "smf", "zonotope", motion_model=True
-    )
+    return SafetyFilter(SafetyParams(**params), cfg.model, cfg.scene, B, motion_model=True)
 
 
 # ------------------------------------------------------------------------------------- the plant
@@ -343,16 +342,15 @@ def test_the_filter_holds_the_proven_rest_when_its_backup_is_used_up():
     rng = np.random.default_rng(10)
     c, G, x = _motion_set(rng, np.array([8.0, 2.0, 0.0, 0.5]), np.array([0.0, 0.0]))
 
-    class Est:
-        center, generators, shape = c, G, np.eye(4)
+    est_set = Zonotope(c, G)
 
     sf = _filter()
     u_ok = np.array([0.0, -1.0])
-    assert np.array_equal(sf.filter(Est, u_ok, np.zeros(2)), u_ok)
+    assert np.array_equal(sf.filter(est_set, u_ok, np.zeros(2)), u_ok)
     sf.obstacles = np.ascontiguousarray([[c[0] + 0.05, c[1], 0.3]])  # now nothing certifies
     sf._obstacle_list = [tuple(o) for o in sf.obstacles.tolist()]
     for _ in range(100):
-        applied = sf.filter(Est, np.array([0.0, 1.0]), np.zeros(2))
+        applied = sf.filter(est_set, np.array([0.0, 1.0]), np.zeros(2))
         assert applied[1] <= 0.0
     assert sf.stats.overrides == 100 and len(sf.backup) == 0  # the backup used up, then held
     assert sf.stats.uncertified == 0 and sf.stats.lapse_step is None
@@ -361,12 +359,10 @@ def test_the_filter_holds_the_proven_rest_when_its_backup_is_used_up():
         NavigationConfig().model,
         NavigationConfig().scene,
         np.array([0.01, 0.01, 0.005, 0.02]),
-        "smf",
-        "zonotope",
     )
     additive.backup = np.zeros((0, 2))
     additive.obstacles, additive._obstacle_list = sf.obstacles, sf._obstacle_list
-    additive.filter(Est, np.array([0.0, 1.0]), np.zeros(2))
+    additive.filter(est_set, np.array([0.0, 1.0]), np.zeros(2))
     assert additive.stats.uncertified == 1  # additive: no certificate left is a lapse
 
 

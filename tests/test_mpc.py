@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from smfbench.config import NavigationConfig
-from smfbench.estimators import ellipsoid as ell
 from smfbench.mpc.controllers import resolve_all
 from smfbench.mpc.margins import batch_ellipse_distance, risk_terms
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.qp import MPCStructure
 from smfbench.mpc.slsqp import SLSQPController
 from smfbench.mpc.sqp import SQPController, linearise
+from smfbench.sets import ellipsoid as ell
 from smfbench.sim.model import step
 from smfbench.sim.noise import channel_model
 from smfbench.studies.episode import reference_path

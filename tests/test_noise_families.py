@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 from smfbench.cli import app
 from smfbench.config import FilterConfig, NavigationConfig, SMFParams, UKFParams, load_filter
-from smfbench.estimators.factory import make_estimator, ukf_covariances
+from smfbench.estimators.factory import make_estimator
+from smfbench.estimators.told import ukf_covariances
 from smfbench.estimators.ukf import UnscentedKalmanFilter
 from smfbench.mpc.controllers import resolve
 from smfbench.sim.noise import NoiseModel, adversarial_error, channel_model, draw_trial_noise

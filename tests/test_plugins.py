@@ -43,11 +43,30 @@ class WrongShape(NoUpdate):
     def update(self, y):
         self.center = np.zeros(3)
 
+class BoxSMF:
+    # the built-in SMF whose set is its ellipsoid's interval hull: a box that holds the
+    # ellipsoid, so guaranteed wherever the SMF's ellipsoid is
+    def __init__(self, inputs):
+        from smfbench.estimators.builtin import build_smf
+        self.inner = build_smf(inputs)
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+    def predict(self, u):
+        self.inner.predict(u)
+    def update(self, y):
+        self.inner.update(y)
+    def uncertainty_set(self, kappa_sigma):
+        from smfbench.sets import Box
+        return Box(self.inner.center, self.inner.uncertainty_set().half_widths(), guaranteed=True)
+    def contains(self, x, tol=1e-9):
+        return self.uncertainty_set(1.0).contains(x, tol)
+
 NOT_A_PLUGIN = {"build": None}
 NO_UPDATE = EstimatorPlugin(build=lambda i: NoUpdate(i.y0), uncertainty="covariance")
 WRONG_SHAPE = EstimatorPlugin(build=lambda i: WrongShape(i.y0), uncertainty="covariance")
 NO_CONTAINS = EstimatorPlugin(build=lambda i: WrongShape(i.y0), uncertainty="ellipsoid")
 BAD_PRESET = {"estimator": "ukf", "margin": "wide", "risk": False}
+BOX_SMF = EstimatorPlugin(build=BoxSMF, uncertainty="set", set_kind="box", guaranteed=True)
 """
 
 ENTRY_POINTS = """
@@ -57,6 +76,7 @@ not_a_plugin = fake_smfbench_plugins:NOT_A_PLUGIN
 no_update = fake_smfbench_plugins:NO_UPDATE
 wrong_shape = fake_smfbench_plugins:WRONG_SHAPE
 no_contains = fake_smfbench_plugins:NO_CONTAINS
+box_smf = fake_smfbench_plugins:BOX_SMF
 
 [smfbench.controllers]
 bad_preset = fake_smfbench_plugins:BAD_PRESET
@@ -131,6 +151,48 @@ def test_an_unknown_or_broken_estimator_is_one_config_error(fake_plugins, estima
     assert msg.startswith("my.yaml: ") and "controllers" in msg and says in msg
     if estimator != "nope":
         assert f"smfbench.estimators:{estimator}" in msg  # names the entry point
+
+
+def test_a_plugins_guaranteed_box_is_what_the_safety_filter_certifies_from(
+    fake_plugins, monkeypatch
+):
+    """A set-valued plugin (the SMF's interval hull, declared guaranteed) behind the safety
+    filter: at every step the filter is handed that box, not the UKF's k-sigma box nor an
+    ellipsoid's parallelotope, and certifies from its generators."""
+    from smfbench.estimators import registry
+    from smfbench.mpc.safety import SafetyFilter, estimate_sets
+    from smfbench.sets import Box
+    from smfbench.studies.episode import run_episode
+    from smfbench.studies.runner import trial_setup
+
+    assert (registry.set_kind("box_smf"), registry.guaranteed("box_smf")) == ("box", True)
+    spec = {
+        "name": "mine",
+        "estimator": "box_smf",
+        "margin": "support",
+        "risk": True,
+        "safety": "backup",
+    }
+    cfg = NavigationConfig.model_validate({"trials": 1, "controllers": [spec]})
+    check_study(cfg)  # the plugin and its set pass the protocol check
+    seen, certified = [], []
+    original = SafetyFilter.filter
+
+    def spy(self, found, u, u_prev):
+        seen.append(found)
+        certified.append(estimate_sets(found, self.margin, self.margin_constant))
+        return original(self, found, u, u_prev)
+
+    monkeypatch.setattr(SafetyFilter, "filter", spy)
+    tcfg, path, _ = trial_setup(cfg, 0)
+    ctrl = resolve_all(cfg)[0]
+    record, _, log = run_episode(tcfg, ctrl, 0, path)
+    assert len(seen) == record["steps"] and len(seen) > 10
+    for found, sets, hull in zip(seen, certified, log.hull, strict=False):
+        assert isinstance(found, Box) and found.guaranteed
+        ((c, G),) = sets
+        lo, hi = np.asarray(hull)
+        assert np.array_equal(G, np.diag(found.half)) and np.allclose(c + found.half, hi)
 
 
 def test_a_broken_controller_preset_is_one_config_error(fake_plugins):

@@ -16,7 +16,6 @@ from smfbench.mpc.controllers import resolve
 from smfbench.mpc.safety import (
     SafetyFilter,
     certify_numpy,
-    ellipsoid_zonotope,
     propagate_numpy,
     slack_numpy,
 )
@@ -103,8 +102,6 @@ def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets(v0, u):
         NavigationConfig().model,
         NavigationConfig().scene,
         B_W,
-        "smf",
-        "zonotope",
     )
     inputs = np.vstack([u, sf.backup_after(c, u)])
     cs, gs = sk.propagate_sets(c, G, np.ascontiguousarray(inputs), B_W, DT, L, sf.limit)
@@ -130,7 +127,7 @@ def test_compiled_certificate_matches_the_numpy_reference():
         )
         c, G, _ = _filtered_set(rng, x0, steps=int(rng.integers(1, 10)))
         u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)])
-        sf = SafetyFilter(SafetyParams(), NavigationConfig().model, scene, B_W, "smf", "zonotope")
+        sf = SafetyFilter(SafetyParams(), NavigationConfig().model, scene, B_W)
         inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
         cs, gs = sk.propagate_sets(c, G, inputs, B_W, DT, L, sf.limit)
         ref = propagate_numpy(c, G, inputs, B_W, DT, L, sf.limit)
@@ -166,7 +163,7 @@ def test_compiled_certificate_matches_the_numpy_reference():
 
 def _filter(**params) -> SafetyFilter:
     cfg = NavigationConfig()
-    return SafetyFilter(SafetyParams(**params), cfg.model, cfg.scene, B_W, "smf", "zonotope")
+    return SafetyFilter(SafetyParams(**params), cfg.model, cfg.scene, B_W)
 
 
 def test_override_candidates_respect_the_input_limits():
@@ -206,7 +203,7 @@ def test_hold_brings_every_state_of_the_set_to_rest_towards_the_obstacle(side):
     G = np.diag([0.1, 0.1, 0.05, 0.09])
     o = c[:2] + side * 1.2 * np.array([math.cos(theta), math.sin(theta)])
     scene = cfg.scene.model_copy(update={"obstacles": [[o[0], o[1], 0.5]]})
-    sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
+    sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W)
     assert sf.robust_target(c, G) == pytest.approx(-side * (0.09 + 0.1))  # r_v + hold_retreat
     cands = sf.candidates(c, np.zeros(2))
     target, v_end = sf.targets([(c, G)])
@@ -218,18 +215,6 @@ def test_hold_brings_every_state_of_the_set_to_rest_towards_the_obstacle(side):
     brake = sf.candidates(c, np.zeros(2))[0]
     v_brake = np.array([step_one(x, brake, DT, L)[3] for x in X])
     assert np.any(side * v_brake > 0.05)
-
-
-def test_ellipsoid_zonotope_contains_the_ellipsoid():
-    rng = np.random.default_rng(3)
-    A = rng.normal(size=(4, 4))
-    P = A @ A.T + 0.01 * np.eye(4)
-    G = ellipsoid_zonotope(P)
-    z = rng.normal(size=(20000, 4))
-    z /= np.linalg.norm(z, axis=1)[:, None]  # the ellipsoid's boundary
-    X = z @ np.linalg.cholesky(P).T
-    xi = np.linalg.solve(G, X.T).T
-    assert np.all(np.abs(xi) <= 1.0 + 1e-9)
 
 
 def test_safety_block_counts_in_the_hash_only_behind_the_filter():
@@ -318,7 +303,7 @@ def test_compiled_candidate_searches_match_a_plain_loop():
         ahead = c[:2] + rng.uniform(0.6, 1.6) * np.array([math.cos(c[2]), math.sin(c[2])])
         p = ahead + rng.normal(0.0, 0.3, 2)
         scene = cfg.scene.model_copy(update={"obstacles": [[p[0], p[1], rng.uniform(0.3, 0.6)]]})
-        sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W, "smf", "zonotope")
+        sf = SafetyFilter(SafetyParams(), cfg.model, scene, B_W)
         sets = [(c, G)]
         cands = np.array(sf.candidates(c, np.array([rng.uniform(-0.5, 0.5), 0.0])))
         i, _ = sf._search(sk.first_certified, sets, cands)

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from smfbench.config import NavigationConfig
-from smfbench.estimators import ellipsoid as ell
 from smfbench.estimators.smf import SetMembershipFilter
 from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx, cholesky_jitter
 from smfbench.mpc import margins
 from smfbench.mpc.controllers import resolve, resolve_all
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.sqp import SQPController, linearise
+from smfbench.sets import ellipsoid as ell
 from smfbench.sim.model import remainder_bound, rollout, step, step_one
 from smfbench.sim.noise import channel_model
 from smfbench.sim.planner import ReferencePath

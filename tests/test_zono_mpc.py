@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from smfbench.config import NavigationConfig
-from smfbench.estimators import zonotope as zono
 from smfbench.mpc.controllers import resolve_all
 from smfbench.mpc.margins import (
     normals,
@@ -18,6 +17,7 @@ from smfbench.mpc.margins import (
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.slsqp import SLSQPController
 from smfbench.mpc.sqp import SQPController, linearise
+from smfbench.sets import zonotope as zono
 from smfbench.sim.model import step
 from smfbench.sim.noise import channel_model
 from smfbench.studies.episode import reference_path

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from smfbench.estimators import zonotope as zono
+from smfbench.sets import zonotope as zono
 from smfbench.sim.model import jacobian_x, remainder_bound_box, step
 
 RNG_SEEDS = range(12)

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from smfbench.config import load_filter, load_navigation
-from smfbench.estimators import zonotope as zono
 from smfbench.estimators import zsmf as zsmf_module
 from smfbench.estimators.zsmf import ZonotopeSMF
+from smfbench.sets import zonotope as zono
 from smfbench.sim.model import step, wrap_angle
 from smfbench.studies.filter_study import run_filter_study, run_filter_trial
 from smfbench.studies.runner import run_study

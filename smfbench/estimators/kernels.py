@@ -39,7 +39,7 @@ OK = 0
 FALLBACK = 1  # run the numpy code instead (it handles the case, or raises its own exception)
 NON_FINITE = 2  # the shape became non-finite: the caller raises FloatingPointError
 
-_ZERO_TRACE = 1e-32  # as smfbench.estimators.ellipsoid
+_ZERO_TRACE = 1e-32  # as smfbench.sets.ellipsoid
 _ZERO_EIG = 1e-12
 _QG_MAX = 1e12
 _ROUND_PAD = 1e-14

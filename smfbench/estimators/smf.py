@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 
-from smfbench.estimators import ellipsoid as ell
 from smfbench.estimators import kernels
 from smfbench.estimators.outliers import make_policy
+from smfbench.sets import ellipsoid as ell
+from smfbench.sets.ellipsoid import Ellipsoid
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound, step, wrap_angle
 
@@ -188,16 +189,17 @@ class SetMembershipFilter:
         self.center, self.shape = c, _sanitise(P)
         return rejected
 
+    def uncertainty_set(self, kappa_sigma: float = 1.0) -> Ellipsoid:
+        """The current ellipsoid E(center, shape), guaranteed (kappa_sigma: unused)."""
+        return Ellipsoid(self.center, self.shape)
+
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
         """Whether the state x (4,) lies in the current ellipsoid (heading difference wrapped)."""
-        d = np.asarray(x, float) - self.center
-        d[THETA] = wrap_angle(d[THETA])
-        return ell.quad_form(np.zeros(4), self.shape, d) <= 1.0 + tol
+        return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
         """The ellipsoid's interval hull c -+ sqrt(diag P) (4,), (4,) (exact)."""
-        r = np.sqrt(np.maximum(np.diag(self.shape), 0.0))
-        return self.center - r, self.center + r
+        return self.uncertainty_set().interval_hull()
 
 
 def _f64(a: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv, dpotrf
 
 from smfbench.estimators import kernels
+from smfbench.sets.box import Box
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, step, wrap_angle
 
@@ -173,6 +174,10 @@ class UnscentedKalmanFilter:
             x[self.angle_index] = wrap_angle(x[self.angle_index])
         P = self.shape - K @ S @ K.T
         self.center, self.shape = x, 0.5 * (P + P.T)
+
+    def uncertainty_set(self, kappa_sigma: float) -> Box:
+        """The kappa-sigma box of the current covariance (a heuristic, not guaranteed)."""
+        return Box.k_sigma(self.center, self.shape, kappa_sigma)
 
 
 def _f64(a: np.ndarray) -> np.ndarray:

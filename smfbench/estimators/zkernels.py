@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels of the zonotope algebra (smfbench/estimators/zonotope.py) and of the
+"""Compiled (numba) kernels of the zonotope algebra (smfbench/sets/zonotope.py) and of the
 zonotopic SMF's measurement update (ZonotopeSMF.apply_measurement).
 
 The numpy code's operations in its order, which for sums depends on the memory order numpy
@@ -18,7 +18,7 @@ from numba import njit
 
 from smfbench.estimators import kernels as ek
 from smfbench.estimators.kernels import _NJIT, _THETA, EMPTY, UNCHANGED, UPDATED
-from smfbench.estimators.zonotope import _ZERO
+from smfbench.sets.zonotope import _ZERO
 
 _PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
 

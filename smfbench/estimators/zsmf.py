@@ -15,8 +15,9 @@ import math
 import numpy as np
 
 from smfbench.estimators import zkernels as zk
-from smfbench.estimators import zonotope as zono
 from smfbench.estimators.outliers import make_policy
+from smfbench.sets import zonotope as zono
+from smfbench.sets.zonotope import Zonotope
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wrap_angle
 
@@ -203,12 +204,14 @@ class ZonotopeSMF:
         self._refresh()
         return rejected
 
+    def uncertainty_set(self, kappa_sigma: float = 1.0) -> Zonotope:
+        """The current zonotope Z(center, generators), guaranteed (kappa_sigma: unused)."""
+        return Zonotope(self.center, self.generators)
+
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
         """Whether the state x (4,) lies in the current zonotope (heading difference wrapped)."""
-        d = np.asarray(x, float) - self.center
-        d[THETA] = wrap_angle(d[THETA])
-        return zono.contains(np.zeros(4), self.generators, d, tol)
+        return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
         """The zonotope's interval hull [lo, hi] (4,), (4,) (heading about the wrapped centre)."""
-        return zono.interval_hull(self.center, self.generators)
+        return self.uncertainty_set().interval_hull()

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from smfbench.estimators import zonotope as zono
-from smfbench.estimators.ellipsoid import box_outer_shape
+from smfbench.sets import zonotope as zono
+from smfbench.sets.ellipsoid import box_outer_shape
 from smfbench.sim.model import remainder_bound, remainder_bound_box
 
 _NEWTON_ITERS = 40

@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from smfbench.config import ModelParams, SafetyParams, Scene
-from smfbench.estimators import zonotope as zono
 from smfbench.mpc import skernels as sk
+from smfbench.sets import Box, UncertaintySet
+from smfbench.sets import zonotope as zono
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wrap_angle
 
@@ -40,49 +41,16 @@ HOLD_PROBE_M = 0.1  # robust_target: how far the set is moved along its heading 
 BRAKE_HOLD = -math.inf
 
 
-def ellipsoid_zonotope(P: np.ndarray) -> np.ndarray:
-    """Generators (n, n) of a zonotope containing E(0, P): P's principal axes times sqrt(eig).
-
-    E = {V diag(sqrt(lam)) z : ||z||_2 <= 1} lies in {V diag(sqrt(lam)) z : ||z||_inf <= 1}.
-    """
-    lam, V = np.linalg.eigh(0.5 * (P + P.T))
-    return V * np.sqrt(np.maximum(lam, 0.0))[None, :]
-
-
-def box_generators(half: np.ndarray) -> np.ndarray:
-    """Generators (4, 4) of the box |x| <= half (zero widths kept as zero columns)."""
-    return np.diag(np.abs(np.asarray(half, float)))
-
-
 def estimate_sets(
-    est,
-    estimator: str,
-    representation: str,
-    margin: str,
-    params: SafetyParams,
-    margin_constant: float | None,
+    found: UncertaintySet, margin: str, margin_constant: float | None
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The sets (centre (4,), generators (4, m)) the certificate may start from, in turn.
-
-    Zonotopic SMF: its zonotope. Ellipsoidal SMF: two outer zonotopes of its ellipsoid, the
-    principal-axes parallelotope and the interval hull (each contains the ellipsoid, so a
-    certificate from either is rigorous). UKF: the k-sigma box (R-MPC: its constant margin on
-    each position axis), a heuristic.
-    """
-    c = np.ascontiguousarray(est.center, float).copy()
-    if estimator == "smf" and representation == "zonotope":
-        return [(c, np.ascontiguousarray(est.generators, float))]
-    P = np.asarray(est.shape, float)
-    half = np.sqrt(np.maximum(np.diag(P), 0.0))
-    if estimator == "smf":
-        return [
-            (c, np.ascontiguousarray(ellipsoid_zonotope(P))),
-            (c, np.ascontiguousarray(box_generators(half))),
-        ]
-    half = params.kappa_sigma * half
-    if margin == "constant" and margin_constant is not None:
-        half[:2] = margin_constant  # R-MPC: its constant worst-case margin on each position axis
-    return [(c, np.ascontiguousarray(box_generators(half)))]
+    """The sets (centre (4,), generators (4, m)) the certificate may start from, in turn: the
+    estimate's outer zonotopes (sets.UncertaintySet), rigorous for a guaranteed set. A
+    heuristic box with a constant margin (R-MPC) takes that margin on each position axis."""
+    heuristic_box = isinstance(found, Box) and not found.guaranteed
+    if margin == "constant" and margin_constant is not None and heuristic_box:
+        found = found.with_position_half(margin_constant)
+    return found.outer_zonotopes()
 
 
 @dataclass
@@ -107,8 +75,6 @@ class SafetyFilter:
         model: ModelParams,
         scene: Scene,
         process_bound: np.ndarray,
-        estimator: str,
-        representation: str = "ellipsoid",
         margin: str = "support",
         margin_constant: float | None = None,
         motion_model: bool = False,
@@ -122,7 +88,6 @@ class SafetyFilter:
             raise ValueError("process_bound: 4 additive bounds, or 5 eps bounds under motion")
         self.rest_proven = False  # motion: a certificate ended at rest, which holds for ever
         self.m = model
-        self.estimator, self.representation = estimator, representation
         self.margin, self.margin_constant = margin, margin_constant
         self.obstacles = np.ascontiguousarray(np.asarray(scene.obstacles, float).reshape(-1, 3))
         self._obstacle_list = [tuple(o) for o in self.obstacles.tolist()]
@@ -349,17 +314,16 @@ class SafetyFilter:
             return self.hold(sets, cands, target, v_end)
         return True, cands[i], self.backup_after(c0, cands[i], v_end)
 
-    def filter(self, est, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The input to apply (2,): u if certified, else a backup input (docs/safety.md).
+    def filter(self, found: UncertaintySet, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The input to apply (2,): u if certified, else a backup input (docs/safety.md), for
+        the estimate's set `found` (sets.estimate_set).
 
         Overriding, the filter tries in turn: a candidate input with a fresh certificate
         (self.override); then the next input of the last certified backup (certified by it);
         with neither, the override's input, uncertified (counted: a lapse).
         """
         t0 = time.perf_counter()
-        sets = estimate_sets(
-            est, self.estimator, self.representation, self.margin, self.p, self.margin_constant
-        )
+        sets = estimate_sets(found, self.margin, self.margin_constant)
         st = self.stats
         target, v_end = self.targets(sets)
         ok, backup = self.certify_any(sets, u, v_end)
@@ -397,14 +361,11 @@ def make_safety_filter(cfg, ctrl, process) -> SafetyFilter | None:
     sim.noise.NoiseModel, additive or motion), or None for `safety: none`."""
     if ctrl.safety == "none":
         return None
-    smf = ctrl.smf or cfg.smf
     return SafetyFilter(
         cfg.safety,
         cfg.model,
         cfg.scene,
         process.b,
-        ctrl.estimator,
-        smf.representation,
         ctrl.margin,
         ctrl.margin_constant,
         motion_model=process.motion,

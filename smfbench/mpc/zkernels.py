@@ -22,7 +22,6 @@ import numpy as np
 from numba import njit
 
 from smfbench.estimators import kernels as ek
-from smfbench.estimators import zonotope as zono
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import (  # noqa: F401 (re-exported for the tests)
     _box_generators,
@@ -34,9 +33,10 @@ from smfbench.estimators.zkernels import (  # noqa: F401 (re-exported for the te
     reduce_girard,
     remainder_bound_box,
 )
-from smfbench.estimators.zonotope import _ZERO
 from smfbench.mpc import kernels as mk
 from smfbench.mpc import margins
+from smfbench.sets import zonotope as zono
+from smfbench.sets.zonotope import _ZERO
 
 # ----------------------------------------------------------------------------- zonotope clearance
 

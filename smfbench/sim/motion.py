@@ -145,7 +145,7 @@ def speed_floor_ellipsoid(c: np.ndarray, P: np.ndarray, minkowski: str = "volume
     """An ellipsoid (c (4,), P (4, 4)) containing {(p, theta, max(v, 0)) : x in E(c, P)}:
     straddling 0, the DeepZ map of speed_floor_zonotope (scale the v row by lam, add the
     segment mu e_v); wholly below 0, the shift v + [0, -lo] (keeps P definite)."""
-    from smfbench.estimators import ellipsoid as ell
+    from smfbench.sets import ellipsoid as ell
 
     r_v = math.sqrt(max(float(P[3, 3]), 0.0))
     lo, hi = float(c[3]) - r_v, float(c[3]) + r_v

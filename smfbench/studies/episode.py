@@ -12,12 +12,13 @@ import numpy as np
 
 from smfbench.compiled import ensure_loaded
 from smfbench.config import NavigationConfig
+from smfbench.estimators import registry
 from smfbench.estimators.factory import make_estimator
-from smfbench.estimators.registry import is_set
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.safety import make_safety_filter
 from smfbench.mpc.sqp import SQPController
+from smfbench.sets import estimate_set
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, step_one, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
@@ -179,7 +180,8 @@ def run_episode(
     est = make_estimator(ctrl.estimator, y, m, proc, meas, smf, ukf)
     log = EpisodeLog()
     sfilter = make_safety_filter(cfg, ctrl, proc)
-    set_based = is_set(ctrl.estimator)
+    uncertainty = registry.uncertainty(ctrl.estimator)
+    set_based = uncertainty == "set"
     u_prev = np.zeros(2)
     s_hint = 0.0
     positions = [x[:2].copy()]
@@ -206,7 +208,7 @@ def run_episode(
         )
         u = res.u
         if sfilter is not None:  # safety: backup (mpc/safety.py); none: today's loop unchanged
-            u = sfilter.filter(est, u, u_prev)
+            u = sfilter.filter(estimate_set(est, uncertainty, cfg.safety.kappa_sigma), u, u_prev)
         if probe is not None:
             probe(k, x, est, res, solver)
         log.u.append(u)

@@ -275,7 +275,7 @@ def write_filter_study(
     import pandas as pd
 
     from smfbench.config import config_hash
-    from smfbench.estimators.factory import noise_given, ukf_given
+    from smfbench.estimators.told import noise_given, ukf_given
     from smfbench.store.results import (
         cpu,
         file_checksums,

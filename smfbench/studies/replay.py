@@ -14,6 +14,7 @@ import numpy as np
 
 from smfbench.config import NavigationConfig
 from smfbench.errors import ResultsError
+from smfbench.estimators import registry
 from smfbench.studies.causes import Cause, trial_cause
 from smfbench.studies.diagnostics import StepProbe
 
@@ -168,7 +169,7 @@ def diagnose(cfg: NavigationConfig, ctrl, trial: int, folder: Path | None = None
     record, _, log = run_episode(tcfg, ctrl, trial, path, probe=probe)
     true = np.asarray(log.true)
     cause = trial_cause(record["outcome"], int(record["steps"]), probe, true, path, tcfg)
-    scale = 1.0 if ctrl.estimator == "smf" else float(ctrl.kappa_sigma) ** 2
+    scale = 1.0 if registry.is_set(ctrl.estimator) else float(ctrl.kappa_sigma) ** 2
     folder = Path(folder) if folder is not None else Path(cfg.name)
     return Replay(folder, tcfg, ctrl.name, trial, path, record, log, probe, cause, scale)
 

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 from smfbench.config import NavigationConfig, config_hash
 from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
-from smfbench.estimators.factory import noise_given, ukf_given
 from smfbench.estimators.registry import provenance
+from smfbench.estimators.told import noise_given, ukf_given
 from smfbench.mpc.controllers import Controller, resolve_all
 from smfbench.sim.noise import channel_model
 from smfbench.store.lock import folder_lock

@@ -1,4 +1,5 @@
-"""Zonotope algebra: Z(c, G) = {c + G xi : ||xi||_inf <= 1}, c (n,), G (n, m).
+"""Zonotope algebra: Z(c, G) = {c + G xi : ||xi||_inf <= 1}, c (n,), G (n, m), and the
+`Zonotope` a zonotopic SMF returns.
 
 Every operation here returns an outer bound of the exact set (tested against brute force in
 tests/test_zonotope.py). Sources (read, not copied): Kuehn 1998 (zonotopes are closed under linear
@@ -12,18 +13,20 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from smfbench.sets.base import offset
+from smfbench.sets.box import box_generators
 
 _ZERO = 1e-15  # generators with every entry below this are dropped (they add nothing)
 
 
 def from_box(center: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The box |x - center| <= half (componentwise) as a zonotope (exact; zero widths dropped)."""
-    half = np.abs(np.asarray(half, float))
-    keep = half > _ZERO
-    G = np.diag(half)[:, keep]
-    return np.asarray(center, float).copy(), G
+    return np.asarray(center, float).copy(), compact(box_generators(half))
 
 
 def minkowski_sum(
@@ -316,3 +319,26 @@ def point_distance_2d(vertices: np.ndarray, points: np.ndarray) -> tuple[np.ndar
     dist = np.where(inside, 0.0, dist)
     near = np.where(inside[:, None], points, near)
     return dist, near
+
+
+@dataclass(frozen=True, eq=False)
+class Zonotope:
+    """Z(center, generators); guaranteed when its estimator proves it holds the truth."""
+
+    center: np.ndarray  # (n,)
+    generators: np.ndarray  # (n, m)
+    guaranteed: bool = True
+    kind: ClassVar[str] = "zonotope"
+
+    def support(self, n: np.ndarray) -> np.ndarray:
+        return np.abs(np.asarray(n, float) @ self.generators).sum(axis=-1)
+
+    def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
+        return interval_hull(self.center, self.generators)
+
+    def outer_zonotopes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        c = np.ascontiguousarray(self.center, float).copy()
+        return [(c, np.ascontiguousarray(self.generators, float))]
+
+    def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        return contains(np.zeros(len(self.center)), self.generators, offset(self.center, x), tol)

@@ -1,4 +1,5 @@
-"""Pure ellipsoid algebra for the set-membership filter and the MPC risk term (MATH.md 1-4, 6).
+"""Ellipsoid algebra for the set-membership filter and the MPC risk term (MATH.md 1-4, 6), and
+the `Ellipsoid` an ellipsoidal SMF returns.
 
 Convention: E(c, P) = {x : (x - c)' P^-1 (x - c) <= 1}; a PSD P is read through its support
 function rho(l) = l'c + sqrt(l'Pl). Every function is stateless and returns no NaN.
@@ -7,10 +8,14 @@ function rho(l) = l'c + sqrt(l'Pl). Every function is stateless and returns no N
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dgesv, dpotrf, dsyevd
+
+from smfbench.sets.base import offset
+from smfbench.sets.box import box_generators
 
 UPDATED = "updated"
 UNCHANGED = "unchanged"
@@ -497,3 +502,47 @@ def ellipse_clearance(
     """Clearance s = dist(o, E(c, P)) - r_vehicle - r_obstacle and its gradient (2,) in c (2,)."""
     dist, grad = point_ellipse_distance(o, c, P)
     return dist - r_vehicle - r_obstacle, grad
+
+
+def principal_parallelotope(P: np.ndarray) -> np.ndarray:
+    """Generators (n, n) of a zonotope containing E(0, P): P's principal axes times sqrt(eig).
+
+    E = {V diag(sqrt(lam)) z : ||z||_2 <= 1} lies in {V diag(sqrt(lam)) z : ||z||_inf <= 1}.
+    """
+    lam, V = np.linalg.eigh(0.5 * (P + P.T))
+    return V * np.sqrt(np.maximum(lam, 0.0))[None, :]
+
+
+@dataclass(frozen=True, eq=False)
+class Ellipsoid:
+    """E(center, shape); guaranteed when its estimator proves it holds the truth."""
+
+    center: np.ndarray  # (n,)
+    shape: np.ndarray  # (n, n) positive semi-definite
+    guaranteed: bool = True
+    kind: ClassVar[str] = "ellipsoid"
+
+    def half_widths(self) -> np.ndarray:
+        """sqrt(diag P) (n,): the interval hull's half-widths (exact)."""
+        return np.sqrt(np.maximum(np.diag(np.asarray(self.shape, float)), 0.0))
+
+    def support(self, n: np.ndarray) -> np.ndarray:
+        d = np.asarray(n, float)
+        return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", d, self.shape, d), 0.0))
+
+    def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
+        r = self.half_widths()
+        return self.center - r, self.center + r
+
+    def outer_zonotopes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The principal-axes parallelotope, then the interval hull (each contains E)."""
+        c = np.ascontiguousarray(self.center, float).copy()
+        P = np.asarray(self.shape, float)
+        return [
+            (c, np.ascontiguousarray(principal_parallelotope(P))),
+            (c, np.ascontiguousarray(box_generators(self.half_widths()))),
+        ]
+
+    def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        n = len(self.center)
+        return quad_form(np.zeros(n), self.shape, offset(self.center, x)) <= 1.0 + tol
