@@ -30,7 +30,7 @@ scene:
     placement: fixed
     max_draws: 200
 mpc: {horizon: 20, control_horizon: 10, sqp_iterations: 1, solver: sqp, qp_solver: osqp}
-safety:              # the documented defaults (smfbench/config.py SafetyParams, docs/safety.md)
+safety:              # the documented defaults (smfbench/config/schema.py SafetyParams, docs/safety.md)
   rest_steps: 1      # steps at rest certified after the backup's nominal stop (docs/safety.md: 0, 1, 5 measured)
   max_backup_steps: 60
   margin_m: 0.0      # clearance demanded beyond vehicle + obstacle radius, m

@@ -1,7 +1,7 @@
 """Estimators and controller presets from other packages, through entry points (docs/plugins.md).
 
 Two groups: `smfbench.estimators` (each entry point an `EstimatorPlugin`) and
-`smfbench.controllers` (each a preset: a mapping like the built-in ones of mpc/controllers.py).
+`smfbench.controllers` (each a preset: a mapping like the built-in ones of config/presets.py).
 Every process (the main one, loky and Dask workers) discovers them itself from the installed
 distributions and loads each once; nothing about a plugin is pickled but its name.
 """

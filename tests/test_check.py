@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-import smfbench.mpc.controllers as controllers
 from smfbench.cli import app
 from smfbench.config import load_filter, load_navigation
+from smfbench.config.presets import PRESETS
 from smfbench.report.readme import ANSWER, update_readme
 from smfbench.store.results import sha256_file
 from smfbench.studies.check import run_check, verdict
@@ -320,8 +320,8 @@ def test_unreadable_meta_exits_2_with_one_line(store):
 
 
 def test_a_changed_controller_weight_fails_with_a_readable_diff(store, monkeypatch):
-    preset = dict(controllers.PRESETS["smf_mpc"], risk_weight=5.0)
-    monkeypatch.setitem(controllers.PRESETS, "smf_mpc", preset)
+    preset = dict(PRESETS["smf_mpc"], risk_weight=5.0)
+    monkeypatch.setitem(PRESETS, "smf_mpc", preset)
     res = _check(store, "--trials", "1")
     assert res.exit_code == 1
     out = res.output

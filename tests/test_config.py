@@ -174,9 +174,10 @@ def test_cli_missing_file_exits_2(tmp_path):
 def test_every_preset_can_be_named_as_a_preset_and_every_shipped_config_validates():
     """Every preset (built in or a plugin's) resolves when named as `preset`; others do not."""
     from smfbench.config import NavigationConfig, load_filter, load_navigation
+    from smfbench.config.presets import PRESETS, preset_names
     from smfbench.errors import ConfigError
     from smfbench.estimators import registry
-    from smfbench.mpc.controllers import PRESETS, preset_names, resolve_all
+    from smfbench.mpc.controllers import resolve_all
 
     assert preset_names()[: len(PRESETS)] == list(PRESETS)
     for name in preset_names():

@@ -384,7 +384,7 @@ def test_additive_is_the_default_and_hashes_as_before():
     )
     assert config_hash(stored) != config_hash(motion_cfg)
     assert "model" not in str(stored.model_dump(mode="json")["noise"]["process"]) or True
-    from smfbench.config import _drop_neutral
+    from smfbench.config.hashing import _drop_neutral
 
     assert "motion_bound" not in _drop_neutral(stored.model_dump(mode="json"))["noise"]["process"]
 

@@ -1,14 +1,11 @@
-"""Controller presets: a name -> {estimator, margin, risk} and their parameters."""
+"""Controllers: a config's entries resolved (from their presets, config/presets.py) into the
+fields the MPC runs with."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
-from pydantic import ValidationError
-
-from smfbench import plugins
 from smfbench.config import (
     ControllerSpec,
     NavigationConfig,
@@ -16,6 +13,7 @@ from smfbench.config import (
     UKFParams,
     merged_params,
 )
+from smfbench.config.presets import preset, preset_names
 
 
 @dataclass(frozen=True)
@@ -36,65 +34,6 @@ class Controller:
     safety: str = "none"  # "none" | "backup": the predictive safety filter (mpc/safety.py)
     smf: SMFParams | None = None  # the study's smf: section with this controller's overrides
     ukf: UKFParams | None = None  # the study's ukf: section with this controller's overrides
-
-
-PRESETS: dict[str, dict] = {
-    "smf_mpc": dict(estimator="smf", margin="support", risk=True),
-    "ukf_mpc": dict(estimator="ukf", margin="sigma", risk=False),
-    "r_mpc": dict(estimator="ukf", margin="constant", risk=False),
-    # ablations: the same MPC, the estimator told or configured otherwise
-    "ukf_mpc_nominal": dict(estimator="ukf", margin="sigma", risk=False, ukf={"noise": "nominal"}),
-    "ukf_mpc_gated": dict(estimator="ukf", margin="sigma", risk=False, ukf={"gate": "chi2"}),
-    "smf_mpc_omne": dict(estimator="smf", margin="support", risk=True, smf={"outliers": "omne"}),
-    "smf_zono_mpc": dict(
-        estimator="smf", margin="support", risk=True, smf={"representation": "zonotope"}
-    ),
-    # the same controllers behind the predictive safety filter (mpc/safety.py, docs/safety.md)
-    "smf_mpc_safe": dict(estimator="smf", margin="support", risk=True, safety="backup"),
-    "smf_zono_mpc_safe": dict(
-        estimator="smf",
-        margin="support",
-        risk=True,
-        smf={"representation": "zonotope"},
-        safety="backup",
-    ),
-    "ukf_mpc_safe": dict(estimator="ukf", margin="sigma", risk=False, safety="backup"),
-    "r_mpc_safe": dict(estimator="ukf", margin="constant", risk=False, safety="backup"),
-}
-
-
-def preset_names() -> list[str]:
-    """Every preset a config can name: the built-ins, then those of the installed plugins."""
-    group = plugins.names(plugins.CONTROLLERS)
-    return list(PRESETS) + [n for n in group if n not in PRESETS]
-
-
-def preset(name: str, where: str) -> dict | None:
-    """The preset `name` (built-in, else a plugin's, validated), or None if there is none."""
-    if name in PRESETS:
-        return PRESETS[name]
-    from smfbench.errors import ConfigError
-
-    group = plugins.CONTROLLERS
-    try:
-        obj = plugins.load(group, name)
-    except KeyError:
-        return None
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
-    label = f"{where}: entry point {group}:{name}"
-    if not isinstance(obj, Mapping):
-        raise ConfigError(f"{label} is a {type(obj).__name__}, not a mapping like PRESETS'")
-    values = dict(obj)
-    if "name" in values or "preset" in values:
-        raise ConfigError(f"{label}: a preset names neither itself nor another preset")
-    try:
-        ControllerSpec.model_validate({"name": name, **values})
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = ".".join(str(p) for p in first["loc"])
-        raise ConfigError(f"{label}: field {loc!r}: {first['msg']}") from None
-    return values
 
 
 def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:

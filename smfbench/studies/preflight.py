@@ -179,7 +179,7 @@ def installed_lines() -> list[str]:
     """What `smfbench validate` lists: the estimators and controller presets a config can name,
     each plugin with its distribution and version, or why it does not load."""
     from smfbench import plugins
-    from smfbench.mpc.controllers import PRESETS, preset
+    from smfbench.config.presets import PRESETS, preset
 
     def entry(group: str, found, check) -> str:
         origin = f"{found.distribution} {found.version}" if found.distribution else found.value

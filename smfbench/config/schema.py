@@ -1,15 +1,11 @@
-"""Scenario schema (pydantic), YAML loading with clear errors, and `--set a.b=c` overrides."""
+"""The scenario schema (pydantic): every key a study config may hold, its type, default and the
+cross-field checks; unknown keys are errors."""
 
 from __future__ import annotations
 
-import copy
-import hashlib
-import json
 import math
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -19,7 +15,6 @@ from pydantic import (
     model_validator,
 )
 
-from smfbench.errors import ConfigError
 from smfbench.names import safe_component
 
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -469,172 +464,3 @@ class NavigationConfig(Strict):
                 merged_params(self.smf, c.smf, f"controllers[{i}].smf")
                 merged_params(self.ukf, c.ukf, f"controllers[{i}].ukf")
         return self
-
-
-# Keys added after results were stored: left out of the hash while at their default, so a config
-# that does not use them hashes as before. (section the key sits in, key) -> default.
-HASH_NEUTRAL: dict[tuple[str, str], Any] = {
-    ("smf", "outliers"): "reset",
-    ("smf", "omne_window"): 5,
-    ("smf", "representation"): "ellipsoid",
-    ("smf", "zonotope_order"): 4.0,
-    ("smf", "zonotope_reduction"): "girard",
-    ("smf", "zonotope_strip"): "hull",
-    ("ukf", "noise"): "exact",
-    ("ukf", "noise_scale"): 1.0,
-    ("ukf", "gate"): "none",
-    ("ukf", "gate_prob"): 0.999,
-    ("process", "bias_fraction"): 0.8,
-    ("process", "correlation_time_s"): 2.0,
-    ("measurement", "bias_fraction"): 0.8,
-    ("measurement", "correlation_time_s"): 2.0,
-    ("process", "file"): None,
-    ("measurement", "file"): None,
-    ("process", "model"): "additive",
-    ("process", "motion_bound"): list(DEFAULT_MOTION_BOUND),
-    ("measurement", "model"): "additive",
-    ("measurement", "motion_bound"): list(DEFAULT_MOTION_BOUND),
-    ("controllers", "smf"): None,
-    ("controllers", "ukf"): None,
-    ("controllers", "margin_scale"): None,
-    ("mpc", "margin_scale"): 1.0,
-    ("controllers", "safety"): None,
-    ("", "process_type"): None,
-    ("", "filters"): ["smf", "ukf"],
-    ("scene", "generator"): None,
-}
-
-
-def _drop_neutral(data: Any, section: str = "") -> Any:
-    """The dumped config without the HASH_NEUTRAL keys that hold their default."""
-    if isinstance(data, list):
-        return [_drop_neutral(v, section) for v in data]
-    if not isinstance(data, dict):
-        return data
-    out = {}
-    for k, v in data.items():
-        key = (section, k)
-        if key in HASH_NEUTRAL and v == HASH_NEUTRAL[key]:
-            continue
-        out[k] = _drop_neutral(v, k)
-    return out
-
-
-def _uses_safety_filter(data: dict) -> bool:
-    """Whether a dumped navigation config has a controller behind the safety filter."""
-    from smfbench.mpc.controllers import PRESETS
-
-    for c in data.get("controllers") or []:
-        if isinstance(c, str):
-            if PRESETS.get(c, {}).get("safety") == "backup":
-                return True
-        elif isinstance(c, dict):
-            base = PRESETS.get(c.get("preset") or c.get("name") or "", {})
-            if (c.get("safety") or base.get("safety")) == "backup":
-                return True
-    return False
-
-
-def config_hash(cfg: BaseModel) -> str:
-    """SHA-256 of the canonical config, excluding `trials` (trial i never depends on the count).
-
-    The `safety:` block counts only when a controller uses the safety filter (it cannot change
-    anything else); otherwise it is left out, as before the filter existed."""
-    dumped = cfg.model_dump(mode="json", exclude={"trials"})
-    safety = dumped.pop("safety", None)
-    data = _drop_neutral(dumped)
-    if safety is not None and _uses_safety_filter(dumped):
-        data["safety"] = safety
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def parse_overrides(items: list[str]) -> list[tuple[list[str], Any]]:
-    """Parse `a.b=value` strings (value read as YAML, never evaluated)."""
-    out = []
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. mpc.horizon=15")
-        try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {item!r}: value is not valid YAML ({exc})") from None
-        out.append((key.strip().split("."), value))
-    return out
-
-
-def apply_overrides(raw: dict, overrides: list[tuple[list[str], Any]]) -> dict:
-    """Return a copy of the raw mapping with each dotted key set to its value."""
-    data = copy.deepcopy(raw)
-    for path, value in overrides:
-        node = data
-        for part in path[:-1]:
-            if not isinstance(node.get(part), dict):
-                node[part] = {} if part not in node or node[part] is None else node[part]
-                if not isinstance(node[part], dict):
-                    raise ConfigError(f"--set {'.'.join(path)}: {part!r} is not a mapping")
-            node = node[part]
-        node[path[-1]] = value
-    return data
-
-
-def read_yaml(path: Path) -> dict:
-    """Read a YAML mapping, with one clear error for a missing, unreadable or malformed file."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read file ({exc.__class__.__name__}: {exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError(f"{path}: YAML syntax error{where}: {problem}") from None
-    if data is None:
-        raise ConfigError(f"{path}: the file is empty (or only comments): no scenario to run")
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: top level must be a mapping of keys, got {type(data).__name__}")
-    return data
-
-
-def _format_validation(path: Path | str, exc: ValidationError) -> str:
-    errors = exc.errors()
-    first = errors[0]
-    loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
-    msg = first["msg"]
-    if first["type"] == "extra_forbidden":
-        msg = "unknown key"
-    msg = msg.removeprefix("Value error, ")
-    more = f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
-    if not first["loc"] and msg.split(":")[0].replace("[", ".").split(".")[0] in (
-        "controllers",
-        "filters",
-    ):  # a cross-field check that names its own field, e.g. controllers[2].smf.key
-        return f"{path}: field {msg}" + (more if len(errors) > 1 else "")
-    return f"{path}: field '{loc}': {msg}" + (more if len(errors) > 1 else "")
-
-
-def validate(model: type[Strict], data: dict, source: Path | str) -> Any:
-    """Validate a raw mapping into `model`, raising ConfigError naming the file and field."""
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(_format_validation(source, exc)) from None
-
-
-def load_navigation(path: Path, overrides: list[str] | None = None) -> NavigationConfig:
-    """Load and validate a navigation study config: the file as written, then with overrides."""
-    raw = read_yaml(path)
-    validate(NavigationConfig, raw, path)
-    return validate(NavigationConfig, apply_overrides(raw, parse_overrides(overrides or [])), path)
-
-
-def load_filter(path: Path, overrides: list[str] | None = None) -> FilterConfig:
-    """Load and validate a filter study config: the file as written, then with overrides."""
-    raw = read_yaml(path)
-    validate(FilterConfig, raw, path)
-    return validate(FilterConfig, apply_overrides(raw, parse_overrides(overrides or [])), path)
