@@ -611,7 +611,7 @@ def qp_backends(mp) -> dict:
     builds them): osqp and daqp direct, the other qpsolvers solvers through QpsolversBackend."""
     import qpsolvers
 
-    from smfbench.mpc.qp import make_backend
+    from smfbench.mpc.backends import make_backend
 
     names = ["osqp"]
     try:

@@ -315,16 +315,3 @@ class QpsolversBackend:
         ms = 1e3 * (time.perf_counter() - t0)
         ok = z is not None and np.all(np.isfinite(z))
         return QPSolution(bool(ok), z if ok else None, "solved" if ok else "failed", ms)
-
-
-def make_backend(name: str, eps_abs: float, eps_rel: float, max_iter: int):
-    """OSQP (direct, set up once), DAQP on the condensed QP (mpc/dense.py, hot-started) or a
-    qpsolvers solver by name (a fresh sparse solve each time)."""
-    if name == "osqp":
-        return OSQPBackend(eps_abs, eps_rel, max_iter)
-    if name == "daqp":
-        from smfbench.mpc.dense import DAQPBackend
-
-        check_qp_solver(name)
-        return DAQPBackend(iter_limit=max_iter)
-    return QpsolversBackend(name, eps_abs, eps_rel)

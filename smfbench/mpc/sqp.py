@@ -10,10 +10,11 @@ import numpy as np
 
 from smfbench.estimators.registry import is_set
 from smfbench.mpc import kernels
+from smfbench.mpc.backends import make_backend
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
-from smfbench.mpc.qp import MPCStructure, make_backend
+from smfbench.mpc.qp import MPCStructure
 
 # the compiled versions of margins.propagate_smf_shapes, propagate_zonotope_generators and
 # zonotope_risk_terms (bit for bit the numpy code: tests/test_kernels.py)
