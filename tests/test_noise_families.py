@@ -133,7 +133,7 @@ def test_older_families_draw_exactly_the_stored_noise():
     """gaussian/uniform/mixed: the stored filter study's measurement minus truth, step by step."""
     steps = pd.read_parquet(ROOT / "results" / "filter" / "filter_steps.parquet")
     cfg = load_filter(CONFIGS / "filter.yaml")
-    from smfbench.studies.filter_study import channels_for
+    from smfbench.studies.channels import channels_for
 
     cols_m = ["meas_px", "meas_py", "meas_theta", "meas_v"]
     cols_t = ["true_px", "true_py", "true_theta", "true_v"]

@@ -15,9 +15,10 @@ from smfbench.estimators.factory import make_estimator
 from smfbench.estimators.registry import is_set, provenance
 from smfbench.sim import motion
 from smfbench.sim.model import step
-from smfbench.sim.noise import NoiseModel, channel_model, draw_trial_noise
+from smfbench.sim.noise import draw_trial_noise
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
 from smfbench.store.stats import mean_ci
+from smfbench.studies.channels import channels_for
 from smfbench.studies.failures import error_message
 
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
@@ -55,18 +56,6 @@ def open_loop_inputs(cfg: FilterConfig) -> np.ndarray:
         )
         u[rows, 1] = ph.accel
     return u
-
-
-def channels_for(cfg: FilterConfig, noise_type: str) -> tuple[NoiseModel, NoiseModel]:
-    """Process and measurement noise of the configured bounds with the given type.
-
-    The process channel takes `process_type` when set, else the same type.
-    """
-    p_type = cfg.process_type or noise_type
-    dt = cfg.model.dt
-    proc = channel_model(cfg.noise.process.model_copy(update={"type": p_type}), dt)
-    meas = channel_model(cfg.noise.measurement.model_copy(update={"type": noise_type}), dt)
-    return proc, meas
 
 
 def simulate_truth(

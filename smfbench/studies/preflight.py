@@ -22,6 +22,7 @@ from smfbench.errors import ConfigError
 from smfbench.estimators import registry
 from smfbench.estimators.base import EstimatorInputs
 from smfbench.mpc.qp import check_qp_solver, qp_nonzeros
+from smfbench.studies.channels import channels_for
 
 MAX_EPISODE_STEPS = 100_000
 MAX_QP_NONZEROS = 10_000
@@ -163,8 +164,6 @@ def check_controller_estimators(cfg: NavigationConfig, ctrls, source: str) -> No
 
 def check_filter_estimators(cfg: FilterConfig, source: str) -> None:
     """Every filter names an installed estimator, and every plugin one builds and runs a step."""
-    from smfbench.studies.filter_study import channels_for
-
     proc, meas = channels_for(cfg, cfg.noise_types[0])
     y0 = np.asarray(cfg.start, float)
     for i, (_, kind, smf, ukf) in enumerate(cfg.filter_entries()):
