@@ -8,7 +8,6 @@ first K trials re-run from config and seed).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,40 +28,12 @@ from smfbench.store.results import (
     read_parquet,
     sha256_file,
 )
+from smfbench.studies.check_verdicts import Difference, Rerun, StudyCheck
 
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-9
 SUMMARY_RTOL = 1e-9  # a stored summary is recomputed from the same stored trials: ~exact
 NO_CHECKSUMS = "no checksums: regenerate with make results"
-
-
-@dataclass
-class Difference:
-    """One stored value that a re-run no longer reproduces."""
-
-    study: str
-    key: str
-    column: str
-    stored: object
-    now: object
-
-
-@dataclass
-class StudyCheck:
-    """The verdict on one stored study."""
-
-    study: str
-    kind: str
-    trials_checked: int
-    stale: str | None
-    differences: list[Difference]
-    problems: list[str] = field(default_factory=list)  # integrity and consistency, file named
-    not_rerun: str | None = None  # why the re-run was not made (another processor kind)
-
-    @property
-    def ok(self) -> bool:
-        """True when the study is intact, consistent, current and every value was reproduced."""
-        return self.stale is None and not self.differences and not self.problems
 
 
 def find_studies(root: Path) -> list[Path]:
@@ -242,21 +213,9 @@ def _same(a, b, rtol: float, atol: float) -> bool:
         return a == b
 
 
-@dataclass
-class _Rerun:
-    """The re-run one study's check needs: its tasks and what to compare their rows with."""
-
-    fn: object  # run_trial or run_filter_trial
-    tasks: list[tuple]
-    stored: pd.DataFrame
-    keys: list[str]
-    causes: _Rerun | None = None  # the causes table's re-derivation (a navigation study's)
-    machine: str | None = None  # store.results.machine_note: why it may not re-run bit for bit
-
-
 def plan_check(
     folder: Path, trials: int, base: Path, name: str | None = None
-) -> tuple[StudyCheck, _Rerun | None]:
+) -> tuple[StudyCheck, Rerun | None]:
     """Verify one stored study's files and summary; the re-run of its first `trials` trials."""
     name = name or str(folder)
     if (folder / "certify.json").exists():
@@ -294,14 +253,14 @@ def plan_check(
         stored = read_parquet(folder / "trials.parquet")
         ctrls = resolve_all(cfg, sorted(stored["controller"].unique()))
         tasks = [(cfg, ctrls, i, False, None) for i in range(k)]
-        rerun = _Rerun(run_trial, tasks, stored, ["controller", "trial"])
+        rerun = Rerun(run_trial, tasks, stored, ["controller", "trial"])
         rerun.causes = _plan_causes(folder, min(k, CAUSE_TRIALS))
     else:
         from smfbench.studies.filter_study import run_filter_trial
 
         stored = read_parquet(folder / "filter_trials.parquet")
         tasks = [(cfg, noise, i, False) for noise in cfg.noise_types for i in range(k)]
-        rerun = _Rerun(run_filter_trial, tasks, stored, ["filter", "noise", "trial"])
+        rerun = Rerun(run_filter_trial, tasks, stored, ["filter", "noise", "trial"])
     rerun.stored = rerun.stored[rerun.stored["trial"] < k]
     rerun.machine = machine_note(meta)
     if rerun.stored.empty:
@@ -320,7 +279,7 @@ def _plan_falsify(folder: Path, meta: dict, scenes: int, base: Path, name: str):
     check = StudyCheck(name, "falsify", len(tasks), stale, [], problems)
     if not tasks or _other_processor(check, meta):
         return check, None
-    rerun = _Rerun(falsify.check_task, tasks, stored, falsify.CHECK_KEYS)
+    rerun = Rerun(falsify.check_task, tasks, stored, falsify.CHECK_KEYS)
     rerun.machine = machine_note(meta)
     return check, rerun
 
@@ -359,7 +318,7 @@ def _other_processor(check: StudyCheck, meta: dict) -> bool:
 CAUSE_TRIALS = 2  # failed trials per study whose stored cause is re-derived (at most)
 
 
-def _plan_causes(folder: Path, k: int) -> _Rerun | None:
+def _plan_causes(folder: Path, k: int) -> Rerun | None:
     """Re-derive the stored causes of the k failed trials of causes.parquet that end soonest
     (the cheapest replays; ties by controller and trial)."""
     from smfbench.studies.replay import CAUSES_FILE, cause_task
@@ -375,7 +334,7 @@ def _plan_causes(folder: Path, k: int) -> _Rerun | None:
         (str(folder), str(r.controller), int(r.trial), str(r.outcome), int(r.steps))
         for r in stored.itertuples(index=False)
     ]
-    return _Rerun(cause_task, tasks, stored, ["controller", "trial"])
+    return Rerun(cause_task, tasks, stored, ["controller", "trial"])
 
 
 def _validate(model, meta: dict, folder: Path):
@@ -424,7 +383,7 @@ def run_check(
     base = root.resolve().parent
     per_cell = trials if cell_trials is None else cell_trials
     folders = find_studies(root)
-    plans: list[tuple[StudyCheck, _Rerun | None]] = []
+    plans: list[tuple[StudyCheck, Rerun | None]] = []
 
     def tasks():
         """Each study's re-run trials, planned (files and summary verified) as the fan-out asks

@@ -20,6 +20,7 @@ from smfbench.studies.certify import (
     Design,
     advance,
 )
+from smfbench.studies.check_verdicts import Rerun, StudyCheck
 from smfbench.studies.sweep import _dump
 
 
@@ -68,9 +69,8 @@ def replay_points(spec: dict, tables: dict[str, pd.DataFrame]) -> list[dict]:
 
 
 def plan_certified(folder: Path, trials: int, base: Path, name: str):
-    """(StudyCheck, _Rerun or None) of one certified frontier."""
+    """(StudyCheck, Rerun or None) of one certified frontier."""
     from smfbench.mpc.controllers import resolve_all
-    from smfbench.studies.check import StudyCheck, _Rerun
     from smfbench.studies.runner import run_trial  # noqa: F401 - the workers' import, early
 
     spec = read_json(folder / CERTIFY_FILE)
@@ -129,4 +129,4 @@ def plan_certified(folder: Path, trials: int, base: Path, name: str):
     if not tasks:
         return check, None
     table = pd.concat(stored, ignore_index=True)
-    return check, _Rerun(_certified_trial, tasks, table, ["cell", "controller", "trial"])
+    return check, Rerun(_certified_trial, tasks, table, ["cell", "controller", "trial"])
