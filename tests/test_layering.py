@@ -1,6 +1,7 @@
 """The package's imports go one way (STYLE: sim/, estimators/, mpc/ know nothing of studies/,
-store/, report/; nothing imports cli; the report package has no circle): read from the source
-with ast, every import counted, also those inside functions."""
+store/, report/; nothing imports cli; no import circle anywhere): read from the source with ast,
+every import counted, also those inside functions (a lazy import that only hides a circle is
+still one); only those under `if TYPE_CHECKING:` are left out, as they never run."""
 
 from __future__ import annotations
 
@@ -12,55 +13,183 @@ import smfbench
 ROOT = Path(smfbench.__file__).parent
 
 
-def _module(path: Path) -> str:
-    rel = path.relative_to(ROOT.parent).with_suffix("")
-    parts = list(rel.parts)
-    if parts[-1] == "__init__":
-        parts.pop()
-    return ".".join(parts)
+def _module_names(root: Path) -> dict[str, Path]:
+    """Dotted module name -> file, for the package at `root` (a package is its __init__)."""
+    out = {}
+    for path in sorted(root.rglob("*.py")):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = path
+    return out
 
 
-def import_graph() -> dict[str, set[str]]:
-    """smfbench module -> the smfbench modules it imports (a `from pkg import name` that names
-    a submodule counts as importing that submodule)."""
-    modules = {_module(p): p for p in ROOT.rglob("*.py")}
-    graph: dict[str, set[str]] = {}
-    for name, path in modules.items():
-        deps: set[str] = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import):
-                deps.update(a.name for a in node.names if a.name.split(".")[0] == "smfbench")
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                if node.module.split(".")[0] != "smfbench":
-                    continue
-                for a in node.names:
-                    sub = f"{node.module}.{a.name}"
-                    deps.add(sub if sub in modules else node.module)
-        graph[name] = {d for d in deps if d in modules and d != name}
-    return graph
+def _is_type_checking(test: ast.expr) -> bool:
+    """`TYPE_CHECKING` or `typing.TYPE_CHECKING`."""
+    if isinstance(test, ast.Name):
+        return test.id == "TYPE_CHECKING"
+    return isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
 
 
-def cycles(graph: dict[str, set[str]], within: str) -> list[list[str]]:
-    """Every elementary cycle through modules under `within` (each listed once, from its
-    smallest module), found by depth-first search."""
-    nodes = sorted(n for n in graph if n.startswith(within))
+def _imports(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement of a module, at any depth, except those under `if TYPE_CHECKING:`."""
     found = []
-    for start in nodes:
-        stack = [(start, [start])]
-        while stack:
-            node, path = stack.pop()
-            for nxt in sorted(graph[node]):
-                if nxt == start:
-                    found.append(path)
-                elif nxt.startswith(within) and nxt not in path and nxt > start:
-                    stack.append((nxt, [*path, nxt]))
+    stack: list[ast.AST] = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            found.append(node)
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            stack.extend(node.orelse)  # the `else:` branch runs
+            continue
+        stack.extend(ast.iter_child_nodes(node))
     return found
 
 
-def test_graph_sees_lazy_imports():
-    g = import_graph()  # function-level imports are edges too
-    assert "smfbench.report.render" in g["smfbench.cli"]
-    assert "smfbench.studies.runner" in g["smfbench.studies.map"]
+def _absolute(node: ast.ImportFrom, module: str, is_package: bool) -> str:
+    """The absolute module a `from ... import` reads from (relative levels resolved)."""
+    if node.level == 0:
+        return node.module or ""
+    base = module.split(".")
+    base = base if is_package else base[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join([*base, *([node.module] if node.module else [])])
+
+
+def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
+    """Module of the package at `root` -> the package's modules it imports.
+
+    `import a.b` depends on the module (or package) a.b; `from a import name` on the module
+    a.name if there is one, else on a."""
+    modules = _module_names(root)
+    top = root.name
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        is_package = path.name == "__init__.py"
+        deps: set[str] = set()
+        for node in _imports(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+                continue
+            source = _absolute(node, name, is_package)
+            for a in node.names:
+                sub = f"{source}.{a.name}"
+                deps.add(sub if sub in modules else source)
+        graph[name] = {d for d in deps if d.split(".")[0] == top and d in modules and d != name}
+    return graph
+
+
+def strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module, each sorted (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def cycles(graph: dict[str, set[str]], within: str = "") -> list[list[str]]:
+    """Every elementary cycle through modules under `within` (each listed once, from its
+    smallest module), found by depth-first search inside each strongly connected component."""
+    found = []
+    for comp in strongly_connected(graph):
+        members = {n for n in comp if n.startswith(within)}
+        for start in sorted(members):
+            stack = [(start, [start])]
+            while stack:
+                node, path = stack.pop()
+                for nxt in sorted(graph[node]):
+                    if nxt == start:
+                        found.append(path)
+                    elif nxt in members and nxt not in path and nxt > start:
+                        stack.append((nxt, [*path, nxt]))
+    return sorted(found)
+
+
+def _describe(found: list[list[str]]) -> str:
+    return "\n".join(" -> ".join([*c, c[0]]) for c in found)
+
+
+def _write_package(root: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    return root / "pkg"
+
+
+def test_a_cycle_through_a_function_level_import_is_found(tmp_path):
+    pkg = _write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/a.py": "from pkg.b import f\n",
+            "pkg/sub/__init__.py": "",
+            "pkg/b.py": "def f():\n    from .sub import c\n    return c\n",
+            "pkg/sub/c.py": "def g():\n    import pkg.a\n",
+        },
+    )
+    g = import_graph(pkg)
+    assert g["pkg.b"] == {"pkg.sub.c"}  # relative, function level, names a submodule
+    assert cycles(g) == [["pkg.a", "pkg.b", "pkg.sub.c"]]
+
+
+def test_a_type_checking_import_is_not_an_edge(tmp_path):
+    pkg = _write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/a.py": "from pkg import b\n",
+            "pkg/b.py": (
+                "from typing import TYPE_CHECKING\nimport typing\n"
+                "if TYPE_CHECKING:\n    from pkg.a import x\n"
+                "if typing.TYPE_CHECKING:\n    from . import a\n"
+                "else:\n    from pkg import c\n"
+            ),
+            "pkg/c.py": "",
+        },
+    )
+    g = import_graph(pkg)
+    assert g["pkg.a"] == {"pkg.b"}
+    assert g["pkg.b"] == {"pkg.c"}  # only the `else:` branch counts
+    assert cycles(g) == []
+
+
+def test_a_name_of_a_package_that_is_no_module_depends_on_the_package(tmp_path):
+    pkg = _write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "from pkg.a import X\n",
+            "pkg/a.py": "X = 1\nfrom pkg import X as Y\n",
+        },
+    )
+    assert cycles(import_graph(pkg)) == [["pkg", "pkg.a"]]
 
 
 def test_cycle_finder_on_a_known_graph():
@@ -69,10 +198,19 @@ def test_cycle_finder_on_a_known_graph():
     assert cycles({"p.a": {"p.b"}, "p.b": set()}, "p.") == []
 
 
-def test_report_package_has_no_import_circle():
+def test_graph_sees_lazy_imports():
+    g = import_graph()  # function-level imports are edges too
+    assert "smfbench.report.render" in g["smfbench.cli"]
+    assert "smfbench.studies.runner" in g["smfbench.studies.map"]
+
+
+def test_the_package_has_no_import_circle():
+    found = cycles(import_graph())
+    assert not found, "import circles:\n" + _describe(found)
+
+
+def test_report_data_imports_nothing_else_of_the_report_package():
     g = import_graph()
-    assert cycles(g, "smfbench.report") == []
-    # data loads: it imports nothing else of the report package
     assert not {m for m in g["smfbench.report.data"] if m.startswith("smfbench.report")}
 
 
