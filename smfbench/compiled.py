@@ -1,19 +1,26 @@
-"""Compile (or load from numba's cache) every numba kernel once, in this process.
+"""Compile (or load from numba's cache) the numba kernels a study runs, once per process.
 
-The kernels (smfbench/estimators/kernels.py, smfbench/mpc/kernels.py, smfbench/sim/kernels.py)
-compile on first call and cache to __pycache__. Each compiles to one signature, so processes
-compiling at once only ever write the same cache files (atomically); warming up first (the
-Makefile's install step, the test session before its xdist workers start) just avoids paying the
-compile time in every process.
+The kernels (KERNEL_SOURCES) compile on first call and cache to __pycache__. They come in groups
+(GROUPS: the estimators', the navigation MPC's, the condensed QP's, the safety filter's); a
+study warms the groups it runs (navigation_kernels) before its first timed step. Each kernel
+compiles to one signature, so processes compiling at once only ever write the same cache files
+(atomically); warming every group first (the Makefile's install step, the test session before
+its xdist workers start) just avoids paying the compile time in every process.
 """
 
 from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc.controllers import Controller
 
 _LOADED: set[str] = set()
 _PACKAGE = Path(__file__).resolve().parent
@@ -52,35 +59,75 @@ def refresh_cache() -> bool:
     return True
 
 
-def ensure_loaded(mpc: bool = True) -> None:
-    """warm_up once per process (the estimator kernels only unless mpc): a study calls it before
-    its first timed step, so that no trial's timing includes compiling or loading the cache."""
-    key = "all" if mpc else "estimators"
-    if key in _LOADED or "all" in _LOADED:
-        return
-    warm_up(mpc)
-    _LOADED.add(key)
+# the kernel groups a study may need (each warmed through the code that calls its kernels)
+ESTIMATORS = "estimators"  # the SMF (ellipsoid, zonotope) and UKF steps: every study
+NAVIGATION = "navigation"  # the reference path, the MPC's rollout, QP assembly, margins, risk
+DAQP = "daqp"  # the condensed QP (mpc/condensed.py): mpc.qp_solver daqp
+SAFETY = "safety"  # the safety filter's certificate and candidate searches (mpc/skernels.py)
+GROUPS = (ESTIMATORS, NAVIGATION, DAQP, SAFETY)
 
 
-def warm_up(mpc: bool = True) -> float:
-    """Run every kernel once through the code that calls it (the MPC's too unless mpc is
-    False); return the seconds it took."""
-    from smfbench.config import NavigationConfig
+def navigation_kernels(cfg: NavigationConfig, ctrls: Iterable[Controller]) -> frozenset[str]:
+    """The kernel groups a navigation study with these controllers runs."""
+    groups = {ESTIMATORS, NAVIGATION}
+    if cfg.mpc.qp_solver == "daqp":
+        groups.add(DAQP)
+    if any(c.safety != "none" for c in ctrls):
+        groups.add(SAFETY)
+    return frozenset(groups)
+
+
+def ensure_loaded(groups: Iterable[str] = GROUPS) -> None:
+    """warm_up once per process the groups not yet warm: a study calls it before its first
+    timed step, so that no trial's timing includes compiling or loading the cache."""
+    todo = [g for g in GROUPS if g in set(groups) and g not in _LOADED]
+    if todo:
+        warm_up(todo)
+        _LOADED.update(todo)
+
+
+def warm_up(groups: Iterable[str] = GROUPS) -> float:
+    """Run every kernel of the groups (all by default) once through the code that calls it;
+    return the seconds it took."""
+    groups = set(groups)
+    unknown = groups - set(GROUPS)
+    if unknown:
+        raise ValueError(f"unknown kernel groups {sorted(unknown)} (known: {GROUPS})")
+    t0 = time.perf_counter()
+    if ESTIMATORS in groups:
+        _warm_estimators()
+    if NAVIGATION in groups:
+        _warm_navigation()
+    if DAQP in groups:
+        _warm_condensed()
+    if SAFETY in groups:
+        _warm_safety()
+    return time.perf_counter() - t0
+
+
+_X0 = np.array([0.0, 0.0, 0.7, 0.5])
+_U = np.array([0.1, 0.2])
+_B_W = np.array([0.01, 0.01, 0.005, 0.02])
+_B_E = np.array([0.1, 0.1, 0.05, 0.1])
+_P = np.diag([0.02, 0.02, 0.004, 0.01])
+_G0 = np.array(
+    [
+        [0.1, 0.0, 0.02, 0.01],
+        [0.0, 0.1, 0.01, 0.0],
+        [0.0, 0.0, 0.05, 0.0],
+        [0.0, 0.0, 0.0, 0.1],
+    ]
+)
+
+
+def _warm_estimators() -> None:
+    """The SMF's (both Minkowski rules), the UKF's and the zonotopic SMF's steps."""
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
     from smfbench.estimators.zsmf import ZonotopeSMF
-    from smfbench.mpc import kernels as mk
-    from smfbench.mpc import zkernels as zk
-    from smfbench.mpc.controllers import resolve_all
-    from smfbench.mpc.problem import MPCWeights, StepProblem
-    from smfbench.mpc.sqp import SQPController
-    from smfbench.sim.planner import ReferencePath
 
-    t0 = time.perf_counter()
-    x0 = np.array([0.0, 0.0, 0.7, 0.5])
-    u = np.array([0.1, 0.2])
-    b_w, b_e = np.array([0.01, 0.01, 0.005, 0.02]), np.array([0.1, 0.1, 0.05, 0.1])
+    x0, u, b_w, b_e = _X0, _U, _B_W, _B_E
     for minkowski in ("volume", "trace"):
         f = SetMembershipFilter(x0, b_w, b_e, 0.1, 0.5, minkowski=minkowski)
         f.predict(u)
@@ -94,49 +141,77 @@ def warm_up(mpc: bool = True) -> float:
     z = ZonotopeSMF(x0, b_w, b_e, 0.1, 0.5)  # estimators/zkernels.py
     z.predict(u)
     z.update(x0 + 0.01)
-    path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
-    path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
-    path.project(x0[:2], 0.1)
-    if not mpc:
-        return time.perf_counter() - t0
+
+
+def _mpc_step():
+    """One assembled MPC step of every default controller: (structure, QP values, the last
+    controller's nominal states (N + 1, 4), Jacobians A, position shapes, weights, obstacles)."""
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc import kernels as mk
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.mpc.problem import MPCWeights, StepProblem
+    from smfbench.mpc.sqp import SQPController
+
     cfg = NavigationConfig()
     w = MPCWeights.from_config(cfg)
     obs = np.asarray(cfg.scene.obstacles, float)
-    P = np.diag([0.02, 0.02, 0.004, 0.01])
+    x0, b_w = _X0, _B_W
     for ctrl in resolve_all(cfg):
         sq = SQPController(w, ctrl, obs, cfg.mpc, b_w, np.diag(b_w**2))
         u_red = np.zeros((w.Nc, 2))
         pb = StepProblem(w, ctrl, x0, np.zeros(2), np.zeros((w.N, 4)), obs, None)
         u_nom = u_red[sq.st.u_of_stage]
         x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
-        pb.P_pos = sq.stage_shapes(P, x_nom, A)
+        pb.P_pos = sq.stage_shapes(_P, x_nom, A)
         qp = sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
-    _warm_condensed(sq.st, qp)
-    mk.risk_terms(x_nom[1:, :2].copy(), pb.P_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    return sq.st, qp, x_nom, A, pb.P_pos, w, obs
+
+
+def _warm_navigation() -> None:
+    """The reference path, the MPC step (rollout, linearisation, QP assembly), the risk terms
+    and the open-loop and zonotopic margins."""
+    from smfbench.mpc import kernels as mk
+    from smfbench.mpc import zkernels as zk
+    from smfbench.sim.planner import ReferencePath
+
+    path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
+    path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
+    path.project(_X0[:2], 0.1)
+    _, _, x_nom, A, P_pos, w, obs = _mpc_step()
+    mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
     # the open-loop and zonotopic margins (mpc/zkernels.py)
-    zk.propagate_smf_shapes(P, x_nom, A, b_w, w.dt)
-    G0 = np.array([[0.1, 0.0, 0.02, 0.01], [0.0, 0.1, 0.01, 0.0], [0.0, 0.0, 0.05, 0.0]])
-    G0 = np.vstack([G0, [0.0, 0.0, 0.0, 0.1]])
-    G_pos = zk.propagate_zonotope_generators(G0, x_nom, A, b_w, w.dt)
+    zk.propagate_smf_shapes(_P, x_nom, A, _B_W, w.dt)
+    G_pos = zk.propagate_zonotope_generators(_G0, x_nom, A, _B_W, w.dt)
     zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
-    # the safety filter's certificate (mpc/skernels.py)
+
+
+def _warm_safety() -> None:
+    """The safety filter's kernels through SafetyFilter.filter: a certified step, then an
+    override step with nothing certified (the override's search, then the hold's two), from
+    each kind of estimate's sets. (propagate_sets and propagate_slack, called alone only by the
+    tests, compile there.)"""
+    from types import SimpleNamespace
+
+    from smfbench.config import NavigationConfig
     from smfbench.mpc.safety import SafetyFilter
 
-    sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, b_w, "smf", "zonotope")
-    sf.certify(x0, np.ascontiguousarray(G0), u)
-    sk_sets = sf.backup_after(x0, u)
-    from smfbench.mpc import skernels as sk
+    cfg = NavigationConfig()
+    ox, oy, r = cfg.scene.obstacles[0]
+    threat = np.array([ox - r - 0.35, oy, 0.0, 1.5])  # too fast to stop before the obstacle
+    for estimator, representation in (("smf", "ellipsoid"), ("smf", "zonotope"), ("ukf", "")):
+        sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, _B_W, estimator, representation)
+        for x in (_X0, threat):
+            est = SimpleNamespace(center=x.copy(), shape=_P.copy(), generators=_G0.copy())
+            sf.filter(est, _U, np.zeros(2))
 
-    sk.propagate_sets(x0, np.ascontiguousarray(G0), sk_sets, b_w, w.dt, w.wheelbase, 16)
-    return time.perf_counter() - t0
 
-
-def _warm_condensed(st, qp) -> None:
+def _warm_condensed() -> None:
     """The condensed QP's kernels (mpc/condensed.py), through the DAQP backend when daqp is
     installed, else directly."""
     from smfbench.mpc import condensed as ck
     from smfbench.mpc.dense import DAQPBackend
 
+    st, qp, *_ = _mpc_step()
     be = DAQPBackend()
     try:
         be.solve(st, *qp)

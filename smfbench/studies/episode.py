@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from smfbench.compiled import ensure_loaded
+from smfbench.compiled import ensure_loaded, navigation_kernels
 from smfbench.config import NavigationConfig
 from smfbench.estimators.factory import make_estimator
 from smfbench.estimators.registry import is_set
@@ -142,7 +142,7 @@ def run_episode(
     true state x (4,) at k and the ControlResult res; it only reads (studies/diagnostics.py).
     With keep_steps and no probe, a StepProbe runs and its diagnostics join the step table.
     """
-    ensure_loaded()  # the numba kernels, before the first timed step of this process
+    ensure_loaded(navigation_kernels(cfg, [ctrl]))  # before the first timed step of this process
     sc, m = cfg.scene, cfg.model
     if keep_steps and probe is None:
         from smfbench.studies.diagnostics import StepProbe

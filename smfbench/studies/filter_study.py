@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from smfbench.compiled import ensure_loaded
+from smfbench.compiled import ESTIMATORS, ensure_loaded
 from smfbench.config import FilterConfig
 from smfbench.estimators.factory import make_estimator
 from smfbench.estimators.registry import is_set, provenance
@@ -120,7 +120,7 @@ def run_filter_trial(
 
 def _run_filter(cfg, name, kind, smf, ukf, noise_type, trial, truth, y, u, proc, meas, save_steps):
     """One filter entry on one trial's measurements: its record and its step table."""
-    ensure_loaded(mpc=False)  # the numba kernels, before the first timed step of this process
+    ensure_loaded([ESTIMATORS])  # the numba kernels, before the first timed step of this process
     est = make_estimator(kind, y[0], cfg.model, proc, meas, smf, ukf)
     contains = is_set(kind)  # a set estimator: the containment rate
     K = cfg.steps
