@@ -183,9 +183,10 @@ def test_a_plugins_guaranteed_box_is_what_the_safety_filter_certifies_from(
         certified.append(estimate_sets(found, self.margin, self.margin_constant))
         return original(self, found, u, u_prev)
 
-    monkeypatch.setattr(SafetyFilter, "filter", spy)
     tcfg, path, _ = trial_setup(cfg, 0)
     ctrl = resolve_all(cfg)[0]
+    run_episode(tcfg, ctrl, 0, path)  # the kernels' warm-up (it runs the filter too) done
+    monkeypatch.setattr(SafetyFilter, "filter", spy)
     record, _, log = run_episode(tcfg, ctrl, 0, path)
     assert len(seen) == record["steps"] and len(seen) > 10
     for found, sets, hull in zip(seen, certified, log.hull, strict=False):
