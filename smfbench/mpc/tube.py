@@ -1,0 +1,121 @@
+"""The tube of a set-based MPC (`margin: tube`, docs/tube.md): per stage, the zonotope the truth
+lies in around the plan, whose position support tightens that stage's constraints.
+
+Stage 1 is rigorous: R_1 = f(X_k, u_0) (+) W, the zonotopic SMF's own time update of its set X_k
+(a first-order map about the centre, the Euler step's remainder over the set's box, the process
+box). Its position part does not depend on u_0 (the step moves the position by dt v (cos, sin)),
+so it holds for whatever input the QP picks.
+
+Stages 2..j* are for liveness, not proofs: the gap D = truth - plan under an ancillary feedback
+u = u_plan + K (x_hat - x_plan) evolves as
+    D_{j+1} = (A_j + B_j K_j) D_j (+) (-B_j K_j) E (+) W (+) box(rho_j),
+with (A_j, B_j) the SQP linearisation, E the estimation error future measurements allow (the
+set's interval hull clipped to the measurement strips) and rho_j the remainder over D_j's box
+about the nominal state. The receding-horizon controller never applies this feedback, so these
+stages size a margin; they bound nothing. After j* the tube is held (D_j = D_{j*}).
+
+K_j acts in the vehicle frame at the nominal heading: the acceleration on the speed and the
+along-track error, the steering on the heading error (the lateral error then grows linearly,
+not quadratically, with the heading held).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from smfbench.estimators.kernels import _NJIT
+from smfbench.estimators.zkernels import _box_generators, reduce_girard, remainder_bound_box
+
+
+class TubeGains(NamedTuple):
+    """The ancillary feedback: a = -(k_v e_v + k_s e_along), delta = -k_theta e_theta."""
+
+    k_v: float = 1.0  # 1/s on the speed error
+    k_s: float = 0.5  # 1/s^2 on the along-track error
+    k_theta: float = 0.5  # rad per rad of heading error
+
+
+@njit(**_NJIT)
+def feedback_gain(theta: float, gains: TubeGains) -> np.ndarray:
+    """K (2, 4): [delta, a] from the state error [px, py, theta, v] at heading theta."""
+    K = np.zeros((2, 4))
+    K[0, 2] = -gains.k_theta
+    K[1, 0] = -gains.k_s * math.cos(theta)
+    K[1, 1] = -gains.k_s * math.sin(theta)
+    K[1, 3] = -gains.k_v
+    return K
+
+
+@njit(**_NJIT)
+def _radius(G: np.ndarray) -> np.ndarray:
+    n, m = G.shape
+    r = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += abs(G[i, j])
+        r[i] = s
+    return r
+
+
+@njit(**_NJIT)
+def tube_generators(
+    G0: np.ndarray,
+    x_nom: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    b_w: np.ndarray,
+    e_half: np.ndarray,
+    gains: TubeGains,
+    j_star: int,
+    limit: int,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per stage j = 1..N: the tube's position generators (N, 2, m) (zero-padded) and the
+    feedback's input reach (N, 2), |K_j D_j| summed over D_j's generators (0 at stage 1).
+
+    G0 (4, m0): the set's generators; x_nom (N+1, 4), A (N, 4, 4), B (N, 4, 2): the
+    linearisation; b_w (4,): the process bound; e_half (4,): the error box E's half-widths;
+    limit: the reduction's generator count (Girard).
+    """
+    N = A.shape[0]
+    G_w = _box_generators(b_w)
+    G_e = _box_generators(e_half)
+    D = G0
+    out = []
+    reach = np.zeros((N, 2))
+    m_max = 0
+    for k in range(N):
+        if k == 0 or k < j_star:
+            rho = remainder_bound_box(x_nom[k], _radius(D), dt)
+            G_r = _box_generators(rho)
+            if k == 0:  # R_1 = f(X_k, u_0) (+) W: no feedback on the first step
+                M = np.hstack((A[0] @ D, G_r, G_w))
+            else:
+                K = feedback_gain(x_nom[k, 2], gains)
+                BK = B[k] @ K
+                KD = K @ D
+                for i in range(2):
+                    s = 0.0
+                    for j in range(D.shape[1]):
+                        s += abs(KD[i, j])
+                    reach[k, i] = s
+                M = np.hstack(((A[k] + BK) @ D, -(BK @ G_e), G_r, G_w))
+            D = reduce_girard(M, limit)
+        elif k > 0:
+            reach[k] = reach[k - 1]
+        out.append(D[:2].copy())
+        m_max = max(m_max, D.shape[1])
+    pos = np.zeros((N, 2, m_max))
+    for k in range(N):
+        pos[k, :, : out[k].shape[1]] = out[k]
+    return pos, reach
+
+
+def error_half_widths(G: np.ndarray, b_meas: np.ndarray) -> np.ndarray:
+    """E's half-widths (4,): the set's interval hull clipped to the measurement strips."""
+    return np.minimum(np.abs(G).sum(axis=1), np.asarray(b_meas, float))

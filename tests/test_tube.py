@@ -1,0 +1,86 @@
+"""The tube (mpc/tube.py): its rigorous first stage holds every truth the set allows under every
+process noise in its box and every input (sampled, the set's vertices and the box's corners
+included); the feedback stages are stable, grow no faster than open loop, and are held after j*."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from smfbench.mpc import kernels as mk
+from smfbench.mpc.tube import TubeGains, error_half_widths, feedback_gain, tube_generators
+from smfbench.sets import zonotope as zono
+from smfbench.sim.model import step
+
+DT, L, N = 0.1, 0.5, 20
+B_W = np.array([0.01, 0.01, 0.005, 0.02])
+B_E = np.array([0.1, 0.1, 0.05, 0.1])
+
+
+def _linearisation(x0: np.ndarray, u: np.ndarray):
+    u = np.ascontiguousarray(np.broadcast_to(u, (N, 2)), float)
+    return mk.rollout_linearise(np.ascontiguousarray(x0, float), u, np.tan(u[:, 0]), DT, L)
+
+
+def _tube(G0, x0, u, j_star=5):
+    x_nom, A, B = _linearisation(x0, u)
+    return tube_generators(
+        np.ascontiguousarray(G0),
+        x_nom,
+        A,
+        B,
+        B_W,
+        error_half_widths(G0, B_E),
+        TubeGains(),
+        j_star,
+        16,
+        DT,
+    )
+
+
+def test_the_first_stage_holds_every_truth_for_every_input_and_noise():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        c = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi), rng.uniform(0, 2)])
+        G0 = rng.normal(scale=[[0.1], [0.1], [0.05], [0.1]], size=(4, 6))
+        u_nom = np.array([rng.uniform(-0.4, 0.4), rng.uniform(-1, 1)])
+        pos, _ = _tube(G0, c, u_nom)
+        G1 = zono.compact(pos[0])
+        signs = np.array(list(itertools.product((-1.0, 1.0), repeat=G0.shape[1])))
+        xi = np.vstack([signs, rng.uniform(-1, 1, (400, G0.shape[1]))])
+        X = c + xi @ G0.T  # the set's vertices and points inside
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=4))) * B_W
+        for u0 in (u_nom, np.array([rng.uniform(-0.5, 0.5), rng.uniform(-2, 2)])):
+            plan = step(c, u0, DT, L)[:2]  # the QP's stage-1 position for input u0
+            for W in (corners, rng.uniform(-B_W, B_W, (len(X), 4))):
+                Xn = step(X, np.broadcast_to(u0, (len(X), 2)), DT, L)
+                Xn = Xn[:, :2] + W[np.arange(len(X)) % len(W), :2]
+                dist, _ = zono.point_distance_2d(zono.vertices_2d(np.zeros(2), G1), Xn - plan)
+                assert dist.max() <= 1e-9
+
+
+def test_the_feedback_error_dynamics_are_stable_at_every_speed():
+    for v in np.linspace(0.0, 2.5, 11):
+        for theta in np.linspace(-np.pi, np.pi, 9):
+            _, A, B = _linearisation(np.array([0.0, 0.0, theta, v]), np.zeros(2))
+            Acl = A[1] + B[1] @ feedback_gain(theta, TubeGains())
+            assert np.abs(np.linalg.eigvals(Acl)).max() <= 1.0 + 1e-12
+
+
+def test_the_tube_is_held_after_j_star_and_feedback_keeps_it_inside_the_open_loop_one():
+    G0 = np.diag([0.1, 0.1, 0.05, 0.1])
+    x0, u = np.array([0.0, 0.0, 0.3, 1.0]), np.array([0.0, 0.2])
+    held, reach = _tube(G0, x0, u, j_star=5)
+    assert np.array_equal(held[5:], np.broadcast_to(held[4], held[5:].shape))
+    assert np.all(reach[0] == 0.0) and np.all(reach[5:] == reach[4])
+    fed, _ = _tube(G0, x0, u, j_star=N)
+    x_nom, A, B = _linearisation(x0, u)
+    from smfbench.mpc.zkernels import propagate_generators
+
+    free = propagate_generators(G0, True, x_nom, A, zono.from_box(np.zeros(4), B_W)[1], 16, DT)
+    h = np.array([np.cos(0.3), np.sin(0.3)])  # along the heading: where the speed error goes
+    along_fed = np.abs(np.einsum("i,kim->km", h, fed)).sum(axis=1)
+    along_free = np.abs(np.einsum("i,kim->km", h, free)).sum(axis=1)
+    assert np.isclose(along_fed[0], along_free[0])  # the same rigorous first stage
+    assert along_fed[-1] < along_free[-1]
