@@ -43,6 +43,12 @@ HASH_NEUTRAL: dict[tuple[str, str], Any] = {
     ("", "process_type"): None,
     ("", "filters"): ["smf", "ukf"],
     ("scene", "generator"): None,
+    ("mpc", "workspace_constraint"): False,
+    ("mpc", "tube_stages"): 5,
+    ("mpc", "replan_after_s"): 2.0,
+    ("mpc", "crawl_speed"): 0.1,
+    ("controllers", "workspace_constraint"): None,
+    ("controllers", "replan"): None,
 }
 
 

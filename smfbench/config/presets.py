@@ -33,6 +33,24 @@ PRESETS: dict[str, dict] = {
     ),
     "ukf_mpc_safe": dict(estimator="ukf", margin="sigma", risk=False, safety="backup"),
     "r_mpc_safe": dict(estimator="ukf", margin="constant", risk=False, safety="backup"),
+    # the set over the horizon in the constraints (mpc/tube.py, docs/tube.md)
+    "smf_tube_mpc": dict(
+        estimator="smf",
+        margin="tube",
+        risk=True,
+        smf={"representation": "zonotope"},
+        workspace_constraint=True,
+        replan=True,
+    ),
+    "smf_tube_mpc_safe": dict(
+        estimator="smf",
+        margin="tube",
+        risk=True,
+        smf={"representation": "zonotope"},
+        workspace_constraint=True,
+        replan=True,
+        safety="backup",
+    ),
 }
 
 

@@ -383,6 +383,14 @@ class MPCParams(Strict):
     max_iter: PosInt = 4000
     slsqp_maxiter: PosInt = 500
     margin_scale: PosFloat = 1.0  # every controller's own margin times this (issue 20)
+    # the workspace edges as constraints of every controller's MPC, tightened like an obstacle
+    # (a controller's own workspace_constraint overrides it; docs/tube.md)
+    workspace_constraint: bool = False
+    tube_stages: PosInt = 5  # margin: tube: the stages the tube grows over (j*), then held
+    # replan: a controller's reference re-planned with its margin as inflation after this long
+    # with an obstacle slack active or crawling (docs/tube.md)
+    replan_after_s: PosFloat = 2.0
+    crawl_speed: NonNegFloat = 0.1  # m/s: slower than this counts as crawling
 
     @model_validator(mode="after")
     def _horizons(self) -> MPCParams:
@@ -397,7 +405,7 @@ class ControllerSpec(Strict):
     name: str
     preset: str | None = None  # a built-in preset or one of the smfbench.controllers group
     estimator: str | None = None  # smf, ukf or an smfbench.estimators plugin (docs/plugins.md)
-    margin: Literal["support", "sigma", "constant", "none"] | None = None
+    margin: Literal["support", "sigma", "constant", "tube", "none"] | None = None
     risk: bool | None = None
     propagation: Literal["open_loop", "frozen"] | None = None
     kappa_sigma: PosFloat | None = None
@@ -407,6 +415,8 @@ class ControllerSpec(Strict):
     risk_eps: PosFloat | None = None
     margin_scale: PosFloat | None = None  # None: mpc.margin_scale
     safety: Literal["none", "backup"] | None = None  # the predictive safety filter (safety:)
+    workspace_constraint: bool | None = None  # None: mpc.workspace_constraint
+    replan: bool | None = None  # re-plan the reference when blocked (docs/tube.md)
     smf: dict[str, Any] | None = None  # partial override of the study's smf: section
     ukf: dict[str, Any] | None = None  # partial override of the study's ukf: section
 

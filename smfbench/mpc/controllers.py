@@ -22,7 +22,7 @@ class Controller:
 
     name: str
     estimator: str  # "smf" | "ukf" | an smfbench.estimators plugin
-    margin: str  # "support" | "sigma" | "constant" | "none"
+    margin: str  # "support" | "sigma" | "constant" | "tube" | "none"
     risk: bool
     propagation: str = "frozen"  # "frozen" | "open_loop"
     kappa_sigma: float = 2.0
@@ -32,6 +32,8 @@ class Controller:
     risk_eps: float = 0.05
     margin_scale: float = 1.0  # multiplies the margin (support value, k sigma, the constant)
     safety: str = "none"  # "none" | "backup": the predictive safety filter (mpc/safety.py)
+    workspace_constraint: bool = False  # the workspace edges as MPC constraints
+    replan: bool = False  # the reference re-planned when blocked (docs/tube.md)
     smf: SMFParams | None = None  # the study's smf: section with this controller's overrides
     ukf: UKFParams | None = None  # the study's ukf: section with this controller's overrides
 
@@ -83,6 +85,14 @@ def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     values.setdefault("margin_scale", cfg.mpc.margin_scale)
+    values.setdefault("workspace_constraint", cfg.mpc.workspace_constraint)
+    if values["margin"] == "tube":
+        kind = registry.set_kind(values["estimator"], values["smf"].representation)
+        if kind != "zonotope":
+            raise ConfigError(
+                f"{where}: margin tube needs a zonotopic set estimator (smf with "
+                f"smf.representation: zonotope); {values['estimator']!r} gives a {kind}"
+            )
     ctrl = Controller(**values)
     if ctrl.margin == "constant" and ctrl.margin_constant is None:
         bx, by = cfg.noise.measurement.bound[:2]
