@@ -127,7 +127,9 @@ def warm_up(mpc: bool = True) -> float:
     sk_sets = sf.backup_after(x0, u)
     from smfbench.mpc import skernels as sk
 
-    sk.propagate_sets(x0, np.ascontiguousarray(G0), sk_sets, b_w, w.dt, w.wheelbase, 16)
+    sk.propagate_sets(
+        x0, np.ascontiguousarray(G0), sk_sets, sk.SetDynamics(b_w, w.dt, w.wheelbase, 16)
+    )
     return time.perf_counter() - t0
 
 

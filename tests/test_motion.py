@@ -265,7 +265,7 @@ def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets_under_moti
     sf = _filter()
     inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u, sf.targets([(c, G)])[1])]))
     assert np.all(inputs[1:, 1] == -1.0) and len(inputs) == 61  # full braking, max_backup_steps
-    cs, gs = sk.propagate_sets(c, G, inputs, B, DT, L, sf.limit)
+    cs, gs = sk.propagate_sets(c, G, inputs, sk.SetDynamics(B, DT, L, sf.limit))
     S = 3000
     X = c + _xi(rng, G.shape[1], S) @ G.T
     X = X[X[:, 3] >= 0.0]
@@ -284,12 +284,22 @@ def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets_under_moti
     ws = np.array([-100.0, 100.0, -100.0, 100.0])
     none = np.zeros((0, 3))
     assert (
-        sk.propagate_certify(c, G, inputs, B, DT, L, sf.limit, none, 0.3, 0.0, ws) == sk.CERTIFIED
+        sk.propagate_certify(
+            c, G, inputs, sk.SetDynamics(B, DT, L, sf.limit), sk.Geometry(none, 0.3, 0.0, ws)
+        )
+        == sk.CERTIFIED
     )
     # a set never brought to rest is never certified: the same inputs cut before the rest
     short = np.ascontiguousarray(inputs[:at_rest])
-    assert sk.propagate_certify(c, G, short, B, DT, L, sf.limit, none, 0.3, 0.0, ws) != sk.CERTIFIED
-    first, rest = sk.propagate_slack(c, G, short, B, DT, L, sf.limit, none, 0.3, 0.0, ws)
+    assert (
+        sk.propagate_certify(
+            c, G, short, sk.SetDynamics(B, DT, L, sf.limit), sk.Geometry(none, 0.3, 0.0, ws)
+        )
+        != sk.CERTIFIED
+    )
+    first, rest = sk.propagate_slack(
+        c, G, short, sk.SetDynamics(B, DT, L, sf.limit), sk.Geometry(none, 0.3, 0.0, ws)
+    )
     assert rest == -math.inf
 
 
@@ -305,7 +315,7 @@ def test_compiled_motion_propagation_matches_the_numpy_reference():
         u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)])
         sf = _filter()
         inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u, -math.inf)[:30]]))
-        cs, gs = sk.propagate_sets(c, G, inputs, B, DT, L, sf.limit)
+        cs, gs = sk.propagate_sets(c, G, inputs, sk.SetDynamics(B, DT, L, sf.limit))
         ref = propagate_numpy(c, G, inputs, B, DT, L, sf.limit)
         dirs = rng.normal(size=(64, 4))
         for j, (cr, Gr) in enumerate(ref):
@@ -326,9 +336,8 @@ def test_a_certificate_at_rest_in_a_narrow_space_never_runs_out():
     G = np.ascontiguousarray(np.diag([1e-9, 1e-9, 1e-9, 0.0]))
     for K in (3, 30, 300):
         inputs = np.ascontiguousarray(np.tile([0.0, -1.0], (K, 1)))
-        verdict = sk.propagate_certify(
-            c, G, inputs, B, DT, L, 16, np.zeros((0, 3)), 0.3, 0.0, workspace
-        )
+        geo = sk.Geometry(np.zeros((0, 3)), 0.3, 0.0, workspace)
+        verdict = sk.propagate_certify(c, G, inputs, sk.SetDynamics(B, DT, L, 16), geo)
         assert verdict == sk.CERTIFIED
     rng = np.random.default_rng(9)
     x = c.copy()

@@ -71,7 +71,7 @@ def _samples(rng, m: int, S: int) -> np.ndarray:
 
 def test_backup_brakes_within_the_limits_and_holds_at_rest():
     rest = 4
-    b = sk.backup_inputs(1.2, 0.4, DT, 1.0, 0.1, rest, 60)
+    b = sk.backup_inputs(1.2, 0.4, sk.Backup(DT, 1.0, 0.1, rest, 60))
     # 12 braking steps (1.2 m/s at 1 m/s^2 in 0.1 s steps), then `rest` steps at rest
     assert len(b) == 12 + rest
     assert np.all(np.abs(b[:, 1]) <= 1.0 + 1e-12)
@@ -81,9 +81,9 @@ def test_backup_brakes_within_the_limits_and_holds_at_rest():
     v = 1.2 + DT * np.cumsum(b[:, 1])
     assert abs(v[11]) <= 1e-9 and np.all(np.abs(b[12:, 1]) <= 1e-8)
     # a negative nominal speed (the plant does not clamp v) is brought up to 0
-    up = sk.backup_inputs(-0.05, 0.0, DT, 1.0, 0.1, 0, 60)
+    up = sk.backup_inputs(-0.05, 0.0, sk.Backup(DT, 1.0, 0.1, 0, 60))
     assert len(up) == 1 and up[0, 1] == pytest.approx(0.5)
-    assert len(sk.backup_inputs(5.0, 0.0, DT, 1.0, 0.1, 5, 7)) == 7  # the cap
+    assert len(sk.backup_inputs(5.0, 0.0, sk.Backup(DT, 1.0, 0.1, 5, 7))) == 7  # the cap
 
 
 @pytest.mark.parametrize(
@@ -107,7 +107,9 @@ def test_every_sampled_backup_trajectory_stays_in_the_propagated_sets(v0, u):
         "zonotope",
     )
     inputs = np.vstack([u, sf.backup_after(c, u)])
-    cs, gs = sk.propagate_sets(c, G, np.ascontiguousarray(inputs), B_W, DT, L, sf.limit)
+    cs, gs = sk.propagate_sets(
+        c, G, np.ascontiguousarray(inputs), sk.SetDynamics(B_W, DT, L, sf.limit)
+    )
     S = 4000
     X = c + _samples(rng, G.shape[1], S) @ G.T
     assert _inside(c, G, X).all()
@@ -132,7 +134,7 @@ def test_compiled_certificate_matches_the_numpy_reference():
         u = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)])
         sf = SafetyFilter(SafetyParams(), NavigationConfig().model, scene, B_W, "smf", "zonotope")
         inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
-        cs, gs = sk.propagate_sets(c, G, inputs, B_W, DT, L, sf.limit)
+        cs, gs = sk.propagate_sets(c, G, inputs, sk.SetDynamics(B_W, DT, L, sf.limit))
         ref = propagate_numpy(c, G, inputs, B_W, DT, L, sf.limit)
         dirs = rng.normal(size=(64, 4))
         for j, (cr, Gr) in enumerate(ref):
@@ -147,7 +149,11 @@ def test_compiled_certificate_matches_the_numpy_reference():
         p = ref[j][0][:2] + rng.normal(0.0, 0.6, 2)
         obstacles = np.array([[p[0], p[1], rng.uniform(0.3, 0.7)]])
         got = sk.propagate_certify(
-            c, G, inputs, B_W, DT, L, sf.limit, obstacles, 0.3, 0.0, workspace
+            c,
+            G,
+            inputs,
+            sk.SetDynamics(B_W, DT, L, sf.limit),
+            sk.Geometry(obstacles, 0.3, 0.0, workspace),
         )
         want = certify_numpy(ref, obstacles, 0.3, 0.0, workspace)
         assert got == want
@@ -155,7 +161,11 @@ def test_compiled_certificate_matches_the_numpy_reference():
         # the slacks the override ranks candidates by: the numpy reference's, and positive
         # exactly when certified
         first, rest = sk.propagate_slack(
-            c, G, inputs, B_W, DT, L, sf.limit, obstacles, 0.3, 0.0, workspace
+            c,
+            G,
+            inputs,
+            sk.SetDynamics(B_W, DT, L, sf.limit),
+            sk.Geometry(obstacles, 0.3, 0.0, workspace),
         )
         want_first, want_rest = slack_numpy(ref, obstacles, 0.3, 0.0, workspace)
         assert first == pytest.approx(want_first, abs=1e-12)
@@ -329,7 +339,11 @@ def test_compiled_candidate_searches_match_a_plain_loop():
         for k, u in enumerate(cands):
             inputs = np.ascontiguousarray(np.vstack([u, sf.backup_after(c, u)]))
             first, rest = sk.propagate_slack(
-                c, G, inputs, B_W, DT, L, sf.limit, sf.obstacles, 0.3, 0.0, workspace
+                c,
+                G,
+                inputs,
+                sk.SetDynamics(B_W, DT, L, sf.limit),
+                sk.Geometry(sf.obstacles, 0.3, 0.0, workspace),
             )
             if first > 0 and rest > 0 and rest > best_rest:
                 best, best_rest = k, rest
@@ -368,7 +382,11 @@ def test_no_open_loop_certificate_outlasts_the_process_noise_in_a_narrow_space()
 
     def verdict(inputs: np.ndarray) -> int:
         return sk.propagate_certify(
-            c, G, np.ascontiguousarray(inputs), B_W, DT, L, limit, no_obstacles, 0.3, 0.0, workspace
+            c,
+            G,
+            np.ascontiguousarray(inputs),
+            sk.SetDynamics(B_W, DT, L, limit),
+            sk.Geometry(no_obstacles, 0.3, 0.0, workspace),
         )
 
     def certified(inputs: np.ndarray) -> bool:

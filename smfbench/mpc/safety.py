@@ -132,12 +132,28 @@ class SafetyFilter:
         self._workspace_list = [float(v) for v in self.workspace]
         self.b_w = np.ascontiguousarray(np.asarray(process_bound, float))
         self.limit = max(int(math.floor(params.order * 4 + 1e-9)), 4)
+        # the certificate kernels' arguments (skernels), grouped once per episode
+        self.dynamics = sk.SetDynamics(
+            self.b_w, float(model.dt), float(model.wheelbase), self.limit
+        )
+        self.braking = sk.Backup(
+            float(model.dt),
+            float(model.accel_max),
+            float(model.delta_rate_max),
+            int(params.rest_steps),
+            int(params.max_backup_steps),
+        )
         self.backup = np.zeros((0, 2))  # the remaining inputs of the last certified backup
         self.stats = SafetyStats()
         # motion: a start at rest, clear of every obstacle and inside the workspace, is the first
         # certificate (the brake holds it for ever), until one from the estimate's set is found
         if motion_model and start is not None:
             self.rest_proven = self.start_at_rest_is_safe(np.asarray(start, float))
+
+    @property
+    def geometry(self) -> sk.Geometry:
+        """What the certificate's sets must keep clear of (skernels.Geometry)."""
+        return sk.Geometry(self.obstacles, self.r_vehicle, float(self.p.margin_m), self.workspace)
 
     def start_at_rest_is_safe(self, x0: np.ndarray) -> bool:
         """Whether the known start x0 (4,) is at rest (v = 0) with the vehicle disc clear of every
@@ -156,16 +172,7 @@ class SafetyFilter:
         """The backup's inputs (M, 2) after applying u (2,) from the nominal state c (4,), to
         the nominal speed v_target (0: rest)."""
         v1 = float(c[3]) + self.m.dt * float(u[1])
-        return sk.backup_inputs(
-            v1,
-            float(u[0]),
-            self.m.dt,
-            self.m.accel_max,
-            self.m.delta_rate_max,
-            self.p.rest_steps,
-            self.p.max_backup_steps,
-            v_target,
-        )
+        return sk.backup_inputs(v1, float(u[0]), self.braking, v_target)
 
     def certify(
         self, c: np.ndarray, G: np.ndarray, u: np.ndarray, v_end: float = 0.0
@@ -174,19 +181,7 @@ class SafetyFilter:
         that backup (M, 2)."""
         backup = self.backup_after(c, u, v_end)
         inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
-        verdict = sk.propagate_certify(
-            c,
-            G,
-            inputs,
-            self.b_w,
-            self.m.dt,
-            self.m.wheelbase,
-            self.limit,
-            self.obstacles,
-            self.r_vehicle,
-            self.p.margin_m,
-            self.workspace,
-        )
+        verdict = sk.propagate_certify(c, G, inputs, self.dynamics, self.geometry)
         return verdict == sk.CERTIFIED, backup
 
     def certify_any(
@@ -261,25 +256,8 @@ class SafetyFilter:
         the candidates (K, 2) and the outer sets (they share the centre and the shape)."""
         c = sets[0][0]
         Gs = np.ascontiguousarray(np.stack([G for _, G in sets]))
-        m = self.m
-        return kernel(
-            c,
-            Gs,
-            np.ascontiguousarray(cands, dtype=float),
-            self.b_w,
-            m.dt,
-            m.wheelbase,
-            self.limit,
-            self.obstacles,
-            self.r_vehicle,
-            self.p.margin_m,
-            self.workspace,
-            m.accel_max,
-            m.delta_rate_max,
-            self.p.rest_steps,
-            self.p.max_backup_steps,
-            *extra,
-        )
+        cands = np.ascontiguousarray(cands, dtype=float)
+        return kernel(c, Gs, cands, self.dynamics, self.geometry, self.braking, *extra)
 
     def targets(self, sets: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
         """Once per step: (the hold's speed, robust_target; the speed every backup ends at: the

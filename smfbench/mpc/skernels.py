@@ -7,11 +7,14 @@ the process box; Girard's reduction) through a sequence of inputs, every positio
 against the obstacles (exact zonogon-to-disc distance, mpc/zkernels._clearance) and the
 workspace. safety.propagate_numpy / safety.certify_numpy are the numpy references
 (tests/test_safety.py compares them). No fastmath, no parallel; float64 C-contiguous arrays.
+The scalars travel in three named tuples (numba takes them as arguments): SetDynamics (how a
+set moves), Geometry (what it must stay clear of), Backup (the braking manoeuvre).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -25,26 +28,49 @@ CERTIFIED = -1  # propagate_certify's verdict when every set passed
 _REST_SPEED = 1e-9  # |nominal v| below this is rest
 
 
+class SetDynamics(NamedTuple):
+    """How a set moves: the process bound b_w (4,) additive or (5,) the motion model's eps,
+    the step dt (s), the wheelbase L (m) and Girard's generator limit."""
+
+    b_w: np.ndarray
+    dt: float
+    L: float
+    limit: int
+
+
+class Geometry(NamedTuple):
+    """What a position set must keep clear of: obstacles (J, 3) as (x, y, r), the vehicle
+    radius (m), the clearance margin (m) and the workspace [x0, x1, y0, y1]."""
+
+    obstacles: np.ndarray
+    r_vehicle: float
+    margin: float
+    workspace: np.ndarray
+
+
+class Backup(NamedTuple):
+    """The backup manoeuvre's limits: step dt (s), accel_max (m/s^2), steering rate_max (rad a
+    step), rest_steps held at the target speed, at most max_steps inputs."""
+
+    dt: float
+    accel_max: float
+    rate_max: float
+    rest_steps: int
+    max_steps: int
+
+
 @njit(**_NJIT)
-def backup_inputs(
-    v0: float,
-    delta0: float,
-    dt: float,
-    accel_max: float,
-    rate_max: float,
-    rest_steps: int,
-    max_steps: int,
-    v_target: float = 0.0,
-) -> np.ndarray:
+def backup_inputs(v0: float, delta0: float, bk: Backup, v_target: float = 0.0) -> np.ndarray:
     """The backup's inputs (M, 2) from nominal speed v0 with steering delta0 last applied.
 
-    Each step: the steering moves towards 0 by at most rate_max, the acceleration is
+    Each step: the steering moves towards 0 by at most bk.rate_max, the acceleration is
     clip(-(v - v_target)/dt, -a_max, a_max) of the nominal speed v (full braking, the last
     braking step lands on v = v_target; a speed below it is brought up); once
     |v - v_target| <= 1e-9 the backup holds rest_steps more steps there. v_target 0 is rest;
     the safety filter's hold uses -+ the set's speed radius (its whole speed interval at rest on
-    one side). At most max_steps inputs.
+    one side). At most bk.max_steps inputs.
     """
+    dt, accel_max, rate_max, rest_steps, max_steps = bk
     out = np.empty((max_steps, 2))
     v, delta = v0, delta0
     rest = 0
@@ -212,17 +238,11 @@ def _time_update_motion(
 
 @njit(**_NJIT)
 def _step_set(
-    c: np.ndarray,
-    G: np.ndarray,
-    u: np.ndarray,
-    b_w: np.ndarray,
-    G_w: np.ndarray,
-    dt: float,
-    L: float,
-    limit: int,
+    c: np.ndarray, G: np.ndarray, u: np.ndarray, dyn: SetDynamics, G_w: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """One rigorous set step: the motion model's if b_w holds its 5 eps bounds, else the
     additive one (_time_update with the process box's generators G_w)."""
+    b_w, dt, L, limit = dyn
     if b_w.shape[0] == MOTION_EPS:
         return _time_update_motion(c, G, u, b_w, dt, L, limit)
     return _time_update(c, G, u, G_w, dt, L, limit)
@@ -259,16 +279,10 @@ def _position_vertices(G: np.ndarray) -> np.ndarray:
 
 
 @njit(**_NJIT)
-def _position_clear(
-    c: np.ndarray,
-    G: np.ndarray,
-    obstacles: np.ndarray,
-    r_vehicle: float,
-    margin: float,
-    workspace: np.ndarray,
-) -> bool:
+def _position_clear(c: np.ndarray, G: np.ndarray, geo: Geometry) -> bool:
     """Whether the position zonogon c[:2] + Z(0, G[:2]) keeps the vehicle disc clear of every
-    obstacle by more than margin and lies inside the workspace [x0, x1, y0, y1]."""
+    obstacle by more than the margin and lies inside the workspace [x0, x1, y0, y1]."""
+    obstacles, r_vehicle, margin, workspace = geo
     m = G.shape[1]
     r0 = 0.0
     r1 = 0.0
@@ -299,31 +313,21 @@ def _position_clear(
 
 @njit(**_NJIT)
 def propagate_certify(
-    c: np.ndarray,
-    G: np.ndarray,
-    inputs: np.ndarray,
-    b_w: np.ndarray,
-    dt: float,
-    L: float,
-    limit: int,
-    obstacles: np.ndarray,
-    r_vehicle: float,
-    margin: float,
-    workspace: np.ndarray,
+    c: np.ndarray, G: np.ndarray, inputs: np.ndarray, dyn: SetDynamics, geo: Geometry
 ) -> int:
     """CERTIFIED if every set R_1..R_M of Z(c, G) through inputs (M, 2) passes _position_clear,
     else the index j (0-based: R_{j+1}) of the first that does not. Under the motion model
     (b_w: its 5 eps bounds) the sets must also come to rest (_rest_for_ever): certified at the
     first set at rest, which then holds for ever; never at rest: max(M - 1, 0)."""
-    motion = b_w.shape[0] == MOTION_EPS
-    G_w = _box_generators(b_w)
+    motion = dyn.b_w.shape[0] == MOTION_EPS
+    G_w = _box_generators(dyn.b_w)
     cj, Gj = c.copy(), G.copy()
     for j in range(inputs.shape[0]):
-        cj, Gj = _step_set(cj, Gj, inputs[j], b_w, G_w, dt, L, limit)
+        cj, Gj = _step_set(cj, Gj, inputs[j], dyn, G_w)
         for i in range(4):
             if not (math.isfinite(cj[i])):
                 return j
-        if not _position_clear(cj, Gj, obstacles, r_vehicle, margin, workspace):
+        if not _position_clear(cj, Gj, geo):
             return j
         if motion and _rest_for_ever(cj, Gj, inputs, j):
             return CERTIFIED
@@ -333,18 +337,12 @@ def propagate_certify(
 
 
 @njit(**_NJIT)
-def _position_slack(
-    c: np.ndarray,
-    G: np.ndarray,
-    obstacles: np.ndarray,
-    r_vehicle: float,
-    margin: float,
-    workspace: np.ndarray,
-) -> float:
+def _position_slack(c: np.ndarray, G: np.ndarray, geo: Geometry) -> float:
     """The position zonogon's smallest slack: its interval hull's distance inside each workspace
     edge, and the exact zonogon-to-disc distance minus (r_obstacle + r_vehicle + margin) for
     every obstacle (positive: _position_clear passes). Obstacles whose interval-hull lower bound
     is already above the running minimum are not computed exactly (they cannot lower it)."""
+    obstacles, r_vehicle, margin, workspace = geo
     m = G.shape[1]
     r0 = 0.0
     r1 = 0.0
@@ -381,14 +379,8 @@ def propagate_slack(
     c: np.ndarray,
     G: np.ndarray,
     inputs: np.ndarray,
-    b_w: np.ndarray,
-    dt: float,
-    L: float,
-    limit: int,
-    obstacles: np.ndarray,
-    r_vehicle: float,
-    margin: float,
-    workspace: np.ndarray,
+    dyn: SetDynamics,
+    geo: Geometry,
     stop_below: float = -math.inf,
 ) -> tuple[float, float]:
     """The smallest _position_slack of the sets of Z(c, G) through inputs (M, 2): (that of R_1,
@@ -399,17 +391,17 @@ def propagate_slack(
     (the second value is then that slack: an upper bound of the smallest). Under the motion
     model the propagation ends at the first set at rest (_rest_for_ever); never at rest: the
     second value is -inf (not certified)."""
-    motion = b_w.shape[0] == MOTION_EPS
-    G_w = _box_generators(b_w)
+    motion = dyn.b_w.shape[0] == MOTION_EPS
+    G_w = _box_generators(dyn.b_w)
     cj, Gj = c.copy(), G.copy()
     first = math.inf
     rest = math.inf
     for j in range(inputs.shape[0]):
-        cj, Gj = _step_set(cj, Gj, inputs[j], b_w, G_w, dt, L, limit)
+        cj, Gj = _step_set(cj, Gj, inputs[j], dyn, G_w)
         for i in range(4):
             if not (math.isfinite(cj[i])):
                 return -math.inf, -math.inf
-        slack = _position_slack(cj, Gj, obstacles, r_vehicle, margin, workspace)
+        slack = _position_slack(cj, Gj, geo)
         if not math.isfinite(slack):
             return -math.inf, -math.inf
         if j == 0:
@@ -427,25 +419,19 @@ def propagate_slack(
 
 @njit(**_NJIT)
 def propagate_sets(
-    c: np.ndarray,
-    G: np.ndarray,
-    inputs: np.ndarray,
-    b_w: np.ndarray,
-    dt: float,
-    L: float,
-    limit: int,
+    c: np.ndarray, G: np.ndarray, inputs: np.ndarray, dyn: SetDynamics
 ) -> tuple[np.ndarray, np.ndarray]:
     """The sets R_1..R_M of propagate_certify: centres (M, 4), generators (M, 4, m) padded with
     zero columns to a common m (for the tests and the plots); under the motion model all M,
     with no stop at rest."""
     M = inputs.shape[0]
-    G_w = _box_generators(b_w)
+    G_w = _box_generators(dyn.b_w)
     cs = np.empty((M, 4))
     gens = []
     cj, Gj = c.copy(), G.copy()
     width = 0
     for j in range(M):
-        cj, Gj = _step_set(cj, Gj, inputs[j], b_w, G_w, dt, L, limit)
+        cj, Gj = _step_set(cj, Gj, inputs[j], dyn, G_w)
         cs[j] = cj
         gens.append(Gj)
         width = max(width, Gj.shape[1])
@@ -459,20 +445,9 @@ def propagate_sets(
 
 
 @njit(**_NJIT)
-def _with_backup(
-    c: np.ndarray,
-    u: np.ndarray,
-    dt: float,
-    accel_max: float,
-    rate_max: float,
-    rest_steps: int,
-    max_steps: int,
-    v_target: float = 0.0,
-) -> np.ndarray:
+def _with_backup(c: np.ndarray, u: np.ndarray, bk: Backup, v_target: float = 0.0) -> np.ndarray:
     """The inputs (M + 1, 2) of a certificate: u, then the backup after it (safety.backup_after)."""
-    backup = backup_inputs(
-        c[3] + dt * u[1], u[0], dt, accel_max, rate_max, rest_steps, max_steps, v_target
-    )
+    backup = backup_inputs(c[3] + bk.dt * u[1], u[0], bk, v_target)
     out = np.empty((backup.shape[0] + 1, 2))
     out[0, 0], out[0, 1] = u[0], u[1]
     out[1:] = backup
@@ -484,29 +459,18 @@ def first_certified(
     c: np.ndarray,
     Gs: np.ndarray,
     cands: np.ndarray,
-    b_w: np.ndarray,
-    dt: float,
-    L: float,
-    limit: int,
-    obstacles: np.ndarray,
-    r_vehicle: float,
-    margin: float,
-    workspace: np.ndarray,
-    accel_max: float,
-    rate_max: float,
-    rest_steps: int,
-    max_steps: int,
+    dyn: SetDynamics,
+    geo: Geometry,
+    bk: Backup,
     v_target: float = 0.0,
 ) -> tuple[int, int]:
     """(candidate, set) of the first candidate (K, 2), in order, certified from one of the sets
     Z(c, Gs[s]) (S, 4, m), tried in order, each with its backup to v_target; (-1, -1) if none:
     the loop of SafetyFilter.hold."""
     for i in range(cands.shape[0]):
-        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps, v_target)
+        inputs = _with_backup(c, cands[i], bk, v_target)
         for s in range(Gs.shape[0]):
-            verdict = propagate_certify(
-                c, Gs[s], inputs, b_w, dt, L, limit, obstacles, r_vehicle, margin, workspace
-            )
+            verdict = propagate_certify(c, Gs[s], inputs, dyn, geo)
             if verdict == CERTIFIED:
                 return i, s
     return -1, -1
@@ -517,18 +481,9 @@ def widest_certified(
     c: np.ndarray,
     Gs: np.ndarray,
     cands: np.ndarray,
-    b_w: np.ndarray,
-    dt: float,
-    L: float,
-    limit: int,
-    obstacles: np.ndarray,
-    r_vehicle: float,
-    margin: float,
-    workspace: np.ndarray,
-    accel_max: float,
-    rate_max: float,
-    rest_steps: int,
-    max_steps: int,
+    dyn: SetDynamics,
+    geo: Geometry,
+    bk: Backup,
     v_target: float = 0.0,
     certified_only: bool = True,
 ) -> tuple[int, float]:
@@ -540,15 +495,13 @@ def widest_certified(
     best_i = -1
     best = -math.inf
     for i in range(cands.shape[0]):
-        inputs = _with_backup(c, cands[i], dt, accel_max, rate_max, rest_steps, max_steps, v_target)
+        inputs = _with_backup(c, cands[i], bk, v_target)
         for s in range(Gs.shape[0]):
             if certified_only:
                 floor = best if best_i >= 0 and best > 0.0 else 0.0
             else:
                 floor = best if best_i >= 0 else -math.inf
-            first, rest = propagate_slack(
-                c, Gs[s], inputs, b_w, dt, L, limit, obstacles, r_vehicle, margin, workspace, floor
-            )
+            first, rest = propagate_slack(c, Gs[s], inputs, dyn, geo, floor)
             passes = (first > 0.0 and rest > 0.0) or not certified_only
             if passes and rest > -math.inf and (best_i < 0 or rest > best):
                 best_i, best = i, rest
