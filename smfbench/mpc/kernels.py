@@ -6,13 +6,14 @@ term, its Newton loop stopping when every point has converged); the powers and t
 from numpy (risk_prepare, major_angles), the tangent too, so that on this machine the results
 are smfbench.mpc.margins.risk_terms / batch_ellipse_distance, smfbench.sim.model.rollout,
 sqp.linearise and SQPController._assemble_numpy to the last bit (tests/test_kernels.py).
-No fastmath, no parallel. Arguments are float64 C-contiguous arrays and scalars: one compiled
-signature per kernel.
+No fastmath, no parallel. Arguments are float64 C-contiguous arrays and scalars (assemble's in
+four named tuples): one compiled signature per kernel.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -203,47 +204,77 @@ MARGIN_CONSTANT = 2
 MARGIN_ZONOTOPE = 3  # scale * ||G_pos,k' n||_1: "support" on a zonotopic SMF's sets (G_pos given)
 
 
+class QPTemplate(NamedTuple):
+    """A controller's fixed QP values (SQPController._templates) and where the changing ones go.
+
+    Pv, q, Av, lo, hi: the value templates in COO order; neg2q (N, 4) = -2 Q per stage; Rd (2,);
+    dyn_flat: the dynamics entries in A_k.ravel(); layout = [av_dyn start, av_b, av_n, row_obs,
+    row_rate, m_dyn, row_v]; reach (N,) as in _templates; obstacles (J, 3); clear (J,) the
+    required distances without margins.
+    """
+
+    Pv: np.ndarray
+    q: np.ndarray
+    Av: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    neg2q: np.ndarray
+    Rd: np.ndarray
+    dyn_flat: np.ndarray
+    layout: np.ndarray
+    reach: np.ndarray
+    obstacles: np.ndarray
+    clear: np.ndarray
+
+
+class Linearisation(NamedTuple):
+    """One SQP iteration's point: ref (N, 4), x_nom (N + 1, 4), u_nom (N, 2), A (N, 4, 4),
+    B (N, 4, 2), u_prev (2,) and speed = [v0, v_min, v_max]."""
+
+    ref: np.ndarray
+    x_nom: np.ndarray
+    u_nom: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    u_prev: np.ndarray
+    speed: np.ndarray
+
+
+class MarginInputs(NamedTuple):
+    """The margin rule (MARGIN_*) and its value, the position shapes P_pos (N, 2, 2) and for
+    MARGIN_ZONOTOPE the zonotope position generators G_pos (N, 2, m) (else unused)."""
+
+    mode: int
+    value: float
+    P_pos: np.ndarray
+    G_pos: np.ndarray
+
+
+class RiskInputs(NamedTuple):
+    """The risk term: whether it is on, risk_prepare's (or zkernels.zonotope_risk_prepare's)
+    distances, gradients, K and sc3, and args = [r_vehicle, eps]."""
+
+    on: bool
+    dist: np.ndarray
+    grad: np.ndarray
+    K: np.ndarray
+    sc3: np.ndarray
+    args: np.ndarray
+
+
 @njit(**_NJIT)
 def assemble(
-    Pv_t: np.ndarray,
-    q_t: np.ndarray,
-    Av_t: np.ndarray,
-    lo_t: np.ndarray,
-    hi_t: np.ndarray,
-    neg2Qs: np.ndarray,
-    ref: np.ndarray,
-    x_nom: np.ndarray,
-    u_nom: np.ndarray,
-    A: np.ndarray,
-    B: np.ndarray,
-    P_pos: np.ndarray,
-    obstacles: np.ndarray,
-    clear: np.ndarray,
-    u_prev: np.ndarray,
-    Rd: np.ndarray,
-    dyn_flat: np.ndarray,
-    layout: np.ndarray,
-    risk: bool,
-    risk_dist: np.ndarray,
-    risk_grad: np.ndarray,
-    risk_K: np.ndarray,
-    risk_sc3: np.ndarray,
-    risk_args: np.ndarray,
-    margin_mode: int,
-    margin_value: float,
-    speed: np.ndarray,
-    reach: np.ndarray,
-    G_pos: np.ndarray,
+    tpl: QPTemplate, lin: Linearisation, margin: MarginInputs, rk: RiskInputs
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """SQPController._assemble: Pv, q, Av, lo, hi in COO order.
 
-    layout = [av_dyn start, av_b, av_n, row_obs, row_rate, m_dyn, row_v]; the risk term from
-    risk_prepare's distances, gradients, K and sc3 and risk_args = [r_vehicle, eps]; speed =
-    [v0, v_min, v_max]; reach (N,) as in _templates; G_pos (N, 2, m) the zonotope position
-    generators for MARGIN_ZONOTOPE (margins.zonotope_support_margins: the einsum's two products
-    added, the absolute values summed pairwise as numpy's sum), else unused. For zonotopic sets
-    the risk inputs come from zkernels.zonotope_risk_prepare.
+    The zonotope support margin as margins.zonotope_support_margins (the einsum's two products
+    added, the absolute values summed pairwise as numpy's sum).
     """
+    Pv_t, q_t, Av_t, lo_t, hi_t, neg2Qs, Rd, dyn_flat, layout, reach, obstacles, clear = tpl
+    ref, x_nom, u_nom, A, B, u_prev, speed = lin
+    margin_mode, margin_value, P_pos, G_pos = margin
+    risk, risk_dist, risk_grad, risk_K, risk_sc3, risk_args = rk
     N, J = ref.shape[0], obstacles.shape[0]
     ns = N * J
     av_dyn, av_b, av_n, row_obs, row_rate, row_v = (

@@ -179,6 +179,20 @@ class SQPController:
         self._no_risk = (np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
         self._Rd = np.ascontiguousarray(w.Rd, float)
         self._no_G = np.zeros((1, 2, 0))  # kernels.assemble's G_pos for ellipsoidal sets
+        self._template = kernels.QPTemplate(
+            self._Pv,
+            self._q,
+            self._Av,
+            self._lo,
+            self._hi,
+            self._neg2Qs,
+            self._Rd,
+            self._dyn_flat,
+            self._layout,
+            self._reach,
+            self._obs_c,
+            self._clear_j,
+        )
 
     def _nominal_inputs(self) -> np.ndarray:
         if self.u_plan is None:
@@ -291,34 +305,18 @@ class SQPController:
                     return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         else:
             risk = self._no_risk
-        return kernels.assemble(
-            self._Pv,
-            self._q,
-            self._Av,
-            self._lo,
-            self._hi,
-            self._neg2Qs,
+        lin = kernels.Linearisation(
             np.ascontiguousarray(ref, float),
             np.ascontiguousarray(x_nom, float),
             np.ascontiguousarray(u_red[self.st.u_of_stage], float),
             np.ascontiguousarray(A, float),
             np.ascontiguousarray(B, float),
-            P_pos,
-            self._obs_c,
-            self._clear_j,
             np.ascontiguousarray(pb.u_prev, float),
-            self._Rd,
-            self._dyn_flat,
-            self._layout,
-            bool(self.ctrl.risk),
-            *risk,
-            self._risk_finish_args,
-            mode,
-            value,
             np.array([float(pb.x0[3]), self.w.v_min, self.w.v_max]),
-            self._reach,
-            G_pos,
         )
+        margin = kernels.MarginInputs(mode, value, P_pos, G_pos)
+        risk_in = kernels.RiskInputs(bool(self.ctrl.risk), *risk, self._risk_finish_args)
+        return kernels.assemble(self._template, lin, margin, risk_in)
 
     def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
         """_assemble in numpy (the tests' reference; zonotopic sets it cannot take).
