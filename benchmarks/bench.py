@@ -42,6 +42,7 @@ from smfbench.mpc.slsqp import SLSQPController  # noqa: E402
 from smfbench.sim.noise import channel_model  # noqa: E402
 from smfbench.studies.episode import make_solver, reference_path, run_episode  # noqa: E402
 from smfbench.studies.filter_study import run_filter_study  # noqa: E402
+from smfbench.studies.options import RunOptions  # noqa: E402
 from smfbench.studies.runner import run_study  # noqa: E402
 
 CONFIGS = ROOT / "configs"
@@ -810,7 +811,7 @@ def bench_filter(lines: list[str], targets: Targets, jobs: int) -> None:
     cfg = load_filter(CONFIGS / "filter.yaml")
     out = Path(tempfile.mkdtemp())
     t0 = time.perf_counter()
-    summary = run_filter_study(cfg, out, jobs=jobs, show_progress=False)
+    summary = run_filter_study(cfg, out, RunOptions(jobs=jobs, progress=False))
     wall = time.perf_counter() - t0
     shutil.rmtree(out)
     per = summary.groupby("filter")["step_us_mean"].mean()
@@ -864,7 +865,7 @@ def _bench_study(
         cfg = load_navigation(CONFIGS / f"{name}.yaml", sets)
         out = Path(tempfile.mkdtemp())
         t0 = time.perf_counter()
-        run_study(cfg, out, jobs=jobs, show_progress=False)
+        run_study(cfg, out, RunOptions(jobs=jobs, progress=False))
         wall = time.perf_counter() - t0
         tables.append(pd.read_parquet(out / "trials.parquet"))
         if name == "mixed":
@@ -932,7 +933,7 @@ def study_budget(trials: pd.DataFrame, wall: float, jobs: int) -> list[str]:
 def bench_sweep(lines: list[str], jobs: int, trials: int) -> None:
     """A sweep of `trials` trials in all, with loky and a LocalCluster; main-process peak RSS."""
     from smfbench.studies.distributed import dask_client
-    from smfbench.studies.sweep import run_sweep
+    from smfbench.studies.grid import run_sweep
 
     probs = [0.0, 0.02, 0.05, 0.1, 0.2]
     per_point = max(trials // len(probs), 1)
@@ -951,11 +952,31 @@ def bench_sweep(lines: list[str], jobs: int, trials: int) -> None:
         if backend == "dask":
             with dask_client(None, jobs):
                 run_sweep(
-                    CONFIGS / "mixed.yaml", items, out, jobs, per_point, False, "dask", False, extra
+                    CONFIGS / "mixed.yaml",
+                    items,
+                    out,
+                    RunOptions(
+                        jobs=jobs,
+                        trials=per_point,
+                        resume=False,
+                        backend="dask",
+                        progress=False,
+                        overrides=extra,
+                    ),
                 )
         else:
             run_sweep(
-                CONFIGS / "mixed.yaml", items, out, jobs, per_point, False, "loky", False, extra
+                CONFIGS / "mixed.yaml",
+                items,
+                out,
+                RunOptions(
+                    jobs=jobs,
+                    trials=per_point,
+                    resume=False,
+                    backend="loky",
+                    progress=False,
+                    overrides=extra,
+                ),
             )
         wall = time.perf_counter() - t0
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

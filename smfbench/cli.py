@@ -85,11 +85,14 @@ def filter_cmd(
     from smfbench.report.render import filter_summary_table
     from smfbench.studies.failures import study_errors
     from smfbench.studies.filter_study import run_filter_study
+    from smfbench.studies.options import RunOptions
 
-    overrides = list(set_ or []) + ([f"trials={trials}"] if trials else [])
-    cfg = load_filter(config, overrides)
+    opts = RunOptions(
+        jobs=jobs, trials=trials, progress=not quiet, overrides=set_ or (), save_steps=save_steps
+    )
+    cfg = load_filter(config, opts.config_overrides())
     out_dir = out or Path("results") / cfg.name
-    summary = run_filter_study(cfg, out_dir, jobs, save_steps, not quiet, str(config), overrides)
+    summary = run_filter_study(cfg, out_dir, opts, str(config))
     errors = study_errors(out_dir)
     if not errors.nothing_measured:
         out_console.print(filter_summary_table(summary))
@@ -120,27 +123,26 @@ def run_cmd(
     from smfbench.errors import StudyInterrupted
     from smfbench.report.render import success_table
     from smfbench.studies.failures import study_errors
+    from smfbench.studies.options import RunOptions
     from smfbench.studies.runner import run_study
 
-    overrides = list(set_ or []) + ([f"trials={trials}"] if trials else [])
-    cfg = load_navigation(config, overrides)
-    out_dir = out or Path("results") / cfg.name
     names = [c.strip() for c in controllers.split(",") if c.strip()] if controllers else None
+    opts = RunOptions(
+        jobs=jobs,
+        trials=trials,
+        resume=resume,
+        force=force,
+        backend=backend,
+        progress=not quiet,
+        overrides=set_ or (),
+        save_steps=save_steps,
+        controllers=names,
+    )
+    cfg = load_navigation(config, opts.config_overrides())
+    out_dir = out or Path("results") / cfg.name
     try:
         with _backend(backend, scheduler, jobs):
-            summary = run_study(
-                cfg,
-                out_dir,
-                jobs,
-                save_steps,
-                names,
-                resume,
-                force,
-                backend,
-                not quiet,
-                str(config),
-                overrides=overrides,
-            )
+            summary = run_study(cfg, out_dir, opts, str(config))
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(interrupt_exit()) from None
@@ -213,13 +215,13 @@ def sweep_cmd(
     """Run one study per grid point into <out>/<point>/ and print success against the value."""
     from smfbench.errors import StudyInterrupted
     from smfbench.studies.failures import study_errors
-    from smfbench.studies.sweep import run_sweep, sweep_table
+    from smfbench.studies.grid import run_sweep, sweep_table
+    from smfbench.studies.options import RunOptions
 
+    opts = RunOptions(jobs=jobs, trials=trials, resume=resume, backend=backend, progress=not quiet)
     try:
         with _backend(backend, scheduler, jobs):
-            out_dir, results = run_sweep(
-                config, set_, out, jobs, trials, resume, backend, not quiet
-            )
+            out_dir, results = run_sweep(config, set_, out, opts)
     except StudyInterrupted as exc:
         err_console.print(
             str(exc) + " (for a sweep: `smfbench sweep ... --resume`)",
@@ -250,13 +252,12 @@ def map_cmd(
 ) -> None:
     """Run a study per cell of an x-by-y grid into <out>/<cell>/ (navigation or filter config)."""
     from smfbench.errors import StudyInterrupted
-    from smfbench.studies.map import run_map
+    from smfbench.studies.grid import run_map
 
+    opts = _grid_options(jobs, trials, resume, backend, quiet, set_)
     try:
         with _backend(backend, scheduler, jobs):
-            out_dir = run_map(
-                config, x, y, out, jobs, trials, resume, backend, not quiet, list(set_ or [])
-            )
+            out_dir = run_map(config, x, y, out, opts)
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(interrupt_exit()) from None
@@ -316,9 +317,11 @@ def frontier_cmd(
 ) -> None:
     """Every controller at every margin scale on the same paired trials, per setting of --x."""
     from smfbench.errors import StudyInterrupted
-    from smfbench.studies.frontier import parse_budgets, parse_scales, run_frontier
+    from smfbench.studies.axes import parse_budgets, parse_scales
+    from smfbench.studies.grid import run_frontier
 
     scales, budgets = parse_scales(scale), parse_budgets(budget)
+    opts = _grid_options(jobs, trials, resume, backend, quiet, set_)
     if certify:
         from smfbench.studies.certify import design, run_certified
 
@@ -334,9 +337,7 @@ def frontier_cmd(
         )
 
         def run() -> Path:
-            return run_certified(
-                config, scales, d, x, out, jobs, resume, backend, not quiet, list(set_ or [])
-            )
+            return run_certified(config, scales, d, x, out, opts)
     else:
         given = {"--cap": cap, "--block": block, "--order-trials": order_trials}
         given.update({"--confirm-trials": confirm_trials, "--alpha": alpha})
@@ -345,10 +346,7 @@ def frontier_cmd(
                 raise UserError(f"{flag} needs --certify")
 
         def run() -> Path:
-            return run_frontier(
-                config, scales, x, budgets, out, jobs, trials, resume, backend, not quiet,
-                list(set_ or []),
-            )  # fmt: skip
+            return run_frontier(config, scales, x, budgets, out, opts)
 
     try:
         with _backend(backend, scheduler, jobs):
@@ -417,7 +415,7 @@ def report_cmd(
 ) -> None:
     """Print the success-rate, McNemar, RMSE, KL and path-quality tables of stored studies."""
     from smfbench.report.render import report
-    from smfbench.studies.frontier import parse_budgets
+    from smfbench.studies.axes import parse_budgets
 
     budgets = parse_budgets(budget) if budget is not None else None
     names = None
@@ -485,17 +483,19 @@ def falsify_cmd(
     """Search every noise sequence within the bounds for a collision (CMA-ES vs random search)."""
     from smfbench.errors import StudyInterrupted
     from smfbench.studies.falsify import parse_optimizers, plan_falsify, run_falsify
+    from smfbench.studies.options import RunOptions
     from smfbench.studies.search import SearchOptions
 
     names = [c.strip() for c in controllers.split(",") if c.strip()] if controllers else None
-    opts = SearchOptions(budget=budget, segments=segments, spec=spec)
+    search = SearchOptions(budget=budget, segments=segments, spec=spec)
     plan = plan_falsify(
-        config, x, names, scenes, runs, parse_optimizers(optimizer), opts, list(set_ or [])
+        config, x, names, scenes, runs, parse_optimizers(optimizer), search, list(set_ or [])
     )
     out_dir = out or Path("results") / f"falsify_{plan.settings[0][1].name}"
+    opts = RunOptions(jobs=jobs, resume=resume, backend=backend, progress=not quiet)
     try:
         with _backend(backend, scheduler, jobs):
-            run_falsify(plan, out_dir, jobs, resume, backend, not quiet, str(config))
+            run_falsify(plan, out_dir, opts, str(config))
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(interrupt_exit()) from None
@@ -607,7 +607,7 @@ def _report_map(out_dir: Path, folders: str) -> None:
     """After a map or frontier: its tables (unless nothing was measured), what was written, and
     the exit code for trials that raised."""
     from smfbench.studies.failures import study_errors
-    from smfbench.studies.map import cell_folders
+    from smfbench.studies.grid import cell_folders
 
     errors = study_errors(*cell_folders(out_dir))
     if not errors.nothing_measured:
@@ -616,6 +616,20 @@ def _report_map(out_dir: Path, folders: str) -> None:
         report([out_dir], "table", out_console)
     err_console.print(f"wrote {out_dir}/map.json and {folders}")
     exit_on_trial_errors(errors)
+
+
+def _grid_options(jobs, trials, resume: bool, backend: str, quiet: bool, set_):
+    """The RunOptions of `map` and `frontier` (the same flags)."""
+    from smfbench.studies.options import RunOptions
+
+    return RunOptions(
+        jobs=jobs,
+        trials=trials,
+        resume=resume,
+        backend=backend,
+        progress=not quiet,
+        overrides=set_ or (),
+    )
 
 
 def _backend(backend: str, scheduler: str | None, jobs: int | None):

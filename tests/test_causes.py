@@ -19,6 +19,7 @@ from smfbench.sim.planner import ReferencePath
 from smfbench.studies import causes
 from smfbench.studies.diagnostics import StepProbe, _Step
 from smfbench.studies.episode import reference_path, run_episode
+from smfbench.studies.options import RunOptions
 from smfbench.studies.replay import diagnose
 
 QUIET = {
@@ -253,7 +254,7 @@ def gap_study(tmp_path_factory):
             "mpc": {"Q": [100.0, 100.0, 1.0, 1.0]},
         }
     )
-    run_study(cfg, root / "gap", jobs=1, show_progress=False)
+    run_study(cfg, root / "gap", RunOptions(jobs=1, progress=False))
     return root
 
 

@@ -20,8 +20,9 @@ from smfbench.report.readme import ANSWER, update_readme
 from smfbench.store.results import sha256_file
 from smfbench.studies.check import run_check, verdict
 from smfbench.studies.filter_study import run_filter_study
+from smfbench.studies.grid import run_sweep
+from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
-from smfbench.studies.sweep import run_sweep
 
 from conftest import CONFIGS
 
@@ -41,29 +42,21 @@ def pristine(tmp_path_factory):
     run_study(
         cfg,
         results / "mixed",
-        jobs=1,
-        save_steps=1,
-        show_progress=False,
+        RunOptions(jobs=1, save_steps=1, progress=False),
         config_path="configs/mixed.yaml",
     )
     fcfg = load_filter(CONFIGS / "filter.yaml", ["trials=2"])
     run_filter_study(
         fcfg,
         results / "filter",
-        jobs=1,
-        save_steps=1,
-        show_progress=False,
+        RunOptions(jobs=1, save_steps=1, progress=False),
         config_path=str(CONFIGS / "filter.yaml"),
     )
     run_sweep(
         cfg_file,
         ["noise.measurement.outlier_prob=0,0.2"],
         results / "sweep_p",
-        1,
-        1,
-        False,
-        "loky",
-        False,
+        RunOptions(jobs=1, trials=1, resume=False, backend="loky", progress=False),
     )
     readme = base / "README.md"
     readme.write_text(f"# test\n\n{ANSWER[0]}\n{ANSWER[1]}\n\nprose\n")
@@ -351,7 +344,7 @@ def test_a_filter_study_with_named_entries_is_consistent_with_its_trials(tmp_pat
     from smfbench.studies.filter_study import run_filter_study
 
     cfg = load_filter(CONFIGS / "filter_families.yaml", ["trials=1", "noise_types=[uniform]"])
-    run_filter_study(cfg, tmp_path, jobs=1, show_progress=False)
+    run_filter_study(cfg, tmp_path, RunOptions(jobs=1, progress=False))
     assert verify_summary(tmp_path, "filter", "families") == []
 
 

@@ -22,6 +22,7 @@ from smfbench.errors import ResultsError
 from smfbench.mpc.controllers import resolve_all
 from smfbench.mpc.qp import OSQPBackend, QPSolution
 from smfbench.studies.episode import reference_path, run_episode
+from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
 
 runner = CliRunner()
@@ -34,7 +35,7 @@ def _explode_on_trial_one(ctrl, trial):
 
 
 def test_a_trial_that_raises_is_marked_error_and_the_study_goes_on(tmp_path):
-    run_study(SMALL, tmp_path, jobs=1, show_progress=False, inject=_explode_on_trial_one)
+    run_study(SMALL, tmp_path, RunOptions(jobs=1, progress=False), inject=_explode_on_trial_one)
     trials = pd.read_parquet(tmp_path / "trials.parquet")
     bad = trials[trials["outcome"] == "error"]
     assert len(bad) == 1 and bad.iloc[0]["trial"] == 1 and bad.iloc[0]["controller"] == "ukf_mpc"
@@ -109,7 +110,10 @@ def test_unwritable_output_folder_fails_before_any_trial(
             _simulate(monkeypatch, code)
         with pytest.raises(ResultsError, match=words):
             run_study(
-                SMALL, mnt / "study", jobs=1, show_progress=False, inject=lambda c, t: ran.append(t)
+                SMALL,
+                mnt / "study",
+                RunOptions(jobs=1, progress=False),
+                inject=lambda c, t: ran.append(t),
             )
     assert ran == []
 
@@ -269,4 +273,4 @@ def test_a_written_table_that_lost_rows_is_not_reported_as_success(tmp_path, mon
 
     monkeypatch.setattr(runner_mod, "write_parquet", clobbered)
     with pytest.raises(ResultsError, match="3 of the 9 .* are missing"):
-        run_study(SMALL, tmp_path, jobs=1, show_progress=False)
+        run_study(SMALL, tmp_path, RunOptions(jobs=1, progress=False))

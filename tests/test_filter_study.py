@@ -12,6 +12,7 @@ from pandas.testing import assert_frame_equal
 from smfbench.config import load_filter
 from smfbench.store.results import TIMING_COLUMNS
 from smfbench.studies.filter_study import open_loop_inputs, run_filter_study
+from smfbench.studies.options import RunOptions
 
 from conftest import CONFIGS, study_trials
 
@@ -31,7 +32,7 @@ def test_manoeuvre_inputs_follow_the_seven_phases():
 def test_filter_study_outputs_and_uniform_containment(tmp_path):
     trials = study_trials(20)
     cfg = load_filter(CONFIGS / "filter.yaml", [f"trials={trials}"])
-    run_filter_study(cfg, tmp_path / "a", jobs=2, save_steps=2, show_progress=False)
+    run_filter_study(cfg, tmp_path / "a", RunOptions(jobs=2, save_steps=2, progress=False))
     t = pd.read_parquet(tmp_path / "a" / "filter_trials.parquet")
     assert len(t) == 2 * 3 * trials
     uni = t[(t["filter"] == "smf") & (t["noise"] == "uniform")]
@@ -49,8 +50,8 @@ def test_filter_study_outputs_and_uniform_containment(tmp_path):
 
 def test_filter_study_is_identical_for_any_number_of_jobs(tmp_path):
     cfg = load_filter(CONFIGS / "filter.yaml", ["trials=3"])
-    run_filter_study(cfg, tmp_path / "j1", jobs=1, show_progress=False)
-    run_filter_study(cfg, tmp_path / "j2", jobs=2, show_progress=False)
+    run_filter_study(cfg, tmp_path / "j1", RunOptions(jobs=1, progress=False))
+    run_filter_study(cfg, tmp_path / "j2", RunOptions(jobs=2, progress=False))
     a, b = (
         pd.read_parquet(tmp_path / d / "filter_trials.parquet").drop(
             columns=list(TIMING_COLUMNS), errors="ignore"

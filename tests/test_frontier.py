@@ -400,16 +400,16 @@ def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path
         "frontier_uniform.png",
     ]
     # resumable: a second run with --resume runs nothing new and keeps the tables
-    import smfbench.studies.map as map_module
+    import smfbench.studies.protocol as protocol
 
     fanned_out = []
-    real = map_module.run_with_progress
+    real = protocol.run_with_progress
 
     def counting(fn, tasks, *a, **k):
         fanned_out.append(len(tasks))
         return real(fn, tasks, *a, **k)
 
-    monkeypatch.setattr(map_module, "run_with_progress", counting)
+    monkeypatch.setattr(protocol, "run_with_progress", counting)
     done = out / "type=mixed,margin_scale=2" / "trials.parquet"
     before = done.read_bytes()
     res = runner.invoke(app, [*args, "--trials", str(n), "--out", str(out), "--resume", "-q"])
@@ -491,8 +491,8 @@ def test_the_make_target_runs_the_frontier_config_with_every_family_and_scale():
     import shlex
     import subprocess
 
-    from smfbench.studies.frontier import DEFAULT_SCALES, parse_scales
-    from smfbench.studies.map import parse_axis
+    from smfbench.studies.axes import parse_axis, parse_scales
+    from smfbench.studies.grid import DEFAULT_SCALES
 
     text = subprocess.run(
         ["make", "-n", "--no-print-directory", "frontier-random"],

@@ -14,7 +14,7 @@ from smfbench.cli import app
 from smfbench.errors import ResultsError
 from smfbench.names import MAX_LENGTH, unsafe_reason
 from smfbench.report.data import load_map, load_sweep
-from smfbench.studies.sweep import grid_points, parse_grid
+from smfbench.studies.axes import grid_points, parse_grid
 
 from conftest import CONFIGS, ROOT
 

@@ -60,7 +60,7 @@ def cycles(graph: dict[str, set[str]], within: str) -> list[list[str]]:
 def test_graph_sees_lazy_imports():
     g = import_graph()  # function-level imports are edges too
     assert "smfbench.report.render" in g["smfbench.cli"]
-    assert "smfbench.studies.runner" in g["smfbench.studies.map"]
+    assert "smfbench.studies.runner" in g["smfbench.studies.grid"]
 
 
 def test_cycle_finder_on_a_known_graph():

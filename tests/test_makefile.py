@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from smfbench.studies.map import parse_axis
+from smfbench.studies.axes import parse_axis
 
 ROOT = Path(__file__).resolve().parents[1]
 # target -> (its config under configs/, its stored folder under results/)

@@ -22,6 +22,7 @@ from smfbench.report.map_sections import filter_ratios, paired_cells
 from smfbench.sim.scenes import obstacles_of
 from smfbench.store.results import TIMING_COLUMNS
 from smfbench.store.stats import holm, mcnemar_exact
+from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
 
 from conftest import CONFIGS, ROOT
@@ -68,7 +69,7 @@ def test_every_controller_sees_the_same_scene_in_trial_i(tmp_path, monkeypatch):
         return real(cfg, ctrl, trial, path, keep_steps, solver)
 
     monkeypatch.setattr(episode, "run_episode", spy)
-    run_study(SMALL, tmp_path, jobs=1, show_progress=False)
+    run_study(SMALL, tmp_path, RunOptions(jobs=1, progress=False))
     scenes = pd.read_parquet(tmp_path / "scenes.parquet")
     assert list(scenes["trial"]) == [0, 1, 2]
     for trial in range(3):
@@ -80,7 +81,7 @@ def test_every_controller_sees_the_same_scene_in_trial_i(tmp_path, monkeypatch):
 
 
 def test_min_clearance_recomputed_from_the_stored_scene_and_steps(tmp_path):
-    run_study(SMALL, tmp_path, jobs=1, save_steps=3, show_progress=False)
+    run_study(SMALL, tmp_path, RunOptions(jobs=1, save_steps=3, progress=False))
     trials, steps = _table(tmp_path), _table(tmp_path, "steps.parquet")
     scenes = pd.read_parquet(tmp_path / "scenes.parquet").set_index("trial")
     r_vehicle = SMALL.scene.vehicle_radius
@@ -97,14 +98,14 @@ def test_min_clearance_recomputed_from_the_stored_scene_and_steps(tmp_path):
 
 
 def test_generated_scenes_are_bit_identical_for_jobs_1_2_and_dask(tmp_path):
-    run_study(SMALL, tmp_path / "j1", jobs=1, show_progress=False)
-    run_study(SMALL, tmp_path / "j2", jobs=2, show_progress=False)
+    run_study(SMALL, tmp_path / "j1", RunOptions(jobs=1, progress=False))
+    run_study(SMALL, tmp_path / "j2", RunOptions(jobs=2, progress=False))
     runs = ["j2"]
     try:
         from smfbench.studies.distributed import dask_client
 
         with dask_client(None, 2):
-            run_study(SMALL, tmp_path / "dask", jobs=2, backend="dask", show_progress=False)
+            run_study(SMALL, tmp_path / "dask", RunOptions(jobs=2, backend="dask", progress=False))
         runs.append("dask")
     except ImportError:  # pragma: no cover - the dask extra is installed by `make`
         pass
@@ -127,10 +128,10 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     cfg_path = _config_file(tmp_path, 3)
     y_one = "noise.measurement.bound=[0.2,0.2,0.1,0.2]"
     smf = [sys.executable, "-m", "smfbench", "map", str(cfg_path), "--x", X, "--y", y_one, "-q"]
-    from smfbench.studies.map import run_map
+    from smfbench.studies.grid import run_map
 
     ref = tmp_path / "ref"  # uninterrupted, in this process (bit-identical for any --jobs)
-    run_map(cfg_path, X, y_one, ref, jobs=1, show_progress=False)
+    run_map(cfg_path, X, y_one, ref, RunOptions(jobs=1, progress=False))
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         smf + ["--out", str(out), "--jobs", "2"],
@@ -203,17 +204,19 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
 
 def test_filter_map_cells_run_the_filter_study_and_report_the_rmse_ratio(tmp_path):
     from smfbench.report.heatmaps import plot_map
-    from smfbench.studies.map import run_map
+    from smfbench.studies.grid import run_map
 
     out = run_map(
         CONFIGS / "map_filter.yaml",
         "noise_types=[gaussian],[uniform]",
         "noise.process.bound=[0.01,0.01,0.005,0.02],[0.1,0.1,0.05,0.2]",
         tmp_path / "fmap",
-        jobs=1,
-        trials=3,
-        show_progress=False,
-        extra=["steps=40", "phases=[{steps: [1, 40], delta_amplitude: 0.2}]"],
+        RunOptions(
+            jobs=1,
+            trials=3,
+            progress=False,
+            overrides=["steps=40", "phases=[{steps: [1, 40], delta_amplitude: 0.2}]"],
+        ),
     )
     df = filter_ratios(load_map(out))
     assert len(df) == 4
@@ -232,11 +235,13 @@ def test_filter_map_cells_run_the_filter_study_and_report_the_rmse_ratio(tmp_pat
         "noise_types=[gaussian],[uniform]",
         "noise.process.bound=[0.01,0.01,0.005,0.02],[0.1,0.1,0.05,0.2]",
         out,
-        jobs=1,
-        trials=3,
-        resume=True,
-        show_progress=False,
-        extra=["steps=40", "phases=[{steps: [1, 40], delta_amplitude: 0.2}]"],
+        RunOptions(
+            jobs=1,
+            trials=3,
+            resume=True,
+            progress=False,
+            overrides=["steps=40", "phases=[{steps: [1, 40], delta_amplitude: 0.2}]"],
+        ),
     )
     assert before == {c: (out / c / "meta.json").stat().st_mtime_ns for c in df["cell"]}
     assert plot_map(out)[0].stat().st_size > 0
@@ -278,11 +283,11 @@ def test_check_guards_a_stored_map_its_cells_and_their_scenes(tmp_path):
 
     from smfbench.cli import app
     from smfbench.report.plots import plot
-    from smfbench.studies.map import run_map
+    from smfbench.studies.grid import run_map
 
     results = tmp_path / "results"
     out = run_map(
-        _config_file(tmp_path, 1), X, Y, results / "map_small", jobs=1, show_progress=False
+        _config_file(tmp_path, 1), X, Y, results / "map_small", RunOptions(jobs=1, progress=False)
     )
     plot(out)
 

@@ -19,6 +19,7 @@ from smfbench.estimators.ukf import UnscentedKalmanFilter
 from smfbench.mpc.controllers import resolve
 from smfbench.sim.noise import NoiseModel, adversarial_error, channel_model, draw_trial_noise
 from smfbench.studies.filter_study import run_filter_study, run_filter_trial
+from smfbench.studies.options import RunOptions
 
 from conftest import CONFIGS, ROOT, study_trials
 
@@ -279,7 +280,7 @@ def test_filter_study_with_named_entries_writes_their_rows_and_what_each_ukf_was
     cfg = load_filter(CONFIGS / "filter_families.yaml").model_copy(
         update={"trials": 1, "noise_types": ["mixed", "bias"]}
     )
-    summary = run_filter_study(cfg, tmp_path, jobs=1, show_progress=False)
+    summary = run_filter_study(cfg, tmp_path, RunOptions(jobs=1, progress=False))
     assert set(summary["filter"]) == {"smf", "smf_zonotope", "ukf", "ukf_nominal", "ukf_gated"}
     smf = summary[summary["filter"] == "smf"]
     assert smf["improvement_rmse_pos_pct"].notna().all()  # over the first UKF entry

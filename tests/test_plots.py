@@ -25,6 +25,7 @@ from smfbench.report.plots import (
 from smfbench.sim.noise import NoiseModel
 from smfbench.store.results import sha256_file
 from smfbench.studies.filter_study import run_filter_study
+from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -64,7 +65,7 @@ def nav_study(tmp_path_factory) -> Path:
             },
         }
     )
-    run_study(cfg, out, jobs=1, save_steps=2, show_progress=False)
+    run_study(cfg, out, RunOptions(jobs=1, save_steps=2, progress=False))
     return out
 
 
@@ -75,9 +76,7 @@ def filter_study(tmp_path_factory) -> Path:
     run_filter_study(
         load_filter(CONFIGS / "filter.yaml", ["trials=2"]),
         out,
-        jobs=1,
-        save_steps=2,
-        show_progress=False,
+        RunOptions(jobs=1, save_steps=2, progress=False),
     )
     return out
 

@@ -22,6 +22,7 @@ from smfbench.errors import ConfigError
 from smfbench.mpc.controllers import resolve_all
 from smfbench.store.results import TIMING_COLUMNS
 from smfbench.studies.filter_study import run_filter_study
+from smfbench.studies.options import RunOptions
 from smfbench.studies.preflight import check_filter, installed_lines
 from smfbench.studies.runner import check_study, run_study
 
@@ -221,11 +222,13 @@ def test_an_ekf_mpc_study_is_bit_identical_for_jobs_1_2_and_dask(tmp_path):
     pytest.importorskip("dask.distributed")
     from smfbench.studies.distributed import dask_client
 
-    run_study(EKF_STUDY, tmp_path / "j1", jobs=1, save_steps=2, show_progress=False)
-    run_study(EKF_STUDY, tmp_path / "j2", jobs=2, save_steps=2, show_progress=False)
+    run_study(EKF_STUDY, tmp_path / "j1", RunOptions(jobs=1, save_steps=2, progress=False))
+    run_study(EKF_STUDY, tmp_path / "j2", RunOptions(jobs=2, save_steps=2, progress=False))
     with dask_client(None, 2):
         run_study(
-            EKF_STUDY, tmp_path / "dask", jobs=2, save_steps=2, backend="dask", show_progress=False
+            EKF_STUDY,
+            tmp_path / "dask",
+            RunOptions(jobs=2, save_steps=2, backend="dask", progress=False),
         )
     for name in ("trials.parquet", "steps.parquet", "summary.parquet"):
         ref = _table(tmp_path / "j1", name)
@@ -247,7 +250,7 @@ def test_an_ekf_mpc_study_is_bit_identical_for_jobs_1_2_and_dask(tmp_path):
 
 def test_a_filter_study_runs_the_ekf_beside_the_ukf(tmp_path):
     cfg = load_filter(CONFIGS / "filter.yaml", ["trials=2", "filters=[ukf,ekf]"])
-    run_filter_study(cfg, tmp_path, jobs=1, show_progress=False)
+    run_filter_study(cfg, tmp_path, RunOptions(jobs=1, progress=False))
     t = pd.read_parquet(tmp_path / "filter_trials.parquet")
     assert len(t) == 2 * 3 * 2 and t["error"].isna().all()
     ekf = t[t["filter"] == "ekf"]
@@ -258,7 +261,7 @@ def test_a_filter_study_runs_the_ekf_beside_the_ukf(tmp_path):
 
 def test_a_built_in_study_records_no_plugins(tmp_path):
     cfg = EKF_STUDY.model_copy(update={"trials": 1, "controllers": ["ukf_mpc"]})
-    run_study(cfg, tmp_path, jobs=1, show_progress=False)
+    run_study(cfg, tmp_path, RunOptions(jobs=1, progress=False))
     assert "estimator_plugins" not in json.loads((tmp_path / "meta.json").read_text())
 
 

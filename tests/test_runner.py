@@ -16,6 +16,7 @@ from pandas.testing import assert_frame_equal
 from smfbench.config import NavigationConfig, load_navigation
 from smfbench.errors import ResultsError
 from smfbench.store.results import TIMING_COLUMNS
+from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
 
 from conftest import CONFIGS, ROOT, interrupt_after
@@ -37,8 +38,8 @@ def _table(folder: Path, name: str = "trials.parquet") -> pd.DataFrame:
 
 
 def test_results_are_bit_identical_for_any_number_of_jobs(tmp_path):
-    run_study(SMALL, tmp_path / "j1", jobs=1, save_steps=2, show_progress=False)
-    run_study(SMALL, tmp_path / "j2", jobs=2, save_steps=2, show_progress=False)
+    run_study(SMALL, tmp_path / "j1", RunOptions(jobs=1, save_steps=2, progress=False))
+    run_study(SMALL, tmp_path / "j2", RunOptions(jobs=2, save_steps=2, progress=False))
     assert_frame_equal(_table(tmp_path / "j1"), _table(tmp_path / "j2"), check_exact=True)
     assert_frame_equal(
         _table(tmp_path / "j1", "steps.parquet"),
@@ -58,34 +59,34 @@ def test_results_are_bit_identical_for_any_number_of_jobs(tmp_path):
 
 def test_resume_skips_stored_trials_and_matches_an_uninterrupted_run(tmp_path):
     full = tmp_path / "full"
-    run_study(SMALL, full, jobs=1, show_progress=False)
+    run_study(SMALL, full, RunOptions(jobs=1, progress=False))
     part = tmp_path / "part"
-    run_study(SMALL.model_copy(update={"trials": 2}), part, jobs=1, show_progress=False)
+    run_study(SMALL.model_copy(update={"trials": 2}), part, RunOptions(jobs=1, progress=False))
     calls = []
 
     def count(ctrl, trial):
         calls.append(trial)
 
-    run_study(SMALL, part, jobs=1, resume=True, show_progress=False, inject=count)
+    run_study(SMALL, part, RunOptions(jobs=1, resume=True, progress=False), inject=count)
     assert sorted(set(calls)) == [2, 3]  # trials 0 and 1 were not run again
     assert_frame_equal(_table(full), _table(part), check_exact=True)
 
 
 def test_a_rerun_without_steps_drops_the_old_step_table(tmp_path):
     cfg = SMALL.model_copy(update={"trials": 1})
-    run_study(cfg, tmp_path, jobs=1, save_steps=1, show_progress=False)
+    run_study(cfg, tmp_path, RunOptions(jobs=1, save_steps=1, progress=False))
     assert (tmp_path / "steps.parquet").exists()
-    run_study(cfg, tmp_path, jobs=1, save_steps=0, show_progress=False)
+    run_study(cfg, tmp_path, RunOptions(jobs=1, save_steps=0, progress=False))
     assert not (tmp_path / "steps.parquet").exists()
 
 
 def test_resume_refuses_a_changed_config_unless_forced(tmp_path):
     out = tmp_path / "s"
-    run_study(SMALL.model_copy(update={"trials": 1}), out, jobs=1, show_progress=False)
+    run_study(SMALL.model_copy(update={"trials": 1}), out, RunOptions(jobs=1, progress=False))
     changed = SMALL.model_copy(update={"seed": 99, "trials": 1})
     with pytest.raises(ResultsError, match="refusing to mix"):
-        run_study(changed, out, jobs=1, resume=True, show_progress=False)
-    run_study(changed, out, jobs=1, resume=True, force=True, show_progress=False)
+        run_study(changed, out, RunOptions(jobs=1, resume=True, progress=False))
+    run_study(changed, out, RunOptions(jobs=1, resume=True, force=True, progress=False))
     assert (pd.read_parquet(out / "trials.parquet")["seed"] == 99).all()
 
 
@@ -100,7 +101,7 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
     cfg_path = _study_file(tmp_path, 6)
     smf = [sys.executable, "-m", "smfbench"]
     ref = tmp_path / "ref"  # uninterrupted, in this process (bit-identical for any --jobs)
-    run_study(load_navigation(cfg_path), ref, jobs=1, show_progress=False)
+    run_study(load_navigation(cfg_path), ref, RunOptions(jobs=1, progress=False))
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         smf + ["run", str(cfg_path), "--out", str(out), "-q", "--jobs", "2"],
@@ -169,24 +170,20 @@ def test_dask_local_cluster_gives_the_same_trials_as_loky(tmp_path):
     pytest.importorskip("dask.distributed")
     from smfbench.studies.distributed import dask_client
 
-    run_study(SMALL, tmp_path / "loky", jobs=2, show_progress=False)
+    run_study(SMALL, tmp_path / "loky", RunOptions(jobs=2, progress=False))
     with dask_client(None, 2):
-        run_study(SMALL, tmp_path / "dask", jobs=2, backend="dask", show_progress=False)
+        run_study(SMALL, tmp_path / "dask", RunOptions(jobs=2, backend="dask", progress=False))
     assert_frame_equal(_table(tmp_path / "loky"), _table(tmp_path / "dask"), check_exact=True)
 
 
 def test_sweep_runs_one_study_per_point(tmp_path):
-    from smfbench.studies.sweep import run_sweep
+    from smfbench.studies.grid import run_sweep
 
     out, results = run_sweep(
         CONFIGS / "mixed.yaml",
         ["noise.measurement.outlier_prob=0,0.2", "mpc.horizon=15"],
         tmp_path / "sw",
-        jobs=1,
-        trials=1,
-        resume=False,
-        backend="loky",
-        show_progress=False,
+        RunOptions(jobs=1, trials=1, resume=False, backend="loky", progress=False),
     )
     names = [p.name for p, _ in results]
     assert names == ["outlier_prob=0,horizon=15", "outlier_prob=0.2,horizon=15"]

@@ -14,6 +14,7 @@ from smfbench.estimators import zsmf as zsmf_module
 from smfbench.estimators.zsmf import ZonotopeSMF
 from smfbench.sim.model import step, wrap_angle
 from smfbench.studies.filter_study import run_filter_study, run_filter_trial
+from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
 
 from conftest import CONFIGS, study_trials
@@ -128,7 +129,7 @@ def test_filter_study_containment_at_every_step_under_bounded_noise(noise):
 
 def test_filter_study_no_nan_under_outliers_and_hull_exports(tmp_path):
     cfg = load_filter(CONFIGS / "filter.yaml", [*ZONO, "trials=2", "noise_types=[mixed,gaussian]"])
-    run_filter_study(cfg, tmp_path, jobs=1, save_steps=1, show_progress=False)
+    run_filter_study(cfg, tmp_path, RunOptions(jobs=1, save_steps=1, progress=False))
     t = pd.read_parquet(tmp_path / "filter_trials.parquet")
     smf = t[t["filter"] == "smf"]
     assert np.isfinite(smf[["rmse_pos", "halfwidth_px_m", "halfwidth_py_m"]].to_numpy()).all()
@@ -149,7 +150,7 @@ def test_filter_study_no_nan_under_outliers_and_hull_exports(tmp_path):
 
 def test_ellipsoid_hull_is_centre_plus_minus_root_diagonal(tmp_path):
     cfg = load_filter(CONFIGS / "filter.yaml", ["trials=1", "noise_types=[uniform]"])
-    run_filter_study(cfg, tmp_path, jobs=1, save_steps=1, show_progress=False)
+    run_filter_study(cfg, tmp_path, RunOptions(jobs=1, save_steps=1, progress=False))
     s = pd.read_parquet(tmp_path / "filter_steps.parquet")
     sm = s[s["filter"] == "smf"]
     assert np.allclose(sm["hi_px"] - sm["est_px"], np.sqrt(sm["P_00"]))
@@ -172,7 +173,9 @@ def test_zonotope_is_tighter_than_the_ellipsoid_on_the_same_data():
 def test_zonotope_smf_mpc_contains_the_truth_at_every_closed_loop_step(tmp_path, noise):
     trials = study_trials(3)
     cfg = load_navigation(CONFIGS / f"{noise}.yaml", [*ZONO, f"trials={trials}"])
-    run_study(cfg, tmp_path, jobs=1, controllers=["smf_mpc"], save_steps=1, show_progress=False)
+    run_study(
+        cfg, tmp_path, RunOptions(jobs=1, controllers=["smf_mpc"], save_steps=1, progress=False)
+    )
     t = pd.read_parquet(tmp_path / "trials.parquet")
     assert len(t) == trials and (t["containment_rate"] == 1.0).all()
     assert (t["filter_resets"] == 0).all() and (t["outcome"] != "collision").all()

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,10 +44,11 @@ from smfbench.store.results import (
     write_json,
     write_parquet,
 )
-from smfbench.studies.frontier import SCALE_KEY, frontier_spec
-from smfbench.studies.map import Cell, map_cells, parse_axis
+from smfbench.studies.axes import Cell, dump_value, map_cells, parse_axis
+from smfbench.studies.grid import SCALE_KEY, frontier_spec, run_cells, run_map, scale_axis
+from smfbench.studies.kinds import NAVIGATION
+from smfbench.studies.options import RunOptions
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
-from smfbench.studies.sweep import _dump
 
 CERTIFY_FILE = "certify.json"
 ORDER, SEQUENTIAL, CONFIRM = "order", "sequential", "confirm"
@@ -198,23 +199,21 @@ def run_certified(
     d: Design,
     x_item: str | None = None,
     out_dir: Path | None = None,
-    jobs: int | None = None,
-    resume: bool = False,
-    backend: str = "loky",
-    show_progress: bool = True,
-    extra: list[str] | None = None,
+    opts: RunOptions | None = None,
 ) -> Path:
-    """Order, sequential test and confirmation of a certified frontier; return its folder."""
+    """Order, sequential test and confirmation of a certified frontier; return its folder
+    (opts.trials is not used: the design decides the trials)."""
     from smfbench.studies.runner import check_study
 
-    extra = list(extra or [])
+    opts = opts or RunOptions()
+    extra = list(opts.overrides)
     cfg0 = load_navigation(config, extra)
     if x_item is None:
         x_item = f"noise.measurement.type={cfg0.noise.measurement.type}"
     x = parse_axis(x_item, "--x")
     if x[0] == SCALE_KEY:
         raise ConfigError(f"--x: {SCALE_KEY} is the frontier's own axis (--scale)")
-    y = parse_axis(f"{SCALE_KEY}=" + ",".join(f"{s:g}" for s in scales), "--scale")
+    y = parse_axis(scale_axis(scales), "--scale")
     cells = map_cells(x, y)
     test_seed = stream_seed(cfg0.seed, TEST_STREAM)
     confirm_seed = stream_seed(cfg0.seed, CONFIRM_STREAM)
@@ -222,7 +221,7 @@ def run_certified(
         load_navigation(
             config,
             extra
-            + [f"{x[0]}={_dump(c.x)}", f"{SCALE_KEY}={_dump(c.y)}"]
+            + [f"{x[0]}={dump_value(c.x)}", f"{SCALE_KEY}={dump_value(c.y)}"]
             + [f"seed={test_seed}", f"trials={d.cap}"],
         )
         for c in cells
@@ -245,16 +244,16 @@ def run_certified(
     hint = f"smfbench frontier {config} --certify ... --out {out_dir} --resume"
     with folder_lock(out_dir):
         check_writable(out_dir)
-        _check_resume(out_dir, spec, resume)
+        _check_resume(out_dir, spec, opts.resume)
         write_json(spec, out_dir / CERTIFY_FILE)
         t0 = time.perf_counter()
-        run = _Run(config, spec, cells, cfgs, d, out_dir, jobs, backend, show_progress, hint)
-        run.order(x_item, scales, extra, resume)
+        run = _Run(config, spec, cells, cfgs, d, out_dir, opts, hint)
+        run.order(x_item, scales)
         run.sequential()
-        run.confirm(extra, x, resume)
+        run.confirm(x)
         spec.update(run.summary())
-        spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(jobs)})
-        spec["backend"] = backend
+        spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
+        spec["backend"] = opts.backend
         names = [f"{SEQUENTIAL}/{c.name}/trials.parquet" for c in cells]
         spec["files"] = file_checksums(out_dir, names)
         write_json(spec, out_dir / CERTIFY_FILE)
@@ -289,35 +288,21 @@ def _check_resume(out_dir: Path, spec: dict, resume: bool) -> None:
 class _Run:
     """The three stages of a certified frontier, sharing the design and the folders."""
 
-    def __init__(self, config, spec, cells, cfgs, d, out_dir, jobs, backend, show, hint):
+    def __init__(self, config, spec, cells, cfgs, d: Design, out_dir, opts: RunOptions, hint):
         self.config, self.spec, self.cells, self.cfgs, self.d = config, spec, cells, cfgs, d
-        self.out_dir, self.jobs, self.backend, self.show, self.hint = (
-            out_dir,
-            jobs,
-            backend,
-            show,
-            hint,
-        )
+        self.out_dir, self.opts, self.hint = out_dir, opts, hint
         self.chains: list[Chain] = []
         self.confirmed: dict[int, dict[str, float]] = {}
 
-    def order(self, x_item: str, scales, extra, resume: bool) -> None:
+    def order(self, x_item: str, scales) -> None:
         """The ordering frontier (a map under order/), then every chain's testing order."""
-        from smfbench.studies.map import run_map
-
-        y_item = f"{SCALE_KEY}=" + ",".join(f"{s:g}" for s in scales)
         folder = self.out_dir / ORDER
         run_map(
             self.config,
             x_item,
-            y_item,
+            scale_axis(scales),
             folder,
-            self.jobs,
-            self.d.order_trials,
-            resume,
-            self.backend,
-            self.show,
-            extra,
+            replace(self.opts, trials=self.d.order_trials),
             spec_extra={"frontier": frontier_spec([self.d.budget])},
             resume_hint=self.hint,
         )
@@ -373,9 +358,8 @@ class _Run:
 
             label = f"certify {self.out_dir.name}: round {rounds}, {open_points} open points"
             try:
-                run_with_progress(
-                    _point_trial, tasks, label, self.jobs, self.backend, self.show, store
-                )
+                o = self.opts
+                run_with_progress(_point_trial, tasks, label, o.jobs, o.backend, o.progress, store)
             except KeyboardInterrupt:
                 done = sum(len(v) for s in stored for v in s.values())
                 raise StudyInterrupted(
@@ -386,10 +370,9 @@ class _Run:
         for folder, recs in zip(folders, stored, strict=True):
             _merge(folder, recs)
 
-    def confirm(self, extra, x, resume: bool) -> None:
+    def confirm(self, x) -> None:
         """Each setting's chosen points on fresh trials (a third seed stream), paired."""
-        from smfbench.studies.map import _run_navigation_cells
-
+        extra = list(self.opts.overrides)
         seed = self.spec["seeds"]["confirm"]
         cells, cfgs, overrides = [], [], []
         for ix, value in enumerate(x[1]):
@@ -399,8 +382,8 @@ class _Run:
             if not chosen:
                 continue
             ctrl = _controllers_entry(self.cfgs[0], chosen)
-            ov = extra + [f"{x[0]}={_dump(value)}", f"seed={seed}"]
-            ov += [f"trials={self.d.confirm_trials}", f"controllers={_dump(ctrl)}"]
+            ov = extra + [f"{x[0]}={dump_value(value)}", f"seed={seed}"]
+            ov += [f"trials={self.d.confirm_trials}", f"controllers={dump_value(ctrl)}"]
             name = map_cells((x[0], [value]), ("seed", [seed]))[0].name
             cells.append(Cell(name, ix, 0, value, seed))
             cfgs.append(load_navigation(self.config, ov))
@@ -409,19 +392,8 @@ class _Run:
             return
         folder = self.out_dir / CONFIRM
         folder.mkdir(parents=True, exist_ok=True)
-        _run_navigation_cells(
-            self.config,
-            cells,
-            cfgs,
-            overrides,
-            folder,
-            self.jobs,
-            resume,
-            self.backend,
-            self.show,
-            time.perf_counter(),
-            self.hint,
-        )
+        planned = list(zip(cells, cfgs, overrides, strict=True))
+        run_cells(self.config, NAVIGATION, planned, folder, self.opts, self.hint)
         self.confirm_cells = {c.ix: c.name for c in cells}
 
     def summary(self) -> dict:

@@ -12,6 +12,7 @@ import pandas as pd
 from smfbench.config import config_hash, load_navigation
 from smfbench.errors import ConfigError, ResultsError
 from smfbench.store.results import read_json, read_parquet, sha256_file
+from smfbench.studies.axes import dump_value
 from smfbench.studies.certify import (
     CERTIFY_FILE,
     SCALE_KEY,
@@ -20,7 +21,6 @@ from smfbench.studies.certify import (
     Design,
     advance,
 )
-from smfbench.studies.sweep import _dump
 
 
 def _certified_trial(cell: str, cfg, ctrls, trial: int):
@@ -107,7 +107,7 @@ def plan_certified(folder: Path, trials: int, base: Path, name: str):
     x_key = spec["x"]["key"]
     for c, want in zip(spec["cells"], spec["config_hashes"], strict=True):
         ov = list(spec.get("overrides") or [])
-        ov += [f"{x_key}={_dump(c['x'])}", f"{SCALE_KEY}={_dump(c['y'])}"]
+        ov += [f"{x_key}={dump_value(c['x'])}", f"{SCALE_KEY}={dump_value(c['y'])}"]
         ov += [f"seed={spec['seeds']['test']}", f"trials={spec['design']['cap']}"]
         try:
             cfg = load_navigation(base / spec["config_path"], ov)

@@ -39,6 +39,7 @@ from smfbench.store.results import (
     write_json,
     write_parquet,
 )
+from smfbench.studies.options import RunOptions
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
 from smfbench.studies.search import (
     OPTIMIZERS,
@@ -121,8 +122,8 @@ def plan_falsify(
     extra: list[str] | None = None,
 ) -> FalsifyPlan:
     """Load and check every setting before anything is written (bad input: ConfigError)."""
+    from smfbench.studies.axes import dump_value, grid_points, parse_axis
     from smfbench.studies.runner import check_study
-    from smfbench.studies.sweep import _dump, grid_points
 
     if options.budget < 1:
         raise ConfigError(f"--budget {options.budget}: a search needs at least 1 episode")
@@ -137,8 +138,6 @@ def plan_falsify(
     if x_item is None:
         settings = [("config", base)]
     else:
-        from smfbench.studies.map import parse_axis
-
         key, values = parse_axis(x_item, "--x")
         if key in {f"noise.{c}.type" for c in CHANNELS}:
             raise ConfigError(
@@ -146,7 +145,7 @@ def plan_falsify(
                 "the family; vary a bound instead (e.g. noise.measurement.bound=...)"
             )
         points = grid_points({key: values}, {key: "--x"})
-        settings = [(p.name, [*base, f"{key}={_dump(p.values[key])}"]) for p in points]
+        settings = [(p.name, [*base, f"{key}={dump_value(p.values[key])}"]) for p in points]
     loaded, resolved = [], []
     for label, overrides in settings:
         cfg = load_navigation(config, overrides)
@@ -346,20 +345,18 @@ def sequence_file(out_dir: Path, setting: int, optimizer: str, run: int, ctrl: s
 def run_falsify(
     plan: FalsifyPlan,
     out_dir: Path,
-    jobs: int | None = None,
-    resume: bool = False,
-    backend: str = "loky",
-    show_progress: bool = True,
+    opts: RunOptions | None = None,
     config_path: str | None = None,
 ) -> Path:
     """Run (or continue) every search, then the cross-replays; write the tables; the folder."""
+    opts = opts or RunOptions()
     out_dir = Path(out_dir)
     with folder_lock(out_dir):
         check_writable(out_dir)
-        if resume and finished(out_dir, plan):
+        if opts.resume and finished(out_dir, plan):
             return out_dir  # every search stored by a finished run of this plan: nothing to do
         store = SearchStore(out_dir)
-        store.start(plan.fingerprint(), resume)
+        store.start(plan.fingerprint(), opts.resume)
         done = store.done()
         todo = [t for t in plan.tasks() if store.name(t) not in done]
         t0 = time.perf_counter()
@@ -374,9 +371,9 @@ def run_falsify(
                 search_task,
                 tasks,
                 "falsify",
-                jobs,
-                backend,
-                show_progress,
+                opts.jobs,
+                opts.backend,
+                opts.progress,
                 on_result=store.write,
             )
         except KeyboardInterrupt:
@@ -387,10 +384,10 @@ def run_falsify(
                 "--resume`"
             ) from None
         search_s = time.perf_counter() - t0
-        return _finalise(plan, out_dir, store, jobs, backend, show_progress, config_path, search_s)
+        return _finalise(plan, out_dir, store, opts, config_path, search_s)
 
 
-def _finalise(plan, out_dir, store, jobs, backend, show_progress, config_path, search_s) -> Path:
+def _finalise(plan, out_dir, store, opts: RunOptions, config_path, search_s) -> Path:
     """Merge the parts, write the worst sequences, replay the counterexamples, write meta."""
     searches = store.load("search")
     evals = store.load("evals")
@@ -407,7 +404,7 @@ def _finalise(plan, out_dir, store, jobs, backend, show_progress, config_path, s
     evals = in_plan(evals).sort_values(EVAL_KEYS, kind="stable").reset_index(drop=True)
     written = _write_sequences(plan, out_dir, store)
     t0 = time.perf_counter()
-    cross = _cross_replays(plan, out_dir, searches, jobs, backend, show_progress)
+    cross = _cross_replays(plan, out_dir, searches, opts)
     cross_s = time.perf_counter() - t0
     write_parquet(searches, out_dir / FALSIFY_FILE, SEARCH_KEYS)
     write_parquet(evals, out_dir / EVALS_FILE, EVAL_KEYS)
@@ -419,7 +416,7 @@ def _finalise(plan, out_dir, store, jobs, backend, show_progress, config_path, s
             {
                 "label": label,
                 "overrides": overrides,
-                "config": cfg.model_dump(mode="json"),
+                "config": cfg.modeldump_value(mode="json"),
                 "config_hash": config_hash(cfg),
             }
             for (label, cfg), overrides in zip(plan.settings, plan.overrides, strict=True)
@@ -439,8 +436,8 @@ def _finalise(plan, out_dir, store, jobs, backend, show_progress, config_path, s
         "cross_episodes": int(len(cross)),
         "search_wall_time_s": search_s,
         "cross_wall_time_s": cross_s,
-        "jobs": resolve_jobs(jobs),
-        "backend": backend,
+        "jobs": resolve_jobs(opts.jobs),
+        "backend": opts.backend,
         "versions": versions(),
         "cpu": cpu(),
         "git_commit": git_commit(),
@@ -494,7 +491,7 @@ def recorded_config(
     return cfg.model_copy(update={"noise": noise})
 
 
-def _cross_replays(plan, out_dir, searches, jobs, backend, show_progress):
+def _cross_replays(plan, out_dir, searches, opts: RunOptions):
     """Each counterexample (a search that found a collision or exit) on every other controller:
     the same scene, the same applied noise."""
     import pandas as pd
@@ -512,7 +509,7 @@ def _cross_replays(plan, out_dir, searches, jobs, backend, show_progress):
             key = (s, int(row.scene), row.optimizer, int(row.run), row.controller)
             tasks.append((rec_cfg, ctrl, key, plan.options.spec))
     rows = run_with_progress(
-        _cross_task, tasks, "cross-replay", jobs, backend, show_progress and bool(tasks)
+        _cross_task, tasks, "cross-replay", opts.jobs, opts.backend, opts.progress and bool(tasks)
     )
     columns = [*CROSS_KEYS, "outcome", "steps", "robustness_m", "cert_robustness_m"]
     return pd.DataFrame(rows, columns=columns) if rows else pd.DataFrame(columns=columns)

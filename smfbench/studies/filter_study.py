@@ -19,6 +19,7 @@ from smfbench.sim.noise import NoiseModel, channel_model, draw_trial_noise
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
 from smfbench.store.stats import mean_ci
 from smfbench.studies.failures import error_message
+from smfbench.studies.options import RunOptions
 
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
     import pandas as pd
@@ -227,32 +228,78 @@ def summarise(trials: pd.DataFrame, kinds: dict[str, str] | None = None) -> pd.D
 
 
 def run_filter_study(
-    cfg: FilterConfig,
-    out_dir,
-    jobs: int | None = None,
-    save_steps: int = 0,
-    show_progress: bool = True,
-    config_path: str | None = None,
-    overrides: list[str] | None = None,
+    cfg: FilterConfig, out_dir, opts: RunOptions | None = None, config_path: str | None = None
 ) -> pd.DataFrame:
-    """Run every (noise, trial), write the four outputs atomically, return the summary."""
+    """Run every (noise, trial), write the four outputs atomically, return the summary
+    (meta.json's overrides: opts.config_overrides(), which cfg was loaded with)."""
     from pathlib import Path
 
     from smfbench.store.lock import folder_lock
     from smfbench.store.results import check_writable
-    from smfbench.studies.parallel import resolve_jobs, run_with_progress
     from smfbench.studies.preflight import check_filter
+    from smfbench.studies.protocol import run_studies
 
+    opts = opts or RunOptions()
     out_dir = Path(out_dir)
     check_filter(cfg, config_path or cfg.name)
     with folder_lock(out_dir):
         check_writable(out_dir)
-        tasks = filter_tasks(cfg, save_steps)
-        t0 = time.perf_counter()
-        done = run_with_progress(run_filter_trial, tasks, "filter study", jobs, show=show_progress)
-        wall = time.perf_counter() - t0
-        run_info = {"wall_time_s": wall, "jobs": resolve_jobs(jobs), "backend": "loky"}
-        return write_filter_study(cfg, out_dir, done, save_steps, run_info, config_path, overrides)
+        study = FilterStudy(cfg, out_dir, opts, config_path, opts.config_overrides())
+        (summary,) = run_studies([study], "filter study", opts)
+        return summary
+
+
+class FilterStudy:
+    """A filter study folder behind the Study protocol (studies/protocol.py): every (noise,
+    trial) kept in memory, written as soon as the last one is in. The caller checked the
+    config and holds the folder's lock."""
+
+    run_one = staticmethod(run_filter_trial)
+
+    def __init__(
+        self,
+        cfg: FilterConfig,
+        out_dir,
+        opts: RunOptions,
+        config_path: str | None,
+        overrides: list[str],
+    ) -> None:
+        self.cfg, self.out_dir, self.opts = cfg, out_dir, opts
+        self.config_path, self.overrides = config_path, overrides
+        self.need = len(cfg.noise_types) * cfg.trials
+        self.got: list[FilterTrial] = []
+        self.written = False
+
+    def tasks(self) -> list[tuple]:
+        """run_filter_trial's arguments for every (noise, trial)."""
+        return filter_tasks(self.cfg, self.opts.save_steps)
+
+    def store(self, result: FilterTrial) -> bool:
+        """Keep one (noise, trial); True once all are in."""
+        self.got.append(result)
+        return len(self.got) == self.need
+
+    def finalise(self, wall_s: float) -> pd.DataFrame:
+        """The four outputs (write_filter_study); the summary."""
+        from smfbench.studies.parallel import resolve_jobs
+
+        info = {"wall_time_s": wall_s, "jobs": resolve_jobs(self.opts.jobs)}
+        info["backend"] = self.opts.backend
+        summary = write_filter_study(
+            self.cfg,
+            self.out_dir,
+            self.got,
+            self.opts.save_steps,
+            info,
+            self.config_path,
+            self.overrides,
+        )
+        self.got, self.written = [], True
+        return summary
+
+    def progress(self) -> tuple[int, int]:
+        """(1 once written, else 0; of 1): an interrupted map counts filter cells."""
+        return int(self.written), 1
 
 
 def filter_tasks(cfg: FilterConfig, save_steps: int = 0) -> list[tuple]:

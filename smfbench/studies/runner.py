@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import time
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -28,8 +27,10 @@ from smfbench.store.results import (
     write_parquet,
 )
 from smfbench.studies.failures import error_message
-from smfbench.studies.parallel import resolve_jobs, run_with_progress
+from smfbench.studies.options import RunOptions
+from smfbench.studies.parallel import resolve_jobs
 from smfbench.studies.preflight import check_controller_estimators, check_navigation
+from smfbench.studies.protocol import run_studies
 
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
     import pandas as pd
@@ -170,45 +171,73 @@ class PartStore:
 def run_study(
     cfg: NavigationConfig,
     out_dir: Path,
-    jobs: int | None = None,
-    save_steps: int = 0,
-    controllers: list[str] | None = None,
-    resume: bool = False,
-    force: bool = False,
-    backend: str = "loky",
-    show_progress: bool = True,
+    opts: RunOptions | None = None,
     config_path: str | None = None,
     inject=None,
-    overrides: list[str] | None = None,
 ) -> pd.DataFrame:
     """Run (or continue) a study and write trials, summary, steps and meta; return the summary.
 
     Everything knowable before the first trial is checked before anything is written; the
-    output folder is locked for the whole run (a second writer is refused).
+    output folder is locked for the whole run (a second writer is refused). meta.json's
+    overrides are opts.config_overrides() (cfg was loaded with them); inject is the tests'
+    fault hook (called before each episode).
     """
+    opts = opts or RunOptions()
+    controllers = opts.controller_names()
     check_study(cfg, controllers, config_path)  # before the lock: a bad input writes nothing
     with folder_lock(Path(out_dir)):
-        prep = prepare_study(cfg, out_dir, controllers, resume, force, config_path)
-        tasks = [(cfg, prep.ctrls, i, i < save_steps, inject) for i in prep.todo]
-        t0 = time.perf_counter()
+        study = NavigationStudy(cfg, out_dir, opts, config_path, opts.config_overrides(), inject)
         try:
-            run_with_progress(
-                run_trial,
-                tasks,
-                f"{cfg.name}",
-                jobs,
-                backend,
-                show_progress,
-                on_result=prep.store.write,
-            )
+            (summary,) = run_studies([study], f"{cfg.name}", opts)
         except KeyboardInterrupt:
-            n = len(prep.store.done())
+            n = len(study.prep.store.done())
             raise StudyInterrupted(
-                f"interrupted: {n} of {cfg.trials} trials are stored in {prep.store.dir}; continue "
-                f"with `smfbench run {config_path or 'CONFIG'} --out {prep.out_dir} --resume`"
+                f"interrupted: {n} of {cfg.trials} trials are stored in {study.prep.store.dir}; "
+                f"continue with `smfbench run {config_path or 'CONFIG'} --out "
+                f"{study.prep.out_dir} --resume`"
             ) from None
-        run_info = study_info(config_path, overrides, time.perf_counter() - t0, prep, jobs, backend)
-        return finalise(cfg, prep.ctrls, prep.out_dir, prep.store, prep.cfg_hash, run_info)
+        return summary
+
+
+class NavigationStudy:
+    """A navigation study folder behind the Study protocol (studies/protocol.py): its trials
+    still to run, stored as part files as they finish, merged by finalise. The caller ran
+    check_study and holds the folder's lock."""
+
+    run_one = staticmethod(run_trial)
+
+    def __init__(
+        self,
+        cfg: NavigationConfig,
+        out_dir: Path,
+        opts: RunOptions,
+        config_path: str | None,
+        overrides: list[str],
+        inject=None,
+    ) -> None:
+        self.cfg, self.opts, self.config_path, self.inject = cfg, opts, config_path, inject
+        self.overrides = overrides  # what cfg was loaded with (meta.json, without trials=)
+        self.prep = prepare_study(cfg, out_dir, opts)
+
+    def tasks(self) -> list[tuple]:
+        """run_trial's arguments for every trial not stored yet."""
+        keep = self.opts.save_steps
+        return [(self.cfg, self.prep.ctrls, i, i < keep, self.inject) for i in self.prep.todo]
+
+    def store(self, result: TrialResult) -> bool:
+        """One trial as part files; the merge waits for the end of the run."""
+        self.prep.store.write(result)
+        return False
+
+    def finalise(self, wall_s: float) -> pd.DataFrame:
+        """The merged tables and meta.json (finalise); the summary."""
+        p = self.prep
+        info = study_info(self.config_path, self.overrides, wall_s, p, self.opts)
+        return finalise(self.cfg, p.ctrls, p.out_dir, p.store, p.cfg_hash, info)
+
+    def progress(self) -> tuple[int, int]:
+        """(trials stored, trials of the study)."""
+        return len(self.prep.store.done()), self.cfg.trials
 
 
 def check_study(
@@ -242,24 +271,18 @@ class PreparedStudy:
     todo: list[int]
 
 
-def prepare_study(
-    cfg: NavigationConfig,
-    out_dir: Path,
-    controllers: list[str] | None = None,
-    resume: bool = False,
-    force: bool = False,
-    config_path: str | None = None,
-) -> PreparedStudy:
-    """Check the folder and keep what a resume keeps (the config and scene are checked before).
+def prepare_study(cfg: NavigationConfig, out_dir: Path, opts: RunOptions) -> PreparedStudy:
+    """Check the folder and keep what a resume keeps (the config and scene are checked before;
+    opts: the controllers, resume and force).
 
-    The caller ran check_study and holds the folder's lock (run_study, or map for its cells).
+    The caller ran check_study and holds the folder's lock (run_study, or a grid for its cells).
     """
     out_dir = Path(out_dir)
-    ctrls = resolve_all(cfg, controllers)  # the caller ran check_study before taking the lock
+    ctrls = resolve_all(cfg, opts.controller_names())  # check_study ran before the lock
     check_writable(out_dir)
     cfg_hash = config_hash(cfg)
     store = PartStore(out_dir)
-    previous = _previous_rows(out_dir, store, cfg_hash, cfg.seed, resume, force)
+    previous = _previous_rows(out_dir, store, cfg_hash, cfg.seed, opts.resume, opts.force)
     store.start(cfg_hash, cfg.seed)
     for df in previous:
         _store_previous(store, df)
@@ -268,15 +291,21 @@ def prepare_study(
     return PreparedStudy(out_dir, ctrls, cfg_hash, store, done, todo)
 
 
-def study_info(config_path, overrides, wall_s: float, prep: PreparedStudy, jobs, backend) -> dict:
+def study_info(
+    config_path: str | None,
+    overrides: list[str] | None,
+    wall_s: float,
+    prep: PreparedStudy,
+    opts: RunOptions,
+) -> dict:
     """The run's provenance for meta.json."""
     return {
         "config_path": config_path,
         "overrides": [o for o in (overrides or []) if not o.startswith("trials=")],
         "wall_time_s": wall_s,
         "trials_resumed": len(prep.done),
-        "jobs": resolve_jobs(jobs),
-        "backend": backend,
+        "jobs": resolve_jobs(opts.jobs),
+        "backend": opts.backend,
     }
 
 
