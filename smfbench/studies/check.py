@@ -14,13 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from smfbench.config import (
-    FilterConfig,
-    NavigationConfig,
-    config_hash,
-    load_filter,
-    load_navigation,
-)
+from smfbench.config import config_hash, load_navigation
 from smfbench.errors import ConfigError, ResultsError
 from smfbench.store.results import (
     TIMING_COLUMNS,
@@ -29,6 +23,7 @@ from smfbench.store.results import (
     read_parquet,
     sha256_file,
 )
+from smfbench.studies.kinds import KINDS, NAVIGATION
 
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-9
@@ -119,23 +114,11 @@ def verify_summary(
     folder: Path, kind: str, name: str, controllers: list[str] | None = None
 ) -> list[str]:
     """Consistency: the stored summary equals the summary recomputed from the stored trials."""
-    if kind == "navigation":
-        from smfbench.store.summary import summarise_trials
-
-        trials_name, summary_name, keys = "trials.parquet", "summary.parquet", ["controller"]
-        trials = read_parquet(folder / trials_name)
-        stored = read_parquet(folder / summary_name)
-        now = summarise_trials(trials, list(stored["controller"]))
-    else:
-        from smfbench.studies.filter_study import summarise
-
-        trials_name, summary_name = "filter_trials.parquet", "filter_summary.parquet"
-        keys = ["filter", "noise"]
-        trials = read_parquet(folder / trials_name)
-        stored = read_parquet(folder / summary_name)
-        entries = read_json(folder / "meta.json").get("filters") or []
-        kinds = {f["name"]: f["estimator"] for f in entries} or None  # filter -> smf | ukf
-        now = summarise(trials, kinds)
+    study = KINDS[kind]
+    trials_name, summary_name, keys = study.trials_file, study.summary_file, study.summary_keys
+    trials = read_parquet(folder / trials_name)
+    stored = read_parquet(folder / summary_name)
+    now = study.summarise(folder, trials, stored)
     problems = []
     missing = sorted(set(now.columns) ^ set(stored.columns))
     if missing:
@@ -167,19 +150,15 @@ def _config_file(meta: dict, base: Path) -> tuple[Path | None, str | None]:
     return p, None
 
 
-def _stale_reason(meta: dict, cfg_model, base: Path) -> str | None:
-    """Why the stored results no longer match their config file, if they do not."""
+def _stale_reason(meta: dict, study, base: Path) -> str | None:
+    """Why the stored results no longer match their config file, if they do not (study: its
+    kind, studies/kinds.py)."""
     p, missing = _config_file(meta, base)
     if p is None:
         return missing
     path = meta.get("config_path")
     try:
-        overrides = meta.get("overrides") or []
-        cfg = (
-            load_filter(p, overrides)
-            if cfg_model is FilterConfig
-            else load_navigation(p, overrides)
-        )
+        cfg = study.load(p, meta.get("overrides") or [])
     except ConfigError as exc:
         return f"config file no longer loads: {exc}"
     now = config_hash(cfg)
@@ -277,31 +256,20 @@ def plan_check(
         return StudyCheck(name, str(kind), 0, None, [], problems), None
     if kind == "falsify":
         return _plan_falsify(folder, meta, trials, base, name)
+    study = KINDS[kind]
     problems = verify_summary(folder, kind, name)
-    model = NavigationConfig if kind == "navigation" else FilterConfig
-    cfg = _validate(model, meta, folder)
-    stale = _stale_reason(meta, model, base)
+    cfg = _validate(study.model, meta, folder)
+    stale = _stale_reason(meta, study, base)
     k = min(trials, cfg.trials)
     check = StudyCheck(name, kind, k, stale, [], problems)
     if k == 0:  # integrity and consistency only
         return check, None
     if _other_processor(check, meta):
         return check, None
-    if kind == "navigation":
-        from smfbench.mpc.controllers import resolve_all
-        from smfbench.studies.runner import run_trial
-
-        stored = read_parquet(folder / "trials.parquet")
-        ctrls = resolve_all(cfg, sorted(stored["controller"].unique()))
-        tasks = [(cfg, ctrls, i, False, None) for i in range(k)]
-        rerun = _Rerun(run_trial, tasks, stored, ["controller", "trial"])
+    stored = read_parquet(folder / study.trials_file)
+    rerun = _Rerun(*study.rerun(cfg, stored, k), stored, study.row_keys)
+    if study is NAVIGATION:  # a navigation study's failed trials have causes to re-derive
         rerun.causes = _plan_causes(folder, min(k, CAUSE_TRIALS))
-    else:
-        from smfbench.studies.filter_study import run_filter_trial
-
-        stored = read_parquet(folder / "filter_trials.parquet")
-        tasks = [(cfg, noise, i, False) for noise in cfg.noise_types for i in range(k)]
-        rerun = _Rerun(run_filter_trial, tasks, stored, ["filter", "noise", "trial"])
     rerun.stored = rerun.stored[rerun.stored["trial"] < k]
     rerun.machine = machine_note(meta)
     if rerun.stored.empty:
