@@ -84,3 +84,45 @@ def test_the_tube_is_held_after_j_star_and_feedback_keeps_it_inside_the_open_loo
     along_free = np.abs(np.einsum("i,kim->km", h, free)).sum(axis=1)
     assert np.isclose(along_fed[0], along_free[0])  # the same rigorous first stage
     assert along_fed[-1] < along_free[-1]
+
+
+def test_outside_the_wall_discs_the_centre_keeps_inside_the_workspace():
+    """Every point whose distance from each wall disc's centre is at least its radius plus
+    r_vehicle (the QP's required distance without the safety margin) lies inside the
+    workspace, and points 1 cm inside every edge pass (brute force on a grid)."""
+    from smfbench.mpc.workspace import wall_discs
+
+    ws, rv = ((-1.0, 11.0), (-1.0, 11.0)), 0.3
+    walls = wall_discs(ws, rv)
+    xs = np.linspace(-1.5, 11.5, 521)
+    X, Y = np.meshgrid(xs, xs)
+    P = np.stack([X.ravel(), Y.ravel()], axis=1)
+    d = np.linalg.norm(P[:, None, :] - walls[None, :, :2], axis=2) - (walls[None, :, 2] + rv)
+    outside = np.all(d >= 0.0, axis=1)
+    inside = (P[:, 0] >= -1) & (P[:, 0] <= 11) & (P[:, 1] >= -1) & (P[:, 1] <= 11)
+    assert not np.any(outside & ~inside)
+    well_inside = (np.abs(P - 5.0) <= 5.99).all(axis=1)
+    assert np.all(outside[well_inside])
+
+
+def test_the_replanner_plans_again_after_being_blocked_for_its_patience():
+    from types import SimpleNamespace
+
+    from smfbench.config import NavigationConfig
+    from smfbench.studies.replan import Replanner
+
+    cfg = NavigationConfig()
+    rp = Replanner.for_config(cfg)
+    assert rp.patience == round(cfg.mpc.replan_after_s / cfg.model.dt)
+    blocked = SimpleNamespace(last_sol=None, st=None)  # no QP solution: blocked
+    moving = np.array([1.0, 1.0, 0.0, 0.5])
+    path = object()
+    for _ in range(rp.patience - 1):
+        assert rp.update(path, blocked, moving, 0.2) is path
+    new = rp.update(path, blocked, moving, 0.2)
+    assert new is not path and rp.count == 1 and rp.stuck == 0
+    assert np.allclose(new.point(0.0), moving[:2])  # planned from the estimate
+    inside = np.array([*np.asarray(cfg.scene.obstacles[0][:2]), 0.0, 0.0])
+    for _ in range(rp.patience):  # from inside an obstacle no path: the old one is kept
+        kept = rp.update(new, blocked, inside, 0.2)
+    assert kept is new and rp.count == 1

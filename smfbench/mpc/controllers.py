@@ -93,6 +93,12 @@ def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
                 f"{where}: margin tube needs a zonotopic set estimator (smf with "
                 f"smf.representation: zonotope); {values['estimator']!r} gives a {kind}"
             )
+    uses_sqp = values["margin"] == "tube" or values["workspace_constraint"]
+    if uses_sqp and cfg.mpc.solver != "sqp":
+        raise ConfigError(
+            f"{where}: margin tube and workspace_constraint need mpc.solver sqp "
+            f"(got {cfg.mpc.solver})"
+        )
     ctrl = Controller(**values)
     if ctrl.margin == "constant" and ctrl.margin_constant is None:
         bx, by = cfg.noise.measurement.bound[:2]

@@ -288,9 +288,10 @@ def assemble(
     Pv = Pv_t.copy()
     q = q_t.copy()
     qx = neg2Qs * ref
-    if risk and J:
+    if risk and J:  # the risk term's obstacles come first (walls, mpc/workspace.py, after)
+        J_risk = risk_dist.shape[0] // N
         _, g, H = risk_finish(
-            risk_dist, risk_grad, risk_K, risk_sc3, obstacles, risk_args[0], risk_args[1]
+            risk_dist, risk_grad, risk_K, risk_sc3, obstacles[:J_risk], risk_args[0], risk_args[1]
         )
         for k in range(N):
             Pv[k] += H[k, 0, 0]

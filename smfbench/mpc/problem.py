@@ -92,7 +92,7 @@ class StepProblem:
         """Controller margins m_kj (N, J) for unit normals n (N, J, 2)."""
         c = self.ctrl
         s = float(c.margin_scale)  # x * 1.0 is x: the default leaves every margin bit for bit
-        if c.margin == "support" and self.G_pos is not None:
+        if c.margin in ("support", "tube") and self.G_pos is not None:
             return s * zonotope_support_margins(self.G_pos, n)
         if c.margin == "support":
             return support_margins(self.P_pos, n, 1.0 * s)

@@ -15,6 +15,7 @@ from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.qp import MPCStructure
+from smfbench.mpc.tube import TubeGains, error_half_widths, tube_generators
 
 # the compiled versions of margins.propagate_smf_shapes, propagate_zonotope_generators and
 # zonotope_risk_terms (bit for bit the numpy code: tests/test_kernels.py)
@@ -25,6 +26,10 @@ from smfbench.mpc.zkernels import (
     zonotope_risk_terms,
 )
 from smfbench.sim.model import wrap_angle
+
+TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
+TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
+TUBE_INPUT_KEEP = 0.2  # an input box is never tightened below this share of its bound
 
 
 @dataclass
@@ -93,11 +98,26 @@ class SQPController:
         mpc_params,
         process_bound: np.ndarray,
         process_cov: np.ndarray,
+        measurement_bound: np.ndarray | None = None,
+        walls: np.ndarray | None = None,
     ) -> None:
         self.w = weights
         self.ctrl = ctrl
+        # margin: tube (mpc/tube.py): the stages it grows over, its reduction, the error box
+        self.tube = ctrl.margin == "tube"
+        self.tube_stages = int(getattr(mpc_params, "tube_stages", 5))
+        order = ctrl.smf.zonotope_order if ctrl.smf is not None else 4.0
+        self.tube_limit = max(int(math.floor(order * 4 + 1e-9)), 4)
+        self.b_meas = None if measurement_bound is None else np.asarray(measurement_bound, float)
+        self.tube_reach: np.ndarray | None = None  # (N, 2) the feedback's input reach
+        self.v_min = weights.v_min  # the nominal speed's floor (tube: below 0 by the set's r_v)
         self.set_based = is_set(ctrl.estimator)  # its shape is a set's (else a covariance)
-        self.obstacles = np.asarray(obstacles, float).reshape(-1, 3)
+        # the risk term sees the scene's obstacles; the constraints also the walls, if given
+        # (mpc/workspace.py: the workspace edges as discs, appended after the obstacles)
+        self.risk_obstacles = np.asarray(obstacles, float).reshape(-1, 3)
+        self.obstacles = self.risk_obstacles
+        if walls is not None:
+            self.obstacles = np.vstack([self.risk_obstacles, np.asarray(walls, float)])
         self.iterations = mpc_params.sqp_iterations
         self.st = MPCStructure(weights.N, weights.Nc, len(self.obstacles))
         self.backend = make_backend(
@@ -167,12 +187,14 @@ class SQPController:
         self._dyn_flat = self._dyn_flat.astype(np.int64)
         self._clear_j = np.ascontiguousarray(self._clear[0])
         self._obs_c = np.ascontiguousarray(self.obstacles)
+        self._risk_obs_c = np.ascontiguousarray(self.risk_obstacles)
         c = self.ctrl
         s = float(c.margin_scale)  # x * 1.0 is x: the default leaves every margin bit for bit
         self._margin_rule = {
             "support": (kernels.MARGIN_SUPPORT, 1.0 * s),
             "sigma": (kernels.MARGIN_SUPPORT, float(c.kappa_sigma) * s),
             "constant": (kernels.MARGIN_CONSTANT, float(c.margin_constant or 0.0) * s),
+            "tube": (kernels.MARGIN_ZONOTOPE, 1.0 * s),
         }.get(c.margin, (kernels.MARGIN_NONE, 0.0))
         risk = (c.risk_weight, c.risk_gamma, c.risk_eps) if c.risk else (0.0, 0.0, 0.0)
         self._risk_args = (float(w.r_vehicle), *(float(v) for v in risk))
@@ -211,11 +233,32 @@ class SQPController:
         return full[:, :2, :2].copy()
 
     def stage_generators(
-        self, G_est: np.ndarray | None, x_nom: np.ndarray, A: np.ndarray
+        self,
+        G_est: np.ndarray | None,
+        x_nom: np.ndarray,
+        A: np.ndarray,
+        B: np.ndarray | None = None,
     ) -> np.ndarray | None:
-        """Zonotope position generators per stage (N, 2, m) for a zonotopic SMF, else None."""
+        """Zonotope position generators per stage (N, 2, m) for a zonotopic SMF, else None:
+        the frozen set, its open-loop propagation, or the tube (margin: tube, mpc/tube.py)."""
         if G_est is None or not self.set_based:
             return None
+        if self.tube:
+            G0 = np.ascontiguousarray(G_est, float)
+            e_half = error_half_widths(G0, self.b_meas if self.b_meas is not None else 0.0)
+            pos, self.tube_reach = tube_generators(
+                G0,
+                np.ascontiguousarray(x_nom, float),
+                np.ascontiguousarray(A, float),
+                np.ascontiguousarray(B, float),
+                np.ascontiguousarray(self.process_bound, float),
+                np.ascontiguousarray(e_half, float),
+                TUBE_GAINS,
+                self.tube_stages,
+                self.tube_limit,
+                float(self.w.dt),
+            )
+            return pos
         if self.ctrl.propagation == "frozen":
             return np.broadcast_to(G_est[:2], (self.w.N, 2, G_est.shape[1])).copy()
         return propagate_zonotope_generators(G_est, x_nom, A, self.process_bound, self.w.dt)
@@ -231,6 +274,8 @@ class SQPController:
         """Plan from the estimate x_hat (4,) with shape P_est (4, 4) (and the generators (4, m) of
         a zonotopic SMF, whose set then gives the margins and risk); ref (N, 4) for stages 1..N."""
         w, st = self.w, self.st
+        if self.tube and generators is not None:  # a plan may stop every speed the set allows
+            self.v_min = min(w.v_min, -(float(np.abs(generators[3]).sum()) + TUBE_SPEED_EPS))
         u_red = self._nominal_inputs()
         build_ms = solve_ms = 0.0
         problem = None
@@ -250,7 +295,7 @@ class SQPController:
             )
             f_nom = x_nom[1:]
             problem.P_pos = self.stage_shapes(P_est, x_nom, A)
-            problem.G_pos = self.stage_generators(generators, x_nom, A)
+            problem.G_pos = self.stage_generators(generators, x_nom, A, B)
             ref_k = ref.copy()
             ref_k[:, 2] = x_nom[1:, 2] + wrap_angle(ref[:, 2] - x_nom[1:, 2])
             Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k)
@@ -295,13 +340,13 @@ class SQPController:
                 return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
             if self.ctrl.margin == "support":  # StepProblem.margins: the zonotope's support
                 mode = kernels.MARGIN_ZONOTOPE
-        if self.ctrl.risk and self.st.n_obs:
+        if self.ctrl.risk and len(self.risk_obstacles):
             ra = self._risk_args
             points = np.ascontiguousarray(x_nom[1:, :2])
             if pb.G_pos is None:
-                risk = kernels.risk_prepare(points, P_pos, self._obs_c, *ra)
+                risk = kernels.risk_prepare(points, P_pos, self._risk_obs_c, *ra)
             else:
-                risk = zonotope_risk_prepare(points, G_pos, self._obs_c, *ra)
+                risk = zonotope_risk_prepare(points, G_pos, self._risk_obs_c, *ra)
                 if not all(np.isfinite(r).all() for r in risk):
                     return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         else:
@@ -313,11 +358,27 @@ class SQPController:
             np.ascontiguousarray(A, float),
             np.ascontiguousarray(B, float),
             np.ascontiguousarray(pb.u_prev, float),
-            np.array([float(pb.x0[3]), self.w.v_min, self.w.v_max]),
+            np.array([float(pb.x0[3]), self.v_min, self.w.v_max]),
         )
         margin = kernels.MarginInputs(mode, value, P_pos, G_pos)
-        risk_in = kernels.RiskInputs(bool(self.ctrl.risk), *risk, self._risk_finish_args)
-        return kernels.assemble(self._template, lin, margin, risk_in)
+        risk_on = bool(self.ctrl.risk) and len(self.risk_obstacles) > 0
+        risk_in = kernels.RiskInputs(risk_on, *risk, self._risk_finish_args)
+        return self._tighten_inputs(*kernels.assemble(self._template, lin, margin, risk_in))
+
+    def _tighten_inputs(self, Pv, q, Av, lo, hi):
+        """margin: tube: each input's box shrunk by what the tube's feedback may use at its
+        stage (the held last input by the most of its stages), never below TUBE_INPUT_KEEP of
+        the bound; other margins: unchanged."""
+        if not self.tube or self.tube_reach is None:
+            return Pv, q, Av, lo, hi
+        w, st, reach = self.w, self.st, self.tube_reach
+        bound = np.array([w.delta_max, w.accel_max])
+        for j in range(w.Nc):
+            r = reach[j] if j < w.Nc - 1 else reach[j:].max(axis=0)
+            b = np.maximum(bound - r, TUBE_INPUT_KEEP * bound)
+            lo[st.row_ubox + 2 * j : st.row_ubox + 2 * j + 2] = -b
+            hi[st.row_ubox + 2 * j : st.row_ubox + 2 * j + 2] = b
+        return Pv, q, Av, lo, hi
 
     def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
         """_assemble in numpy (the tests' reference; zonotopic sets it cannot take).
@@ -332,11 +393,11 @@ class SQPController:
         q = self._q.copy()
         qx = self._neg2Qs * ref  # (N, 4)
         p_nom = x_nom[1:, :2]
-        if self.ctrl.risk and J:
+        if self.ctrl.risk and len(self.risk_obstacles):
             _, g, H = (risk_terms if pb.G_pos is None else zonotope_risk_terms)(
                 p_nom,
                 pb.P_pos if pb.G_pos is None else pb.G_pos,
-                self.obstacles,
+                self.risk_obstacles,
                 w.r_vehicle,
                 self.ctrl.risk_weight,
                 self.ctrl.risk_gamma,
@@ -374,6 +435,6 @@ class SQPController:
         lo[st.row_rate] += pb.u_prev[0]
         hi[st.row_rate] += pb.u_prev[0]
         v0 = pb.x0[3]
-        lo[self._row_v] = np.minimum(w.v_min, v0 + self._reach - 1e-9)
+        lo[self._row_v] = np.minimum(self.v_min, v0 + self._reach - 1e-9)
         hi[self._row_v] = np.maximum(w.v_max, v0 - self._reach + 1e-9)
-        return Pv, q, Av, lo, hi
+        return self._tighten_inputs(Pv, q, Av, lo, hi)

@@ -91,7 +91,8 @@ class StepProbe:
                 s = np.zeros((N, J))
             else:
                 st = solver.st
-                s = np.maximum(np.asarray(sol.z[st.s0 : st.s0 + st.ns]).reshape(N, J), 0.0)
+                s = np.asarray(sol.z[st.s0 : st.s0 + st.ns]).reshape(N, -1)[:, :J]  # walls last
+                s = np.maximum(s, 0.0)
             step.n1, step.m1, step.s1, step.s_max = n[0].copy(), m[0].copy(), s[0], s.max(axis=0)
             step.f_hat = step_one(x_est, step.u, self.dt, self.wheelbase)
         self.steps.append(step)

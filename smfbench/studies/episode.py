@@ -18,12 +18,14 @@ from smfbench.mpc.controllers import Controller
 from smfbench.mpc.problem import MPCWeights
 from smfbench.mpc.safety import make_safety_filter
 from smfbench.mpc.sqp import SQPController
+from smfbench.mpc.workspace import wall_discs
 from smfbench.sets import estimate_set
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, step_one, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
 from smfbench.sim.planner import ReferencePath, segment_clearance
 from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
+from smfbench.studies.replan import Replanner
 
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
     import pandas as pd
@@ -185,6 +187,8 @@ def run_episode(
     u_prev = np.zeros(2)
     s_hint = 0.0
     positions = [x[:2].copy()]
+    replanner = Replanner.for_config(cfg) if ctrl.replan else None
+    ref_path = path  # the reference followed: the planned path, or a re-planned one
     decide = _decider(cfg)
     outcome, decided = None, None
     for k in range(K + 1):
@@ -200,9 +204,14 @@ def run_episode(
             if outcome is not None or k == K:
                 log.est_ms.append(est_ms)
                 break
-        s_hint = path.project(est.center[:2], s_hint)
+        if replanner is not None and k > 0:
+            reach = float(np.max(estimate_set(est, uncertainty, 1.0).support(np.eye(4)[:2])))
+            new = replanner.update(ref_path, solver, est.center, reach)
+            if new is not ref_path:
+                ref_path, s_hint = new, 0.0
+        s_hint = ref_path.project(est.center[:2], s_hint)
         theta_hat = float(est.center[THETA])
-        ref = path.horizon(s_hint, weights.N, m.dt, cfg.mpc.v_ref, cfg.mpc.decel, theta_hat)[1:]
+        ref = ref_path.horizon(s_hint, weights.N, m.dt, cfg.mpc.v_ref, cfg.mpc.decel, theta_hat)[1:]
         res = solver.control(
             est.center, est.shape, u_prev, ref, generators=getattr(est, "generators", None)
         )
@@ -226,6 +235,8 @@ def run_episode(
         outcome, decided = "timeout", len(positions) - 1
     record = _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, est)
     record.update(_safety_columns(sfilter))
+    if replanner is not None:  # only a re-planning controller's records carry the column
+        record["replans"] = replanner.count
     if sfilter is not None:
         log.safety_ms = list(sfilter.stats.ms)
     steps = _step_table(ctrl, trial, log, obstacles, sc.vehicle_radius) if keep_steps else None
@@ -267,7 +278,9 @@ def make_solver(cfg, ctrl, weights, obstacles, proc, meas):
         from smfbench.mpc.slsqp import SLSQPController
 
         return SLSQPController(weights, ctrl, obstacles, cfg.mpc, b, cov)
-    return SQPController(weights, ctrl, obstacles, cfg.mpc, b, cov)
+    walls = wall_discs(cfg.scene.workspace, cfg.scene.vehicle_radius)
+    walls = walls if ctrl.workspace_constraint else None
+    return SQPController(weights, ctrl, obstacles, cfg.mpc, b, cov, meas.b, walls)
 
 
 def margin_noise(cfg, proc) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,68 @@
+"""A reference path that makes room (`replan: true`, docs/tube.md): the controller's reference is
+planned again, with the same A*, from the estimate to the goal, inflated by the set's current
+position margin, once the vehicle has been blocked (an obstacle slack of the last QP active, or
+the QP failed) or crawling for `mpc.replan_after_s`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from smfbench.sim.planner import ReferencePath, shortest_path
+
+MAX_REPLANS = 10  # per episode: a vehicle blocked for good is not re-planned for ever
+SLACK_ACTIVE = 1e-6  # m: an obstacle slack above this is active
+
+
+def slack_active(solver) -> bool:
+    """Whether the last QP of an SQP controller softened an obstacle (or wall) constraint, or
+    found no solution."""
+    sol, st = getattr(solver, "last_sol", None), getattr(solver, "st", None)
+    if sol is None or st is None or not sol.found or sol.z is None:
+        return True
+    return bool(np.any(np.asarray(sol.z[st.s0 : st.s0 + st.ns]) > SLACK_ACTIVE))
+
+
+@dataclass
+class Replanner:
+    """One episode's re-planning: when to plan again, and how often it did."""
+
+    scene: object  # config.Scene
+    patience: int  # control steps blocked or crawling before a re-plan
+    crawl_speed: float
+    count: int = 0
+    stuck: int = 0
+
+    @classmethod
+    def for_config(cls, cfg) -> Replanner:
+        mp = cfg.mpc
+        return cls(cfg.scene, max(1, math.ceil(mp.replan_after_s / cfg.model.dt)), mp.crawl_speed)
+
+    def update(self, path: ReferencePath, solver, center: np.ndarray, margin: float):
+        """The reference to follow from now: `path`, or a new one planned from `center` with
+        inflation r_vehicle + safety_margin + margin (margin: the set's position reach, m)."""
+        crawling = abs(float(center[3])) < self.crawl_speed
+        self.stuck = self.stuck + 1 if (crawling or slack_active(solver)) else 0
+        if self.stuck < self.patience or self.count >= MAX_REPLANS:
+            return path
+        self.stuck = 0
+        sc = self.scene
+        base = sc.vehicle_radius + sc.safety_margin
+        obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
+        for inflate in (base + margin, base):  # the margin's room, else at least a way round
+            try:
+                pts = shortest_path(
+                    np.asarray(center[:2], float),
+                    np.asarray(sc.goal, float),
+                    obstacles,
+                    inflate,
+                    sc.workspace,
+                    sc.planner_resolution,
+                )
+            except ValueError:  # the estimate inside an inflated obstacle, or no way
+                continue
+            self.count += 1
+            return ReferencePath(pts)
+        return path
