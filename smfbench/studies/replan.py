@@ -1,12 +1,15 @@
 """A reference path that makes room (`replan: true`, docs/tube.md): the controller's reference is
 planned again, with the same A*, from the estimate to the goal, inflated by the set's current
-position margin, once the vehicle has been blocked (an obstacle slack of the last QP active, or
-the QP failed) or crawling for `mpc.replan_after_s`."""
+position margin, once the vehicle has been blocked (an obstacle slack of every QP active, or the
+QP failed) or has crawled (its estimate moved less than `mpc.crawl_speed` times the time) for
+`mpc.replan_after_s`. Crawling is judged by the estimate's displacement, not its speed: a biased
+speed measurement can hold the estimated speed above a threshold while the vehicle stands."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -31,23 +34,30 @@ class Replanner:
 
     scene: object  # config.Scene
     patience: int  # control steps blocked or crawling before a re-plan
-    crawl_speed: float
+    crawl_distance: float  # m: moving less than this over `patience` steps is crawling
     count: int = 0
-    stuck: int = 0
+    stuck: int = 0  # consecutive steps with an active slack
+    trail: deque = field(default_factory=deque)  # the estimate's last positions
 
     @classmethod
     def for_config(cls, cfg) -> Replanner:
         mp = cfg.mpc
-        return cls(cfg.scene, max(1, math.ceil(mp.replan_after_s / cfg.model.dt)), mp.crawl_speed)
+        patience = max(1, math.ceil(mp.replan_after_s / cfg.model.dt))
+        return cls(cfg.scene, patience, mp.crawl_speed * patience * cfg.model.dt)
 
     def update(self, path: ReferencePath, solver, center: np.ndarray, margin: float):
         """The reference to follow from now: `path`, or a new one planned from `center` with
         inflation r_vehicle + safety_margin + margin (margin: the set's position reach, m)."""
-        crawling = abs(float(center[3])) < self.crawl_speed
-        self.stuck = self.stuck + 1 if (crawling or slack_active(solver)) else 0
-        if self.stuck < self.patience or self.count >= MAX_REPLANS:
+        self.trail.append(np.asarray(center[:2], float).copy())
+        if len(self.trail) > self.patience + 1:
+            self.trail.popleft()
+        moved = float(np.hypot(*(self.trail[-1] - self.trail[0])))
+        crawled = len(self.trail) > self.patience and moved < self.crawl_distance
+        self.stuck = self.stuck + 1 if slack_active(solver) else 0
+        if not (crawled or self.stuck >= self.patience) or self.count >= MAX_REPLANS:
             return path
         self.stuck = 0
+        self.trail.clear()
         sc = self.scene
         base = sc.vehicle_radius + sc.safety_margin
         obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
