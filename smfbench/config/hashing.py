@@ -9,7 +9,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from smfbench.config.presets import PRESETS
+from smfbench.config.presets import builtin_safety
 from smfbench.config.schema import DEFAULT_MOTION_BOUND
 
 # Keys added after results were stored: left out of the hash while at their default, so a config
@@ -62,17 +62,8 @@ def _drop_neutral(data: Any, section: str = "") -> Any:
 
 
 def _uses_safety_filter(data: dict) -> bool:
-    """Whether a dumped navigation config has a controller behind the safety filter (a built-in
-    preset's `safety` counts, a plugin's is not consulted)."""
-    for c in data.get("controllers") or []:
-        if isinstance(c, str):
-            if PRESETS.get(c, {}).get("safety") == "backup":
-                return True
-        elif isinstance(c, dict):
-            base = PRESETS.get(c.get("preset") or c.get("name") or "", {})
-            if (c.get("safety") or base.get("safety")) == "backup":
-                return True
-    return False
+    """Whether a dumped navigation config has a controller behind the safety filter."""
+    return any(builtin_safety(c) == "backup" for c in data.get("controllers") or [])
 
 
 def config_hash(cfg: BaseModel) -> str:

@@ -36,6 +36,17 @@ PRESETS: dict[str, dict] = {
 }
 
 
+def builtin_safety(entry: str | dict) -> str | None:
+    """The `safety` of a dumped controller entry (a preset name or a mapping): its own, else its
+    built-in preset's; a plugin's preset is not consulted (the config hash reads this)."""
+    if isinstance(entry, str):
+        return PRESETS.get(entry, {}).get("safety")
+    if isinstance(entry, dict):
+        base = PRESETS.get(entry.get("preset") or entry.get("name") or "", {})
+        return entry.get("safety") or base.get("safety")
+    return None
+
+
 def preset_names() -> list[str]:
     """Every preset a config can name: the built-ins, then those of the installed plugins."""
     group = plugins.names(plugins.CONTROLLERS)
