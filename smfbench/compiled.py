@@ -80,7 +80,8 @@ def navigation_kernels(cfg: NavigationConfig, ctrls: Iterable[Controller]) -> fr
 def ensure_loaded(groups: Iterable[str] = GROUPS) -> None:
     """warm_up once per process the groups not yet warm: a study calls it before its first
     timed step, so that no trial's timing includes compiling or loading the cache."""
-    todo = [g for g in GROUPS if g in set(groups) and g not in _LOADED]
+    wanted = set(groups)
+    todo = [g for g in GROUPS if g in wanted and g not in _LOADED]
     if todo:
         warm_up(todo)
         _LOADED.update(todo)
