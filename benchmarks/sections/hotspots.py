@@ -26,11 +26,11 @@ def _hotspot_cases():
     if ref is None:
         return None
     from smfbench.config import load_navigation
-    from smfbench.sets import ellipsoid as ell
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.mpc import margins
     from smfbench.mpc.controllers import resolve_all
     from smfbench.mpc.problem import MPCWeights, StepProblem
+    from smfbench.sets import ellipsoid as ell
     from smfbench.sim.model import remainder_bound
     from smfbench.sim.noise import channel_model
     from smfbench.studies.episode import reference_path

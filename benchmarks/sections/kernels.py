@@ -33,7 +33,6 @@ def _kernel_cases():
     if ref is None:
         return None
     from smfbench.config import load_navigation
-    from smfbench.sets import ellipsoid as ell
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter, _sanitise
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
@@ -42,6 +41,7 @@ def _kernel_cases():
     from smfbench.mpc.controllers import resolve_all
     from smfbench.mpc.problem import MPCWeights, StepProblem
     from smfbench.mpc.sqp import SQPController, linearise
+    from smfbench.sets import ellipsoid as ell
     from smfbench.sim.model import remainder_bound, rollout
     from smfbench.sim.noise import channel_model
 

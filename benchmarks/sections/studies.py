@@ -34,8 +34,8 @@ def _run_backend(jobs: int, trials: int | None, backend: str) -> tuple[dict, lis
     import pandas as pd
 
     from smfbench.config import load_navigation
-    from smfbench.studies.runner import run_study
     from smfbench.studies.options import RunOptions
+    from smfbench.studies.runner import run_study
 
     configs, tables, mixed = [], [], None
     total = 0.0
