@@ -27,6 +27,7 @@ from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
 from smfbench.mpc.controllers import Controller
 from smfbench.sim.noise import save_recorded
 from smfbench.sim.sequences import CHANNELS, SequenceSpace
+from smfbench.store.facts import facts_records
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import (
     check_writable,
@@ -425,6 +426,7 @@ def _finalise(plan, out_dir, store, jobs, backend, show_progress, config_path, s
             for (label, cfg), overrides in zip(plan.settings, plan.overrides, strict=True)
         ],
         "controllers": [c.__dict__ for c in plan.controllers],
+        "controller_facts": facts_records([c.__dict__ for c in plan.controllers]),
         "controllers_by_setting": [[c.__dict__ for c in ctrls] for ctrls in plan.resolved],
         "controller_order": names,
         "scenes": plan.scenes,

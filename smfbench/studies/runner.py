@@ -15,6 +15,7 @@ from smfbench.estimators.factory import noise_given, ukf_given
 from smfbench.estimators.registry import provenance
 from smfbench.mpc.controllers import Controller, resolve_all
 from smfbench.sim.noise import channel_model
+from smfbench.store.facts import facts_records
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import (
     check_writable,
@@ -376,6 +377,7 @@ def finalise(
         "seed": cfg.seed,
         "trials": cfg.trials,
         "controllers": [c.__dict__ for c in ctrls],
+        "controller_facts": facts_records([c.__dict__ for c in ctrls]),
         "versions": versions(),
         "cpu": cpu(),
         "git_commit": git_commit(),

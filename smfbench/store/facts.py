@@ -1,0 +1,92 @@
+"""What a resolved controller is, read from its stored dict (meta.json `controllers`), never
+from its name: its estimator and set type, whether that set is guaranteed, whether it runs behind
+the safety filter, its margin scale, and which unfiltered controller it is the filtered twin of."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from smfbench.errors import ConfigError
+from smfbench.estimators.registry import is_set
+
+# keys of a resolved controller that do not make it another controller than its twin
+_TWIN_KEYS = ("name", "safety")
+
+
+@dataclass(frozen=True)
+class ControllerFacts:
+    """One resolved controller: set_type is `zonotope`, `ellipsoid` (a set estimator) or `box`
+    (the k-sigma box of a covariance estimator); guaranteed: the set bounds the truth whenever the
+    noise respects its bounds; filtered: it runs behind the safety filter; base: the controller of
+    the same config without the filter (None when the study has none, or it is unfiltered)."""
+
+    name: str
+    estimator: str
+    set_type: str
+    guaranteed: bool
+    filtered: bool
+    margin_scale: float
+    base: str | None = None
+
+
+def guaranteed_set(estimator: str | None) -> bool:
+    """Whether the estimator's set bounds the truth (the one place that asks the registry); an
+    estimator not stored, or a plugin not installed here, is not known to."""
+    if estimator is None:
+        return False
+    try:
+        return is_set(estimator)
+    except ConfigError:
+        return False
+
+
+def _set_type(entry: dict) -> str:
+    if not guaranteed_set(entry.get("estimator")):
+        return "box"
+    smf = entry.get("smf") or {}  # a dict when read from meta.json, SMFParams when resolved
+    shape = smf.get("representation") if isinstance(smf, dict) else smf.representation
+    return "zonotope" if shape == "zonotope" else "ellipsoid"
+
+
+def _twin_key(entry: dict) -> str:
+    return repr(sorted((k, repr(v)) for k, v in entry.items() if k not in _TWIN_KEYS))
+
+
+def controller_facts(entries: list[dict]) -> dict[str, ControllerFacts]:
+    """name -> facts of every resolved controller dict of one study, in the given order; a
+    filtered controller's base is the unfiltered one whose dict is the same but name and safety."""
+    entries = [e for e in entries or [] if isinstance(e, dict) and "name" in e]
+    unfiltered = {
+        _twin_key(e): str(e["name"]) for e in entries if str(e.get("safety", "none")) == "none"
+    }
+    out: dict[str, ControllerFacts] = {}
+    for e in entries:
+        filtered = str(e.get("safety", "none")) != "none"
+        name = str(e["name"])
+        out.setdefault(
+            name,
+            ControllerFacts(
+                name=name,
+                estimator=str(e.get("estimator")),
+                set_type=_set_type(e),
+                guaranteed=guaranteed_set(e.get("estimator")),
+                filtered=filtered,
+                margin_scale=float(e.get("margin_scale", 1.0)),
+                base=unfiltered.get(_twin_key(e)) if filtered else None,
+            ),
+        )
+    return out
+
+
+def facts_of_meta(meta: dict) -> dict[str, ControllerFacts]:
+    """The facts of a study's controllers: meta.json's `controller_facts` where a study wrote
+    them, else derived from its `controllers` (the studies stored before they were written)."""
+    stored = meta.get("controller_facts")
+    if isinstance(stored, list) and stored:
+        return {str(f["name"]): ControllerFacts(**f) for f in stored}
+    return controller_facts(meta.get("controllers") or [])
+
+
+def facts_records(entries: list[dict]) -> list[dict]:
+    """The facts of resolved controller dicts as meta.json's `controller_facts` list."""
+    return [asdict(f) for f in controller_facts(entries).values()]
