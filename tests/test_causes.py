@@ -339,8 +339,8 @@ def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, 
     png = _causes(m, tmp_path)
     assert png.name == "map_causes.png" and png.stat().st_size > 10_000
     text = causes_bullet(Loaded([], [], [], _map_data=[m]))
-    assert "r0: 2 collisions, most constraint_relaxed (100%)" in text
-    assert "r_mpc: 2 timeouts, most blocked (100%)" in text
+    assert "r0 fails 2 of 2: 2 collisions (most constraint_relaxed, 100%)" in text
+    assert "r_mpc fails 2 of 2: 2 timeouts (most blocked, 100%)" in text
 
 
 def test_save_steps_joins_the_diagnostics_to_the_step_table():

@@ -16,12 +16,12 @@ from typer.testing import CliRunner
 from smfbench.cli import app
 from smfbench.config import load_navigation
 from smfbench.mpc.controllers import resolve_all
+from smfbench.analysis.frontier import choose_scale
 from smfbench.report.data import MapCell, MapData, NavStudy, load_map
 from smfbench.report.frontier import (
     at_budget,
     budget_summary,
     budget_verdicts,
-    choose_scale,
     frontier_points,
     frontier_sections,
     set_minus_covariance,

@@ -21,8 +21,14 @@ def _study(noise: str, rows: list[tuple]) -> NavStudy:
     t = pd.DataFrame([r[:6] for r in rows], columns=cols)
     t["safety_lapse_step"] = [r[6] for r in rows]
     t["success"] = t["outcome"] == "reached"
-    meta = {"config": {"noise": {"process": {"type": "uniform"}, "measurement": {"type": noise}}}}
-    return NavStudy(Path(noise), meta, t, noise, ["x_safe", "x"])
+    meta = {
+        "config": {"noise": {"process": {"type": "uniform"}, "measurement": {"type": noise}}},
+        "controllers": [  # resolved: `mine` is `x` behind the filter (their facts say so)
+            {"name": "mine", "estimator": "smf", "margin": "support", "safety": "backup"},
+            {"name": "x", "estimator": "smf", "margin": "support", "safety": "none"},
+        ],
+    }
+    return NavStudy(Path(noise), meta, t, noise, ["mine", "x"])
 
 
 def _rows(ctrl: str, outcomes: list[str], lapse: list[float | None], filtered: bool):
@@ -41,12 +47,12 @@ def _map() -> MapData:
     plain = [R, R, R, C, C, C, C, R, R, R]
     lapse = [nan] * 5 + [50.0] + [nan] * 4
     uniform = _study(
-        "uniform", _rows("x_safe", safe, lapse, True) + _rows("x", plain, [nan] * 10, False)
+        "uniform", _rows("mine", safe, lapse, True) + _rows("x", plain, [nan] * 10, False)
     )
     # a cell outside the bounds: the filtered controller collides before its lapse (at 150)
     mixed = _study(
         "mixed",
-        _rows("x_safe", [C] + [R] * 9, [150.0] + [nan] * 9, True)
+        _rows("mine", [C] + [R] * 9, [150.0] + [nan] * 9, True)
         + _rows("x", [R] * 10, [nan] * 10, False),
     )
     cells = [
@@ -62,7 +68,7 @@ def _map() -> MapData:
 
 def test_safety_rows_count_by_hand():
     df = safety_rows(_map()).set_index(["cell", "controller"])
-    u = df.loc[("type=uniform", "x_safe")]
+    u = df.loc[("type=uniform", "mine")]
     assert (u.n, u.collisions, u.collisions_after_lapse, u.reached, u.timeout) == (10, 1, 1, 6, 3)
     assert u.bounded and u.lapsed_trials == 1 and u.overrides_mean == 3 and u.max_run == 2
     # Wilson 95% upper bound of 1 in 10, closed form
@@ -73,7 +79,7 @@ def test_safety_rows_count_by_hand():
     assert u.collision_hi == pytest.approx(hi, rel=1e-9)
     x = df.loc[("type=uniform", "x")]
     assert (x.collisions, x.reached) == (4, 6) and math.isnan(x.overrides_mean)
-    m = df.loc[("type=mixed", "x_safe")]
+    m = df.loc[("type=mixed", "mine")]
     assert not m.bounded and m.collisions == 1 and m.collisions_after_lapse == 0
 
 
@@ -110,11 +116,11 @@ def test_sections_and_the_narrative_bullet():
     loaded = Loaded([], [], [], [Path("synthetic")])
     loaded._map_data = [m]
     bullet = safety_bullet(loaded)
-    assert "bounded cells (1): x_safe 1 collision in 10 episodes" in bullet
-    assert "Cells outside the bounds (1): x_safe 1 collision in 10 episodes" in bullet
+    assert "bounded cells (1): mine 1 collision in 10 (<= 40.4%" in bullet
+    assert "Cells outside the bounds (1): mine 1 collision in 10 (<= 40.4%" in bullet
     # by hand: the bounded cell's collision came after the lapse, the mixed cell's before it
-    assert "(Wilson upper 40.4%; 0 before a lapse of its certificate), reached 60%" in bullet
-    assert "(Wilson upper 40.4%; 1 before a lapse of its certificate), reached 90%" in bullet
+    assert "(<= 40.4%; 0 before a lapse of its certificate), arrives in 60%" in bullet
+    assert "(<= 40.4%; 1 before a lapse of its certificate), arrives in 90%" in bullet
     assert bullet.count("before a lapse") == 2  # not for the unfiltered x
 
 
@@ -122,14 +128,17 @@ def test_the_answer_counts_collisions_before_a_lapse_of_the_filtered_controllers
     from smfbench.report.answer import Links, safety_answer
 
     m = _map()
-    for c in m.cells:  # the answer names set-based controllers only
-        c.study.trials["controller"] = "smf_" + c.study.trials["controller"]
-        c.study.controllers = ["smf_x_safe", "smf_x"]
     loaded = Loaded([], [], [], [Path("synthetic")])
     loaded._map_data = [m]
     text = safety_answer(loaded, Links("REPORT.md", []))
-    assert "smf_x_safe 1 collision in 10 (<= 40.4%; 0 before a lapse of its certificate)" in text
-    assert "smf_x 4 collisions in 10 (<= " in text and text.count("before a lapse") == 1
+    assert "mine 1 collision in 10 (<= 40.4%; 0 before a lapse of its certificate)" in text
+    assert "x 4 collisions in 10 (<= " in text and text.count("before a lapse") == 1
+    heuristic = _map()
+    for c in heuristic.cells:  # the answer names controllers on a guaranteed set only
+        for e in c.study.meta["controllers"]:
+            e["estimator"] = "ukf"
+    loaded._map_data = [heuristic]
+    assert safety_answer(loaded, Links("REPORT.md", [])) is None
 
 
 def test_maps_without_the_filter_have_no_safety_tables():
@@ -164,7 +173,7 @@ def _with_process(m: MapData, model: str, outcomes: dict[str, list[str]], lapse=
             for ctrl, outs in outcomes.items():
                 t.loc[t["controller"] == ctrl, "outcome"] = outs
             if lapse is not None:
-                t.loc[t["controller"] == "x_safe", "safety_lapse_step"] = lapse
+                t.loc[t["controller"] == "mine", "safety_lapse_step"] = lapse
     return out
 
 
@@ -177,7 +186,7 @@ def test_a_motion_map_is_compared_with_its_additive_twin_on_the_same_trials():
     motion = _with_process(
         base,
         "motion",
-        {"x_safe": [R, R, R, R, T, R, R, R, R, R], "x": [R, R, R, C, C, C, C, R, R, R]},
+        {"mine": [R, R, R, R, T, R, R, R, R, R], "x": [R, R, R, C, C, C, C, R, R, R]},
         lapse=[float("nan")] * 10,
     )
     assert additive_twin(motion, [additive, motion]) is additive
@@ -186,7 +195,7 @@ def test_a_motion_map_is_compared_with_its_additive_twin_on_the_same_trials():
     other.cells[0].study.meta["config"]["noise"]["measurement"]["bound"] = [1, 1, 1, 1]
     assert additive_twin(motion, [other]) is None  # a different config is no twin
     df = motion_rows(motion, additive).set_index(["cell", "controller"])
-    u = df.loc[("type=uniform", "x_safe")]
+    u = df.loc[("type=uniform", "mine")]
     # by hand: motion reaches 9 (trial 4 times out), additive 6 (trials 2-5 do not)
     assert (u.reached_motion, u.reached_additive, u.collisions_motion, u.collisions_additive) == (
         9,
@@ -203,3 +212,52 @@ def test_a_motion_map_is_compared_with_its_additive_twin_on_the_same_trials():
     assert [s.name for s in sections][-1] == "map_safety_motion_vs_additive"
     assert sections[-1].rows[0][5:9] == ["9 / 6", sections[-1].rows[0][6], "0 / 1", "0 / 1"]
     assert len(safety_sections(additive, [additive, motion])) == 2
+
+
+def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path):
+    """A study of `{name: mine, preset: smf_zono_mpc, safety: backup}` beside smf_zono_mpc: its
+    meta.json records the facts, and the safety tables, the narrative and the answer name it,
+    paired with smf_zono_mpc (the same resolved controller without the filter)."""
+    import json
+
+    from smfbench.config import NavigationConfig
+    from smfbench.report.answer import Links, safety_answer
+    from smfbench.report.data import load_navigation
+    from smfbench.studies.runner import run_study
+
+    from test_map import SMALL_SCENE
+
+    cfg = NavigationConfig.model_validate(
+        {
+            "name": "custom",
+            "trials": 2,
+            "scene": SMALL_SCENE,
+            "noise": {
+                "process": {"type": "uniform", "bound": [0.01, 0.01, 0.005, 0.02]},
+                "measurement": {"type": "uniform", "bound": [0.1, 0.1, 0.05, 0.1]},
+            },
+            "controllers": [
+                "smf_zono_mpc",
+                {"name": "mine", "preset": "smf_zono_mpc", "safety": "backup"},
+            ],
+        }
+    )
+    run_study(cfg, tmp_path / "cell", jobs=1, show_progress=False)
+    facts = json.loads((tmp_path / "cell" / "meta.json").read_text())["controller_facts"]
+    mine = next(f for f in facts if f["name"] == "mine")
+    assert mine["filtered"] and mine["guaranteed"] and mine["base"] == "smf_zono_mpc"
+    assert mine["set_type"] == "zonotope"
+    study = load_navigation(tmp_path / "cell")
+    cell = MapCell("type=uniform", 0, 0, "uniform", 1, study)
+    spec = {
+        "x": {"key": "noise.measurement.type", "values": ["uniform"]},
+        "y": {"key": "k", "values": [1]},
+    }
+    m = MapData(tmp_path, spec, "navigation", [cell], "custom")
+    first, second = safety_sections(m)
+    assert [r[2] for r in first.rows] == ["mine", "smf_zono_mpc"]
+    assert [r[2] for r in second.rows] == ["mine vs smf_zono_mpc"]
+    loaded = Loaded([], [], [], [tmp_path])
+    loaded._map_data = [m]
+    assert "bounded cells (1): mine " in safety_bullet(loaded)
+    assert "mine " in safety_answer(loaded, Links("REPORT.md", []))

@@ -12,23 +12,30 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from smfbench.report.data import Loaded, NavStudy
-from smfbench.report.narrative import (
-    ALPHA,
+from smfbench.analysis.rates import ALPHA
+from smfbench.report.data import Loaded
+from smfbench.report.findings import (
     PAPER_SMF_MIXED,
+    PRESETS,
     STATES,
-    _collisions,
-    _counts,
-    _filter_rows,
-    _label,
-    _p,
-    _paired,
-    _paper_scenes,
-    _pct,
-    _zono_studies,
+    containment,
+    counts,
+    failure_phrases,
+    filter_rows,
+    label,
+    map_causes,
+    paired_on,
+    paper_scenes,
     payoff_tests,
+    pct,
+    rate_ci,
+    safety_phrase,
+    safety_totals_of,
+    success_rate,
+    zono_studies,
 )
-from smfbench.report.sections import _rates
+from smfbench.report.map_sections import default_pair
+from smfbench.report.sections import fmt_p
 
 MAX_BULLETS = 9
 
@@ -67,22 +74,18 @@ class Links:
         return f"[{text}]({self.target}#{anchor})" if anchor else f"[{text}]({self.target})"
 
 
-def _ci(study: NavStudy, name: str) -> str:
-    k, n, lo, hi = _rates(study)[name]
-    return f"{_pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
-
-
 def paper_answer(loaded: Loaded, links: Links) -> str | None:
     """The paper's headline scene (mixed noise): the three presets' success rates."""
-    mixed = {s.label: s for s in _paper_scenes(loaded)}.get("mixed")
+    mixed = {s.label: s for s in paper_scenes(loaded)}.get("mixed")
     if mixed is None:
         return None
-    smf, n = _rates(mixed)["smf_mpc"][:2]
-    held = smf / n > PAPER_SMF_MIXED if n else False
+    smf, ukf, r = PRESETS
+    n = counts(mixed, smf)[2]
+    held = success_rate(mixed, smf) > PAPER_SMF_MIXED if n else False
     return (
         f"- **The paper's scene, mixed (impulsive) noise:** SMF-MPC reaches the goal in "
-        f"{_ci(mixed, 'smf_mpc')} of {n} trials, UKF-MPC in {_ci(mixed, 'ukf_mpc')}, R-MPC in "
-        f"{_ci(mixed, 'r_mpc')} (Wilson 95%). The paper's \"SMF-MPC above "
+        f"{rate_ci(mixed, smf)} of {n} trials, UKF-MPC in {rate_ci(mixed, ukf)}, R-MPC in "
+        f"{rate_ci(mixed, r)} (Wilson 95%). The paper's \"SMF-MPC above "
         f'{PAPER_SMF_MIXED:.0%}" is {"reproduced" if held else "not reproduced"}. '
         + links.to("Success rate per controller and scenario")
     )
@@ -91,15 +94,13 @@ def paper_answer(loaded: Loaded, links: Links) -> str | None:
 def _widest_filter_study(loaded: Loaded):
     """The filter study with most (state, noise) rows; among equals one on the paper's
     additive plant, then the last by name."""
-    studies = [s for s in loaded.filters if _filter_rows(s)]
+    studies = [s for s in loaded.filters if filter_rows(s)]
 
     def additive(s) -> bool:
         process = s.meta.get("config", {}).get("noise", {}).get("process", {})
         return process.get("model", "additive") == "additive"
 
-    return max(
-        studies, key=lambda s: (len(_filter_rows(s)), additive(s), s.path.name), default=None
-    )
+    return max(studies, key=lambda s: (len(filter_rows(s)), additive(s), s.path.name), default=None)
 
 
 def estimate_answer(loaded: Loaded, links: Links) -> str | None:
@@ -107,7 +108,7 @@ def estimate_answer(loaded: Loaded, links: Links) -> str | None:
     study = _widest_filter_study(loaded)
     if study is None:
         return None
-    rows = _filter_rows(study)
+    rows = filter_rows(study)
     wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
     pos = ", ".join(
         f"{noise} {float(s['rmse_pos']):.3f}/{float(u['rmse_pos']):.3f}" for noise, s, u in rows
@@ -125,17 +126,12 @@ def guarantee_answer(loaded: Loaded, links: Links) -> str | None:
     study = _widest_filter_study(loaded)
     if study is None:
         return None
-    cells = [
-        f"{noise} {100 * float(s['containment_rate']):.0f}%"
-        for noise, s, _ in _filter_rows(study)
-        if s.get("containment_rate") == s.get("containment_rate")
-    ]
-    if not cells:
+    held = containment(filter_rows(study))
+    if held is None:
         return None
     return (
         f"- **The set's guarantee:** share of filter-study steps with the true state inside the "
-        f"SMF's set: {', '.join(cells)}. It holds wherever the noise respects its bound; mixed "
-        f"impulses exceed it. " + links.to("Filter study: position-error percentiles")
+        f"SMF's set: {held}. " + links.to("Filter study: position-error percentiles")
     )
 
 
@@ -143,22 +139,25 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
     """The zonotopic SMF-MPC against the ellipsoidal one on the zonotope study with the most
     discordant trials."""
     best = None
-    for s in _zono_studies(loaded):
-        a_only, b_only, p = _paired(s, "smf_zono_mpc", "smf_mpc", "success", True)
-        if best is None or (a_only + b_only, _label(s)) > (best[1] + best[2], _label(best[0])):
-            best = (s, a_only, b_only, p)
+    for s in zono_studies(loaded):
+        t = paired_on(s, "smf_zono_mpc", "smf_mpc")
+        if best is None or (t.a_only + t.b_only, label(s)) > (
+            best[1].a_only + best[1].b_only,
+            label(best[0]),
+        ):
+            best = (s, t)
     if best is None:
         return None
-    s, a_only, b_only, p = best
+    s, t = best
     heading = (
         f"Sweep {s.path.parent.name}: success rate"
         if (s.path.parent / "sweep.json").is_file()
         else "Success rate per controller and scenario"
     )
     return (
-        f"- **Tight sets:** on `{_label(s)}` SMF-MPC on zonotopes arrives in "
-        f"{_ci(s, 'smf_zono_mpc')}, on ellipsoids in {_ci(s, 'smf_mpc')} (paired trials "
-        f"{a_only}:{b_only}, exact McNemar p = {_p(p)}). " + links.to(heading)
+        f"- **Tight sets:** on `{label(s)}` SMF-MPC on zonotopes arrives in "
+        f"{rate_ci(s, 'smf_zono_mpc')}, on ellipsoids in {rate_ci(s, 'smf_mpc')} (paired trials "
+        f"{t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)}). " + links.to(heading)
     )
 
 
@@ -178,56 +177,30 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
     safer = [(t, q) for t, q in wins if t.what == "fewer collisions"]
     if safer:
         t, q = min(safer, key=lambda tq: (tq[1], tq[0].label))
-        _, col_smf, n = _counts(t.study, t.controller)
-        _, col_ukf, _ = _counts(t.study, "ukf_mpc")
+        _, col_smf, n = counts(t.study, t.controller)
+        _, col_ukf, _ = counts(t.study, PRESETS[1])
         text += (
-            f" Clearest: `{t.label}`, {t.controller} collides in {_pct(col_smf, n)}, UKF-MPC in "
-            f"{_pct(col_ukf, n)} (Holm p = {_p(float(q))})."
+            f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
+            f"{pct(col_ukf, n)} (Holm p = {fmt_p(float(q))})."
         )
     return text + " " + links.to("Paired comparisons per scenario", "tables")
 
 
-def _by_count(values) -> list[tuple[str, int]]:
-    """(value, count) most frequent first, ties by value."""
-    return sorted(values.value_counts().items(), key=lambda kv: (-kv[1], str(kv[0])))
-
-
 def failures_answer(loaded: Loaded, links: Links) -> str | None:
-    """How SMF-MPC and UKF-MPC fail on the random-scene map: per failure outcome its count and,
-    where the causes are stored (`smfbench causes`), the leading cause."""
-    import pandas as pd
-
-    from smfbench.report.causes import load_causes
-
+    """How the map's default pair fails on the first random-scene map: per failure outcome its
+    count and, where the causes are stored (`smfbench causes`), the leading cause."""
     maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
     if not maps:
         return None
     m = maps[0]
-    t = pd.concat([c.study.trials for c in m.cells])
-    tables = [x for x in (load_causes(c.study.path) for c in m.cells) if x is not None]
-    causes = pd.concat(tables) if tables else None
-    per = []
-    for ctrl in ("smf_mpc", "ukf_mpc"):
-        failed = t[(t["controller"] == ctrl) & ~t["success"].astype(bool)]
-        if failed.empty:
-            continue
-        kinds = []
-        for outcome, n in _by_count(failed["outcome"]):
-            text = f"{n} {outcome}"
-            if causes is not None:
-                c = causes[(causes["controller"] == ctrl) & (causes["outcome"] == outcome)]
-                if len(c):
-                    top, k = _by_count(c["cause"])[0]
-                    text += f" (most {top}, {_pct(int(k), len(c))})"
-            kinds.append(text)
-        n_all = int((t["controller"] == ctrl).sum())
-        per.append(f"{ctrl} fails {len(failed)} of {n_all}: " + ", ".join(kinds))
+    per = failure_phrases(m, list(default_pair(m)))
     if not per:
         return None
-    heading = f"Map {m.label}: causes" if causes is not None else f"Map {m.label}: collision rate"
+    causes = map_causes(m) is not None
+    heading = f"Map {m.label}: causes" if causes else f"Map {m.label}: collision rate"
     return (
         f"- **How they fail** on `{m.path.name}`"
-        + (" (causes from replays, docs/causes.md)" if causes is not None else "")
+        + (" (causes from replays, docs/causes.md)" if causes else "")
         + ": "
         + "; ".join(per)
         + ". "
@@ -248,7 +221,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     verdicts = budget_verdicts(m, b)
     if not verdicts:
         return None
-    won = [v.summary(_p) for v in verdicts if v.significant]
+    won = [v.summary() for v in verdicts if v.significant]
     rest = len(verdicts) - len(won)
     text = (
         f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "
@@ -281,7 +254,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
         rows.append(
             f"| {v.setting} | {best} | {b.collision_text()} | {v.runner_up.text()} "
             f"| {v.best_only}:{v.runner_up_only} "
-            f"| {_p(v.p_holm)} | {verdict} | "
+            f"| {fmt_p(v.p_holm)} | {verdict} | "
             + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
             + f" | {v.kept.text() if v.kept else '-'} |"
         )
@@ -326,7 +299,7 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
         )
         if ix in verdicts.index:
             v = verdicts.loc[ix]
-            second, disc, p = str(v.runner_up), f"{v.best_only}:{v.runner_up_only}", _p(v.p_holm)
+            second, disc, p = str(v.runner_up), f"{v.best_only}:{v.runner_up_only}", fmt_p(v.p_holm)
             verdict = str(v.best) if v.significant else "none significantly"
         else:
             second, disc, p, verdict = "-", "-", "-", "the only one certified"
@@ -350,27 +323,16 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
 
 def safety_answer(loaded: Loaded, links: Links) -> str | None:
     """Every map with controllers behind the safety filter: over its bounded cells, the
-    set-based filtered controllers' collisions and arrivals beside their unfiltered selves,
-    with the map's process-noise model."""
-    from smfbench.report.safety_sections import before_lapse_note, safety_rows
-    from smfbench.store.stats import wilson_interval
-
+    controllers on a guaranteed set behind the filter and their unfiltered twins (collisions,
+    arrivals: findings.safety_phrase), with the map's process-noise model."""
     parts = []
     for m in loaded.map_data():
-        df = safety_rows(m)
+        df = safety_totals_of(m)
         if df.empty:
             continue
-        bounded = df[df["bounded"]]
-        per = []
-        for ctrl, g in bounded.groupby("controller", sort=False):
-            if not ctrl.startswith("smf"):
-                continue
-            n, k = int(g["n"].sum()), int(g["collisions"].sum())
-            per.append(
-                f"{ctrl} {_collisions(k)} in {n} (<= {100 * wilson_interval(k, n)[1]:.1f}%"
-                f"{before_lapse_note(g)}), arrives in {_pct(int(g['reached'].sum()), n)}"
-            )
-        if not per:
+        on_set = {n for n, f in m.facts.items() if f.guaranteed}
+        bounded = df[df["bounded"] & df["controller"].isin(on_set)]
+        if bounded.empty:
             continue
         process = m.cells[0].study.meta.get("config", {}).get("noise", {}).get("process", {})
         model = (
@@ -379,8 +341,8 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
             else "additive process noise"
         )
         parts.append(
-            f"`{m.path.name}` ({bounded['cell'].nunique()} bounded-noise settings, {model}): "
-            + "; ".join(per)
+            f"`{m.path.name}` ({int(bounded['cells'].max())} bounded-noise settings, {model}): "
+            + "; ".join(safety_phrase(r) for r in bounded.itertuples())
             + " "
             + links.to(f"Map {m.path.name}: safety and liveness behind the safety filter")
         )

@@ -26,7 +26,7 @@ from smfbench.analysis.certify import (
 )
 from smfbench.analysis.verdict import held_out_verdicts
 from smfbench.report.data import CertifiedData
-from smfbench.report.sections import Section, _fmt_p, success_cell
+from smfbench.report.sections import Section, fmt_p, success_cell
 from smfbench.store.stats import wilson_interval
 
 DECISION_TEXT = {
@@ -251,8 +251,8 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             str(r.best),
             str(r.runner_up),
             f"{r.best_only}:{r.runner_up_only}",
-            _fmt_p(r.p_value),
-            _fmt_p(r.p_holm),
+            fmt_p(r.p_value),
+            fmt_p(r.p_holm),
             str(r.best) if r.significant else "none significantly",
         ]
         for r in verdicts.itertuples()

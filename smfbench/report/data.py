@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
 
 from smfbench.errors import ResultsError
 from smfbench.names import unsafe_reason
+from smfbench.store.facts import ControllerFacts, facts_of_meta
 from smfbench.store.results import read_json, read_parquet
 
 RESULTS_ROOT = Path("results")
@@ -44,6 +46,11 @@ class NavStudy:
     @property
     def noise(self) -> dict:
         return self.meta.get("config", {}).get("noise", {}).get("measurement", {})
+
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> what each controller is (estimator, set, filter, twin), from meta.json."""
+        return facts_of_meta(self.meta)
 
 
 @dataclass
@@ -270,6 +277,15 @@ class MapData:
     def y_key(self) -> str:
         return str(self.spec["y"]["key"])
 
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> facts of every controller of the map's cells (the first cell naming it)."""
+        out: dict[str, ControllerFacts] = {}
+        for c in self.cells:
+            for name, f in facts_of_meta(c.study.meta).items():
+                out.setdefault(name, f)
+        return out
+
     @property
     def is_frontier(self) -> bool:
         """A frontier (`smfbench frontier`): the margin scale is its y axis (report/frontier.py)."""
@@ -319,6 +335,11 @@ class FalsifyData:
     def order(self) -> list[str]:
         """The controllers in the config's order."""
         return list(self.meta.get("controller_order") or [])
+
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> what each searched controller is, from meta.json."""
+        return facts_of_meta(self.meta)
 
 
 def load_falsify(folder: Path, meta: dict | None = None) -> FalsifyData:

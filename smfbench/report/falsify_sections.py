@@ -13,18 +13,14 @@ import pandas as pd
 
 from smfbench.analysis.falsify import against_baseline, cross_matrix, falsification_rates
 from smfbench.report.data import FalsifyData, Loaded, load_falsify
-from smfbench.report.sections import Section, _fmt_p
+from smfbench.report.sections import Section, fmt_p
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
     """Whether the controller's certificate rests on a guaranteed set (its estimator's set bounds
-    the truth whenever the noise is within the bounds), read from the stored controller."""
-    from smfbench.estimators.registry import is_set
-
-    for c in fd.meta.get("controllers") or []:
-        if c.get("name") == controller:
-            return is_set(str(c.get("estimator")))
-    return False
+    the truth whenever the noise is within the bounds), from the controllers' facts."""
+    f = fd.facts.get(controller)
+    return f is not None and f.guaranteed
 
 
 def _proof_word(fd: FalsifyData, controller: str, violated: int) -> str:
@@ -197,7 +193,7 @@ def baseline_section(fd: FalsifyData) -> Section | None:
             str(r.scenes),
             f"{r.cma_falsified} / {r.random_falsified}",
             f"{r.only_cma}:{r.only_random}",
-            _fmt_p(r.p_mcnemar),
+            fmt_p(r.p_mcnemar),
             f"{_episodes(r.cma_median_episodes)} / {_episodes(r.random_median_episodes)}",
             f"{_m(r.cma_worst_robustness_m)} / {_m(r.random_worst_robustness_m)}",
             f"{r.cma_lower_robustness}/{r.scenes}",

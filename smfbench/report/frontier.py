@@ -20,35 +20,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
+from smfbench.analysis import frontier as analysis
 from smfbench.analysis.certify import cp_upper, pct, rate_text, trials_needed
+from smfbench.analysis.frontier import VERDICT_COLUMNS, ranked_held_out
+from smfbench.analysis.rates import ALPHA
 from smfbench.report.data import MapData
 from smfbench.report.map_sections import value_label
 from smfbench.report.sections import (
-    ALPHA,
     SET_MARGINS,
     Section,
-    _fmt_p,
+    fmt_p,
     guarantee_rests_on_margin,
     scale_text,
     success_cell,
 )
-from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
-VERDICT_COLUMNS = (
-    "budget",
-    "setting",
-    "best",
-    "runner_up",
-    "best_only",
-    "runner_up_only",
-    "p_value",
-    "p_holm",
-    "verdict",
-)
 
 
 def budgets(m: MapData) -> list[float]:
@@ -56,7 +45,7 @@ def budgets(m: MapData) -> list[float]:
 
 
 def _entries(m: MapData) -> dict[str, dict]:
-    """controller -> its resolved entry (margin, safety, ...), from the cells' meta."""
+    """controller -> its resolved entry (margin, ...), from the cells' meta."""
     out: dict[str, dict] = {}
     for c in m.cells:
         for entry in c.study.meta.get("controllers") or []:
@@ -74,7 +63,12 @@ def unguarded_below_1(m: MapData) -> list[str]:
     """The controllers whose only guarantee is the set's support value in the margin: set-based
     and not behind the safety filter (whose certificate uses the whole set at every scale). A
     scale below 1 gives their guarantee up."""
-    return [name for name, e in _entries(m).items() if guarantee_rests_on_margin(e)]
+    facts = m.facts
+    return [
+        name
+        for name, e in _entries(m).items()
+        if guarantee_rests_on_margin(str(e.get("margin", "")), facts[name].filtered)
+    ]
 
 
 def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
@@ -82,230 +76,47 @@ def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
     return scale_text(scale, ctrl in unguarded)
 
 
-def split_of(trials: pd.Series) -> np.ndarray:
-    """`tuning` for even trial indices, `held_out` for odd ones."""
-    return np.where(trials.to_numpy() % 2 == 0, "tuning", "held_out")
+def frontier_trials(m: MapData) -> pd.DataFrame:
+    """Every cell's trials in one frame with its setting label, setting index and scale."""
+    return pd.concat(
+        [
+            c.study.trials.assign(setting=value_label(c.x), ix=c.ix, scale=float(c.y))
+            for c in m.cells
+        ],
+        ignore_index=True,
+    )
+
+
+def _order(m: MapData) -> list[str]:
+    return list(dict.fromkeys(n for c in m.cells for n in c.study.controllers))
 
 
 def frontier_points(m: MapData) -> pd.DataFrame:
-    """One row per (setting, controller, scale, part): n, collisions, arrivals, their rates
-    with Wilson intervals; part is `all`, `tuning` or `held_out`."""
-    rows = []
-    for c in m.cells:
-        t = c.study.trials.assign(part=split_of(c.study.trials["trial"]))
-        for ctrl in c.study.controllers:
-            g = t[t["controller"] == ctrl]
-            for part, sub in (
-                ("all", g),
-                *((p, g[g["part"] == p]) for p in ("tuning", "held_out")),
-            ):
-                n = len(sub)
-                col = int((sub["outcome"] == "collision").sum())
-                arr = int(sub["success"].astype(bool).sum())
-                clo, chi = wilson_interval(col, n)
-                alo, ahi = wilson_interval(arr, n)
-                cup = cp_upper(col, n) if n else 1.0
-                rows.append(
-                    {
-                        "setting": value_label(c.x),
-                        "ix": c.ix,
-                        "controller": ctrl,
-                        "scale": float(c.y),
-                        "part": part,
-                        "n": n,
-                        "collisions": col,
-                        "arrivals": arr,
-                        "collision_rate": col / n if n else math.nan,
-                        "collision_lo": clo,
-                        "collision_hi": chi,
-                        "collision_upper": cup,
-                        "arrival_rate": arr / n if n else math.nan,
-                        "arrival_lo": alo,
-                        "arrival_hi": ahi,
-                    }
-                )
-    df = pd.DataFrame(rows)
-    if df.empty:
-        return df
-    order = {c: i for i, c in enumerate(dict.fromkeys(df["controller"]))}
-    df = df.sort_values(
-        ["ix", "controller", "scale"], key=lambda s: s.map(order) if s.name == "controller" else s
-    ).reset_index(drop=True)
-    df["pareto"] = False
-    every = df["part"] == "all"
-    for _, g in df[every].groupby(["setting", "controller"], sort=False):
-        for i, r in g.iterrows():
-            dominated = (
-                (g["collision_rate"] <= r.collision_rate)
-                & (g["arrival_rate"] >= r.arrival_rate)
-                & ((g["collision_rate"] < r.collision_rate) | (g["arrival_rate"] > r.arrival_rate))
-            ).any()
-            df.loc[i, "pareto"] = not dominated
-    return df
-
-
-def choose_scale(tuning: pd.DataFrame, budget: float) -> float | None:
-    """The scale chosen on tuning rows of one controller (columns scale, collision_rate,
-    arrival_rate): highest arrivals among the scales whose observed collision rate is at most
-    the budget, ties to fewer collisions then the larger scale; None when there is none."""
-    ok = tuning[tuning["collision_rate"] <= budget + 1e-12]
-    if ok.empty:
-        return None
-    best = ok.sort_values(
-        ["arrival_rate", "collision_rate", "scale"], ascending=[False, True, False], kind="stable"
-    )
-    return float(best.iloc[0]["scale"])
-
-
-def _held_out_arrivals(m: MapData, setting_ix: int, ctrl: str, scale: float | None) -> pd.Series:
-    """Per held-out trial index, whether ctrl arrived at scale (all False when no scale)."""
-    cells = [c for c in m.cells if c.ix == setting_ix]
-    trials = cells[0].study.trials
-    idx = sorted(int(i) for i in trials["trial"].unique() if int(i) % 2 == 1)
-    if scale is None or math.isnan(scale):  # no scale chosen: it arrives on no trial
-        return pd.Series(False, index=idx)
-    cell = next(c for c in cells if float(c.y) == scale)
-    t = cell.study.trials
-    g = t[(t["controller"] == ctrl) & (t["trial"] % 2 == 1)].set_index("trial")["success"]
-    return g.astype(bool).reindex(idx)
-
-
-def _chosen_row(budget: float, setting: str, ix: int, ctrl: str, gc: pd.DataFrame) -> dict:
-    """One controller at one budget: the scale chosen on its tuning rows of gc (the frontier
-    points of one setting and controller) and the rates of that scale, held out."""
-    tune = gc[gc["part"] == "tuning"]
-    scale = choose_scale(tune, budget)
-    row = {"budget": budget, "setting": setting, "ix": ix, "controller": ctrl, "scale": scale}
-    if scale is None:
-        held = gc[(gc["part"] == "held_out")].iloc[:1]
-        n = int(held["n"].iloc[0]) if len(held) else 0
-        row.update(n_held_out=n, arrivals=0, collisions=None)
-        row.update(arrival_rate=0.0, arrival_lo=0.0, arrival_hi=0.0)
-        row.update(collision_rate=math.nan, tuning_arrival_rate=math.nan)
-        row.update(tuning_collision_rate=math.nan)
-        row.update(held_out_upper=math.nan, certified=False, trials_needed=math.nan)
-        return row
-    h = gc[(gc["part"] == "held_out") & (gc["scale"] == scale)].iloc[0]
-    tr = tune[tune["scale"] == scale].iloc[0]
-    row.update(
-        n_held_out=int(h.n),
-        arrivals=int(h.arrivals),
-        collisions=int(h.collisions),
-        arrival_rate=float(h.arrival_rate),
-        arrival_lo=float(h.arrival_lo),
-        arrival_hi=float(h.arrival_hi),
-        collision_rate=float(h.collision_rate),
-        tuning_arrival_rate=float(tr.arrival_rate),
-        tuning_collision_rate=float(tr.collision_rate),
-        tuning_n=int(tr.n),
-        tuning_collisions=int(tr.collisions),
-        held_out_upper=cp_upper(int(h.collisions), int(h.n)) if int(h.n) else 1.0,
-    )
-    row["certified"] = bool(row["held_out_upper"] <= budget)
-    row["trials_needed"] = trials_needed(int(h.collisions), budget) if budget > 0 else math.nan
-    return row
-
-
-def _chosen_rows(m: MapData, points: pd.DataFrame) -> pd.DataFrame:
-    """`_chosen_row` for every budget, setting and controller of the points."""
-    return pd.DataFrame(
-        [
-            _chosen_row(budget, setting, ix, ctrl, gc)
-            for budget in budgets(m)
-            for (setting, ix), g in points.groupby(["setting", "ix"], sort=False)
-            for ctrl, gc in g.groupby("controller", sort=False)
-        ]
-    )
+    """analysis.frontier.frontier_points of the map's cells."""
+    return analysis.frontier_points(frontier_trials(m), _order(m))
 
 
 def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Per (budget, setting, controller): the scale chosen on tuning trials, its tuning and
-    held-out rates (Wilson), and per (budget, setting) the verdict of the paired test."""
+    """analysis.frontier.at_budget at the map's budgets."""
     points = frontier_points(m) if points is None else points
-    df = _chosen_rows(m, points)
-    if df.empty:
-        return df
-    return df.merge(verdicts(m, df), on=["budget", "setting"], how="left")
+    return analysis.at_budget(frontier_trials(m), points, budgets(m))
+
+
+def _set_based(m: MapData) -> set[str]:
+    return {c for c, k in margins_of(m).items() if k in SET_MARGINS}
 
 
 def with_guarantee(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per (budget, setting, set-based controller): as `at_budget`, but choosing only among the
     scales that keep the set's guarantee (at least 1, any scale behind the safety filter)."""
     points = frontier_points(m) if points is None else points
-    kinds, unguarded = margins_of(m), unguarded_below_1(m)
-    set_based = points["controller"].map(lambda c: kinds.get(c) in SET_MARGINS)
-    kept = ~points["controller"].isin(unguarded) | (points["scale"] >= 1)
-    return _chosen_rows(m, points[set_based & kept])
-
-
-def ranked_held_out(chosen: pd.DataFrame) -> pd.DataFrame:
-    """Rows of `at_budget` most held-out arrivals first; ties to fewer held-out collisions
-    (none chosen last), then the config's order."""
-    return chosen.sort_values(
-        ["arrival_rate", "collision_rate"],
-        ascending=[False, True],
-        na_position="last",
-        kind="stable",
-    )
-
-
-def verdicts(m: MapData, chosen: pd.DataFrame) -> pd.DataFrame:
-    """Per (budget, setting): the best and runner-up on held-out arrivals, the exact McNemar p
-    of the two on the held-out trials, its Holm adjustment over the settings, the verdict."""
-    rows = []
-    for budget, gb in chosen.groupby("budget", sort=False):
-        tests = []
-        for (setting, ix), g in gb.groupby(["setting", "ix"], sort=False):
-            ranked = ranked_held_out(g)
-            if len(ranked) < 2:
-                continue
-            best, second = ranked.iloc[0], ranked.iloc[1]
-            a = _held_out_arrivals(m, ix, best.controller, best.scale)
-            b = _held_out_arrivals(m, ix, second.controller, second.scale)
-            keep = a.notna() & b.notna()
-            a_only, b_only, p = paired_mcnemar(
-                a[keep].astype(bool).to_numpy(), b[keep].astype(bool).to_numpy()
-            )
-            tests.append((setting, best.controller, second.controller, a_only, b_only, p))
-        adj = holm([t[-1] for t in tests]) if tests else []
-        for (setting, best, second, a_only, b_only, p), q in zip(tests, adj, strict=True):
-            rows.append(
-                {
-                    "budget": budget,
-                    "setting": setting,
-                    "best": best,
-                    "runner_up": second,
-                    "best_only": a_only,
-                    "runner_up_only": b_only,
-                    "p_value": p,
-                    "p_holm": float(q),
-                    "verdict": best if q < ALPHA else "none significantly",
-                }
-            )
-    return pd.DataFrame(rows, columns=list(VERDICT_COLUMNS))
+    return analysis.with_guarantee(points, budgets(m), _set_based(m), set(unguarded_below_1(m)))
 
 
 def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.DataFrame:
-    """Per setting: the best set-based and the best covariance-based held-out arrival rate at
-    the budget and their difference (NaN where a family is absent)."""
-    kinds = margins_of(m)
-    rows = []
-    for (setting, ix), g in chosen[chosen["budget"] == budget].groupby(["setting", "ix"]):
-        best = {}
-        for name, family in (("set", SET_MARGINS), ("covariance", COVARIANCE_BASED)):
-            sub = g[g["controller"].map(lambda c, f=family: kinds.get(c) in f)]
-            best[name] = float(sub["arrival_rate"].max()) if len(sub) else math.nan
-        rows.append(
-            {
-                "setting": setting,
-                "ix": ix,
-                "iy": 0,
-                "best_set_based": best["set"],
-                "best_covariance_based": best["covariance"],
-                "difference": best["set"] - best["covariance"],
-            }
-        )
-    return pd.DataFrame(rows)
+    """analysis.frontier.set_minus_covariance of the map's set- and covariance-based margins."""
+    cov = {c for c, k in margins_of(m).items() if k in COVARIANCE_BASED}
+    return analysis.set_minus_covariance(chosen, budget, _set_based(m), cov)
 
 
 def _pct_cell(k: int, n: int, lo: float, hi: float) -> str:
@@ -455,8 +266,8 @@ def frontier_sections(m: MapData) -> list[Section]:
             str(r.best),
             str(r.runner_up),
             f"{r.best_only}:{r.runner_up_only}",
-            _fmt_p(r.p_value),
-            _fmt_p(r.p_holm),
+            fmt_p(r.p_value),
+            fmt_p(r.p_holm),
             str(r.verdict),
         ]
         for r in v.itertuples()
@@ -536,9 +347,9 @@ class BudgetVerdict:
     def tie(self) -> bool:
         return self.best.arrivals == self.runner_up.arrivals
 
-    def summary(self, fmt_p) -> str:
+    def summary(self) -> str:
         """`uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p =
-        0.003)`, `... tied with ...` or `... not significantly above ...` (fmt_p formats p)."""
+        0.0030)`, `... tied with ...` or `... not significantly above ...`."""
         best, second, p = self.best.text(), self.runner_up.text(), fmt_p(self.p_holm)
         if self.significant:
             return f"{self.setting}: {best}, above {second} (Holm p = {p})"
@@ -623,4 +434,4 @@ def budget_summary(
     chosen: pd.DataFrame | None = None,
 ) -> list[str]:
     """Per setting, its verdict at one budget as a sentence (BudgetVerdict.summary)."""
-    return [v.summary(_fmt_p) for v in budget_verdicts(m, budget, points, chosen)]
+    return [v.summary() for v in budget_verdicts(m, budget, points, chosen)]

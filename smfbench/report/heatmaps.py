@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, TwoSlopeNorm  # noqa: E402
 from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
+from smfbench.analysis.rates import ALPHA  # noqa: E402
 from smfbench.report.data import MapData, load_map  # noqa: E402
 from smfbench.report.map_sections import (  # noqa: E402
     default_pair,
@@ -19,7 +20,6 @@ from smfbench.report.map_sections import (  # noqa: E402
     paired_cells,
     value_label,
 )
-from smfbench.report.sections import ALPHA  # noqa: E402
 
 SIG_NOTE = f"* Holm-adjusted p < {ALPHA}"
 

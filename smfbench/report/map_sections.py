@@ -8,13 +8,12 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from smfbench.analysis.rates import ALPHA, paired, rate, verdict, with_holm
 from smfbench.errors import ResultsError
 from smfbench.report.data import MapCell, MapData
-from smfbench.report.sections import ALPHA, Section, _fmt_p, success_cell
+from smfbench.report.sections import Section, fmt_p, success_cell
 from smfbench.store.results import read_parquet
-from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
 
-DEFAULT_PAIR = ("smf_mpc", "ukf_mpc")
 STATES = ("px", "py", "theta", "v", "pos")
 
 
@@ -50,8 +49,7 @@ def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
             if grp.empty:
                 row.append("-")
                 continue
-            k, n = int(mask(grp).sum()), len(grp)
-            lo, hi = wilson_interval(k, n)
+            k, n, lo, hi = rate(mask(grp))
             row.append(success_cell(k, n, lo, hi))
             data.append(
                 {
@@ -78,18 +76,25 @@ def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
 
 
 def default_pair(m: MapData) -> tuple[str, str]:
-    """The pair a map's report compares unless told: smf_mpc vs ukf_mpc where every cell has
-    both, else (a map without them, e.g. configs/map_safety.yaml) the first controller behind
-    the safety filter against its unfiltered self, else the first two controllers."""
+    """The pair a map's report compares unless told, among the controllers every cell has: the
+    first unfiltered one on an ellipsoidal set against the first unfiltered one on a covariance
+    box (the paper's SMF-MPC against UKF-MPC), else the first filtered controller against its
+    unfiltered twin, else the first two controllers (all from the controllers' facts)."""
     sets = [set(c.study.trials["controller"]) for c in m.cells]
     common = set.intersection(*sets) if sets else set()
-    if set(DEFAULT_PAIR) <= common:
-        return DEFAULT_PAIR
+    facts = {n: f for n, f in m.facts.items() if n in common}
+    plain = [f for f in facts.values() if not f.filtered]
+    ellipsoid = [f.name for f in plain if f.set_type == "ellipsoid"]
+    box = [f.name for f in plain if f.set_type == "box"]
+    if ellipsoid and box:
+        return ellipsoid[0], box[0]
+    for f in sorted(facts.values(), key=lambda f: f.name):
+        if f.filtered and f.base in common:
+            return f.name, f.base
     names = sorted(common)
-    for name in names:
-        if name.endswith("_safe") and name.removesuffix("_safe") in common:
-            return name, name.removesuffix("_safe")
-    return (names[0], names[1]) if len(names) >= 2 else DEFAULT_PAIR
+    if len(names) < 2:
+        raise ResultsError(f"{m.path}: a map needs two controllers in every cell to compare")
+    return names[0], names[1]
 
 
 def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
@@ -103,36 +108,17 @@ def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
                 f"{c.study.path}: --pair {a},{b}: the cell has controllers "
                 f"{sorted(set(t['controller']))}"
             )
-        wide = t.pivot_table(
-            index="trial", columns="controller", values="success", aggfunc="first"
-        )[[a, b]].dropna()
-        sa, sb = wide[a].astype(bool).to_numpy(), wide[b].astype(bool).to_numpy()
-        a_only, b_only, p = paired_mcnemar(sa, sb)
-        n = len(wide)
-        rows.append(
-            {
-                "x": c.x,
-                "y": c.y,
-                "cell": c.name,
-                "ix": c.ix,
-                "iy": c.iy,
-                "controller_a": a,
-                "controller_b": b,
-                "pairs": n,
-                "a_only": a_only,
-                "b_only": b_only,
-                "difference": (sa.mean() - sb.mean()) if n else math.nan,
-                "p_value": p,
-            }
+        test = paired(t, a, b)
+        n = test.pairs
+        rows.append({"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy})
+        rows[-1].update(controller_a=a, controller_b=b, pairs=n, a_only=test.a_only)
+        rows[-1].update(
+            b_only=test.b_only,
+            difference=test.count_a / n - test.count_b / n if n else math.nan,
+            p_value=test.p_value,
         )
-    df = pd.DataFrame(rows)
-    df["p_holm"] = holm(df["p_value"].to_numpy()) if len(df) else []
-    df["verdict"] = [
-        (f"{a} better" if r.a_only > r.b_only else f"{b} better")
-        if r.p_holm < ALPHA
-        else "no significant difference"
-        for r in df.itertuples()
-    ]
+    df = with_holm(pd.DataFrame(rows))
+    df["verdict"] = [verdict(a, b, r.a_only, r.b_only, r.p_holm) for r in df.itertuples()]
     return df
 
 
@@ -146,8 +132,8 @@ def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
             str(r.a_only),
             str(r.b_only),
             f"{100 * r.difference:+.1f}",
-            _fmt_p(r.p_value),
-            _fmt_p(r.p_holm),
+            fmt_p(r.p_value),
+            fmt_p(r.p_holm),
             r.verdict,
         ]
         for r in df.itertuples()
@@ -201,9 +187,7 @@ def filter_ratios(m: MapData) -> pd.DataFrame:
             row["p_value"] = _wilcoxon_p(d)
             rows.append(row)
     df = pd.DataFrame(rows)
-    if len(df):
-        df["p_holm"] = holm(df["p_value"].to_numpy())
-    return df
+    return with_holm(df) if len(df) else df
 
 
 def _filter_section(m: MapData) -> Section:
@@ -220,7 +204,7 @@ def _filter_section(m: MapData) -> Section:
                 f"{r.smf_rmse_pos:.4f}",
                 f"{r.ukf_rmse_pos:.4f}",
                 *(f"{getattr(r, f'ratio_{st}'):.3f}" for st in STATES),
-                _fmt_p(r.p_holm),
+                fmt_p(r.p_holm),
                 verdict,
             ]
         )

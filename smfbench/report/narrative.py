@@ -8,37 +8,34 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from typing import NamedTuple
 
-from smfbench.report.data import FilterStudy, Loaded, NavStudy
+from smfbench.analysis.rates import ALPHA
+from smfbench.report.data import Loaded, NavStudy
+from smfbench.report.findings import (
+    PRESETS,
+    STATES,
+    containment,
+    counts,
+    failure_phrases,
+    family_studies,
+    filter_rows,
+    label,
+    map_causes,
+    outcomes,
+    paired_on,
+    paper_scenes,
+    payoff_tests,
+    pct,
+    safety_phrase,
+    safety_totals_of,
+    success_rate,
+    zono_studies,
+)
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
-from smfbench.report.sections import OUTCOMES, _all_controllers, _fmt_p, _paired_tests, _rates
-from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none
+from smfbench.report.sections import _all_controllers, _paired_tests, _rates, fmt_p
+from smfbench.store.stats import holm, pearson_or_none
 
-PRESETS = ("smf_mpc", "ukf_mpc", "r_mpc")
-FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
-ZONO_SET = {"smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"}  # the zonotope comparison (issue 13)
-SMF_TYPE = ("smf_mpc", "smf_zono_mpc", "smf_mpc_omne")
-ALPHA = 0.05
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
-STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
-
-
-def _pct(k: int, n: int) -> str:
-    return f"{100.0 * k / n:.0f}%" if n else "-"
-
-
-def _collisions(k: int) -> str:
-    return f"{k} collision" if k == 1 else f"{k} collisions"
-
-
-def _p(p: float) -> str:
-    return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
-
-
-def _rate(study: NavStudy, name: str) -> float:
-    k, n, _, _ = _rates(study)[name]
-    return k / n if n else math.nan
 
 
 def _mean(study: NavStudy, name: str, column: str) -> float:
@@ -46,92 +43,24 @@ def _mean(study: NavStudy, name: str, column: str) -> float:
     return float(t.loc[t["controller"] == name, column].mean())
 
 
-def _paper_scenes(loaded: Loaded) -> list[NavStudy]:
-    """Navigation studies that run exactly the three presets (the paper's comparison)."""
-    return [s for s in loaded.navigation if set(s.controllers) == set(PRESETS)]
-
-
-def _meas_type(study: NavStudy) -> str:
-    return str(study.meta.get("config", {}).get("noise", {}).get("measurement", {}).get("type"))
-
-
-def _family_studies(loaded: Loaded) -> list[NavStudy]:
-    """Navigation studies (and sweep points) under the bounded non-white families."""
-    out = [s for s in loaded.navigation if _meas_type(s) in FAMILIES]
-    for sw in loaded.sweeps:
-        out += [p.study for p in sw.points if _meas_type(p.study) in FAMILIES]
-    return out
-
-
-def _zono_studies(loaded: Loaded) -> list[NavStudy]:
-    """Studies (and sweep points) comparing SMF-MPC on both sets with UKF-MPC and R-MPC."""
-    out = [s for s in loaded.navigation if set(s.controllers) == ZONO_SET]
-    for sw in loaded.sweeps:
-        out += [p.study for p in sw.points if set(p.study.controllers) == ZONO_SET]
-    return out
-
-
 def _ablations(loaded: Loaded) -> list[NavStudy]:
-    special = {id(s) for s in _family_studies(loaded) + _zono_studies(loaded)}
+    special = {id(s) for s in family_studies(loaded) + zono_studies(loaded)}
     return [
         s for s in loaded.navigation if set(s.controllers) != set(PRESETS) and id(s) not in special
     ]
-
-
-def _label(study: NavStudy) -> str:
-    """The study's folder, with its sweep's folder for a sweep point."""
-    parent = study.path.parent
-    if (parent / "sweep.json").is_file() or (parent / "map.json").is_file():
-        return f"{parent.name}/{study.path.name}"
-    return study.label
-
-
-def _counts(study: NavStudy, name: str) -> tuple[int, int, int]:
-    """(reached, collisions, n) of one controller."""
-    grp = study.trials[study.trials["controller"] == name]
-    return int(grp["success"].sum()), int((grp["outcome"] == "collision").sum()), len(grp)
-
-
-def _paired(study: NavStudy, a: str, b: str, column: str, value) -> tuple[int, int, float]:
-    """Exact McNemar on the paired indicator `column == value` of controllers a and b."""
-    t = study.trials
-    wide = (
-        t.assign(flag=t[column] == value)
-        .pivot_table(index="trial", columns="controller", values="flag", aggfunc="first")[[a, b]]
-        .dropna()
-    )
-    return paired_mcnemar(wide[a].astype(bool).to_numpy(), wide[b].astype(bool).to_numpy())
-
-
-def _filter_rows(study: FilterStudy) -> list[tuple[str, dict, dict]]:
-    """(noise, SMF row, UKF row) in the config's noise order."""
-    df = study.summary
-    noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
-    out = []
-    for noise in noises:
-        smf = df[(df["filter"] == "smf") & (df["noise"] == noise)]
-        ukf = df[(df["filter"] == "ukf") & (df["noise"] == noise)]
-        if len(smf) and len(ukf):
-            out.append((noise, smf.iloc[0].to_dict(), ukf.iloc[0].to_dict()))
-    return out
 
 
 def filter_bullet(loaded: Loaded) -> str | None:
     """SMF vs UKF estimation error per noise, and where the ellipsoid holds the true state."""
     parts = []
     for study in loaded.filters:
-        rows = _filter_rows(study)
+        rows = filter_rows(study)
         if not rows:
             continue
         wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
         pos = ", ".join(
             f"{float(s['rmse_pos']):.3f} vs {float(u['rmse_pos']):.3f} m {noise}"
             for noise, s, u in rows
-        )
-        contained = ", ".join(
-            f"{noise} {100.0 * float(s['containment_rate']):.0f}%"
-            for noise, s, _ in rows
-            if s.get("containment_rate") == s.get("containment_rate")
         )
         many = len(loaded.filters) > 1
         lead = f"*Filter study* (`{study.path.name}`)." if many else "*Filter study.*"
@@ -145,20 +74,19 @@ def filter_bullet(loaded: Loaded) -> str | None:
         parts.append(
             f"- {lead} The SMF centre has the lower RMSE in {wins} of {len(rows) * len(STATES)} "
             f"(state, noise) pairs; position RMSE SMF vs UKF: {pos}. Share of steps with the true "
-            f"state in the SMF ellipsoid: {contained} (the guarantee holds where the noise is "
-            f"truly bounded: uniform).{why}"
+            f"state in the SMF ellipsoid: {containment(rows)}.{why}"
         )
     return "\n".join(parts) or None
 
 
 def navigation_bullet(loaded: Loaded) -> str | None:
     """Success rates of the presets per scene, clearance, and SMF-MPC's failures."""
-    scenes = _paper_scenes(loaded)
+    scenes = paper_scenes(loaded)
     if not scenes:
         return None
     ctrls = [c for c in PRESETS if all(c in s.controllers for s in scenes)]
     rates = "; ".join(
-        f"{s.label} " + " / ".join(_pct(*_rates(s)[c][:2]) for c in ctrls) for s in scenes
+        f"{s.label} " + " / ".join(pct(*_rates(s)[c][:2]) for c in ctrls) for s in scenes
     )
     clear = []
     for c in ctrls:
@@ -168,24 +96,25 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
         f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
     )
-    worst = min(scenes, key=lambda s: (_rate(s, "smf_mpc"), s.label))
-    if "smf_mpc" in ctrls and _rate(worst, "smf_mpc") < 1.0:
-        grp = worst.trials[worst.trials["controller"] == "smf_mpc"]
+    smf, ukf = PRESETS[:2]
+    worst = min(scenes, key=lambda s: (success_rate(s, smf), s.label))
+    if smf in ctrls and success_rate(worst, smf) < 1.0:
+        grp = worst.trials[worst.trials["controller"] == smf]
         fails = ", ".join(
-            f"{int((grp['outcome'] == k).sum())} {v}"
-            for k, v in OUTCOMES.items()
-            if k != "reached" and (grp["outcome"] == k).any()
+            outcomes(int((grp["outcome"] == k).sum()), k)
+            for k in ("collision", "timeout", "out_of_bounds", "error")
+            if (grp["outcome"] == k).any()
         )
         text += f" SMF-MPC's worst scene is {worst.label} ({fails})"
-        counts = grp["outcome"].value_counts()
-        if counts.drop("reached", errors="ignore").idxmax() == "timeout":
+        tally = grp["outcome"].value_counts()
+        if tally.drop("reached", errors="ignore").idxmax() == "timeout":
             text += ", mostly timeouts"
         tests = _paired_tests(worst)
         adj = holm([t["p_value"] for t in tests])
         for t, p_holm in zip(tests, adj, strict=True):
-            if {t["controller_a"], t["controller_b"]} == {"smf_mpc", "ukf_mpc"}:
+            if {t["controller_a"], t["controller_b"]} == {smf, ukf}:
                 text += (
-                    f"; exact McNemar p = {_p(t['p_value'])} (Holm {_p(float(p_holm))}) "
+                    f"; exact McNemar p = {fmt_p(t['p_value'])} (Holm {fmt_p(float(p_holm))}) "
                     f"against UKF-MPC"
                 )
         text += "."
@@ -194,18 +123,18 @@ def navigation_bullet(loaded: Loaded) -> str | None:
 
 def paper_claims_bullet(loaded: Loaded) -> str | None:
     """The paper's navigation claims, each marked as reproduced or not by the stored scenes."""
-    scenes = {s.label: s for s in _paper_scenes(loaded)}
+    scenes = {s.label: s for s in paper_scenes(loaded)}
     claims = []
     mixed = scenes.get("mixed")
     if mixed is not None:
-        smf = _rate(mixed, "smf_mpc")
-        worst = min(PRESETS, key=lambda c: (_rate(mixed, c), c))
+        smf = success_rate(mixed, PRESETS[0])
+        worst = min(PRESETS, key=lambda c: (success_rate(mixed, c), c))
         claims.append(
             f"SMF-MPC above {PAPER_SMF_MIXED:.0%} under mixed noise: "
             f"{'yes' if smf > PAPER_SMF_MIXED else 'no'} ({smf:.0%}); UKF-MPC degrades most: "
-            f"{'yes' if worst == 'ukf_mpc' else f'no ({worst} does)'}"
+            f"{'yes' if worst == PRESETS[1] else f'no ({worst} does)'}"
         )
-    pts = [(s.kl, _rate(s, "ukf_mpc")) for s in scenes.values() if s.kl is not None]
+    pts = [(s.kl, success_rate(s, PRESETS[1])) for s in scenes.values() if s.kl is not None]
     if len(pts) >= 2:
         r = pearson_or_none([k for k, _ in pts], [v for _, v in pts])
         rates = sorted({f"{v:.0%}" for _, v in pts})
@@ -230,13 +159,13 @@ def sweep_bullet(loaded: Loaded) -> str | None:
         ctrls = _all_controllers(studies)
         per = []
         for c in ctrls:
-            seq = [_pct(*_rates(s)[c][:2]) if c in s.controllers else "-" for s in studies]
+            seq = [pct(*_rates(s)[c][:2]) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
         kl = [s.kl for s in studies]
         corr = []
         if all(k is not None and math.isfinite(k) for k in kl):  # adversarial: KL infinite
             for c in ctrls:
-                rates = [_rate(s, c) if c in s.controllers else math.nan for s in studies]
+                rates = [success_rate(s, c) if c in s.controllers else math.nan for s in studies]
                 if any(r != r for r in rates):
                     continue
                 r = pearson_or_none(kl, rates)
@@ -255,14 +184,14 @@ def ablation_bullet(loaded: Loaded) -> str | None:
     parts = []
     for s in _ablations(loaded):
         cells = []
-        for c in sorted(s.controllers, key=lambda c: (-_rate(s, c), c)):
+        for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
             k, n, _, _ = _rates(s)[c]
             grp = s.trials[s.trials["controller"] == c]
             fails = grp.loc[grp["outcome"] != "reached", "outcome"].value_counts()
-            cell = f"{c} {_pct(k, n)}"
+            cell = f"{c} {pct(k, n)}"
             if len(fails):
                 top = str(sorted(fails.items(), key=lambda kv: (-kv[1], kv[0]))[0][0])
-                cell += f" ({int(fails[top])} {OUTCOMES.get(top, top)})"
+                cell += f" ({outcomes(int(fails[top]), top)})"
             cells.append(cell)
         parts.append(f"- *Ablation* (`{s.label}`): {', '.join(cells)}.")
     return "\n".join(parts) or None
@@ -270,16 +199,16 @@ def ablation_bullet(loaded: Loaded) -> str | None:
 
 def families_bullet(loaded: Loaded) -> str | None:
     """Safety (collisions) and liveness (reached) per controller under bias, drift, adversarial."""
-    studies = _family_studies(loaded)
+    studies = family_studies(loaded)
     if not studies:
         return None
     parts = []
     for s in studies:
         cells = []
         for c in s.controllers:
-            k, col, n = _counts(s, c)
-            cells.append(f"{c} {_pct(k, n)} reached, {_pct(col, n)} collided")
-        parts.append(f"`{_label(s)}`: {'; '.join(cells)}")
+            k, col, n = counts(s, c)
+            cells.append(f"{c} {pct(k, n)} reached, {pct(col, n)} collided")
+        parts.append(f"`{label(s)}`: {'; '.join(cells)}")
     return (
         "- *Bounded noise that is not white* (navigation; liveness = reached the goal, safety = "
         "never collided, reported apart): " + ". ".join(parts) + "."
@@ -313,15 +242,15 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
                 f"x half-width ellipsoid vs zonotope): " + "; ".join(rows)
             )
     nav = []
-    for s in _zono_studies(loaded):
+    for s in zono_studies(loaded):
         cells = []
         for c in ("smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"):
-            k, col, n = _counts(s, c)
-            cells.append(f"{c} {_pct(k, n)}" + (f" ({col} collisions)" if col else ""))
-        a_only, b_only, p = _paired(s, "smf_zono_mpc", "smf_mpc", "success", True)
+            k, col, n = counts(s, c)
+            cells.append(f"{c} {pct(k, n)}" + (f" ({outcomes(col, 'collision')})" if col else ""))
+        t = paired_on(s, "smf_zono_mpc", "smf_mpc")
         nav.append(
-            f"`{_label(s)}` {', '.join(cells)}; zonotope vs ellipsoid McNemar "
-            f"{a_only}:{b_only}, p = {_p(p)}"
+            f"`{label(s)}` {', '.join(cells)}; zonotope vs ellipsoid McNemar "
+            f"{t.a_only}:{t.b_only}, p = {fmt_p(t.p_value)}"
         )
     if nav:
         parts.append("navigation (success): " + "; ".join(nav))
@@ -392,31 +321,16 @@ def map_bullet(loaded: Loaded) -> str | None:
 
 
 def causes_bullet(loaded: Loaded) -> str | None:
-    """Per stored map with causes tables: each controller's leading cause per failure kind."""
-    import pandas as pd
-
-    from smfbench.report.causes import load_causes
-
+    """Per stored map with causes tables: how each controller replayed fails, its leading cause
+    per failure outcome (findings.failure_phrases)."""
     parts = []
     for m in loaded.map_data():
-        if m.kind == "filter":
+        if m.kind == "filter" or m.is_frontier:
             continue
-        tables = [t for t in (load_causes(c.study.path) for c in m.cells) if t is not None]
-        if not tables:
+        causes = map_causes(m)
+        if causes is None or causes.empty:
             continue
-        df = pd.concat(tables, ignore_index=True)
-        if df.empty:
-            continue
-        per = []
-        for ctrl, grp in df.groupby("controller", sort=True):
-            kinds = []
-            for outcome, g in grp.groupby("outcome", sort=True):
-                vc = g["cause"].value_counts()
-                top = sorted(vc.items(), key=lambda kv: (-kv[1], kv[0]))[0]
-                what = {"out_of_bounds": "exits from the workspace"}.get(outcome, f"{outcome}s")
-                kinds.append(f"{len(g)} {what}, most {top[0]} ({_pct(int(top[1]), len(g))})")
-            other = int((grp["cause"] == "other").sum())
-            per.append(f"{ctrl}: " + ", ".join(kinds) + f"; `other` {_pct(other, len(grp))}")
+        per = failure_phrases(m, sorted(set(causes["controller"])))
         parts.append(f"`{m.path.name}` ({len(m.cells)} cells) " + "; ".join(per))
     if not parts:
         return None
@@ -440,45 +354,6 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
     return f" ({', '.join(chosen)})"
 
 
-class PayoffTest(NamedTuple):
-    """One paired comparison of an SMF-type controller with UKF-MPC in one setting."""
-
-    label: str
-    study: NavStudy
-    controller: str
-    what: str  # "fewer collisions" | "more arrivals"
-    a_only: int
-    b_only: int
-    p_value: float
-    smf_better: bool
-
-
-def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
-    """Every stored setting's paired tests of an SMF-type controller against UKF-MPC, on
-    collisions and on arrivals (exact McNemar), and their Holm adjustment over all of them."""
-    settings = list(loaded.navigation)
-    for sw in loaded.sweeps:
-        settings += [p.study for p in sw.points]
-    for m in loaded.map_data():
-        if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
-            settings += [c.study for c in m.cells]
-    tests = []
-    for s in settings:
-        if "ukf_mpc" not in s.controllers:
-            continue
-        for c in (c for c in SMF_TYPE if c in s.controllers):
-            for what, column, value, good in (
-                ("fewer collisions", "outcome", "collision", False),
-                ("more arrivals", "success", True, True),
-            ):
-                a_only, b_only, p = _paired(s, c, "ukf_mpc", column, value)
-                smf_better = (a_only > b_only) if good else (a_only < b_only)
-                tests.append(PayoffTest(_label(s), s, c, what, a_only, b_only, p, smf_better))
-    if not tests:
-        return None
-    return tests, [float(q) for q in holm([t.p_value for t in tests])]
-
-
 def payoff_bullet(loaded: Loaded) -> str | None:
     """Where set-membership pays off: every stored setting where an SMF-type controller is
     significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
@@ -488,7 +363,7 @@ def payoff_bullet(loaded: Loaded) -> str | None:
     tests, adj = found
     wins = [
         f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
-        f"UKF-MPC {t.b_only}, Holm p = {_p(q)})"
+        f"UKF-MPC {t.b_only}, Holm p = {fmt_p(q)})"
         for t, q in zip(tests, adj, strict=True)
         if t.smf_better and q < ALPHA
     ]
@@ -527,7 +402,7 @@ def frontier_bullet(loaded: Loaded) -> str | None:
             note = resolution_note(verdicts, b).removesuffix(".")
             parts.append(
                 f"`{m.path.name}` at a {100 * b:g}% collision budget: "
-                + "; ".join(v.summary(_fmt_p) for v in verdicts)
+                + "; ".join(v.summary() for v in verdicts)
                 + (f" ({note[0].lower() + note[1:]})" if note else "")
             )
     if not parts:
@@ -541,7 +416,7 @@ def frontier_bullet(loaded: Loaded) -> str | None:
 def certified_bullet(loaded: Loaded) -> str | None:
     """Per stored certified frontier: per setting the certified controllers at their chosen
     scales, the held-out verdict, or how many exceed the budget and how many are unresolved."""
-    from smfbench.analysis.certify import pct
+    from smfbench.analysis.certify import pct as pct_of
     from smfbench.report.certified import choices_frame, points_frame, verdict_frame
 
     parts = []
@@ -564,12 +439,12 @@ def certified_bullet(loaded: Loaded) -> str | None:
             tail = ""
             if v is not None:
                 tail = (
-                    f"; {v.best} arrives most, significantly (Holm p = {_fmt_p(v.p_holm)})"
+                    f"; {v.best} arrives most, significantly (Holm p = {fmt_p(v.p_holm)})"
                     if v.significant
-                    else f"; no significant difference in arrivals (Holm p = {_fmt_p(v.p_holm)})"
+                    else f"; no significant difference in arrivals (Holm p = {fmt_p(v.p_holm)})"
                 )
             per.append(f"{c.setting(ix)}: certified {names}{tail}")
-        budget = pct(c.spec["design"]["budget"])
+        budget = pct_of(c.spec["design"]["budget"])
         parts.append(f"`{c.path.name}` at {budget}: " + "; ".join(per))
     if not parts:
         return None
@@ -582,38 +457,24 @@ def certified_bullet(loaded: Loaded) -> str | None:
 def safety_bullet(loaded: Loaded) -> str | None:
     """Per stored map with controllers behind the safety filter: their collisions and arrivals
     over the bounded cells (where the certificate is a proof) and over the others, beside their
-    unfiltered selves on the same trials."""
-    from smfbench.report.safety_sections import before_lapse_note, safety_rows
-    from smfbench.store.stats import wilson_interval
-
+    unfiltered twins on the same trials (findings.safety_phrase)."""
     parts = []
     for m in loaded.map_data():
-        df = safety_rows(m)
+        df = safety_totals_of(m)
         if df.empty:
             continue
         groups = []
         for bounded, what in ((True, "bounded cells"), (False, "Cells outside the bounds")):
             sub = df[df["bounded"] == bounded]
-            if sub.empty:
-                continue
-            per = []
-            for ctrl, g in sub.groupby("controller", sort=False):
-                n, k = int(g["n"].sum()), int(g["collisions"].sum())
-                hi = wilson_interval(k, n)[1]
-                text = (
-                    f"{ctrl} {_collisions(k)} in {n} episodes (Wilson upper {100 * hi:.1f}%"
-                    f"{before_lapse_note(g)}), reached {_pct(int(g['reached'].sum()), n)}"
-                )
-                if bool(g["filtered"].iloc[0]):
-                    text += f", lapsed in {_pct(int(g['lapsed_trials'].sum()), n)} of the trials"
-                per.append(text)
-            groups.append(f"{what} ({sub['cell'].nunique()}): " + "; ".join(per))
+            if len(sub):
+                per = "; ".join(safety_phrase(r) for r in sub.itertuples())
+                groups.append(f"{what} ({int(sub['cells'].max())}): {per}")
         parts.append(f"`{m.path.name}` " + ". ".join(groups))
     if not parts:
         return None
     return (
-        "- *Behind the safety filter* (safety = collisions from the true trajectories, liveness "
-        "= arrivals, docs/safety.md): " + ". ".join(parts) + "."
+        "- *Behind the safety filter* (safety = collisions from the true trajectories with their "
+        "Wilson 95% upper bound, liveness = arrivals, docs/safety.md): " + ". ".join(parts) + "."
     )
 
 

@@ -10,140 +10,59 @@ import math
 
 import pandas as pd
 
+from smfbench.analysis.rates import with_holm
+from smfbench.analysis.safety import (
+    against_base,
+    against_other_model,
+    filtered_with_base,
+    is_bounded,
+    safety_summary,
+)
 from smfbench.report.data import MapData
 from smfbench.report.map_sections import _short, value_label
-from smfbench.report.sections import Section, _fmt_p
-from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
-
-SAFE_SUFFIX = "_safe"
-BOUNDED = ("uniform", "bias", "drift", "adversarial", "none")  # |noise| <= its bound, always
+from smfbench.report.sections import Section, fmt_p
 
 
-def filtered_controllers(m: MapData) -> list[str]:
-    """The controllers of a navigation map that run behind the safety filter."""
-    if m.kind == "filter":
+def filter_pairs(m: MapData) -> list[tuple[str, str | None]]:
+    """(filtered controller, its unfiltered twin) of a navigation map, from the facts."""
+    if m.kind == "filter" or not any("safety_overrides" in c.study.trials for c in m.cells):
         return []
-    names: list[str] = []
-    for c in m.cells:
-        t = c.study.trials
-        if "safety_overrides" not in t:
-            continue
-        names += [n for n in c.study.controllers if n.endswith(SAFE_SUFFIX) and n not in names]
-    return names
+    names = list(dict.fromkeys(n for c in m.cells for n in c.study.controllers))
+    return filtered_with_base(m.facts, names)
 
 
-def is_bounded(cell_meta: dict) -> bool:
-    """Whether a cell's process and measurement noise stay within their bounds at every step
-    (where the set-based certificate is a proof)."""
-    noise = cell_meta.get("config", {}).get("noise", {})
-    kinds = [noise.get(k, {}).get("type", "uniform") for k in ("process", "measurement")]
-    return all(k in BOUNDED for k in kinds)
-
-
-def after_lapse(g: pd.DataFrame) -> pd.Series:
-    """Per trial: whether its deciding step came after the filter's first uncertified input."""
-    lapse = pd.to_numeric(g["safety_lapse_step"], errors="coerce")
-    return lapse.notna() & (g["steps"] > lapse)
-
-
-def before_lapse_note(rows: pd.DataFrame) -> str:
-    """ "; N before a lapse of its certificate" for a filtered controller's safety_rows rows (its
-    collisions while a certificate covered every step), "" for an unfiltered one."""
-    if not bool(rows["filtered"].iloc[0]):
-        return ""
-    before = int(rows["collisions"].sum() - rows["collisions_after_lapse"].sum())
-    return f"; {before} before a lapse of its certificate"
+def _per_cell(m: MapData, frame_of) -> pd.DataFrame:
+    """frame_of(cell trials, pairs) for every cell, with its x, y, name and boundedness first."""
+    pairs = filter_pairs(m) if not m.is_frontier else []
+    frames = []
+    for c in m.cells if pairs else []:
+        df = frame_of(c.study.trials, pairs)
+        lead = {"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name}
+        frames.append(pd.concat([pd.DataFrame(lead, index=df.index), df], axis=1))
+        frames[-1].insert(3, "bounded", is_bounded(c.study.meta.get("config", {})))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
 def safety_rows(m: MapData) -> pd.DataFrame:
-    """Per cell and controller behind the filter (and its unfiltered self, where the cell has
-    it): episodes, collisions, Wilson upper bound, collisions after a lapse, arrivals,
-    timeouts, exits, mean overrides, longest run of overrides, trials with a lapse. Empty for a
-    frontier: its cells are tunings, each scale its own controller (report/frontier.py)."""
-    rows = []
-    names = filtered_controllers(m) if not m.is_frontier else []
-    for c in m.cells if names else []:
-        t = c.study.trials
-        for name in names:
-            for ctrl, filtered in ((name, True), (name.removesuffix(SAFE_SUFFIX), False)):
-                g = t[t["controller"] == ctrl]
-                if g.empty:
-                    continue
-                col = g["outcome"] == "collision"
-                n, k = len(g), int(col.sum())
-                rows.append(
-                    {
-                        "x": c.x,
-                        "y": c.y,
-                        "cell": c.name,
-                        "bounded": is_bounded(c.study.meta),
-                        "controller": ctrl,
-                        "filtered": filtered,
-                        "n": n,
-                        "collisions": k,
-                        "collision_hi": wilson_interval(k, n)[1],
-                        "collisions_after_lapse": int((col & after_lapse(g)).sum())
-                        if filtered
-                        else None,
-                        "reached": int((g["outcome"] == "reached").sum()),
-                        "timeout": int((g["outcome"] == "timeout").sum()),
-                        "out_of_bounds": int((g["outcome"] == "out_of_bounds").sum()),
-                        "overrides_mean": float(g["safety_overrides"].mean()) if filtered else None,
-                        "max_run": int(g["safety_max_run"].max()) if filtered else None,
-                        "lapsed_trials": int(g["safety_lapse_step"].notna().sum())
-                        if filtered
-                        else None,
-                    }
-                )
-    return pd.DataFrame(rows)
+    """Per cell, every controller behind the filter and its unfiltered twin: safety_summary.
+    Empty for a frontier: its cells are tunings, each scale its own controller."""
+    return _per_cell(m, safety_summary)
 
 
 def pair_rows(m: MapData) -> pd.DataFrame:
-    """Per cell, each filtered controller against its unfiltered self on the trials both ran:
-    arrivals and collisions of each, the exact McNemar test of each, Holm over the rows."""
-    rows = []
-    names = filtered_controllers(m)
-    for c in m.cells if names else []:
-        t = c.study.trials
-        for name in names:
-            base = name.removesuffix(SAFE_SUFFIX)
-            if not {name, base} <= set(t["controller"]):
-                continue
-            wide = (
-                t[t["controller"].isin([name, base])]
-                .pivot_table(
-                    index="trial", columns="controller", values="outcome", aggfunc="first"
-                )[[name, base]]
-                .dropna()
-            )
-            a, b = wide[name], wide[base]
-            ra, rb = (a == "reached").to_numpy(), (b == "reached").to_numpy()
-            ca, cb = (a == "collision").to_numpy(), (b == "collision").to_numpy()
-            _, _, p_reach = paired_mcnemar(ra, rb)
-            _, _, p_coll = paired_mcnemar(ca, cb)
-            rows.append(
-                {
-                    "x": c.x,
-                    "y": c.y,
-                    "cell": c.name,
-                    "filtered": name,
-                    "unfiltered": base,
-                    "pairs": len(wide),
-                    "reached_filtered": int(ra.sum()),
-                    "reached_unfiltered": int(rb.sum()),
-                    "p_reached": p_reach,
-                    "collisions_filtered": int(ca.sum()),
-                    "collisions_unfiltered": int(cb.sum()),
-                    "p_collisions": p_coll,
-                    "timeout_filtered": int((a == "timeout").sum()),
-                    "timeout_unfiltered": int((b == "timeout").sum()),
-                }
-            )
-    df = pd.DataFrame(rows)
+    """Per cell, each filtered controller against its unfiltered twin (against_base), Holm over
+    the rows on arrivals and on collisions apart."""
+    df = _per_cell(m, against_base).drop(columns=["bounded"], errors="ignore")
     if len(df):
-        df["p_reached_holm"] = holm(df["p_reached"].to_numpy())
-        df["p_collisions_holm"] = holm(df["p_collisions"].to_numpy())
+        df = with_holm(
+            with_holm(df, "p_reached", "p_reached_holm"), "p_collisions", "p_collisions_holm"
+        )
     return df
+
+
+def before_lapse_note(filtered: bool, before: int | None) -> str:
+    """ "; N before a lapse of its certificate" for a filtered controller, "" for another."""
+    return f"; {before} before a lapse of its certificate" if filtered else ""
 
 
 def process_model(m: MapData) -> str:
@@ -185,53 +104,22 @@ def additive_twin(m: MapData, maps: list[MapData]) -> MapData | None:
 
 def motion_rows(m: MapData, twin: MapData) -> pd.DataFrame:
     """Per cell, every controller of the motion map under `motion` against itself under
-    `additive` (the twin map) on the trials both ran: arrivals (exact McNemar), collisions and
-    trials with a lapse of each; Holm over the rows on arrivals."""
-    rows = []
+    `additive` (the twin map) on the trials both ran (against_other_model); Holm over the rows
+    on arrivals."""
+    frames = []
     other = {c.name: c for c in twin.cells}
-    behind = set(filtered_controllers(m))
+    behind = {n for n, _ in filter_pairs(m)}
     for c in m.cells:
         if c.name not in other:
             continue
-        tm, ta = c.study.trials, other[c.name].study.trials
-        for ctrl in c.study.controllers:
-            gm = tm[tm["controller"] == ctrl].set_index("trial")
-            ga = ta[ta["controller"] == ctrl].set_index("trial")
-            common = gm.index.intersection(ga.index)
-            if common.empty:
-                continue
-            gm, ga = gm.loc[common], ga.loc[common]
-            rm, ra = (
-                (gm["outcome"] == "reached").to_numpy(),
-                (ga["outcome"] == "reached").to_numpy(),
-            )
-            _, _, p = paired_mcnemar(rm, ra)
-            filtered = ctrl in behind
-            rows.append(
-                {
-                    "x": c.x,
-                    "y": c.y,
-                    "cell": c.name,
-                    "bounded": is_bounded(c.study.meta),
-                    "controller": ctrl,
-                    "pairs": len(common),
-                    "reached_motion": int(rm.sum()),
-                    "reached_additive": int(ra.sum()),
-                    "p_reached": p,
-                    "collisions_motion": int((gm["outcome"] == "collision").sum()),
-                    "collisions_additive": int((ga["outcome"] == "collision").sum()),
-                    "lapsed_motion": int(gm["safety_lapse_step"].notna().sum())
-                    if filtered
-                    else None,
-                    "lapsed_additive": int(ga["safety_lapse_step"].notna().sum())
-                    if filtered
-                    else None,
-                }
-            )
-    df = pd.DataFrame(rows)
-    if len(df):
-        df["p_reached_holm"] = holm(df["p_reached"].to_numpy())
-    return df
+        df = against_other_model(
+            c.study.trials, other[c.name].study.trials, c.study.controllers, behind
+        )
+        lead = pd.DataFrame({"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name})
+        lead["bounded"] = is_bounded(c.study.meta.get("config", {}))
+        frames.append(pd.concat([lead, df], axis=1))
+    df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    return with_holm(df, "p_reached", "p_reached_holm") if len(df) else df
 
 
 def motion_section(m: MapData, maps: list[MapData]) -> list[Section]:
@@ -250,7 +138,7 @@ def motion_section(m: MapData, maps: list[MapData]) -> list[Section]:
             "yes" if r.bounded else "no",
             str(r.pairs),
             f"{r.reached_motion} / {r.reached_additive}",
-            _fmt_p(r.p_reached_holm),
+            fmt_p(r.p_reached_holm),
             f"{r.collisions_motion} / {r.collisions_additive}",
             "-"
             if r.lapsed_motion is None
@@ -351,9 +239,9 @@ def safety_sections(m: MapData, maps: list[MapData] | None = None) -> list[Secti
             f"{r.filtered} vs {r.unfiltered}",
             str(r.pairs),
             f"{r.reached_filtered} / {r.reached_unfiltered}",
-            _fmt_p(r.p_reached_holm),
+            fmt_p(r.p_reached_holm),
             f"{r.collisions_filtered} / {r.collisions_unfiltered}",
-            _fmt_p(r.p_collisions_holm),
+            fmt_p(r.p_collisions_holm),
             f"{r.timeout_filtered} / {r.timeout_unfiltered}",
         ]
         for r in pairs.itertuples()

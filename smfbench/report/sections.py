@@ -10,17 +10,11 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 
+from smfbench.analysis.rates import ALPHA, count_rate, paired, verdict
 from smfbench.report.data import STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import (
-    holm,
-    mean_ci,
-    paired_mcnemar,
-    pearson_or_none,
-    wilson_interval,
-)
+from smfbench.store.stats import holm, mean_ci, pearson_or_none
 
-ALPHA = 0.05  # significance level of the paired comparisons
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 
@@ -136,7 +130,8 @@ def _nan_to_none(v):
         return v
 
 
-def _fmt_p(p: float) -> str:
+def fmt_p(p: float) -> str:
+    """A p-value as every table and sentence prints it: `0.0123`, `1.0000`, `4.8e-07`."""
     return f"{p:.4f}" if p >= 1e-3 else f"{p:.1e}"
 
 
@@ -162,12 +157,15 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
 
 def _rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
-    out = {}
-    for name in study.controllers:
-        grp = study.trials[study.trials["controller"] == name]
-        k, n = int(grp["success"].sum()), len(grp)
-        out[name] = (k, n, *wilson_interval(k, n))
-    return out
+    t = study.trials
+    return {
+        name: tuple(
+            count_rate(
+                t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
+            )
+        )
+        for name in study.controllers
+    }
 
 
 def _rate_cell(study: NavStudy, name: str) -> str:
@@ -239,26 +237,11 @@ def outcome_section(studies: list[NavStudy]) -> Section:
 
 def _paired_tests(study: NavStudy) -> list[dict]:
     """Exact McNemar test of every pair of a study's controllers, trials paired by index."""
-    by_trial = study.trials.pivot_table(
-        index="trial", columns="controller", values="success", aggfunc="first"
-    )
     out = []
     for a, b in combinations(study.controllers, 2):
-        both = by_trial[[a, b]].dropna()
-        a_only, b_only, p = paired_mcnemar(
-            both[a].astype(bool).to_numpy(), both[b].astype(bool).to_numpy()
-        )
-        out.append(
-            {
-                "scenario": study.label,
-                "controller_a": a,
-                "controller_b": b,
-                "pairs": len(both),
-                "a_only": a_only,
-                "b_only": b_only,
-                "p_value": p,
-            }
-        )
+        t = paired(study.trials, a, b)
+        out.append({"scenario": study.label, "controller_a": a, "controller_b": b})
+        out[-1].update(pairs=t.pairs, a_only=t.a_only, b_only=t.b_only, p_value=t.p_value)
     return out
 
 
@@ -273,13 +256,10 @@ def paired_section(
     for fam in families:
         for t, p_holm in zip(fam, holm([t["p_value"] for t in fam]), strict=True):
             a, b, p = t["controller_a"], t["controller_b"], t["p_value"]
-            if p_holm < ALPHA:
-                verdict = f"{a} better" if t["a_only"] > t["b_only"] else f"{b} better"
-            else:
-                verdict = "no significant difference"
+            said = verdict(a, b, t["a_only"], t["b_only"], float(p_holm))
             row = [t["scenario"], a, b, str(t["pairs"]), str(t["a_only"]), str(t["b_only"])]
-            rows.append([*row, _fmt_p(p), _fmt_p(float(p_holm)), verdict])
-            data.append({**t, "p_holm": float(p_holm), "verdict": verdict})
+            rows.append([*row, fmt_p(p), fmt_p(float(p_holm)), said])
+            data.append({**t, "p_holm": float(p_holm), "verdict": said})
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return Section(
@@ -608,13 +588,11 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
 SET_MARGINS = ("support",)  # margins from a set that holds the truth (SMF)
 
 
-def guarantee_rests_on_margin(entry: dict) -> bool:
-    """Whether a controller's (meta entry's) only guarantee is the set's support value in its
-    margin: set-based and not behind the safety filter, whose certificate uses the whole set at
-    every margin scale. A margin scale below 1 gives that guarantee up."""
-    return str(entry.get("margin", "")) in SET_MARGINS and str(entry.get("safety", "none")) == (
-        "none"
-    )
+def guarantee_rests_on_margin(margin: str, filtered: bool) -> bool:
+    """Whether a controller's only guarantee is the set's support value in its margin (kind
+    `margin`): set-based and not behind the safety filter, whose certificate uses the whole set
+    at every margin scale. A margin scale below 1 gives that guarantee up."""
+    return margin in SET_MARGINS and not filtered
 
 
 def scale_text(scale: float, rests_on_margin: bool) -> str:
@@ -634,7 +612,9 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
             scale = float(e.get("margin_scale", 1.0))
             if scale == 1.0:
                 continue
-            rests = guarantee_rests_on_margin(e)
+            rests = guarantee_rests_on_margin(
+                str(e.get("margin", "")), s.facts[str(e["name"])].filtered
+            )
             given_up = scale < 1 and rests
             rows.append(
                 [

@@ -1,0 +1,256 @@
+"""Frontiers (DESIGN.md 11) as frames: per setting, controller and margin scale the collision and
+arrival rates on all, tuning (even-indexed) and held-out (odd-indexed) trials; the scale chosen
+on the tuning trials at a budget and its held-out rates; the verdict of the best against the
+runner-up on the held-out trials (exact McNemar, Holm over the settings).
+
+Input: the trials of every cell of one frontier in one frame, with columns setting, ix (the
+setting's index), scale, controller, trial, outcome and success.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from smfbench.analysis.certify import cp_upper, trials_needed
+from smfbench.analysis.rates import ALPHA, paired, rate
+from smfbench.store.stats import holm
+
+VERDICT_COLUMNS = (
+    "budget",
+    "setting",
+    "best",
+    "runner_up",
+    "best_only",
+    "runner_up_only",
+    "p_value",
+    "p_holm",
+    "verdict",
+)
+
+
+def split_of(trials: pd.Series) -> np.ndarray:
+    """`tuning` for even trial indices, `held_out` for odd ones."""
+    return np.where(trials.to_numpy() % 2 == 0, "tuning", "held_out")
+
+
+def frontier_points(trials: pd.DataFrame, order: list[str]) -> pd.DataFrame:
+    """One row per (setting, controller, scale, part): n, collisions, arrivals, their rates
+    with Wilson intervals; part is `all`, `tuning` or `held_out` (`order`: the controllers)."""
+    rows = []
+    for (ix, scale), t in trials.groupby(["ix", "scale"], sort=False):
+        t = t.assign(part=split_of(t["trial"]))
+        for ctrl in (c for c in order if c in set(t["controller"])):
+            g = t[t["controller"] == ctrl]
+            for part, sub in (
+                ("all", g),
+                *((p, g[g["part"] == p]) for p in ("tuning", "held_out")),
+            ):
+                col = rate(sub["outcome"] == "collision")
+                arr = rate(sub["success"].astype(bool))
+                rows.append(
+                    {
+                        "setting": t["setting"].iloc[0],
+                        "ix": ix,
+                        "controller": ctrl,
+                        "scale": float(scale),
+                        "part": part,
+                        "n": col.n,
+                        "collisions": col.k,
+                        "arrivals": arr.k,
+                        "collision_rate": col.rate,
+                        "collision_lo": col.lo,
+                        "collision_hi": col.hi,
+                        "collision_upper": cp_upper(col.k, col.n) if col.n else 1.0,
+                        "arrival_rate": arr.rate,
+                        "arrival_lo": arr.lo,
+                        "arrival_hi": arr.hi,
+                    }
+                )
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return df
+    rank = {c: i for i, c in enumerate(dict.fromkeys(df["controller"]))}
+    df = df.sort_values(
+        ["ix", "controller", "scale"], key=lambda s: s.map(rank) if s.name == "controller" else s
+    ).reset_index(drop=True)
+    df["pareto"] = False
+    every = df["part"] == "all"
+    for _, g in df[every].groupby(["setting", "controller"], sort=False):
+        for i, r in g.iterrows():
+            dominated = (
+                (g["collision_rate"] <= r.collision_rate)
+                & (g["arrival_rate"] >= r.arrival_rate)
+                & ((g["collision_rate"] < r.collision_rate) | (g["arrival_rate"] > r.arrival_rate))
+            ).any()
+            df.loc[i, "pareto"] = not dominated
+    return df
+
+
+def choose_scale(tuning: pd.DataFrame, budget: float) -> float | None:
+    """The scale chosen on tuning rows of one controller (columns scale, collision_rate,
+    arrival_rate): highest arrivals among the scales whose observed collision rate is at most
+    the budget, ties to fewer collisions then the larger scale; None when there is none."""
+    ok = tuning[tuning["collision_rate"] <= budget + 1e-12]
+    if ok.empty:
+        return None
+    best = ok.sort_values(
+        ["arrival_rate", "collision_rate", "scale"], ascending=[False, True, False], kind="stable"
+    )
+    return float(best.iloc[0]["scale"])
+
+
+def held_out_arrivals(trials: pd.DataFrame, ix: int, ctrl: str, scale: float | None) -> pd.Series:
+    """Per held-out trial index of setting ix, whether ctrl arrived at scale (all False when
+    no scale was chosen)."""
+    setting = trials[trials["ix"] == ix]
+    first = setting[setting["scale"] == setting["scale"].iloc[0]]
+    idx = sorted(int(i) for i in first["trial"].unique() if int(i) % 2 == 1)
+    if scale is None or math.isnan(scale):  # no scale chosen: it arrives on no trial
+        return pd.Series(False, index=idx)
+    t = setting[setting["scale"] == scale]
+    g = t[(t["controller"] == ctrl) & (t["trial"] % 2 == 1)].set_index("trial")["success"]
+    return g.astype(bool).reindex(idx)
+
+
+def _chosen_row(budget: float, setting: str, ix: int, ctrl: str, gc: pd.DataFrame) -> dict:
+    """One controller at one budget: the scale chosen on its tuning rows of gc (the frontier
+    points of one setting and controller) and the rates of that scale, held out."""
+    tune = gc[gc["part"] == "tuning"]
+    scale = choose_scale(tune, budget)
+    row = {"budget": budget, "setting": setting, "ix": ix, "controller": ctrl, "scale": scale}
+    if scale is None:
+        held = gc[(gc["part"] == "held_out")].iloc[:1]
+        n = int(held["n"].iloc[0]) if len(held) else 0
+        row.update(n_held_out=n, arrivals=0, collisions=None)
+        row.update(arrival_rate=0.0, arrival_lo=0.0, arrival_hi=0.0)
+        row.update(collision_rate=math.nan, tuning_arrival_rate=math.nan)
+        row.update(tuning_collision_rate=math.nan)
+        row.update(held_out_upper=math.nan, certified=False, trials_needed=math.nan)
+        return row
+    h = gc[(gc["part"] == "held_out") & (gc["scale"] == scale)].iloc[0]
+    tr = tune[tune["scale"] == scale].iloc[0]
+    row.update(
+        n_held_out=int(h.n),
+        arrivals=int(h.arrivals),
+        collisions=int(h.collisions),
+        arrival_rate=float(h.arrival_rate),
+        arrival_lo=float(h.arrival_lo),
+        arrival_hi=float(h.arrival_hi),
+        collision_rate=float(h.collision_rate),
+        tuning_arrival_rate=float(tr.arrival_rate),
+        tuning_collision_rate=float(tr.collision_rate),
+        tuning_n=int(tr.n),
+        tuning_collisions=int(tr.collisions),
+        held_out_upper=cp_upper(int(h.collisions), int(h.n)) if int(h.n) else 1.0,
+    )
+    row["certified"] = bool(row["held_out_upper"] <= budget)
+    row["trials_needed"] = trials_needed(int(h.collisions), budget) if budget > 0 else math.nan
+    return row
+
+
+def chosen_rows(points: pd.DataFrame, budgets: list[float]) -> pd.DataFrame:
+    """The scale chosen on the tuning trials for every budget, setting and controller of the
+    points, with its tuning and held-out rates."""
+    return pd.DataFrame(
+        [
+            _chosen_row(budget, setting, ix, ctrl, gc)
+            for budget in budgets
+            for (setting, ix), g in points.groupby(["setting", "ix"], sort=False)
+            for ctrl, gc in g.groupby("controller", sort=False)
+        ]
+    )
+
+
+def at_budget(trials: pd.DataFrame, points: pd.DataFrame, budgets: list[float]) -> pd.DataFrame:
+    """Per (budget, setting, controller): the scale chosen on tuning trials, its tuning and
+    held-out rates (Wilson), and per (budget, setting) the verdict of the paired test."""
+    df = chosen_rows(points, budgets)
+    if df.empty:
+        return df
+    return df.merge(verdicts(trials, df), on=["budget", "setting"], how="left")
+
+
+def ranked_held_out(chosen: pd.DataFrame) -> pd.DataFrame:
+    """Rows of `at_budget` most held-out arrivals first; ties to fewer held-out collisions
+    (none chosen last), then the config's order."""
+    return chosen.sort_values(
+        ["arrival_rate", "collision_rate"],
+        ascending=[False, True],
+        na_position="last",
+        kind="stable",
+    )
+
+
+def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
+    """Per (budget, setting): the best and runner-up on held-out arrivals, the exact McNemar p
+    of the two on the held-out trials, its Holm adjustment over the settings, the verdict."""
+    rows = []
+    for budget, gb in chosen.groupby("budget", sort=False):
+        tests = []
+        for (setting, ix), g in gb.groupby(["setting", "ix"], sort=False):
+            ranked = ranked_held_out(g)
+            if len(ranked) < 2:
+                continue
+            best, second = ranked.iloc[0], ranked.iloc[1]
+            a = held_out_arrivals(trials, ix, best.controller, best.scale).dropna()
+            b = held_out_arrivals(trials, ix, second.controller, second.scale).dropna()
+            both = pd.concat(
+                [
+                    pd.DataFrame({"trial": a.index, "controller": "a", "success": a.to_numpy()}),
+                    pd.DataFrame({"trial": b.index, "controller": "b", "success": b.to_numpy()}),
+                ]
+            )
+            test = paired(both, "a", "b")
+            tests.append((setting, best.controller, second.controller, test))
+        adj = holm([t[-1].p_value for t in tests]) if tests else []
+        for (setting, best, second, test), q in zip(tests, adj, strict=True):
+            rows.append(
+                {
+                    "budget": budget,
+                    "setting": setting,
+                    "best": best,
+                    "runner_up": second,
+                    "best_only": test.a_only,
+                    "runner_up_only": test.b_only,
+                    "p_value": test.p_value,
+                    "p_holm": float(q),
+                    "verdict": best if q < ALPHA else "none significantly",
+                }
+            )
+    return pd.DataFrame(rows, columns=list(VERDICT_COLUMNS))
+
+
+def with_guarantee(
+    points: pd.DataFrame, budgets: list[float], set_based: set[str], unguarded: set[str]
+) -> pd.DataFrame:
+    """As `chosen_rows`, for the set-based controllers only and choosing only among the scales
+    that keep the set's guarantee (at least 1 for the `unguarded` ones, any scale for others)."""
+    kept = ~points["controller"].isin(unguarded) | (points["scale"] >= 1)
+    return chosen_rows(points[points["controller"].isin(set_based) & kept], budgets)
+
+
+def set_minus_covariance(
+    chosen: pd.DataFrame, budget: float, set_based: set[str], covariance_based: set[str]
+) -> pd.DataFrame:
+    """Per setting: the best set-based and the best covariance-based held-out arrival rate at
+    the budget and their difference (NaN where a family is absent)."""
+    rows = []
+    for (setting, ix), g in chosen[chosen["budget"] == budget].groupby(["setting", "ix"]):
+        best = {}
+        for name, family in (("set", set_based), ("covariance", covariance_based)):
+            sub = g[g["controller"].isin(family)]
+            best[name] = float(sub["arrival_rate"].max()) if len(sub) else math.nan
+        rows.append(
+            {
+                "setting": setting,
+                "ix": ix,
+                "iy": 0,
+                "best_set_based": best["set"],
+                "best_covariance_based": best["covariance"],
+                "difference": best["set"] - best["covariance"],
+            }
+        )
+    return pd.DataFrame(rows)

@@ -1,0 +1,106 @@
+"""Rates with Wilson intervals and the paired exact McNemar test on trials paired by index,
+Holm-adjusted over a family: DataFrame in, DataFrame (or numbers) out, one implementation each."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
+
+ALPHA = 0.05  # significance level of every paired comparison
+
+# what a trial is counted for: a column that holds booleans, or a rule on the trials
+Flag = str | Callable[[pd.DataFrame], pd.Series]
+
+
+def flag_of(trials: pd.DataFrame, flag: Flag) -> pd.Series:
+    """The boolean per trial that `flag` names: `success`, `collision`, `reached`, ... (an
+    outcome), another boolean column, or a rule on the trials."""
+    if callable(flag):
+        return flag(trials).astype(bool)
+    if flag == "success":
+        return trials["success"].astype(bool)
+    if flag in trials.columns:
+        return trials[flag].astype(bool)
+    return trials["outcome"] == flag
+
+
+class Rate(NamedTuple):
+    """k of n, the rate and its Wilson 95% interval."""
+
+    k: int
+    n: int
+    lo: float
+    hi: float
+
+    @property
+    def rate(self) -> float:
+        return self.k / self.n if self.n else math.nan
+
+
+def count_rate(k: int, n: int) -> Rate:
+    """k of n with its Wilson 95% interval."""
+    k, n = int(k), int(n)
+    return Rate(k, n, *wilson_interval(k, n))
+
+
+def rate(mask: pd.Series | np.ndarray) -> Rate:
+    """The rate of True in mask, with its Wilson 95% interval."""
+    m = np.asarray(mask, dtype=bool)
+    return count_rate(int(m.sum()), int(m.size))
+
+
+def rates(trials: pd.DataFrame, flag: Flag = "success", by: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Per controller (and the `by` columns, in their first appearance): n, count, rate,
+    Wilson ci_lo and ci_hi of the trials `flag` holds for."""
+    keys = [*by, "controller"]
+    t = trials.assign(_flag=flag_of(trials, flag))
+    rows = []
+    for key, g in t.groupby(keys, sort=False):
+        r = rate(g["_flag"])
+        rows.append({**dict(zip(keys, key, strict=True)), "n": r.n, "count": r.k})
+        rows[-1].update(rate=r.rate, ci_lo=r.lo, ci_hi=r.hi)
+    return pd.DataFrame(rows, columns=[*keys, "n", "count", "rate", "ci_lo", "ci_hi"])
+
+
+class Paired(NamedTuple):
+    """Two controllers on the trials both ran: pairs, A-only and B-only counts, exact p."""
+
+    pairs: int
+    a_only: int
+    b_only: int
+    p_value: float
+    count_a: int
+    count_b: int
+
+
+def paired(trials: pd.DataFrame, a: str, b: str, flag: Flag = "success") -> Paired:
+    """The exact McNemar test of controllers a and b on `flag`, trials paired by index (the
+    trials both ran; the same scene and noise)."""
+    t = trials[trials["controller"].isin([a, b])]
+    wide = (
+        t.assign(_flag=flag_of(t, flag))
+        .pivot_table(index="trial", columns="controller", values="_flag", aggfunc="first")
+        .reindex(columns=[a, b])
+        .dropna()
+    )
+    fa, fb = wide[a].astype(bool).to_numpy(), wide[b].astype(bool).to_numpy()
+    a_only, b_only, p = paired_mcnemar(fa, fb)
+    return Paired(len(wide), a_only, b_only, p, int(fa.sum()), int(fb.sum()))
+
+
+def with_holm(df: pd.DataFrame, p: str = "p_value", out: str = "p_holm") -> pd.DataFrame:
+    """df with `out`: column `p` Holm-adjusted over all rows (one family)."""
+    return df.assign(**{out: holm(df[p].to_numpy(dtype=float)) if len(df) else []})
+
+
+def verdict(a: str, b: str, a_only: int, b_only: int, p_holm: float) -> str:
+    """`a better`, `b better` (Holm p < ALPHA) or `no significant difference`."""
+    if p_holm < ALPHA:
+        return f"{a} better" if a_only > b_only else f"{b} better"
+    return "no significant difference"

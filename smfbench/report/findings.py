@@ -1,0 +1,216 @@
+"""What the README's answer (answer.py) and REPORT.md's narrative (narrative.py) both say: the
+studies a finding speaks about and one wording per finding, every figure computed."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import pandas as pd
+
+from smfbench.analysis.causes import failures
+from smfbench.analysis.rates import Paired, count_rate, paired
+from smfbench.analysis.safety import safety_totals
+from smfbench.report.causes import load_causes
+from smfbench.report.data import FilterStudy, Loaded, MapData, NavStudy
+from smfbench.report.safety_sections import safety_rows
+from smfbench.store.stats import holm
+
+PRESETS = ("smf_mpc", "ukf_mpc", "r_mpc")  # the paper's three controllers
+FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
+ZONO_SET = {"smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"}  # the zonotope comparison (issue 13)
+SMF_TYPE = ("smf_mpc", "smf_zono_mpc", "smf_mpc_omne")
+PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
+STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
+FILTERS = ("smf", "ukf")  # the filter study's ellipsoidal SMF and its UKF (estimator names)
+OUTCOME_WORDS = {  # outcome -> (one, many)
+    "reached": ("reached", "reached"),
+    "collision": ("collision", "collisions"),
+    "timeout": ("timeout", "timeouts"),
+    "out_of_bounds": ("out of bounds", "out of bounds"),
+    "error": ("error", "errors"),
+}
+
+
+def pct(k: int, n: int) -> str:
+    return f"{100.0 * k / n:.0f}%" if n else "-"
+
+
+def outcomes(k: int, outcome: str) -> str:
+    """`1 collision`, `2 collisions`, `63 out of bounds`."""
+    one, many = OUTCOME_WORDS.get(outcome, (outcome, outcome))
+    return f"{k} {one if k == 1 else many}"
+
+
+def label(study: NavStudy) -> str:
+    """The study's folder, with its sweep's or map's folder for a sweep point or map cell."""
+    parent = study.path.parent
+    if (parent / "sweep.json").is_file() or (parent / "map.json").is_file():
+        return f"{parent.name}/{study.path.name}"
+    return study.label
+
+
+def counts(study: NavStudy, name: str) -> tuple[int, int, int]:
+    """(reached, collisions, n) of one controller."""
+    grp = study.trials[study.trials["controller"] == name]
+    return int(grp["success"].sum()), int((grp["outcome"] == "collision").sum()), len(grp)
+
+
+def success_rate(study: NavStudy, name: str) -> float:
+    t = study.trials
+    return count_rate(
+        t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
+    ).rate
+
+
+def rate_ci(study: NavStudy, name: str) -> str:
+    """`78% (69-85%)`: a controller's success rate with its Wilson 95% interval."""
+    t = study.trials
+    k, n, lo, hi = count_rate(
+        t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
+    )
+    return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
+
+
+def paired_on(study: NavStudy, a: str, b: str, flag: str = "success") -> Paired:
+    """The exact McNemar test of a and b on `flag` (analysis.rates.paired)."""
+    return paired(study.trials, a, b, flag)
+
+
+def _sweep_points(loaded: Loaded) -> list[NavStudy]:
+    return [p.study for sw in loaded.sweeps for p in sw.points]
+
+
+def paper_scenes(loaded: Loaded) -> list[NavStudy]:
+    """Navigation studies that run exactly the three presets (the paper's comparison)."""
+    return [s for s in loaded.navigation if set(s.controllers) == set(PRESETS)]
+
+
+def meas_type(study: NavStudy) -> str:
+    return str(study.meta.get("config", {}).get("noise", {}).get("measurement", {}).get("type"))
+
+
+def family_studies(loaded: Loaded) -> list[NavStudy]:
+    """Navigation studies (and sweep points) under the bounded non-white families."""
+    return [s for s in loaded.navigation + _sweep_points(loaded) if meas_type(s) in FAMILIES]
+
+
+def zono_studies(loaded: Loaded) -> list[NavStudy]:
+    """Studies (and sweep points) comparing SMF-MPC on both sets with UKF-MPC and R-MPC."""
+    return [s for s in loaded.navigation + _sweep_points(loaded) if set(s.controllers) == ZONO_SET]
+
+
+def filter_rows(study: FilterStudy) -> list[tuple[str, dict, dict]]:
+    """(noise, SMF row, UKF row) in the config's noise order."""
+    df = study.summary
+    noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
+    out = []
+    for noise in noises:
+        smf, ukf = (df[(df["filter"] == f) & (df["noise"] == noise)] for f in FILTERS)
+        if len(smf) and len(ukf):
+            out.append((noise, smf.iloc[0].to_dict(), ukf.iloc[0].to_dict()))
+    return out
+
+
+def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
+    """`gaussian 100%, mixed 77% (every step under gaussian; not under mixed)`: per noise the
+    share of steps with the true state in the SMF's set, then where it held at every step."""
+    got = [
+        (noise, float(s["containment_rate"]))
+        for noise, s, _ in rows
+        if s.get("containment_rate") == s.get("containment_rate")
+    ]
+    if not got:
+        return None
+    cells = ", ".join(f"{noise} {100 * r:.0f}%" for noise, r in got)
+    held = [noise for noise, r in got if r == 1.0]
+    missed = [noise for noise, r in got if r < 1.0]
+    said = [f"every step under {_and(held)}"] if held else []
+    said += [f"not under {_and(missed)}"] if missed else []
+    return f"{cells} ({'; '.join(said)})"
+
+
+def _and(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def safety_totals_of(m: MapData) -> pd.DataFrame:
+    """The map's safety_rows summed per (bounded, controller) (analysis.safety.safety_totals)."""
+    rows = safety_rows(m)
+    return safety_totals(rows) if len(rows) else rows
+
+
+def safety_phrase(r) -> str:
+    """`smf_mpc_safe 1 collision in 1200 (<= 0.5%; 0 before a lapse of its certificate),
+    arrives in 19%, lapsed in 43% of the trials`: one safety_totals row."""
+    k = outcomes(int(r.collisions), "collision")
+    text = f"{r.controller} {k} in {r.n} (<= {100 * r.collision_hi:.1f}%"
+    if r.filtered:
+        text += f"; {int(r.before_lapse)} before a lapse of its certificate"
+    text += f"), arrives in {pct(int(r.reached), int(r.n))}"
+    if r.filtered:
+        text += f", lapsed in {pct(int(r.lapsed_trials), int(r.n))} of the trials"
+    return text
+
+
+def map_causes(m: MapData) -> pd.DataFrame | None:
+    """Every cell's causes table of a map in one frame, None when no cell has one."""
+    tables = [t for t in (load_causes(c.study.path) for c in m.cells) if t is not None]
+    return pd.concat(tables, ignore_index=True) if tables else None
+
+
+def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
+    """Per controller with failed trials on a map: `smf_mpc fails 593 of 1800: 443 timeouts
+    (most blocked, 88%), ...` (the leading cause where the causes are stored)."""
+    trials = pd.concat([c.study.trials for c in m.cells])
+    df = failures(trials, map_causes(m), controllers)
+    out = []
+    for ctrl, g in df.groupby("controller", sort=False):
+        kinds = []
+        for r in g.itertuples():
+            text = outcomes(r.count, r.outcome)
+            if r.top_cause is not None:
+                text += f" (most {r.top_cause}, {pct(r.top_count, r.with_cause)})"
+            kinds.append(text)
+        out.append(f"{ctrl} fails {g['failed'].iloc[0]} of {g['n'].iloc[0]}: " + ", ".join(kinds))
+    return out
+
+
+class PayoffTest(NamedTuple):
+    """One paired comparison of an SMF-type controller with UKF-MPC in one setting."""
+
+    label: str
+    study: NavStudy
+    controller: str
+    what: str  # "fewer collisions" | "more arrivals"
+    a_only: int
+    b_only: int
+    p_value: float
+    smf_better: bool
+
+
+def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
+    """Every stored setting's paired tests of an SMF-type controller against UKF-MPC, on
+    collisions and on arrivals (exact McNemar), and their Holm adjustment over all of them."""
+    settings = list(loaded.navigation)
+    for sw in loaded.sweeps:
+        settings += [p.study for p in sw.points]
+    for m in loaded.map_data():
+        if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
+            settings += [c.study for c in m.cells]
+    tests = []
+    for s in settings:
+        if "ukf_mpc" not in s.controllers:
+            continue
+        for c in (c for c in SMF_TYPE if c in s.controllers):
+            for what, flag, good in (
+                ("fewer collisions", "collision", False),
+                ("more arrivals", "success", True),
+            ):
+                t = paired_on(s, c, "ukf_mpc", flag)
+                smf_better = (t.a_only > t.b_only) if good else (t.a_only < t.b_only)
+                tests.append(
+                    PayoffTest(label(s), s, c, what, t.a_only, t.b_only, t.p_value, smf_better)
+                )
+    if not tests:
+        return None
+    return tests, [float(q) for q in holm([t.p_value for t in tests])]
