@@ -24,6 +24,7 @@ STATE_LABELS = {
     "rmse_v": "v [m/s]",
     "rmse_pos": "pos [m]",
 }
+FILTERS = ("smf", "ukf")  # the filter study's ellipsoidal SMF and its UKF (estimator names)
 NAV_REQUIRED = ("controller", "trial", "success", "outcome")
 FILTER_REQUIRED = ("filter", "noise", "n", *STATE_LABELS)
 
@@ -95,7 +96,7 @@ def _require_columns(df: pd.DataFrame, columns, path: Path) -> None:
         raise ResultsError(f"{path}: missing column(s) {', '.join(missing)}")
 
 
-def _controller_order(meta: dict, present) -> list[str]:
+def controller_order(meta: dict, present) -> list[str]:
     """Controllers in the config's order, then any others found in the data (sorted)."""
     names: list[str] = []
     for c in meta.get("controllers") or meta.get("config", {}).get("controllers") or []:
@@ -126,7 +127,7 @@ def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
     )
     label = str(meta.get("scenario") or meta.get("config", {}).get("name") or folder.name)
     return NavStudy(
-        folder, meta, trials, label, _controller_order(meta, trials["controller"].unique())
+        folder, meta, trials, label, controller_order(meta, trials["controller"].unique())
     )
 
 

@@ -11,7 +11,7 @@ from smfbench.analysis.causes import failures
 from smfbench.analysis.rates import Paired, count_rate, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.report.causes import load_causes
-from smfbench.report.data import FilterStudy, Loaded, MapData, NavStudy
+from smfbench.report.data import FILTERS, FilterStudy, Loaded, MapData, NavStudy
 from smfbench.report.safety_sections import safety_rows
 from smfbench.store.stats import holm
 
@@ -21,7 +21,6 @@ ZONO_SET = {"smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"}  # the zonotope compa
 SMF_TYPE = ("smf_mpc", "smf_zono_mpc", "smf_mpc_omne")
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
 STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
-FILTERS = ("smf", "ukf")  # the filter study's ellipsoidal SMF and its UKF (estimator names)
 OUTCOME_WORDS = {  # outcome -> (one, many)
     "reached": ("reached", "reached"),
     "collision": ("collision", "collisions"),

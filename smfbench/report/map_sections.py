@@ -10,8 +10,9 @@ import yaml
 
 from smfbench.analysis.rates import ALPHA, paired, rate, verdict, with_holm
 from smfbench.errors import ResultsError
-from smfbench.report.data import MapCell, MapData
+from smfbench.report.data import FILTERS, MapCell, MapData
 from smfbench.report.sections import Section, fmt_p, success_cell
+from smfbench.store.facts import set_and_box
 from smfbench.store.results import read_parquet
 
 STATES = ("px", "py", "theta", "v", "pos")
@@ -83,11 +84,9 @@ def default_pair(m: MapData) -> tuple[str, str]:
     sets = [set(c.study.trials["controller"]) for c in m.cells]
     common = set.intersection(*sets) if sets else set()
     facts = {n: f for n, f in m.facts.items() if n in common}
-    plain = [f for f in facts.values() if not f.filtered]
-    ellipsoid = [f.name for f in plain if f.set_type == "ellipsoid"]
-    box = [f.name for f in plain if f.set_type == "box"]
-    if ellipsoid and box:
-        return ellipsoid[0], box[0]
+    pair = set_and_box(facts, list(facts))
+    if pair is not None:
+        return pair
     for f in sorted(facts.values(), key=lambda f: f.name):
         if f.filtered and f.base in common:
             return f.name, f.base
@@ -171,8 +170,7 @@ def filter_ratios(m: MapData) -> pd.DataFrame:
         s = c.study.summary
         trials = read_parquet(c.study.path / "filter_trials.parquet")
         for noise in sorted(s["noise"].unique()):
-            smf = s[(s["filter"] == "smf") & (s["noise"] == noise)]
-            ukf = s[(s["filter"] == "ukf") & (s["noise"] == noise)]
+            smf, ukf = (s[(s["filter"] == f) & (s["noise"] == noise)] for f in FILTERS)
             if smf.empty or ukf.empty:
                 continue
             row = {"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy, "noise": noise}

@@ -60,11 +60,6 @@ def pair_rows(m: MapData) -> pd.DataFrame:
     return df
 
 
-def before_lapse_note(filtered: bool, before: int | None) -> str:
-    """ "; N before a lapse of its certificate" for a filtered controller, "" for another."""
-    return f"; {before} before a lapse of its certificate" if filtered else ""
-
-
 def process_model(m: MapData) -> str:
     """The process model of a map's cells (noise.process.model; `additive` where not stored)."""
     for c in m.cells:

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from smfbench.analysis.rates import ALPHA, count_rate, paired, verdict
-from smfbench.report.data import STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
 from smfbench.store.stats import holm, mean_ci, pearson_or_none
 
@@ -168,6 +168,21 @@ def _rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
     }
 
 
+def _rate_record(study: NavStudy, name: str) -> dict:
+    """n, successes, success rate, its Wilson interval and errored trials of one controller."""
+    k, n, lo, hi = _rates(study)[name]
+    rate = k / n if n else math.nan
+    errors = errored_trials(study).get(name, 0)
+    return {
+        "n": n,
+        "successes": k,
+        "success_rate": rate,
+        "ci_lo": lo,
+        "ci_hi": hi,
+        "errors": errors,
+    }
+
+
 def _rate_cell(study: NavStudy, name: str) -> str:
     """The success cell of one controller in one study, with its error marker."""
     k, n, lo, hi = _rates(study)[name]
@@ -190,20 +205,8 @@ def success_section(studies: list[NavStudy]) -> Section:
         row = [c]
         for s in studies:
             if c in rates[s.label]:
-                k, n, lo, hi = rates[s.label][c]
                 row.append(_rate_cell(s, c))
-                data.append(
-                    {
-                        "scenario": s.label,
-                        "controller": c,
-                        "n": n,
-                        "successes": k,
-                        "success_rate": k / n if n else math.nan,
-                        "ci_lo": lo,
-                        "ci_hi": hi,
-                        "errors": errored_trials(s).get(c, 0),
-                    }
-                )
+                data.append({"scenario": s.label, "controller": c, **_rate_record(s, c)})
             else:
                 row.append("-")
         rows.append(row)
@@ -416,12 +419,8 @@ def _filter_rows(study: FilterStudy) -> pd.DataFrame:
     order = {n: i for i, n in enumerate(noises)}
     df = study.summary.copy()
     df["_o"] = df["noise"].map(lambda n: order.get(n, len(order)))
-    df["_f"] = df["filter"].map(lambda f: {"smf": 0, "ukf": 1}.get(f, 2))
+    df["_f"] = df["filter"].map(lambda f: FILTERS.index(f) if f in FILTERS else 2)
     return df.sort_values(["_o", "noise", "_f", "filter"]).drop(columns=["_o", "_f"])
-
-
-def _title_suffix(study: FilterStudy, many: bool) -> str:
-    return f" [{study.label}]" if many else ""
 
 
 def filter_sections(studies: list[FilterStudy]) -> list[Section]:
@@ -465,7 +464,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
             err_data.append(rec)
         # every SMF-type filter carries its improvement over the study's first UKF entry
         imp_col = "improvement_rmse_pos_pct"
-        smf = df[df["filter"] == "smf"] if imp_col not in df else df[df[imp_col].notna()]
+        smf = df[df["filter"] == FILTERS[0]] if imp_col not in df else df[df[imp_col].notna()]
         for _, r in smf.iterrows():
             kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
             rec = {"study": st.label, "noise": r["noise"], "kl_measurement": kl}
@@ -537,23 +536,10 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
         row = [p.name, *(_cell_value(p.values.get(k)) for k in keys), _fmt(p.study.kl, 3)]
         for c in ctrls:
             if c in rates:
-                k_, n, lo, hi = rates[c]
                 row.append(_rate_cell(p.study, c))
-                data.append(
-                    {
-                        "sweep": sweep.label,
-                        "point": p.name,
-                        **{k: p.values.get(k) for k in keys},
-                        "kl_measurement": p.study.kl,
-                        "controller": c,
-                        "n": n,
-                        "successes": k_,
-                        "success_rate": k_ / n if n else math.nan,
-                        "ci_lo": lo,
-                        "ci_hi": hi,
-                        "errors": errored_trials(p.study).get(c, 0),
-                    }
-                )
+                lead = {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
+                lead.update(kl_measurement=p.study.kl, controller=c)
+                data.append({**lead, **_rate_record(p.study, c)})
             else:
                 row.append("-")
         rows.append(row)

@@ -87,6 +87,15 @@ def facts_of_meta(meta: dict) -> dict[str, ControllerFacts]:
     return controller_facts(meta.get("controllers") or [])
 
 
+def set_and_box(facts: dict[str, ControllerFacts], names) -> tuple[str, str] | None:
+    """The first unfiltered controller of `names` on an ellipsoidal set and the first on a
+    covariance box (the paper's SMF-MPC and UKF-MPC), None without both."""
+    plain = [facts[n] for n in names if n in facts and not facts[n].filtered]
+    ellipsoid = [f.name for f in plain if f.set_type == "ellipsoid"]
+    box = [f.name for f in plain if f.set_type == "box"]
+    return (ellipsoid[0], box[0]) if ellipsoid and box else None
+
+
 def facts_records(entries: list[dict]) -> list[dict]:
     """The facts of resolved controller dicts as meta.json's `controller_facts` list."""
     return [asdict(f) for f in controller_facts(entries).values()]

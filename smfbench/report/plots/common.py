@@ -18,6 +18,7 @@ from scipy import special  # noqa: E402
 
 from smfbench.errors import ResultsError  # noqa: E402
 from smfbench.sim.noise import NoiseModel  # noqa: E402
+from smfbench.store.facts import facts_of_meta  # noqa: E402
 from smfbench.store.metrics import estimation_errors  # noqa: E402
 from smfbench.store.results import read_json, read_parquet  # noqa: E402
 
@@ -122,24 +123,16 @@ def _steps(folder: Path, name: str) -> pd.DataFrame:
     return steps
 
 
-def _controllers(meta: dict, present) -> list[str]:
-    names = []
-    for c in meta.get("controllers") or meta.get("config", {}).get("controllers") or []:
-        name = c.get("name") if isinstance(c, dict) else c
-        if name in present and name not in names:
-            names.append(name)
-    return names + sorted(set(map(str, present)) - set(names))
-
-
 def _ukf_based(meta: dict, trials: pd.DataFrame | None, name: str) -> bool:
-    for c in meta.get("controllers") or []:
-        if isinstance(c, dict) and c.get("name") == name and c.get("estimator") in ("smf", "ukf"):
-            return c["estimator"] == "ukf"  # a plugin estimator: told by its containment column
+    """Whether a controller's estimator has no guaranteed set (its facts; without them, no
+    containment recorded)."""
+    facts = facts_of_meta(meta)
+    if name in facts:
+        return not facts[name].guaranteed
     if trials is not None and "containment_rate" in trials:
         rates = trials.loc[trials["controller"] == name, "containment_rate"]
-        if len(rates):
-            return bool(rates.isna().all())
-    return "ukf" in name
+        return bool(len(rates)) and bool(rates.isna().all())
+    return False
 
 
 def _colors(names) -> dict[str, str]:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from smfbench.report.data import controller_order
 from smfbench.report.plots.common import (
     LINESTYLES,
     STATE_UNITS,
@@ -14,7 +15,6 @@ from smfbench.report.plots.common import (
     WINDOW,
     Drawn,
     _colors,
-    _controllers,
     _ecdf,
     _fig_legend,
     _figure,
@@ -27,6 +27,7 @@ from smfbench.report.plots.common import (
     position_errors,
     state_errors,
 )
+from smfbench.store.facts import facts_of_meta, set_and_box
 from smfbench.store.results import read_parquet
 
 
@@ -47,7 +48,7 @@ def _fig_rmse_grid(sibs, out: Path) -> Drawn | None:
         return None
     ctrls: list[str] = []
     for _, meta, st in rows:
-        ctrls += [c for c in _controllers(meta, st["controller"].unique()) if c not in ctrls]
+        ctrls += [c for c in controller_order(meta, st["controller"].unique()) if c not in ctrls]
     colors = _colors(ctrls)
     fig, axes = _figure(len(rows), 4, figsize=(17, 3.1 * len(rows) + 0.8), squeeze=False)
     for r, (d, meta, st) in enumerate(rows):
@@ -102,8 +103,9 @@ def _fig_cdf_nav(study_dir, meta, steps, ctrls, out: Path) -> Drawn:
 
 
 def _pick_pair(meta, trials, ctrls) -> tuple[str, str] | None:
-    if "smf_mpc" in ctrls and "ukf_mpc" in ctrls:
-        return "smf_mpc", "ukf_mpc"
+    pair = set_and_box(facts_of_meta(meta), ctrls)
+    if pair is not None:
+        return pair
     smf = [c for c in ctrls if not _ukf_based(meta, trials, c)]
     ukf = [c for c in ctrls if _ukf_based(meta, trials, c)]
     return (smf[0], ukf[0]) if smf and ukf else None

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from smfbench.report.plots.common import Drawn, _controllers, _scenario, _siblings, _steps
+from smfbench.report.data import controller_order
+from smfbench.report.plots.common import Drawn, _scenario, _siblings, _steps
 from smfbench.report.plots.errors import _fig_cdf_nav, _fig_rmse_grid, _fig_sliding_nav
 from smfbench.report.plots.noise import _fig_noise_pdfs, _model_of
 from smfbench.report.plots.rates import _fig_success
@@ -17,7 +18,7 @@ def plot_navigation(study_dir: Path, meta: dict, out: Path, skipped: list[str]) 
     steps = _steps(study_dir, "steps.parquet")
     trials_path = study_dir / "trials.parquet"
     trials = read_parquet(trials_path)
-    ctrls = _controllers(meta, steps["controller"].unique())
+    ctrls = controller_order(meta, steps["controller"].unique())
     sibs = _siblings(study_dir, skipped)
     drawn = [
         _fig_trajectories(study_dir, meta, trials, steps, ctrls, out),

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from smfbench.report.data import controller_order
 from smfbench.report.plots.common import (
     Drawn,
     _colors,
-    _controllers,
     _fig_legend,
     _figure,
     _save,
@@ -24,7 +24,7 @@ def _fig_success(sibs, out: Path) -> Drawn:
         studies.append((_scenario(d, meta), meta, tr))
     ctrls: list[str] = []
     for _, meta, tr in studies:
-        ctrls += [c for c in _controllers(meta, tr["controller"].unique()) if c not in ctrls]
+        ctrls += [c for c in controller_order(meta, tr["controller"].unique()) if c not in ctrls]
     colors = _colors(ctrls)
     fig, ax = _figure(figsize=(max(6.0, 2.2 * len(studies) + 2.5), 4.6))
     width = 0.8 / max(len(ctrls), 1)
