@@ -13,10 +13,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from smfbench.analysis.frontier import choose_scale
 from smfbench.cli import app
 from smfbench.config import load_navigation
 from smfbench.mpc.controllers import resolve_all
-from smfbench.analysis.frontier import choose_scale
 from smfbench.report.data import MapCell, MapData, NavStudy, load_map
 from smfbench.report.frontier import (
     at_budget,

@@ -220,12 +220,12 @@ def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path
     paired with smf_zono_mpc (the same resolved controller without the filter)."""
     import json
 
+    from test_map import SMALL_SCENE
+
     from smfbench.config import NavigationConfig
     from smfbench.report.answer import Links, safety_answer
     from smfbench.report.data import load_navigation
     from smfbench.studies.runner import run_study
-
-    from test_map import SMALL_SCENE
 
     cfg = NavigationConfig.model_validate(
         {

@@ -32,7 +32,7 @@ from smfbench.report.findings import (
     zono_studies,
 )
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
-from smfbench.report.sections import _all_controllers, _paired_tests, _rates, fmt_p
+from smfbench.report.sections import all_controllers, fmt_p, paired_tests, success_rates
 from smfbench.store.stats import holm, pearson_or_none
 
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
@@ -86,7 +86,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         return None
     ctrls = [c for c in PRESETS if all(c in s.controllers for s in scenes)]
     rates = "; ".join(
-        f"{s.label} " + " / ".join(pct(*_rates(s)[c][:2]) for c in ctrls) for s in scenes
+        f"{s.label} " + " / ".join(pct(*success_rates(s)[c][:2]) for c in ctrls) for s in scenes
     )
     clear = []
     for c in ctrls:
@@ -109,7 +109,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         tally = grp["outcome"].value_counts()
         if tally.drop("reached", errors="ignore").idxmax() == "timeout":
             text += ", mostly timeouts"
-        tests = _paired_tests(worst)
+        tests = paired_tests(worst)
         adj = holm([t["p_value"] for t in tests])
         for t, p_holm in zip(tests, adj, strict=True):
             if {t["controller_a"], t["controller_b"]} == {smf, ukf}:
@@ -156,10 +156,10 @@ def sweep_bullet(loaded: Loaded) -> str | None:
     parts = []
     for sw in loaded.sweeps:
         studies = [p.study for p in sw.points]
-        ctrls = _all_controllers(studies)
+        ctrls = all_controllers(studies)
         per = []
         for c in ctrls:
-            seq = [pct(*_rates(s)[c][:2]) if c in s.controllers else "-" for s in studies]
+            seq = [pct(*success_rates(s)[c][:2]) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
         kl = [s.kl for s in studies]
         corr = []
@@ -185,7 +185,7 @@ def ablation_bullet(loaded: Loaded) -> str | None:
     for s in _ablations(loaded):
         cells = []
         for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
-            k, n, _, _ = _rates(s)[c]
+            k, n, _, _ = success_rates(s)[c]
             grp = s.trials[s.trials["controller"] == c]
             fails = grp.loc[grp["outcome"] != "reached", "outcome"].value_counts()
             cell = f"{c} {pct(k, n)}"

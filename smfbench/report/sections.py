@@ -155,7 +155,7 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
 
 
-def _rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
+def success_rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
     t = study.trials
     return {
@@ -170,7 +170,7 @@ def _rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
 
 def _rate_record(study: NavStudy, name: str) -> dict:
     """n, successes, success rate, its Wilson interval and errored trials of one controller."""
-    k, n, lo, hi = _rates(study)[name]
+    k, n, lo, hi = success_rates(study)[name]
     rate = k / n if n else math.nan
     errors = errored_trials(study).get(name, 0)
     return {
@@ -185,11 +185,11 @@ def _rate_record(study: NavStudy, name: str) -> dict:
 
 def _rate_cell(study: NavStudy, name: str) -> str:
     """The success cell of one controller in one study, with its error marker."""
-    k, n, lo, hi = _rates(study)[name]
+    k, n, lo, hi = success_rates(study)[name]
     return success_cell(k, n, lo, hi, errored_trials(study).get(name, 0))
 
 
-def _all_controllers(studies: list[NavStudy]) -> list[str]:
+def all_controllers(studies: list[NavStudy]) -> list[str]:
     names: list[str] = []
     for s in studies:
         names += [c for c in s.controllers if c not in names]
@@ -198,8 +198,8 @@ def _all_controllers(studies: list[NavStudy]) -> list[str]:
 
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
-    ctrls = _all_controllers(studies)
-    rates = {s.label: _rates(s) for s in studies}
+    ctrls = all_controllers(studies)
+    rates = {s.label: success_rates(s) for s in studies}
     rows, data = [], []
     for c in ctrls:
         row = [c]
@@ -238,7 +238,7 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def _paired_tests(study: NavStudy) -> list[dict]:
+def paired_tests(study: NavStudy) -> list[dict]:
     """Exact McNemar test of every pair of a study's controllers, trials paired by index."""
     out = []
     for a, b in combinations(study.controllers, 2):
@@ -252,7 +252,7 @@ def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    families = [_paired_tests(s) for s in studies]
+    families = [paired_tests(s) for s in studies]
     if family != "scenario":
         families = [[t for fam in families for t in fam]]
     rows, data = [], []
@@ -386,14 +386,14 @@ def _setting_key(study: NavStudy) -> str:
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Pearson r of each controller's success rate with the KL over the given studies."""
     rows, data = [], []
-    for c in _all_controllers(studies):
+    for c in all_controllers(studies):
         pts, seen = [], set()
         for s in studies:  # a study repeating another's scene, noise and seed is one point
             key = _setting_key(s)
             finite = s.kl is not None and math.isfinite(s.kl)  # adversarial: KL is infinite
             if c in s.controllers and finite and key not in seen:
                 seen.add(key)
-                pts.append((s.kl, _rates(s)[c]))
+                pts.append((s.kl, success_rates(s)[c]))
         kl = np.array([k for k, _ in pts], dtype=float)
         rate = np.array([r[0] / r[1] if r[1] else math.nan for _, r in pts], dtype=float)
         ok = ~np.isnan(rate)
@@ -527,12 +527,12 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
 def sweep_sections(sweep: Sweep) -> list[Section]:
     """Success rate against the swept value per controller, and its KL correlation."""
     studies = [p.study for p in sweep.points]
-    ctrls = _all_controllers(studies)
+    ctrls = all_controllers(studies)
     keys = sweep.keys
     short = [k.rsplit(".", 1)[-1] for k in keys]
     rows, data = [], []
     for p in sweep.points:
-        rates = _rates(p.study)
+        rates = success_rates(p.study)
         row = [p.name, *(_cell_value(p.values.get(k)) for k in keys), _fmt(p.study.kl, 3)]
         for c in ctrls:
             if c in rates:
