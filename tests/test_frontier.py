@@ -13,6 +13,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from smfbench.analysis.frontier import choose_scale
 from smfbench.cli import app
 from smfbench.config import load_navigation
 from smfbench.mpc.controllers import resolve_all
@@ -21,7 +22,6 @@ from smfbench.report.frontier import (
     at_budget,
     budget_summary,
     budget_verdicts,
-    choose_scale,
     frontier_points,
     frontier_sections,
     set_minus_covariance,

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
 
 from smfbench.errors import ResultsError
 from smfbench.names import unsafe_reason
+from smfbench.store.facts import ControllerFacts, facts_of_meta
 from smfbench.store.results import read_json, read_parquet
 
 RESULTS_ROOT = Path("results")
@@ -22,6 +24,7 @@ STATE_LABELS = {
     "rmse_v": "v [m/s]",
     "rmse_pos": "pos [m]",
 }
+FILTERS = ("smf", "ukf")  # the filter study's ellipsoidal SMF and its UKF (estimator names)
 NAV_REQUIRED = ("controller", "trial", "success", "outcome")
 FILTER_REQUIRED = ("filter", "noise", "n", *STATE_LABELS)
 
@@ -44,6 +47,11 @@ class NavStudy:
     @property
     def noise(self) -> dict:
         return self.meta.get("config", {}).get("noise", {}).get("measurement", {})
+
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> what each controller is (estimator, set, filter, twin), from meta.json."""
+        return facts_of_meta(self.meta)
 
 
 @dataclass
@@ -88,7 +96,7 @@ def _require_columns(df: pd.DataFrame, columns, path: Path) -> None:
         raise ResultsError(f"{path}: missing column(s) {', '.join(missing)}")
 
 
-def _controller_order(meta: dict, present) -> list[str]:
+def controller_order(meta: dict, present) -> list[str]:
     """Controllers in the config's order, then any others found in the data (sorted)."""
     names: list[str] = []
     for c in meta.get("controllers") or meta.get("config", {}).get("controllers") or []:
@@ -119,7 +127,7 @@ def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
     )
     label = str(meta.get("scenario") or meta.get("config", {}).get("name") or folder.name)
     return NavStudy(
-        folder, meta, trials, label, _controller_order(meta, trials["controller"].unique())
+        folder, meta, trials, label, controller_order(meta, trials["controller"].unique())
     )
 
 
@@ -270,6 +278,15 @@ class MapData:
     def y_key(self) -> str:
         return str(self.spec["y"]["key"])
 
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> facts of every controller of the map's cells (the first cell naming it)."""
+        out: dict[str, ControllerFacts] = {}
+        for c in self.cells:
+            for name, f in facts_of_meta(c.study.meta).items():
+                out.setdefault(name, f)
+        return out
+
     @property
     def is_frontier(self) -> bool:
         """A frontier (`smfbench frontier`): the margin scale is its y axis (report/frontier.py)."""
@@ -319,6 +336,11 @@ class FalsifyData:
     def order(self) -> list[str]:
         """The controllers in the config's order."""
         return list(self.meta.get("controller_order") or [])
+
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> what each searched controller is, from meta.json."""
+        return facts_of_meta(self.meta)
 
 
 def load_falsify(folder: Path, meta: dict | None = None) -> FalsifyData:

@@ -10,17 +10,11 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 
-from smfbench.report.data import STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.analysis.rates import ALPHA, count_rate, paired, verdict
+from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import (
-    holm,
-    mean_ci,
-    paired_mcnemar,
-    pearson_or_none,
-    wilson_interval,
-)
+from smfbench.store.stats import holm, mean_ci, pearson_or_none
 
-ALPHA = 0.05  # significance level of the paired comparisons
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 
@@ -136,7 +130,8 @@ def _nan_to_none(v):
         return v
 
 
-def _fmt_p(p: float) -> str:
+def fmt_p(p: float) -> str:
+    """A p-value as every table and sentence prints it: `0.0123`, `1.0000`, `4.8e-07`."""
     return f"{p:.4f}" if p >= 1e-3 else f"{p:.1e}"
 
 
@@ -160,23 +155,41 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
 
 
-def _rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
+def success_rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
-    out = {}
-    for name in study.controllers:
-        grp = study.trials[study.trials["controller"] == name]
-        k, n = int(grp["success"].sum()), len(grp)
-        out[name] = (k, n, *wilson_interval(k, n))
-    return out
+    t = study.trials
+    return {
+        name: tuple(
+            count_rate(
+                t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
+            )
+        )
+        for name in study.controllers
+    }
+
+
+def _rate_record(study: NavStudy, name: str) -> dict:
+    """n, successes, success rate, its Wilson interval and errored trials of one controller."""
+    k, n, lo, hi = success_rates(study)[name]
+    rate = k / n if n else math.nan
+    errors = errored_trials(study).get(name, 0)
+    return {
+        "n": n,
+        "successes": k,
+        "success_rate": rate,
+        "ci_lo": lo,
+        "ci_hi": hi,
+        "errors": errors,
+    }
 
 
 def _rate_cell(study: NavStudy, name: str) -> str:
     """The success cell of one controller in one study, with its error marker."""
-    k, n, lo, hi = _rates(study)[name]
+    k, n, lo, hi = success_rates(study)[name]
     return success_cell(k, n, lo, hi, errored_trials(study).get(name, 0))
 
 
-def _all_controllers(studies: list[NavStudy]) -> list[str]:
+def all_controllers(studies: list[NavStudy]) -> list[str]:
     names: list[str] = []
     for s in studies:
         names += [c for c in s.controllers if c not in names]
@@ -185,27 +198,15 @@ def _all_controllers(studies: list[NavStudy]) -> list[str]:
 
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
-    ctrls = _all_controllers(studies)
-    rates = {s.label: _rates(s) for s in studies}
+    ctrls = all_controllers(studies)
+    rates = {s.label: success_rates(s) for s in studies}
     rows, data = [], []
     for c in ctrls:
         row = [c]
         for s in studies:
             if c in rates[s.label]:
-                k, n, lo, hi = rates[s.label][c]
                 row.append(_rate_cell(s, c))
-                data.append(
-                    {
-                        "scenario": s.label,
-                        "controller": c,
-                        "n": n,
-                        "successes": k,
-                        "success_rate": k / n if n else math.nan,
-                        "ci_lo": lo,
-                        "ci_hi": hi,
-                        "errors": errored_trials(s).get(c, 0),
-                    }
-                )
+                data.append({"scenario": s.label, "controller": c, **_rate_record(s, c)})
             else:
                 row.append("-")
         rows.append(row)
@@ -237,28 +238,13 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def _paired_tests(study: NavStudy) -> list[dict]:
+def paired_tests(study: NavStudy) -> list[dict]:
     """Exact McNemar test of every pair of a study's controllers, trials paired by index."""
-    by_trial = study.trials.pivot_table(
-        index="trial", columns="controller", values="success", aggfunc="first"
-    )
     out = []
     for a, b in combinations(study.controllers, 2):
-        both = by_trial[[a, b]].dropna()
-        a_only, b_only, p = paired_mcnemar(
-            both[a].astype(bool).to_numpy(), both[b].astype(bool).to_numpy()
-        )
-        out.append(
-            {
-                "scenario": study.label,
-                "controller_a": a,
-                "controller_b": b,
-                "pairs": len(both),
-                "a_only": a_only,
-                "b_only": b_only,
-                "p_value": p,
-            }
-        )
+        t = paired(study.trials, a, b)
+        out.append({"scenario": study.label, "controller_a": a, "controller_b": b})
+        out[-1].update(pairs=t.pairs, a_only=t.a_only, b_only=t.b_only, p_value=t.p_value)
     return out
 
 
@@ -266,20 +252,17 @@ def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    families = [_paired_tests(s) for s in studies]
+    families = [paired_tests(s) for s in studies]
     if family != "scenario":
         families = [[t for fam in families for t in fam]]
     rows, data = [], []
     for fam in families:
         for t, p_holm in zip(fam, holm([t["p_value"] for t in fam]), strict=True):
             a, b, p = t["controller_a"], t["controller_b"], t["p_value"]
-            if p_holm < ALPHA:
-                verdict = f"{a} better" if t["a_only"] > t["b_only"] else f"{b} better"
-            else:
-                verdict = "no significant difference"
+            said = verdict(a, b, t["a_only"], t["b_only"], float(p_holm))
             row = [t["scenario"], a, b, str(t["pairs"]), str(t["a_only"]), str(t["b_only"])]
-            rows.append([*row, _fmt_p(p), _fmt_p(float(p_holm)), verdict])
-            data.append({**t, "p_holm": float(p_holm), "verdict": verdict})
+            rows.append([*row, fmt_p(p), fmt_p(float(p_holm)), said])
+            data.append({**t, "p_holm": float(p_holm), "verdict": said})
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return Section(
@@ -403,14 +386,14 @@ def _setting_key(study: NavStudy) -> str:
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Pearson r of each controller's success rate with the KL over the given studies."""
     rows, data = [], []
-    for c in _all_controllers(studies):
+    for c in all_controllers(studies):
         pts, seen = [], set()
         for s in studies:  # a study repeating another's scene, noise and seed is one point
             key = _setting_key(s)
             finite = s.kl is not None and math.isfinite(s.kl)  # adversarial: KL is infinite
             if c in s.controllers and finite and key not in seen:
                 seen.add(key)
-                pts.append((s.kl, _rates(s)[c]))
+                pts.append((s.kl, success_rates(s)[c]))
         kl = np.array([k for k, _ in pts], dtype=float)
         rate = np.array([r[0] / r[1] if r[1] else math.nan for _, r in pts], dtype=float)
         ok = ~np.isnan(rate)
@@ -436,12 +419,8 @@ def _filter_rows(study: FilterStudy) -> pd.DataFrame:
     order = {n: i for i, n in enumerate(noises)}
     df = study.summary.copy()
     df["_o"] = df["noise"].map(lambda n: order.get(n, len(order)))
-    df["_f"] = df["filter"].map(lambda f: {"smf": 0, "ukf": 1}.get(f, 2))
+    df["_f"] = df["filter"].map(lambda f: FILTERS.index(f) if f in FILTERS else 2)
     return df.sort_values(["_o", "noise", "_f", "filter"]).drop(columns=["_o", "_f"])
-
-
-def _title_suffix(study: FilterStudy, many: bool) -> str:
-    return f" [{study.label}]" if many else ""
 
 
 def filter_sections(studies: list[FilterStudy]) -> list[Section]:
@@ -485,7 +464,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
             err_data.append(rec)
         # every SMF-type filter carries its improvement over the study's first UKF entry
         imp_col = "improvement_rmse_pos_pct"
-        smf = df[df["filter"] == "smf"] if imp_col not in df else df[df[imp_col].notna()]
+        smf = df[df["filter"] == FILTERS[0]] if imp_col not in df else df[df[imp_col].notna()]
         for _, r in smf.iterrows():
             kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
             rec = {"study": st.label, "noise": r["noise"], "kl_measurement": kl}
@@ -548,32 +527,19 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
 def sweep_sections(sweep: Sweep) -> list[Section]:
     """Success rate against the swept value per controller, and its KL correlation."""
     studies = [p.study for p in sweep.points]
-    ctrls = _all_controllers(studies)
+    ctrls = all_controllers(studies)
     keys = sweep.keys
     short = [k.rsplit(".", 1)[-1] for k in keys]
     rows, data = [], []
     for p in sweep.points:
-        rates = _rates(p.study)
+        rates = success_rates(p.study)
         row = [p.name, *(_cell_value(p.values.get(k)) for k in keys), _fmt(p.study.kl, 3)]
         for c in ctrls:
             if c in rates:
-                k_, n, lo, hi = rates[c]
                 row.append(_rate_cell(p.study, c))
-                data.append(
-                    {
-                        "sweep": sweep.label,
-                        "point": p.name,
-                        **{k: p.values.get(k) for k in keys},
-                        "kl_measurement": p.study.kl,
-                        "controller": c,
-                        "n": n,
-                        "successes": k_,
-                        "success_rate": k_ / n if n else math.nan,
-                        "ci_lo": lo,
-                        "ci_hi": hi,
-                        "errors": errored_trials(p.study).get(c, 0),
-                    }
-                )
+                lead = {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
+                lead.update(kl_measurement=p.study.kl, controller=c)
+                data.append({**lead, **_rate_record(p.study, c)})
             else:
                 row.append("-")
         rows.append(row)
@@ -608,13 +574,11 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
 SET_MARGINS = ("support",)  # margins from a set that holds the truth (SMF)
 
 
-def guarantee_rests_on_margin(entry: dict) -> bool:
-    """Whether a controller's (meta entry's) only guarantee is the set's support value in its
-    margin: set-based and not behind the safety filter, whose certificate uses the whole set at
-    every margin scale. A margin scale below 1 gives that guarantee up."""
-    return str(entry.get("margin", "")) in SET_MARGINS and str(entry.get("safety", "none")) == (
-        "none"
-    )
+def guarantee_rests_on_margin(margin: str, filtered: bool) -> bool:
+    """Whether a controller's only guarantee is the set's support value in its margin (kind
+    `margin`): set-based and not behind the safety filter, whose certificate uses the whole set
+    at every margin scale. A margin scale below 1 gives that guarantee up."""
+    return margin in SET_MARGINS and not filtered
 
 
 def scale_text(scale: float, rests_on_margin: bool) -> str:
@@ -634,7 +598,9 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
             scale = float(e.get("margin_scale", 1.0))
             if scale == 1.0:
                 continue
-            rests = guarantee_rests_on_margin(e)
+            rests = guarantee_rests_on_margin(
+                str(e.get("margin", "")), s.facts[str(e["name"])].filtered
+            )
             given_up = scale < 1 and rests
             rows.append(
                 [
