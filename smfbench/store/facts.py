@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from smfbench.errors import ConfigError
-from smfbench.estimators.registry import is_set
+from smfbench.estimators import registry
 
 # keys of a resolved controller that do not make it another controller than its twin
 _TWIN_KEYS = ("name", "safety")
@@ -30,22 +30,25 @@ class ControllerFacts:
 
 
 def guaranteed_set(estimator: str | None) -> bool:
-    """Whether the estimator's set bounds the truth (the one place that asks the registry); an
-    estimator not stored, or a plugin not installed here, is not known to."""
+    """Whether the estimator declares its set guaranteed (estimators.registry); an estimator
+    not stored, or a plugin not installed here, is not known to be."""
     if estimator is None:
         return False
     try:
-        return is_set(estimator)
+        return registry.guaranteed(estimator)
     except ConfigError:
         return False
 
 
 def _set_type(entry: dict) -> str:
-    if not guaranteed_set(entry.get("estimator")):
-        return "box"
+    """The type of the set the entry's estimator returns (registry.set_kind; "box" for an
+    estimator not installed here)."""
     smf = entry.get("smf") or {}  # a dict when read from meta.json, SMFParams when resolved
     shape = smf.get("representation") if isinstance(smf, dict) else smf.representation
-    return "zonotope" if shape == "zonotope" else "ellipsoid"
+    try:
+        return registry.set_kind(str(entry.get("estimator")), shape or "ellipsoid")
+    except ConfigError:
+        return "box"
 
 
 def _twin_key(entry: dict) -> str:
