@@ -11,6 +11,15 @@ from smfbench import plugins
 from smfbench.config.schema import ControllerSpec
 from smfbench.errors import ConfigError
 
+TUBE = dict(
+    estimator="smf",
+    margin="tube",
+    risk=True,
+    smf={"representation": "zonotope"},
+    workspace_constraint=True,
+    replan=True,
+)
+
 PRESETS: dict[str, dict] = {
     "smf_mpc": dict(estimator="smf", margin="support", risk=True),
     "ukf_mpc": dict(estimator="ukf", margin="sigma", risk=False),
@@ -34,23 +43,8 @@ PRESETS: dict[str, dict] = {
     "ukf_mpc_safe": dict(estimator="ukf", margin="sigma", risk=False, safety="backup"),
     "r_mpc_safe": dict(estimator="ukf", margin="constant", risk=False, safety="backup"),
     # the set over the horizon in the constraints (mpc/tube.py, docs/tube.md)
-    "smf_tube_mpc": dict(
-        estimator="smf",
-        margin="tube",
-        risk=True,
-        smf={"representation": "zonotope"},
-        workspace_constraint=True,
-        replan=True,
-    ),
-    "smf_tube_mpc_safe": dict(
-        estimator="smf",
-        margin="tube",
-        risk=True,
-        smf={"representation": "zonotope"},
-        workspace_constraint=True,
-        replan=True,
-        safety="backup",
-    ),
+    "smf_tube_mpc": TUBE,
+    "smf_tube_mpc_safe": dict(TUBE, safety="backup"),
 }
 
 

@@ -28,7 +28,12 @@ import numpy as np
 from numba import njit
 
 from smfbench.estimators.kernels import _NJIT
-from smfbench.estimators.zkernels import _box_generators, reduce_girard, remainder_bound_box
+from smfbench.estimators.zkernels import (
+    _box_generators,
+    _row_abs_sums,
+    reduce_girard,
+    remainder_bound_box,
+)
 
 
 class TubeGains(NamedTuple):
@@ -48,18 +53,6 @@ def feedback_gain(theta: float, gains: TubeGains) -> np.ndarray:
     K[1, 1] = -gains.k_s * math.sin(theta)
     K[1, 3] = -gains.k_v
     return K
-
-
-@njit(**_NJIT)
-def _radius(G: np.ndarray) -> np.ndarray:
-    n, m = G.shape
-    r = np.zeros(n)
-    for i in range(n):
-        s = 0.0
-        for j in range(m):
-            s += abs(G[i, j])
-        r[i] = s
-    return r
 
 
 @njit(**_NJIT)
@@ -91,7 +84,7 @@ def tube_generators(
     m_max = 0
     for k in range(N):
         if k == 0 or k < j_star:
-            rho = remainder_bound_box(x_nom[k], _radius(D), dt)
+            rho = remainder_bound_box(x_nom[k], _row_abs_sums(D, False), dt)
             G_r = _box_generators(rho)
             if k == 0:  # R_1 = f(X_k, u_0) (+) W: no feedback on the first step
                 M = np.hstack((A[0] @ D, G_r, G_w))
