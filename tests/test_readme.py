@@ -37,18 +37,30 @@ def test_every_link_resolves_to_a_file_and_heading_of_the_repository(doc):
             assert anchor in anchors, f"{doc.name}: {url}: no heading with that anchor"
 
 
-def test_the_answer_has_at_most_nine_bullets_each_linking_into_the_report():
+def test_the_answer_has_at_most_max_bullets_each_linking_into_the_report():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     body = text.split(ANSWER[0], 1)[1].split(ANSWER[1], 1)[0].strip().splitlines()
     bullets = [line for line in body if line.startswith("- ")]
     assert 1 <= len(bullets) <= MAX_BULLETS
     for line in bullets:
         assert line.startswith("- **") and "](results/REPORT.md#" in line, line
-    # the first bullet (the arrivals at a collision budget) leads, and its table follows it
-    assert bullets[0].startswith("- **At a ") and body[0] == bullets[0]
+    # the arrivals at a collision budget lead (the certified frontier first, where one is
+    # stored), each bullet's table right after it
+    assert bullets[0].startswith(("- **Certified at a ", "- **At a ")) and body[0] == bullets[0]
     table = [line for line in body if line.startswith("|")]
-    assert table and body[1] == "" and body[2 : 2 + len(table)] == table
-    assert all(line.count("|") == table[0].count("|") for line in table)
+    assert table and body[1] == "" and body[2].startswith("|")
+    blocks, current = [], []
+    for line in body:
+        if line.startswith("|"):
+            current.append(line)
+        elif current:
+            blocks.append(current)
+            current = []
+    blocks += [current] if current else []
+    for block in blocks:  # a table of rows of one width, after a bullet and a blank line
+        assert all(line.count("|") == block[0].count("|") for line in block)
+        start = body.index(block[0])
+        assert body[start - 1] == "" and body[start - 2].startswith("- **")
     assert set(body) - set(bullets) - set(table) <= {""}
 
 

@@ -30,7 +30,7 @@ from smfbench.report.narrative import (
 )
 from smfbench.report.sections import _rates
 
-MAX_BULLETS = 9
+MAX_BULLETS = 10
 
 
 def github_slug(heading: str) -> str:
