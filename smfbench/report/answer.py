@@ -37,7 +37,7 @@ from smfbench.report.findings import (
 from smfbench.report.map_sections import default_pair
 from smfbench.report.sections import fmt_p
 
-MAX_BULLETS = 9
+MAX_BULLETS = 10
 
 
 def github_slug(heading: str) -> str:
