@@ -417,7 +417,7 @@ def _finalise(plan, out_dir, store, opts: RunOptions, config_path, search_s) -> 
             {
                 "label": label,
                 "overrides": overrides,
-                "config": cfg.modeldump_value(mode="json"),
+                "config": cfg.model_dump(mode="json"),
                 "config_hash": config_hash(cfg),
             }
             for (label, cfg), overrides in zip(plan.settings, plan.overrides, strict=True)
