@@ -225,6 +225,7 @@ def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path
     from smfbench.config import NavigationConfig
     from smfbench.report.answer import Links, safety_answer
     from smfbench.report.data import load_navigation
+    from smfbench.studies.options import RunOptions
     from smfbench.studies.runner import run_study
 
     cfg = NavigationConfig.model_validate(
@@ -242,7 +243,7 @@ def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path
             ],
         }
     )
-    run_study(cfg, tmp_path / "cell", jobs=1, show_progress=False)
+    run_study(cfg, tmp_path / "cell", RunOptions(jobs=1, progress=False))
     facts = json.loads((tmp_path / "cell" / "meta.json").read_text())["controller_facts"]
     mine = next(f for f in facts if f["name"] == "mine")
     assert mine["filtered"] and mine["guaranteed"] and mine["base"] == "smf_zono_mpc"
