@@ -105,7 +105,7 @@ class SQPController:
         self.ctrl = ctrl
         # margin: tube (mpc/tube.py): the stages it grows over, its reduction, the error box
         self.tube = ctrl.margin == "tube"
-        self.tube_stages = int(getattr(mpc_params, "tube_stages", 5))
+        self.tube_stages = int(mpc_params.tube_stages)
         order = ctrl.smf.zonotope_order if ctrl.smf is not None else 4.0
         self.tube_limit = max(int(math.floor(order * 4 + 1e-9)), 4)
         self.b_meas = None if measurement_bound is None else np.asarray(measurement_bound, float)

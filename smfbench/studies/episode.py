@@ -278,8 +278,8 @@ def make_solver(cfg, ctrl, weights, obstacles, proc, meas):
         from smfbench.mpc.slsqp import SLSQPController
 
         return SLSQPController(weights, ctrl, obstacles, cfg.mpc, b, cov)
-    walls = wall_discs(cfg.scene.workspace, cfg.scene.vehicle_radius)
-    walls = walls if ctrl.workspace_constraint else None
+    sc = cfg.scene
+    walls = wall_discs(sc.workspace, sc.vehicle_radius) if ctrl.workspace_constraint else None
     return SQPController(weights, ctrl, obstacles, cfg.mpc, b, cov, meas.b, walls)
 
 

@@ -37,7 +37,10 @@ class Replanner:
     crawl_distance: float  # m: moving less than this over `patience` steps is crawling
     count: int = 0
     stuck: int = 0  # consecutive steps with an active slack
-    trail: deque = field(default_factory=deque)  # the estimate's last positions
+    trail: deque = field(init=False)  # the estimate's last patience + 1 positions
+
+    def __post_init__(self) -> None:
+        self.trail = deque(maxlen=self.patience + 1)
 
     @classmethod
     def for_config(cls, cfg) -> Replanner:
@@ -49,8 +52,6 @@ class Replanner:
         """The reference to follow from now: `path`, or a new one planned from `center` with
         inflation r_vehicle + safety_margin + margin (margin: the set's position reach, m)."""
         self.trail.append(np.asarray(center[:2], float).copy())
-        if len(self.trail) > self.patience + 1:
-            self.trail.popleft()
         moved = float(np.hypot(*(self.trail[-1] - self.trail[0])))
         crawled = len(self.trail) > self.patience and moved < self.crawl_distance
         self.stuck = self.stuck + 1 if slack_active(solver) else 0
