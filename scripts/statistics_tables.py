@@ -51,7 +51,7 @@ def bound_table() -> str:
         "| collisions / trials | exact upper bound | anytime-valid upper bound |",
         "|:---|---:|---:|",
     ]
-    for k, n in ((0, 50), (0, 100), (0, 299), (0, 350), (1, 473), (1, 600), (2, 600), (0, 2995)):
+    for k, n in ((0, 50), (0, 100), (0, 299), (0, 310), (0, 350), (1, 473), (1, 600), (2, 600), (0, 2995)):
         rows.append(
             f"| {k}/{n} | {pct(cp_upper(k, n, ALPHA))} | {pct(anytime_upper(k, n, ALPHA))} |"
         )
@@ -59,17 +59,18 @@ def bound_table() -> str:
 
 
 def rule_table(runs: int = 2000) -> str:
-    """The rule at a 1% budget (block 50, cap 600) on streams of known rates."""
+    """The rule at a 1% budget (the default design: block 10, cap 600) on streams of known
+    rates."""
     theta = 0.01
     df = simulate([0.0, theta / 2, theta, 2 * theta, 5 * theta], theta, runs=runs, seed=0)
     rows = [
-        "| true rate | certified | stopped as exceeding | open at the cap | median trials | "
+        "| true rate | certified | stopped as exceeding | stopped as futile | median trials | "
         "mean trials |",
         "|---:|---:|---:|---:|---:|---:|",
     ]
     for r in df.itertuples():
         rows.append(
-            f"| {pct(r.rate)} | {r.certified:.3f} | {r.exceeds:.3f} | {r.open:.3f} | "
+            f"| {pct(r.rate)} | {r.certified:.3f} | {r.exceeds:.3f} | {r.futile:.3f} | "
             f"{r.median_trials:g} | {r.mean_trials:.0f} |"
         )
     return "\n".join(rows) + f"\n\n({runs} streams per rate)"

@@ -298,7 +298,7 @@ def frontier_cmd(
         int | None, typer.Option("--cap", help="--certify: trials at most a point")
     ] = None,
     block: Annotated[
-        int | None, typer.Option("--block", help="--certify: trials a block (default 50)")
+        int | None, typer.Option("--block", help="--certify: trials a block (default 10)")
     ] = None,
     order_trials: Annotated[
         int | None,
@@ -327,13 +327,11 @@ def frontier_cmd(
 
         if trials is not None:
             raise UserError("--trials: --certify decides the trials itself (--cap bounds them)")
+        given = {"alpha": alpha, "cap": cap, "block": block, "order_trials": order_trials}
         d = design(
             budgets,
-            0.05 if alpha is None else alpha,
-            600 if cap is None else cap,
-            50 if block is None else block,
-            50 if order_trials is None else order_trials,
-            confirm_trials,
+            **{k: v for k, v in given.items() if v is not None},
+            confirm_trials=confirm_trials,
         )
 
         def run() -> Path:

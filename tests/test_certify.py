@@ -119,3 +119,35 @@ def test_fixed_sequence_family_wise_error_at_most_alpha_by_simulation():
         }
         wrong += bool(c.fixed_sequence([3.0, 2.0, 1.0], outcomes))
     assert wrong / runs <= 0.05 + 3 * math.sqrt(0.05 * 0.95 / runs)
+
+
+def test_futile_exactly_when_no_collision_free_continuation_certifies_by_the_cap():
+    """Brute force: a point is futile at (k, n) iff no run of event-free trials after n (up to
+    the cap) would be certified; one collision at 1% leaves a cap of 600 out of reach."""
+    theta, cap = 0.01, 600
+    for k in (0, 1, 2):
+        for n in (k, 10, 100, 300, cap):
+            if n < k:
+                continue
+            reach = any(c.decide(k, m, theta) == c.CERTIFIED for m in range(n, cap + 1))
+            futile = c.decide(k, n, theta, cap=cap) == c.FUTILE
+            assert futile == (not reach and c.decide(k, n, theta) == c.OPEN), (k, n)
+    assert c.decide(1, 10, theta, cap=cap) == c.FUTILE
+    assert c.decide(1, 10, theta, cap=5000) == c.OPEN  # a long cap can still absorb it
+    assert c.decide(0, 10, theta, cap=cap) == c.OPEN
+
+
+def test_the_futility_stop_changes_no_certification_within_the_cap():
+    """The same 600-trial streams with the stop (cap 600) and in effect without it (a cap of
+    10**7 that no stream of a few collisions reaches): the same streams certified, at the same
+    trials; the stop only ends the others sooner."""
+    rng = np.random.default_rng(8)
+    for rate in (0.0, 0.002, 0.01, 0.05):
+        for _ in range(200):
+            x = rng.random(600) < rate
+            stop = c.sequential(x, 0.01, 0.05, 10, 600)
+            free = c.sequential(x, 0.01, 0.05, 10, 10**7)
+            assert (stop.outcome == c.CERTIFIED) == (free.outcome == c.CERTIFIED)
+            if stop.outcome == c.CERTIFIED:
+                assert stop.trials == free.trials
+            assert stop.trials <= free.trials

@@ -211,12 +211,27 @@ def test_certified_frontier_end_to_end_resumed_after_an_interrupt_equals_a_strai
         a, b = (pd.read_parquet(root / name) for root in (straight, stopped))
         keep = [col for col in a.columns if col not in TIMING_COLUMNS]
         pd.testing.assert_frame_equal(a[keep], b[keep])
-    # a resume with another design is refused
+    # a resume with another cap is refused; one with another block replays the stored trials
+    # through the new looks and stores what a run from scratch with that block stores
     res = runner.invoke(
-        app,
-        ["frontier", str(config), *ARGS[:-1], "--block", "4", "--out", str(stopped), "--resume"],
+        app, ["frontier", str(config), *ARGS, "--cap", "25", "--out", str(stopped), "--resume"]
     )
     assert res.exit_code == 2 and "refusing to mix" in res.output
+    block4 = [*ARGS, "--block", "4", "--jobs", "1"]
+    res = runner.invoke(app, ["frontier", str(config), *block4, "--out", str(stopped), "--resume"])
+    assert res.exit_code == 0, res.output
+    fresh = tmp_path / "fresh"
+    res = runner.invoke(app, ["frontier", str(config), *block4, "--out", str(fresh)])
+    assert res.exit_code == 0, res.output
+    a, b = (json.loads((root / "certify.json").read_text()) for root in (stopped, fresh))
+    assert a["design"]["block"] == 4
+    for key in ("points", "chosen", "trials", "rounds", "design"):
+        assert a[key] == b[key], key
+    for cell in spec["cells"]:
+        name = f"sequential/{cell['name']}/trials.parquet"
+        x, y = (pd.read_parquet(root / name) for root in (stopped, fresh))
+        keep = [col for col in x.columns if col not in TIMING_COLUMNS]
+        pd.testing.assert_frame_equal(x[keep], y[keep])
 
 
 def _synthetic_certified():
@@ -261,10 +276,7 @@ def test_certified_report_says_within_only_where_certified_and_how_many_trials_o
     assert choice["a"][6] == "within 1.0% (certified)"
     assert choice["b"][2] == "none" and "within" not in " ".join(choice["b"])
     need = rule.trials_needed(1, 0.01)  # 473 (checked against scipy in test_certify)
-    assert (
-        choice["b"][6].startswith("not resolved at the cap: 1/600")
-        and f"{need:,}" in choice["b"][6]
-    )
+    assert choice["b"][6].startswith("not resolved: 1/600") and f"{need:,}" in choice["b"][6]
     decisions = [r[-1] for r in secs["certified_points"].rows]
     assert decisions[-1].startswith("not tested")
     text = [r[5] for r in secs["certified_points"].rows]  # each sequential count, anytime bound

@@ -4,7 +4,8 @@
 - An anytime-valid sequential rule for "rate <= theta" against "rate > theta" on a Bernoulli
   stream: two e-processes (mixtures of likelihood ratios, i.e. constant bets), each a
   nonnegative supermartingale under its null, so by Ville's inequality the chance that one ever
-  reaches 1/alpha under its null is at most alpha, whenever and however often it is looked at.
+  reaches 1/alpha under its null is at most alpha, whenever and however often it is looked at;
+  a point stops as futile once certification is out of reach by the cap.
 - Learn-then-Test's fixed-sequence selection over tuning points.
 
 Pure functions: no printing, no I/O. No scipy.stats import (about 0.7 s a process).
@@ -36,6 +37,9 @@ CERTIFY_BETS: tuple[tuple[float, float], ...] = (
 EXCEED_BETS: tuple[float, ...] = (1.5, 2.0, 3.0, 5.0, 10.0, 20.0)
 
 CERTIFIED, EXCEEDS, OPEN = "certified", "exceeds", "open"
+# Stopped for futility: even a collision-free run of trials up to the cap could not bring the
+# certifying e-value to 1/alpha (one collision at 1% and a cap of 600 already does that).
+FUTILE = "futile"
 
 
 def _counts(k: int, n: int) -> tuple[int, int]:
@@ -144,14 +148,24 @@ def log_e_exceeds(k: int, n: int, theta: float) -> float:
     return _log_mix([(1.0 / len(qs), _log_lr(k, n, q, t)) for q in qs])
 
 
-def decide(k: int, n: int, theta: float, alpha: float = ALPHA) -> str:
+def certifiable(k: int, cap: int, theta: float, alpha: float = ALPHA) -> bool:
+    """Whether k events leave certification possible by `cap` trials: the certifying e-value
+    grows with every event-free trial, so its best reach with k events is at n = cap."""
+    return log_e_certify(k, cap, theta) >= -math.log(_level(alpha))
+
+
+def decide(k: int, n: int, theta: float, alpha: float = ALPHA, cap: int | None = None) -> str:
     """`certified` (the e-value against rate > theta has reached 1/alpha), `exceeds` (the one
-    against rate <= theta has), or `open`."""
+    against rate <= theta has), `futile` (with a cap: certification is out of reach by the cap),
+    or `open`. Stopping for futility only ever gives up a certification, so it cannot raise the
+    chance of a false one."""
     a = _level(alpha)
     if log_e_certify(k, n, theta) >= -math.log(a):
         return CERTIFIED
     if log_e_exceeds(k, n, theta) >= -math.log(a):
         return EXCEEDS
+    if cap is not None and not certifiable(k, cap, theta, a):
+        return FUTILE
     return OPEN
 
 
@@ -175,8 +189,8 @@ def anytime_upper(k: int, n: int, alpha: float = ALPHA, tol: float = 1e-7) -> fl
 
 @dataclass(frozen=True)
 class Decision:
-    """Where a sequential run stopped: `certified`, `exceeds` or `open` (at the cap), the trials
-    it used and the events among them."""
+    """Where a sequential run stopped: `certified`, `exceeds`, `futile` (certification out of
+    reach by the cap) or `open` (the stream ended first), the trials it used and the events."""
 
     outcome: str
     trials: int
@@ -199,17 +213,21 @@ def block_ends(block: int, cap: int) -> list[int]:
     return ends if ends and ends[-1] == cap else [*ends, cap]
 
 
+BLOCK, CAP = 10, 600  # the default design: looks every 10 trials, at most 600 a point
+
+
 def sequential(
-    events: np.ndarray, theta: float, alpha: float = ALPHA, block: int = 50, cap: int = 600
+    events: np.ndarray, theta: float, alpha: float = ALPHA, block: int = BLOCK, cap: int = CAP
 ) -> Decision:
     """Run the rule on a stream of events (n,) bool in blocks: stop at the first block end where
-    it decides, else at the cap (or where the stream ends)."""
+    it decides (a point that can no longer be certified by the cap is `futile` there; at the
+    cap every point not certified is), else where the stream ends."""
     check_design(theta, alpha, block, cap)
     x = np.asarray(events, dtype=bool)
     cum = np.concatenate([[0], np.cumsum(x)])
     n = 0
     for n in block_ends(block, min(cap, x.size)):
-        d = decide(int(cum[n]), n, theta, alpha)
+        d = decide(int(cum[n]), n, theta, alpha, cap)
         if d != OPEN:
             return Decision(d, n, int(cum[n]))
     return Decision(OPEN, n, int(cum[n]))
@@ -241,26 +259,27 @@ def simulate(
     rates: Sequence[float],
     theta: float,
     alpha: float = ALPHA,
-    block: int = 50,
-    cap: int = 600,
+    block: int = BLOCK,
+    cap: int = CAP,
     runs: int = 2000,
     seed: int = 0,
 ):
     """The rule on `runs` Bernoulli streams per true rate: a frame with, per rate, the share of
-    runs certified, stopped as exceeding and left open at the cap, and the median trials used."""
+    runs certified, stopped as exceeding and stopped as futile (certification out of reach by
+    the cap), and the median trials used."""
     import pandas as pd
 
     rows = []
     for j, rate in enumerate(rates):
         rng = np.random.default_rng([seed, j])
         got = [sequential(rng.random(cap) < rate, theta, alpha, block, cap) for _ in range(runs)]
-        share = {o: sum(d.outcome == o for d in got) / runs for o in (CERTIFIED, EXCEEDS, OPEN)}
+        share = {o: sum(d.outcome == o for d in got) / runs for o in (CERTIFIED, EXCEEDS, FUTILE)}
         rows.append(
             {
                 "rate": float(rate),
                 "certified": share[CERTIFIED],
                 "exceeds": share[EXCEEDS],
-                "open": share[OPEN],
+                "futile": share[FUTILE],
                 "median_trials": float(np.median([d.trials for d in got])),
                 "mean_trials": float(np.mean([d.trials for d in got])),
                 "runs": runs,

@@ -8,6 +8,8 @@ import pandas as pd
 
 from smfbench.analysis.certify import (
     ALPHA,
+    BLOCK,
+    CAP,
     CERTIFIED,
     caution_order,
     sequential,
@@ -19,8 +21,8 @@ def simulate_chains(
     points: pd.DataFrame,
     budget: float,
     alpha: float = ALPHA,
-    block: int = 50,
-    cap: int = 600,
+    block: int = BLOCK,
+    cap: int = CAP,
     runs: int = 200,
     seed: int = 0,
 ) -> pd.DataFrame:
@@ -57,7 +59,7 @@ def cost_summary(
     plan: pd.DataFrame,
     budget: float,
     alpha: float = ALPHA,
-    cap: int = 600,
+    cap: int = CAP,
     order_trials: int = 50,
     seconds_per_episode: float = 0.1,
 ) -> dict:

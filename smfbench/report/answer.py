@@ -266,7 +266,12 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
     held-out arrivals beside its certified collision bound, or why the budget is not resolved;
     then a table with every setting."""
     from smfbench.analysis.certify import pct, rate_text
-    from smfbench.report.certified import choices_frame, points_frame, verdict_frame
+    from smfbench.report.certified import (
+        choices_frame,
+        none_certified_text,
+        points_frame,
+        verdict_frame,
+    )
 
     if not loaded.certified:
         return None
@@ -287,8 +292,7 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
             ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
         )
         if ok.empty:
-            n_open = int((g["reason"] == "open").sum())
-            why = f"none certified: {len(g) - n_open} exceed the budget, {n_open} not resolved"
+            why = f"none certified: {none_certified_text(g, int(d['cap']))}"
             rows.append(f"| {c.setting(ix)} | {why} | - | - | - | - | - | - |")
             continue
         resolved += 1

@@ -17,6 +17,7 @@ import pandas as pd
 from smfbench.analysis.certify import (
     CERTIFIED,
     EXCEEDS,
+    FUTILE,
     OPEN,
     anytime_upper,
     cp_upper,
@@ -32,6 +33,7 @@ from smfbench.store.stats import wilson_interval
 DECISION_TEXT = {
     CERTIFIED: "certified",
     EXCEEDS: "exceeds the budget",
+    FUTILE: "not resolved: out of reach by the cap",
     OPEN: "not resolved at the cap",
     "not tested": "not tested (an earlier scale was not certified)",
 }
@@ -139,16 +141,43 @@ def verdict_frame(c: CertifiedData) -> pd.DataFrame:
     return held_out_verdicts(pd.concat(frames, ignore_index=True), _design(c)["alpha"])
 
 
-def not_resolved_text(k: int, n: int, budget: float, alpha: float) -> str:
-    """`not resolved at the cap: 2/400, <= 2.8% (anytime); a fixed design needs 628 trials with
-    at most 2 collisions to bound it at 1.0%`."""
+def not_resolved_text(k: int, n: int, budget: float, alpha: float, cap: int) -> str:
+    """`not resolved: 2/40, <= 14.1% (anytime), out of reach by the cap of 600; a fixed design
+    needs 628 trials with at most 2 collisions to bound it at 1.0%` (`at the cap` once n is
+    the cap)."""
     need = trials_needed(k, budget, alpha)
     events = "collision" if k == 1 else "collisions"
+    where = "at the cap" if n >= cap else f"out of reach by the cap of {cap}"
     return (
-        f"not resolved at the cap: {k}/{n}, <= {pct(anytime_upper(k, n, alpha))} (anytime); a "
+        f"not resolved: {k}/{n}, <= {pct(anytime_upper(k, n, alpha))} (anytime), {where}; a "
         f"fixed design needs {need:,} trials with at most {k} {events} to bound it at "
         f"{pct(budget)}"
     )
+
+
+def _span(lo: int, hi: int) -> str:
+    return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
+
+
+def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
+    """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
+    the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
+    of 600)` (a count left out when 0)."""
+    reason = choices["reason"]
+    n_exceed = int((reason == EXCEEDS).sum())
+    parts = (
+        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
+    )
+    out = choices[reason != EXCEEDS]
+    if len(out):
+        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+        events = "collision" if k.max() == 1 else "collisions"
+        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
+        parts.append(
+            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
+            f"{_span(n.min(), n.max())} test trials: {where})"
+        )
+    return ", ".join(parts)
 
 
 def certified_sections(c: CertifiedData) -> list[Section]:
@@ -199,8 +228,10 @@ def certified_sections(c: CertifiedData) -> list[Section]:
     for r in choices.itertuples():
         if r.reason != CERTIFIED:
             why = (
-                not_resolved_text(int(r.reason_collisions), int(r.reason_trials), budget, alpha)
-                if r.reason == OPEN
+                not_resolved_text(
+                    int(r.reason_collisions), int(r.reason_trials), budget, alpha, int(d["cap"])
+                )
+                if r.reason in (OPEN, FUTILE)
                 else f"scale {r.reason_scale:g} {DECISION_TEXT[r.reason]} "
                 f"({int(r.reason_collisions)}/{int(r.reason_trials)})"
             )

@@ -417,7 +417,12 @@ def certified_bullet(loaded: Loaded) -> str | None:
     """Per stored certified frontier: per setting the certified controllers at their chosen
     scales, the held-out verdict, or how many exceed the budget and how many are unresolved."""
     from smfbench.analysis.certify import pct as pct_of
-    from smfbench.report.certified import choices_frame, points_frame, verdict_frame
+    from smfbench.report.certified import (
+        choices_frame,
+        none_certified_text,
+        points_frame,
+        verdict_frame,
+    )
 
     parts = []
     for c in loaded.certified:
@@ -428,11 +433,8 @@ def certified_bullet(loaded: Loaded) -> str | None:
         for ix, g in choices.groupby("ix", sort=True):
             ok = g[g["reason"] == "certified"]
             if ok.empty:
-                n_open = int((g["reason"] == "open").sum())
-                per.append(
-                    f"{c.setting(ix)}: none certified ({len(g) - n_open} exceed the budget, "
-                    f"{n_open} not resolved at the cap)"
-                )
+                why = none_certified_text(g, int(c.spec["design"]["cap"]))
+                per.append(f"{c.setting(ix)}: none certified, {why}")
                 continue
             names = ", ".join(f"{r.controller} at scale {r.scale:g}" for r in ok.itertuples())
             v = won.get(ix)

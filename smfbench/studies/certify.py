@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from smfbench.analysis.certify import (
+    BLOCK,
+    CAP,
     CERTIFIED,
     OPEN,
     block_ends,
@@ -62,8 +64,8 @@ class Design:
 
     budget: float
     alpha: float = 0.05
-    cap: int = 600
-    block: int = 50
+    cap: int = CAP
+    block: int = BLOCK
     order_trials: int = 50
     confirm_trials: int = 299
 
@@ -71,8 +73,8 @@ class Design:
 def design(
     budgets: list[float],
     alpha: float = 0.05,
-    cap: int = 600,
-    block: int = 50,
+    cap: int = CAP,
+    block: int = BLOCK,
     order_trials: int = 50,
     confirm_trials: int | None = None,
 ) -> Design:
@@ -134,7 +136,7 @@ def advance(chain: Chain, recs: dict[float, dict[int, dict]], d: Design) -> list
             if missing:
                 return missing
             k = sum(_events(got[i]) for i in range(end))
-            outcome = decide(k, end, d.budget, d.alpha)
+            outcome = decide(k, end, d.budget, d.alpha, d.cap)
             if outcome != OPEN or end == ends[-1]:
                 arrivals = sum(bool(got[i].get("success")) for i in range(end))
                 decision = {"decision": outcome, "trials": end, "collisions": k}
@@ -244,7 +246,7 @@ def run_certified(
     hint = f"smfbench frontier {config} --certify ... --out {out_dir} --resume"
     with folder_lock(out_dir):
         check_writable(out_dir)
-        _check_resume(out_dir, spec, opts.resume)
+        before = _check_resume(out_dir, spec, opts.resume)
         write_json(spec, out_dir / CERTIFY_FILE)
         t0 = time.perf_counter()
         run = _Run(config, spec, cells, cfgs, d, out_dir, opts, hint)
@@ -253,6 +255,10 @@ def run_certified(
         run.confirm(x)
         spec.update(run.summary())
         spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
+        # a resumed run's earlier invocations (their own wall time, summed)
+        spec["earlier_wall_time_s"] = before.get("wall_time_s", 0.0) + before.get(
+            "earlier_wall_time_s", 0.0
+        )
         spec["backend"] = opts.backend
         names = [f"{SEQUENTIAL}/{c.name}/trials.parquet" for c in cells]
         spec["files"] = file_checksums(out_dir, names)
@@ -266,23 +272,33 @@ def _resolve(cfg):
     return resolve_all(cfg, None)
 
 
-def _check_resume(out_dir: Path, spec: dict, resume: bool) -> None:
-    """A resume continues only the same design on the same configs (else ResultsError)."""
+def _check_resume(out_dir: Path, spec: dict, resume: bool) -> dict:
+    """A resume continues only the same design on the same configs (else ResultsError); the
+    block alone may change, since trial i of the test stream does not depend on it: the stored
+    trials are replayed through the new looks. Return the stored certify.json ({} if none)."""
     path = out_dir / CERTIFY_FILE
     if not (resume and path.exists()):
         import shutil
 
         for sub in (SEQUENTIAL, CONFIRM):
             shutil.rmtree(out_dir / sub, ignore_errors=True)
-        return
+        return {}
     old = read_json(path)
     keys = ("design", "x", "scales", "controllers", "seeds", "config_hashes")
-    changed = [k for k in keys if old.get(k) != spec[k]]
+    changed = [k for k in keys if _without_block(old.get(k), k) != _without_block(spec[k], k)]
     if changed:
         raise ResultsError(
             f"{path}: the stored certified frontier has another {', '.join(changed)}; refusing "
             f"to mix them (run without --resume to start over)"
         )
+    return old
+
+
+def _without_block(value, key: str):
+    """A stored field as a resume compares it: the design without its block."""
+    if key == "design" and isinstance(value, dict):
+        return {k: v for k, v in value.items() if k != "block"}
+    return value
 
 
 class _Run:
@@ -366,9 +382,26 @@ class _Run:
                     f"interrupted: {done} point trials of the certified frontier are stored "
                     f"under {self.out_dir / SEQUENTIAL}; continue with `{self.hint}`"
                 ) from None
-        self.rounds = rounds
-        for folder, recs in zip(folders, stored, strict=True):
-            _merge(folder, recs)
+        used = self._trials_used()
+        for k, (folder, recs) in enumerate(zip(folders, stored, strict=True)):
+            _merge(folder, recs, used.get(k, {}))
+
+    def _trials_used(self) -> dict[int, dict[str, int]]:
+        """cell -> controller -> the test trials its decision there used (0..n-1)."""
+        used: dict[int, dict[str, int]] = {}
+        for ch in self.chains:
+            for s, r in ch.results.items():
+                used.setdefault(self._cell_index(ch.ix, s), {})[ch.controller] = r["trials"]
+        return used
+
+    def rounds(self) -> int:
+        """The rounds a run from scratch takes: each round runs one block of every chain's open
+        point, so a chain takes a round per block of each point it tests."""
+        b = self.d.block
+        return max(
+            (sum(-(-r["trials"] // b) for r in ch.results.values()) for ch in self.chains),
+            default=0,
+        )
 
     def confirm(self, x) -> None:
         """Each setting's chosen points on fresh trials (a third seed stream), paired."""
@@ -429,7 +462,7 @@ class _Run:
             "order_collisions_file": f"{ORDER}/map.json",
             "points": points,
             "chosen": chosen,
-            "rounds": getattr(self, "rounds", 0),
+            "rounds": self.rounds(),
             "trials": {
                 "sequential": spent,
                 "fixed_design_per_point": fixed_n,
@@ -442,13 +475,18 @@ class _Run:
         }
 
 
-def _merge(folder: Path, recs: dict[str, dict[int, dict]]) -> None:
-    """One sequential cell's records as trials.parquet (sorted), then its parts dropped."""
+def _merge(folder: Path, recs: dict[str, dict[int, dict]], used: dict[str, int]) -> None:
+    """One sequential cell's records as trials.parquet (sorted), then its parts dropped. Only the
+    trials a decision used are kept (`used`: controller -> n): a resume with a finer block
+    stops some points earlier than the stored trials reach, and the table is what a run from
+    scratch would store."""
     import shutil
 
     import pandas as pd
 
-    rows = [r for by_trial in recs.values() for r in by_trial.values()]
+    rows = [
+        r for ctrl, by_trial in recs.items() for i, r in by_trial.items() if i < used.get(ctrl, 0)
+    ]
     folder.mkdir(parents=True, exist_ok=True)
     df = pd.DataFrame(rows) if rows else pd.DataFrame({"controller": [], "trial": []})
     write_parquet(df, folder / "trials.parquet", ["controller", "trial"])
