@@ -114,9 +114,14 @@ def test_the_replanner_plans_again_after_being_blocked_for_its_patience():
     cfg = NavigationConfig()
     rp = Replanner.for_config(cfg)
     assert rp.patience == round(cfg.mpc.replan_after_s / cfg.model.dt)
+    from smfbench.sim.planner import ReferencePath
+
     blocked = SimpleNamespace(last_sol=None, st=None)  # no QP solution: blocked
     moving = np.array([1.0, 1.0, 0.0, 0.5])
-    path = object()
+    obstacles = np.asarray(cfg.scene.obstacles, float).reshape(-1, 3)
+    far = np.hypot(*(obstacles[:, :2] - moving[:2]).T) - obstacles[:, 2]
+    assert far.min() > 1.5  # the path below passes no obstacle: only the patience re-plans
+    path = ReferencePath(np.array([moving[:2], moving[:2] + [0.3, 0.0]]))
     for _ in range(rp.patience - 1):
         assert rp.update(path, blocked, moving, 0.2) is path
     new = rp.update(path, blocked, moving, 0.2)
@@ -126,3 +131,64 @@ def test_the_replanner_plans_again_after_being_blocked_for_its_patience():
     for _ in range(rp.patience):  # from inside an obstacle no path: the old one is kept
         kept = rp.update(new, blocked, inside, 0.2)
     assert kept is new and rp.count == 1
+
+
+def _gap_scene():
+    """A config whose only obstacle sits 0.55 m (edge) beside a straight reference."""
+    from smfbench.config import NavigationConfig
+
+    cfg = NavigationConfig()
+    scene = cfg.scene.model_copy(update={"obstacles": [[5.0, 1.0, 0.45]]})
+    return cfg.model_copy(update={"scene": scene})
+
+
+def test_the_replanner_plans_again_at_once_when_the_margin_outgrows_the_reference():
+    """A reference 0.55 m from an obstacle's edge: room for r + safety (0.5 m) but not for a
+    margin of 0.2 on top, so a margin of 0.2 re-plans at once (no patience), around it with
+    the margin's room; a margin of 0.03 (within ROOM_GROWTH) does not; a re-plan is not asked
+    again for the same margin."""
+    from types import SimpleNamespace
+
+    from smfbench.sim.planner import ReferencePath
+    from smfbench.studies.replan import Replanner, too_close
+
+    cfg = _gap_scene()
+    obstacles = np.asarray(cfg.scene.obstacles, float)
+    free = SimpleNamespace(last_sol=SimpleNamespace(found=True, z=np.zeros(4)), st=None)
+    free.st = SimpleNamespace(s0=0, ns=4)  # no slack active: never blocked
+    path = ReferencePath(np.array([[1.0, 0.0], [9.0, 0.0]]))
+    at = np.array([1.0, 0.0, 0.0, 1.0])
+    room = cfg.scene.vehicle_radius + cfg.scene.safety_margin
+    assert too_close(path, 0.0, 8.0, obstacles, room + 0.2)
+    assert not too_close(path, 0.0, 8.0, obstacles, room)
+    assert not too_close(path, 0.0, 2.0, obstacles, room + 0.2)  # not within reach yet
+    rp = Replanner.for_config(cfg)
+    rp.ahead = 8.0
+    assert rp.update(path, free, at, 0.03) is path and rp.count == 0
+    new = rp.update(path, free, at, 0.2)
+    assert new is not path and rp.count == 1
+    s = np.linspace(0.0, new.length, 400)
+    pts = new.point(s)
+    edge = np.hypot(*(pts - obstacles[0, :2]).T) - obstacles[0, 2]
+    # the new reference keeps the margin's room (up to the planner's grid resolution)
+    assert edge.min() >= room + 0.2 - cfg.scene.planner_resolution
+    assert rp.update(path, free, at, 0.2) is path and rp.count == 1  # asked once per margin
+
+
+def test_the_tubes_position_reach_is_the_radius_of_its_widest_stage_up_to_the_sampling():
+    """Brute force over every vertex (2^m sign vectors): the largest distance R of a stage's
+    position zonotope from its centre satisfies R <= reach <= R / cos(pi / 32)."""
+    import itertools
+    import math
+    from types import SimpleNamespace
+
+    from smfbench.mpc.sqp import REACH_DIRECTIONS, SQPController
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        pos = rng.normal(size=(5, 2, 6)) * rng.uniform(0.01, 0.5, size=(5, 1, 6))
+        signs = np.array(list(itertools.product((-1.0, 1.0), repeat=6)))  # (64, 6)
+        radius = np.hypot(*np.einsum("jkm,vm->jvk", pos, signs).transpose(2, 0, 1)).max()
+        holder = SimpleNamespace(tube_position=pos)
+        reach = SQPController.position_reach(holder)
+        assert radius - 1e-12 <= reach <= radius / math.cos(math.pi / (2 * REACH_DIRECTIONS))

@@ -29,6 +29,14 @@ from smfbench.sim.model import wrap_angle
 
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
+REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
+_REACH_NORMALS = np.stack(
+    [
+        np.cos(np.pi * np.arange(REACH_DIRECTIONS) / REACH_DIRECTIONS),
+        np.sin(np.pi * np.arange(REACH_DIRECTIONS) / REACH_DIRECTIONS),
+    ],
+    axis=1,
+)  # (REACH_DIRECTIONS, 2)
 TUBE_INPUT_KEEP = 0.2  # an input box is never tightened below this share of its bound
 
 
@@ -110,6 +118,7 @@ class SQPController:
         self.tube_limit = max(int(math.floor(order * 4 + 1e-9)), 4)
         self.b_meas = None if measurement_bound is None else np.asarray(measurement_bound, float)
         self.tube_reach: np.ndarray | None = None  # (N, 2) the feedback's input reach
+        self.tube_position: np.ndarray | None = None  # (N, 2, m) the last tube's position part
         self.v_min = weights.v_min  # the nominal speed's floor (tube: below 0 by the set's r_v)
         self.set_based = is_set(ctrl.estimator)  # its shape is a set's (else a covariance)
         # the risk term sees the scene's obstacles; the constraints also the walls, if given
@@ -258,10 +267,22 @@ class SQPController:
                 self.tube_limit,
                 float(self.w.dt),
             )
+            self.tube_position = pos
             return pos
         if self.ctrl.propagation == "frozen":
             return np.broadcast_to(G_est[:2], (self.w.N, 2, G_est.shape[1])).copy()
         return propagate_zonotope_generators(G_est, x_nom, A, self.process_bound, self.w.dt)
+
+    def position_reach(self) -> float | None:
+        """The widest position reach of the last tube over its stages, or None without a tube:
+        what a re-planned reference must make room for (m: the radius of the smallest centred
+        disc holding every stage's position zonotope; its support sum_i |n . g_i| at
+        REACH_DIRECTIONS directions over a half turn, divided by cos(pi / (2 REACH_DIRECTIONS)):
+        the farthest point lies within that angle of a sampled direction or its opposite)."""
+        if self.tube_position is None:
+            return None
+        support = np.abs(np.einsum("dk,jkm->jdm", _REACH_NORMALS, self.tube_position)).sum(axis=2)
+        return float(support.max() / math.cos(math.pi / (2 * REACH_DIRECTIONS)))
 
     def control(
         self,

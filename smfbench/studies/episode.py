@@ -205,8 +205,10 @@ def run_episode(
                 log.est_ms.append(est_ms)
                 break
         if replanner is not None and k > 0:
-            reach = float(np.max(estimate_set(est, uncertainty, 1.0).support(np.eye(4)[:2])))
-            new = replanner.update(ref_path, solver, est.center, reach)
+            reach = getattr(solver, "position_reach", lambda: None)()
+            if reach is None:  # no tube: the set's current position reach
+                reach = float(np.max(estimate_set(est, uncertainty, 1.0).support(np.eye(4)[:2])))
+            new = replanner.update(ref_path, solver, est.center, reach, s_hint)
             if new is not ref_path:
                 ref_path, s_hint = new, 0.0
         s_hint = ref_path.project(est.center[:2], s_hint)
