@@ -4,7 +4,8 @@ Usage: python benchmarks/bench.py [--section steps,hotspots,planner,slsqp,filter
        [--jobs J] [--episodes E] [--trials N] [--states S] [--sweep-trials T] [--out DIR]
 Sections (one module each in benchmarks/sections/): steps (per-step breakdown per backend,
 solver iterations, the Python-around-the-solver ratio), safety (time per control step of each
-safety-filtered controller against its unfiltered self), hotspots (each optimised function
+safety-filtered controller against its unfiltered self), tube (the tube controllers' step
+against the zonotopic SMF-MPC's), hotspots (each optimised function
 against its reference implementation in tests/reference_impl.py), kernels (each compiled numba
 kernel against the numpy code it replaced, and its compile time), osqp (OSQP settings and warm
 starts on the identical QP sequence of closed-loop episodes), backends (every installed QP
@@ -46,12 +47,14 @@ from sections import (  # noqa: E402
     steps,
     studies,
     sweep,
+    tube,
 )
 
 # the sections in the order they run (and are reported), each called with the options
 SECTIONS = {
     "steps": lambda a: steps.run(a.episodes),
     "safety": lambda a: safety.run(a.episodes),
+    "tube": lambda a: tube.run(a.episodes),
     "kernels": lambda a: kernels.run(),
     "hotspots": lambda a: hotspots.run(),
     "osqp": lambda a: osqp.run(min(a.episodes, 3)),
@@ -66,6 +69,7 @@ SECTIONS = {
 ALL_SECTIONS = (
     "steps",
     "safety",
+    "tube",
     "hotspots",
     "kernels",
     "osqp",
@@ -77,7 +81,9 @@ ALL_SECTIONS = (
     "sweep",
     "test",
 )
-DEFAULT_SECTIONS = "steps,safety,hotspots,kernels,osqp,backends,planner,slsqp,filter,studies,test"
+DEFAULT_SECTIONS = (
+    "steps,safety,tube,hotspots,kernels,osqp,backends,planner,slsqp,filter,studies,test"
+)
 
 
 def speed_probe() -> float:

@@ -72,10 +72,31 @@ def safety(d: dict) -> list[str]:
             lines.append(
                 f"| {r['controller']} | {r['steps']} | **{total[0]:.3f}** / {total[1]:.3f} | "
                 + (f"{_pair(r['filter_ms'])} | " if r["filter_ms"] else "- | ")
-                + (f"{r['ratio']:.2f} |" if r["filtered"] else "1 |")
+                + (f"{r['ratio']:.2f} |" if r["variant"] else "1 |")
             )
         lines.append("")
     return lines
+
+
+def tube(d: dict) -> list[str]:
+    lines = [
+        f"## Tube: time per control step (map_random scenes, bias x1, trials "
+        f"0-{d['episodes'] - 1}, 1 process, QP by daqp)",
+        "",
+        "Whole step = estimator + QP build (the tube's propagation included) + QP solve (+ the "
+        "safety filter). Ratio = tube median / the zonotopic SMF-MPC's median (different "
+        "trajectories).",
+        "",
+        "| controller | steps | whole step median / p95 [ms] | ratio |",
+        "|---|---|---|---|",
+    ]
+    for r in d["rows"]:
+        total = r["step_ms"]
+        lines.append(
+            f"| {r['controller']} | {r['steps']} | **{total[0]:.3f}** / {total[1]:.3f} | "
+            + (f"{r['ratio']:.2f} |" if r["variant"] else "1 |")
+        )
+    return [*lines, ""]
 
 
 def _no_reference() -> list[str]:
@@ -282,6 +303,7 @@ def maketest(d: dict) -> list[str]:
 FORMATTERS = {
     "steps": steps,
     "safety": safety,
+    "tube": tube,
     "hotspots": hotspots,
     "kernels": kernels,
     "osqp": osqp,

@@ -23,6 +23,7 @@ PLANNER_TARGET_S = 0.2
 DENSE_MEDIAN_MS = 0.1  # issue 21: the dense backend's solve on recorded QPs, per controller
 DENSE_P95_MS = 0.25
 SAFETY_RATIO_TARGET = 2.0  # time per control step, filtered / unfiltered (issue 19)
+TUBE_RATIO_TARGET = 1.5  # time per control step, tube / the zonotopic SMF-MPC (issue 33)
 
 
 def target(name: str, value: float, limit: float, fmt: str = "{:.2f}") -> dict:

@@ -19,14 +19,17 @@ def run(episodes: int) -> dict:
     overrides), per QP backend."""
     tables, targets = [], []
     for qp in ("osqp", "daqp"):
-        rows, tg = _run_qp(episodes, qp)
+        rows, tg = step_times(episodes, qp, PAIRS, "safety", SAFETY_RATIO_TARGET)
         tables.append({"qp": qp, "rows": rows})
         targets += tg
     return {"episodes": episodes, "tables": tables, "targets": targets}
 
 
-def _run_qp(episodes: int, qp: str) -> tuple[list[dict], list[dict]]:
-    """The rows and targets of one QP backend (mpc.qp_solver)."""
+def step_times(
+    episodes: int, qp: str, pairs, label: str, limit: float
+) -> tuple[list[dict], list[dict]]:
+    """Rows (whole step median / p95 per controller, ratio to its pair's first) and one target
+    per pair (second / first <= limit) on map_random's scenes at bias x1 with QP backend qp."""
     from smfbench.config import load_navigation
     from smfbench.mpc.controllers import resolve
     from smfbench.studies.episode import run_episode, trial_scene
@@ -35,9 +38,9 @@ def _run_qp(episodes: int, qp: str) -> tuple[list[dict], list[dict]]:
         CONFIGS / "map_random.yaml", ["noise.measurement.type=bias", f"mpc.qp_solver={qp}"]
     )
     rows, targets = [], []
-    for plain, safe in PAIRS:
+    for first, second in pairs:
         medians = {}
-        for name in (plain, safe):
+        for name in (first, second):
             total, filt = [], []
             for trial in range(episodes):
                 tcfg, tpath, _ = trial_scene(cfg, trial)
@@ -54,18 +57,18 @@ def _run_qp(episodes: int, qp: str) -> tuple[list[dict], list[dict]]:
             rows.append(
                 {
                     "controller": name,
-                    "filtered": name == safe,
+                    "variant": name == second,
                     "steps": len(total),
                     "step_ms": median_p95(total),
                     "filter_ms": median_p95(filt) if filt else None,
-                    "ratio": medians[name] / medians[plain],
+                    "ratio": medians[name] / medians[first],
                 }
             )
         targets.append(
             target(
-                f"{safe}: time per control step / {plain}'s (safety, {qp})",
-                medians[safe] / medians[plain],
-                SAFETY_RATIO_TARGET,
+                f"{second}: time per control step / {first}'s ({label}, {qp})",
+                medians[second] / medians[first],
+                limit,
             )
         )
     return rows, targets
