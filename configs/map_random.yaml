@@ -29,4 +29,4 @@ scene:
     placement: fixed                 # start and goal as above
     max_draws: 200
 mpc: {horizon: 20, control_horizon: 10, sqp_iterations: 1, solver: sqp, qp_solver: osqp}
-controllers: [smf_mpc, ukf_mpc, r_mpc]
+controllers: [smf_mpc, ukf_mpc, r_mpc, smf_zono_mpc, smf_tube_mpc, smf_tube_mpc_safe]   # issue 33: the zonotopic SMF and its tube beside the paper's three

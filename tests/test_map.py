@@ -52,6 +52,7 @@ def _table(folder: Path, name: str = "trials.parquet") -> pd.DataFrame:
 def _config_file(tmp_path: Path, trials: int) -> Path:
     raw = yaml.safe_load((CONFIGS / "map_random.yaml").read_text())
     raw["trials"] = trials
+    raw["controllers"] = ["smf_mpc", "ukf_mpc", "r_mpc"]  # the mechanics, not the stored lineup
     raw["scene"].update(SMALL_SCENE)
     path = tmp_path / "map.yaml"
     path.write_text(yaml.safe_dump(raw))
