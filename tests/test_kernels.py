@@ -684,6 +684,61 @@ def test_zonotope_smf_update_equals_the_numpy_method_step_by_step(tighten):
     assert rejected > 0 and restored > 0
 
 
+@pytest.mark.parametrize("order", [1.0, 2.0, 4.0, 8.0])
+def test_zonotope_smf_time_update_equals_the_numpy_method_step_by_step(order):
+    """Filter runs with measurements between the steps (F-ordered generators), restored
+    snapshots (C-ordered), random generator matrices of up to 44 columns (C and F order, so
+    some steps reduce), speeds below 0 and headings around pi: the centre, the generators and
+    their memory order bit for bit _time_update_numpy."""
+    rng = np.random.default_rng(126)
+    reduced = steps = 0
+    for _ in range(40):
+        x = np.array([0.0, 0.0, rng.uniform(-3.1, 3.1), rng.uniform(-0.5, 2.0)])
+        b_w = B_PROC * rng.uniform(0.0, 3.0)
+        f = ZonotopeSMF(x + rng.uniform(-B_MEAS, B_MEAS), b_w, B_MEAS, 0.1, 0.5, order=order)
+        for _ in range(50):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+            r = rng.random()
+            if r < 0.1:
+                m = int(rng.integers(1, 45))
+                G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+                f.generators = np.asfortranarray(G) if rng.random() < 0.5 else G
+            elif r < 0.2:
+                f.restore(f.snapshot())
+            g = copy.deepcopy(f)
+            m_before = f.generators.shape[1]
+            f.time_update(u)
+            g._time_update_numpy(u)
+            np.testing.assert_array_equal(f.center, g.center)
+            np.testing.assert_array_equal(f.generators, g.generators)
+            assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
+            assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
+            reduced += g.generators.shape[1] < m_before
+            steps += 1
+            x = model.step(x, u, 0.1, 0.5) + rng.uniform(-b_w, b_w)
+            f.apply_measurement(x + rng.uniform(-B_MEAS, B_MEAS))
+    assert reduced > 0 and steps == 2000
+
+
+def test_zonotope_smf_kernels_leave_non_finite_inputs_to_the_numpy_code():
+    """A non-finite input takes the numpy code (its own error or result); a state that turns
+    non-finite raises FloatingPointError either way."""
+    f = ZonotopeSMF(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    with pytest.raises(ValueError), np.errstate(invalid="ignore"):  # math.tan(inf), as before
+        copy.deepcopy(f).time_update(np.array([np.inf, 0.0]))
+    with pytest.raises(ValueError):
+        copy.deepcopy(f)._time_update_numpy(np.array([np.inf, 0.0]))
+    y = np.array([np.nan, 0.0, 0.0, 0.0])  # an accepted NaN strip: the numpy code's error
+    with pytest.raises(FloatingPointError):
+        copy.deepcopy(f).apply_measurement(y)
+    with pytest.raises(FloatingPointError):
+        copy.deepcopy(f)._apply_measurement_numpy(y)
+    big = copy.deepcopy(f)
+    big.center = np.array([0.0, 0.0, 0.0, 1.7e308])
+    with pytest.raises(FloatingPointError):
+        big.time_update(np.array([0.1, 1e308]))
+
+
 def test_zonotope_smf_other_options_keep_the_numpy_path(monkeypatch):
     calls = []
     monkeypatch.setattr(ezk, "zsmf_apply_measurement", lambda *a: calls.append(a))
@@ -785,6 +840,7 @@ def _numpy_route(monkeypatch) -> None:
     for name in ("propagate_smf_shapes", "propagate_zonotope_generators", "zonotope_risk_terms"):
         monkeypatch.setattr(sqp_module, name, getattr(margins, name))
     monkeypatch.setattr(problem_module, "zonotope_risk_terms", margins.zonotope_risk_terms)
+    monkeypatch.setattr(ZonotopeSMF, "time_update", ZonotopeSMF._time_update_numpy)
     monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
 
 

@@ -55,6 +55,9 @@ def test_predict_contains_every_propagated_sample(seed):
 def test_predict_without_the_remainder_box_breaks_containment(monkeypatch):
     """Negative control: the Taylor remainder box is what keeps predict an outer bound."""
     monkeypatch.setattr(zsmf_module, "remainder_bound_box", lambda c, half, dt: np.zeros(4))
+    # the box can be left out only of the numpy time update (the kernel equals it bit for bit
+    # with the box in, tests/test_kernels.py)
+    monkeypatch.setattr(ZonotopeSMF, "time_update", ZonotopeSMF._time_update_numpy)
     misses = 0
     for seed in range(10):
         rng = np.random.default_rng(seed)

@@ -17,7 +17,16 @@ import numpy as np
 from numba import njit
 
 from smfbench.estimators import kernels as ek
-from smfbench.estimators.kernels import _NJIT, _THETA, EMPTY, UNCHANGED, UPDATED
+from smfbench.estimators.kernels import (
+    _NJIT,
+    _THETA,
+    EMPTY,
+    FALLBACK,
+    NON_FINITE,
+    OK,
+    UNCHANGED,
+    UPDATED,
+)
 from smfbench.sets.zonotope import _ZERO
 
 _PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
@@ -236,6 +245,60 @@ def reduce_girard(G: np.ndarray, limit: int) -> np.ndarray:
     return _compact(R)
 
 
+# ----------------------------------------------------------------------------- ZonotopeSMF predict
+
+
+@njit(**_NJIT)
+def zsmf_time_update(
+    c: np.ndarray,
+    G: np.ndarray,
+    g_c_order: bool,
+    u: np.ndarray,
+    G_proc: np.ndarray,
+    dt: float,
+    wheelbase: float,
+    tan_delta: float,
+    reduce_above: float,
+    limit: int,
+) -> tuple[np.ndarray, np.ndarray, bool, int]:
+    """ZonotopeSMF._time_update_numpy (additive process box, Girard's reduction): the centre
+    f(c, u) (heading wrapped), the generators [F G, box(rho), G_proc], reduced when they number
+    more than reduce_above, whether they were reduced, and a status: OK, FALLBACK (a non-finite
+    input: the numpy code raises its own error) or NON_FINITE (the result: FloatingPointError).
+
+    F G goes through BLAS's dgemm as numpy's matmul does (numba's binding to scipy's OpenBLAS;
+    tests/test_kernels.py checks the bits against numpy's), the radius of G in numpy's order
+    (g_c_order: numpy's G is C-ordered), F's cos, sin and tan and the centre's cos and sin from
+    libm (math, as model.jacobian_x; numpy's cos and sin are libm's here), the centre's tangent
+    numpy's (tan_delta = np.tan(u[0]), as model.step takes it)."""
+    if not (ek._finite_vec(c) and ek._finite_mat(G) and ek._finite_vec(u)):
+        return c.copy(), G.copy(), False, FALLBACK
+    n, m = G.shape
+    F = ek.jacobian_x(c, u, dt, wheelbase)
+    rho = remainder_bound_box(c, _row_abs_sums(G, g_c_order), dt)
+    G_rem = _box_generators(rho)
+    mr, mp = G_rem.shape[1], G_proc.shape[1]
+    out = np.empty((n, m + mr + mp))  # np.hstack([F @ G, G_rem, G_proc])
+    if m > 0:
+        FG = F @ G
+        for i in range(n):
+            for j in range(m):
+                out[i, j] = FG[i, j]
+    for i in range(n):
+        for j in range(mr):
+            out[i, m + j] = G_rem[i, j]
+        for j in range(mp):
+            out[i, m + mr + j] = G_proc[i, j]
+    reduced = out.shape[1] > reduce_above
+    if reduced:
+        out = reduce_girard(out, limit)
+    c_new = ek.model_step(c, u, dt, wheelbase, tan_delta)
+    c_new[_THETA] = ek.wrap(c_new[_THETA])
+    if not (ek._finite_vec(c_new) and ek._finite_mat(out)):
+        return c_new, out, reduced, NON_FINITE
+    return c_new, out, reduced, OK
+
+
 # ----------------------------------------------------------------------------- ZonotopeSMF update
 
 
@@ -326,12 +389,16 @@ def zsmf_apply_measurement(
     b_meas: np.ndarray,
     tighten: bool,
     limit: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """ZonotopeSMF.apply_measurement (hull gain, Girard reduction): the centre (heading wrapped),
-    the reduced generators and the rejected components in the numpy code's order. g_c_order:
-    numpy's G is C-ordered (its radius sums the rows pairwise, else column by column)."""
-    r = _row_abs_sums(G, g_c_order)
+    the reduced generators, the rejected components in the numpy code's order and a status: OK,
+    FALLBACK (a non-finite measurement or centre: the numpy code handles it) or NON_FINITE (the
+    result: the caller raises). g_c_order: numpy's G is C-ordered (its radius sums the rows
+    pairwise, else column by column)."""
     rejected = np.empty(4, np.int64)
+    if not (ek._finite_vec(y) and ek._finite_vec(c)):
+        return c.copy(), G.copy(), rejected[:0].copy(), FALLBACK
+    r = _row_abs_sums(G, g_c_order)
     n_rej = 0
     accepted = np.empty(4, np.int64)
     n_acc = 0
@@ -360,4 +427,6 @@ def zsmf_apply_measurement(
         c, G = c_new, G_new
     c = c.copy()
     c[_THETA] = ek.wrap(c[_THETA])
-    return c, reduce_girard(G, limit), rejected[:n_rej].copy()
+    G = reduce_girard(G, limit)
+    status = OK if ek._finite_vec(c) and ek._finite_mat(G) else NON_FINITE
+    return c, G, rejected[:n_rej].copy(), status

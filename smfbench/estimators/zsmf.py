@@ -23,6 +23,7 @@ from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wra
 
 _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
 _HEADROOM = 4.0  # predict reduces only past order + this many extra generators per dimension
+_NO_SKIP = np.zeros(4, bool)  # the kernel's skip mask when none is skipped (never written)
 
 
 class ZonotopeSMF:
@@ -59,7 +60,8 @@ class ZonotopeSMF:
         self.reset_after = reset_after
         self.b_meas = np.maximum(np.asarray(measurement_bound, float), _MIN_BOUND)
         if not motion_model:
-            _, self.G_proc = zono.from_box(np.zeros(4), np.asarray(process_bound, float))
+            _, G_proc = zono.from_box(np.zeros(4), np.asarray(process_bound, float))
+            self.G_proc = np.ascontiguousarray(G_proc)  # C order for the kernel (same values)
         self.outliers_rejected = 0
         self.resets = 0
         self.last_outlier = False
@@ -108,7 +110,49 @@ class ZonotopeSMF:
     def time_update(self, u: np.ndarray) -> None:
         """Time update: Z+ = f(c) + F (Z - c) + box(rho) + box(b_w); under the motion model
         f(c) + F (Z - c) + F_eps box(b_eps) + box(rho over the joint box), then the speed floor
-        (motion.time_update_zonotope)."""
+        (motion.time_update_zonotope).
+
+        The additive model with Girard's reduction runs compiled (zkernels.zsmf_time_update, bit
+        for bit _time_update_numpy, the generators' memory order too); the motion model, another
+        reduction and a non-finite input run the numpy code.
+        """
+        G = self.generators
+        u = np.ascontiguousarray(u, float)
+        c_order = bool(G.flags.c_contiguous)
+        if (
+            not self.motion_model
+            and self.reduction == "girard"
+            and G.dtype == np.float64
+            and G.ndim == 2
+            and G.shape[0] == 4
+            and (c_order or G.flags.f_contiguous)
+            and u.shape == (2,)
+            and self.center.shape == (4,)
+        ):
+            c_new, G_new, reduced, status = zk.zsmf_time_update(
+                np.ascontiguousarray(self.center, float),
+                np.ascontiguousarray(G),
+                c_order,
+                u,
+                np.ascontiguousarray(self.G_proc, float),
+                self.dt,
+                self.wheelbase,
+                float(np.tan(u[0])),  # numpy's tan, as step() takes it
+                (self.order + _HEADROOM) * 4,
+                max(int(math.floor(self.order * 4 + 1e-9)), 4),  # reduce_order's limit
+            )
+            if status != zk.FALLBACK:
+                # reduce_order's (compact's) F order, else np.hstack's C order
+                self.center = c_new
+                self.generators = np.asfortranarray(G_new) if reduced else G_new
+                if status == zk.NON_FINITE:
+                    self._refresh()  # raises
+                self._shape = None
+                return
+        self._time_update_numpy(u)
+
+    def _time_update_numpy(self, u: np.ndarray) -> None:
+        """time_update in numpy (any model and reduction; the tests' reference)."""
         c, G = self.center, self.generators
         if self.motion_model:
             c_new, G_new = motion.time_update_zonotope(c, G, u, self.b_eps, self.dt, self.wheelbase)
@@ -147,12 +191,9 @@ class ZonotopeSMF:
             and (c_order or G.flags.f_contiguous)
             and y.shape == (4,)
             and self.center.shape == (4,)
-            and np.isfinite(y).all()
-            and np.isfinite(self.center).all()
         ):
-            skip_mask = np.array([i in skip for i in range(4)])
-            limit = max(int(math.floor(self.order * G.shape[0] + 1e-9)), G.shape[0])
-            c, G_red, rejected = zk.zsmf_apply_measurement(
+            skip_mask = np.array([i in skip for i in range(4)]) if skip else _NO_SKIP
+            c, G_red, rejected, status = zk.zsmf_apply_measurement(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
                 c_order,
@@ -160,12 +201,15 @@ class ZonotopeSMF:
                 skip_mask,
                 np.ascontiguousarray(self.b_meas, float),
                 bool(self.tighten),
-                limit,
+                max(int(math.floor(self.order * G.shape[0] + 1e-9)), G.shape[0]),
             )
-            self.center = c
-            self.generators = np.asfortranarray(G_red)  # reduce_order's (compact's) F order
-            self._refresh()
-            return [int(i) for i in rejected]
+            if status != zk.FALLBACK:
+                self.center = c
+                self.generators = np.asfortranarray(G_red)  # reduce_order's (compact's) F order
+                if status == zk.NON_FINITE:
+                    self._refresh()  # raises
+                self._shape = None
+                return rejected.tolist()
         return self._apply_measurement_numpy(y, skip)
 
     def _apply_measurement_numpy(
