@@ -204,6 +204,21 @@ def filter_(d: dict) -> list[str]:
         f"ratio target) and the UKF as it is, the study would take "
         f"**{d['wall_at_target_s']:.1f} s** (target {d['target_s']:.0f} s).",
         "",
+        *_filter_zono(d.get("zono")),
+    ]
+
+
+def _filter_zono(z: dict | None) -> list[str]:
+    """The filter study again with the zonotopic SMF: the three step times of one run."""
+    if z is None:
+        return []
+    return [
+        "The same study with the zonotopic SMF added (`smf_zonotope` of "
+        f"configs/filter_families.yaml; {z['wall_s']:.1f} s wall): per step SMF "
+        f"{z['smf_step_us']:.0f} us, zonotopic SMF {z['zono_step_us']:.0f} us, UKF "
+        f"{z['ukf_step_us']:.0f} us; SMF / UKF **{z['smf_ratio']:.2f}**, zonotopic SMF / UKF "
+        f"**{z['zono_ratio']:.2f}** (target {z['zono_ratio_target']:.0f}).",
+        "",
     ]
 
 

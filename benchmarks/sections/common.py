@@ -16,6 +16,7 @@ CONFIGS = ROOT / "configs"
 # the targets of issue 10 (and the planner's, moved here from test_planner)
 RATIO_TARGET = 1.5  # (estimator + QP build + QP solve) / QP solve, median over trials
 FILTER_RATIO_TARGET = 1.5  # SMF step / UKF step in the filter study
+ZONO_FILTER_RATIO_TARGET = 3.0  # zonotopic SMF step / UKF step in the same run (issue 30)
 FULL_STUDY_TARGET_S = 60.0
 FILTER_STUDY_TARGET_S = 6.0
 TEST_TARGET_S = 180.0
