@@ -1,10 +1,12 @@
 """smfbench benchmarks (`make bench`): per-step timings, hot spots, study wall times, targets.
 
-Usage: python benchmarks/bench.py [--section steps,hotspots,planner,slsqp,filter,studies,test]
+Usage: python benchmarks/bench.py [--section steps,episode,hotspots,planner,slsqp,filter,...]
        [--jobs J] [--episodes E] [--trials N] [--states S] [--sweep-trials T] [--out DIR]
 Sections (one module each in benchmarks/sections/): steps (per-step breakdown per backend,
 solver iterations, the Python-around-the-solver ratio), safety (time per control step of each
-safety-filtered controller against its unfiltered self), hotspots (each optimised function
+safety-filtered controller against its unfiltered self), episode (the share of an episode's time
+in set-up, estimator, linearisation + condensing, QP, safety filter, plant + noise, recording and
+the rest, per controller, on the random-scene map), hotspots (each optimised function
 against its reference implementation in tests/reference_impl.py), kernels (each compiled numba
 kernel against the numpy code it replaced, and its compile time), osqp (OSQP settings and warm
 starts on the identical QP sequence of closed-loop episodes), backends (every installed QP
@@ -35,6 +37,7 @@ sys.path.insert(0, str(HERE))
 import render  # noqa: E402
 from sections import (  # noqa: E402
     backends,
+    episode,
     filters,
     hotspots,
     kernels,
@@ -52,6 +55,7 @@ from sections import (  # noqa: E402
 SECTIONS = {
     "steps": lambda a: steps.run(a.episodes),
     "safety": lambda a: safety.run(a.episodes),
+    "episode": lambda a: episode.run(a.episodes),
     "kernels": lambda a: kernels.run(),
     "hotspots": lambda a: hotspots.run(),
     "osqp": lambda a: osqp.run(min(a.episodes, 3)),
@@ -66,6 +70,7 @@ SECTIONS = {
 ALL_SECTIONS = (
     "steps",
     "safety",
+    "episode",
     "hotspots",
     "kernels",
     "osqp",
@@ -77,7 +82,9 @@ ALL_SECTIONS = (
     "sweep",
     "test",
 )
-DEFAULT_SECTIONS = "steps,safety,hotspots,kernels,osqp,backends,planner,slsqp,filter,studies,test"
+DEFAULT_SECTIONS = (
+    "steps,safety,episode,hotspots,kernels,osqp,backends,planner,slsqp,filter,studies,test"
+)
 
 
 def speed_probe() -> float:

@@ -93,6 +93,56 @@ def hotspots(d: dict) -> list[str]:
     return [*lines, ""]
 
 
+def episode(d: dict) -> list[str]:
+    parts = d["parts"]
+    lines = [
+        f"## Episode profile (map_safety's random scenes, {d['noise']} noise, trials "
+        f"0-{d['episodes'] - 1}, QP by {d['qp']}, 1 process)",
+        "",
+        "Share of each controller's episode time by part: the product's functions timed by "
+        "perf_counter wrappers set from outside, each function's own time (the wrapped functions "
+        "it calls subtracted). Scene draw and A* path: the trial's, split evenly among its "
+        f"{d['controllers']} controllers (per trial {d['scene_ms_per_trial']:.0f} ms and "
+        f"{d['astar_ms_per_trial']:.0f} ms). Episode set-up: the solver, estimator and safety "
+        "filter objects. Estimator: predict + update. Reference: the path projection and "
+        "horizon. Linearisation + condensing: the MPC step outside its QP backend's solve "
+        "(rollout, linearisation, margins, risk, QP assembly) and DAQP's condensing. QP: the "
+        "backend's solve without the condensing. Plant + noise: the plant step and the noise "
+        "draw. Recording: the per-step log and the trial's record; containment check: the "
+        "set's test of the true state (recorded). Rest: the loop's own Python. All-in: the "
+        "episode's time with its share of the set-up, per control step; / QP: that over the "
+        "QP's own time per step; wrapped / plain: the instrumented episode's time over the "
+        "same episode unwrapped (the timers' overhead, inside the parts); CPU / wall: the "
+        "instrumented episodes' thread CPU time over their wall time (below 1: the process "
+        "waited for a core, and the shares carry that wait where it fell).",
+        "",
+        "| controller | steps | all-in [ms/step] | / QP | "
+        + " | ".join(h for _, h in parts)
+        + " | wrapped / plain | CPU / wall |",
+        "|---|---|---|---|" + "---|" * len(parts) + "---|---|",
+    ]
+    for r in d["rows"]:
+        shares = " | ".join(f"{100 * r['share'][k]:.1f}%" for k, _ in parts)
+        lines.append(
+            f"| {r['controller']} | {r['steps']} | **{r['all_in_ms_per_step']:.3f}** | "
+            f"{r['all_in_over_qp']:.1f} | {shares} | {r['instrumented_over_plain']:.2f} | "
+            f"{r.get('cpu_over_wall', float('nan')):.2f} |"
+        )
+    split = d.get("linearisation_parts")
+    if split:
+        lines += [
+            "",
+            "Linearisation + condensing, split (share of the same episode time):",
+            "",
+            "| controller | " + " | ".join(h for _, h in split) + " |",
+            "|---|" + "---|" * len(split),
+        ]
+        for r in d["rows"]:
+            shares = " | ".join(f"{100 * r['linearisation_share'][k]:.1f}%" for k, _ in split)
+            lines.append(f"| {r['controller']} | {shares} |")
+    return [*lines, ""]
+
+
 def kernels(d: dict) -> list[str]:
     lines = ["## Compiled kernels against the numpy code (best of 5)", ""]
     if d["rows"] is None:
@@ -297,6 +347,7 @@ def maketest(d: dict) -> list[str]:
 FORMATTERS = {
     "steps": steps,
     "safety": safety,
+    "episode": episode,
     "hotspots": hotspots,
     "kernels": kernels,
     "osqp": osqp,

@@ -63,3 +63,23 @@ def test_last_run_md_is_rendered_from_the_json_of_the_sections_run(tmp_path):
         "| make test without CI [s] | 200 | <= 180 | not met |",
         "",
     ]
+
+
+def test_episode_ledger_charges_each_part_its_own_time_only():
+    """Nested wrapped calls on a fake clock (one tick per read): the outer part is charged its
+    time minus the inner call's, and the parts add up to the outer call's wall time."""
+    from sections.episode import Ledger
+
+    ticks = iter(range(100))
+    led = Ledger(clock=lambda: float(next(ticks)))
+    inner = led.wrap("inner", lambda: None)  # reads the clock twice: 1 tick
+
+    def outer_fn():
+        inner()
+        inner()
+        return 7
+
+    outer = led.wrap("outer", outer_fn)  # 0 at entry, inner 1-2 and 3-4, 5 at exit
+    assert outer() == 7
+    assert dict(led.own_s) == {"inner": 2.0, "outer": 3.0}
+    assert sum(led.own_s.values()) == 5.0
