@@ -394,11 +394,11 @@ class SQPController:
             return Pv, q, Av, lo, hi
         w, st, reach = self.w, self.st, self.tube_reach
         bound = np.array([w.delta_max, w.accel_max])
-        for j in range(w.Nc):
-            r = reach[j] if j < w.Nc - 1 else reach[j:].max(axis=0)
-            b = np.maximum(bound - r, TUBE_INPUT_KEEP * bound)
-            lo[st.row_ubox + 2 * j : st.row_ubox + 2 * j + 2] = -b
-            hi[st.row_ubox + 2 * j : st.row_ubox + 2 * j + 2] = b
+        r = reach[: w.Nc].copy()  # (Nc, 2): stage j's reach, the held last input's the most
+        r[w.Nc - 1] = reach[w.Nc - 1 :].max(axis=0)
+        b = np.maximum(bound - r, TUBE_INPUT_KEEP * bound).ravel()
+        lo[st.row_ubox : st.row_ubox + 2 * w.Nc] = -b
+        hi[st.row_ubox : st.row_ubox + 2 * w.Nc] = b
         return Pv, q, Av, lo, hi
 
     def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
