@@ -86,3 +86,60 @@ def test_paired_is_the_exact_mcnemar_of_the_discordant_trials_both_ran():
     assert got.p_value == pytest.approx(want, rel=1e-12)
     r = rates(t).set_index("controller")
     assert (r.loc["a", "count"], r.loc["a", "n"]) == (int(a.sum()), 40)
+
+
+def test_a_tube_controller_extends_the_same_config_without_the_tube_whatever_its_name():
+    entries = _resolved(
+        [
+            "smf_mpc",
+            "smf_zono_mpc",
+            {"name": "tubular", "preset": "smf_tube_mpc"},
+            {"name": "wide", "preset": "smf_tube_mpc", "margin_scale": 2.0},
+            "smf_tube_mpc_safe",
+        ]
+    )
+    facts = controller_facts(entries)
+    assert facts["tubular"].extends == "smf_zono_mpc"
+    assert facts["wide"].extends is None  # another margin scale: no controller it extends
+    assert facts["smf_tube_mpc_safe"].extends is None  # no filtered zonotopic SMF-MPC here
+    assert facts["smf_tube_mpc_safe"].base == "tubular"  # the same config unfiltered
+    assert facts["smf_zono_mpc"].extends is None
+    # facts written before `extends` existed take it from the stored controllers
+    old = [{k: v for k, v in r.items() if k != "extends"} for r in facts_records(entries)]
+    assert facts_of_meta({"controllers": entries, "controller_facts": old}) == facts
+
+
+def test_tube_rows_count_arrivals_unsafe_trials_and_causes_against_scipy():
+    from smfbench.analysis.tube import tube_rows
+
+    rng = np.random.default_rng(2)
+    cells = []
+    for x in ("bias", "drift"):
+        n = 60
+        out_t = rng.choice(["reached", "timeout", "collision"], n, p=[0.8, 0.15, 0.05])
+        out_b = rng.choice(["reached", "out_of_bounds", "collision"], n, p=[0.7, 0.1, 0.2])
+        trials = pd.DataFrame(
+            {
+                "controller": ["t"] * n + ["b"] * n,
+                "trial": list(range(n)) * 2,
+                "outcome": [*out_t, *out_b],
+            }
+        ).assign(success=lambda d: d["outcome"] == "reached")
+        causes = pd.DataFrame(
+            {"controller": ["b", "b", "t"], "cause": ["speed_underestimated"] * 2 + ["blocked"]}
+        )
+        cells.append({"x": x, "y": 1, "trials": trials, "causes": causes})
+    df = tube_rows(cells, [("t", "b")])
+    for c, r in zip(cells, df.itertuples(), strict=True):
+        t = c["trials"].pivot(index="trial", columns="controller", values="success")
+        t_only, b_only = int((t["t"] & ~t["b"]).sum()), int((t["b"] & ~t["t"]).sum())
+        assert (r.tube_only, r.base_only) == (t_only, b_only)
+        want = binomtest(min(t_only, b_only), t_only + b_only, 0.5).pvalue
+        assert r.p_value == pytest.approx(min(1.0, want))
+        tr = c["trials"]
+        assert r.base_unsafe == int(
+            tr[tr.controller == "b"].outcome.isin(["collision", "out_of_bounds"]).sum()
+        )
+        assert (r.base_speed_underestimated, r.tube_speed_underestimated) == (2, 0)
+    ps = sorted(df["p_value"])
+    assert df["p_holm"].max() == pytest.approx(min(1.0, max(2 * ps[0], ps[1])))

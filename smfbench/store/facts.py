@@ -11,6 +11,8 @@ from smfbench.estimators import registry
 
 # keys of a resolved controller that do not make it another controller than its twin
 _TWIN_KEYS = ("name", "safety")
+# ... and what a tube controller adds to the controller it extends (mpc/tube.py, docs/tube.md)
+_TUBE_KEYS = ("name", "margin", "workspace_constraint", "replan")
 
 
 @dataclass(frozen=True)
@@ -18,7 +20,9 @@ class ControllerFacts:
     """One resolved controller: set_type is `zonotope`, `ellipsoid` (a set estimator) or `box`
     (the k-sigma box of a covariance estimator); guaranteed: the set bounds the truth whenever the
     noise respects its bounds; filtered: it runs behind the safety filter; base: the controller of
-    the same config without the filter (None when the study has none, or it is unfiltered)."""
+    the same config without the filter (None when the study has none, or it is unfiltered);
+    extends: for a tube controller (margin `tube`), the controller of the study that is the same
+    but for the tube, the workspace constraint and re-planning (the one it adds them to)."""
 
     name: str
     estimator: str
@@ -27,6 +31,7 @@ class ControllerFacts:
     filtered: bool
     margin_scale: float
     base: str | None = None
+    extends: str | None = None
 
 
 def guaranteed_set(estimator: str | None) -> bool:
@@ -51,8 +56,8 @@ def _set_type(entry: dict) -> str:
         return "box"
 
 
-def _twin_key(entry: dict) -> str:
-    return repr(sorted((k, repr(v)) for k, v in entry.items() if k not in _TWIN_KEYS))
+def _twin_key(entry: dict, keys: tuple[str, ...] = _TWIN_KEYS) -> str:
+    return repr(sorted((k, repr(v)) for k, v in entry.items() if k not in keys))
 
 
 def controller_facts(entries: list[dict]) -> dict[str, ControllerFacts]:
@@ -61,6 +66,9 @@ def controller_facts(entries: list[dict]) -> dict[str, ControllerFacts]:
     entries = [e for e in entries or [] if isinstance(e, dict) and "name" in e]
     unfiltered = {
         _twin_key(e): str(e["name"]) for e in entries if str(e.get("safety", "none")) == "none"
+    }
+    no_tube = {
+        _twin_key(e, _TUBE_KEYS): str(e["name"]) for e in entries if e.get("margin") != "tube"
     }
     out: dict[str, ControllerFacts] = {}
     for e in entries:
@@ -76,6 +84,9 @@ def controller_facts(entries: list[dict]) -> dict[str, ControllerFacts]:
                 filtered=filtered,
                 margin_scale=float(e.get("margin_scale", 1.0)),
                 base=unfiltered.get(_twin_key(e)) if filtered else None,
+                extends=no_tube.get(_twin_key(e, _TUBE_KEYS))
+                if e.get("margin") == "tube"
+                else None,
             ),
         )
     return out
@@ -85,9 +96,17 @@ def facts_of_meta(meta: dict) -> dict[str, ControllerFacts]:
     """The facts of a study's controllers: meta.json's `controller_facts` where a study wrote
     them, else derived from its `controllers` (the studies stored before they were written)."""
     stored = meta.get("controller_facts")
-    if isinstance(stored, list) and stored:
-        return {str(f["name"]): ControllerFacts(**f) for f in stored}
-    return controller_facts(meta.get("controllers") or [])
+    derived = controller_facts(meta.get("controllers") or [])
+    if isinstance(stored, list) and stored:  # a fact written later than the study: derived
+        return {
+            str(f["name"]): ControllerFacts(**{**_asdict_or_empty(derived, f["name"]), **f})
+            for f in stored
+        }
+    return derived
+
+
+def _asdict_or_empty(facts: dict[str, ControllerFacts], name) -> dict:
+    return asdict(facts[str(name)]) if str(name) in facts else {}
 
 
 def set_and_box(facts: dict[str, ControllerFacts], names) -> tuple[str, str] | None:
