@@ -133,6 +133,16 @@ def _clearance(V: np.ndarray, d0: float, d1: float, out_g: np.ndarray, row: int)
 
 
 @njit(**_NJIT)
+def _same_stage(G_pos: np.ndarray, k: int) -> bool:
+    """Whether stage k's generators equal stage k - 1's (a tube holds its last stages)."""
+    for i in range(G_pos.shape[1]):
+        for m in range(G_pos.shape[2]):
+            if G_pos[k, i, m] != G_pos[k - 1, i, m]:
+                return False
+    return True
+
+
+@njit(**_NJIT)
 def zonotope_clearances(
     points: np.ndarray, G_pos: np.ndarray, ang: np.ndarray, obstacles: np.ndarray, frozen: bool
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -144,7 +154,7 @@ def zonotope_clearances(
     g = np.empty((N * J, 2))
     V = vertices_2d(G_pos[0], ang[0])
     for k in range(N):
-        if k > 0 and not frozen:
+        if k > 0 and not frozen and not _same_stage(G_pos, k):  # a held stage: its vertices
             V = vertices_2d(G_pos[k], ang[k])
         for j in range(J):
             kj = k * J + j
@@ -171,9 +181,9 @@ def zonotope_areas(G_pos: np.ndarray, frozen: bool) -> np.ndarray:
     """The areas (N,) of the stages' position zonotopes (stage 0's for all if frozen)."""
     N = G_pos.shape[0]
     V = np.empty(N)
-    a0 = area_2d(G_pos[0])
-    for k in range(N):
-        V[k] = a0 if (frozen or k == 0) else area_2d(G_pos[k])
+    V[0] = area_2d(G_pos[0])
+    for k in range(1, N):
+        V[k] = V[k - 1] if (frozen or _same_stage(G_pos, k)) else area_2d(G_pos[k])
     return V
 
 
