@@ -439,7 +439,7 @@ def plot_cmd(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="figure folder")] = None,
 ) -> None:
     """Write the paper-style PNG figures of one study."""
-    from smfbench.report.plots import render
+    from smfbench.figures import render
 
     done = render(study, out)
     for path in done.paths:
@@ -523,7 +523,7 @@ def explain_cmd(
 ) -> None:
     """Replay one stored trial (or a falsification's worst sequence) with every diagnostic: its
     cause, a timeline and a figure."""
-    from smfbench.report.plots.explain import explain_figure
+    from smfbench.figures.explain import explain_figure
     from smfbench.store.results import read_json
     from smfbench.studies.replay import replay, replay_falsify, timeline
 
@@ -578,7 +578,7 @@ def causes_cmd(
     for folder in tables:
         err_console.print(f"wrote {folder / 'causes.parquet'}")
     if (study / "map.json").is_file():  # the map's cause heatmaps, checksummed in its meta
-        from smfbench.report.heatmaps import plot_map_causes
+        from smfbench.figures.heatmaps import plot_map_causes
         from smfbench.store.results import add_checksums
 
         for path in plot_map_causes(study):

@@ -321,8 +321,8 @@ def test_explain_of_an_unknown_trial_exits_2_naming_the_file(gap_study):
 def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, tmp_path):
     import shutil
 
+    from smfbench.figures.heatmaps import _causes
     from smfbench.report.data import Loaded, load_navigation
-    from smfbench.report.heatmaps import _causes
     from smfbench.report.map_sections import MapCell, MapData, map_causes_section
     from smfbench.report.narrative import causes_bullet
     from smfbench.studies.replay import write_causes

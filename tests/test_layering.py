@@ -214,9 +214,17 @@ def test_report_data_imports_nothing_else_of_the_report_package():
     assert not {m for m in g["smfbench.report.data"] if m.startswith("smfbench.report")}
 
 
+def test_only_the_cli_imports_the_figures():
+    g = import_graph()
+    for name, deps in g.items():
+        if not name.startswith(("smfbench.figures", "smfbench.cli")):
+            assert not [d for d in deps if d.startswith("smfbench.figures")], name
+
+
 def test_lower_layers_know_nothing_of_studies_store_report():
     g = import_graph()
-    upper = ("smfbench.studies", "smfbench.store", "smfbench.report", "smfbench.cli")
+    upper = ("smfbench.studies", "smfbench.store", "smfbench.report", "smfbench.figures")
+    upper = (*upper, "smfbench.cli")
     for name, deps in g.items():
         if name.startswith(("smfbench.sim", "smfbench.estimators", "smfbench.mpc")):
             assert not [d for d in deps if d.startswith(upper)], name

@@ -203,7 +203,7 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
 
 
 def test_filter_map_cells_run_the_filter_study_and_report_the_rmse_ratio(tmp_path):
-    from smfbench.report.heatmaps import plot_map
+    from smfbench.figures.heatmaps import plot_map
     from smfbench.studies.grid import run_map
 
     out = run_map(
@@ -282,7 +282,7 @@ def test_check_guards_a_stored_map_its_cells_and_their_scenes(tmp_path):
     from typer.testing import CliRunner
 
     from smfbench.cli import app
-    from smfbench.report.plots import plot
+    from smfbench.figures import plot
     from smfbench.studies.grid import run_map
 
     results = tmp_path / "results"

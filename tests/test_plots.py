@@ -14,7 +14,7 @@ from scipy import integrate
 
 from smfbench.config import NavigationConfig, load_filter
 from smfbench.errors import ResultsError
-from smfbench.report.plots import (
+from smfbench.figures import (
     ellipse_params,
     noise_pdf,
     plot,

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from smfbench.report.data import controller_order
-from smfbench.report.plots.common import (
+from smfbench.figures.common import (
     Drawn,
     _colors,
     _fig_legend,
@@ -13,6 +12,7 @@ from smfbench.report.plots.common import (
     _save,
     _scenario,
 )
+from smfbench.report.data import controller_order
 from smfbench.store.results import read_parquet
 from smfbench.store.stats import wilson_interval
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.patches import Ellipse
 
-from smfbench.report.plots.common import (
+from smfbench.figures.common import (
     ELLIPSE_EVERY,
     KNOWN_COLORS,
     LINESTYLES,

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
+from smfbench.figures.heatmaps import _annotate  # noqa: E402
 from smfbench.report.data import MapData  # noqa: E402
 from smfbench.report.frontier import (  # noqa: E402
     at_budget,
@@ -22,7 +23,6 @@ from smfbench.report.frontier import (  # noqa: E402
     set_minus_covariance,
     unguarded_below_1,
 )
-from smfbench.report.heatmaps import _annotate  # noqa: E402
 
 
 def _file_part(setting: str) -> str:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from smfbench.figures.common import Drawn, _scenario, _siblings, _steps
+from smfbench.figures.errors import _fig_cdf_nav, _fig_rmse_grid, _fig_sliding_nav
+from smfbench.figures.noise import _fig_noise_pdfs, _model_of
+from smfbench.figures.rates import _fig_success
+from smfbench.figures.trajectories import _fig_inputs, _fig_speed, _fig_trajectories
 from smfbench.report.data import controller_order
-from smfbench.report.plots.common import Drawn, _scenario, _siblings, _steps
-from smfbench.report.plots.errors import _fig_cdf_nav, _fig_rmse_grid, _fig_sliding_nav
-from smfbench.report.plots.noise import _fig_noise_pdfs, _model_of
-from smfbench.report.plots.rates import _fig_success
-from smfbench.report.plots.trajectories import _fig_inputs, _fig_speed, _fig_trajectories
 from smfbench.store.results import read_parquet
 
 

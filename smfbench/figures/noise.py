@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smfbench.report.plots.common import Drawn, _figure, _save, noise_pdf
+from smfbench.figures.common import Drawn, _figure, _save, noise_pdf
 from smfbench.sim.noise import NoiseModel
 
 

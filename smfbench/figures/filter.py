@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from smfbench.report.plots.common import (
+from smfbench.figures.common import (
     KNOWN_COLORS,
     OUTLIER_COLOR,
     OUTLIER_FACTOR,
@@ -24,7 +24,7 @@ from smfbench.report.plots.common import (
     position_errors,
     position_outliers,
 )
-from smfbench.report.plots.noise import _fig_noise_pdfs, _model_of
+from smfbench.figures.noise import _fig_noise_pdfs, _model_of
 
 
 def _noises(meta: dict, steps: pd.DataFrame) -> list[str]:

@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from smfbench.report.data import controller_order
-from smfbench.report.plots.common import (
+from smfbench.figures.common import (
     LINESTYLES,
     STATE_UNITS,
     STATES,
@@ -27,6 +26,7 @@ from smfbench.report.plots.common import (
     position_errors,
     state_errors,
 )
+from smfbench.report.data import controller_order
 from smfbench.store.facts import facts_of_meta, set_and_box
 from smfbench.store.results import read_parquet
 

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import Circle, Ellipse
 
-from smfbench.report.plots.common import (
+from smfbench.figures.common import (
     ELLIPSE_EVERY,
     _draw_scene,
     _figure,

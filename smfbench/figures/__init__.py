@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smfbench.errors import ResultsError
-from smfbench.report.plots.common import (
+from smfbench.figures.common import (
     Drawn,
     _meta,
     ellipse_params,
@@ -21,9 +21,12 @@ from smfbench.report.plots.common import (
     sliding_rmse,
     state_errors,
 )
-from smfbench.report.plots.filter import plot_filter
-from smfbench.report.plots.navigation import plot_navigation
-from smfbench.store.results import add_checksums
+from smfbench.figures.filter import plot_filter
+from smfbench.figures.frontier import plot_frontier
+from smfbench.figures.heatmaps import plot_map
+from smfbench.figures.navigation import plot_navigation
+from smfbench.report.data import load_map
+from smfbench.store.results import add_checksums, read_json
 
 PLOTTERS: dict[str, Callable[[Path, dict, Path, list[str]], list[Drawn]]] = {
     "navigation": plot_navigation,
@@ -83,15 +86,8 @@ def render(study_dir: Path, out_dir: Path | None = None) -> Rendered:
 
 def _plot_map_folder(map_dir: Path, out_dir: Path | None) -> list[Path]:
     """A map's heatmaps, or a frontier's figures (its map.json has a `frontier` entry)."""
-    from smfbench.store.results import read_json
-
     if not isinstance(read_json(map_dir / "map.json").get("frontier"), dict):
-        from smfbench.report.heatmaps import plot_map
-
         return plot_map(map_dir, out_dir)
-    from smfbench.report.data import load_map
-    from smfbench.report.frontier_plots import plot_frontier
-
     out = Path(out_dir) if out_dir is not None else map_dir / "plots"
     out.mkdir(parents=True, exist_ok=True)
     return plot_frontier(load_map(map_dir), out)
