@@ -26,7 +26,7 @@ from smfbench.analysis.certify import (
 )
 from smfbench.analysis.verdict import held_out_verdicts
 from smfbench.report.data import CertifiedData
-from smfbench.report.sections import Section, fmt_p, success_cell
+from smfbench.report.sections import Section, fmt_p, success_cell, table
 from smfbench.store.stats import wilson_interval
 
 DECISION_TEXT = {
@@ -157,40 +157,40 @@ def certified_sections(c: CertifiedData) -> list[Section]:
     budget, alpha = float(d["budget"]), float(d["alpha"])
     key = c.x_key.split(".")[-1]
     points = points_frame(c)
-    rows = []
-    for r in points.itertuples():
-        tested = r.trials > 0
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                str(r.rank + 1),
-                f"{r.scale:g}",
-                rate_text(r.order_collisions, r.order_trials, alpha),
-                f"{r.collisions}/{r.trials}, <= {pct(r.anytime_upper)}" if tested else "-",
-                success_cell(r.arrivals, r.trials, r.arrival_lo, r.arrival_hi) if tested else "-",
-                DECISION_TEXT.get(r.decision, r.decision),
-            ]
-        )
+
+    def tested(cell):
+        """A cell of a point the sequential test ran; "-" for one it never reached."""
+        return lambda r: cell(r) if r.trials > 0 else "-"
+
     sections = [
-        Section(
+        table(
             "certified_points",
             f"Certified frontier {c.label}: every point in its testing order (fewest collisions "
             f"on {d['order_trials']} ordering trials first), the sequential test at a "
             f"{pct(budget)} budget (blocks of {d['block']}, cap {d['cap']}, alpha {alpha:g}; "
             f"collisions with the anytime-valid upper bound, arrivals with Wilson 95%)",
-            [
-                key,
-                "controller",
-                "order",
-                "scale",
-                "ordering collisions",
-                "test collisions",
-                "test arrivals",
-                "decision",
-            ],
-            rows,
             points,
+            [
+                (key, "setting"),
+                ("controller", "controller"),
+                ("order", lambda r: str(r.rank + 1)),
+                ("scale", lambda r: f"{r.scale:g}"),
+                (
+                    "ordering collisions",
+                    lambda r: rate_text(r.order_collisions, r.order_trials, alpha),
+                ),
+                (
+                    "test collisions",
+                    tested(lambda r: f"{r.collisions}/{r.trials}, <= {pct(r.anytime_upper)}"),
+                ),
+                (
+                    "test arrivals",
+                    tested(
+                        lambda r: success_cell(r.arrivals, r.trials, r.arrival_lo, r.arrival_hi)
+                    ),
+                ),
+                ("decision", lambda r: DECISION_TEXT.get(r.decision, r.decision)),
+            ],
             left=2,
         )
     ]
@@ -244,29 +244,22 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             left=2,
         )
     )
-    verdicts = verdict_frame(c)
-    rows = [
-        [
-            c.setting(int(r.ix)),
-            str(r.best),
-            str(r.runner_up),
-            f"{r.best_only}:{r.runner_up_only}",
-            fmt_p(r.p_value),
-            fmt_p(r.p_holm),
-            str(r.best) if r.significant else "none significantly",
-        ]
-        for r in verdicts.itertuples()
-    ]
     sections.append(
-        Section(
+        table(
             "certified_verdict",
             f"Certified frontier {c.label}: verdict per setting among the certified choices "
             f"(best vs runner-up on held-out arrivals, exact McNemar paired by trial, Holm over "
             f"the settings; significance {alpha:g})",
-            [key, "best", "runner-up", "discordant", "p", "Holm p", "verdict"],
-            rows,
-            verdicts,
-            left=1,
+            verdict_frame(c),
+            [
+                (key, lambda r: c.setting(int(r.ix))),
+                ("best", "best"),
+                ("runner-up", "runner_up"),
+                ("discordant", lambda r: f"{r.best_only}:{r.runner_up_only}"),
+                ("p", lambda r: fmt_p(r.p_value)),
+                ("Holm p", lambda r: fmt_p(r.p_holm)),
+                ("verdict", lambda r: str(r.best) if r.significant else "none significantly"),
+            ],
         )
     )
     sections.append(trials_section(c))

@@ -13,7 +13,7 @@ import pandas as pd
 
 from smfbench.analysis.falsify import against_baseline, cross_matrix, falsification_rates
 from smfbench.report.data import FalsifyData, Loaded, load_falsify
-from smfbench.report.sections import Section, fmt_p
+from smfbench.report.sections import Section, fmt_p, table
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
@@ -40,31 +40,21 @@ def _episodes(v) -> str:
 
 def rates_section(fd: FalsifyData) -> Section:
     df = falsification_rates(fd.searches, fd.order)
-    rows = []
-    for r in df.itertuples(index=False):
-        found = f"{r.falsified}/{r.searches} ({100 * r.rate_lo:.0f}-{100 * r.rate_hi:.0f}%)"
+
+    def found(r) -> str:
+        text = f"{r.falsified}/{r.searches} ({100 * r.rate_lo:.0f}-{100 * r.rate_hi:.0f}%)"
         if r.falsified == 0:
-            found += f"; no counterexample found in {r.episodes} episodes"
-        proof = ""
-        if r.filtered:
-            proof = (
-                f"{int(r.violated_before_lapse)}/{r.searches} "
-                f"(worst {_m(r.worst_cert_robustness_m)})"
-            )
-            proof = _proof_word(fd, r.controller, int(r.violated_before_lapse)) + proof
-        rows.append(
-            [
-                r.setting_label,
-                r.controller,
-                r.optimizer,
-                found,
-                _episodes(r.median_episodes_to_falsify),
-                _m(r.worst_robustness_m),
-                str(r.episodes),
-                proof,
-            ]
-        )
-    return Section(
+            text += f"; no counterexample found in {r.episodes} episodes"
+        return text
+
+    def proof(r) -> str:
+        if not r.filtered:
+            return ""
+        v = int(r.violated_before_lapse)
+        worst = _m(r.worst_cert_robustness_m)
+        return f"{_proof_word(fd, r.controller, v)}{v}/{r.searches} (worst {worst})"
+
+    return table(
         f"falsify_rates[{fd.label}]",
         f"Falsification `{fd.label}`: per setting, controller and optimizer, the scenes where a "
         f"search of at most {int(df['budget'].max()) if len(df) else 0} episodes found a collision "
@@ -72,18 +62,17 @@ def rates_section(fd: FalsifyData) -> Section:
         "clearance, m; negative: a collision or exit), the episodes run; for a filtered "
         "controller the scenes where one was found while its certificate covered the step and "
         "the worst robustness before a lapse",
-        [
-            "setting",
-            "controller",
-            "optimizer",
-            "falsified scenes",
-            "median episodes to falsify",
-            "worst robustness (m)",
-            "episodes",
-            "collisions before a lapse",
-        ],
-        rows,
         df,
+        [
+            ("setting", "setting_label"),
+            ("controller", "controller"),
+            ("optimizer", "optimizer"),
+            ("falsified scenes", found),
+            ("median episodes to falsify", lambda r: _episodes(r.median_episodes_to_falsify)),
+            ("worst robustness (m)", lambda r: _m(r.worst_robustness_m)),
+            ("episodes", "episodes"),
+            ("collisions before a lapse", proof),
+        ],
         left=3,
     )
 
@@ -186,38 +175,31 @@ def baseline_section(fd: FalsifyData) -> Section | None:
     df = against_baseline(fd.searches)
     if df.empty:
         return None
-    rows = [
-        [
-            r.setting_label,
-            r.controller,
-            str(r.scenes),
-            f"{r.cma_falsified} / {r.random_falsified}",
-            f"{r.only_cma}:{r.only_random}",
-            fmt_p(r.p_mcnemar),
-            f"{_episodes(r.cma_median_episodes)} / {_episodes(r.random_median_episodes)}",
-            f"{_m(r.cma_worst_robustness_m)} / {_m(r.random_worst_robustness_m)}",
-            f"{r.cma_lower_robustness}/{r.scenes}",
-        ]
-        for r in df.itertuples(index=False)
-    ]
-    return Section(
+    return table(
         f"falsify_baseline[{fd.label}]",
         f"Falsification `{fd.label}`: CMA-ES against uniform random search with the same budget, "
         "paired by scene: scenes falsified by each, by one only (exact McNemar), median episodes "
         "to falsify, worst robustness, scenes where CMA-ES found the lower robustness",
-        [
-            "setting",
-            "controller",
-            "scenes",
-            "falsified (cma / random)",
-            "only cma : only random",
-            "p",
-            "median episodes (cma / random)",
-            "worst robustness m (cma / random)",
-            "cma lower",
-        ],
-        rows,
         df,
+        [
+            ("setting", "setting_label"),
+            ("controller", "controller"),
+            ("scenes", "scenes"),
+            ("falsified (cma / random)", lambda r: f"{r.cma_falsified} / {r.random_falsified}"),
+            ("only cma : only random", lambda r: f"{r.only_cma}:{r.only_random}"),
+            ("p", lambda r: fmt_p(r.p_mcnemar)),
+            (
+                "median episodes (cma / random)",
+                lambda r: (
+                    f"{_episodes(r.cma_median_episodes)} / {_episodes(r.random_median_episodes)}"
+                ),
+            ),
+            (
+                "worst robustness m (cma / random)",
+                lambda r: f"{_m(r.cma_worst_robustness_m)} / {_m(r.random_worst_robustness_m)}",
+            ),
+            ("cma lower", lambda r: f"{r.cma_lower_robustness}/{r.scenes}"),
+        ],
         left=2,
     )
 

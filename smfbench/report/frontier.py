@@ -35,6 +35,7 @@ from smfbench.report.sections import (
     guarantee_rests_on_margin,
     scale_text,
     success_cell,
+    table,
 )
 
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
@@ -119,10 +120,6 @@ def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.
     return analysis.set_minus_covariance(chosen, budget, _set_based(m), cov)
 
 
-def _pct_cell(k: int, n: int, lo: float, hi: float) -> str:
-    return success_cell(k, n, lo, hi)
-
-
 def guarantee_note(m: MapData, why: bool = True) -> str:
     """`; † a scale below 1 gives up ...`, naming the controllers it applies to ('' if none);
     with `why`, also what it means and that the safety filter keeps its certificate."""
@@ -164,7 +161,7 @@ def _budget_rows(chosen: pd.DataFrame, unguarded: list[str]) -> list[list[str]]:
                 f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
                 f"{100 * r.tuning_arrival_rate:.0f}%",
                 rate_text(int(r.collisions), int(r.n_held_out)),
-                _pct_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
+                success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
                 resolution_text(r.certified, r.budget, int(r.collisions), r.trials_needed),
             ]
         )
@@ -208,28 +205,22 @@ def frontier_sections(m: MapData) -> list[Section]:
     chosen = at_budget(m, points)
     unguarded = unguarded_below_1(m)
     allp = points[points["part"] == "all"]
-    rows = []
-    for r in allp.itertuples():
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                scale_label(r.scale, r.controller, unguarded),
-                rate_text(r.collisions, r.n),
-                _pct_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi),
-                "yes" if r.pareto else "",
-            ]
-        )
     sections = [
-        Section(
+        table(
             "frontier_points",
             f"Frontier {m.label}: collisions and arrival rate per setting, controller and margin "
             f"scale (all trials; collisions with the exact one-sided 95% upper bound, arrivals "
             f"Wilson 95%; Pareto: no other scale of the controller has fewer "
             f"collisions and more arrivals){guarantee_note(m)}",
-            [m.x_key.split(".")[-1], "controller", "scale", "collision", "arrival", "Pareto"],
-            rows,
             allp.drop(columns=["ix", "part"]),
+            [
+                (m.x_key.split(".")[-1], "setting"),
+                ("controller", "controller"),
+                ("scale", lambda r: scale_label(r.scale, r.controller, unguarded)),
+                ("collision", lambda r: rate_text(r.collisions, r.n)),
+                ("arrival", lambda r: success_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi)),
+                ("Pareto", lambda r: "yes" if r.pareto else ""),
+            ],
             left=2,
         )
     ]
@@ -259,39 +250,25 @@ def frontier_sections(m: MapData) -> list[Section]:
             )
         )
     v = chosen.drop_duplicates(["budget", "setting"])
-    rows = [
-        [
-            f"{100 * r.budget:g}%",
-            r.setting,
-            str(r.best),
-            str(r.runner_up),
-            f"{r.best_only}:{r.runner_up_only}",
-            fmt_p(r.p_value),
-            fmt_p(r.p_holm),
-            str(r.verdict),
-        ]
-        for r in v.itertuples()
-        if isinstance(r.best, str)
-    ]
     sections.append(
-        Section(
+        table(
             "frontier_verdict",
             f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
             f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
             f"settings; significance {ALPHA})",
-            [
-                "budget",
-                m.x_key.split(".")[-1],
-                "best",
-                "runner-up",
-                "discordant",
-                "p",
-                "Holm p",
-                "verdict",
-            ],
-            rows,
             v[list(VERDICT_COLUMNS)].reset_index(drop=True),
+            [
+                ("budget", lambda r: f"{100 * r.budget:g}%"),
+                (m.x_key.split(".")[-1], "setting"),
+                ("best", "best"),
+                ("runner-up", "runner_up"),
+                ("discordant", lambda r: f"{r.best_only}:{r.runner_up_only}"),
+                ("p", lambda r: fmt_p(r.p_value)),
+                ("Holm p", lambda r: fmt_p(r.p_holm)),
+                ("verdict", "verdict"),
+            ],
             left=2,
+            shown=v[[isinstance(b, str) for b in v["best"]]],
         )
     )
     return sections

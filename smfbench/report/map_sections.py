@@ -11,7 +11,7 @@ import yaml
 from smfbench.analysis.rates import ALPHA, paired, rate, verdict, with_holm
 from smfbench.errors import ResultsError
 from smfbench.report.data import FILTERS, MapCell, MapData
-from smfbench.report.sections import Section, fmt_p, success_cell
+from smfbench.report.sections import Cell, Section, fmt_p, success_cell, table
 from smfbench.store.facts import set_and_box
 from smfbench.store.results import read_parquet
 
@@ -30,6 +30,14 @@ def _short(key: str) -> str:
 
 def _labels(m: MapData, c: MapCell) -> list[str]:
     return [value_label(c.x), value_label(c.y)]
+
+
+def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
+    """The two leading cells of a map's table: the row's x and y values."""
+    return [
+        (_short(m.x_key), lambda r: value_label(r.x)),
+        (_short(m.y_key), lambda r: value_label(r.y)),
+    ]
 
 
 def _controllers(m: MapData) -> list[str]:
@@ -123,38 +131,22 @@ def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
 
 def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
     df = paired_cells(m, pair)
-    rows = [
-        [
-            value_label(r.x),
-            value_label(r.y),
-            str(r.pairs),
-            str(r.a_only),
-            str(r.b_only),
-            f"{100 * r.difference:+.1f}",
-            fmt_p(r.p_value),
-            fmt_p(r.p_holm),
-            r.verdict,
-        ]
-        for r in df.itertuples()
-    ]
     a, b = pair
-    return Section(
+    return table(
         "map_paired",
         f"Map {m.label}: success rate {a} - {b} per cell, exact McNemar test on trials paired "
         f"by index, Holm-adjusted over the {len(df)} cells (significance {ALPHA})",
-        [
-            _short(m.x_key),
-            _short(m.y_key),
-            "pairs",
-            f"{a} only",
-            f"{b} only",
-            "diff [pp]",
-            "p",
-            "Holm p",
-            "verdict",
-        ],
-        rows,
         df.drop(columns=["ix", "iy"]),
+        [
+            *axes_cells(m),
+            ("pairs", "pairs"),
+            (f"{a} only", "a_only"),
+            (f"{b} only", "b_only"),
+            ("diff [pp]", lambda r: f"{100 * r.difference:+.1f}"),
+            ("p", lambda r: fmt_p(r.p_value)),
+            ("Holm p", lambda r: fmt_p(r.p_holm)),
+            ("verdict", "verdict"),
+        ],
         left=2,
     )
 
@@ -190,38 +182,28 @@ def filter_ratios(m: MapData) -> pd.DataFrame:
 
 def _filter_section(m: MapData) -> Section:
     df = filter_ratios(m)
-    rows = []
-    for r in df.itertuples():
+
+    def said(r) -> str:
         better = "SMF lower" if r.ratio_pos < 1 else "UKF lower"
-        verdict = better if r.p_holm < ALPHA else "no significant difference"
-        rows.append(
-            [
-                value_label(r.x),
-                value_label(r.y),
-                r.noise,
-                f"{r.smf_rmse_pos:.4f}",
-                f"{r.ukf_rmse_pos:.4f}",
-                *(f"{getattr(r, f'ratio_{st}'):.3f}" for st in STATES),
-                fmt_p(r.p_holm),
-                verdict,
-            ]
-        )
-    return Section(
+        return better if r.p_holm < ALPHA else "no significant difference"
+
+    return table(
         "map_rmse_ratio",
         f"Map {m.label}: SMF/UKF estimation RMSE ratio per cell (< 1: SMF better); Wilcoxon "
         f"signed-rank test on per-trial position RMSE, Holm-adjusted (significance {ALPHA})",
-        [
-            _short(m.x_key),
-            _short(m.y_key),
-            "noise",
-            "SMF pos [m]",
-            "UKF pos [m]",
-            *(f"ratio {st}" for st in STATES),
-            "Holm p",
-            "verdict",
-        ],
-        rows,
         df.drop(columns=["ix", "iy"]) if len(df) else df,
+        [
+            *axes_cells(m),
+            ("noise", "noise"),
+            ("SMF pos [m]", lambda r: f"{r.smf_rmse_pos:.4f}"),
+            ("UKF pos [m]", lambda r: f"{r.ukf_rmse_pos:.4f}"),
+            *(
+                (f"ratio {st}", lambda r, st=st: f"{getattr(r, f'ratio_{st}'):.3f}")
+                for st in STATES
+            ),
+            ("Holm p", lambda r: fmt_p(r.p_holm)),
+            ("verdict", said),
+        ],
         left=3,
     )
 

@@ -19,8 +19,8 @@ from smfbench.analysis.safety import (
     safety_summary,
 )
 from smfbench.report.data import MapData
-from smfbench.report.map_sections import _short, value_label
-from smfbench.report.sections import Section, fmt_p
+from smfbench.report.map_sections import axes_cells
+from smfbench.report.sections import Section, fmt_p, table
 
 
 def filter_pairs(m: MapData) -> list[tuple[str, str | None]]:
@@ -125,45 +125,28 @@ def motion_section(m: MapData, maps: list[MapData]) -> list[Section]:
     df = motion_rows(m, twin)
     if df.empty:
         return []
-    rows = [
-        [
-            value_label(r.x),
-            value_label(r.y),
-            r.controller,
-            "yes" if r.bounded else "no",
-            str(r.pairs),
-            f"{r.reached_motion} / {r.reached_additive}",
-            fmt_p(r.p_reached_holm),
-            f"{r.collisions_motion} / {r.collisions_additive}",
-            "-"
-            if r.lapsed_motion is None
-            else f"{int(r.lapsed_motion)} / {int(r.lapsed_additive)}",
-        ]
-        for r in df.astype(object).where(df.notna(), None).itertuples()
+    title = (
+        f"Map {m.label} against {twin.label}: every controller under process noise that "
+        "scales with motion against itself under additive process noise, on the same trials "
+        "(the same scenes and measurement noise; motion / additive; exact McNemar on "
+        f"arrivals, Holm over the {len(df)} rows)"
+    )
+    cells = [
+        *axes_cells(m),
+        ("controller", "controller"),
+        ("bounded", lambda r: "yes" if r.bounded else "no"),
+        ("pairs", "pairs"),
+        ("reached", lambda r: f"{r.reached_motion} / {r.reached_additive}"),
+        ("Holm p (reached)", lambda r: fmt_p(r.p_reached_holm)),
+        ("collisions", lambda r: f"{r.collisions_motion} / {r.collisions_additive}"),
+        ("lapsed trials", lambda r: _pair(r.lapsed_motion, r.lapsed_additive)),
     ]
-    return [
-        Section(
-            "map_safety_motion_vs_additive",
-            f"Map {m.label} against {twin.label}: every controller under process noise that "
-            "scales with motion against itself under additive process noise, on the same trials "
-            "(the same scenes and measurement noise; motion / additive; exact McNemar on "
-            f"arrivals, Holm over the {len(df)} rows)",
-            [
-                _short(m.x_key),
-                _short(m.y_key),
-                "controller",
-                "bounded",
-                "pairs",
-                "reached",
-                "Holm p (reached)",
-                "collisions",
-                "lapsed trials",
-            ],
-            rows,
-            df,
-            left=3,
-        )
-    ]
+    return [table("map_safety_motion_vs_additive", title, df, cells, left=3, nulls=True)]
+
+
+def _pair(a, b) -> str:
+    """`3 / 1`, or "-" for a controller without the filter's columns."""
+    return "-" if a is None else f"{int(a)} / {int(b)}"
 
 
 def _opt(v, fmt: str) -> str:
@@ -181,83 +164,48 @@ def safety_sections(m: MapData, maps: list[MapData] | None = None) -> list[Secti
     if df.empty:
         return []
     more = motion_section(m, maps or [])
-    rows = [
-        [
-            value_label(r.x),
-            value_label(r.y),
-            r.controller,
-            "yes" if r.bounded else "no",
-            str(r.n),
-            f"{r.collisions} (<= {100 * r.collision_hi:.1f}%)",
-            _opt(r.collisions_after_lapse, "d"),
-            str(r.reached),
-            str(r.timeout),
-            str(r.out_of_bounds),
-            _opt(r.overrides_mean, ".1f"),
-            _opt(r.max_run, "d"),
-            _opt(r.lapsed_trials, "d"),
-        ]
-        for r in df.astype(object).where(df.notna(), None).itertuples()
-    ]
-    first = Section(
+    first = table(
         "map_safety",
         f"Map {m.label}: safety and liveness behind the safety filter, per cell: collisions from "
         "the true trajectories (Wilson 95% upper bound), those after a lapse of the certificate, "
         "arrivals, timeouts, exits, overrides per trial, the longest run of overrides, trials "
         "with a lapse (bounded: the noise never exceeds the bounds the filter is given)",
-        [
-            _short(m.x_key),
-            _short(m.y_key),
-            "controller",
-            "bounded",
-            "n",
-            "collisions",
-            "after a lapse",
-            "reached",
-            "timeout",
-            "out of bounds",
-            "overrides",
-            "max run",
-            "lapsed trials",
-        ],
-        rows,
         df,
+        [
+            *axes_cells(m),
+            ("controller", "controller"),
+            ("bounded", lambda r: "yes" if r.bounded else "no"),
+            ("n", "n"),
+            ("collisions", lambda r: f"{r.collisions} (<= {100 * r.collision_hi:.1f}%)"),
+            ("after a lapse", lambda r: _opt(r.collisions_after_lapse, "d")),
+            ("reached", "reached"),
+            ("timeout", "timeout"),
+            ("out of bounds", "out_of_bounds"),
+            ("overrides", lambda r: _opt(r.overrides_mean, ".1f")),
+            ("max run", lambda r: _opt(r.max_run, "d")),
+            ("lapsed trials", lambda r: _opt(r.lapsed_trials, "d")),
+        ],
         left=3,
+        nulls=True,
     )
     pairs = pair_rows(m)
     if pairs.empty:
         return [first, *more]
-    prow = [
-        [
-            value_label(r.x),
-            value_label(r.y),
-            f"{r.filtered} vs {r.unfiltered}",
-            str(r.pairs),
-            f"{r.reached_filtered} / {r.reached_unfiltered}",
-            fmt_p(r.p_reached_holm),
-            f"{r.collisions_filtered} / {r.collisions_unfiltered}",
-            fmt_p(r.p_collisions_holm),
-            f"{r.timeout_filtered} / {r.timeout_unfiltered}",
-        ]
-        for r in pairs.itertuples()
-    ]
-    second = Section(
+    second = table(
         "map_safety_pairs",
         f"Map {m.label}: each filtered controller against its unfiltered self on the same trials "
         f"(exact McNemar, Holm over the {len(pairs)} rows, each column apart)",
-        [
-            _short(m.x_key),
-            _short(m.y_key),
-            "filtered vs unfiltered",
-            "pairs",
-            "reached",
-            "Holm p (reached)",
-            "collisions",
-            "Holm p (collisions)",
-            "timeouts",
-        ],
-        prow,
         pairs,
+        [
+            *axes_cells(m),
+            ("filtered vs unfiltered", lambda r: f"{r.filtered} vs {r.unfiltered}"),
+            ("pairs", "pairs"),
+            ("reached", lambda r: f"{r.reached_filtered} / {r.reached_unfiltered}"),
+            ("Holm p (reached)", lambda r: fmt_p(r.p_reached_holm)),
+            ("collisions", lambda r: f"{r.collisions_filtered} / {r.collisions_unfiltered}"),
+            ("Holm p (collisions)", lambda r: fmt_p(r.p_collisions_holm)),
+            ("timeouts", lambda r: f"{r.timeout_filtered} / {r.timeout_unfiltered}"),
+        ],
         left=3,
     )
     return [first, second, *more]

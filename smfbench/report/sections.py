@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -121,6 +123,29 @@ class Section:
         return i < self.left or self.columns[i] in TEXT_COLUMNS
 
 
+Cell = str | Callable[[Any], str]  # a column's name (its value as text), or row -> text
+
+
+def table(
+    name: str,
+    title: str,
+    data: pd.DataFrame,
+    cells: list[tuple[str, Cell]],
+    left: int = 1,
+    shown: pd.DataFrame | None = None,
+    nulls: bool = False,
+) -> Section:
+    """A Section of `data` whose display row for each row of `shown` (default: data) is one cell
+    per (header, cell) pair; with `nulls`, a missing value reaches the cells as None."""
+    frame = data if shown is None else shown
+    if nulls:
+        frame = frame.astype(object).where(frame.notna(), None)
+    rows = [
+        [c(r) if callable(c) else str(getattr(r, c)) for _, c in cells] for r in frame.itertuples()
+    ]
+    return Section(name, title, [h for h, _ in cells], rows, data, left)
+
+
 def _nan_to_none(v):
     if v is None:
         return None
@@ -221,19 +246,18 @@ def success_section(studies: list[NavStudy]) -> Section:
 
 def outcome_section(studies: list[NavStudy]) -> Section:
     """Outcome counts per scenario and controller."""
-    rows, data = [], []
+    data = []
     for s in studies:
         for c in s.controllers:
             grp = s.trials[s.trials["controller"] == c]
             counts = {k: int((grp["outcome"] == k).sum()) for k in OUTCOMES}
-            rows.append([s.label, c, str(len(grp)), *(str(counts[k]) for k in OUTCOMES)])
             data.append({"scenario": s.label, "controller": c, "n": len(grp), **counts})
-    return Section(
+    return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        ["scenario", "controller", "n", *OUTCOMES.values()],
-        rows,
         pd.DataFrame(data),
+        [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
+        + [(header, k) for k, header in OUTCOMES.items()],
         left=2,
     )
 
@@ -255,23 +279,30 @@ def paired_section(
     families = [paired_tests(s) for s in studies]
     if family != "scenario":
         families = [[t for fam in families for t in fam]]
-    rows, data = [], []
+    data = []
     for fam in families:
         for t, p_holm in zip(fam, holm([t["p_value"] for t in fam]), strict=True):
-            a, b, p = t["controller_a"], t["controller_b"], t["p_value"]
+            a, b = t["controller_a"], t["controller_b"]
             said = verdict(a, b, t["a_only"], t["b_only"], float(p_holm))
-            row = [t["scenario"], a, b, str(t["pairs"]), str(t["a_only"]), str(t["b_only"])]
-            rows.append([*row, fmt_p(p), fmt_p(float(p_holm)), said])
             data.append({**t, "p_holm": float(p_holm), "verdict": said})
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
-    return Section(
+    return table(
         name,
         f"Paired comparisons {what}: exact McNemar test on trials paired by index, p "
         f"Holm-adjusted {within} (significance {ALPHA} on the adjusted p)",
-        ["scenario", "A", "B", "pairs", "A only", "B only", "p", "p Holm", "verdict"],
-        rows,
         pd.DataFrame(data),
+        [
+            ("scenario", "scenario"),
+            ("A", "controller_a"),
+            ("B", "controller_b"),
+            ("pairs", "pairs"),
+            ("A only", "a_only"),
+            ("B only", "b_only"),
+            ("p", lambda r: fmt_p(r.p_value)),
+            ("p Holm", lambda r: fmt_p(r.p_holm)),
+            ("verdict", "verdict"),
+        ],
         left=3,
     )
 
@@ -310,58 +341,64 @@ def rmse_section(studies: list[NavStudy]) -> Section:
 
 def path_section(studies: list[NavStudy]) -> Section:
     """Path quality: deviation from the reference, time to goal, inputs, clearance."""
-    rows, data = [], []
+    data = []
     for s in studies:
         for c in s.controllers:
             grp = s.trials[s.trials["controller"] == c]
-            row, rec = [s.label, c], {"scenario": s.label, "controller": c}
-            for col, (_, scale, digits) in PATH_METRICS.items():
+            rec = {"scenario": s.label, "controller": c}
+            for col in PATH_METRICS:
                 if col not in grp:
                     v = math.nan
                 else:
                     vals = grp.loc[grp["success"], col] if col == "time_to_goal_s" else grp[col]
                     v = pd.to_numeric(vals, errors="coerce").mean()
                 rec[col] = _nan_to_none(float(v))
-                row.append(_fmt(rec[col] * scale if rec[col] is not None else None, digits))
-            rows.append(row)
             data.append(rec)
-    return Section(
+
+    def metric(col: str, scale: float, digits: int) -> Cell:
+        return lambda r: _fmt(None if getattr(r, col) is None else getattr(r, col) * scale, digits)
+
+    return table(
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        ["scenario", "controller", *(h for h, _, _ in PATH_METRICS.values())],
-        rows,
         pd.DataFrame(data),
+        [("scenario", "scenario"), ("controller", "controller")]
+        + [(h, metric(col, scale, d)) for col, (h, scale, d) in PATH_METRICS.items()],
         left=2,
+        nulls=True,
     )
 
 
 def kl_section(studies: list[NavStudy]) -> Section:
     """Each scenario's measurement-noise KL divergence from the equal-variance Gaussian."""
-    rows, data = [], []
+    data = []
     for s in studies:
         noise = s.noise
         kind = str(noise.get("type", s.trials["noise"].iloc[0] if "noise" in s.trials else "?"))
-        p = noise.get("outlier_prob") if kind == "mixed" else None
-        kl_p = _nan_to_none(s.meta.get("kl_process"))
-        rows.append([s.label, kind, "-" if p is None else f"{p:g}", _fmt(s.kl, 3), _fmt(kl_p, 3)])
         data.append(
             {
                 "scenario": s.label,
                 "noise": kind,
-                "outlier_prob": p,
+                "outlier_prob": noise.get("outlier_prob") if kind == "mixed" else None,
                 "kl_measurement": s.kl,
-                "kl_process": kl_p,
+                "kl_process": _nan_to_none(s.meta.get("kl_process")),
             }
         )
-    return Section(
+    return table(
         "kl",
         "Noise KL divergence from the equal-variance Gaussian per scenario "
         "(nats, summed over the 4 components)",
-        ["scenario", "measurement noise", "outlier prob", "KL measurement", "KL process"],
-        rows,
         pd.DataFrame(data),
+        [
+            ("scenario", "scenario"),
+            ("measurement noise", "noise"),
+            ("outlier prob", lambda r: "-" if r.outlier_prob is None else f"{r.outlier_prob:g}"),
+            ("KL measurement", lambda r: _fmt(r.kl_measurement, 3)),
+            ("KL process", lambda r: _fmt(r.kl_process, 3)),
+        ],
         left=2,
+        nulls=True,
     )
 
 
