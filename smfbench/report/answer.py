@@ -18,6 +18,7 @@ from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     PRESETS,
     STATES,
+    certified_settings,
     containment,
     counts,
     failure_phrases,
@@ -266,56 +267,49 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
     held-out arrivals beside its certified collision bound, or why the budget is not resolved;
     then a table with every setting."""
     from smfbench.analysis.certify import pct, rate_text
-    from smfbench.report.certified import choices_frame, points_frame, verdict_frame
 
     if not loaded.certified:
         return None
     c = loaded.certified[0]
     d = c.spec["design"]
-    choices = choices_frame(c, points_frame(c))
-    verdicts = verdict_frame(c)
-    verdicts = verdicts.set_index("ix") if len(verdicts) else verdicts
+    settings = certified_settings(c)
     rows = [
         f"| {c.x_key.split('.')[-1]} | most held-out arrivals, certified (scale) | its test "
         f"collisions (anytime bound) | its held-out collisions | runner-up | discordant | Holm p "
         f"| verdict |",
         "|:---|:---|:---|:---|:---|---:|---:|:---|",
     ]
-    resolved = 0
-    for ix, g in choices.groupby("ix", sort=True):
-        ok = g[g["reason"] == "certified"].sort_values(
-            ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
-        )
-        if ok.empty:
-            n_open = int((g["reason"] == "open").sum())
-            why = f"none certified: {len(g) - n_open} exceed the budget, {n_open} not resolved"
-            rows.append(f"| {c.setting(ix)} | {why} | - | - | - | - | - | - |")
+    for st in settings:
+        if st.certified.empty:
+            why = f"none certified: {st.exceed} exceed the budget, {st.open} not resolved"
+            rows.append(f"| {st.setting} | {why} | - | - | - | - | - | - |")
             continue
-        resolved += 1
-        b = ok.iloc[0]
+        b = st.certified.sort_values(
+            ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
+        ).iloc[0]
         best = (
             f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
             f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}"
         )
-        if ix in verdicts.index:
-            v = verdicts.loc[ix]
+        v = st.verdict
+        if v is not None:
             second, disc, p = str(v.runner_up), f"{v.best_only}:{v.runner_up_only}", fmt_p(v.p_holm)
             verdict = str(v.best) if v.significant else "none significantly"
         else:
             second, disc, p, verdict = "-", "-", "-", "the only one certified"
         rows.append(
-            f"| {c.setting(ix)} | {best} | {int(b.test_collisions)}/{int(b.test_trials)}, <= "
+            f"| {st.setting} | {best} | {int(b.test_collisions)}/{int(b.test_trials)}, <= "
             f"{pct(b.anytime_upper)} | "
             f"{rate_text(int(b.held_out_collisions), int(b.held_out_n))} | {second} | {disc} "
             f"| {p} | {verdict} |"
         )
-    n_set = choices["ix"].nunique()
+    resolved = sum(not st.certified.empty for st in settings)
     text = (
         f"- **Certified at a {pct(d['budget'])} collision budget** (`{c.path.name}`: each "
         f"controller's scales tested most cautious first by an anytime-valid rule, at most "
         f"{d['cap']} trials a point, Learn-then-Test; the chosen scale's arrivals on "
         f"{d['confirm_trials']} fresh held-out trials, best against runner-up by exact McNemar, "
-        f"Holm): {resolved} of the {n_set} settings have a certified controller. "
+        f"Holm): {resolved} of the {len(settings)} settings have a certified controller. "
         + links.to(f"Certified frontier {c.label}: arrivals at a")
     )
     return text + "\n\n" + "\n".join(rows) + "\n"

@@ -14,20 +14,18 @@ import math
 
 import pandas as pd
 
+from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
 from smfbench.analysis.certify import (
     CERTIFIED,
     EXCEEDS,
     OPEN,
     anytime_upper,
-    cp_upper,
     pct,
     rate_text,
     trials_needed,
 )
-from smfbench.analysis.verdict import held_out_verdicts
 from smfbench.report.data import CertifiedData
 from smfbench.report.sections import Section, fmt_p, success_cell, table
-from smfbench.store.stats import wilson_interval
 
 DECISION_TEXT = {
     CERTIFIED: "certified",
@@ -35,108 +33,6 @@ DECISION_TEXT = {
     OPEN: "not resolved at the cap",
     "not tested": "not tested (an earlier scale was not certified)",
 }
-
-
-CHOICE_COLUMNS = [
-    "ix",
-    "setting",
-    "controller",
-    "scale",
-    "reason",
-    "reason_scale",
-    "reason_trials",
-    "reason_collisions",
-    "test_trials",
-    "test_collisions",
-    "anytime_upper",
-    "held_out_n",
-    "held_out_collisions",
-    "held_out_upper",
-    "held_out_arrivals",
-    "arrival_rate",
-    "arrival_lo",
-    "arrival_hi",
-]
-
-
-def _design(c: CertifiedData) -> dict:
-    return c.spec["design"]
-
-
-def points_frame(c: CertifiedData) -> pd.DataFrame:
-    """One row per (setting, controller, scale) in testing order: ordering collisions, the test
-    trials used, collisions and arrivals on them, the decision, the bounds."""
-    d = _design(c)
-    rows = []
-    for p in c.spec["points"]:
-        n, k, arr = int(p["trials"]), int(p["collisions"]), int(p["arrivals"])
-        lo, hi = wilson_interval(arr, n) if n else (math.nan, math.nan)
-        rows.append(
-            {
-                **p,
-                "setting": c.setting(int(p["ix"])),
-                "order_trials": d["order_trials"],
-                "order_upper": cp_upper(int(p["order_collisions"]), d["order_trials"], d["alpha"]),
-                "anytime_upper": anytime_upper(k, n, d["alpha"]) if n else math.nan,
-                "arrival_rate": arr / n if n else math.nan,
-                "arrival_lo": lo,
-                "arrival_hi": hi,
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def choices_frame(c: CertifiedData, points: pd.DataFrame) -> pd.DataFrame:
-    """Per (setting, controller): the chosen scale (None: no scale certified, and why) and its
-    held-out collisions and arrivals (exact upper bound, Wilson)."""
-    d = _design(c)
-    chosen = {(int(r["ix"]), str(r["controller"])): float(r["scale"]) for r in c.spec["chosen"]}
-    rows = []
-    for (ix, ctrl), g in points.groupby(["ix", "controller"], sort=False):
-        g = g.sort_values("rank")
-        row = {"ix": ix, "setting": c.setting(ix), "controller": ctrl}
-        scale = chosen.get((ix, ctrl))
-        row["scale"] = scale
-        if scale is None:
-            first = (
-                g[g["decision"] != CERTIFIED].iloc[0]
-                if (g["decision"] != CERTIFIED).any()
-                else g.iloc[0]
-            )
-            row.update(reason=str(first["decision"]), reason_scale=float(first["scale"]))
-            row.update(
-                reason_trials=int(first["trials"]), reason_collisions=int(first["collisions"])
-            )
-            rows.append(row)
-            continue
-        point = g[g["scale"] == scale].iloc[0]
-        t = c.confirm[ix].trials
-        h = t[t["controller"] == ctrl]
-        n, k, arr = len(h), int((h["outcome"] == "collision").sum()), int(h["success"].sum())
-        lo, hi = wilson_interval(arr, n)
-        row.update(
-            reason=CERTIFIED,
-            test_trials=int(point["trials"]),
-            test_collisions=int(point["collisions"]),
-            anytime_upper=float(point["anytime_upper"]),
-            held_out_n=n,
-            held_out_collisions=k,
-            held_out_upper=cp_upper(k, n, d["alpha"]),
-            held_out_arrivals=arr,
-            arrival_rate=arr / n,
-            arrival_lo=lo,
-            arrival_hi=hi,
-        )
-        rows.append(row)
-    return pd.DataFrame(rows).reindex(columns=CHOICE_COLUMNS)
-
-
-def verdict_frame(c: CertifiedData) -> pd.DataFrame:
-    """The paired held-out verdict per setting (analysis.verdict on the confirmation trials)."""
-    frames = [s.trials.assign(ix=ix) for ix, s in sorted(c.confirm.items())]
-    if not frames:
-        return pd.DataFrame()
-    return held_out_verdicts(pd.concat(frames, ignore_index=True), _design(c)["alpha"])
 
 
 def not_resolved_text(k: int, n: int, budget: float, alpha: float) -> str:
@@ -153,10 +49,10 @@ def not_resolved_text(k: int, n: int, budget: float, alpha: float) -> str:
 
 def certified_sections(c: CertifiedData) -> list[Section]:
     """The tables of one certified frontier."""
-    d = _design(c)
+    d = c.spec["design"]
     budget, alpha = float(d["budget"]), float(d["alpha"])
     key = c.x_key.split(".")[-1]
-    points = points_frame(c)
+    points = points_frame(c.spec)
 
     def tested(cell):
         """A cell of a point the sequential test ran; "-" for one it never reached."""
@@ -194,7 +90,7 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             left=2,
         )
     ]
-    choices = choices_frame(c, points)
+    choices = choices_frame(c.spec, points, c.held_out)
     rows = []
     for r in choices.itertuples():
         if r.reason != CERTIFIED:
@@ -250,7 +146,7 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             f"Certified frontier {c.label}: verdict per setting among the certified choices "
             f"(best vs runner-up on held-out arrivals, exact McNemar paired by trial, Holm over "
             f"the settings; significance {alpha:g})",
-            verdict_frame(c),
+            verdict_frame(c.held_out, alpha),
             [
                 (key, lambda r: c.setting(int(r.ix))),
                 ("best", "best"),

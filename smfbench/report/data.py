@@ -223,6 +223,11 @@ class CertifiedData:
     def setting(self, ix: int) -> str:
         return str(self.spec["x"]["values"][ix])
 
+    @property
+    def held_out(self) -> dict[int, pd.DataFrame]:
+        """setting index -> the trials of its held-out study."""
+        return {ix: s.trials for ix, s in self.confirm.items()}
+
 
 def load_certified(folder: Path) -> CertifiedData:
     """Read a finished certified frontier (ResultsError naming the file when it is not)."""

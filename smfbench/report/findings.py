@@ -8,10 +8,11 @@ from typing import NamedTuple
 import pandas as pd
 
 from smfbench.analysis.causes import failures
+from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
 from smfbench.analysis.rates import Paired, count_rate, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.report.causes import load_causes
-from smfbench.report.data import FILTERS, FilterStudy, Loaded, MapData, NavStudy
+from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
 from smfbench.report.safety_sections import safety_rows
 from smfbench.store.stats import holm
 
@@ -213,3 +214,30 @@ def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
     if not tests:
         return None
     return tests, [float(q) for q in holm([t.p_value for t in tests])]
+
+
+class CertifiedSetting(NamedTuple):
+    """One setting of a certified frontier: its certified choices (choices_frame rows, in the
+    config's order), how many controllers exceed the budget and how many are not resolved at the
+    cap, and the held-out verdict (a verdict_frame row; None with fewer than two certified)."""
+
+    setting: str
+    certified: pd.DataFrame
+    exceed: int
+    open: int
+    verdict: tuple | None
+
+
+def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
+    """Per setting of a certified frontier, in the settings' order: what was certified."""
+    choices = choices_frame(c.spec, points_frame(c.spec), c.held_out)
+    verdicts = verdict_frame(c.held_out, c.spec["design"]["alpha"])
+    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
+    out = []
+    for ix, g in choices.groupby("ix", sort=True):
+        ok = g[g["reason"] == "certified"]
+        n_open = int((g["reason"] == "open").sum())
+        out.append(
+            CertifiedSetting(c.setting(ix), ok, len(g) - len(ok) - n_open, n_open, won.get(ix))
+        )
+    return out

@@ -14,6 +14,7 @@ from smfbench.report.data import Loaded, NavStudy
 from smfbench.report.findings import (
     PRESETS,
     STATES,
+    certified_settings,
     containment,
     counts,
     failure_phrases,
@@ -417,33 +418,28 @@ def certified_bullet(loaded: Loaded) -> str | None:
     """Per stored certified frontier: per setting the certified controllers at their chosen
     scales, the held-out verdict, or how many exceed the budget and how many are unresolved."""
     from smfbench.analysis.certify import pct as pct_of
-    from smfbench.report.certified import choices_frame, points_frame, verdict_frame
 
     parts = []
     for c in loaded.certified:
-        choices = choices_frame(c, points_frame(c))
-        verdicts = verdict_frame(c)
-        won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
         per = []
-        for ix, g in choices.groupby("ix", sort=True):
-            ok = g[g["reason"] == "certified"]
-            if ok.empty:
-                n_open = int((g["reason"] == "open").sum())
+        for st in certified_settings(c):
+            if st.certified.empty:
                 per.append(
-                    f"{c.setting(ix)}: none certified ({len(g) - n_open} exceed the budget, "
-                    f"{n_open} not resolved at the cap)"
+                    f"{st.setting}: none certified ({st.exceed} exceed the budget, "
+                    f"{st.open} not resolved at the cap)"
                 )
                 continue
-            names = ", ".join(f"{r.controller} at scale {r.scale:g}" for r in ok.itertuples())
-            v = won.get(ix)
-            tail = ""
+            names = ", ".join(
+                f"{r.controller} at scale {r.scale:g}" for r in st.certified.itertuples()
+            )
+            v, tail = st.verdict, ""
             if v is not None:
                 tail = (
                     f"; {v.best} arrives most, significantly (Holm p = {fmt_p(v.p_holm)})"
                     if v.significant
                     else f"; no significant difference in arrivals (Holm p = {fmt_p(v.p_holm)})"
                 )
-            per.append(f"{c.setting(ix)}: certified {names}{tail}")
+            per.append(f"{st.setting}: certified {names}{tail}")
         budget = pct_of(c.spec["design"]["budget"])
         parts.append(f"`{c.path.name}` at {budget}: " + "; ".join(per))
     if not parts:

@@ -1,0 +1,119 @@
+"""The frames of a stored certified frontier (`smfbench frontier --certify`, certify.json and its
+held-out trials): every point in testing order with its bounds, each controller's choice with
+its held-out rates, the paired verdict per setting. DataFrame (and the stored spec) in,
+DataFrame out."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from smfbench.analysis.certify import CERTIFIED, anytime_upper, cp_upper
+from smfbench.analysis.verdict import held_out_verdicts
+from smfbench.store.stats import wilson_interval
+
+CHOICE_COLUMNS = [
+    "ix",
+    "setting",
+    "controller",
+    "scale",
+    "reason",
+    "reason_scale",
+    "reason_trials",
+    "reason_collisions",
+    "test_trials",
+    "test_collisions",
+    "anytime_upper",
+    "held_out_n",
+    "held_out_collisions",
+    "held_out_upper",
+    "held_out_arrivals",
+    "arrival_rate",
+    "arrival_lo",
+    "arrival_hi",
+]
+
+
+def _setting(spec: dict, ix: int) -> str:
+    return str(spec["x"]["values"][ix])
+
+
+def points_frame(spec: dict) -> pd.DataFrame:
+    """One row per (setting, controller, scale) of certify.json (`spec`) in testing order:
+    ordering collisions, the test trials used, collisions and arrivals on them, the decision,
+    the bounds."""
+    d = spec["design"]
+    rows = []
+    for p in spec["points"]:
+        n, k, arr = int(p["trials"]), int(p["collisions"]), int(p["arrivals"])
+        lo, hi = wilson_interval(arr, n) if n else (math.nan, math.nan)
+        rows.append(
+            {
+                **p,
+                "setting": _setting(spec, int(p["ix"])),
+                "order_trials": d["order_trials"],
+                "order_upper": cp_upper(int(p["order_collisions"]), d["order_trials"], d["alpha"]),
+                "anytime_upper": anytime_upper(k, n, d["alpha"]) if n else math.nan,
+                "arrival_rate": arr / n if n else math.nan,
+                "arrival_lo": lo,
+                "arrival_hi": hi,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def choices_frame(
+    spec: dict, points: pd.DataFrame, held_out: dict[int, pd.DataFrame]
+) -> pd.DataFrame:
+    """Per (setting, controller): the chosen scale (None: no scale certified, and why) and its
+    collisions and arrivals on the setting's held-out trials (`held_out`: setting index ->
+    trials; exact upper bound, Wilson)."""
+    d = spec["design"]
+    chosen = {(int(r["ix"]), str(r["controller"])): float(r["scale"]) for r in spec["chosen"]}
+    rows = []
+    for (ix, ctrl), g in points.groupby(["ix", "controller"], sort=False):
+        g = g.sort_values("rank")
+        row = {"ix": ix, "setting": _setting(spec, ix), "controller": ctrl}
+        scale = chosen.get((ix, ctrl))
+        row["scale"] = scale
+        if scale is None:
+            first = (
+                g[g["decision"] != CERTIFIED].iloc[0]
+                if (g["decision"] != CERTIFIED).any()
+                else g.iloc[0]
+            )
+            row.update(reason=str(first["decision"]), reason_scale=float(first["scale"]))
+            row.update(
+                reason_trials=int(first["trials"]), reason_collisions=int(first["collisions"])
+            )
+            rows.append(row)
+            continue
+        point = g[g["scale"] == scale].iloc[0]
+        t = held_out[ix]
+        h = t[t["controller"] == ctrl]
+        n, k, arr = len(h), int((h["outcome"] == "collision").sum()), int(h["success"].sum())
+        lo, hi = wilson_interval(arr, n)
+        row.update(
+            reason=CERTIFIED,
+            test_trials=int(point["trials"]),
+            test_collisions=int(point["collisions"]),
+            anytime_upper=float(point["anytime_upper"]),
+            held_out_n=n,
+            held_out_collisions=k,
+            held_out_upper=cp_upper(k, n, d["alpha"]),
+            held_out_arrivals=arr,
+            arrival_rate=arr / n,
+            arrival_lo=lo,
+            arrival_hi=hi,
+        )
+        rows.append(row)
+    return pd.DataFrame(rows).reindex(columns=CHOICE_COLUMNS)
+
+
+def verdict_frame(held_out: dict[int, pd.DataFrame], alpha: float) -> pd.DataFrame:
+    """The paired verdict per setting on its held-out trials (held_out_verdicts)."""
+    frames = [t.assign(ix=ix) for ix, t in sorted(held_out.items())]
+    if not frames:
+        return pd.DataFrame()
+    return held_out_verdicts(pd.concat(frames, ignore_index=True), alpha)
