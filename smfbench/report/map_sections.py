@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pandas as pd
 import yaml
 
-from smfbench.analysis.rates import ALPHA, paired, rate, verdict, with_holm
+from smfbench.analysis import maps
+from smfbench.analysis.maps import STATES
+from smfbench.analysis.rates import ALPHA, rate
 from smfbench.errors import ResultsError
 from smfbench.report.data import FILTERS, MapCell, MapData
 from smfbench.report.sections import Cell, Section, fmt_p, success_cell, table
 from smfbench.store.facts import set_and_box
 from smfbench.store.results import read_parquet
-
-STATES = ("px", "py", "theta", "v", "pos")
 
 
 def value_label(v: object) -> str:
@@ -104,10 +101,14 @@ def default_pair(m: MapData) -> tuple[str, str]:
     return names[0], names[1]
 
 
+def _keys(c: MapCell) -> dict:
+    """The columns naming a cell in a map's frames."""
+    return {"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy}
+
+
 def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
-    """Per cell: A-only, B-only, success-rate difference A - B, McNemar p and Holm-adjusted p."""
+    """analysis.maps.paired_cells of the map's cells (ResultsError: a cell lacks a or b)."""
     a, b = pair
-    rows = []
     for c in m.cells:
         t = c.study.trials
         if not {a, b} <= set(t["controller"]):
@@ -115,18 +116,7 @@ def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
                 f"{c.study.path}: --pair {a},{b}: the cell has controllers "
                 f"{sorted(set(t['controller']))}"
             )
-        test = paired(t, a, b)
-        n = test.pairs
-        rows.append({"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy})
-        rows[-1].update(controller_a=a, controller_b=b, pairs=n, a_only=test.a_only)
-        rows[-1].update(
-            b_only=test.b_only,
-            difference=test.count_a / n - test.count_b / n if n else math.nan,
-            p_value=test.p_value,
-        )
-    df = with_holm(pd.DataFrame(rows))
-    df["verdict"] = [verdict(a, b, r.a_only, r.b_only, r.p_holm) for r in df.itertuples()]
-    return df
+    return maps.paired_cells([(_keys(c), c.study.trials) for c in m.cells], a, b)
 
 
 def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
@@ -152,32 +142,14 @@ def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
 
 
 def filter_ratios(m: MapData) -> pd.DataFrame:
-    """Per (cell, noise): mean RMSE of SMF and UKF per state, their ratio, and a paired test.
-
-    The test is the Wilcoxon signed-rank test on the per-trial position RMSE (trials paired by
-    index: the same noise), Holm-adjusted over every (cell, noise).
-    """
-    rows = []
-    for c in m.cells:
-        s = c.study.summary
-        trials = read_parquet(c.study.path / "filter_trials.parquet")
-        for noise in sorted(s["noise"].unique()):
-            smf, ukf = (s[(s["filter"] == f) & (s["noise"] == noise)] for f in FILTERS)
-            if smf.empty or ukf.empty:
-                continue
-            row = {"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy, "noise": noise}
-            for st in STATES:
-                vs, vu = float(smf[f"rmse_{st}"].iloc[0]), float(ukf[f"rmse_{st}"].iloc[0])
-                row[f"smf_rmse_{st}"], row[f"ukf_rmse_{st}"] = vs, vu
-                row[f"ratio_{st}"] = vs / vu if vu > 0 else math.nan
-            sel = trials[trials["noise"] == noise]
-            wide = sel.pivot_table(index="trial", columns="filter", values="rmse_pos").dropna()
-            d = (wide["smf"] - wide["ukf"]).to_numpy()
-            row["pairs"] = len(d)
-            row["p_value"] = _wilcoxon_p(d)
-            rows.append(row)
-    df = pd.DataFrame(rows)
-    return with_holm(df) if len(df) else df
+    """analysis.maps.filter_ratios of a filter map's cells (summaries and per-trial RMSE)."""
+    return maps.filter_ratios(
+        [
+            (_keys(c), c.study.summary, read_parquet(c.study.path / "filter_trials.parquet"))
+            for c in m.cells
+        ],
+        *FILTERS,
+    )
 
 
 def _filter_section(m: MapData) -> Section:
@@ -234,13 +206,3 @@ def map_causes_section(m: MapData) -> Section | None:
         labelled,
         [_short(m.x_key), _short(m.y_key)],
     )
-
-
-def _wilcoxon_p(d: np.ndarray) -> float:
-    """Two-sided Wilcoxon signed-rank p-value of the paired differences d; 1 if all are zero
-    (scipy.stats imported here, only for a filter map's report)."""
-    if not np.any(d != 0):
-        return 1.0
-    from scipy import stats
-
-    return float(stats.wilcoxon(d).pvalue)
