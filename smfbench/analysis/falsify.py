@@ -4,6 +4,8 @@ claim, and the cross-replays of the counterexamples."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 import pandas as pd
 
@@ -122,3 +124,58 @@ def cross_matrix(cross: pd.DataFrame, order: list[str] | None = None) -> pd.Data
         out[c] = col
     out.index.name = "found on"
     return out
+
+
+BOUNDED_FAMILIES = ("uniform", "bias", "drift", "adversarial")
+
+
+def _same_setting(cell_cfg: dict, setting_cfg: dict) -> bool:
+    """A Monte Carlo cell of the falsified setting: its scenes (generator, seed) and bounds."""
+
+    def key(c: dict):
+        noise = c.get("noise", {})
+        return (
+            c.get("seed"),
+            c.get("scene", {}).get("generator"),
+            list(noise.get("process", {}).get("bound", [])),
+            list(noise.get("measurement", {}).get("bound", [])),
+        )
+
+    return key(cell_cfg) == key(setting_cfg)
+
+
+def monte_carlo_rates(
+    settings: list[dict], order: list[str], cells: Iterable[tuple[str, dict, pd.DataFrame]]
+) -> pd.DataFrame:
+    """Per falsified setting (meta.json `settings`), controller and bounded family: the
+    collisions or exits of the Monte Carlo trials on the same scenes and bounds, from `cells`
+    (map name, cell config, cell trials; the map with most trials where two have the
+    controller)."""
+    rows = []
+    cells = list(cells)
+    for s, setting in enumerate(settings):
+        for ctrl in order:
+            for family in BOUNDED_FAMILIES:
+                best = None
+                for name, cfg, trials in cells:
+                    if cfg.get("noise", {}).get("measurement", {}).get("type") != family:
+                        continue
+                    if not _same_setting(cfg, setting["config"]):
+                        continue
+                    t = trials[trials["controller"] == ctrl]
+                    if len(t) and (best is None or len(t) > best[1]):
+                        hit = int(t["outcome"].isin(["collision", "out_of_bounds"]).sum())
+                        best = (hit, len(t), name)
+                if best is not None:
+                    rows.append(
+                        {
+                            "setting": s,
+                            "setting_label": setting["label"],
+                            "controller": ctrl,
+                            "family": family,
+                            "collisions_or_exits": best[0],
+                            "trials": best[1],
+                            "map": best[2],
+                        }
+                    )
+    return pd.DataFrame(rows)

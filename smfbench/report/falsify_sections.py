@@ -11,7 +11,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from smfbench.analysis.falsify import against_baseline, cross_matrix, falsification_rates
+from smfbench.analysis.falsify import (
+    BOUNDED_FAMILIES,
+    against_baseline,
+    cross_matrix,
+    falsification_rates,
+    monte_carlo_rates,
+)
 from smfbench.report.data import FalsifyData, Loaded, load_falsify
 from smfbench.report.sections import Section, fmt_p, table
 
@@ -77,65 +83,19 @@ def rates_section(fd: FalsifyData) -> Section:
     )
 
 
-BOUNDED_FAMILIES = ("uniform", "bias", "drift", "adversarial")
-
-
-def _same_setting(cell_cfg: dict, setting_cfg: dict) -> bool:
-    """A Monte Carlo cell of the falsified setting: its scenes (generator, seed) and bounds."""
-
-    def key(c: dict):
-        noise = c.get("noise", {})
-        return (
-            c.get("seed"),
-            c.get("scene", {}).get("generator"),
-            list(noise.get("process", {}).get("bound", [])),
-            list(noise.get("measurement", {}).get("bound", [])),
-        )
-
-    return key(cell_cfg) == key(setting_cfg)
-
-
-def monte_carlo_rates(fd: FalsifyData, loaded: Loaded | None) -> pd.DataFrame:
-    """Per setting, controller and bounded family: the collisions or exits of the stored maps'
-    Monte Carlo trials on the same scenes and bounds (the map with most trials where two have
-    the controller)."""
-    rows = []
-    if loaded is None:
-        return pd.DataFrame(rows)
-    maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
-    for s, setting in enumerate(fd.meta.get("settings") or []):
-        for ctrl in fd.order:
-            for family in BOUNDED_FAMILIES:
-                best = None
-                for m in maps:
-                    for cell in m.cells:
-                        cfg = cell.study.meta.get("config", {})
-                        if cfg.get("noise", {}).get("measurement", {}).get("type") != family:
-                            continue
-                        if not _same_setting(cfg, setting["config"]):
-                            continue
-                        t = cell.study.trials
-                        t = t[t["controller"] == ctrl]
-                        if len(t) and (best is None or len(t) > best[1]):
-                            hit = int(t["outcome"].isin(["collision", "out_of_bounds"]).sum())
-                            best = (hit, len(t), m.path.name)
-                if best is not None:
-                    rows.append(
-                        {
-                            "setting": s,
-                            "setting_label": setting["label"],
-                            "controller": ctrl,
-                            "family": family,
-                            "collisions_or_exits": best[0],
-                            "trials": best[1],
-                            "map": best[2],
-                        }
-                    )
-    return pd.DataFrame(rows)
+def _map_cells(loaded: Loaded | None) -> list[tuple[str, dict, pd.DataFrame]]:
+    """(map name, config, trials) of every cell of the stored navigation maps (no frontier)."""
+    maps = [] if loaded is None else loaded.map_data()
+    return [
+        (m.path.name, c.study.meta.get("config", {}), c.study.trials)
+        for m in maps
+        if m.kind != "filter" and not m.is_frontier
+        for c in m.cells
+    ]
 
 
 def monte_carlo_section(fd: FalsifyData, loaded: Loaded | None) -> Section | None:
-    mc = monte_carlo_rates(fd, loaded)
+    mc = monte_carlo_rates(fd.meta.get("settings") or [], fd.order, _map_cells(loaded))
     if mc.empty:
         return None
     rates = falsification_rates(fd.searches, fd.order)
