@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
@@ -92,6 +93,19 @@ def paired(trials: pd.DataFrame, a: str, b: str, flag: Flag = "success") -> Pair
     fa, fb = wide[a].astype(bool).to_numpy(), wide[b].astype(bool).to_numpy()
     a_only, b_only, p = paired_mcnemar(fa, fb)
     return Paired(len(wide), a_only, b_only, p, int(fa.sum()), int(fb.sum()))
+
+
+PAIR_COLUMNS = ["controller_a", "controller_b", "pairs", "a_only", "b_only", "p_value"]
+
+
+def all_pairs(trials: pd.DataFrame, controllers: list[str]) -> pd.DataFrame:
+    """The exact McNemar test of every pair of the controllers (in their order) on success,
+    trials paired by index, and its p Holm-adjusted over the pairs (p_holm)."""
+    rows = []
+    for a, b in combinations(controllers, 2):
+        t = paired(trials, a, b)
+        rows.append([a, b, t.pairs, t.a_only, t.b_only, t.p_value])
+    return with_holm(pd.DataFrame(rows, columns=PAIR_COLUMNS))
 
 
 def with_holm(df: pd.DataFrame, p: str = "p_value", out: str = "p_holm") -> pd.DataFrame:

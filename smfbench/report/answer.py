@@ -12,12 +12,11 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from smfbench.analysis.rates import ALPHA
 from smfbench.report.data import Loaded
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     PRESETS,
-    STATES,
+    centre_wins,
     certified_settings,
     containment,
     counts,
@@ -27,7 +26,7 @@ from smfbench.report.findings import (
     map_causes,
     paired_on,
     paper_scenes,
-    payoff_tests,
+    payoff,
     pct,
     rate_ci,
     safety_phrase,
@@ -110,13 +109,13 @@ def estimate_answer(loaded: Loaded, links: Links) -> str | None:
     if study is None:
         return None
     rows = filter_rows(study)
-    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+    wins, pairs = centre_wins(rows)
     pos = ", ".join(
         f"{noise} {float(s['rmse_pos']):.3f}/{float(u['rmse_pos']):.3f}" for noise, s, u in rows
     )
     return (
         f"- **Point estimate:** the SMF's centre beats the UKF's mean in {wins} of "
-        f"{len(rows) * len(STATES)} (state, noise) pairs of the filter study `{study.path.name}`; "
+        f"{pairs} (state, noise) pairs of the filter study `{study.path.name}`; "
         f"position RMSE SMF/UKF in m: {pos}. "
         + links.to("Filter study: SMF vs UKF estimation RMSE per state")
     )
@@ -164,25 +163,22 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
 
 def payoff_answer(loaded: Loaded, links: Links) -> str | None:
     """Where set membership pays off: the count, and the clearest SMF win on collisions."""
-    found = payoff_tests(loaded)
+    found = payoff(loaded)
     if found is None:
         return None
-    tests, adj = found
-    wins = [(t, q) for t, q in zip(tests, adj, strict=True) if t.smf_better and q < ALPHA]
-    losses = sum(1 for t, q in zip(tests, adj, strict=True) if not t.smf_better and q < ALPHA)
     text = (
-        f"- **Where set membership pays off:** of {len(tests)} paired comparisons of an SMF-type "
-        f"controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
-        f"significantly better in {len(wins)} and worse in {losses}."
+        f"- **Where set membership pays off:** of {len(found.tests)} paired comparisons of an "
+        f"SMF-type controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
+        f"significantly better in {len(found.wins)} and worse in {found.losses}."
     )
-    safer = [(t, q) for t, q in wins if t.what == "fewer collisions"]
+    safer = [t for t in found.wins if t.what == "fewer collisions"]
     if safer:
-        t, q = min(safer, key=lambda tq: (tq[1], tq[0].label))
+        t = min(safer, key=lambda t: (t.p_holm, t.label))
         _, col_smf, n = counts(t.study, t.controller)
         _, col_ukf, _ = counts(t.study, PRESETS[1])
         text += (
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
-            f"{pct(col_ukf, n)} (Holm p = {fmt_p(float(q))})."
+            f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."
         )
     return text + " " + links.to("Paired comparisons per scenario", "tables")
 

@@ -3,13 +3,14 @@ studies a finding speaks about and one wording per finding, every figure compute
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import pandas as pd
 
 from smfbench.analysis.causes import failures
 from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
-from smfbench.analysis.rates import Paired, count_rate, paired
+from smfbench.analysis.rates import ALPHA, Paired, count_rate, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.report.causes import load_causes
 from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
@@ -111,6 +112,13 @@ def filter_rows(study: FilterStudy) -> list[tuple[str, dict, dict]]:
     return out
 
 
+def centre_wins(rows: list[tuple[str, dict, dict]]) -> tuple[int, int]:
+    """(pairs where the SMF's centre has the lower RMSE than the UKF's mean, (state, noise)
+    pairs) over filter_rows."""
+    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+    return wins, len(rows) * len(STATES)
+
+
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
     """`gaussian 100%, mixed 77% (every step under gaussian; not under mixed)`: per noise the
     share of steps with the true state in the SMF's set, then where it held at every step."""
@@ -176,7 +184,8 @@ def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
 
 
 class PayoffTest(NamedTuple):
-    """One paired comparison of an SMF-type controller with UKF-MPC in one setting."""
+    """One paired comparison of an SMF-type controller with UKF-MPC in one setting, its p
+    Holm-adjusted over every such comparison stored."""
 
     label: str
     study: NavStudy
@@ -186,11 +195,21 @@ class PayoffTest(NamedTuple):
     b_only: int
     p_value: float
     smf_better: bool
+    p_holm: float = math.nan
 
 
-def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
+class Payoff(NamedTuple):
+    """Every payoff test, those where the SMF-type controller is significantly better, and how
+    many favour UKF-MPC significantly."""
+
+    tests: list[PayoffTest]
+    wins: list[PayoffTest]
+    losses: int
+
+
+def payoff(loaded: Loaded) -> Payoff | None:
     """Every stored setting's paired tests of an SMF-type controller against UKF-MPC, on
-    collisions and on arrivals (exact McNemar), and their Holm adjustment over all of them."""
+    collisions and on arrivals (exact McNemar), Holm-adjusted over all of them."""
     settings = list(loaded.navigation)
     for sw in loaded.sweeps:
         settings += [p.study for p in sw.points]
@@ -213,7 +232,11 @@ def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
                 )
     if not tests:
         return None
-    return tests, [float(q) for q in holm([t.p_value for t in tests])]
+    adj = holm([t.p_value for t in tests])
+    tests = [t._replace(p_holm=float(q)) for t, q in zip(tests, adj, strict=True)]
+    wins = [t for t in tests if t.smf_better and t.p_holm < ALPHA]
+    losses = sum(1 for t in tests if not t.smf_better and t.p_holm < ALPHA)
+    return Payoff(tests, wins, losses)
 
 
 class CertifiedSetting(NamedTuple):

@@ -9,11 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
-from smfbench.analysis.rates import ALPHA
+from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.report.data import Loaded, NavStudy
 from smfbench.report.findings import (
+    PAPER_SMF_MIXED,
     PRESETS,
-    STATES,
+    centre_wins,
     certified_settings,
     containment,
     counts,
@@ -25,7 +26,7 @@ from smfbench.report.findings import (
     outcomes,
     paired_on,
     paper_scenes,
-    payoff_tests,
+    payoff,
     pct,
     safety_phrase,
     safety_totals_of,
@@ -33,10 +34,8 @@ from smfbench.report.findings import (
     zono_studies,
 )
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
-from smfbench.report.sections import all_controllers, fmt_p, paired_tests, success_rates
-from smfbench.store.stats import holm, pearson_or_none
-
-PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
+from smfbench.report.sections import all_controllers, fmt_p, success_rates
+from smfbench.store.stats import pearson_or_none
 
 
 def _mean(study: NavStudy, name: str, column: str) -> float:
@@ -58,7 +57,7 @@ def filter_bullet(loaded: Loaded) -> str | None:
         rows = filter_rows(study)
         if not rows:
             continue
-        wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+        wins, pairs = centre_wins(rows)
         pos = ", ".join(
             f"{float(s['rmse_pos']):.3f} vs {float(u['rmse_pos']):.3f} m {noise}"
             for noise, s, u in rows
@@ -73,7 +72,7 @@ def filter_bullet(loaded: Loaded) -> str | None:
                 "not recognised as an outlier: it is fused as data and pulls the set off the truth."
             )
         parts.append(
-            f"- {lead} The SMF centre has the lower RMSE in {wins} of {len(rows) * len(STATES)} "
+            f"- {lead} The SMF centre has the lower RMSE in {wins} of {pairs} "
             f"(state, noise) pairs; position RMSE SMF vs UKF: {pos}. Share of steps with the true "
             f"state in the SMF ellipsoid: {containment(rows)}.{why}"
         )
@@ -110,12 +109,10 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         tally = grp["outcome"].value_counts()
         if tally.drop("reached", errors="ignore").idxmax() == "timeout":
             text += ", mostly timeouts"
-        tests = paired_tests(worst)
-        adj = holm([t["p_value"] for t in tests])
-        for t, p_holm in zip(tests, adj, strict=True):
-            if {t["controller_a"], t["controller_b"]} == {smf, ukf}:
+        for t in all_pairs(worst.trials, worst.controllers).itertuples():
+            if {t.controller_a, t.controller_b} == {smf, ukf}:
                 text += (
-                    f"; exact McNemar p = {fmt_p(t['p_value'])} (Holm {fmt_p(float(p_holm))}) "
+                    f"; exact McNemar p = {fmt_p(t.p_value)} (Holm {fmt_p(t.p_holm)}) "
                     f"against UKF-MPC"
                 )
         text += "."
@@ -358,17 +355,15 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
 def payoff_bullet(loaded: Loaded) -> str | None:
     """Where set-membership pays off: every stored setting where an SMF-type controller is
     significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
-    found = payoff_tests(loaded)
+    found = payoff(loaded)
     if found is None:
         return None
-    tests, adj = found
+    tests, losses = found.tests, found.losses
     wins = [
         f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
-        f"UKF-MPC {t.b_only}, Holm p = {fmt_p(q)})"
-        for t, q in zip(tests, adj, strict=True)
-        if t.smf_better and q < ALPHA
+        f"UKF-MPC {t.b_only}, Holm p = {fmt_p(t.p_holm)})"
+        for t in found.wins
     ]
-    losses = sum(1 for t, q in zip(tests, adj, strict=True) if not t.smf_better and q < ALPHA)
     head = (
         f"- *Where set-membership pays off* ({len(tests)} paired comparisons of an SMF-type "
         f"controller with UKF-MPC on collisions and on arrivals, Holm-adjusted together): "

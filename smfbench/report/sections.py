@@ -6,16 +6,22 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import combinations
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from smfbench.analysis.rates import ALPHA, count_rate, paired, verdict
+from smfbench.analysis.rates import (
+    ALPHA,
+    PAIR_COLUMNS,
+    all_pairs,
+    count_rate,
+    verdict,
+    with_holm,
+)
 from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import holm, mean_ci, pearson_or_none
+from smfbench.store.stats import mean_ci, pearson_or_none
 
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
@@ -262,36 +268,28 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def paired_tests(study: NavStudy) -> list[dict]:
-    """Exact McNemar test of every pair of a study's controllers, trials paired by index."""
-    out = []
-    for a, b in combinations(study.controllers, 2):
-        t = paired(study.trials, a, b)
-        out.append({"scenario": study.label, "controller_a": a, "controller_b": b})
-        out[-1].update(pairs=t.pairs, a_only=t.a_only, b_only=t.b_only, p_value=t.p_value)
-    return out
-
-
 def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    families = [paired_tests(s) for s in studies]
-    if family != "scenario":
-        families = [[t for fam in families for t in fam]]
-    data = []
-    for fam in families:
-        for t, p_holm in zip(fam, holm([t["p_value"] for t in fam]), strict=True):
-            a, b = t["controller_a"], t["controller_b"]
-            said = verdict(a, b, t["a_only"], t["b_only"], float(p_holm))
-            data.append({**t, "p_holm": float(p_holm), "verdict": said})
+    frames = [all_pairs(s.trials, s.controllers) for s in studies]
+    frames = [f.assign(scenario=s.label) for f, s in zip(frames, studies, strict=True) if len(f)]
+    df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if len(df):
+        df = df[["scenario", *PAIR_COLUMNS, "p_holm"]]
+        df = with_holm(df) if family != "scenario" else df
+        said = [
+            verdict(r.controller_a, r.controller_b, r.a_only, r.b_only, r.p_holm)
+            for r in df.itertuples()
+        ]
+        df = df.assign(verdict=said)
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return table(
         name,
         f"Paired comparisons {what}: exact McNemar test on trials paired by index, p "
         f"Holm-adjusted {within} (significance {ALPHA} on the adjusted p)",
-        pd.DataFrame(data),
+        df,
         [
             ("scenario", "scenario"),
             ("A", "controller_a"),
