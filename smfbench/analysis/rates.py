@@ -4,14 +4,14 @@ Holm-adjusted over a family: DataFrame in, DataFrame (or numbers) out, one imple
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 
-from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
+from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none, wilson_interval
 
 ALPHA = 0.05  # significance level of every paired comparison
 
@@ -106,6 +106,24 @@ def all_pairs(trials: pd.DataFrame, controllers: list[str]) -> pd.DataFrame:
         t = paired(trials, a, b)
         rows.append([a, b, t.pairs, t.a_only, t.b_only, t.p_value])
     return with_holm(pd.DataFrame(rows, columns=PAIR_COLUMNS))
+
+
+def rate_correlation(
+    points: Iterable[tuple[str, float | None, int, int]],
+) -> tuple[float | None, int]:
+    """Pearson r of a rate with a measure over distinct settings, and the settings it used:
+    points are (setting key, measure, k, n); a repeated key counts once, a missing or infinite
+    measure and an empty rate are left out; r is None with fewer than 3 or a constant side."""
+    xs, ys, seen = [], [], set()
+    for key, x, k, n in points:
+        if x is None or not math.isfinite(x) or key in seen:
+            continue
+        seen.add(key)
+        xs.append(x)
+        ys.append(k / n if n else math.nan)
+    x, y = np.array(xs, dtype=float), np.array(ys, dtype=float)
+    ok = ~np.isnan(y)
+    return pearson_or_none(x[ok], y[ok]), int(ok.sum())
 
 
 def with_holm(df: pd.DataFrame, p: str = "p_value", out: str = "p_holm") -> pd.DataFrame:

@@ -16,12 +16,13 @@ from smfbench.analysis.rates import (
     PAIR_COLUMNS,
     all_pairs,
     count_rate,
+    rate_correlation,
     verdict,
     with_holm,
 )
 from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import mean_ci, pearson_or_none
+from smfbench.store.stats import mean_ci
 
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
@@ -419,23 +420,15 @@ def _setting_key(study: NavStudy) -> str:
 
 
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
-    """Pearson r of each controller's success rate with the KL over the given studies."""
-    rows, data = [], []
+    """Pearson r of each controller's success rate with the KL over the given studies (a study
+    repeating another's scene, noise and seed is one point; adversarial: KL infinite, left out)."""
+    data = []
     for c in all_controllers(studies):
-        pts, seen = [], set()
-        for s in studies:  # a study repeating another's scene, noise and seed is one point
-            key = _setting_key(s)
-            finite = s.kl is not None and math.isfinite(s.kl)  # adversarial: KL is infinite
-            if c in s.controllers and finite and key not in seen:
-                seen.add(key)
-                pts.append((s.kl, success_rates(s)[c]))
-        kl = np.array([k for k, _ in pts], dtype=float)
-        rate = np.array([r[0] / r[1] if r[1] else math.nan for _, r in pts], dtype=float)
-        ok = ~np.isnan(rate)
-        r = pearson_or_none(kl[ok], rate[ok])
-        rows.append([c, _fmt_r(r), str(int(ok.sum()))])
-        data.append({"controller": c, "pearson_r": r, what: int(ok.sum())})
-    return Section(name, title, ["controller", "Pearson r", what], rows, pd.DataFrame(data))
+        ran = [s for s in studies if c in s.controllers]
+        r, used = rate_correlation((_setting_key(s), s.kl, *success_rates(s)[c][:2]) for s in ran)
+        data.append({"controller": c, "pearson_r": r, what: used})
+    cells = [("controller", "controller"), ("Pearson r", lambda r: _fmt_r(r.pearson_r))]
+    return table(name, title, pd.DataFrame(data), [*cells, (what, what)], nulls=True)
 
 
 def kl_correlation_section(studies: list[NavStudy]) -> Section:
