@@ -10,11 +10,12 @@ import pandas as pd
 
 from smfbench.analysis.causes import failures
 from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
-from smfbench.analysis.rates import ALPHA, Paired, count_rate, paired
+from smfbench.analysis.rates import ALPHA, Paired, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.report.causes import load_causes
 from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
 from smfbench.report.safety_sections import safety_rows
+from smfbench.report.sections import controller_rate
 from smfbench.store.stats import holm
 
 PRESETS = ("smf_mpc", "ukf_mpc", "r_mpc")  # the paper's three controllers
@@ -57,18 +58,12 @@ def counts(study: NavStudy, name: str) -> tuple[int, int, int]:
 
 
 def success_rate(study: NavStudy, name: str) -> float:
-    t = study.trials
-    return count_rate(
-        t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
-    ).rate
+    return controller_rate(study, name).rate
 
 
 def rate_ci(study: NavStudy, name: str) -> str:
     """`78% (69-85%)`: a controller's success rate with its Wilson 95% interval."""
-    t = study.trials
-    k, n, lo, hi = count_rate(
-        t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
-    )
+    k, n, lo, hi = controller_rate(study, name)
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
 
 
@@ -100,15 +95,19 @@ def zono_studies(loaded: Loaded) -> list[NavStudy]:
     return [s for s in loaded.navigation + _sweep_points(loaded) if set(s.controllers) == ZONO_SET]
 
 
-def filter_rows(study: FilterStudy) -> list[tuple[str, dict, dict]]:
-    """(noise, SMF row, UKF row) in the config's noise order."""
+def filter_rows(
+    study: FilterStudy, filters: tuple[str, ...] = FILTERS, noises: list[str] | None = None
+) -> list[tuple]:
+    """(noise, one summary row per filter) for every noise with all the filters, in the given
+    noise order (default: the config's)."""
     df = study.summary
-    noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
+    if noises is None:
+        noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
     out = []
     for noise in noises:
-        smf, ukf = (df[(df["filter"] == f) & (df["noise"] == noise)] for f in FILTERS)
-        if len(smf) and len(ukf):
-            out.append((noise, smf.iloc[0].to_dict(), ukf.iloc[0].to_dict()))
+        rows = [df[(df["filter"] == f) & (df["noise"] == noise)] for f in filters]
+        if all(len(r) for r in rows):
+            out.append((noise, *(r.iloc[0].to_dict() for r in rows)))
     return out
 
 

@@ -217,23 +217,14 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     """The zonotopic SMF against the ellipsoidal SMF and the UKF: filter and navigation."""
     parts = []
     for study in loaded.filters:
-        df = study.summary
-        if "smf_zonotope" not in set(df["filter"]):
-            continue
-        rows = []
-        for noise in study.meta.get("config", {}).get("noise_types") or sorted(df["noise"]):
-            pick = {f: df[(df["filter"] == f) & (df["noise"] == noise)] for f in df["filter"]}
-            e, z, u = pick.get("smf"), pick.get("smf_zonotope"), pick.get("ukf")
-            if any(x is None or x.empty for x in (e, z, u)):
-                continue
-            e, z, u = e.iloc[0], z.iloc[0], u.iloc[0]
-            rows.append(
-                f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
-                f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
-                f"{float(z['halfwidth_px_m']):.3f} m, containment "
-                f"{100 * float(e['containment_rate']):.0f}% vs "
-                f"{100 * float(z['containment_rate']):.1f}%"
-            )
+        rows = [
+            f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
+            f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
+            f"{float(z['halfwidth_px_m']):.3f} m, containment "
+            f"{100 * float(e['containment_rate']):.0f}% vs "
+            f"{100 * float(z['containment_rate']):.1f}%"
+            for noise, e, z, u in filter_rows(study, ("smf", "smf_zonotope", "ukf"))
+        ]
         if rows:
             parts.append(
                 f"filter study `{study.path.name}` (position RMSE ellipsoid / zonotope / UKF, "
@@ -261,17 +252,9 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     """The outlier-robust SMF rule (omne) against today's reset rule, per set and noise."""
     parts = []
     for study in loaded.filters:
-        df = study.summary
-        names = set(df["filter"])
-        pairs = [(a, b) for a, b in (("smf", "smf_omne"), ("smf_zonotope", "smf_zonotope_omne"))]
-        pairs = [(a, b) for a, b in pairs if {a, b} <= names]
-        for a, b in pairs:
-            for noise in sorted(set(df["noise"])):
-                ra = df[(df["filter"] == a) & (df["noise"] == noise)]
-                rb = df[(df["filter"] == b) & (df["noise"] == noise)]
-                if ra.empty or rb.empty:
-                    continue
-                ra, rb = ra.iloc[0], rb.iloc[0]
+        noises = sorted(set(study.summary["noise"]))
+        for a, b in (("smf", "smf_omne"), ("smf_zonotope", "smf_zonotope_omne")):
+            for noise, ra, rb in filter_rows(study, (a, b), noises):
                 parts.append(
                     f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
                     f"{float(rb['rmse_pos']):.3f} m, containment "

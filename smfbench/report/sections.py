@@ -14,6 +14,7 @@ import pandas as pd
 from smfbench.analysis.rates import (
     ALPHA,
     PAIR_COLUMNS,
+    Rate,
     all_pairs,
     count_rate,
     rate_correlation,
@@ -187,17 +188,15 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
 
 
-def success_rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
+def controller_rate(study: NavStudy, name: str) -> Rate:
+    """One controller's successes of its trials, with the Wilson 95% interval."""
+    ran = study.trials["controller"] == name
+    return count_rate(study.trials.loc[ran, "success"].sum(), ran.sum())
+
+
+def success_rates(study: NavStudy) -> dict[str, Rate]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
-    t = study.trials
-    return {
-        name: tuple(
-            count_rate(
-                t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
-            )
-        )
-        for name in study.controllers
-    }
+    return {name: controller_rate(study, name) for name in study.controllers}
 
 
 def _rate_record(study: NavStudy, name: str) -> dict:
