@@ -82,9 +82,7 @@ def _success_difference(m: MapData, pair: tuple[str, str], out: Path) -> Path:
 
 
 def _collision(m: MapData, out: Path) -> Path:
-    ctrls: list[str] = []
-    for c in m.cells:
-        ctrls += [n for n in c.study.controllers if n not in ctrls]
+    ctrls = m.controllers
     nx, ny = len(m.spec["x"]["values"]), len(m.spec["y"]["values"])
     grids = []
     for ctrl in ctrls:

@@ -35,6 +35,7 @@ from smfbench.report.findings import (
     zono_studies,
 )
 from smfbench.report.map_sections import default_pair
+from smfbench.report.safety_sections import process_model
 from smfbench.report.sections import fmt_p
 
 MAX_BULLETS = 10
@@ -324,12 +325,8 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
         bounded = df[df["bounded"] & df["controller"].isin(on_set)]
         if bounded.empty:
             continue
-        process = m.cells[0].study.meta.get("config", {}).get("noise", {}).get("process", {})
-        model = (
-            "process noise that vanishes at rest"
-            if process.get("model", "additive") == "motion"
-            else "additive process noise"
-        )
+        motion = process_model(m) == "motion"
+        model = "process noise that vanishes at rest" if motion else "additive process noise"
         parts.append(
             f"`{m.path.name}` ({int(bounded['cells'].max())} bounded-noise settings, {model}): "
             + "; ".join(safety_phrase(r) for r in bounded.itertuples())

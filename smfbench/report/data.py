@@ -293,6 +293,11 @@ class MapData:
         return out
 
     @property
+    def controllers(self) -> list[str]:
+        """Every controller of the map's cells, in the order they first appear."""
+        return list(dict.fromkeys(n for c in self.cells for n in c.study.controllers))
+
+    @property
     def is_frontier(self) -> bool:
         """A frontier (`smfbench frontier`): the margin scale is its y axis (report/frontier.py)."""
         return isinstance(self.spec.get("frontier"), dict)

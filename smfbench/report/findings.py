@@ -82,7 +82,7 @@ def paper_scenes(loaded: Loaded) -> list[NavStudy]:
 
 
 def meas_type(study: NavStudy) -> str:
-    return str(study.meta.get("config", {}).get("noise", {}).get("measurement", {}).get("type"))
+    return str(study.noise.get("type"))
 
 
 def family_studies(loaded: Loaded) -> list[NavStudy]:

@@ -88,13 +88,9 @@ def frontier_trials(m: MapData) -> pd.DataFrame:
     )
 
 
-def _order(m: MapData) -> list[str]:
-    return list(dict.fromkeys(n for c in m.cells for n in c.study.controllers))
-
-
 def frontier_points(m: MapData) -> pd.DataFrame:
     """analysis.frontier.frontier_points of the map's cells."""
-    return analysis.frontier_points(frontier_trials(m), _order(m))
+    return analysis.frontier_points(frontier_trials(m), m.controllers)
 
 
 def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:

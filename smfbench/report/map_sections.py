@@ -37,16 +37,9 @@ def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
     ]
 
 
-def _controllers(m: MapData) -> list[str]:
-    names: list[str] = []
-    for c in m.cells:
-        names += [n for n in c.study.controllers if n not in names]
-    return names
-
-
 def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
     """A per-cell, per-controller rate (Wilson 95%) of trials where mask(trials) holds."""
-    ctrls = _controllers(m)
+    ctrls = m.controllers
     rows, data = [], []
     for c in m.cells:
         row = _labels(m, c)

@@ -27,8 +27,7 @@ def filter_pairs(m: MapData) -> list[tuple[str, str | None]]:
     """(filtered controller, its unfiltered twin) of a navigation map, from the facts."""
     if m.kind == "filter" or not any("safety_overrides" in c.study.trials for c in m.cells):
         return []
-    names = list(dict.fromkeys(n for c in m.cells for n in c.study.controllers))
-    return filtered_with_base(m.facts, names)
+    return filtered_with_base(m.facts, m.controllers)
 
 
 def _per_cell(m: MapData, frame_of) -> pd.DataFrame:
