@@ -20,7 +20,6 @@ from smfbench.mpc.controllers import resolve_all
 from smfbench.report.data import MapCell, MapData, NavStudy, load_map
 from smfbench.report.frontier import (
     at_budget,
-    budget_summary,
     budget_verdicts,
     frontier_points,
     frontier_sections,
@@ -245,7 +244,7 @@ def test_the_report_gives_the_held_out_rate_of_the_scale_chosen_on_the_tuning_tr
     m = _synthetic_frontier()
     # smf_like's chosen scale 1 arrives on 10/10 tuning trials but 3/10 held out; the summary,
     # the verdict record and the budget table print the held-out 30%, never the tuning 100%
-    (line,) = budget_summary(m, 0.05)
+    (line,) = [v.summary() for v in budget_verdicts(m, 0.05)]
     assert line == (
         "A: ukf_like 50% at scale 2, not significantly above smf_like 30% at scale 1 "
         "(Holm p = 0.7266)"
@@ -302,7 +301,7 @@ def test_a_tie_on_held_out_arrivals_is_called_a_tie():
     m = _below_1_frontier()
     (v,) = budget_verdicts(m, 0.0)
     assert v.best.rate == v.runner_up.rate == 1.0 and v.tie and not v.significant
-    assert budget_summary(m, 0.0) == [
+    assert [v.summary() for v in budget_verdicts(m, 0.0)] == [
         "A: smf_like 100% at scale 0.5†, tied with ukf_like 100% at scale 1"
     ]
 

@@ -398,13 +398,3 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     if need is not None:
         text += f" ({need:,} collision-free trials would bound it at {pct(budget)})"
     return text + "."
-
-
-def budget_summary(
-    m: MapData,
-    budget: float,
-    points: pd.DataFrame | None = None,
-    chosen: pd.DataFrame | None = None,
-) -> list[str]:
-    """Per setting, its verdict at one budget as a sentence (BudgetVerdict.summary)."""
-    return [v.summary() for v in budget_verdicts(m, budget, points, chosen)]

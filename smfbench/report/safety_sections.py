@@ -18,7 +18,7 @@ from smfbench.analysis.safety import (
     is_bounded,
     safety_summary,
 )
-from smfbench.report.data import MapData
+from smfbench.report.data import MapCell, MapData
 from smfbench.report.map_sections import axes_cells
 from smfbench.report.sections import Section, fmt_p, table
 
@@ -30,15 +30,17 @@ def filter_pairs(m: MapData) -> list[tuple[str, str | None]]:
     return filtered_with_base(m.facts, m.controllers)
 
 
+def _in_cell(c: MapCell, df: pd.DataFrame) -> pd.DataFrame:
+    """df with the cell's x, y, name and boundedness as its first columns."""
+    lead = pd.DataFrame({"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name}, df.index)
+    lead["bounded"] = is_bounded(c.study.meta.get("config", {}))
+    return pd.concat([lead, df], axis=1)
+
+
 def _per_cell(m: MapData, frame_of) -> pd.DataFrame:
     """frame_of(cell trials, pairs) for every cell, with its x, y, name and boundedness first."""
     pairs = filter_pairs(m) if not m.is_frontier else []
-    frames = []
-    for c in m.cells if pairs else []:
-        df = frame_of(c.study.trials, pairs)
-        lead = {"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name}
-        frames.append(pd.concat([pd.DataFrame(lead, index=df.index), df], axis=1))
-        frames[-1].insert(3, "bounded", is_bounded(c.study.meta.get("config", {})))
+    frames = [_in_cell(c, frame_of(c.study.trials, pairs)) for c in (m.cells if pairs else [])]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
@@ -106,12 +108,10 @@ def motion_rows(m: MapData, twin: MapData) -> pd.DataFrame:
     for c in m.cells:
         if c.name not in other:
             continue
-        df = against_other_model(
-            c.study.trials, other[c.name].study.trials, c.study.controllers, behind
+        t = other[c.name].study.trials
+        frames.append(
+            _in_cell(c, against_other_model(c.study.trials, t, c.study.controllers, behind))
         )
-        lead = pd.DataFrame({"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name})
-        lead["bounded"] = is_bounded(c.study.meta.get("config", {}))
-        frames.append(pd.concat([lead, df], axis=1))
     df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     return with_holm(df, "p_reached", "p_reached_holm") if len(df) else df
 
