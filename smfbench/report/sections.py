@@ -617,46 +617,32 @@ def scale_text(scale: float, rests_on_margin: bool) -> str:
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
     """The controllers run at a margin scale other than 1, with † where a scale below 1 gives
     up the set's guarantee; None when every controller runs at 1 (the default)."""
-    rows, data = [], []
+    data = []
     for s in studies:
         for e in s.meta.get("controllers") or []:
             if not isinstance(e, dict) or "name" not in e:
                 continue
-            scale = float(e.get("margin_scale", 1.0))
+            scale, margin = float(e.get("margin_scale", 1.0)), str(e.get("margin", ""))
             if scale == 1.0:
                 continue
-            rests = guarantee_rests_on_margin(
-                str(e.get("margin", "")), s.facts[str(e["name"])].filtered
-            )
-            given_up = scale < 1 and rests
-            rows.append(
-                [
-                    s.label,
-                    str(e["name"]),
-                    str(e.get("margin", "")),
-                    scale_text(scale, rests),
-                    "given up" if given_up else "",
-                ]
-            )
-            data.append(
-                {
-                    "study": s.label,
-                    "controller": str(e["name"]),
-                    "margin": str(e.get("margin", "")),
-                    "margin_scale": scale,
-                    "guarantee_given_up": given_up,
-                }
-            )
-    if not rows:
+            rests = guarantee_rests_on_margin(margin, s.facts[str(e["name"])].filtered)
+            data.append({"study": s.label, "controller": str(e["name"]), "margin": margin})
+            data[-1].update(margin_scale=scale, guarantee_given_up=scale < 1 and rests)
+    if not data:
         return None
-    return Section(
+    return table(
         name,
         f"{title}: controllers at a margin scale other than 1 (the scale multiplies the "
         f"controller's own margin; † below 1 a set-based margin is smaller than the set's support "
         f"value and gives up the set's guarantee)",
-        ["study", "controller", "margin", "scale", "set's guarantee"],
-        rows,
         pd.DataFrame(data),
+        [
+            ("study", "study"),
+            ("controller", "controller"),
+            ("margin", "margin"),
+            ("scale", lambda r: scale_text(r.margin_scale, r.guarantee_given_up)),
+            ("set's guarantee", lambda r: "given up" if r.guarantee_given_up else ""),
+        ],
         left=3,
     )
 
