@@ -25,7 +25,7 @@ from smfbench.analysis.certify import (
     trials_needed,
 )
 from smfbench.report.data import CertifiedData
-from smfbench.report.sections import Section, fmt_p, success_cell, table
+from smfbench.report.sections import BEST_CELLS, Section, success_cell, table
 
 DECISION_TEXT = {
     CERTIFIED: "certified",
@@ -149,11 +149,7 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             verdict_frame(c.held_out, alpha),
             [
                 (key, lambda r: c.setting(int(r.ix))),
-                ("best", "best"),
-                ("runner-up", "runner_up"),
-                ("discordant", lambda r: f"{r.best_only}:{r.runner_up_only}"),
-                ("p", lambda r: fmt_p(r.p_value)),
-                ("Holm p", lambda r: fmt_p(r.p_holm)),
+                *BEST_CELLS,
                 ("verdict", lambda r: str(r.best) if r.significant else "none significantly"),
             ],
         )

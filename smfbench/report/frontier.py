@@ -29,6 +29,7 @@ from smfbench.analysis.rates import ALPHA
 from smfbench.report.data import MapData
 from smfbench.report.map_sections import value_label
 from smfbench.report.sections import (
+    BEST_CELLS,
     SET_MARGINS,
     Section,
     fmt_p,
@@ -256,11 +257,7 @@ def frontier_sections(m: MapData) -> list[Section]:
             [
                 ("budget", lambda r: f"{100 * r.budget:g}%"),
                 (m.x_key.split(".")[-1], "setting"),
-                ("best", "best"),
-                ("runner-up", "runner_up"),
-                ("discordant", lambda r: f"{r.best_only}:{r.runner_up_only}"),
-                ("p", lambda r: fmt_p(r.p_value)),
-                ("Holm p", lambda r: fmt_p(r.p_holm)),
+                *BEST_CELLS,
                 ("verdict", "verdict"),
             ],
             left=2,

@@ -10,7 +10,7 @@ from smfbench.analysis.maps import STATES
 from smfbench.analysis.rates import ALPHA, rate
 from smfbench.errors import ResultsError
 from smfbench.report.data import FILTERS, MapCell, MapData
-from smfbench.report.sections import Cell, Section, fmt_p, success_cell, table
+from smfbench.report.sections import P_CELLS, Cell, Section, fmt_p, success_cell, table
 from smfbench.store.facts import set_and_box
 from smfbench.store.results import read_parquet
 
@@ -126,8 +126,7 @@ def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
             (f"{a} only", "a_only"),
             (f"{b} only", "b_only"),
             ("diff [pp]", lambda r: f"{100 * r.difference:+.1f}"),
-            ("p", lambda r: fmt_p(r.p_value)),
-            ("Holm p", lambda r: fmt_p(r.p_holm)),
+            *P_CELLS,
             ("verdict", "verdict"),
         ],
         left=2,

@@ -154,6 +154,20 @@ def table(
     return Section(name, title, [h for h, _ in cells], rows, data, left)
 
 
+# the cells every paired test prints: its p and Holm-adjusted p; a verdict of best against
+# runner-up on held-out arrivals adds both, their discordant trials first
+P_CELLS: list[tuple[str, Cell]] = [
+    ("p", lambda r: fmt_p(r.p_value)),
+    ("Holm p", lambda r: fmt_p(r.p_holm)),
+]
+BEST_CELLS: list[tuple[str, Cell]] = [
+    ("best", "best"),
+    ("runner-up", "runner_up"),
+    ("discordant", lambda r: f"{r.best_only}:{r.runner_up_only}"),
+    *P_CELLS,
+]
+
+
 def _nan_to_none(v):
     if v is None:
         return None
