@@ -51,7 +51,9 @@ def bound_table() -> str:
         "| collisions / trials | exact upper bound | anytime-valid upper bound |",
         "|:---|---:|---:|",
     ]
-    for k, n in ((0, 50), (0, 100), (0, 299), (0, 310), (0, 350), (1, 473), (1, 600), (2, 600), (0, 2995)):
+    counts = [(0, 50), (0, 100), (0, 299), (0, 310), (0, 350)]
+    counts += [(1, 473), (1, 600), (2, 600), (0, 2995)]
+    for k, n in counts:
         rows.append(
             f"| {k}/{n} | {pct(cp_upper(k, n, ALPHA))} | {pct(anytime_upper(k, n, ALPHA))} |"
         )

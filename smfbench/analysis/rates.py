@@ -4,13 +4,14 @@ Holm-adjusted over a family: DataFrame in, DataFrame (or numbers) out, one imple
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 
-from smfbench.store.stats import holm, paired_mcnemar, wilson_interval
+from smfbench.store.stats import holm, paired_mcnemar, pearson_or_none, wilson_interval
 
 ALPHA = 0.05  # significance level of every paired comparison
 
@@ -92,6 +93,37 @@ def paired(trials: pd.DataFrame, a: str, b: str, flag: Flag = "success") -> Pair
     fa, fb = wide[a].astype(bool).to_numpy(), wide[b].astype(bool).to_numpy()
     a_only, b_only, p = paired_mcnemar(fa, fb)
     return Paired(len(wide), a_only, b_only, p, int(fa.sum()), int(fb.sum()))
+
+
+PAIR_COLUMNS = ["controller_a", "controller_b", "pairs", "a_only", "b_only", "p_value"]
+
+
+def all_pairs(trials: pd.DataFrame, controllers: list[str]) -> pd.DataFrame:
+    """The exact McNemar test of every pair of the controllers (in their order) on success,
+    trials paired by index, and its p Holm-adjusted over the pairs (p_holm)."""
+    rows = []
+    for a, b in combinations(controllers, 2):
+        t = paired(trials, a, b)
+        rows.append([a, b, t.pairs, t.a_only, t.b_only, t.p_value])
+    return with_holm(pd.DataFrame(rows, columns=PAIR_COLUMNS))
+
+
+def rate_correlation(
+    points: Iterable[tuple[str, float | None, int, int]],
+) -> tuple[float | None, int]:
+    """Pearson r of a rate with a measure over distinct settings, and the settings it used:
+    points are (setting key, measure, k, n); a repeated key counts once, a missing or infinite
+    measure and an empty rate are left out; r is None with fewer than 3 or a constant side."""
+    xs, ys, seen = [], [], set()
+    for key, x, k, n in points:
+        if x is None or not math.isfinite(x) or key in seen:
+            continue
+        seen.add(key)
+        xs.append(x)
+        ys.append(k / n if n else math.nan)
+    x, y = np.array(xs, dtype=float), np.array(ys, dtype=float)
+    ok = ~np.isnan(y)
+    return pearson_or_none(x[ok], y[ok]), int(ok.sum())
 
 
 def with_holm(df: pd.DataFrame, p: str = "p_value", out: str = "p_holm") -> pd.DataFrame:

@@ -12,12 +12,12 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from smfbench.analysis.rates import ALPHA
 from smfbench.report.data import Loaded
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     PRESETS,
-    STATES,
+    centre_wins,
+    certified_settings,
     containment,
     counts,
     failure_phrases,
@@ -26,7 +26,7 @@ from smfbench.report.findings import (
     map_causes,
     paired_on,
     paper_scenes,
-    payoff_tests,
+    payoff,
     pct,
     rate_ci,
     safety_phrase,
@@ -35,6 +35,7 @@ from smfbench.report.findings import (
     zono_studies,
 )
 from smfbench.report.map_sections import default_pair
+from smfbench.report.safety_sections import process_model
 from smfbench.report.sections import fmt_p
 
 MAX_BULLETS = 10
@@ -109,13 +110,13 @@ def estimate_answer(loaded: Loaded, links: Links) -> str | None:
     if study is None:
         return None
     rows = filter_rows(study)
-    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+    wins, pairs = centre_wins(rows)
     pos = ", ".join(
         f"{noise} {float(s['rmse_pos']):.3f}/{float(u['rmse_pos']):.3f}" for noise, s, u in rows
     )
     return (
         f"- **Point estimate:** the SMF's centre beats the UKF's mean in {wins} of "
-        f"{len(rows) * len(STATES)} (state, noise) pairs of the filter study `{study.path.name}`; "
+        f"{pairs} (state, noise) pairs of the filter study `{study.path.name}`; "
         f"position RMSE SMF/UKF in m: {pos}. "
         + links.to("Filter study: SMF vs UKF estimation RMSE per state")
     )
@@ -163,25 +164,22 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
 
 def payoff_answer(loaded: Loaded, links: Links) -> str | None:
     """Where set membership pays off: the count, and the clearest SMF win on collisions."""
-    found = payoff_tests(loaded)
+    found = payoff(loaded)
     if found is None:
         return None
-    tests, adj = found
-    wins = [(t, q) for t, q in zip(tests, adj, strict=True) if t.smf_better and q < ALPHA]
-    losses = sum(1 for t, q in zip(tests, adj, strict=True) if not t.smf_better and q < ALPHA)
     text = (
-        f"- **Where set membership pays off:** of {len(tests)} paired comparisons of an SMF-type "
-        f"controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
-        f"significantly better in {len(wins)} and worse in {losses}."
+        f"- **Where set membership pays off:** of {len(found.tests)} paired comparisons of an "
+        f"SMF-type controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
+        f"significantly better in {len(found.wins)} and worse in {found.losses}."
     )
-    safer = [(t, q) for t, q in wins if t.what == "fewer collisions"]
+    safer = [t for t in found.wins if t.what == "fewer collisions"]
     if safer:
-        t, q = min(safer, key=lambda tq: (tq[1], tq[0].label))
+        t = min(safer, key=lambda t: (t.p_holm, t.label))
         _, col_smf, n = counts(t.study, t.controller)
         _, col_ukf, _ = counts(t.study, PRESETS[1])
         text += (
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
-            f"{pct(col_ukf, n)} (Holm p = {fmt_p(float(q))})."
+            f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."
         )
     return text + " " + links.to("Paired comparisons per scenario", "tables")
 
@@ -266,60 +264,49 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
     held-out arrivals beside its certified collision bound, or why the budget is not resolved;
     then a table with every setting."""
     from smfbench.analysis.certify import pct, rate_text
-    from smfbench.report.certified import (
-        choices_frame,
-        none_certified_text,
-        points_frame,
-        verdict_frame,
-    )
 
     if not loaded.certified:
         return None
     c = loaded.certified[0]
     d = c.spec["design"]
-    choices = choices_frame(c, points_frame(c))
-    verdicts = verdict_frame(c)
-    verdicts = verdicts.set_index("ix") if len(verdicts) else verdicts
+    settings = certified_settings(c)
     rows = [
         f"| {c.x_key.split('.')[-1]} | most held-out arrivals, certified (scale) | its test "
         f"collisions (anytime bound) | its held-out collisions | runner-up | discordant | Holm p "
         f"| verdict |",
         "|:---|:---|:---|:---|:---|---:|---:|:---|",
     ]
-    resolved = 0
-    for ix, g in choices.groupby("ix", sort=True):
-        ok = g[g["reason"] == "certified"].sort_values(
-            ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
-        )
-        if ok.empty:
-            why = f"none certified: {none_certified_text(g, int(d['cap']))}"
-            rows.append(f"| {c.setting(ix)} | {why} | - | - | - | - | - | - |")
+    for st in settings:
+        if st.certified.empty:
+            why = f"none certified: {st.why_none}"
+            rows.append(f"| {st.setting} | {why} | - | - | - | - | - | - |")
             continue
-        resolved += 1
-        b = ok.iloc[0]
+        b = st.certified.sort_values(
+            ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
+        ).iloc[0]
         best = (
             f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
             f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}"
         )
-        if ix in verdicts.index:
-            v = verdicts.loc[ix]
+        v = st.verdict
+        if v is not None:
             second, disc, p = str(v.runner_up), f"{v.best_only}:{v.runner_up_only}", fmt_p(v.p_holm)
             verdict = str(v.best) if v.significant else "none significantly"
         else:
             second, disc, p, verdict = "-", "-", "-", "the only one certified"
         rows.append(
-            f"| {c.setting(ix)} | {best} | {int(b.test_collisions)}/{int(b.test_trials)}, <= "
+            f"| {st.setting} | {best} | {int(b.test_collisions)}/{int(b.test_trials)}, <= "
             f"{pct(b.anytime_upper)} | "
             f"{rate_text(int(b.held_out_collisions), int(b.held_out_n))} | {second} | {disc} "
             f"| {p} | {verdict} |"
         )
-    n_set = choices["ix"].nunique()
+    resolved = sum(not st.certified.empty for st in settings)
     text = (
         f"- **Certified at a {pct(d['budget'])} collision budget** (`{c.path.name}`: each "
         f"controller's scales tested most cautious first by an anytime-valid rule, at most "
         f"{d['cap']} trials a point, Learn-then-Test; the chosen scale's arrivals on "
         f"{d['confirm_trials']} fresh held-out trials, best against runner-up by exact McNemar, "
-        f"Holm): {resolved} of the {n_set} settings have a certified controller. "
+        f"Holm): {resolved} of the {len(settings)} settings have a certified controller. "
         + links.to(f"Certified frontier {c.label}: arrivals at a")
     )
     return text + "\n\n" + "\n".join(rows) + "\n"
@@ -338,12 +325,8 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
         bounded = df[df["bounded"] & df["controller"].isin(on_set)]
         if bounded.empty:
             continue
-        process = m.cells[0].study.meta.get("config", {}).get("noise", {}).get("process", {})
-        model = (
-            "process noise that vanishes at rest"
-            if process.get("model", "additive") == "motion"
-            else "additive process noise"
-        )
+        motion = process_model(m) == "motion"
+        model = "process noise that vanishes at rest" if motion else "additive process noise"
         parts.append(
             f"`{m.path.name}` ({int(bounded['cells'].max())} bounded-noise settings, {model}): "
             + "; ".join(safety_phrase(r) for r in bounded.itertuples())

@@ -14,21 +14,19 @@ import math
 
 import pandas as pd
 
+from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
 from smfbench.analysis.certify import (
     CERTIFIED,
     EXCEEDS,
     FUTILE,
     OPEN,
     anytime_upper,
-    cp_upper,
     pct,
     rate_text,
     trials_needed,
 )
-from smfbench.analysis.verdict import held_out_verdicts
 from smfbench.report.data import CertifiedData
-from smfbench.report.sections import Section, fmt_p, success_cell
-from smfbench.store.stats import wilson_interval
+from smfbench.report.sections import BEST_CELLS, Section, success_cell, table
 
 DECISION_TEXT = {
     CERTIFIED: "certified",
@@ -37,108 +35,6 @@ DECISION_TEXT = {
     OPEN: "not resolved at the cap",
     "not tested": "not tested (an earlier scale was not certified)",
 }
-
-
-CHOICE_COLUMNS = [
-    "ix",
-    "setting",
-    "controller",
-    "scale",
-    "reason",
-    "reason_scale",
-    "reason_trials",
-    "reason_collisions",
-    "test_trials",
-    "test_collisions",
-    "anytime_upper",
-    "held_out_n",
-    "held_out_collisions",
-    "held_out_upper",
-    "held_out_arrivals",
-    "arrival_rate",
-    "arrival_lo",
-    "arrival_hi",
-]
-
-
-def _design(c: CertifiedData) -> dict:
-    return c.spec["design"]
-
-
-def points_frame(c: CertifiedData) -> pd.DataFrame:
-    """One row per (setting, controller, scale) in testing order: ordering collisions, the test
-    trials used, collisions and arrivals on them, the decision, the bounds."""
-    d = _design(c)
-    rows = []
-    for p in c.spec["points"]:
-        n, k, arr = int(p["trials"]), int(p["collisions"]), int(p["arrivals"])
-        lo, hi = wilson_interval(arr, n) if n else (math.nan, math.nan)
-        rows.append(
-            {
-                **p,
-                "setting": c.setting(int(p["ix"])),
-                "order_trials": d["order_trials"],
-                "order_upper": cp_upper(int(p["order_collisions"]), d["order_trials"], d["alpha"]),
-                "anytime_upper": anytime_upper(k, n, d["alpha"]) if n else math.nan,
-                "arrival_rate": arr / n if n else math.nan,
-                "arrival_lo": lo,
-                "arrival_hi": hi,
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def choices_frame(c: CertifiedData, points: pd.DataFrame) -> pd.DataFrame:
-    """Per (setting, controller): the chosen scale (None: no scale certified, and why) and its
-    held-out collisions and arrivals (exact upper bound, Wilson)."""
-    d = _design(c)
-    chosen = {(int(r["ix"]), str(r["controller"])): float(r["scale"]) for r in c.spec["chosen"]}
-    rows = []
-    for (ix, ctrl), g in points.groupby(["ix", "controller"], sort=False):
-        g = g.sort_values("rank")
-        row = {"ix": ix, "setting": c.setting(ix), "controller": ctrl}
-        scale = chosen.get((ix, ctrl))
-        row["scale"] = scale
-        if scale is None:
-            first = (
-                g[g["decision"] != CERTIFIED].iloc[0]
-                if (g["decision"] != CERTIFIED).any()
-                else g.iloc[0]
-            )
-            row.update(reason=str(first["decision"]), reason_scale=float(first["scale"]))
-            row.update(
-                reason_trials=int(first["trials"]), reason_collisions=int(first["collisions"])
-            )
-            rows.append(row)
-            continue
-        point = g[g["scale"] == scale].iloc[0]
-        t = c.confirm[ix].trials
-        h = t[t["controller"] == ctrl]
-        n, k, arr = len(h), int((h["outcome"] == "collision").sum()), int(h["success"].sum())
-        lo, hi = wilson_interval(arr, n)
-        row.update(
-            reason=CERTIFIED,
-            test_trials=int(point["trials"]),
-            test_collisions=int(point["collisions"]),
-            anytime_upper=float(point["anytime_upper"]),
-            held_out_n=n,
-            held_out_collisions=k,
-            held_out_upper=cp_upper(k, n, d["alpha"]),
-            held_out_arrivals=arr,
-            arrival_rate=arr / n,
-            arrival_lo=lo,
-            arrival_hi=hi,
-        )
-        rows.append(row)
-    return pd.DataFrame(rows).reindex(columns=CHOICE_COLUMNS)
-
-
-def verdict_frame(c: CertifiedData) -> pd.DataFrame:
-    """The paired held-out verdict per setting (analysis.verdict on the confirmation trials)."""
-    frames = [s.trials.assign(ix=ix) for ix, s in sorted(c.confirm.items())]
-    if not frames:
-        return pd.DataFrame()
-    return held_out_verdicts(pd.concat(frames, ignore_index=True), _design(c)["alpha"])
 
 
 def not_resolved_text(k: int, n: int, budget: float, alpha: float, cap: int) -> str:
@@ -155,75 +51,50 @@ def not_resolved_text(k: int, n: int, budget: float, alpha: float, cap: int) -> 
     )
 
 
-def _span(lo: int, hi: int) -> str:
-    return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
-
-
-def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
-    """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
-    the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
-    of 600)` (a count left out when 0)."""
-    reason = choices["reason"]
-    n_exceed = int((reason == EXCEEDS).sum())
-    parts = (
-        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
-    )
-    out = choices[reason != EXCEEDS]
-    if len(out):
-        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
-        events = "collision" if k.max() == 1 else "collisions"
-        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
-        parts.append(
-            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
-            f"{_span(n.min(), n.max())} test trials: {where})"
-        )
-    return ", ".join(parts)
-
-
 def certified_sections(c: CertifiedData) -> list[Section]:
     """The tables of one certified frontier."""
-    d = _design(c)
+    d = c.spec["design"]
     budget, alpha = float(d["budget"]), float(d["alpha"])
     key = c.x_key.split(".")[-1]
-    points = points_frame(c)
-    rows = []
-    for r in points.itertuples():
-        tested = r.trials > 0
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                str(r.rank + 1),
-                f"{r.scale:g}",
-                rate_text(r.order_collisions, r.order_trials, alpha),
-                f"{r.collisions}/{r.trials}, <= {pct(r.anytime_upper)}" if tested else "-",
-                success_cell(r.arrivals, r.trials, r.arrival_lo, r.arrival_hi) if tested else "-",
-                DECISION_TEXT.get(r.decision, r.decision),
-            ]
-        )
+    points = points_frame(c.spec)
+
+    def tested(cell):
+        """A cell of a point the sequential test ran; "-" for one it never reached."""
+        return lambda r: cell(r) if r.trials > 0 else "-"
+
     sections = [
-        Section(
+        table(
             "certified_points",
             f"Certified frontier {c.label}: every point in its testing order (fewest collisions "
             f"on {d['order_trials']} ordering trials first), the sequential test at a "
             f"{pct(budget)} budget (blocks of {d['block']}, cap {d['cap']}, alpha {alpha:g}; "
             f"collisions with the anytime-valid upper bound, arrivals with Wilson 95%)",
-            [
-                key,
-                "controller",
-                "order",
-                "scale",
-                "ordering collisions",
-                "test collisions",
-                "test arrivals",
-                "decision",
-            ],
-            rows,
             points,
+            [
+                (key, "setting"),
+                ("controller", "controller"),
+                ("order", lambda r: str(r.rank + 1)),
+                ("scale", lambda r: f"{r.scale:g}"),
+                (
+                    "ordering collisions",
+                    lambda r: rate_text(r.order_collisions, r.order_trials, alpha),
+                ),
+                (
+                    "test collisions",
+                    tested(lambda r: f"{r.collisions}/{r.trials}, <= {pct(r.anytime_upper)}"),
+                ),
+                (
+                    "test arrivals",
+                    tested(
+                        lambda r: success_cell(r.arrivals, r.trials, r.arrival_lo, r.arrival_hi)
+                    ),
+                ),
+                ("decision", lambda r: DECISION_TEXT.get(r.decision, r.decision)),
+            ],
             left=2,
         )
     ]
-    choices = choices_frame(c, points)
+    choices = choices_frame(c.spec, points, c.held_out)
     rows = []
     for r in choices.itertuples():
         if r.reason != CERTIFIED:
@@ -275,29 +146,18 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             left=2,
         )
     )
-    verdicts = verdict_frame(c)
-    rows = [
-        [
-            c.setting(int(r.ix)),
-            str(r.best),
-            str(r.runner_up),
-            f"{r.best_only}:{r.runner_up_only}",
-            fmt_p(r.p_value),
-            fmt_p(r.p_holm),
-            str(r.best) if r.significant else "none significantly",
-        ]
-        for r in verdicts.itertuples()
-    ]
     sections.append(
-        Section(
+        table(
             "certified_verdict",
             f"Certified frontier {c.label}: verdict per setting among the certified choices "
             f"(best vs runner-up on held-out arrivals, exact McNemar paired by trial, Holm over "
             f"the settings; significance {alpha:g})",
-            [key, "best", "runner-up", "discordant", "p", "Holm p", "verdict"],
-            rows,
-            verdicts,
-            left=1,
+            verdict_frame(c.held_out, alpha),
+            [
+                (key, lambda r: c.setting(int(r.ix))),
+                *BEST_CELLS,
+                ("verdict", lambda r: str(r.best) if r.significant else "none significantly"),
+            ],
         )
     )
     sections.append(trials_section(c))

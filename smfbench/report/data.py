@@ -223,6 +223,11 @@ class CertifiedData:
     def setting(self, ix: int) -> str:
         return str(self.spec["x"]["values"][ix])
 
+    @property
+    def held_out(self) -> dict[int, pd.DataFrame]:
+        """setting index -> the trials of its held-out study."""
+        return {ix: s.trials for ix, s in self.confirm.items()}
+
 
 def load_certified(folder: Path) -> CertifiedData:
     """Read a finished certified frontier (ResultsError naming the file when it is not)."""
@@ -286,6 +291,11 @@ class MapData:
             for name, f in facts_of_meta(c.study.meta).items():
                 out.setdefault(name, f)
         return out
+
+    @property
+    def controllers(self) -> list[str]:
+        """Every controller of the map's cells, in the order they first appear."""
+        return list(dict.fromkeys(n for c in self.cells for n in c.study.controllers))
 
     @property
     def is_frontier(self) -> bool:

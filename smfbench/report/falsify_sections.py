@@ -11,9 +11,15 @@ from pathlib import Path
 
 import pandas as pd
 
-from smfbench.analysis.falsify import against_baseline, cross_matrix, falsification_rates
+from smfbench.analysis.falsify import (
+    BOUNDED_FAMILIES,
+    against_baseline,
+    cross_matrix,
+    falsification_rates,
+    monte_carlo_rates,
+)
 from smfbench.report.data import FalsifyData, Loaded, load_falsify
-from smfbench.report.sections import Section, fmt_p
+from smfbench.report.sections import Section, fmt_p, table
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
@@ -40,31 +46,21 @@ def _episodes(v) -> str:
 
 def rates_section(fd: FalsifyData) -> Section:
     df = falsification_rates(fd.searches, fd.order)
-    rows = []
-    for r in df.itertuples(index=False):
-        found = f"{r.falsified}/{r.searches} ({100 * r.rate_lo:.0f}-{100 * r.rate_hi:.0f}%)"
+
+    def found(r) -> str:
+        text = f"{r.falsified}/{r.searches} ({100 * r.rate_lo:.0f}-{100 * r.rate_hi:.0f}%)"
         if r.falsified == 0:
-            found += f"; no counterexample found in {r.episodes} episodes"
-        proof = ""
-        if r.filtered:
-            proof = (
-                f"{int(r.violated_before_lapse)}/{r.searches} "
-                f"(worst {_m(r.worst_cert_robustness_m)})"
-            )
-            proof = _proof_word(fd, r.controller, int(r.violated_before_lapse)) + proof
-        rows.append(
-            [
-                r.setting_label,
-                r.controller,
-                r.optimizer,
-                found,
-                _episodes(r.median_episodes_to_falsify),
-                _m(r.worst_robustness_m),
-                str(r.episodes),
-                proof,
-            ]
-        )
-    return Section(
+            text += f"; no counterexample found in {r.episodes} episodes"
+        return text
+
+    def proof(r) -> str:
+        if not r.filtered:
+            return ""
+        v = int(r.violated_before_lapse)
+        worst = _m(r.worst_cert_robustness_m)
+        return f"{_proof_word(fd, r.controller, v)}{v}/{r.searches} (worst {worst})"
+
+    return table(
         f"falsify_rates[{fd.label}]",
         f"Falsification `{fd.label}`: per setting, controller and optimizer, the scenes where a "
         f"search of at most {int(df['budget'].max()) if len(df) else 0} episodes found a collision "
@@ -72,81 +68,34 @@ def rates_section(fd: FalsifyData) -> Section:
         "clearance, m; negative: a collision or exit), the episodes run; for a filtered "
         "controller the scenes where one was found while its certificate covered the step and "
         "the worst robustness before a lapse",
-        [
-            "setting",
-            "controller",
-            "optimizer",
-            "falsified scenes",
-            "median episodes to falsify",
-            "worst robustness (m)",
-            "episodes",
-            "collisions before a lapse",
-        ],
-        rows,
         df,
+        [
+            ("setting", "setting_label"),
+            ("controller", "controller"),
+            ("optimizer", "optimizer"),
+            ("falsified scenes", found),
+            ("median episodes to falsify", lambda r: _episodes(r.median_episodes_to_falsify)),
+            ("worst robustness (m)", lambda r: _m(r.worst_robustness_m)),
+            ("episodes", "episodes"),
+            ("collisions before a lapse", proof),
+        ],
         left=3,
     )
 
 
-BOUNDED_FAMILIES = ("uniform", "bias", "drift", "adversarial")
-
-
-def _same_setting(cell_cfg: dict, setting_cfg: dict) -> bool:
-    """A Monte Carlo cell of the falsified setting: its scenes (generator, seed) and bounds."""
-
-    def key(c: dict):
-        noise = c.get("noise", {})
-        return (
-            c.get("seed"),
-            c.get("scene", {}).get("generator"),
-            list(noise.get("process", {}).get("bound", [])),
-            list(noise.get("measurement", {}).get("bound", [])),
-        )
-
-    return key(cell_cfg) == key(setting_cfg)
-
-
-def monte_carlo_rates(fd: FalsifyData, loaded: Loaded | None) -> pd.DataFrame:
-    """Per setting, controller and bounded family: the collisions or exits of the stored maps'
-    Monte Carlo trials on the same scenes and bounds (the map with most trials where two have
-    the controller)."""
-    rows = []
-    if loaded is None:
-        return pd.DataFrame(rows)
-    maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
-    for s, setting in enumerate(fd.meta.get("settings") or []):
-        for ctrl in fd.order:
-            for family in BOUNDED_FAMILIES:
-                best = None
-                for m in maps:
-                    for cell in m.cells:
-                        cfg = cell.study.meta.get("config", {})
-                        if cfg.get("noise", {}).get("measurement", {}).get("type") != family:
-                            continue
-                        if not _same_setting(cfg, setting["config"]):
-                            continue
-                        t = cell.study.trials
-                        t = t[t["controller"] == ctrl]
-                        if len(t) and (best is None or len(t) > best[1]):
-                            hit = int(t["outcome"].isin(["collision", "out_of_bounds"]).sum())
-                            best = (hit, len(t), m.path.name)
-                if best is not None:
-                    rows.append(
-                        {
-                            "setting": s,
-                            "setting_label": setting["label"],
-                            "controller": ctrl,
-                            "family": family,
-                            "collisions_or_exits": best[0],
-                            "trials": best[1],
-                            "map": best[2],
-                        }
-                    )
-    return pd.DataFrame(rows)
+def _map_cells(loaded: Loaded | None) -> list[tuple[str, dict, pd.DataFrame]]:
+    """(map name, config, trials) of every cell of the stored navigation maps (no frontier)."""
+    maps = [] if loaded is None else loaded.map_data()
+    return [
+        (m.path.name, c.study.meta.get("config", {}), c.study.trials)
+        for m in maps
+        if m.kind != "filter" and not m.is_frontier
+        for c in m.cells
+    ]
 
 
 def monte_carlo_section(fd: FalsifyData, loaded: Loaded | None) -> Section | None:
-    mc = monte_carlo_rates(fd, loaded)
+    mc = monte_carlo_rates(fd.meta.get("settings") or [], fd.order, _map_cells(loaded))
     if mc.empty:
         return None
     rates = falsification_rates(fd.searches, fd.order)
@@ -186,38 +135,31 @@ def baseline_section(fd: FalsifyData) -> Section | None:
     df = against_baseline(fd.searches)
     if df.empty:
         return None
-    rows = [
-        [
-            r.setting_label,
-            r.controller,
-            str(r.scenes),
-            f"{r.cma_falsified} / {r.random_falsified}",
-            f"{r.only_cma}:{r.only_random}",
-            fmt_p(r.p_mcnemar),
-            f"{_episodes(r.cma_median_episodes)} / {_episodes(r.random_median_episodes)}",
-            f"{_m(r.cma_worst_robustness_m)} / {_m(r.random_worst_robustness_m)}",
-            f"{r.cma_lower_robustness}/{r.scenes}",
-        ]
-        for r in df.itertuples(index=False)
-    ]
-    return Section(
+    return table(
         f"falsify_baseline[{fd.label}]",
         f"Falsification `{fd.label}`: CMA-ES against uniform random search with the same budget, "
         "paired by scene: scenes falsified by each, by one only (exact McNemar), median episodes "
         "to falsify, worst robustness, scenes where CMA-ES found the lower robustness",
-        [
-            "setting",
-            "controller",
-            "scenes",
-            "falsified (cma / random)",
-            "only cma : only random",
-            "p",
-            "median episodes (cma / random)",
-            "worst robustness m (cma / random)",
-            "cma lower",
-        ],
-        rows,
         df,
+        [
+            ("setting", "setting_label"),
+            ("controller", "controller"),
+            ("scenes", "scenes"),
+            ("falsified (cma / random)", lambda r: f"{r.cma_falsified} / {r.random_falsified}"),
+            ("only cma : only random", lambda r: f"{r.only_cma}:{r.only_random}"),
+            ("p", lambda r: fmt_p(r.p_mcnemar)),
+            (
+                "median episodes (cma / random)",
+                lambda r: (
+                    f"{_episodes(r.cma_median_episodes)} / {_episodes(r.random_median_episodes)}"
+                ),
+            ),
+            (
+                "worst robustness m (cma / random)",
+                lambda r: f"{_m(r.cma_worst_robustness_m)} / {_m(r.random_worst_robustness_m)}",
+            ),
+            ("cma lower", lambda r: f"{r.cma_lower_robustness}/{r.scenes}"),
+        ],
         left=2,
     )
 

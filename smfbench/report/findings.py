@@ -3,16 +3,20 @@ studies a finding speaks about and one wording per finding, every figure compute
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import pandas as pd
 
 from smfbench.analysis.causes import failures
-from smfbench.analysis.rates import Paired, count_rate, paired
+from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
+from smfbench.analysis.certify import CERTIFIED, EXCEEDS
+from smfbench.analysis.rates import ALPHA, Paired, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.report.causes import load_causes
-from smfbench.report.data import FILTERS, FilterStudy, Loaded, MapData, NavStudy
+from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
 from smfbench.report.safety_sections import safety_rows
+from smfbench.report.sections import controller_rate
 from smfbench.store.stats import holm
 
 PRESETS = ("smf_mpc", "ukf_mpc", "r_mpc")  # the paper's three controllers
@@ -55,18 +59,12 @@ def counts(study: NavStudy, name: str) -> tuple[int, int, int]:
 
 
 def success_rate(study: NavStudy, name: str) -> float:
-    t = study.trials
-    return count_rate(
-        t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
-    ).rate
+    return controller_rate(study, name).rate
 
 
 def rate_ci(study: NavStudy, name: str) -> str:
     """`78% (69-85%)`: a controller's success rate with its Wilson 95% interval."""
-    t = study.trials
-    k, n, lo, hi = count_rate(
-        t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
-    )
+    k, n, lo, hi = controller_rate(study, name)
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
 
 
@@ -85,7 +83,7 @@ def paper_scenes(loaded: Loaded) -> list[NavStudy]:
 
 
 def meas_type(study: NavStudy) -> str:
-    return str(study.meta.get("config", {}).get("noise", {}).get("measurement", {}).get("type"))
+    return str(study.noise.get("type"))
 
 
 def family_studies(loaded: Loaded) -> list[NavStudy]:
@@ -98,16 +96,27 @@ def zono_studies(loaded: Loaded) -> list[NavStudy]:
     return [s for s in loaded.navigation + _sweep_points(loaded) if set(s.controllers) == ZONO_SET]
 
 
-def filter_rows(study: FilterStudy) -> list[tuple[str, dict, dict]]:
-    """(noise, SMF row, UKF row) in the config's noise order."""
+def filter_rows(
+    study: FilterStudy, filters: tuple[str, ...] = FILTERS, noises: list[str] | None = None
+) -> list[tuple]:
+    """(noise, one summary row per filter) for every noise with all the filters, in the given
+    noise order (default: the config's)."""
     df = study.summary
-    noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
+    if noises is None:
+        noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
     out = []
     for noise in noises:
-        smf, ukf = (df[(df["filter"] == f) & (df["noise"] == noise)] for f in FILTERS)
-        if len(smf) and len(ukf):
-            out.append((noise, smf.iloc[0].to_dict(), ukf.iloc[0].to_dict()))
+        rows = [df[(df["filter"] == f) & (df["noise"] == noise)] for f in filters]
+        if all(len(r) for r in rows):
+            out.append((noise, *(r.iloc[0].to_dict() for r in rows)))
     return out
+
+
+def centre_wins(rows: list[tuple[str, dict, dict]]) -> tuple[int, int]:
+    """(pairs where the SMF's centre has the lower RMSE than the UKF's mean, (state, noise)
+    pairs) over filter_rows."""
+    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+    return wins, len(rows) * len(STATES)
 
 
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
@@ -175,7 +184,8 @@ def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
 
 
 class PayoffTest(NamedTuple):
-    """One paired comparison of an SMF-type controller with UKF-MPC in one setting."""
+    """One paired comparison of an SMF-type controller with UKF-MPC in one setting, its p
+    Holm-adjusted over every such comparison stored."""
 
     label: str
     study: NavStudy
@@ -185,11 +195,21 @@ class PayoffTest(NamedTuple):
     b_only: int
     p_value: float
     smf_better: bool
+    p_holm: float = math.nan
 
 
-def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
+class Payoff(NamedTuple):
+    """Every payoff test, those where the SMF-type controller is significantly better, and how
+    many favour UKF-MPC significantly."""
+
+    tests: list[PayoffTest]
+    wins: list[PayoffTest]
+    losses: int
+
+
+def payoff(loaded: Loaded) -> Payoff | None:
     """Every stored setting's paired tests of an SMF-type controller against UKF-MPC, on
-    collisions and on arrivals (exact McNemar), and their Holm adjustment over all of them."""
+    collisions and on arrivals (exact McNemar), Holm-adjusted over all of them."""
     settings = list(loaded.navigation)
     for sw in loaded.sweeps:
         settings += [p.study for p in sw.points]
@@ -212,4 +232,58 @@ def payoff_tests(loaded: Loaded) -> tuple[list[PayoffTest], list[float]] | None:
                 )
     if not tests:
         return None
-    return tests, [float(q) for q in holm([t.p_value for t in tests])]
+    adj = holm([t.p_value for t in tests])
+    tests = [t._replace(p_holm=float(q)) for t, q in zip(tests, adj, strict=True)]
+    wins = [t for t in tests if t.smf_better and t.p_holm < ALPHA]
+    losses = sum(1 for t in tests if not t.smf_better and t.p_holm < ALPHA)
+    return Payoff(tests, wins, losses)
+
+
+class CertifiedSetting(NamedTuple):
+    """One setting of a certified frontier: its certified choices (choices_frame rows, in the
+    config's order), why none is certified (`none_certified_text`; "" when one is), and the
+    held-out verdict (a verdict_frame row; None with fewer than two certified)."""
+
+    setting: str
+    certified: pd.DataFrame
+    why_none: str
+    verdict: tuple | None
+
+
+def _span(lo: int, hi: int) -> str:
+    return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
+
+
+def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
+    """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
+    the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
+    of 600)` (a count left out when 0)."""
+    reason = choices["reason"]
+    n_exceed = int((reason == EXCEEDS).sum())
+    parts = (
+        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
+    )
+    out = choices[reason != EXCEEDS]
+    if len(out):
+        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+        events = "collision" if k.max() == 1 else "collisions"
+        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
+        parts.append(
+            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
+            f"{_span(n.min(), n.max())} test trials: {where})"
+        )
+    return ", ".join(parts)
+
+
+def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
+    """Per setting of a certified frontier, in the settings' order: what was certified."""
+    choices = choices_frame(c.spec, points_frame(c.spec), c.held_out)
+    verdicts = verdict_frame(c.held_out, c.spec["design"]["alpha"])
+    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
+    out = []
+    cap = int(c.spec["design"]["cap"])
+    for ix, g in choices.groupby("ix", sort=True):
+        ok = g[g["reason"] == CERTIFIED]
+        why = "" if len(ok) else none_certified_text(g, cap)
+        out.append(CertifiedSetting(c.setting(ix), ok, why, won.get(ix)))
+    return out

@@ -29,12 +29,14 @@ from smfbench.analysis.rates import ALPHA
 from smfbench.report.data import MapData
 from smfbench.report.map_sections import value_label
 from smfbench.report.sections import (
+    BEST_CELLS,
     SET_MARGINS,
     Section,
     fmt_p,
     guarantee_rests_on_margin,
     scale_text,
     success_cell,
+    table,
 )
 
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
@@ -87,13 +89,9 @@ def frontier_trials(m: MapData) -> pd.DataFrame:
     )
 
 
-def _order(m: MapData) -> list[str]:
-    return list(dict.fromkeys(n for c in m.cells for n in c.study.controllers))
-
-
 def frontier_points(m: MapData) -> pd.DataFrame:
     """analysis.frontier.frontier_points of the map's cells."""
-    return analysis.frontier_points(frontier_trials(m), _order(m))
+    return analysis.frontier_points(frontier_trials(m), m.controllers)
 
 
 def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -117,10 +115,6 @@ def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.
     """analysis.frontier.set_minus_covariance of the map's set- and covariance-based margins."""
     cov = {c for c, k in margins_of(m).items() if k in COVARIANCE_BASED}
     return analysis.set_minus_covariance(chosen, budget, _set_based(m), cov)
-
-
-def _pct_cell(k: int, n: int, lo: float, hi: float) -> str:
-    return success_cell(k, n, lo, hi)
 
 
 def guarantee_note(m: MapData, why: bool = True) -> str:
@@ -164,7 +158,7 @@ def _budget_rows(chosen: pd.DataFrame, unguarded: list[str]) -> list[list[str]]:
                 f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
                 f"{100 * r.tuning_arrival_rate:.0f}%",
                 rate_text(int(r.collisions), int(r.n_held_out)),
-                _pct_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
+                success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
                 resolution_text(r.certified, r.budget, int(r.collisions), r.trials_needed),
             ]
         )
@@ -208,28 +202,22 @@ def frontier_sections(m: MapData) -> list[Section]:
     chosen = at_budget(m, points)
     unguarded = unguarded_below_1(m)
     allp = points[points["part"] == "all"]
-    rows = []
-    for r in allp.itertuples():
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                scale_label(r.scale, r.controller, unguarded),
-                rate_text(r.collisions, r.n),
-                _pct_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi),
-                "yes" if r.pareto else "",
-            ]
-        )
     sections = [
-        Section(
+        table(
             "frontier_points",
             f"Frontier {m.label}: collisions and arrival rate per setting, controller and margin "
             f"scale (all trials; collisions with the exact one-sided 95% upper bound, arrivals "
             f"Wilson 95%; Pareto: no other scale of the controller has fewer "
             f"collisions and more arrivals){guarantee_note(m)}",
-            [m.x_key.split(".")[-1], "controller", "scale", "collision", "arrival", "Pareto"],
-            rows,
             allp.drop(columns=["ix", "part"]),
+            [
+                (m.x_key.split(".")[-1], "setting"),
+                ("controller", "controller"),
+                ("scale", lambda r: scale_label(r.scale, r.controller, unguarded)),
+                ("collision", lambda r: rate_text(r.collisions, r.n)),
+                ("arrival", lambda r: success_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi)),
+                ("Pareto", lambda r: "yes" if r.pareto else ""),
+            ],
             left=2,
         )
     ]
@@ -259,39 +247,21 @@ def frontier_sections(m: MapData) -> list[Section]:
             )
         )
     v = chosen.drop_duplicates(["budget", "setting"])
-    rows = [
-        [
-            f"{100 * r.budget:g}%",
-            r.setting,
-            str(r.best),
-            str(r.runner_up),
-            f"{r.best_only}:{r.runner_up_only}",
-            fmt_p(r.p_value),
-            fmt_p(r.p_holm),
-            str(r.verdict),
-        ]
-        for r in v.itertuples()
-        if isinstance(r.best, str)
-    ]
     sections.append(
-        Section(
+        table(
             "frontier_verdict",
             f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
             f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
             f"settings; significance {ALPHA})",
-            [
-                "budget",
-                m.x_key.split(".")[-1],
-                "best",
-                "runner-up",
-                "discordant",
-                "p",
-                "Holm p",
-                "verdict",
-            ],
-            rows,
             v[list(VERDICT_COLUMNS)].reset_index(drop=True),
+            [
+                ("budget", lambda r: f"{100 * r.budget:g}%"),
+                (m.x_key.split(".")[-1], "setting"),
+                *BEST_CELLS,
+                ("verdict", "verdict"),
+            ],
             left=2,
+            shown=v[[isinstance(b, str) for b in v["best"]]],
         )
     )
     return sections
@@ -425,13 +395,3 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     if need is not None:
         text += f" ({need:,} collision-free trials would bound it at {pct(budget)})"
     return text + "."
-
-
-def budget_summary(
-    m: MapData,
-    budget: float,
-    points: pd.DataFrame | None = None,
-    chosen: pd.DataFrame | None = None,
-) -> list[str]:
-    """Per setting, its verdict at one budget as a sentence (BudgetVerdict.summary)."""
-    return [v.summary() for v in budget_verdicts(m, budget, points, chosen)]

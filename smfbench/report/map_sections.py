@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pandas as pd
 import yaml
 
-from smfbench.analysis.rates import ALPHA, paired, rate, verdict, with_holm
+from smfbench.analysis import maps
+from smfbench.analysis.maps import STATES
+from smfbench.analysis.rates import ALPHA, rate
 from smfbench.errors import ResultsError
 from smfbench.report.data import FILTERS, MapCell, MapData
-from smfbench.report.sections import Section, fmt_p, success_cell
+from smfbench.report.sections import P_CELLS, Cell, Section, fmt_p, success_cell, table
 from smfbench.store.facts import set_and_box
 from smfbench.store.results import read_parquet
-
-STATES = ("px", "py", "theta", "v", "pos")
 
 
 def value_label(v: object) -> str:
@@ -32,16 +29,17 @@ def _labels(m: MapData, c: MapCell) -> list[str]:
     return [value_label(c.x), value_label(c.y)]
 
 
-def _controllers(m: MapData) -> list[str]:
-    names: list[str] = []
-    for c in m.cells:
-        names += [n for n in c.study.controllers if n not in names]
-    return names
+def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
+    """The two leading cells of a map's table: the row's x and y values."""
+    return [
+        (_short(m.x_key), lambda r: value_label(r.x)),
+        (_short(m.y_key), lambda r: value_label(r.y)),
+    ]
 
 
 def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
     """A per-cell, per-controller rate (Wilson 95%) of trials where mask(trials) holds."""
-    ctrls = _controllers(m)
+    ctrls = m.controllers
     rows, data = [], []
     for c in m.cells:
         row = _labels(m, c)
@@ -96,10 +94,14 @@ def default_pair(m: MapData) -> tuple[str, str]:
     return names[0], names[1]
 
 
+def _keys(c: MapCell) -> dict:
+    """The columns naming a cell in a map's frames."""
+    return {"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy}
+
+
 def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
-    """Per cell: A-only, B-only, success-rate difference A - B, McNemar p and Holm-adjusted p."""
+    """analysis.maps.paired_cells of the map's cells (ResultsError: a cell lacks a or b)."""
     a, b = pair
-    rows = []
     for c in m.cells:
         t = c.study.trials
         if not {a, b} <= set(t["controller"]):
@@ -107,121 +109,65 @@ def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
                 f"{c.study.path}: --pair {a},{b}: the cell has controllers "
                 f"{sorted(set(t['controller']))}"
             )
-        test = paired(t, a, b)
-        n = test.pairs
-        rows.append({"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy})
-        rows[-1].update(controller_a=a, controller_b=b, pairs=n, a_only=test.a_only)
-        rows[-1].update(
-            b_only=test.b_only,
-            difference=test.count_a / n - test.count_b / n if n else math.nan,
-            p_value=test.p_value,
-        )
-    df = with_holm(pd.DataFrame(rows))
-    df["verdict"] = [verdict(a, b, r.a_only, r.b_only, r.p_holm) for r in df.itertuples()]
-    return df
+    return maps.paired_cells([(_keys(c), c.study.trials) for c in m.cells], a, b)
 
 
 def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
     df = paired_cells(m, pair)
-    rows = [
-        [
-            value_label(r.x),
-            value_label(r.y),
-            str(r.pairs),
-            str(r.a_only),
-            str(r.b_only),
-            f"{100 * r.difference:+.1f}",
-            fmt_p(r.p_value),
-            fmt_p(r.p_holm),
-            r.verdict,
-        ]
-        for r in df.itertuples()
-    ]
     a, b = pair
-    return Section(
+    return table(
         "map_paired",
         f"Map {m.label}: success rate {a} - {b} per cell, exact McNemar test on trials paired "
         f"by index, Holm-adjusted over the {len(df)} cells (significance {ALPHA})",
-        [
-            _short(m.x_key),
-            _short(m.y_key),
-            "pairs",
-            f"{a} only",
-            f"{b} only",
-            "diff [pp]",
-            "p",
-            "Holm p",
-            "verdict",
-        ],
-        rows,
         df.drop(columns=["ix", "iy"]),
+        [
+            *axes_cells(m),
+            ("pairs", "pairs"),
+            (f"{a} only", "a_only"),
+            (f"{b} only", "b_only"),
+            ("diff [pp]", lambda r: f"{100 * r.difference:+.1f}"),
+            *P_CELLS,
+            ("verdict", "verdict"),
+        ],
         left=2,
     )
 
 
 def filter_ratios(m: MapData) -> pd.DataFrame:
-    """Per (cell, noise): mean RMSE of SMF and UKF per state, their ratio, and a paired test.
-
-    The test is the Wilcoxon signed-rank test on the per-trial position RMSE (trials paired by
-    index: the same noise), Holm-adjusted over every (cell, noise).
-    """
-    rows = []
-    for c in m.cells:
-        s = c.study.summary
-        trials = read_parquet(c.study.path / "filter_trials.parquet")
-        for noise in sorted(s["noise"].unique()):
-            smf, ukf = (s[(s["filter"] == f) & (s["noise"] == noise)] for f in FILTERS)
-            if smf.empty or ukf.empty:
-                continue
-            row = {"x": c.x, "y": c.y, "cell": c.name, "ix": c.ix, "iy": c.iy, "noise": noise}
-            for st in STATES:
-                vs, vu = float(smf[f"rmse_{st}"].iloc[0]), float(ukf[f"rmse_{st}"].iloc[0])
-                row[f"smf_rmse_{st}"], row[f"ukf_rmse_{st}"] = vs, vu
-                row[f"ratio_{st}"] = vs / vu if vu > 0 else math.nan
-            sel = trials[trials["noise"] == noise]
-            wide = sel.pivot_table(index="trial", columns="filter", values="rmse_pos").dropna()
-            d = (wide["smf"] - wide["ukf"]).to_numpy()
-            row["pairs"] = len(d)
-            row["p_value"] = _wilcoxon_p(d)
-            rows.append(row)
-    df = pd.DataFrame(rows)
-    return with_holm(df) if len(df) else df
+    """analysis.maps.filter_ratios of a filter map's cells (summaries and per-trial RMSE)."""
+    return maps.filter_ratios(
+        [
+            (_keys(c), c.study.summary, read_parquet(c.study.path / "filter_trials.parquet"))
+            for c in m.cells
+        ],
+        *FILTERS,
+    )
 
 
 def _filter_section(m: MapData) -> Section:
     df = filter_ratios(m)
-    rows = []
-    for r in df.itertuples():
+
+    def said(r) -> str:
         better = "SMF lower" if r.ratio_pos < 1 else "UKF lower"
-        verdict = better if r.p_holm < ALPHA else "no significant difference"
-        rows.append(
-            [
-                value_label(r.x),
-                value_label(r.y),
-                r.noise,
-                f"{r.smf_rmse_pos:.4f}",
-                f"{r.ukf_rmse_pos:.4f}",
-                *(f"{getattr(r, f'ratio_{st}'):.3f}" for st in STATES),
-                fmt_p(r.p_holm),
-                verdict,
-            ]
-        )
-    return Section(
+        return better if r.p_holm < ALPHA else "no significant difference"
+
+    return table(
         "map_rmse_ratio",
         f"Map {m.label}: SMF/UKF estimation RMSE ratio per cell (< 1: SMF better); Wilcoxon "
         f"signed-rank test on per-trial position RMSE, Holm-adjusted (significance {ALPHA})",
-        [
-            _short(m.x_key),
-            _short(m.y_key),
-            "noise",
-            "SMF pos [m]",
-            "UKF pos [m]",
-            *(f"ratio {st}" for st in STATES),
-            "Holm p",
-            "verdict",
-        ],
-        rows,
         df.drop(columns=["ix", "iy"]) if len(df) else df,
+        [
+            *axes_cells(m),
+            ("noise", "noise"),
+            ("SMF pos [m]", lambda r: f"{r.smf_rmse_pos:.4f}"),
+            ("UKF pos [m]", lambda r: f"{r.ukf_rmse_pos:.4f}"),
+            *(
+                (f"ratio {st}", lambda r, st=st: f"{getattr(r, f'ratio_{st}'):.3f}")
+                for st in STATES
+            ),
+            ("Holm p", lambda r: fmt_p(r.p_holm)),
+            ("verdict", said),
+        ],
         left=3,
     )
 
@@ -252,13 +198,3 @@ def map_causes_section(m: MapData) -> Section | None:
         labelled,
         [_short(m.x_key), _short(m.y_key)],
     )
-
-
-def _wilcoxon_p(d: np.ndarray) -> float:
-    """Two-sided Wilcoxon signed-rank p-value of the paired differences d; 1 if all are zero
-    (scipy.stats imported here, only for a filter map's report)."""
-    if not np.any(d != 0):
-        return 1.0
-    from scipy import stats
-
-    return float(stats.wilcoxon(d).pvalue)

@@ -9,11 +9,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
-from smfbench.analysis.rates import ALPHA
+from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.report.data import Loaded, NavStudy
 from smfbench.report.findings import (
+    PAPER_SMF_MIXED,
     PRESETS,
-    STATES,
+    centre_wins,
+    certified_settings,
     containment,
     counts,
     failure_phrases,
@@ -24,7 +26,7 @@ from smfbench.report.findings import (
     outcomes,
     paired_on,
     paper_scenes,
-    payoff_tests,
+    payoff,
     pct,
     safety_phrase,
     safety_totals_of,
@@ -32,10 +34,8 @@ from smfbench.report.findings import (
     zono_studies,
 )
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
-from smfbench.report.sections import all_controllers, fmt_p, paired_tests, success_rates
-from smfbench.store.stats import holm, pearson_or_none
-
-PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
+from smfbench.report.sections import all_controllers, fmt_p, success_rates
+from smfbench.store.stats import pearson_or_none
 
 
 def _mean(study: NavStudy, name: str, column: str) -> float:
@@ -57,7 +57,7 @@ def filter_bullet(loaded: Loaded) -> str | None:
         rows = filter_rows(study)
         if not rows:
             continue
-        wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
+        wins, pairs = centre_wins(rows)
         pos = ", ".join(
             f"{float(s['rmse_pos']):.3f} vs {float(u['rmse_pos']):.3f} m {noise}"
             for noise, s, u in rows
@@ -72,7 +72,7 @@ def filter_bullet(loaded: Loaded) -> str | None:
                 "not recognised as an outlier: it is fused as data and pulls the set off the truth."
             )
         parts.append(
-            f"- {lead} The SMF centre has the lower RMSE in {wins} of {len(rows) * len(STATES)} "
+            f"- {lead} The SMF centre has the lower RMSE in {wins} of {pairs} "
             f"(state, noise) pairs; position RMSE SMF vs UKF: {pos}. Share of steps with the true "
             f"state in the SMF ellipsoid: {containment(rows)}.{why}"
         )
@@ -109,12 +109,10 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         tally = grp["outcome"].value_counts()
         if tally.drop("reached", errors="ignore").idxmax() == "timeout":
             text += ", mostly timeouts"
-        tests = paired_tests(worst)
-        adj = holm([t["p_value"] for t in tests])
-        for t, p_holm in zip(tests, adj, strict=True):
-            if {t["controller_a"], t["controller_b"]} == {smf, ukf}:
+        for t in all_pairs(worst.trials, worst.controllers).itertuples():
+            if {t.controller_a, t.controller_b} == {smf, ukf}:
                 text += (
-                    f"; exact McNemar p = {fmt_p(t['p_value'])} (Holm {fmt_p(float(p_holm))}) "
+                    f"; exact McNemar p = {fmt_p(t.p_value)} (Holm {fmt_p(t.p_holm)}) "
                     f"against UKF-MPC"
                 )
         text += "."
@@ -219,23 +217,14 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     """The zonotopic SMF against the ellipsoidal SMF and the UKF: filter and navigation."""
     parts = []
     for study in loaded.filters:
-        df = study.summary
-        if "smf_zonotope" not in set(df["filter"]):
-            continue
-        rows = []
-        for noise in study.meta.get("config", {}).get("noise_types") or sorted(df["noise"]):
-            pick = {f: df[(df["filter"] == f) & (df["noise"] == noise)] for f in df["filter"]}
-            e, z, u = pick.get("smf"), pick.get("smf_zonotope"), pick.get("ukf")
-            if any(x is None or x.empty for x in (e, z, u)):
-                continue
-            e, z, u = e.iloc[0], z.iloc[0], u.iloc[0]
-            rows.append(
-                f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
-                f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
-                f"{float(z['halfwidth_px_m']):.3f} m, containment "
-                f"{100 * float(e['containment_rate']):.0f}% vs "
-                f"{100 * float(z['containment_rate']):.1f}%"
-            )
+        rows = [
+            f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
+            f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
+            f"{float(z['halfwidth_px_m']):.3f} m, containment "
+            f"{100 * float(e['containment_rate']):.0f}% vs "
+            f"{100 * float(z['containment_rate']):.1f}%"
+            for noise, e, z, u in filter_rows(study, ("smf", "smf_zonotope", "ukf"))
+        ]
         if rows:
             parts.append(
                 f"filter study `{study.path.name}` (position RMSE ellipsoid / zonotope / UKF, "
@@ -263,17 +252,9 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     """The outlier-robust SMF rule (omne) against today's reset rule, per set and noise."""
     parts = []
     for study in loaded.filters:
-        df = study.summary
-        names = set(df["filter"])
-        pairs = [(a, b) for a, b in (("smf", "smf_omne"), ("smf_zonotope", "smf_zonotope_omne"))]
-        pairs = [(a, b) for a, b in pairs if {a, b} <= names]
-        for a, b in pairs:
-            for noise in sorted(set(df["noise"])):
-                ra = df[(df["filter"] == a) & (df["noise"] == noise)]
-                rb = df[(df["filter"] == b) & (df["noise"] == noise)]
-                if ra.empty or rb.empty:
-                    continue
-                ra, rb = ra.iloc[0], rb.iloc[0]
+        noises = sorted(set(study.summary["noise"]))
+        for a, b in (("smf", "smf_omne"), ("smf_zonotope", "smf_zonotope_omne")):
+            for noise, ra, rb in filter_rows(study, (a, b), noises):
                 parts.append(
                     f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
                     f"{float(rb['rmse_pos']):.3f} m, containment "
@@ -357,17 +338,15 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
 def payoff_bullet(loaded: Loaded) -> str | None:
     """Where set-membership pays off: every stored setting where an SMF-type controller is
     significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
-    found = payoff_tests(loaded)
+    found = payoff(loaded)
     if found is None:
         return None
-    tests, adj = found
+    tests, losses = found.tests, found.losses
     wins = [
         f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
-        f"UKF-MPC {t.b_only}, Holm p = {fmt_p(q)})"
-        for t, q in zip(tests, adj, strict=True)
-        if t.smf_better and q < ALPHA
+        f"UKF-MPC {t.b_only}, Holm p = {fmt_p(t.p_holm)})"
+        for t in found.wins
     ]
-    losses = sum(1 for t, q in zip(tests, adj, strict=True) if not t.smf_better and q < ALPHA)
     head = (
         f"- *Where set-membership pays off* ({len(tests)} paired comparisons of an SMF-type "
         f"controller with UKF-MPC on collisions and on arrivals, Holm-adjusted together): "
@@ -415,37 +394,27 @@ def frontier_bullet(loaded: Loaded) -> str | None:
 
 def certified_bullet(loaded: Loaded) -> str | None:
     """Per stored certified frontier: per setting the certified controllers at their chosen
-    scales, the held-out verdict, or how many exceed the budget and how many are unresolved."""
+    scales, the held-out verdict, or why none is certified."""
     from smfbench.analysis.certify import pct as pct_of
-    from smfbench.report.certified import (
-        choices_frame,
-        none_certified_text,
-        points_frame,
-        verdict_frame,
-    )
 
     parts = []
     for c in loaded.certified:
-        choices = choices_frame(c, points_frame(c))
-        verdicts = verdict_frame(c)
-        won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
         per = []
-        for ix, g in choices.groupby("ix", sort=True):
-            ok = g[g["reason"] == "certified"]
-            if ok.empty:
-                why = none_certified_text(g, int(c.spec["design"]["cap"]))
-                per.append(f"{c.setting(ix)}: none certified, {why}")
+        for st in certified_settings(c):
+            if st.certified.empty:
+                per.append(f"{st.setting}: none certified, {st.why_none}")
                 continue
-            names = ", ".join(f"{r.controller} at scale {r.scale:g}" for r in ok.itertuples())
-            v = won.get(ix)
-            tail = ""
+            names = ", ".join(
+                f"{r.controller} at scale {r.scale:g}" for r in st.certified.itertuples()
+            )
+            v, tail = st.verdict, ""
             if v is not None:
                 tail = (
                     f"; {v.best} arrives most, significantly (Holm p = {fmt_p(v.p_holm)})"
                     if v.significant
                     else f"; no significant difference in arrivals (Holm p = {fmt_p(v.p_holm)})"
                 )
-            per.append(f"{c.setting(ix)}: certified {names}{tail}")
+            per.append(f"{st.setting}: certified {names}{tail}")
         budget = pct_of(c.spec["design"]["budget"])
         parts.append(f"`{c.path.name}` at {budget}: " + "; ".join(per))
     if not parts:

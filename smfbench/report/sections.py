@@ -4,16 +4,26 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import combinations
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from smfbench.analysis.rates import ALPHA, count_rate, paired, verdict
+from smfbench.analysis.rates import (
+    ALPHA,
+    PAIR_COLUMNS,
+    Rate,
+    all_pairs,
+    count_rate,
+    rate_correlation,
+    verdict,
+    with_holm,
+)
 from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import holm, mean_ci, pearson_or_none
+from smfbench.store.stats import mean_ci
 
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
@@ -121,6 +131,43 @@ class Section:
         return i < self.left or self.columns[i] in TEXT_COLUMNS
 
 
+Cell = str | Callable[[Any], str]  # a column's name (its value as text), or row -> text
+
+
+def table(
+    name: str,
+    title: str,
+    data: pd.DataFrame,
+    cells: list[tuple[str, Cell]],
+    left: int = 1,
+    shown: pd.DataFrame | None = None,
+    nulls: bool = False,
+) -> Section:
+    """A Section of `data` whose display row for each row of `shown` (default: data) is one cell
+    per (header, cell) pair; with `nulls`, a missing value reaches the cells as None."""
+    frame = data if shown is None else shown
+    if nulls:
+        frame = frame.astype(object).where(frame.notna(), None)
+    rows = [
+        [c(r) if callable(c) else str(getattr(r, c)) for _, c in cells] for r in frame.itertuples()
+    ]
+    return Section(name, title, [h for h, _ in cells], rows, data, left)
+
+
+# the cells every paired test prints: its p and Holm-adjusted p; a verdict of best against
+# runner-up on held-out arrivals adds both, their discordant trials first
+P_CELLS: list[tuple[str, Cell]] = [
+    ("p", lambda r: fmt_p(r.p_value)),
+    ("Holm p", lambda r: fmt_p(r.p_holm)),
+]
+BEST_CELLS: list[tuple[str, Cell]] = [
+    ("best", "best"),
+    ("runner-up", "runner_up"),
+    ("discordant", lambda r: f"{r.best_only}:{r.runner_up_only}"),
+    *P_CELLS,
+]
+
+
 def _nan_to_none(v):
     if v is None:
         return None
@@ -155,17 +202,15 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
 
 
-def success_rates(study: NavStudy) -> dict[str, tuple[int, int, float, float]]:
+def controller_rate(study: NavStudy, name: str) -> Rate:
+    """One controller's successes of its trials, with the Wilson 95% interval."""
+    ran = study.trials["controller"] == name
+    return count_rate(study.trials.loc[ran, "success"].sum(), ran.sum())
+
+
+def success_rates(study: NavStudy) -> dict[str, Rate]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
-    t = study.trials
-    return {
-        name: tuple(
-            count_rate(
-                t.loc[t["controller"] == name, "success"].sum(), (t["controller"] == name).sum()
-            )
-        )
-        for name in study.controllers
-    }
+    return {name: controller_rate(study, name) for name in study.controllers}
 
 
 def _rate_record(study: NavStudy, name: str) -> dict:
@@ -221,57 +266,55 @@ def success_section(studies: list[NavStudy]) -> Section:
 
 def outcome_section(studies: list[NavStudy]) -> Section:
     """Outcome counts per scenario and controller."""
-    rows, data = [], []
+    data = []
     for s in studies:
         for c in s.controllers:
             grp = s.trials[s.trials["controller"] == c]
             counts = {k: int((grp["outcome"] == k).sum()) for k in OUTCOMES}
-            rows.append([s.label, c, str(len(grp)), *(str(counts[k]) for k in OUTCOMES)])
             data.append({"scenario": s.label, "controller": c, "n": len(grp), **counts})
-    return Section(
+    return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        ["scenario", "controller", "n", *OUTCOMES.values()],
-        rows,
         pd.DataFrame(data),
+        [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
+        + [(header, k) for k, header in OUTCOMES.items()],
         left=2,
     )
-
-
-def paired_tests(study: NavStudy) -> list[dict]:
-    """Exact McNemar test of every pair of a study's controllers, trials paired by index."""
-    out = []
-    for a, b in combinations(study.controllers, 2):
-        t = paired(study.trials, a, b)
-        out.append({"scenario": study.label, "controller_a": a, "controller_b": b})
-        out[-1].update(pairs=t.pairs, a_only=t.a_only, b_only=t.b_only, p_value=t.p_value)
-    return out
 
 
 def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    families = [paired_tests(s) for s in studies]
-    if family != "scenario":
-        families = [[t for fam in families for t in fam]]
-    rows, data = [], []
-    for fam in families:
-        for t, p_holm in zip(fam, holm([t["p_value"] for t in fam]), strict=True):
-            a, b, p = t["controller_a"], t["controller_b"], t["p_value"]
-            said = verdict(a, b, t["a_only"], t["b_only"], float(p_holm))
-            row = [t["scenario"], a, b, str(t["pairs"]), str(t["a_only"]), str(t["b_only"])]
-            rows.append([*row, fmt_p(p), fmt_p(float(p_holm)), said])
-            data.append({**t, "p_holm": float(p_holm), "verdict": said})
+    frames = [all_pairs(s.trials, s.controllers) for s in studies]
+    frames = [f.assign(scenario=s.label) for f, s in zip(frames, studies, strict=True) if len(f)]
+    df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if len(df):
+        df = df[["scenario", *PAIR_COLUMNS, "p_holm"]]
+        df = with_holm(df) if family != "scenario" else df
+        said = [
+            verdict(r.controller_a, r.controller_b, r.a_only, r.b_only, r.p_holm)
+            for r in df.itertuples()
+        ]
+        df = df.assign(verdict=said)
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
-    return Section(
+    return table(
         name,
         f"Paired comparisons {what}: exact McNemar test on trials paired by index, p "
         f"Holm-adjusted {within} (significance {ALPHA} on the adjusted p)",
-        ["scenario", "A", "B", "pairs", "A only", "B only", "p", "p Holm", "verdict"],
-        rows,
-        pd.DataFrame(data),
+        df,
+        [
+            ("scenario", "scenario"),
+            ("A", "controller_a"),
+            ("B", "controller_b"),
+            ("pairs", "pairs"),
+            ("A only", "a_only"),
+            ("B only", "b_only"),
+            ("p", lambda r: fmt_p(r.p_value)),
+            ("p Holm", lambda r: fmt_p(r.p_holm)),
+            ("verdict", "verdict"),
+        ],
         left=3,
     )
 
@@ -310,58 +353,64 @@ def rmse_section(studies: list[NavStudy]) -> Section:
 
 def path_section(studies: list[NavStudy]) -> Section:
     """Path quality: deviation from the reference, time to goal, inputs, clearance."""
-    rows, data = [], []
+    data = []
     for s in studies:
         for c in s.controllers:
             grp = s.trials[s.trials["controller"] == c]
-            row, rec = [s.label, c], {"scenario": s.label, "controller": c}
-            for col, (_, scale, digits) in PATH_METRICS.items():
+            rec = {"scenario": s.label, "controller": c}
+            for col in PATH_METRICS:
                 if col not in grp:
                     v = math.nan
                 else:
                     vals = grp.loc[grp["success"], col] if col == "time_to_goal_s" else grp[col]
                     v = pd.to_numeric(vals, errors="coerce").mean()
                 rec[col] = _nan_to_none(float(v))
-                row.append(_fmt(rec[col] * scale if rec[col] is not None else None, digits))
-            rows.append(row)
             data.append(rec)
-    return Section(
+
+    def metric(col: str, scale: float, digits: int) -> Cell:
+        return lambda r: _fmt(None if getattr(r, col) is None else getattr(r, col) * scale, digits)
+
+    return table(
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        ["scenario", "controller", *(h for h, _, _ in PATH_METRICS.values())],
-        rows,
         pd.DataFrame(data),
+        [("scenario", "scenario"), ("controller", "controller")]
+        + [(h, metric(col, scale, d)) for col, (h, scale, d) in PATH_METRICS.items()],
         left=2,
+        nulls=True,
     )
 
 
 def kl_section(studies: list[NavStudy]) -> Section:
     """Each scenario's measurement-noise KL divergence from the equal-variance Gaussian."""
-    rows, data = [], []
+    data = []
     for s in studies:
         noise = s.noise
         kind = str(noise.get("type", s.trials["noise"].iloc[0] if "noise" in s.trials else "?"))
-        p = noise.get("outlier_prob") if kind == "mixed" else None
-        kl_p = _nan_to_none(s.meta.get("kl_process"))
-        rows.append([s.label, kind, "-" if p is None else f"{p:g}", _fmt(s.kl, 3), _fmt(kl_p, 3)])
         data.append(
             {
                 "scenario": s.label,
                 "noise": kind,
-                "outlier_prob": p,
+                "outlier_prob": noise.get("outlier_prob") if kind == "mixed" else None,
                 "kl_measurement": s.kl,
-                "kl_process": kl_p,
+                "kl_process": _nan_to_none(s.meta.get("kl_process")),
             }
         )
-    return Section(
+    return table(
         "kl",
         "Noise KL divergence from the equal-variance Gaussian per scenario "
         "(nats, summed over the 4 components)",
-        ["scenario", "measurement noise", "outlier prob", "KL measurement", "KL process"],
-        rows,
         pd.DataFrame(data),
+        [
+            ("scenario", "scenario"),
+            ("measurement noise", "noise"),
+            ("outlier prob", lambda r: "-" if r.outlier_prob is None else f"{r.outlier_prob:g}"),
+            ("KL measurement", lambda r: _fmt(r.kl_measurement, 3)),
+            ("KL process", lambda r: _fmt(r.kl_process, 3)),
+        ],
         left=2,
+        nulls=True,
     )
 
 
@@ -384,23 +433,15 @@ def _setting_key(study: NavStudy) -> str:
 
 
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
-    """Pearson r of each controller's success rate with the KL over the given studies."""
-    rows, data = [], []
+    """Pearson r of each controller's success rate with the KL over the given studies (a study
+    repeating another's scene, noise and seed is one point; adversarial: KL infinite, left out)."""
+    data = []
     for c in all_controllers(studies):
-        pts, seen = [], set()
-        for s in studies:  # a study repeating another's scene, noise and seed is one point
-            key = _setting_key(s)
-            finite = s.kl is not None and math.isfinite(s.kl)  # adversarial: KL is infinite
-            if c in s.controllers and finite and key not in seen:
-                seen.add(key)
-                pts.append((s.kl, success_rates(s)[c]))
-        kl = np.array([k for k, _ in pts], dtype=float)
-        rate = np.array([r[0] / r[1] if r[1] else math.nan for _, r in pts], dtype=float)
-        ok = ~np.isnan(rate)
-        r = pearson_or_none(kl[ok], rate[ok])
-        rows.append([c, _fmt_r(r), str(int(ok.sum()))])
-        data.append({"controller": c, "pearson_r": r, what: int(ok.sum())})
-    return Section(name, title, ["controller", "Pearson r", what], rows, pd.DataFrame(data))
+        ran = [s for s in studies if c in s.controllers]
+        r, used = rate_correlation((_setting_key(s), s.kl, *success_rates(s)[c][:2]) for s in ran)
+        data.append({"controller": c, "pearson_r": r, what: used})
+    cells = [("controller", "controller"), ("Pearson r", lambda r: _fmt_r(r.pearson_r))]
+    return table(name, title, pd.DataFrame(data), [*cells, (what, what)], nulls=True)
 
 
 def kl_correlation_section(studies: list[NavStudy]) -> Section:
@@ -590,46 +631,32 @@ def scale_text(scale: float, rests_on_margin: bool) -> str:
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
     """The controllers run at a margin scale other than 1, with † where a scale below 1 gives
     up the set's guarantee; None when every controller runs at 1 (the default)."""
-    rows, data = [], []
+    data = []
     for s in studies:
         for e in s.meta.get("controllers") or []:
             if not isinstance(e, dict) or "name" not in e:
                 continue
-            scale = float(e.get("margin_scale", 1.0))
+            scale, margin = float(e.get("margin_scale", 1.0)), str(e.get("margin", ""))
             if scale == 1.0:
                 continue
-            rests = guarantee_rests_on_margin(
-                str(e.get("margin", "")), s.facts[str(e["name"])].filtered
-            )
-            given_up = scale < 1 and rests
-            rows.append(
-                [
-                    s.label,
-                    str(e["name"]),
-                    str(e.get("margin", "")),
-                    scale_text(scale, rests),
-                    "given up" if given_up else "",
-                ]
-            )
-            data.append(
-                {
-                    "study": s.label,
-                    "controller": str(e["name"]),
-                    "margin": str(e.get("margin", "")),
-                    "margin_scale": scale,
-                    "guarantee_given_up": given_up,
-                }
-            )
-    if not rows:
+            rests = guarantee_rests_on_margin(margin, s.facts[str(e["name"])].filtered)
+            data.append({"study": s.label, "controller": str(e["name"]), "margin": margin})
+            data[-1].update(margin_scale=scale, guarantee_given_up=scale < 1 and rests)
+    if not data:
         return None
-    return Section(
+    return table(
         name,
         f"{title}: controllers at a margin scale other than 1 (the scale multiplies the "
         f"controller's own margin; † below 1 a set-based margin is smaller than the set's support "
         f"value and gives up the set's guarantee)",
-        ["study", "controller", "margin", "scale", "set's guarantee"],
-        rows,
         pd.DataFrame(data),
+        [
+            ("study", "study"),
+            ("controller", "controller"),
+            ("margin", "margin"),
+            ("scale", lambda r: scale_text(r.margin_scale, r.guarantee_given_up)),
+            ("set's guarantee", lambda r: "given up" if r.guarantee_given_up else ""),
+        ],
         left=3,
     )
 
