@@ -192,3 +192,33 @@ def test_the_tubes_position_reach_is_the_radius_of_its_widest_stage_up_to_the_sa
         holder = SimpleNamespace(tube_position=pos)
         reach = SQPController.position_reach(holder)
         assert radius - 1e-12 <= reach <= radius / math.cos(math.pi / (2 * REACH_DIRECTIONS))
+
+
+def test_the_stored_maps_tube_table_recounts_from_its_trials_and_causes():
+    """REPORT.md's tube table of results/map_random against a recount from the stored trials
+    and causes: one row per bounded cell (uniform, bias, drift, adversarial x 3 bounds), the
+    tube controller against smf_zono_mpc, arrivals and unsafe outcomes counted by hand."""
+    import pandas as pd
+
+    from smfbench.report.data import load_map
+    from smfbench.report.map_sections import tube_frame
+
+    from conftest import ROOT
+
+    m = load_map(ROOT / "results" / "map_random")
+    df = tube_frame(m)
+    assert set(zip(df["tube"], df["base"], strict=True)) == {("smf_tube_mpc", "smf_zono_mpc")}
+    assert sorted(set(df["x"])) == ["adversarial", "bias", "drift", "uniform"] and len(df) == 12
+    for r in df.itertuples():
+        (cell,) = [c for c in m.cells if c.x == r.x and c.y == r.y]
+        t = cell.study.trials
+        wide = t.pivot(index="trial", columns="controller", values="success").astype(bool)
+        a, b = wide["smf_tube_mpc"], wide["smf_zono_mpc"]
+        assert (r.tube_reached, r.base_reached) == (int(a.sum()), int(b.sum()))
+        assert (r.tube_only, r.base_only) == (int((a & ~b).sum()), int((b & ~a).sum()))
+        unsafe = t[t["outcome"].isin(["collision", "out_of_bounds"])]["controller"]
+        assert r.tube_unsafe == int((unsafe == "smf_tube_mpc").sum())
+        assert r.base_unsafe == int((unsafe == "smf_zono_mpc").sum())
+        causes = pd.read_parquet(cell.study.path / "causes.parquet")
+        own = causes[causes["controller"] == "smf_zono_mpc"]
+        assert r.base_speed_underestimated == int((own["cause"] == "speed_underestimated").sum())

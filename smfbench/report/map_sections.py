@@ -182,8 +182,69 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
         _rate_section(m, "collision", "collision rate", lambda g: g["outcome"] == "collision"),
         _paired_section(m, pair),
     ]
+    tube = tube_section(m)
+    if tube is not None:
+        sections.append(tube)
     causes = map_causes_section(m)
     return sections if causes is None else [*sections, causes]
+
+
+def tube_pairs(m: MapData) -> list[tuple[str, str]]:
+    """Each tube controller of the map with the controller it extends (ControllerFacts.extends),
+    both in every cell."""
+    ctrls = set(m.controllers)
+    return [
+        (f.name, f.extends)
+        for f in m.facts.values()
+        if f.extends is not None and f.name in ctrls and f.extends in ctrls
+    ]
+
+
+def tube_frame(m: MapData) -> pd.DataFrame:
+    """analysis.tube.tube_rows over the map's bounded cells (the noise within the bounds the
+    filter is given), with each cell's causes where stored."""
+    from smfbench.analysis.safety import is_bounded
+    from smfbench.analysis.tube import tube_rows
+    from smfbench.report.causes import load_causes
+
+    cells = [
+        {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": load_causes(c.study.path)}
+        for c in m.cells
+        if is_bounded(c.study.meta.get("config", {}))
+    ]
+    return tube_rows(cells, tube_pairs(m))
+
+
+def tube_section(m: MapData) -> Section | None:
+    """Each tube controller against the controller it extends (docs/tube.md), per bounded
+    cell: arrivals paired by trial, collisions and exits, the two causes the tube removes."""
+    df = tube_frame(m)
+    if df.empty:
+        return None
+
+    def both(what: str):
+        return lambda r: f"{getattr(r, 'tube_' + what)} / {getattr(r, 'base_' + what)}"
+
+    return table(
+        "map_tube",
+        f"Map {m.label}: each tube controller against the controller it extends, per bounded "
+        f"cell (tube / extended): arrivals, exact McNemar on trials paired by index, Holm over "
+        f"the cells; collisions + exits; the failures `smfbench causes` finds speed_underestimated "
+        f"and no_edge_constraint (significance {ALPHA})",
+        df,
+        [
+            *axes_cells(m),
+            ("tube vs extended", lambda r: f"{r.tube} vs {r.base}"),
+            ("pairs", "pairs"),
+            ("reached", both("reached")),
+            ("discordant", lambda r: f"{r.tube_only}:{r.base_only}"),
+            *P_CELLS,
+            ("collisions + exits", both("unsafe")),
+            ("speed_underestimated", both("speed_underestimated")),
+            ("no_edge_constraint", both("no_edge_constraint")),
+        ],
+        left=3,
+    )
 
 
 def map_causes_section(m: MapData) -> Section | None:
