@@ -67,15 +67,24 @@ def safety(d: dict) -> list[str]:
             " ratio to unfiltered |",
             "|---|---|---|---|---|",
         ]
-        for r in t["rows"]:
-            total = r["step_ms"]
-            lines.append(
-                f"| {r['controller']} | {r['steps']} | **{total[0]:.3f}** / {total[1]:.3f} | "
-                + (f"{_pair(r['filter_ms'])} | " if r["filter_ms"] else "- | ")
-                + (f"{r['ratio']:.2f} |" if r["variant"] else "1 |")
-            )
-        lines.append("")
+        lines += [*_step_rows(t["rows"], with_filter=True), ""]
     return lines
+
+
+def _step_rows(rows: list[dict], with_filter: bool) -> list[str]:
+    """A paired step timer's rows (sections/safety.step_times): controller, steps, whole step
+    median / p95, (the filter's,) ratio to the pair's first."""
+    out = []
+    for r in rows:
+        total = r["step_ms"]
+        filt = ""
+        if with_filter:
+            filt = f"{_pair(r['filter_ms'])} | " if r["filter_ms"] else "- | "
+        out.append(
+            f"| {r['controller']} | {r['steps']} | **{total[0]:.3f}** / {total[1]:.3f} | {filt}"
+            + (f"{r['ratio']:.2f} |" if r["variant"] else "1 |")
+        )
+    return out
 
 
 def tube(d: dict) -> list[str]:
@@ -90,13 +99,7 @@ def tube(d: dict) -> list[str]:
         "| controller | steps | whole step median / p95 [ms] | ratio |",
         "|---|---|---|---|",
     ]
-    for r in d["rows"]:
-        total = r["step_ms"]
-        lines.append(
-            f"| {r['controller']} | {r['steps']} | **{total[0]:.3f}** / {total[1]:.3f} | "
-            + (f"{r['ratio']:.2f} |" if r["variant"] else "1 |")
-        )
-    return [*lines, ""]
+    return [*lines, *_step_rows(d["rows"], with_filter=False), ""]
 
 
 def _no_reference() -> list[str]:
