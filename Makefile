@@ -17,10 +17,11 @@ MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.
 MAP_RANDOM_QP       ?= daqp
 # The frontier (issue 20): every controller at every margin scale, per measurement-noise family.
 FRONTIER_SCALES     ?= 0.5,0.75,1,1.5,2,3
+TUBE_SCALES         ?= 1,1.5,2,3
 
 SAFETY_FAMILIES     ?= uniform,bias,drift,adversarial,mixed
 
-.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random frontier-random-certified map-safety map-safety-motion filter-motion falsify-random readme lint clean
+.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random frontier-random-tube frontier-random-certified map-safety map-safety-motion filter-motion falsify-random readme lint clean
 
 $(STAMP): pyproject.toml examples/smfbench-ekf/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -113,6 +114,12 @@ frontier-random: $(STAMP)  ## the frontier on random scenes (6 families x 6 scal
 	    --scale $(FRONTIER_SCALES) --x "noise.measurement.type=$(MAP_FAMILIES)" \
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) $(if $(JOBS),--jobs $(JOBS))
 	$(BIN)/smfbench plot results/frontier_random
+
+frontier-random-tube: $(STAMP)  ## the tube presets on frontier_random's trials, at the scales that keep the guarantee (issue 33)
+	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random_tube --resume \
+	    --scale $(TUBE_SCALES) --x "noise.measurement.type=$(MAP_FAMILIES)" \
+	    --set mpc.qp_solver=$(MAP_RANDOM_QP) --set "controllers=[smf_tube_mpc,smf_tube_mpc_safe]" \
+	    $(if $(JOBS),--jobs $(JOBS))
 
 FALSIFY_BOUNDS      ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2]
 

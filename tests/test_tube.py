@@ -222,3 +222,69 @@ def test_the_stored_maps_tube_table_recounts_from_its_trials_and_causes():
         causes = pd.read_parquet(cell.study.path / "causes.parquet")
         own = causes[causes["controller"] == "smf_zono_mpc"]
         assert r.base_speed_underestimated == int((own["cause"] == "speed_underestimated").sum())
+
+
+def test_the_tube_frontier_joins_frontier_random_on_the_same_trials():
+    """results/frontier_random_tube ran the tube presets on frontier_random's trials: the same
+    scenes cell by cell, so the joint table ranks all ten controllers on paired trials; each
+    controller's choice there is the one its own frontier makes (a choice does not depend on
+    the other controllers), and the best per setting has the most held-out arrivals."""
+    import pandas as pd
+
+    from smfbench.report import frontier as fr
+    from smfbench.report.data import load_map
+
+    from conftest import ROOT
+
+    a = load_map(ROOT / "results" / "frontier_random")
+    b = load_map(ROOT / "results" / "frontier_random_tube")
+    assert fr.same_trials(a, b) and not fr.same_trials(b, a)
+    cells = {(fr.value_label(c.x), float(c.y)): c for c in a.cells}
+    for c in b.cells:
+        mine = cells[(fr.value_label(c.x), float(c.y))]
+        s_a, s_b = (pd.read_parquet(x.study.path / "scenes.parquet") for x in (mine, c))
+        pd.testing.assert_frame_equal(s_a, s_b)
+    joint = fr.at_budget(fr.joined(a, b))
+    for source in (a, b):
+        own = fr.at_budget(source)
+        cols = ["budget", "setting", "controller", "scale", "arrivals", "collisions"]
+        got = joint[joint["controller"].isin(source.controllers)][cols]
+        pd.testing.assert_frame_equal(
+            got.sort_values(cols[:3]).reset_index(drop=True),
+            own[cols].sort_values(cols[:3]).reset_index(drop=True),
+            check_dtype=False,  # a controller with no scale chosen somewhere makes it float
+        )
+    for (_, _), g in joint.groupby(["budget", "setting"]):
+        assert (
+            g["arrival_rate"].max() == g[g["controller"] == g["best"].iloc[0]]["arrival_rate"].max()
+        )
+
+
+def test_the_guarantee_leaders_are_each_sides_most_arriving_set_based_choice():
+    """guarantee_leaders on the joined frontier: per setting, each side's arrival rate is the
+    largest among that side's with_guarantee rows, and the discordant counts recount from the
+    stored held-out trials (odd indices) of the two chosen points."""
+    from smfbench.report import frontier as fr
+    from smfbench.report.data import load_map
+
+    from conftest import ROOT
+
+    a = load_map(ROOT / "results" / "frontier_random")
+    b = load_map(ROOT / "results" / "frontier_random_tube")
+    m = fr.joined(a, b)
+    kept = fr.with_guarantee(m)
+    kept = kept[(kept["budget"] == 0.01) & kept["scale"].notna()]
+    df = fr.guarantee_leaders(m, 0.01, b.controllers, a.controllers)
+    assert len(df) == 6
+    trials = fr.frontier_trials(m)
+    for r in df.itertuples():
+        g = kept[kept["setting"] == r.setting]
+        assert r.a_rate == g[g["controller"].isin(b.controllers)]["arrival_rate"].max()
+        assert r.b_rate == g[g["controller"].isin(a.controllers)]["arrival_rate"].max()
+        t = trials[(trials["setting"] == r.setting) & (trials["trial"] % 2 == 1)]
+        win = {}
+        for name, scale in ((r.a, r.a_scale), (r.b, r.b_scale)):
+            s = t[(t["controller"] == name) & (t["scale"] == scale)]
+            win[name] = s.set_index("trial")["success"].astype(bool)
+        x, y = win[r.a], win[r.b]
+        assert (r.a_only, r.b_only) == (int((x & ~y).sum()), int((y & ~x).sum()))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from smfbench.report.certified import certified_sections
 from smfbench.report.data import Loaded
 from smfbench.report.falsify_sections import falsify_sections
-from smfbench.report.frontier import frontier_sections
+from smfbench.report.frontier import frontier_sections, joint_sections, same_trials
 from smfbench.report.map_sections import map_sections
 from smfbench.report.safety_sections import safety_sections
 from smfbench.report.sections import (
@@ -50,9 +50,14 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
         groups.append(("Filter study", filter_sections(loaded.filters)))
     for sw in loaded.sweeps:
         groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
-    for m in loaded.map_data():
+    maps = loaded.map_data()
+    for m in maps:
         if m.is_frontier:
             groups.append((f"Frontier {m.path.name}", frontier_sections(m)))
+            for other in maps:
+                if same_trials(m, other):
+                    title = f"Frontier {m.path.name} with {other.path.name}'s controllers"
+                    groups.append((title, joint_sections(m, other)))
         else:
             scales = margin_scale_section(
                 [c.study for c in m.cells], f"map_margin_scale[{m.label}]", f"Map {m.label}"

@@ -246,25 +246,28 @@ def frontier_sections(m: MapData) -> list[Section]:
                 kept,
             )
         )
-    v = chosen.drop_duplicates(["budget", "setting"])
-    sections.append(
-        table(
-            "frontier_verdict",
-            f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
-            f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
-            f"settings; significance {ALPHA})",
-            v[list(VERDICT_COLUMNS)].reset_index(drop=True),
-            [
-                ("budget", lambda r: f"{100 * r.budget:g}%"),
-                (m.x_key.split(".")[-1], "setting"),
-                *BEST_CELLS,
-                ("verdict", "verdict"),
-            ],
-            left=2,
-            shown=v[[isinstance(b, str) for b in v["best"]]],
-        )
-    )
+    sections.append(_verdict_section(m, chosen, "frontier_verdict"))
     return sections
+
+
+def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
+    """Best against runner-up per setting and budget (the rows of at_budget's verdicts)."""
+    v = chosen.drop_duplicates(["budget", "setting"])
+    return table(
+        name,
+        f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
+        f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
+        f"settings; significance {ALPHA})",
+        v[list(VERDICT_COLUMNS)].reset_index(drop=True),
+        [
+            ("budget", lambda r: f"{100 * r.budget:g}%"),
+            (m.x_key.split(".")[-1], "setting"),
+            *BEST_CELLS,
+            ("verdict", "verdict"),
+        ],
+        left=2,
+        shown=v[[isinstance(b, str) for b in v["best"]]],
+    )
 
 
 @dataclass(frozen=True)
@@ -395,3 +398,126 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     if need is not None:
         text += f" ({need:,} collision-free trials would bound it at {pct(budget)})"
     return text + "."
+
+
+def _cell_key(c) -> tuple[str, float]:
+    return (value_label(c.x), float(c.y))
+
+
+def same_trials(a: MapData, b: MapData) -> bool:
+    """Whether frontier b ran other controllers on a's trials: the same config file and x
+    axis, b's settings and scales among a's with the same seed and trial count, and no
+    controller in both (trial i is then the same scene and noise in both)."""
+    if not (a.is_frontier and b.is_frontier) or a.path == b.path:
+        return False
+    if a.spec.get("config_path") != b.spec.get("config_path") or a.spec["x"] != b.spec["x"]:
+        return False
+    if set(a.controllers) & set(b.controllers):
+        return False
+    cells = {_cell_key(c): c for c in a.cells}
+    for c in b.cells:
+        mine = cells.get(_cell_key(c))
+        if mine is None:
+            return False
+        ca, cb = (x.study.meta.get("config", {}) for x in (mine, c))
+        if (ca.get("seed"), ca.get("trials")) != (cb.get("seed"), cb.get("trials")):
+            return False
+    return True
+
+
+def joined(a: MapData, b: MapData) -> MapData:
+    """Frontier a with b's controllers added to the cells both have (same_trials): one frame of
+    trials per cell, the controllers' entries and facts of both."""
+    from dataclasses import replace
+
+    extra = {_cell_key(c): c for c in b.cells}
+    cells = []
+    for c in a.cells:
+        o = extra.get(_cell_key(c))
+        if o is None:
+            cells.append(c)
+            continue
+        meta = dict(c.study.meta)
+        for key in ("controllers", "controller_facts"):
+            meta[key] = list(c.study.meta.get(key) or []) + list(o.study.meta.get(key) or [])
+        study = replace(
+            c.study,
+            meta=meta,
+            trials=pd.concat([c.study.trials, o.study.trials], ignore_index=True),
+            controllers=[*c.study.controllers, *o.study.controllers],
+        )
+        cells.append(replace(c, study=study))
+    label = f"{a.label} with {b.label}'s controllers (the same trials)"
+    return replace(a, cells=cells, label=label)
+
+
+def joint_sections(a: MapData, b: MapData) -> list[Section]:
+    """Frontier a with b's controllers on the same trials: the arrivals at each budget, the
+    set-based controllers keeping the set's guarantee, and the verdicts, every controller of
+    both ranked together."""
+    m = joined(a, b)
+    points = frontier_points(m)
+    chosen = at_budget(m, points)
+    sections = [
+        _budget_section(
+            m,
+            "frontier_joint_budget",
+            "arrivals at a collision budget, every controller of both frontiers (chosen as in "
+            f"each frontier's own table){guarantee_note(m, why=False)}",
+            chosen,
+        )
+    ]
+    kept = with_guarantee(m, points)
+    if not kept.empty:
+        sections.append(
+            _budget_section(
+                m,
+                "frontier_joint_guarantee",
+                "the set-based controllers at a collision budget keeping the set's guarantee "
+                "(among the scales of at least 1; behind the safety filter, among all scales)",
+                kept,
+            )
+        )
+    sections.append(_verdict_section(m, chosen, "frontier_joint_verdict"))
+    return sections
+
+
+def guarantee_leaders(m: MapData, budget: float, first: list[str], second: list[str]):
+    """Per setting at `budget`, among the set-based controllers keeping the set's guarantee
+    (with_guarantee): the one with the most held-out arrivals of `first` and of `second`
+    (ranked_held_out), their paired held-out arrivals (exact McNemar, Holm over the settings);
+    a frame with a_* (of first) and b_* (of second) columns."""
+    from smfbench.analysis.rates import with_holm
+    from smfbench.store.stats import paired_mcnemar
+
+    kept = with_guarantee(m)
+    kept = kept[(kept["budget"] == budget) & kept["scale"].notna()]
+    trials = frontier_trials(m)
+    rows = []
+    for (setting, ix), g in kept.groupby(["setting", "ix"], sort=False):
+        tops = [ranked_held_out(g[g["controller"].isin(side)]) for side in (first, second)]
+        if any(t.empty for t in tops):
+            continue
+        a, b = (t.iloc[0] for t in tops)
+        both = pd.concat(
+            [analysis.held_out_arrivals(trials, ix, r.controller, r.scale) for r in (a, b)],
+            axis=1,
+        ).dropna()
+        a_only, b_only, p = paired_mcnemar(
+            both.iloc[:, 0].astype(bool).to_numpy(), both.iloc[:, 1].astype(bool).to_numpy()
+        )
+        rows.append(
+            {
+                "setting": setting,
+                "a": a.controller,
+                "a_scale": float(a.scale),
+                "a_rate": float(a.arrival_rate),
+                "b": b.controller,
+                "b_scale": float(b.scale),
+                "b_rate": float(b.arrival_rate),
+                "a_only": a_only,
+                "b_only": b_only,
+                "p_value": p,
+            }
+        )
+    return with_holm(pd.DataFrame(rows)) if rows else pd.DataFrame()

@@ -392,6 +392,49 @@ def frontier_bullet(loaded: Loaded) -> str | None:
     )
 
 
+def joint_frontier_bullet(loaded: Loaded) -> str | None:
+    """Per pair of frontiers on the same trials (report.frontier.same_trials) and budget: per
+    setting, the added frontier's best set-based controller keeping its guarantee against the
+    first frontier's, which arrives more and whether significantly."""
+    from smfbench.report.frontier import budgets, guarantee_leaders, joined, same_trials
+
+    maps = [m for m in loaded.map_data() if m.is_frontier]
+    parts = []
+    for a in maps:
+        for b in (b for b in maps if same_trials(a, b)):
+            m = joined(a, b)
+            for budget in budgets(m):
+                df = guarantee_leaders(m, budget, b.controllers, a.controllers)
+                if df.empty:
+                    continue
+                per = []
+                for r in df.itertuples():
+                    if r.a_rate == r.b_rate:
+                        how = "tied with"
+                    else:
+                        sig = "significantly" if r.p_holm < ALPHA else "not significantly"
+                        how = f"{sig} {'above' if r.a_rate > r.b_rate else 'below'}"
+                    per.append(
+                        f"{r.setting}: {r.a} {100 * r.a_rate:.0f}% at scale {r.a_scale:g}, "
+                        f"{how} {r.b} {100 * r.b_rate:.0f}% at scale {r.b_scale:g} "
+                        f"({r.a_only}:{r.b_only}, Holm p = {fmt_p(r.p_holm)})"
+                    )
+                best = [r.setting for r in df.itertuples() if r.a_rate > r.b_rate]
+                parts.append(
+                    f"`{b.path.name}` against `{a.path.name}` at a {100 * budget:g}% collision "
+                    f"budget: " + "; ".join(per) + f" ({b.path.name}'s controller arrives most in "
+                    f"{len(best)} of the {len(df)} settings"
+                    + (f": {', '.join(best)})" if best else ")")
+                )
+    if not parts:
+        return None
+    return (
+        "- *The best set-based controller that keeps its guarantee* (scales of at least 1, "
+        "any scale behind the safety filter; chosen on the tuning trials; held-out arrivals "
+        "paired by trial, exact McNemar, Holm over the settings): " + ". ".join(parts) + "."
+    )
+
+
 def certified_bullet(loaded: Loaded) -> str | None:
     """Per stored certified frontier: per setting the certified controllers at their chosen
     scales, the held-out verdict, or why none is certified."""
@@ -462,6 +505,7 @@ def falsify_bullet(loaded: Loaded) -> str | None:
 BULLETS: list[Callable[[Loaded], str | None]] = [
     certified_bullet,
     frontier_bullet,
+    joint_frontier_bullet,
     paper_claims_bullet,
     filter_bullet,
     navigation_bullet,

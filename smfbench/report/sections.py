@@ -612,7 +612,8 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     return [success, corr, paired, *([scales] if scales else [])]
 
 
-SET_MARGINS = ("support",)  # margins from a set that holds the truth (SMF)
+SET_MARGINS = ("support", "tube")  # margins from a set that holds the truth (SMF; the tube's
+# first stage, docs/tube.md)
 
 
 def guarantee_rests_on_margin(margin: str, filtered: bool) -> bool:
