@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from smfbench.analysis.certify import cp_upper, trials_needed
-from smfbench.analysis.rates import ALPHA, paired, rate
+from smfbench.analysis.rates import ALPHA, paired, rate, with_holm
 from smfbench.store.stats import holm
 
 VERDICT_COLUMNS = (
@@ -184,6 +184,51 @@ def ranked_held_out(chosen: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def paired_held_out(trials: pd.DataFrame, ix: int, a, b):
+    """The exact McNemar test (analysis.rates.paired) of two chosen points of setting ix (rows
+    with controller and scale) on the held-out arrivals both have."""
+    x = held_out_arrivals(trials, ix, a.controller, a.scale).dropna()
+    y = held_out_arrivals(trials, ix, b.controller, b.scale).dropna()
+    both = pd.concat(
+        [
+            pd.DataFrame({"trial": x.index, "controller": "a", "success": x.to_numpy()}),
+            pd.DataFrame({"trial": y.index, "controller": "b", "success": y.to_numpy()}),
+        ]
+    )
+    return paired(both, "a", "b")
+
+
+def side_leaders(
+    kept: pd.DataFrame, trials: pd.DataFrame, budget: float, first: list[str], second: list[str]
+) -> pd.DataFrame:
+    """Per setting at `budget` of `kept` (chosen rows, e.g. with_guarantee's): the row with the
+    most held-out arrivals (ranked_held_out) among `first` and among `second`, and their paired
+    held-out test (Holm over the settings); a_* columns of first's, b_* of second's."""
+    kept = kept[(kept["budget"] == budget) & kept["scale"].notna()]
+    rows = []
+    for (setting, ix), g in kept.groupby(["setting", "ix"], sort=False):
+        tops = [ranked_held_out(g[g["controller"].isin(side)]) for side in (first, second)]
+        if any(t.empty for t in tops):
+            continue
+        a, b = (t.iloc[0] for t in tops)
+        test = paired_held_out(trials, ix, a, b)
+        rows.append(
+            {
+                "setting": setting,
+                "a": a.controller,
+                "a_scale": float(a.scale),
+                "a_rate": float(a.arrival_rate),
+                "b": b.controller,
+                "b_scale": float(b.scale),
+                "b_rate": float(b.arrival_rate),
+                "a_only": test.a_only,
+                "b_only": test.b_only,
+                "p_value": test.p_value,
+            }
+        )
+    return with_holm(pd.DataFrame(rows)) if rows else pd.DataFrame()
+
+
 def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
     """Per (budget, setting): the best and runner-up on held-out arrivals, the exact McNemar p
     of the two on the held-out trials, its Holm adjustment over the settings, the verdict."""
@@ -195,15 +240,7 @@ def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
             if len(ranked) < 2:
                 continue
             best, second = ranked.iloc[0], ranked.iloc[1]
-            a = held_out_arrivals(trials, ix, best.controller, best.scale).dropna()
-            b = held_out_arrivals(trials, ix, second.controller, second.scale).dropna()
-            both = pd.concat(
-                [
-                    pd.DataFrame({"trial": a.index, "controller": "a", "success": a.to_numpy()}),
-                    pd.DataFrame({"trial": b.index, "controller": "b", "success": b.to_numpy()}),
-                ]
-            )
-            test = paired(both, "a", "b")
+            test = paired_held_out(trials, ix, best, second)
             tests.append((setting, best.controller, second.controller, test))
         adj = holm([t[-1].p_value for t in tests]) if tests else []
         for (setting, best, second, test), q in zip(tests, adj, strict=True):

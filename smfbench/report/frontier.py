@@ -484,40 +484,6 @@ def joint_sections(a: MapData, b: MapData) -> list[Section]:
 
 def guarantee_leaders(m: MapData, budget: float, first: list[str], second: list[str]):
     """Per setting at `budget`, among the set-based controllers keeping the set's guarantee
-    (with_guarantee): the one with the most held-out arrivals of `first` and of `second`
-    (ranked_held_out), their paired held-out arrivals (exact McNemar, Holm over the settings);
-    a frame with a_* (of first) and b_* (of second) columns."""
-    from smfbench.analysis.rates import with_holm
-    from smfbench.store.stats import paired_mcnemar
-
-    kept = with_guarantee(m)
-    kept = kept[(kept["budget"] == budget) & kept["scale"].notna()]
-    trials = frontier_trials(m)
-    rows = []
-    for (setting, ix), g in kept.groupby(["setting", "ix"], sort=False):
-        tops = [ranked_held_out(g[g["controller"].isin(side)]) for side in (first, second)]
-        if any(t.empty for t in tops):
-            continue
-        a, b = (t.iloc[0] for t in tops)
-        both = pd.concat(
-            [analysis.held_out_arrivals(trials, ix, r.controller, r.scale) for r in (a, b)],
-            axis=1,
-        ).dropna()
-        a_only, b_only, p = paired_mcnemar(
-            both.iloc[:, 0].astype(bool).to_numpy(), both.iloc[:, 1].astype(bool).to_numpy()
-        )
-        rows.append(
-            {
-                "setting": setting,
-                "a": a.controller,
-                "a_scale": float(a.scale),
-                "a_rate": float(a.arrival_rate),
-                "b": b.controller,
-                "b_scale": float(b.scale),
-                "b_rate": float(b.arrival_rate),
-                "a_only": a_only,
-                "b_only": b_only,
-                "p_value": p,
-            }
-        )
-    return with_holm(pd.DataFrame(rows)) if rows else pd.DataFrame()
+    (with_guarantee): the most arriving of `first` against the most arriving of `second`
+    (analysis.frontier.side_leaders)."""
+    return analysis.side_leaders(with_guarantee(m), frontier_trials(m), budget, first, second)

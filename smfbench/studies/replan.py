@@ -51,13 +51,15 @@ class Replanner:
     crawl_distance: float  # m: moving less than this over `patience` steps is crawling
     ahead: float  # m: how far along the reference the room is checked
     count: int = 0
-    inflation: float = 0.0  # m: the widest inflation a plan of this episode has asked for
+    inflation: float = field(init=False)  # m: the widest inflation a plan has asked for
     stuck: int = 0  # consecutive steps with an active slack
     trail: deque = field(init=False)  # the estimate's last patience + 1 positions
 
     def __post_init__(self) -> None:
         self.trail = deque(maxlen=self.patience + 1)
-        self.inflation = self.scene.vehicle_radius + self.scene.safety_margin  # the first plan's
+        self.base = self.scene.vehicle_radius + self.scene.safety_margin  # the first plan's
+        self.inflation = self.base
+        self.obstacles = np.asarray(self.scene.obstacles, float).reshape(-1, 3)
 
     @classmethod
     def for_config(cls, cfg) -> Replanner:
@@ -79,24 +81,22 @@ class Replanner:
         moved = float(np.hypot(*(self.trail[-1] - self.trail[0])))
         crawled = len(self.trail) > self.patience and moved < self.crawl_distance
         self.stuck = self.stuck + 1 if slack_active(solver) else 0
-        sc = self.scene
-        base = sc.vehicle_radius + sc.safety_margin
-        obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
-        need = base + margin
+        need = self.base + margin
         cramped = need > self.inflation + ROOM_GROWTH and too_close(
-            path, s, self.ahead, obstacles, need
+            path, s, self.ahead, self.obstacles, need
         )
         if not (crawled or cramped or self.stuck >= self.patience) or self.count >= MAX_REPLANS:
             return path
         self.stuck = 0
         self.trail.clear()
         self.inflation = max(self.inflation, need)
-        for inflate in (need, base):  # the margin's room, else at least a way round
+        sc = self.scene
+        for inflate in (need, self.base):  # the margin's room, else at least a way round
             try:
                 pts = shortest_path(
                     np.asarray(center[:2], float),
                     np.asarray(sc.goal, float),
-                    obstacles,
+                    self.obstacles,
                     inflate,
                     sc.workspace,
                     sc.planner_resolution,
