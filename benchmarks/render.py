@@ -61,7 +61,7 @@ def safety(d: dict) -> list[str]:
             "Whole step = estimator + QP build + QP solve (+ the safety filter: its certificates "
             "of the MPC input and, when overriding, of the backup input). Ratio = filtered median "
             "/ unfiltered median (different trajectories: the filter changes where the vehicle "
-            "goes).",
+            f"goes). {_step_method(d)}",
             "",
             "| controller | steps | whole step median / p95 [ms] | filter median / p95 [ms] |"
             " ratio to unfiltered |",
@@ -69,6 +69,16 @@ def safety(d: dict) -> list[str]:
         ]
         lines += [*_step_rows(t["rows"], with_filter=True), ""]
     return lines
+
+
+def _step_method(d: dict) -> str:
+    """How the paired step timer measured (sections/safety.step_times)."""
+    if "repeats" not in d:  # a run stored before the timer repeated its episodes
+        return ""
+    return (
+        f"The pair's controllers take turns trial by trial, each episode run {d['repeats']} "
+        "times; a step's time is its fastest run (the episode is the same computation each time)."
+    )
 
 
 def _step_rows(rows: list[dict], with_filter: bool) -> list[str]:
@@ -94,7 +104,7 @@ def tube(d: dict) -> list[str]:
         "",
         "Whole step = estimator + QP build (the tube's propagation included) + QP solve (+ the "
         "safety filter). Ratio = tube median / the zonotopic SMF-MPC's median (different "
-        "trajectories).",
+        f"trajectories). {_step_method(d)}",
         "",
         "| controller | steps | whole step median / p95 [ms] | ratio |",
         "|---|---|---|---|",

@@ -31,6 +31,7 @@ KERNEL_SOURCES = (
     "mpc/kernels.py",
     "mpc/zkernels.py",
     "mpc/skernels.py",
+    "mpc/tube.py",
     "sim/kernels.py",
 )
 _STAMP = _PACKAGE / "__pycache__" / "numba_kernels.sha256"
@@ -64,7 +65,8 @@ ESTIMATORS = "estimators"  # the SMF (ellipsoid, zonotope) and UKF steps: every 
 NAVIGATION = "navigation"  # the reference path, the MPC's rollout, QP assembly, margins, risk
 DAQP = "daqp"  # the condensed QP (mpc/condensed.py): mpc.qp_solver daqp
 SAFETY = "safety"  # the safety filter's certificate and candidate searches (mpc/skernels.py)
-GROUPS = (ESTIMATORS, NAVIGATION, DAQP, SAFETY)
+TUBE = "tube"  # the tube's propagation and input box (mpc/tube.py): margin tube
+GROUPS = (ESTIMATORS, NAVIGATION, DAQP, SAFETY, TUBE)
 
 
 def navigation_kernels(cfg: NavigationConfig, ctrls: Iterable[Controller]) -> frozenset[str]:
@@ -74,6 +76,8 @@ def navigation_kernels(cfg: NavigationConfig, ctrls: Iterable[Controller]) -> fr
         groups.add(DAQP)
     if any(c.safety != "none" for c in ctrls):
         groups.add(SAFETY)
+    if any(c.margin == "tube" for c in ctrls):
+        groups.add(TUBE)
     return frozenset(groups)
 
 
@@ -103,6 +107,8 @@ def warm_up(groups: Iterable[str] = GROUPS) -> float:
         _warm_condensed()
     if SAFETY in groups:
         _warm_safety()
+    if TUBE in groups:
+        _warm_tube()
     return time.perf_counter() - t0
 
 
@@ -207,6 +213,25 @@ def _warm_safety() -> None:
         sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, _B_W)
         for x in (_X0, threat):
             sf.filter(make(x), _U, np.zeros(2))
+
+
+def _warm_tube() -> None:
+    """The tube's kernels (mpc/tube.py) through the tube preset's stage generators and input
+    box."""
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc import kernels as mk
+    from smfbench.mpc.controllers import resolve
+    from smfbench.mpc.problem import MPCWeights
+    from smfbench.mpc.sqp import SQPController
+
+    cfg = NavigationConfig()
+    w = MPCWeights.from_config(cfg)
+    obs = np.asarray(cfg.scene.obstacles, float)
+    sq = SQPController(w, resolve("smf_tube_mpc", cfg), obs, cfg.mpc, _B_W, np.diag(_B_W**2), _B_E)
+    u_nom = np.zeros((w.N, 2))
+    x_nom, A, B = mk.rollout_linearise(_X0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
+    sq.stage_generators(_G0, x_nom, A, B)
+    sq._tighten_inputs(None, None, None, np.zeros(sq.st.m), np.zeros(sq.st.m))
 
 
 def _warm_condensed() -> None:

@@ -525,14 +525,25 @@ def rand_generators(rng: np.random.Generator, n: int, N: int, m: int) -> np.ndar
     return G
 
 
-@given(seeds, st.booleans(), st.sampled_from([0, 1, 2, 3, 5, 8, 9, 13, 20]))
+@given(
+    seeds,
+    st.sampled_from(["frozen", "per stage", "held"]),
+    st.sampled_from([0, 1, 2, 3, 5, 8, 9, 13, 16, 20]),
+)
 @HYP
-def test_zonotope_risk_terms_equal_numpy_bit_for_bit(seed, frozen, m):
-    """Points inside, on and far from the sets, frozen and per-stage generators, zero,
-    parallel and dropped generators, no generator at all."""
+def test_zonotope_risk_terms_equal_numpy_bit_for_bit(seed, stages, m):
+    """Points inside, on and far from the sets, frozen and per-stage generators, stages held
+    (a tube: each of its first stages its own set, then the last one held, with a repeat
+    between), zero, parallel and dropped generators, no generator at all."""
     rng = np.random.default_rng(seed)
+    frozen = stages == "frozen"
     G = rand_generators(rng, 2, 1 if frozen else W.N, m) * rng.choice([0.05, 1.0, 3.0])
     G = np.broadcast_to(G, (W.N, 2, m)).copy()
+    if stages == "held":
+        j_star = int(rng.integers(1, W.N))
+        G[j_star:] = G[j_star - 1]
+        if j_star > 2:
+            G[1] = G[0]
     pts = rng.uniform(-1, 11, (W.N, 2))
     pts[:6] = OBS[rng.integers(len(OBS), size=6), :2] + rng.normal(size=(6, 2)) * 0.05
     pts[6] = OBS[0, :2]  # an obstacle centre on the plan

@@ -9,7 +9,13 @@ import itertools
 import numpy as np
 
 from smfbench.mpc import kernels as mk
-from smfbench.mpc.tube import TubeGains, error_half_widths, feedback_gain, tube_generators
+from smfbench.mpc.tube import (
+    TubeGains,
+    error_half_widths,
+    feedback_gain,
+    tightened_input_box,
+    tube_generators,
+)
 from smfbench.sets import zonotope as zono
 from smfbench.sim.model import step
 
@@ -288,3 +294,28 @@ def test_the_guarantee_leaders_are_each_sides_most_arriving_set_based_choice():
             win[name] = s.set_index("trial")["success"].astype(bool)
         x, y = win[r.a], win[r.b]
         assert (r.a_only, r.b_only) == (int((x & ~y).sum()), int((y & ~x).sum()))
+
+
+def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_for_bit():
+    """error_half_widths and tightened_input_box against the numpy they replace (pairwise row
+    sums over 1-20 generators, reaches above and below the bound, NaN propagated)."""
+    rng = np.random.default_rng(11)
+    bound = np.array([0.5, 2.0])
+    for m in (1, 3, 8, 9, 16, 20):
+        for _ in range(20):
+            G = rng.normal(scale=rng.choice([0.01, 0.1, 1.0]), size=(4, m))
+            b = rng.uniform(0.0, 0.5, 4)
+            expected = np.minimum(np.abs(G).sum(axis=1), b)
+            np.testing.assert_array_equal(error_half_widths(G, b), expected)
+    for Nc in (1, 2, 10):
+        for _ in range(50):
+            reach = rng.uniform(0.0, 2.5, (N, 2)) * rng.choice([0.1, 1.0])
+            if rng.uniform() < 0.2:
+                reach[rng.integers(N), rng.integers(2)] = np.nan
+            r = reach[:Nc].copy()
+            r[Nc - 1] = reach[Nc - 1 :].max(axis=0)
+            expected = np.maximum(bound - r, 0.2 * bound).ravel()
+            np.testing.assert_array_equal(tightened_input_box(reach, bound, 0.2, Nc), expected)
+    G = rng.normal(size=(4, 5))
+    G[2, 1] = np.nan
+    assert np.isnan(error_half_widths(G, np.full(4, 0.1))[2])

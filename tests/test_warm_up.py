@@ -8,7 +8,7 @@ import json
 import subprocess
 import sys
 
-from smfbench.compiled import DAQP, ESTIMATORS, NAVIGATION, SAFETY, navigation_kernels
+from smfbench.compiled import DAQP, ESTIMATORS, NAVIGATION, SAFETY, TUBE, navigation_kernels
 from smfbench.config import load_navigation
 from smfbench.mpc.controllers import resolve_all
 
@@ -61,6 +61,15 @@ for ctrl in ctrls:
         overrides += rec["safety_overrides"]
 log["safe_run"] = signatures()
 log["overrides"] = overrides
+
+sets = ["noise.measurement.type=bias", "controllers=[smf_tube_mpc]", "scene.max_time_s=3"]
+cfg = load_navigation(CONFIGS + "/map_random.yaml", sets)
+ctrls = resolve_all(cfg)
+compiled.ensure_loaded(compiled.navigation_kernels(cfg, ctrls))
+log["tube_warm"] = signatures()
+tcfg, path, _ = trial_scene(cfg, 0)
+run_episode(tcfg, ctrls[0], 0, path)
+log["tube_run"] = signatures()
 print(json.dumps(log))
 """
 
@@ -94,6 +103,11 @@ def test_a_study_compiles_nothing_after_the_warm_up_of_its_kernel_groups():
         assert log["safe_warm"][f"mpc/skernels.py:{name}"], name
     # widest_certified: with the override's arguments and with the hold's certified_only=False
     assert len(log["safe_warm"]["mpc/skernels.py:widest_certified"]) == 2
+    # the tube's kernels: cold until a tube controller runs, then compiled by its warm-up
+    assert not _compiled(log["safe_warm"], "mpc/tube.py")
+    assert log["tube_run"] == log["tube_warm"]
+    assert _compiled(log["tube_warm"], "mpc/tube.py:tube_generators")
+    assert all(len(v) == 1 for k, v in _compiled(log["tube_warm"], "mpc/tube.py").items()), log
 
 
 def test_the_kernel_groups_follow_the_controllers_and_the_qp_backend():
@@ -104,3 +118,5 @@ def test_the_kernel_groups_follow_the_controllers_and_the_qp_backend():
     assert navigation_kernels(safe, ctrls) == {ESTIMATORS, NAVIGATION, DAQP, SAFETY}
     plain = [c for c in ctrls if c.safety == "none"]
     assert navigation_kernels(safe, plain) == {ESTIMATORS, NAVIGATION, DAQP}
+    tube = load_navigation(CONFIGS / "map_random.yaml", ["controllers=[smf_tube_mpc]"])
+    assert navigation_kernels(tube, resolve_all(tube)) == {ESTIMATORS, NAVIGATION, TUBE}

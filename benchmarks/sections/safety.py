@@ -22,14 +22,22 @@ def run(episodes: int) -> dict:
         rows, tg = step_times(episodes, qp, PAIRS, "safety", SAFETY_RATIO_TARGET)
         tables.append({"qp": qp, "rows": rows})
         targets += tg
-    return {"episodes": episodes, "tables": tables, "targets": targets}
+    return {"episodes": episodes, "repeats": REPEATS, "tables": tables, "targets": targets}
+
+
+REPEATS = 3  # each episode run this often; a step's time is its fastest run
 
 
 def step_times(
-    episodes: int, qp: str, pairs, label: str, limit: float
+    episodes: int, qp: str, pairs, label: str, limit: float, repeats: int = REPEATS
 ) -> tuple[list[dict], list[dict]]:
     """Rows (whole step median / p95 per controller, ratio to its pair's first) and one target
-    per pair (second / first <= limit) on map_random's scenes at bias x1 with QP backend qp."""
+    per pair (second / first <= limit) on map_random's scenes at bias x1 with QP backend qp.
+
+    The pair's two controllers take turns, trial by trial, each episode `repeats` times: an
+    episode is the same computation every time (bit for bit), so each step's fastest run is its
+    time with the least of what a loaded machine adds (preemption, another process's caches),
+    and a load that changes during the run falls on both controllers alike."""
     from smfbench.config import load_navigation
     from smfbench.mpc.controllers import resolve
     from smfbench.studies.episode import run_episode, trial_scene
@@ -39,28 +47,34 @@ def step_times(
     )
     rows, targets = [], []
     for first, second in pairs:
-        medians = {}
+        total: dict[str, list[float]] = {first: [], second: []}
+        filt: dict[str, list[float]] = {first: [], second: []}
+        for trial in range(episodes):
+            tcfg, tpath, _ = trial_scene(cfg, trial)
+            for name in (first, second):
+                runs, fruns = [], []
+                for _ in range(repeats):
+                    _, _, log = run_episode(tcfg, resolve(name, tcfg), trial, tpath)
+                    n = len(log.solve_ms)
+                    step = sum(
+                        np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms)
+                    )
+                    sf = np.asarray(log.safety_ms, float) if log.safety_ms else None
+                    runs.append(step + sf if sf is not None else step)
+                    if sf is not None:
+                        fruns.append(sf)
+                total[name] += np.min(runs, axis=0).tolist()
+                if fruns:
+                    filt[name] += np.min(fruns, axis=0).tolist()
+        medians = {name: pct(total[name], 50) for name in (first, second)}
         for name in (first, second):
-            total, filt = [], []
-            for trial in range(episodes):
-                tcfg, tpath, _ = trial_scene(cfg, trial)
-                _, _, log = run_episode(tcfg, resolve(name, tcfg), trial, tpath)
-                n = len(log.solve_ms)
-                parts = [np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms)]
-                step = parts[0] + parts[1] + parts[2]
-                if log.safety_ms:
-                    sf = np.asarray(log.safety_ms, float)
-                    step = step + sf
-                    filt += sf.tolist()
-                total += step.tolist()
-            medians[name] = pct(total, 50)
             rows.append(
                 {
                     "controller": name,
                     "variant": name == second,
-                    "steps": len(total),
-                    "step_ms": median_p95(total),
-                    "filter_ms": median_p95(filt) if filt else None,
+                    "steps": len(total[name]),
+                    "step_ms": median_p95(total[name]),
+                    "filter_ms": median_p95(filt[name]) if filt[name] else None,
                     "ratio": medians[name] / medians[first],
                 }
             )

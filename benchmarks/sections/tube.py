@@ -5,7 +5,7 @@ the stored map)."""
 from __future__ import annotations
 
 from .common import TUBE_RATIO_TARGET
-from .safety import step_times
+from .safety import REPEATS, step_times
 
 PAIRS = (
     ("smf_zono_mpc", "smf_tube_mpc"),
@@ -16,4 +16,4 @@ PAIRS = (
 def run(episodes: int) -> dict:
     """Trials 0..episodes-1, one process."""
     rows, targets = step_times(episodes, "daqp", PAIRS, "tube", TUBE_RATIO_TARGET)
-    return {"episodes": episodes, "rows": rows, "targets": targets}
+    return {"episodes": episodes, "repeats": REPEATS, "rows": rows, "targets": targets}

@@ -15,7 +15,12 @@ from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.qp import MPCStructure
-from smfbench.mpc.tube import TubeGains, error_half_widths, tube_generators
+from smfbench.mpc.tube import (
+    TubeGains,
+    error_half_widths,
+    tightened_input_box,
+    tube_generators,
+)
 
 # the compiled versions of margins.propagate_smf_shapes, propagate_zonotope_generators and
 # zonotope_risk_terms (bit for bit the numpy code: tests/test_kernels.py)
@@ -133,6 +138,11 @@ class SQPController:
             mpc_params.qp_solver, mpc_params.eps_abs, mpc_params.eps_rel, mpc_params.max_iter
         )
         self.process_bound = np.asarray(process_bound, float)
+        self._process_bound_c = np.ascontiguousarray(self.process_bound, float)
+        # the tube's error box is clipped to the measurement strips (none given: to 0)
+        b_meas = self.b_meas if self.b_meas is not None else np.zeros(4)
+        self._b_meas_tube = np.array(np.broadcast_to(b_meas, (4,)), float)  # a writable copy
+        self._input_bound = np.array([weights.delta_max, weights.accel_max], float)
         self.process_cov = np.asarray(process_cov, float)
         self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
         self.qp_failures = 0
@@ -254,14 +264,14 @@ class SQPController:
             return None
         if self.tube:
             G0 = np.ascontiguousarray(G_est, float)
-            e_half = error_half_widths(G0, self.b_meas if self.b_meas is not None else 0.0)
+            e_half = error_half_widths(G0, self._b_meas_tube)
             pos, self.tube_reach = tube_generators(
                 G0,
                 np.ascontiguousarray(x_nom, float),
                 np.ascontiguousarray(A, float),
                 np.ascontiguousarray(B, float),
-                np.ascontiguousarray(self.process_bound, float),
-                np.ascontiguousarray(e_half, float),
+                self._process_bound_c,
+                e_half,
                 TUBE_GAINS,
                 self.tube_stages,
                 self.tube_limit,
@@ -392,11 +402,8 @@ class SQPController:
         the bound; other margins: unchanged."""
         if not self.tube or self.tube_reach is None:
             return Pv, q, Av, lo, hi
-        w, st, reach = self.w, self.st, self.tube_reach
-        bound = np.array([w.delta_max, w.accel_max])
-        r = reach[: w.Nc].copy()  # (Nc, 2): stage j's reach, the held last input's the most
-        r[w.Nc - 1] = reach[w.Nc - 1 :].max(axis=0)
-        b = np.maximum(bound - r, TUBE_INPUT_KEEP * bound).ravel()
+        w, st = self.w, self.st
+        b = tightened_input_box(self.tube_reach, self._input_bound, TUBE_INPUT_KEEP, w.Nc)
         lo[st.row_ubox : st.row_ubox + 2 * w.Nc] = -b
         hi[st.row_ubox : st.row_ubox + 2 * w.Nc] = b
         return Pv, q, Av, lo, hi

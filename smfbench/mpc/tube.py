@@ -109,6 +109,35 @@ def tube_generators(
     return pos, reach
 
 
+@njit(**_NJIT)
 def error_half_widths(G: np.ndarray, b_meas: np.ndarray) -> np.ndarray:
-    """E's half-widths (4,): the set's interval hull clipped to the measurement strips."""
-    return np.minimum(np.abs(G).sum(axis=1), np.asarray(b_meas, float))
+    """E's half-widths (4,): the set's interval hull clipped to the measurement strips.
+
+    np.minimum(np.abs(G).sum(axis=1), b_meas) for G (4, m) C-contiguous (rows summed pairwise,
+    as numpy does), b_meas (4,); a NaN on either side gives NaN, as np.minimum."""
+    hull = _row_abs_sums(G, True)
+    out = np.empty(hull.shape[0])
+    for i in range(hull.shape[0]):
+        h, b = hull[i], b_meas[i]
+        out[i] = h if (h < b or h != h) else b
+    return out
+
+
+@njit(**_NJIT)
+def tightened_input_box(reach: np.ndarray, bound: np.ndarray, keep: float, Nc: int) -> np.ndarray:
+    """The input box's half-widths (2 Nc,) under the tube's feedback: the bound (2,) less the
+    reach (N, 2) of stage j (the held last input: the most of stages Nc - 1 .. N - 1), never
+    below keep times the bound; np.maximum(bound - r, keep * bound).ravel() of that r."""
+    out = np.empty(2 * Nc)
+    for i in range(2):
+        floor = keep * bound[i]
+        for j in range(Nc):
+            r = reach[j, i]
+            if j == Nc - 1:  # reach[Nc - 1:].max(axis=0): NaN wins, as numpy's max
+                for k in range(Nc, reach.shape[0]):
+                    v = reach[k, i]
+                    if v > r or v != v:
+                        r = v if r == r else r
+            d = bound[i] - r
+            out[2 * j + i] = d if (d > floor or d != d) else floor
+    return out

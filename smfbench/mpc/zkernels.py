@@ -143,6 +143,16 @@ def _same_stage(G_pos: np.ndarray, k: int) -> bool:
 
 
 @njit(**_NJIT)
+def held_stages(G_pos: np.ndarray) -> np.ndarray:
+    """(N,) bool: whether stage k's generators equal stage k - 1's (stage 0: False)."""
+    N = G_pos.shape[0]
+    held = np.zeros(N, np.bool_)
+    for k in range(1, N):
+        held[k] = _same_stage(G_pos, k)
+    return held
+
+
+@njit(**_NJIT)
 def zonotope_clearances(
     points: np.ndarray, G_pos: np.ndarray, ang: np.ndarray, obstacles: np.ndarray, frozen: bool
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -207,9 +217,14 @@ def zonotope_risk_prepare(
     """kernels.risk_finish's inputs for zonotopic sets (as kernels.risk_prepare's for ellipses):
     the clearances and gradients (compiled), K = w V^gamma and sc3 (numpy's power)."""
     G = np.ascontiguousarray(G_pos, float)
-    first = G[:1]
-    frozen = bool(np.all(first == G))
-    ang = upper_angles(first if frozen else G)
+    held = held_stages(G)
+    frozen = bool(held[1:].all())  # every stage equals stage 0 (np.all(G[:1] == G))
+    if frozen:
+        ang = upper_angles(G[:1])
+    else:  # the angles of the stages the kernels read: those not held (a held stage: zeros)
+        ang = np.zeros((G.shape[0], G.shape[2]))
+        fresh = ~held
+        ang[fresh] = upper_angles(G[fresh])
     obs = np.ascontiguousarray(obstacles, float)
     dist, g = zonotope_clearances(np.ascontiguousarray(points, float), G, ang, obs, frozen)
     K = weight * zonotope_areas(G, frozen) ** gamma  # numpy's power
