@@ -21,7 +21,7 @@ TUBE_SCALES         ?= 1,1.5,2,3
 
 SAFETY_FAMILIES     ?= uniform,bias,drift,adversarial,mixed
 
-.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random frontier-random-tube frontier-random-certified map-safety map-safety-motion filter-motion falsify-random readme lint clean
+.PHONY: run test check bench results results-families results-zonotope maps map-random frontier-random frontier-random-tube frontier-random-certified map-safety map-safety-motion filter-motion falsify-random falsify-random-tube frontier-random-tube-certified readme lint clean
 
 $(STAMP): pyproject.toml examples/smfbench-ekf/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -127,11 +127,22 @@ falsify-random: $(STAMP)  ## the falsification on random scenes (issue 28; the 8
 	$(BIN)/smfbench falsify configs/falsify_random.yaml --out results/falsify_random --resume \
 	    --scenes 10 --budget 300 --x "noise.measurement.bound=$(FALSIFY_BOUNDS)" $(if $(JOBS),--jobs $(JOBS))
 
+falsify-random-tube: $(STAMP)  ## the same falsification for the tube presets on its first 5 scenes (issue 33: 2 presets x 2 bounds x 5 scenes)
+	$(BIN)/smfbench falsify configs/falsify_random.yaml --out results/falsify_random_tube --resume \
+	    --scenes 5 --budget 300 --x "noise.measurement.bound=$(FALSIFY_BOUNDS)" \
+	    --set "controllers=[smf_tube_mpc,smf_tube_mpc_safe]" $(if $(JOBS),--jobs $(JOBS))
+
 frontier-random-certified: $(STAMP)  ## the frontier certified at 1% (issue 29; tens of thousands of episodes, docs/statistics.md)
 	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random_certified \
 	    --resume --scale $(FRONTIER_SCALES) --x "noise.measurement.type=$(MAP_FAMILIES)" \
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) --budget 0.01 --certify --cap 600 \
 	    $(if $(JOBS),--jobs $(JOBS))
+
+frontier-random-tube-certified: $(STAMP)  ## the tube presets' 1% budget certified at scale 1, the set's own (issue 33; as frontier-random-certified)
+	$(BIN)/smfbench frontier configs/frontier_random.yaml --out results/frontier_random_tube_certified \
+	    --resume --scale 1 --x "noise.measurement.type=$(MAP_FAMILIES)" \
+	    --set mpc.qp_solver=$(MAP_RANDOM_QP) --set "controllers=[smf_tube_mpc,smf_tube_mpc_safe]" \
+	    --budget 0.01 --certify --cap 600 $(if $(JOBS),--jobs $(JOBS))
 
 readme: $(STAMP)       ## results/REPORT.md (every table, the narrative) and the README's answer
 	$(BIN)/python scripts/update_readme.py

@@ -221,7 +221,7 @@ def _warm_tube() -> None:
     from smfbench.config import NavigationConfig
     from smfbench.mpc import kernels as mk
     from smfbench.mpc.controllers import resolve
-    from smfbench.mpc.problem import MPCWeights
+    from smfbench.mpc.problem import MPCWeights, StepProblem
     from smfbench.mpc.sqp import SQPController
 
     cfg = NavigationConfig()
@@ -231,7 +231,8 @@ def _warm_tube() -> None:
     u_nom = np.zeros((w.N, 2))
     x_nom, A, B = mk.rollout_linearise(_X0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
     sq.stage_generators(_G0, x_nom, A, B)
-    sq._tighten_inputs(None, None, None, np.zeros(sq.st.m), np.zeros(sq.st.m))
+    pb = StepProblem(w, sq.ctrl, _X0, np.zeros(2), np.zeros((w.N, 4)), obs, None)
+    sq._tighten_inputs(pb, None, None, None, np.zeros(sq.st.m), np.zeros(sq.st.m))
 
 
 def _warm_condensed() -> None:

@@ -13,6 +13,8 @@ from smfbench.mpc.tube import (
     TubeGains,
     error_half_widths,
     feedback_gain,
+    rate_reachable_box,
+    reachable_speed_rows,
     tightened_input_box,
     tube_generators,
 )
@@ -319,3 +321,120 @@ def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_
     G = rng.normal(size=(4, 5))
     G[2, 1] = np.nan
     assert np.isnan(error_half_widths(G, np.full(4, 0.1))[2])
+
+
+def _chain_feasible(b: np.ndarray, delta_prev: float, rate: float) -> bool:
+    """Whether some steering sequence keeps to the boxes b[0::2] and the rate limit (an LP)."""
+    from scipy.optimize import linprog
+
+    n = len(b) // 2
+    A, ub = [], []
+    for j in range(n):  # |d_j - d_{j-1}| <= rate, d_{-1} = delta_prev
+        row = np.zeros(n)
+        row[j] = 1.0
+        if j:
+            row[j - 1] = -1.0
+        prev = 0.0 if j else delta_prev
+        A += [row, -row]
+        ub += [rate + prev, rate - prev]
+    res = linprog(np.zeros(n), A_ub=np.array(A), b_ub=np.array(ub),
+                  bounds=[(-h, h) for h in b[0::2]], method="highs")  # fmt: skip
+    return res.status == 0
+
+
+def test_the_steering_box_is_widened_only_where_the_rate_limit_cannot_reach_it():
+    """rate_reachable_box against an LP: the widened boxes always admit a steering sequence,
+    a box the limit could already reach is kept, and a widened one is the narrowest that
+    does (1e-6 less and the LP has no solution)."""
+    rng = np.random.default_rng(5)
+    rate, widened = 0.1, 0
+    for _ in range(300):
+        Nc = int(rng.integers(1, 11))
+        b = np.empty(2 * Nc)
+        b[0::2] = rng.uniform(0.0, 0.5, Nc) * rng.choice([0.2, 1.0])
+        b[1::2] = rng.uniform(0.2, 1.0, Nc)
+        delta_prev = rng.uniform(-0.5, 0.5)
+        out = rate_reachable_box(b, delta_prev, rate)
+        assert _chain_feasible(out, delta_prev, rate)
+        np.testing.assert_array_equal(out[1::2], b[1::2])
+        if _chain_feasible(b, delta_prev, rate):
+            continue
+        grown = np.flatnonzero(out[0::2] > b[0::2])
+        assert grown.size
+        widened += 1
+        for j in grown:
+            tighter = out.copy()
+            tighter[2 * j] -= 1e-6
+            assert not _chain_feasible(tighter, delta_prev, rate)
+    assert widened > 30
+
+
+def test_the_speed_rows_follow_the_tightened_accelerations_and_stay_feasible():
+    """reachable_speed_rows: with the whole acceleration bound it gives sqp's
+    reachable_speed_bounds (to rounding); with tightened boxes a speed far outside [v_min,
+    v_max] still has accelerations within the boxes that meet every row (an LP)."""
+    from scipy.optimize import linprog
+
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc.problem import MPCWeights
+    from smfbench.mpc.sqp import reachable_speed_bounds
+
+    w = MPCWeights.from_config(NavigationConfig())
+    u_of_stage = np.minimum(np.arange(w.N), w.Nc - 1).astype(np.int64)
+    full = np.tile([w.delta_max, w.accel_max], w.Nc)
+    rng = np.random.default_rng(9)
+    for v0 in rng.uniform(-3.0, 4.0, 50):
+        lo, hi = reachable_speed_rows(full, u_of_stage, v0, w.v_min, w.v_max, w.dt)
+        ref_lo, ref_hi = reachable_speed_bounds(v0, w)
+        np.testing.assert_allclose(lo, ref_lo, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(hi, ref_hi, rtol=0, atol=1e-12)
+        b = full.copy()
+        b[1::2] = w.accel_max * rng.uniform(0.2, 1.0, w.Nc)
+        lo, hi = reachable_speed_rows(b, u_of_stage, v0, w.v_min, w.v_max, w.dt)
+        # v_{k+1} = v0 + dt sum_{i<=k} a_{u(i)}: rows lo_k <= v_{k+1} <= hi_k, |a_j| <= b_a(j)
+        M = np.zeros((w.N, w.Nc))
+        for k in range(w.N):
+            for i in range(k + 1):
+                M[k, u_of_stage[i]] += w.dt
+        res = linprog(np.zeros(w.Nc), A_ub=np.vstack([M, -M]),
+                      b_ub=np.concatenate([hi - v0, v0 - lo]),
+                      bounds=[(-h, h) for h in b[1::2]], method="highs")  # fmt: skip
+        assert res.status == 0, v0
+
+
+def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(monkeypatch):
+    """The falsifier's counterexample (results/falsify_random_tube, bound 0.1): reversing below
+    the speed floor with the steering at its bound, the tube's tightened boxes left the QP no
+    solution, and the stale plan's last input (reversing harder) was held until the vehicle
+    left the workspace. With the boxes made reachable the QP solves; without, it does not."""
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc import sqp as sqp_module
+    from smfbench.mpc.controllers import resolve
+    from smfbench.mpc.problem import MPCWeights
+    from smfbench.mpc.sqp import SQPController
+
+    cfg = NavigationConfig()
+    w = MPCWeights.from_config(cfg)
+    obs = np.asarray(cfg.scene.obstacles, float)
+    x_hat = np.array([5.0, 0.0, 0.0, -0.8])
+    G = np.diag([0.05, 0.05, 0.2, 0.05])  # a wide heading: the feedback's reach is large
+    u_prev = np.array([w.delta_max, 0.0])
+    ref = np.column_stack(
+        [np.linspace(5.1, 7.0, w.N), np.zeros(w.N), np.zeros(w.N), np.full(w.N, 0.5)]
+    )
+
+    def plan():
+        ctrl = resolve("smf_tube_mpc", cfg)
+        sq = SQPController(w, ctrl, obs, cfg.mpc, B_W, np.diag(B_W**2), B_E)
+        return sq.control(x_hat, G @ G.T, u_prev, ref, G)
+
+    assert not plan().qp_failed
+    monkeypatch.setattr(sqp_module, "rate_reachable_box", lambda b, *_: b)
+    monkeypatch.setattr(
+        sqp_module,
+        "reachable_speed_rows",
+        lambda b, u_of_stage, v0, v_lo, v_hi, dt: reachable_speed_rows(
+            np.tile([w.delta_max, w.accel_max], w.Nc), u_of_stage, v0, v_lo, v_hi, dt
+        ),
+    )
+    assert plan().qp_failed

@@ -18,6 +18,8 @@ from smfbench.mpc.qp import MPCStructure
 from smfbench.mpc.tube import (
     TubeGains,
     error_half_widths,
+    rate_reachable_box,
+    reachable_speed_rows,
     tightened_input_box,
     tube_generators,
 )
@@ -143,6 +145,7 @@ class SQPController:
         b_meas = self.b_meas if self.b_meas is not None else np.zeros(4)
         self._b_meas_tube = np.array(np.broadcast_to(b_meas, (4,)), float)  # a writable copy
         self._input_bound = np.array([weights.delta_max, weights.accel_max], float)
+        self._u_of_stage = np.minimum(np.arange(weights.N), weights.Nc - 1).astype(np.int64)
         self.process_cov = np.asarray(process_cov, float)
         self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
         self.qp_failures = 0
@@ -394,18 +397,24 @@ class SQPController:
         margin = kernels.MarginInputs(mode, value, P_pos, G_pos)
         risk_on = bool(self.ctrl.risk) and len(self.risk_obstacles) > 0
         risk_in = kernels.RiskInputs(risk_on, *risk, self._risk_finish_args)
-        return self._tighten_inputs(*kernels.assemble(self._template, lin, margin, risk_in))
+        return self._tighten_inputs(pb, *kernels.assemble(self._template, lin, margin, risk_in))
 
-    def _tighten_inputs(self, Pv, q, Av, lo, hi):
+    def _tighten_inputs(self, pb: StepProblem, Pv, q, Av, lo, hi):
         """margin: tube: each input's box shrunk by what the tube's feedback may use at its
         stage (the held last input by the most of its stages), never below TUBE_INPUT_KEEP of
-        the bound; other margins: unchanged."""
+        the bound, then widened where the steering rate limit cannot reach it from the last
+        input; the speed rows relaxed by the accelerations that box allows (not the bound's),
+        so that the tightening never makes the QP infeasible. Other margins: unchanged."""
         if not self.tube or self.tube_reach is None:
             return Pv, q, Av, lo, hi
         w, st = self.w, self.st
         b = tightened_input_box(self.tube_reach, self._input_bound, TUBE_INPUT_KEEP, w.Nc)
+        b = rate_reachable_box(b, float(pb.u_prev[0]), float(w.delta_rate_max))
         lo[st.row_ubox : st.row_ubox + 2 * w.Nc] = -b
         hi[st.row_ubox : st.row_ubox + 2 * w.Nc] = b
+        lo[self._row_v], hi[self._row_v] = reachable_speed_rows(
+            b, self._u_of_stage, float(pb.x0[3]), float(self.v_min), float(w.v_max), float(w.dt)
+        )
         return Pv, q, Av, lo, hi
 
     def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
@@ -465,4 +474,4 @@ class SQPController:
         v0 = pb.x0[3]
         lo[self._row_v] = np.minimum(self.v_min, v0 + self._reach - 1e-9)
         hi[self._row_v] = np.maximum(w.v_max, v0 - self._reach + 1e-9)
-        return self._tighten_inputs(Pv, q, Av, lo, hi)
+        return self._tighten_inputs(pb, Pv, q, Av, lo, hi)

@@ -141,3 +141,41 @@ def tightened_input_box(reach: np.ndarray, bound: np.ndarray, keep: float, Nc: i
             d = bound[i] - r
             out[2 * j + i] = d if (d > floor or d != d) else floor
     return out
+
+
+@njit(**_NJIT)
+def rate_reachable_box(b: np.ndarray, delta_prev: float, rate: float) -> np.ndarray:
+    """The input box's half-widths b (2 Nc,: steering, acceleration per input) with each
+    steering box widened, where the steering rate limit cannot reach it from the last input
+    delta_prev, to the nearest steering the limit allows (a new array; b where it can reach):
+    without it a tightened box the previous steering lies beyond makes the QP infeasible."""
+    out = b.copy()
+    lo = hi = delta_prev  # the steerings stage j can have, given the boxes before it
+    for j in range(b.shape[0] // 2):
+        lo, hi = lo - rate, hi + rate
+        half = out[2 * j]
+        if lo > half:  # the box lies below every reachable steering: widen it to lo
+            half = lo + 1e-9
+        elif hi < -half:
+            half = -hi + 1e-9
+        out[2 * j] = half
+        lo, hi = max(lo, -half), min(hi, half)
+    return out
+
+
+@njit(**_NJIT)
+def reachable_speed_rows(
+    b: np.ndarray, u_of_stage: np.ndarray, v0: float, v_lo: float, v_hi: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The speed rows' bounds (N,) of stages 1..N under the input box b (2 Nc,): [v_lo, v_hi]
+    relaxed only as far as the box's accelerations force from the speed v0 (sqp's
+    reachable_speed_bounds with the tightened accelerations, summed stage by stage)."""
+    N = u_of_stage.shape[0]
+    lo = np.empty(N)
+    hi = np.empty(N)
+    reach = 0.0
+    for k in range(N):
+        reach += dt * b[2 * u_of_stage[k] + 1]
+        lo[k] = min(v_lo, v0 + reach - 1e-9)
+        hi[k] = max(v_hi, v0 - reach + 1e-9)
+    return lo, hi
