@@ -143,3 +143,47 @@ def test_tube_rows_count_arrivals_unsafe_trials_and_causes_against_scipy():
         assert (r.base_speed_underestimated, r.tube_speed_underestimated) == (2, 0)
     ps = sorted(df["p_value"])
     assert df["p_holm"].max() == pytest.approx(min(1.0, max(2 * ps[0], ps[1])))
+
+
+def test_the_papers_roles_are_the_default_controllers_and_their_facts_fit_the_roles():
+    from smfbench.config.presets import PAPER
+
+    assert NavigationConfig().controllers == list(PAPER)
+    facts = controller_facts(_resolved(list(PAPER)))
+    assert facts[PAPER.smf].set_type == "ellipsoid" and facts[PAPER.smf].guaranteed
+    assert {facts[PAPER.ukf].set_type, facts[PAPER.robust].set_type} == {"box"}
+
+
+def test_smf_type_controllers_differ_from_the_papers_smf_only_in_the_filters_parameters():
+    from smfbench.store.facts import variants
+
+    entries = _resolved(
+        [
+            "smf_mpc",
+            "ukf_mpc",
+            {"name": "open", "preset": "smf_mpc", "propagation": "open_loop"},
+            "smf_zono_mpc",
+            "smf_mpc_safe",
+            "smf_mpc_omne",
+            {"name": "no_risk", "preset": "smf_mpc", "risk": False},
+        ]
+    )
+    assert variants(entries, "smf_mpc") == ["smf_mpc", "smf_zono_mpc", "smf_mpc_omne"]
+    assert variants(entries, "absent") == []
+
+
+def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries(tmp_path):
+    from smfbench.report.data import FilterStudy
+    from smfbench.report.findings import outlier_twins, set_filters
+
+    smf = {"representation": "ellipsoid", "outliers": "reset"}
+    filters = [
+        {"name": "a", "estimator": "ukf", "smf": smf},
+        {"name": "b", "estimator": "smf", "smf": smf},
+        {"name": "c", "estimator": "smf", "smf": {**smf, "outliers": "omne"}},
+        {"name": "d", "estimator": "smf", "smf": {**smf, "representation": "zonotope"}},
+    ]
+    study = FilterStudy(tmp_path, {"filters": filters}, pd.DataFrame())
+    assert set_filters(study) == ("b", "d", "a")
+    assert outlier_twins(study) == [("b", "c")]
+    assert set_filters(FilterStudy(tmp_path, {"filters": filters[:3]}, pd.DataFrame())) is None

@@ -230,3 +230,89 @@ def test_lower_layers_know_nothing_of_studies_store_report():
             assert not [d for d in deps if d.startswith(upper)], name
         if name != "smfbench.__main__":  # `python -m smfbench` is the CLI's other entry
             assert "smfbench.cli" not in deps, name
+
+
+# -- no module outside estimators/ decides by an estimator's or controller's name -------------
+
+# where a name literal is compared but is no estimator's or controller's name: a controller
+# entry's `smf:` and `ukf:` parameter sections share the built-in estimators' names
+NOT_A_NAME = {("smfbench.mpc.controllers", "f.name not in ('smf', 'ukf')")}
+DECLARE = ("smfbench.config", "smfbench.estimators")  # where the names are declared
+
+
+def _name_literals() -> frozenset[str]:
+    """Every built-in preset and estimator name."""
+    from smfbench.config.presets import PRESETS
+    from smfbench.estimators.builtin import BUILTIN
+
+    return frozenset(PRESETS) | frozenset(BUILTIN)
+
+
+def _named(node: ast.expr, names: frozenset[str]) -> bool:
+    """A string constant naming one of `names`, or a tuple, list, set or dict literal of one."""
+    if isinstance(node, ast.Constant):
+        return isinstance(node.value, str) and node.value in names
+    if isinstance(node, ast.Tuple | ast.List | ast.Set):
+        return any(_named(e, names) for e in node.elts)
+    if isinstance(node, ast.Dict):
+        return any(k is not None and _named(k, names) for k in node.keys)
+    return False
+
+
+def name_decisions(tree: ast.AST, names: frozenset[str]) -> list[str]:
+    """The source of every comparison with a name literal among its operands, and of every
+    module-level constant that collects name literals (a tuple, set or dict of them)."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare) and any(
+            _named(x, names) for x in (node.left, *node.comparators)
+        ):
+            found.append(ast.unparse(node))
+    for node in getattr(tree, "body", []):
+        if isinstance(node, ast.Assign | ast.AnnAssign) and node.value is not None:
+            value = node.value
+            if not isinstance(value, ast.Constant) and _named(value, names):
+                found.append(ast.unparse(node))
+    return found
+
+
+def test_the_name_check_sees_comparisons_and_collections():
+    names = frozenset({"smf", "smf_mpc"})
+    tree = ast.parse(
+        "A = ('smf_mpc', 'x')\nB = {'smf': 1}\nC = 'smf'\n"
+        "def f(c, k):\n    if c.estimator == 'smf' or k in ('x', 'smf_mpc'):\n        return 1\n"
+        "    return c.name == 'other'\n"
+    )
+    assert name_decisions(tree, names) == [
+        "c.estimator == 'smf'",
+        "k in ('x', 'smf_mpc')",
+        "A = ('smf_mpc', 'x')",
+        "B = {'smf': 1}",
+    ]
+
+
+def test_no_module_outside_estimators_decides_by_a_name():
+    names = _name_literals()
+    found = []
+    for module, path in _module_names(ROOT).items():
+        if module.startswith(DECLARE):
+            continue
+        for src in name_decisions(ast.parse(path.read_text(encoding="utf-8")), names):
+            if (module, src) not in NOT_A_NAME:
+                found.append(f"{module}: {src}")
+    assert not found, "decided by a name (ask the facts or the registry):\n" + "\n".join(found)
+
+
+def test_no_controller_name_is_written_outside_config():
+    """A built-in preset's name, which is never also a config section, stands only in config/
+    (the presets and their roles, config.presets.PAPER): every other module asks the facts."""
+    from smfbench.config.presets import PRESETS
+
+    found = []
+    for module, path in _module_names(ROOT).items():
+        if module.startswith("smfbench.config"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Constant) and node.value in PRESETS:
+                found.append(f"{module}:{node.lineno}: {node.value!r}")
+    assert not found, "preset names written outside config/:\n" + "\n".join(found)

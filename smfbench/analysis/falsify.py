@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from smfbench.store.stats import paired_mcnemar, wilson_interval
+from smfbench.store.summary import UNSAFE_OUTCOMES
 
 GROUP = ["setting", "setting_label", "controller", "optimizer"]
 
@@ -109,7 +110,7 @@ def cross_matrix(cross: pd.DataFrame, order: list[str] | None = None) -> pd.Data
     was replayed on; cells: replays that collided or left the workspace / replays."""
     if cross.empty:
         return pd.DataFrame()
-    hit = cross["outcome"].isin(["collision", "out_of_bounds"])
+    hit = cross["outcome"].isin(UNSAFE_OUTCOMES)
     t = cross.assign(hit=hit).groupby(["source", "controller"])["hit"].agg(["sum", "count"])
     names = order or sorted(set(cross["source"]) | set(cross["controller"]))
     out = pd.DataFrame(index=[n for n in names if n in t.index.get_level_values(0)])
@@ -164,7 +165,7 @@ def monte_carlo_rates(
                         continue
                     t = trials[trials["controller"] == ctrl]
                     if len(t) and (best is None or len(t) > best[1]):
-                        hit = int(t["outcome"].isin(["collision", "out_of_bounds"]).sum())
+                        hit = int(t["outcome"].isin(UNSAFE_OUTCOMES).sum())
                         best = (hit, len(t), name)
                 if best is not None:
                     rows.append(

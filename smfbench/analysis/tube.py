@@ -8,13 +8,13 @@ from __future__ import annotations
 import pandas as pd
 
 from smfbench.analysis.rates import paired, with_holm
+from smfbench.store.summary import UNSAFE_OUTCOMES
 
-UNSAFE = ("collision", "out_of_bounds")
 TUBE_CAUSES = ("speed_underestimated", "no_edge_constraint")
 
 
 def _unsafe(trials: pd.DataFrame, ctrl: str) -> int:
-    return int(trials.loc[trials["controller"] == ctrl, "outcome"].isin(UNSAFE).sum())
+    return int(trials.loc[trials["controller"] == ctrl, "outcome"].isin(UNSAFE_OUTCOMES).sum())
 
 
 def _causes(causes: pd.DataFrame | None, ctrl: str, cause: str) -> int:

@@ -4,6 +4,7 @@ their parameters), built in or from the smfbench.controllers entry points (docs/
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import NamedTuple
 
 from pydantic import ValidationError
 
@@ -46,6 +47,17 @@ PRESETS: dict[str, dict] = {
     "smf_tube_mpc": TUBE,
     "smf_tube_mpc_safe": dict(TUBE, safety="backup"),
 }
+
+
+class Paper(NamedTuple):
+    """The paper's comparison by role (the default controllers of a navigation config)."""
+
+    smf: str  # the set-membership filter's MPC
+    ukf: str  # the UKF's MPC, its margin k sigma
+    robust: str  # the robust MPC: the UKF with a constant margin
+
+
+PAPER = Paper("smf_mpc", "ukf_mpc", "r_mpc")
 
 
 def builtin_safety(entry: str | dict) -> str | None:

@@ -30,6 +30,7 @@ DEFAULT_PROCESS_BOUND = (0.01, 0.01, 0.005, 0.02)
 DEFAULT_MEASUREMENT_BOUND = (0.10, 0.10, 0.05, 0.10)
 # the motion model's eps bounds (eps_s, eps_psi, eps_delta, eps_a, eps_v): sim/motion.py
 DEFAULT_MOTION_BOUND = (0.1, 0.1, 0.025, 0.2, 0.2)
+DEFAULT_FILTERS = ("smf", "ukf")  # a filter study's filters unless told: the SMF and the UKF
 
 
 class Strict(BaseModel):
@@ -200,7 +201,7 @@ class FilterConfig(Strict):
     noise: NoiseParams = NoiseParams()
     smf: SMFParams = SMFParams()
     ukf: UKFParams = UKFParams()
-    filters: list[str | FilterEntry] = ["smf", "ukf"]  # estimator names or entries
+    filters: list[str | FilterEntry] = list(DEFAULT_FILTERS)  # estimator names or entries
     phases: list[Phase]
 
     @model_validator(mode="after")

@@ -16,6 +16,8 @@ import pandas as pd  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 from scipy import special  # noqa: E402
 
+from smfbench.config.presets import PAPER  # noqa: E402
+from smfbench.config.schema import DEFAULT_FILTERS  # noqa: E402
 from smfbench.errors import ResultsError  # noqa: E402
 from smfbench.sim.noise import NoiseModel  # noqa: E402
 from smfbench.store.facts import facts_of_meta  # noqa: E402
@@ -28,14 +30,13 @@ STATE_UNITS = {"px": "m", "py": "m", "theta": "rad", "v": "m/s"}
 ELLIPSE_EVERY = 15  # steps between drawn position ellipses
 WINDOW = 10  # steps of the sliding RMSE window (1 s at dt = 0.1 s)
 OUTLIER_FACTOR = 2.0  # a measurement error beyond this many bounds is an impulse outlier
-LINESTYLES = {"r_mpc": (0, (5, 2))}  # shares the UKF with ukf_mpc: dashed so both show
+LINESTYLES = {PAPER.robust: (0, (5, 2))}  # shares the UKF with PAPER.ukf: dashed so both show
 TRIAL_COLORS = ("tab:purple", "tab:olive", "tab:cyan", "tab:brown", "tab:pink", "tab:gray")
-KNOWN_COLORS = {
-    "smf_mpc": "tab:blue",
-    "ukf_mpc": "tab:red",
-    "r_mpc": "tab:green",
-    "smf": "tab:blue",
-    "ukf": "tab:red",
+KNOWN_COLORS = {  # the paper's three controllers, and the SMF and UKF of a filter study
+    PAPER.smf: "tab:blue",
+    PAPER.ukf: "tab:red",
+    PAPER.robust: "tab:green",
+    **dict(zip(DEFAULT_FILTERS, ("tab:blue", "tab:red"), strict=True)),
 }
 OUTLIER_COLOR = "tab:orange"
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.figures.common import (
     KNOWN_COLORS,
     OUTLIER_COLOR,
@@ -25,6 +26,8 @@ from smfbench.figures.common import (
     position_outliers,
 )
 from smfbench.figures.noise import _fig_noise_pdfs, _model_of
+
+SMF, UKF = DEFAULT_FILTERS  # the filters these figures compare (a filter study's default)
 
 
 def _noises(meta: dict, steps: pd.DataFrame) -> list[str]:
@@ -63,7 +66,7 @@ def _draw_filter_xy(ax, ref, smf, ukf, out_mask, labels: bool = True) -> None:
         label="true" if labels else None,
         zorder=2,
     )
-    for name, df in (("smf", smf), ("ukf", ukf)):
+    for name, df in ((SMF, smf), (UKF, ukf)):
         if not df.empty:
             ax.plot(
                 df["est_px"],
@@ -97,8 +100,8 @@ def _fig_filter_trajectory(meta, steps, noises, out: Path) -> Drawn:
     n = len(noises)
     fig, axes = _figure(1, n, figsize=(5.4 * n, 5.2), squeeze=False)
     for ax, noise in zip(axes[0], noises, strict=True):
-        smf = _trial0(steps, {"filter": "smf", "noise": noise})
-        ukf = _trial0(steps, {"filter": "ukf", "noise": noise})
+        smf = _trial0(steps, {"filter": SMF, "noise": noise})
+        ukf = _trial0(steps, {"filter": UKF, "noise": noise})
         ref = smf if not smf.empty else ukf
         out_mask = position_outliers(ref, bound)
         _draw_filter_xy(ax, ref, smf, ukf, out_mask)
@@ -124,12 +127,12 @@ def _fig_sliding_filter(meta, steps, noises, out: Path) -> Drawn:
         len(noises), 1, figsize=(10, 2.9 * len(noises) + 0.6), sharex=True, squeeze=False
     )
     for ax, noise in zip(axes[:, 0], noises, strict=True):
-        a = _trial0(steps, {"filter": "smf", "noise": noise})
-        b = _trial0(steps, {"filter": "ukf", "noise": noise})
+        a = _trial0(steps, {"filter": SMF, "noise": noise})
+        b = _trial0(steps, {"filter": UKF, "noise": noise})
         if a.empty or b.empty:
             ax.set_title(f"{noise} noise: needs both SMF and UKF steps")
             continue
-        _sliding_panel(ax, a, b, ("smf", "ukf"), dt, bound)
+        _sliding_panel(ax, a, b, DEFAULT_FILTERS, dt, bound)
         ax.set_title(f"{noise} noise, trial {int(a['trial'].iloc[0])}", fontsize=10)
     axes[-1, 0].set_xlabel("time [s]")
     _fig_legend(fig, axes)
@@ -142,7 +145,7 @@ def _fig_cdf_filter(meta, steps, noises, out: Path) -> Drawn:
     fig, axes = _figure(1, n, figsize=(5.2 * n, 4.6), squeeze=False)
     for ax, noise in zip(axes[0], noises, strict=True):
         errs = []
-        for name in ("smf", "ukf"):
+        for name in DEFAULT_FILTERS:
             sel = steps[(steps["filter"] == name) & (steps["noise"] == noise)]
             if sel.empty:
                 continue

@@ -14,6 +14,7 @@ from smfbench.config import (
     merged_params,
 )
 from smfbench.config.presets import preset, preset_names
+from smfbench.sets import Zonotope
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ def resolve(entry: str | ControllerSpec, cfg: NavigationConfig) -> Controller:
     values.setdefault("workspace_constraint", cfg.mpc.workspace_constraint)
     if values["margin"] == "tube":
         kind = registry.set_kind(values["estimator"], values["smf"].representation)
-        if kind != "zonotope":
+        if kind != Zonotope.kind:
             raise ConfigError(
                 f"{where}: margin tube needs a zonotopic set estimator (smf with "
                 f"smf.representation: zonotope); {values['estimator']!r} gives a {kind}"

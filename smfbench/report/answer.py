@@ -12,10 +12,10 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from smfbench.config.presets import PAPER
 from smfbench.report.data import Loaded
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    PRESETS,
     centre_wins,
     certified_settings,
     containment,
@@ -33,6 +33,7 @@ from smfbench.report.findings import (
     safety_totals_of,
     success_rate,
     zono_studies,
+    zonotope_of,
 )
 from smfbench.report.map_sections import default_pair
 from smfbench.report.safety_sections import process_model
@@ -80,7 +81,7 @@ def paper_answer(loaded: Loaded, links: Links) -> str | None:
     mixed = {s.label: s for s in paper_scenes(loaded)}.get("mixed")
     if mixed is None:
         return None
-    smf, ukf, r = PRESETS
+    smf, ukf, r = PAPER
     n = counts(mixed, smf)[2]
     held = success_rate(mixed, smf) > PAPER_SMF_MIXED if n else False
     return (
@@ -141,7 +142,7 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
     discordant trials."""
     best = None
     for s in zono_studies(loaded):
-        t = paired_on(s, "smf_zono_mpc", "smf_mpc")
+        t = paired_on(s, str(zonotope_of(s)), PAPER.smf)
         if best is None or (t.a_only + t.b_only, label(s)) > (
             best[1].a_only + best[1].b_only,
             label(best[0]),
@@ -157,7 +158,8 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
     )
     return (
         f"- **Tight sets:** on `{label(s)}` SMF-MPC on zonotopes arrives in "
-        f"{rate_ci(s, 'smf_zono_mpc')}, on ellipsoids in {rate_ci(s, 'smf_mpc')} (paired trials "
+        f"{rate_ci(s, str(zonotope_of(s)))}, on ellipsoids in {rate_ci(s, PAPER.smf)} (paired "
+        f"trials "
         f"{t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)}). " + links.to(heading)
     )
 
@@ -176,7 +178,7 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
     if safer:
         t = min(safer, key=lambda t: (t.p_holm, t.label))
         _, col_smf, n = counts(t.study, t.controller)
-        _, col_ukf, _ = counts(t.study, PRESETS[1])
+        _, col_ukf, _ = counts(t.study, PAPER.ukf)
         text += (
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
             f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."

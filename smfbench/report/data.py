@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.errors import ResultsError
 from smfbench.names import unsafe_reason
 from smfbench.store.facts import ControllerFacts, facts_of_meta
@@ -24,7 +25,7 @@ STATE_LABELS = {
     "rmse_v": "v [m/s]",
     "rmse_pos": "pos [m]",
 }
-FILTERS = ("smf", "ukf")  # the filter study's ellipsoidal SMF and its UKF (estimator names)
+FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 NAV_REQUIRED = ("controller", "trial", "success", "outcome")
 FILTER_REQUIRED = ("filter", "noise", "n", *STATE_LABELS)
 

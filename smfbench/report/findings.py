@@ -13,16 +13,19 @@ from smfbench.analysis.certified import choices_frame, points_frame, verdict_fra
 from smfbench.analysis.certify import CERTIFIED, EXCEEDS
 from smfbench.analysis.rates import ALPHA, Paired, paired
 from smfbench.analysis.safety import safety_totals
+from smfbench.config.presets import PAPER
+from smfbench.config.schema import SMFParams
+from smfbench.estimators.registry import is_set
 from smfbench.report.causes import load_causes
 from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
 from smfbench.report.safety_sections import safety_rows
 from smfbench.report.sections import controller_rate
+from smfbench.sets import Box, Ellipsoid, Zonotope
+from smfbench.store.facts import ControllerFacts, controller_facts, variants
 from smfbench.store.stats import holm
 
-PRESETS = ("smf_mpc", "ukf_mpc", "r_mpc")  # the paper's three controllers
+SET_TYPES = (Ellipsoid.kind, Zonotope.kind, Box.kind)
 FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
-ZONO_SET = {"smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"}  # the zonotope comparison (issue 13)
-SMF_TYPE = ("smf_mpc", "smf_zono_mpc", "smf_mpc_omne")
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
 STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
 OUTCOME_WORDS = {  # outcome -> (one, many)
@@ -78,8 +81,25 @@ def _sweep_points(loaded: Loaded) -> list[NavStudy]:
 
 
 def paper_scenes(loaded: Loaded) -> list[NavStudy]:
-    """Navigation studies that run exactly the three presets (the paper's comparison)."""
-    return [s for s in loaded.navigation if set(s.controllers) == set(PRESETS)]
+    """Navigation studies that run exactly the paper's three controllers (config.presets.PAPER)."""
+    return [s for s in loaded.navigation if set(s.controllers) == set(PAPER)]
+
+
+def smf_type(study: NavStudy) -> list[str]:
+    """The paper's SMF-MPC of a study and the controllers that differ from it only in the
+    set-membership filter's parameters (its set, its outlier rule), the paper's first."""
+    return variants(study.meta.get("controllers") or [], PAPER.smf)
+
+
+def zonotope_of(study: NavStudy) -> str | None:
+    """The controller a zonotope study adds to the paper's three (issue 13): an SMF-type
+    controller on a zonotope; None when the study is not such a comparison."""
+    extra = [c for c in study.controllers if c not in PAPER]
+    if len(extra) != 1 or not set(PAPER) <= set(study.controllers):
+        return None
+    f = study.facts.get(extra[0])
+    on_zonotope = f is not None and f.set_type == Zonotope.kind
+    return extra[0] if on_zonotope and extra[0] in smf_type(study) else None
 
 
 def meas_type(study: NavStudy) -> str:
@@ -93,7 +113,7 @@ def family_studies(loaded: Loaded) -> list[NavStudy]:
 
 def zono_studies(loaded: Loaded) -> list[NavStudy]:
     """Studies (and sweep points) comparing SMF-MPC on both sets with UKF-MPC and R-MPC."""
-    return [s for s in loaded.navigation + _sweep_points(loaded) if set(s.controllers) == ZONO_SET]
+    return [s for s in loaded.navigation + _sweep_points(loaded) if zonotope_of(s) is not None]
 
 
 def filter_rows(
@@ -110,6 +130,38 @@ def filter_rows(
         if all(len(r) for r in rows):
             out.append((noise, *(r.iloc[0].to_dict() for r in rows)))
     return out
+
+
+def filter_facts(study: FilterStudy) -> dict[str, ControllerFacts]:
+    """name -> what each filter of a filter study is (its estimator, its set), from meta.json."""
+    return controller_facts(study.meta.get("filters") or [])
+
+
+def set_filters(study: FilterStudy) -> tuple[str, str, str] | None:
+    """The study's first filter on an ellipsoid, first on a zonotope and first on a covariance
+    box (the zonotope comparison, issue 13); None without all three."""
+    facts = filter_facts(study).values()
+    first = [next((f.name for f in facts if f.set_type == k), None) for k in SET_TYPES]
+    return None if None in first else (first[0], first[1], first[2])
+
+
+def outlier_twins(study: FilterStudy) -> list[tuple[str, str]]:
+    """(set filter under the default outlier rule, the same filter under another rule), in the
+    study's order."""
+    entries = [e for e in study.meta.get("filters") or [] if is_set(str(e.get("estimator")))]
+    by_name = {str(e["name"]): e for e in entries}
+    default = SMFParams().outliers
+
+    def but_rule(e: dict) -> dict:
+        return {k: v for k, v in e["smf"].items() if k != "outliers"}
+
+    return [
+        (str(a["name"]), b)
+        for a in entries
+        if a["smf"]["outliers"] == default
+        for b in variants(entries, str(a["name"]))[1:]
+        if by_name[b]["smf"]["outliers"] != default and but_rule(by_name[b]) == but_rule(a)
+    ]
 
 
 def centre_wins(rows: list[tuple[str, dict, dict]]) -> tuple[int, int]:
@@ -218,14 +270,14 @@ def payoff(loaded: Loaded) -> Payoff | None:
             settings += [c.study for c in m.cells]
     tests = []
     for s in settings:
-        if "ukf_mpc" not in s.controllers:
+        if PAPER.ukf not in s.controllers:
             continue
-        for c in (c for c in SMF_TYPE if c in s.controllers):
+        for c in (c for c in smf_type(s) if c in s.controllers):
             for what, flag, good in (
                 ("fewer collisions", "collision", False),
                 ("more arrivals", "success", True),
             ):
-                t = paired_on(s, c, "ukf_mpc", flag)
+                t = paired_on(s, c, PAPER.ukf, flag)
                 smf_better = (t.a_only > t.b_only) if good else (t.a_only < t.b_only)
                 tests.append(
                     PayoffTest(label(s), s, c, what, t.a_only, t.b_only, t.p_value, smf_better)

@@ -10,10 +10,10 @@ import math
 from collections.abc import Callable, Iterable
 
 from smfbench.analysis.rates import ALPHA, all_pairs
+from smfbench.config.presets import PAPER
 from smfbench.report.data import Loaded, NavStudy
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    PRESETS,
     centre_wins,
     certified_settings,
     containment,
@@ -24,14 +24,17 @@ from smfbench.report.findings import (
     label,
     map_causes,
     outcomes,
+    outlier_twins,
     paired_on,
     paper_scenes,
     payoff,
     pct,
     safety_phrase,
     safety_totals_of,
+    set_filters,
     success_rate,
     zono_studies,
+    zonotope_of,
 )
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
 from smfbench.report.sections import all_controllers, fmt_p, success_rates
@@ -46,7 +49,7 @@ def _mean(study: NavStudy, name: str, column: str) -> float:
 def _ablations(loaded: Loaded) -> list[NavStudy]:
     special = {id(s) for s in family_studies(loaded) + zono_studies(loaded)}
     return [
-        s for s in loaded.navigation if set(s.controllers) != set(PRESETS) and id(s) not in special
+        s for s in loaded.navigation if set(s.controllers) != set(PAPER) and id(s) not in special
     ]
 
 
@@ -84,7 +87,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     scenes = paper_scenes(loaded)
     if not scenes:
         return None
-    ctrls = [c for c in PRESETS if all(c in s.controllers for s in scenes)]
+    ctrls = [c for c in PAPER if all(c in s.controllers for s in scenes)]
     rates = "; ".join(
         f"{s.label} " + " / ".join(pct(*success_rates(s)[c][:2]) for c in ctrls) for s in scenes
     )
@@ -96,7 +99,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
         f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
     )
-    smf, ukf = PRESETS[:2]
+    smf, ukf = PAPER.smf, PAPER.ukf
     worst = min(scenes, key=lambda s: (success_rate(s, smf), s.label))
     if smf in ctrls and success_rate(worst, smf) < 1.0:
         grp = worst.trials[worst.trials["controller"] == smf]
@@ -125,14 +128,14 @@ def paper_claims_bullet(loaded: Loaded) -> str | None:
     claims = []
     mixed = scenes.get("mixed")
     if mixed is not None:
-        smf = success_rate(mixed, PRESETS[0])
-        worst = min(PRESETS, key=lambda c: (success_rate(mixed, c), c))
+        smf = success_rate(mixed, PAPER.smf)
+        worst = min(PAPER, key=lambda c: (success_rate(mixed, c), c))
         claims.append(
             f"SMF-MPC above {PAPER_SMF_MIXED:.0%} under mixed noise: "
             f"{'yes' if smf > PAPER_SMF_MIXED else 'no'} ({smf:.0%}); UKF-MPC degrades most: "
-            f"{'yes' if worst == PRESETS[1] else f'no ({worst} does)'}"
+            f"{'yes' if worst == PAPER.ukf else f'no ({worst} does)'}"
         )
-    pts = [(s.kl, success_rate(s, PRESETS[1])) for s in scenes.values() if s.kl is not None]
+    pts = [(s.kl, success_rate(s, PAPER.ukf)) for s in scenes.values() if s.kl is not None]
     if len(pts) >= 2:
         r = pearson_or_none([k for k, _ in pts], [v for _, v in pts])
         rates = sorted({f"{v:.0%}" for _, v in pts})
@@ -217,13 +220,14 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     """The zonotopic SMF against the ellipsoidal SMF and the UKF: filter and navigation."""
     parts = []
     for study in loaded.filters:
+        three = set_filters(study)
         rows = [
             f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
             f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
             f"{float(z['halfwidth_px_m']):.3f} m, containment "
             f"{100 * float(e['containment_rate']):.0f}% vs "
             f"{100 * float(z['containment_rate']):.1f}%"
-            for noise, e, z, u in filter_rows(study, ("smf", "smf_zonotope", "ukf"))
+            for noise, e, z, u in (filter_rows(study, three) if three else [])
         ]
         if rows:
             parts.append(
@@ -233,10 +237,11 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     nav = []
     for s in zono_studies(loaded):
         cells = []
-        for c in ("smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"):
+        zono = str(zonotope_of(s))
+        for c in (PAPER.smf, zono, PAPER.ukf, PAPER.robust):
             k, col, n = counts(s, c)
             cells.append(f"{c} {pct(k, n)}" + (f" ({outcomes(col, 'collision')})" if col else ""))
-        t = paired_on(s, "smf_zono_mpc", "smf_mpc")
+        t = paired_on(s, zono, PAPER.smf)
         nav.append(
             f"`{label(s)}` {', '.join(cells)}; zonotope vs ellipsoid McNemar "
             f"{t.a_only}:{t.b_only}, p = {fmt_p(t.p_value)}"
@@ -253,7 +258,7 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     parts = []
     for study in loaded.filters:
         noises = sorted(set(study.summary["noise"]))
-        for a, b in (("smf", "smf_omne"), ("smf_zonotope", "smf_zonotope_omne")):
+        for a, b in outlier_twins(study):
             for noise, ra, rb in filter_rows(study, (a, b), noises):
                 parts.append(
                     f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "

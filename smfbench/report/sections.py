@@ -509,7 +509,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
         for _, r in smf.iterrows():
             kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
             rec = {"study": st.label, "noise": r["noise"], "kl_measurement": kl}
-            if r["filter"] != "smf":
+            if r["filter"] != FILTERS[0]:
                 rec["filter"] = r["filter"]
             cells = []
             for col in IMPROVEMENT_METRICS:
@@ -527,7 +527,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     named = any("filter" in rec for rec in imp_data)
     if named:  # more than the one SMF: say which row is which
         for rec in imp_data:
-            rec.setdefault("filter", "smf")
+            rec.setdefault("filter", FILTERS[0])
     else:  # the stored layout: one SMF per noise, no filter column
         f_at = len(lead) - 1
         imp_rows = [row[:f_at] + row[f_at + 1 :] for row in imp_rows]

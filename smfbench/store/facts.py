@@ -118,6 +118,20 @@ def set_and_box(facts: dict[str, ControllerFacts], names) -> tuple[str, str] | N
     return (ellipsoid[0], box[0]) if ellipsoid and box else None
 
 
+def variants(entries: list[dict], of: str, keys: tuple[str, ...] = ("name", "smf")) -> list[str]:
+    """`of` and, in the given order, the resolved controllers that are the same but for `keys`
+    (by default the set-membership filter's parameters: its set, its outlier rule); [] when
+    `of` is not among `entries`."""
+    entries = [e for e in entries or [] if isinstance(e, dict) and "name" in e]
+    mine = [e for e in entries if str(e["name"]) == of]
+    if not mine:
+        return []
+    key = _twin_key(mine[0], keys)
+    return [of] + [
+        str(e["name"]) for e in entries if e is not mine[0] and _twin_key(e, keys) == key
+    ]
+
+
 def facts_records(entries: list[dict]) -> list[dict]:
     """The facts of resolved controller dicts as meta.json's `controller_facts` list."""
     return [asdict(f) for f in controller_facts(entries).values()]

@@ -7,6 +7,7 @@ import pandas as pd
 from smfbench.store.stats import wilson_interval
 
 OUTCOME_COLUMNS = ("collision", "out_of_bounds", "reached", "timeout", "error")
+UNSAFE_OUTCOMES = ("collision", "out_of_bounds")  # the episode left the free space
 MEAN_COLUMNS = (
     "rmse_px",
     "rmse_py",

@@ -40,6 +40,7 @@ from smfbench.store.results import (
     write_json,
     write_parquet,
 )
+from smfbench.store.summary import UNSAFE_OUTCOMES
 from smfbench.studies.options import RunOptions
 from smfbench.studies.parallel import resolve_jobs, run_with_progress
 from smfbench.studies.search import (
@@ -565,7 +566,7 @@ def summarise_search(evals: list[dict]) -> dict:
     holds beside the search's keys, recomputable from evaluations.parquet."""
     rho = np.asarray([e["robustness_m"] for e in evals], float)
     cert = np.asarray([e["cert_robustness_m"] for e in evals], float)
-    hit = [e["outcome"] in ("collision", "out_of_bounds") for e in evals]
+    hit = [e["outcome"] in UNSAFE_OUTCOMES for e in evals]
     w = int(np.argmin(rho))  # the first least robust: a search keeps the first of equals
 
     def first(flags) -> int | None:

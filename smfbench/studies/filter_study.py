@@ -11,6 +11,7 @@ import numpy as np
 
 from smfbench.compiled import ESTIMATORS, ensure_loaded
 from smfbench.config import FilterConfig
+from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.estimators.factory import make_estimator
 from smfbench.estimators.registry import is_set, provenance
 from smfbench.sim import motion
@@ -181,12 +182,12 @@ def _step_table(filter_name, noise_type, trial, truth, y, centers, shapes, u, ou
 def summarise(trials: pd.DataFrame, kinds: dict[str, str] | None = None) -> pd.DataFrame:
     """A row per (filter, noise): mean and 95% interval of each metric, SMF improvement in %.
 
-    `kinds` maps filter name -> estimator (default: the names smf and ukf). The improvement of
-    every SMF-type filter is taken over the first UKF-type filter of the config.
+    `kinds` maps filter name -> estimator (default: the config's default filters). The
+    improvement of every set estimator is taken over the first covariance estimator of the config.
     """
     import pandas as pd
 
-    kinds = kinds or {"smf": "smf", "ukf": "ukf"}
+    kinds = kinds or {f: f for f in DEFAULT_FILTERS}
     rows = []
     for (flt, noise), grp in trials.groupby(["filter", "noise"], sort=True):
         row = {"filter": flt, "noise": noise, "n": len(grp)}
@@ -198,8 +199,8 @@ def summarise(trials: pd.DataFrame, kinds: dict[str, str] | None = None) -> pd.D
             row[m], row[f"{m}_lo"], row[f"{m}_hi"] = mean_ci(vals)
         rows.append(row)
     out = pd.DataFrame(rows)
-    ukf_names = [n for n, k in kinds.items() if k == "ukf"]
-    smf_names = [n for n, k in kinds.items() if k == "smf"]
+    ukf_names = [n for n, k in kinds.items() if not is_set(k)]
+    smf_names = [n for n, k in kinds.items() if is_set(k)]
     if not ukf_names:
         return out
     for noise in out["noise"].unique():
@@ -366,7 +367,7 @@ def write_filter_study(
         meta["ukf_noise_by_filter"] = {
             name: {n: ukf_given(*channels_for(cfg, n), ukf) for n in cfg.noise_types}
             for name, kind, _, ukf in cfg.filter_entries()
-            if kind == "ukf"
+            if not is_set(kind)  # a covariance estimator is told the UKF's Q and R
         }
     used = provenance(kind for _, kind, _, _ in cfg.filter_entries())
     if used:  # estimators from other packages: which entry point, distribution and version

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from smfbench.config import NavigationConfig, config_hash
 from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
-from smfbench.estimators.registry import provenance
+from smfbench.estimators.registry import is_set, provenance
 from smfbench.estimators.told import noise_given, ukf_given
 from smfbench.mpc.controllers import Controller, resolve_all
 from smfbench.sim.noise import channel_model
@@ -414,7 +414,9 @@ def finalise(
         "scenes": None if fixed else "scenes.parquet (one drawn scene per trial)",
         "ukf_noise": {cfg.noise.measurement.type: given["ukf"]},
         "ukf_noise_by_controller": {
-            c.name: ukf_given(proc, meas, c.ukf or cfg.ukf) for c in ctrls if c.estimator == "ukf"
+            c.name: ukf_given(proc, meas, c.ukf or cfg.ukf)
+            for c in ctrls
+            if not is_set(c.estimator)
         },
         "smf_bounds": given["smf"],
         "kl_process": given["kl_process"],

@@ -16,6 +16,7 @@ import numpy as np
 from smfbench.config import NavigationConfig
 from smfbench.mpc.controllers import Controller
 from smfbench.sim.sequences import SequenceSpace, admissible
+from smfbench.store.summary import UNSAFE_OUTCOMES
 
 OPTIMIZERS = ("cma", "random")
 SPECS = ("clear", "clear_and_goal")
@@ -73,7 +74,7 @@ class Evaluation:
     @property
     def collided(self) -> bool:
         """A collision or an exit somewhere in the episode."""
-        return self.outcome in ("collision", "out_of_bounds")
+        return self.outcome in UNSAFE_OUTCOMES
 
     @property
     def violated_before_lapse(self) -> bool:
