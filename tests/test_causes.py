@@ -322,9 +322,9 @@ def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, 
     import shutil
 
     from smfbench.figures.heatmaps import _causes
-    from smfbench.report.data import Loaded, load_navigation
     from smfbench.report.map_sections import MapCell, MapData, map_causes_section
     from smfbench.report.narrative import causes_bullet
+    from smfbench.store.loading import Loaded, load_navigation
     from smfbench.studies.replay import write_causes
 
     root = tmp_path / "results"

@@ -145,7 +145,7 @@ def test_certified_frontier_end_to_end_resumed_after_an_interrupt_equals_a_strai
     for p in spec["points"]:  # stopped at a block end or not tested
         assert p["trials"] % d["block"] == 0 and p["trials"] <= d["cap"]
     # block b of every point is the same trials: the same trial index has the same seed
-    from smfbench.report.data import load_certified
+    from smfbench.store.loading import load_certified
 
     c = load_certified(straight)
     seeds = c.trials.groupby("trial")["seed"].nunique()
@@ -237,7 +237,7 @@ def test_certified_frontier_end_to_end_resumed_after_an_interrupt_equals_a_strai
 def _synthetic_certified():
     """One setting: `a` certified at scale 2 (350 trials) then exceeding at 1; `b` open at the
     cap at scale 2 with one collision, scale 1 not tested; `a` confirmed on 299 trials."""
-    from smfbench.report.data import CertifiedData, NavStudy
+    from smfbench.store.loading import CertifiedData, NavStudy
 
     design = {"budget": 0.01, "alpha": 0.05, "cap": 600, "block": 50}
     design.update(order_trials=50, confirm_trials=299)

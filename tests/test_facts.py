@@ -173,8 +173,8 @@ def test_smf_type_controllers_differ_from_the_papers_smf_only_in_the_filters_par
 
 
 def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries(tmp_path):
-    from smfbench.report.data import FilterStudy
     from smfbench.report.findings import outlier_twins, set_filters
+    from smfbench.store.loading import FilterStudy
 
     smf = {"representation": "ellipsoid", "outliers": "reset"}
     filters = [

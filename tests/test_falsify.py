@@ -316,8 +316,8 @@ def test_the_report_tables_count_what_the_searches_found(tmp_path):
 
 
 def test_a_collision_while_certified_is_a_failed_proof_only_for_a_guaranteed_set():
-    from smfbench.report.data import FalsifyData
     from smfbench.report.falsify_sections import rates_section, worst_case_finding
+    from smfbench.store.loading import FalsifyData
 
     rows = []
     for ctrl in ("mine_smf", "mine_ukf"):

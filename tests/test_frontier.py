@@ -17,7 +17,6 @@ from smfbench.analysis.frontier import choose_scale
 from smfbench.cli import app
 from smfbench.config import load_navigation
 from smfbench.mpc.controllers import resolve_all
-from smfbench.report.data import MapCell, MapData, NavStudy, load_map
 from smfbench.report.frontier import (
     at_budget,
     budget_verdicts,
@@ -26,6 +25,7 @@ from smfbench.report.frontier import (
     set_minus_covariance,
     with_guarantee,
 )
+from smfbench.store.loading import MapCell, MapData, NavStudy, load_map
 from smfbench.store.stats import mcnemar_exact
 
 from conftest import CONFIGS, ROOT, study_trials
@@ -122,7 +122,7 @@ def margins_normals(pb, x_nom, obs):
 
 def test_the_report_names_every_controller_off_scale_1_and_marks_a_given_up_guarantee():
     from smfbench.report.contents import build
-    from smfbench.report.data import Loaded
+    from smfbench.store.loading import Loaded
 
     entries = [
         {"name": "smf_mpc", "margin": "support", "safety": "none", "margin_scale": 0.5},

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from smfbench.cli import app
 from smfbench.errors import ResultsError
 from smfbench.names import MAX_LENGTH, unsafe_reason
-from smfbench.report.data import load_map, load_sweep
+from smfbench.store.loading import load_map, load_sweep
 from smfbench.studies.axes import grid_points, parse_grid
 
 from conftest import CONFIGS, ROOT

@@ -209,9 +209,12 @@ def test_the_package_has_no_import_circle():
     assert not found, "import circles:\n" + _describe(found)
 
 
-def test_report_data_imports_nothing_else_of_the_report_package():
+def test_the_store_knows_nothing_of_studies_analysis_report_figures():
     g = import_graph()
-    assert not {m for m in g["smfbench.report.data"] if m.startswith("smfbench.report")}
+    upper = ("smfbench.studies", "smfbench.analysis", "smfbench.report", "smfbench.figures")
+    for name, deps in g.items():
+        if name.startswith("smfbench.store"):
+            assert not [d for d in deps if d.startswith((*upper, "smfbench.cli"))], name
 
 
 def test_only_the_cli_imports_the_figures():

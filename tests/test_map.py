@@ -17,9 +17,9 @@ import yaml
 from pandas.testing import assert_frame_equal
 
 from smfbench.config import NavigationConfig
-from smfbench.report.data import load_map
 from smfbench.report.map_sections import filter_ratios, paired_cells
 from smfbench.sim.scenes import obstacles_of
+from smfbench.store.loading import load_map
 from smfbench.store.results import TIMING_COLUMNS
 from smfbench.store.stats import holm, mcnemar_exact
 from smfbench.studies.options import RunOptions

@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
-from smfbench.report.data import Loaded, MapCell, MapData, NavStudy
 from smfbench.report.narrative import safety_bullet
 from smfbench.report.safety_sections import pair_rows, safety_rows, safety_sections
+from smfbench.store.loading import Loaded, MapCell, MapData, NavStudy
 
 
 def _study(noise: str, rows: list[tuple]) -> NavStudy:
@@ -143,7 +143,7 @@ def test_the_answer_counts_collisions_before_a_lapse_of_the_filtered_controllers
 
 def test_maps_without_the_filter_have_no_safety_tables():
     """A filter-study map (its cells have no trials) and a map without filtered controllers."""
-    from smfbench.report.data import FilterStudy
+    from smfbench.store.loading import FilterStudy
 
     cell = MapCell("a", 0, 0, "a", 1, FilterStudy(Path("f"), {}, pd.DataFrame()))
     filt = MapData(Path("f"), {"x": {"key": "k"}, "y": {"key": "k"}}, "filter", [cell], "f")
@@ -178,7 +178,8 @@ def _with_process(m: MapData, model: str, outcomes: dict[str, list[str]], lapse=
 
 
 def test_a_motion_map_is_compared_with_its_additive_twin_on_the_same_trials():
-    from smfbench.report.safety_sections import additive_twin, motion_rows
+    from smfbench.report.safety_sections import motion_rows
+    from smfbench.store.pairing import additive_twin
 
     R, C, T = "reached", "collision", "timeout"
     base = _map()
@@ -224,7 +225,7 @@ def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path
 
     from smfbench.config import NavigationConfig
     from smfbench.report.answer import Links, safety_answer
-    from smfbench.report.data import load_navigation
+    from smfbench.store.loading import load_navigation
     from smfbench.studies.options import RunOptions
     from smfbench.studies.runner import run_study
 

@@ -200,8 +200,8 @@ def test_the_stored_maps_tube_table_recounts_from_its_trials_and_causes():
     tube controller against smf_zono_mpc, arrivals and unsafe outcomes counted by hand."""
     import pandas as pd
 
-    from smfbench.report.data import load_map
     from smfbench.report.map_sections import tube_frame
+    from smfbench.store.loading import load_map
 
     from conftest import ROOT
 
@@ -232,19 +232,20 @@ def test_the_tube_frontier_joins_frontier_random_on_the_same_trials():
     import pandas as pd
 
     from smfbench.report import frontier as fr
-    from smfbench.report.data import load_map
+    from smfbench.store import pairing
+    from smfbench.store.loading import load_map, value_label
 
     from conftest import ROOT
 
     a = load_map(ROOT / "results" / "frontier_random")
     b = load_map(ROOT / "results" / "frontier_random_tube")
-    assert fr.same_trials(a, b) and not fr.same_trials(b, a)
-    cells = {(fr.value_label(c.x), float(c.y)): c for c in a.cells}
+    assert pairing.same_trials(a, b) and not pairing.same_trials(b, a)
+    cells = {(value_label(c.x), float(c.y)): c for c in a.cells}
     for c in b.cells:
-        mine = cells[(fr.value_label(c.x), float(c.y))]
+        mine = cells[(value_label(c.x), float(c.y))]
         s_a, s_b = (pd.read_parquet(x.study.path / "scenes.parquet") for x in (mine, c))
         pd.testing.assert_frame_equal(s_a, s_b)
-    joint = fr.at_budget(fr.joined(a, b))
+    joint = fr.at_budget(pairing.joined(a, b))
     for source in (a, b):
         own = fr.at_budget(source)
         cols = ["budget", "setting", "controller", "scale", "arrivals", "collisions"]
@@ -265,13 +266,14 @@ def test_the_guarantee_leaders_are_each_sides_most_arriving_set_based_choice():
     largest among that side's with_guarantee rows, and the discordant counts recount from the
     stored held-out trials (odd indices) of the two chosen points."""
     from smfbench.report import frontier as fr
-    from smfbench.report.data import load_map
+    from smfbench.store import pairing
+    from smfbench.store.loading import load_map
 
     from conftest import ROOT
 
     a = load_map(ROOT / "results" / "frontier_random")
     b = load_map(ROOT / "results" / "frontier_random_tube")
-    m = fr.joined(a, b)
+    m = pairing.joined(a, b)
     kept = fr.with_guarantee(m)
     kept = kept[(kept["budget"] == 0.01) & kept["scale"].notna()]
     df = fr.guarantee_leaders(m, 0.01, b.controllers, a.controllers)

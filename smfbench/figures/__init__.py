@@ -25,7 +25,7 @@ from smfbench.figures.filter import plot_filter
 from smfbench.figures.frontier import plot_frontier
 from smfbench.figures.heatmaps import plot_map
 from smfbench.figures.navigation import plot_navigation
-from smfbench.report.data import load_map
+from smfbench.store.loading import load_map
 from smfbench.store.results import add_checksums, read_json
 
 PLOTTERS: dict[str, Callable[[Path, dict, Path, list[str]], list[Drawn]]] = {

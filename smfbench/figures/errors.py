@@ -26,8 +26,8 @@ from smfbench.figures.common import (
     position_errors,
     state_errors,
 )
-from smfbench.report.data import controller_order
 from smfbench.store.facts import facts_of_meta, set_and_box
+from smfbench.store.loading import controller_order
 from smfbench.store.results import read_parquet
 
 

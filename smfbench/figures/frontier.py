@@ -14,7 +14,6 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
 from smfbench.figures.heatmaps import _annotate  # noqa: E402
-from smfbench.report.data import MapData  # noqa: E402
 from smfbench.report.frontier import (  # noqa: E402
     at_budget,
     budgets,
@@ -23,6 +22,7 @@ from smfbench.report.frontier import (  # noqa: E402
     set_minus_covariance,
     unguarded_below_1,
 )
+from smfbench.store.loading import MapData  # noqa: E402
 
 
 def _file_part(setting: str) -> str:

@@ -13,13 +13,12 @@ from matplotlib.colors import LogNorm, TwoSlopeNorm  # noqa: E402
 from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
 from smfbench.analysis.rates import ALPHA  # noqa: E402
-from smfbench.report.data import MapData, load_map  # noqa: E402
 from smfbench.report.map_sections import (  # noqa: E402
     default_pair,
     filter_ratios,
     paired_cells,
-    value_label,
 )
+from smfbench.store.loading import MapData, load_map, value_label  # noqa: E402
 
 SIG_NOTE = f"* Holm-adjusted p < {ALPHA}"
 
@@ -135,7 +134,7 @@ def _rmse_ratio(m: MapData, out: Path) -> Path:
 def _causes(m: MapData, out: Path) -> Path | None:
     """A heatmap per cause (rows) and controller (columns): the share of each cell's trials
     that failed with that cause; None when no cell has a causes table."""
-    from smfbench.report.causes import load_causes
+    from smfbench.store.loading import load_causes
 
     tables = {(c.iy, c.ix): (c, load_causes(c.study.path)) for c in m.cells}
     found = [t for _, t in tables.values() if t is not None and len(t)]

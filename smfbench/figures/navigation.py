@@ -9,7 +9,7 @@ from smfbench.figures.errors import _fig_cdf_nav, _fig_rmse_grid, _fig_sliding_n
 from smfbench.figures.noise import _fig_noise_pdfs, _model_of
 from smfbench.figures.rates import _fig_success
 from smfbench.figures.trajectories import _fig_inputs, _fig_speed, _fig_trajectories
-from smfbench.report.data import controller_order
+from smfbench.store.loading import controller_order
 from smfbench.store.results import read_parquet
 
 

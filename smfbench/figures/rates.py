@@ -12,7 +12,7 @@ from smfbench.figures.common import (
     _save,
     _scenario,
 )
-from smfbench.report.data import controller_order
+from smfbench.store.loading import controller_order
 from smfbench.store.results import read_parquet
 from smfbench.store.stats import wilson_interval
 

@@ -13,7 +13,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from smfbench.config.presets import PAPER
-from smfbench.report.data import Loaded
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     centre_wins,
@@ -36,8 +35,9 @@ from smfbench.report.findings import (
     zonotope_of,
 )
 from smfbench.report.map_sections import default_pair
-from smfbench.report.safety_sections import process_model
 from smfbench.report.sections import fmt_p
+from smfbench.store.loading import Loaded
+from smfbench.store.pairing import process_model
 
 MAX_BULLETS = 10
 

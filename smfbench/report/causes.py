@@ -1,21 +1,10 @@
-"""The stored causes of failed trials (causes.parquet, `smfbench causes`): loading and tables."""
+"""The table of the stored causes of failed trials (causes.parquet, `smfbench causes`)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import pandas as pd
 
 from smfbench.report.sections import Section
-from smfbench.store.results import read_parquet
-
-CAUSES_FILE = "causes.parquet"
-
-
-def load_causes(study_dir: Path) -> pd.DataFrame | None:
-    """A study's causes table, or None when it has none."""
-    path = Path(study_dir) / CAUSES_FILE
-    return read_parquet(path) if path.exists() else None
 
 
 def _cell(k: int, failed: int) -> str:

@@ -25,8 +25,8 @@ from smfbench.analysis.certify import (
     rate_text,
     trials_needed,
 )
-from smfbench.report.data import CertifiedData
 from smfbench.report.sections import BEST_CELLS, Section, success_cell, table
+from smfbench.store.loading import CertifiedData
 
 DECISION_TEXT = {
     CERTIFIED: "certified",

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 from smfbench.report.certified import certified_sections
-from smfbench.report.data import Loaded
 from smfbench.report.falsify_sections import falsify_sections
-from smfbench.report.frontier import frontier_sections, joint_sections, same_trials
+from smfbench.report.frontier import frontier_sections, joint_sections
 from smfbench.report.map_sections import map_sections
 from smfbench.report.safety_sections import safety_sections
 from smfbench.report.sections import (
@@ -22,6 +21,8 @@ from smfbench.report.sections import (
     success_section,
     sweep_sections,
 )
+from smfbench.store.loading import Loaded
+from smfbench.store.pairing import same_trials
 
 
 def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str, list[Section]]]:

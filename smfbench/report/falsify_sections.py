@@ -18,8 +18,8 @@ from smfbench.analysis.falsify import (
     falsification_rates,
     monte_carlo_rates,
 )
-from smfbench.report.data import FalsifyData, Loaded, load_falsify
 from smfbench.report.sections import Section, fmt_p, table
+from smfbench.store.loading import FalsifyData, Loaded, load_falsify
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:

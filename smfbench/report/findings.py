@@ -16,12 +16,18 @@ from smfbench.analysis.safety import safety_totals
 from smfbench.config.presets import PAPER
 from smfbench.config.schema import SMFParams
 from smfbench.estimators.registry import is_set
-from smfbench.report.causes import load_causes
-from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
 from smfbench.report.safety_sections import safety_rows
-from smfbench.report.sections import controller_rate
+from smfbench.report.sections import FILTERS, controller_rate
 from smfbench.sets import Box, Ellipsoid, Zonotope
 from smfbench.store.facts import ControllerFacts, controller_facts, variants
+from smfbench.store.loading import (
+    CertifiedData,
+    FilterStudy,
+    Loaded,
+    MapData,
+    NavStudy,
+    load_causes,
+)
 from smfbench.store.stats import holm
 
 SET_TYPES = (Ellipsoid.kind, Zonotope.kind, Box.kind)

@@ -26,8 +26,6 @@ from smfbench.analysis import frontier as analysis
 from smfbench.analysis.certify import cp_upper, pct, rate_text, trials_needed
 from smfbench.analysis.frontier import VERDICT_COLUMNS, ranked_held_out
 from smfbench.analysis.rates import ALPHA
-from smfbench.report.data import MapData
-from smfbench.report.map_sections import value_label
 from smfbench.report.sections import (
     BEST_CELLS,
     SET_MARGINS,
@@ -38,6 +36,8 @@ from smfbench.report.sections import (
     success_cell,
     table,
 )
+from smfbench.store.loading import MapData, value_label
+from smfbench.store.pairing import joined
 
 COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
 
@@ -398,57 +398,6 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     if need is not None:
         text += f" ({need:,} collision-free trials would bound it at {pct(budget)})"
     return text + "."
-
-
-def _cell_key(c) -> tuple[str, float]:
-    return (value_label(c.x), float(c.y))
-
-
-def same_trials(a: MapData, b: MapData) -> bool:
-    """Whether frontier b ran other controllers on a's trials: the same config file and x
-    axis, b's settings and scales among a's with the same seed and trial count, and no
-    controller in both (trial i is then the same scene and noise in both)."""
-    if not (a.is_frontier and b.is_frontier) or a.path == b.path:
-        return False
-    if a.spec.get("config_path") != b.spec.get("config_path") or a.spec["x"] != b.spec["x"]:
-        return False
-    if set(a.controllers) & set(b.controllers):
-        return False
-    cells = {_cell_key(c): c for c in a.cells}
-    for c in b.cells:
-        mine = cells.get(_cell_key(c))
-        if mine is None:
-            return False
-        ca, cb = (x.study.meta.get("config", {}) for x in (mine, c))
-        if (ca.get("seed"), ca.get("trials")) != (cb.get("seed"), cb.get("trials")):
-            return False
-    return True
-
-
-def joined(a: MapData, b: MapData) -> MapData:
-    """Frontier a with b's controllers added to the cells both have (same_trials): one frame of
-    trials per cell, the controllers' entries and facts of both."""
-    from dataclasses import replace
-
-    extra = {_cell_key(c): c for c in b.cells}
-    cells = []
-    for c in a.cells:
-        o = extra.get(_cell_key(c))
-        if o is None:
-            cells.append(c)
-            continue
-        meta = dict(c.study.meta)
-        for key in ("controllers", "controller_facts"):
-            meta[key] = list(c.study.meta.get(key) or []) + list(o.study.meta.get(key) or [])
-        study = replace(
-            c.study,
-            meta=meta,
-            trials=pd.concat([c.study.trials, o.study.trials], ignore_index=True),
-            controllers=[*c.study.controllers, *o.study.controllers],
-        )
-        cells.append(replace(c, study=study))
-    label = f"{a.label} with {b.label}'s controllers (the same trials)"
-    return replace(a, cells=cells, label=label)
 
 
 def joint_sections(a: MapData, b: MapData) -> list[Section]:

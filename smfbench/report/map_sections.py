@@ -3,22 +3,15 @@
 from __future__ import annotations
 
 import pandas as pd
-import yaml
 
 from smfbench.analysis import maps
 from smfbench.analysis.maps import STATES
 from smfbench.analysis.rates import ALPHA, rate
 from smfbench.errors import ResultsError
-from smfbench.report.data import FILTERS, MapCell, MapData
-from smfbench.report.sections import P_CELLS, Cell, Section, fmt_p, success_cell, table
+from smfbench.report.sections import FILTERS, P_CELLS, Cell, Section, fmt_p, success_cell, table
 from smfbench.store.facts import set_and_box
+from smfbench.store.loading import MapCell, MapData, value_label
 from smfbench.store.results import read_parquet
-
-
-def value_label(v: object) -> str:
-    """An axis value as a short string (`[0.1,0.1,0.05,0.1]`, `uniform`, `0.05`)."""
-    text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
-    return text.replace(" ", "")
 
 
 def _short(key: str) -> str:
@@ -205,7 +198,7 @@ def tube_frame(m: MapData) -> pd.DataFrame:
     filter is given), with each cell's causes where stored."""
     from smfbench.analysis.safety import is_bounded
     from smfbench.analysis.tube import tube_rows
-    from smfbench.report.causes import load_causes
+    from smfbench.store.loading import load_causes
 
     cells = [
         {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": load_causes(c.study.path)}
@@ -249,7 +242,8 @@ def tube_section(m: MapData) -> Section | None:
 
 def map_causes_section(m: MapData) -> Section | None:
     """Per cell and controller: the causes of the failed trials (cells with causes.parquet)."""
-    from smfbench.report.causes import causes_section, load_causes
+    from smfbench.report.causes import causes_section
+    from smfbench.store.loading import load_causes
 
     labelled = [(_labels(m, c), load_causes(c.study.path)) for c in m.cells]
     return causes_section(

@@ -11,7 +11,6 @@ from collections.abc import Callable, Iterable
 
 from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.config.presets import PAPER
-from smfbench.report.data import Loaded, NavStudy
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     centre_wins,
@@ -38,6 +37,7 @@ from smfbench.report.findings import (
 )
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
 from smfbench.report.sections import all_controllers, fmt_p, success_rates
+from smfbench.store.loading import Loaded, NavStudy
 from smfbench.store.stats import pearson_or_none
 
 
@@ -398,10 +398,11 @@ def frontier_bullet(loaded: Loaded) -> str | None:
 
 
 def joint_frontier_bullet(loaded: Loaded) -> str | None:
-    """Per pair of frontiers on the same trials (report.frontier.same_trials) and budget: per
+    """Per pair of frontiers on the same trials (store.pairing.same_trials) and budget: per
     setting, the added frontier's best set-based controller keeping its guarantee against the
     first frontier's, which arrives more and whether significantly."""
-    from smfbench.report.frontier import budgets, guarantee_leaders, joined, same_trials
+    from smfbench.report.frontier import budgets, guarantee_leaders
+    from smfbench.store.pairing import joined, same_trials
 
     maps = [m for m in loaded.map_data() if m.is_frontier]
     parts = []

@@ -36,7 +36,7 @@ def answer_body(loaded, report_text: str, target: str) -> str:
 
 def generated(readme: Path, root: Path) -> tuple[str, str]:
     """(REPORT.md text, README answer body) from the studies stored under root."""
-    from smfbench.report.data import load
+    from smfbench.store.loading import load
 
     loaded = load([], Path(root))
     report_text = report_document(loaded)

@@ -16,8 +16,8 @@ from rich.text import Text
 
 from smfbench.errors import ResultsError
 from smfbench.report.contents import build
-from smfbench.report.data import STATE_LABELS, Loaded, load
 from smfbench.report.sections import (
+    STATE_LABELS,
     Section,
     _fmt,
     _nan_to_none,
@@ -25,6 +25,7 @@ from smfbench.report.sections import (
     errored_line,
     success_cell,
 )
+from smfbench.store.loading import Loaded, load
 
 FORMATS = ("table", "markdown", "csv", "json")
 

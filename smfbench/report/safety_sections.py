@@ -18,9 +18,10 @@ from smfbench.analysis.safety import (
     is_bounded,
     safety_summary,
 )
-from smfbench.report.data import MapCell, MapData
 from smfbench.report.map_sections import axes_cells
 from smfbench.report.sections import Section, fmt_p, table
+from smfbench.store.loading import MapCell, MapData
+from smfbench.store.pairing import additive_twin
 
 
 def filter_pairs(m: MapData) -> list[tuple[str, str | None]]:
@@ -59,43 +60,6 @@ def pair_rows(m: MapData) -> pd.DataFrame:
             with_holm(df, "p_reached", "p_reached_holm"), "p_collisions", "p_collisions_holm"
         )
     return df
-
-
-def process_model(m: MapData) -> str:
-    """The process model of a map's cells (noise.process.model; `additive` where not stored)."""
-    for c in m.cells:
-        noise = c.study.meta.get("config", {}).get("noise", {})
-        return str(noise.get("process", {}).get("model", "additive"))
-    return "additive"
-
-
-def _without_process_model(config: dict) -> dict:
-    """A cell's config with the process model and its eps bounds left out."""
-    noise = dict(config.get("noise", {}))
-    noise["process"] = {
-        k: v for k, v in noise.get("process", {}).items() if k not in ("model", "motion_bound")
-    }
-    return {**config, "noise": noise}
-
-
-def additive_twin(m: MapData, maps: list[MapData]) -> MapData | None:
-    """For a map under `motion`, the stored map that differs from it in the process model only
-    (the same axes, every cell's config the same but noise.process.model and motion_bound), so
-    that trial i of a cell has the same scene and measurement noise in both; else None."""
-    if process_model(m) != "motion":
-        return None
-    mine = {c.name: _without_process_model(c.study.meta.get("config", {})) for c in m.cells}
-    for other in maps:
-        if other is m or other.is_frontier or process_model(other) != "additive":
-            continue
-        if (other.spec["x"], other.spec["y"]) != (m.spec["x"], m.spec["y"]):
-            continue
-        theirs = {
-            c.name: _without_process_model(c.study.meta.get("config", {})) for c in other.cells
-        }
-        if theirs == mine:
-            return other
-    return None
 
 
 def motion_rows(m: MapData, twin: MapData) -> pd.DataFrame:

@@ -21,10 +21,19 @@ from smfbench.analysis.rates import (
     verdict,
     with_holm,
 )
-from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.config.schema import DEFAULT_FILTERS
+from smfbench.store.loading import FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
 from smfbench.store.stats import mean_ci
 
+STATE_LABELS = {
+    "rmse_px": "px [m]",
+    "rmse_py": "py [m]",
+    "rmse_theta": "theta [rad]",
+    "rmse_v": "v [m/s]",
+    "rmse_pos": "pos [m]",
+}
+FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 

@@ -289,7 +289,8 @@ CAUSE_TRIALS = 2  # failed trials per study whose stored cause is re-derived (at
 def _plan_causes(folder: Path, k: int) -> Rerun | None:
     """Re-derive the stored causes of the k failed trials of causes.parquet that end soonest
     (the cheapest replays; ties by controller and trial)."""
-    from smfbench.studies.replay import CAUSES_FILE, cause_task
+    from smfbench.store.loading import CAUSES_FILE
+    from smfbench.studies.replay import cause_task
 
     path = folder / CAUSES_FILE
     if k == 0 or not path.exists():

@@ -15,10 +15,9 @@ import numpy as np
 from smfbench.config import NavigationConfig
 from smfbench.errors import ResultsError
 from smfbench.estimators import registry
+from smfbench.store.loading import CAUSES_FILE
 from smfbench.studies.causes import Cause, trial_cause
 from smfbench.studies.diagnostics import StepProbe
-
-CAUSES_FILE = "causes.parquet"
 
 
 @dataclass

@@ -1,5 +1,5 @@
-"""Loading and validating the study folders a report covers (meta.json, parquet, sweep.json,
-map.json)."""
+"""Loading and validating stored study folders (meta.json, parquet, sweep.json, map.json,
+certify.json, causes.parquet): what the analysis, the report and the figures read."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
+import yaml
 
-from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.errors import ResultsError
 from smfbench.names import unsafe_reason
 from smfbench.store.facts import ControllerFacts, facts_of_meta
@@ -18,16 +18,10 @@ from smfbench.store.results import read_json, read_parquet
 
 RESULTS_ROOT = Path("results")
 
-STATE_LABELS = {
-    "rmse_px": "px [m]",
-    "rmse_py": "py [m]",
-    "rmse_theta": "theta [rad]",
-    "rmse_v": "v [m/s]",
-    "rmse_pos": "pos [m]",
-}
-FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
+STATE_COLUMNS = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v", "rmse_pos")  # a filter summary's
 NAV_REQUIRED = ("controller", "trial", "success", "outcome")
-FILTER_REQUIRED = ("filter", "noise", "n", *STATE_LABELS)
+FILTER_REQUIRED = ("filter", "noise", "n", *STATE_COLUMNS)
+CAUSES_FILE = "causes.parquet"  # the causes of a study's failed trials (`smfbench causes`)
 
 
 @dataclass
@@ -82,6 +76,12 @@ class Sweep:
     keys: list[str]
     points: list[SweepPoint]
     label: str = ""
+
+
+def load_causes(study_dir: Path) -> pd.DataFrame | None:
+    """A study's causes table, or None when it has none."""
+    path = Path(study_dir) / CAUSES_FILE
+    return read_parquet(path) if path.exists() else None
 
 
 def _read_meta(folder: Path) -> dict:
@@ -252,6 +252,12 @@ def load_certified(folder: Path) -> CertifiedData:
         if ix not in confirm:
             confirm[ix] = load_navigation(folder / "confirm" / sub)
     return CertifiedData(folder, spec, trials, confirm, folder.name)
+
+
+def value_label(v: object) -> str:
+    """An axis value as a short string (`[0.1,0.1,0.05,0.1]`, `uniform`, `0.05`)."""
+    text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+    return text.replace(" ", "")
 
 
 @dataclass
