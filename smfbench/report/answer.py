@@ -174,11 +174,11 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
         f"SMF-type controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
         f"significantly better in {len(found.wins)} and worse in {found.losses}."
     )
-    safer = [t for t in found.wins if t.what == "fewer collisions"]
+    safer = [t for t in found.wins.itertuples() if t.what == "fewer collisions"]
     if safer:
         t = min(safer, key=lambda t: (t.p_holm, t.label))
-        _, col_smf, n = counts(t.study, t.controller)
-        _, col_ukf, _ = counts(t.study, PAPER.ukf)
+        _, col_smf, n = counts(found.studies[t.label], t.controller)
+        _, col_ukf, _ = counts(found.studies[t.label], PAPER.ukf)
         text += (
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
             f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."

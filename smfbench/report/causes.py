@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from smfbench.analysis.summaries import cause_shares
 from smfbench.report.sections import Section
 
 
@@ -20,32 +21,20 @@ def causes_section(
     if not parts:
         return None
     causes = sorted({str(v) for _, c in parts for v in c["cause"]})
-    rows, data = [], []
+    rows, frames = [], []
     for lab, c in parts:
-        for ctrl in dict.fromkeys(c["controller"]):
-            grp = c[c["controller"] == ctrl]
-            failed = len(grp)
-            vc = grp["cause"].value_counts()
-            rows.append(
-                [*lab, str(ctrl), str(failed), *(_cell(int(vc.get(x, 0)), failed) for x in causes)]
-            )
-            for x in causes:
-                k = int(vc.get(x, 0))
-                data.append(
-                    {
-                        **dict(zip(label_cols, lab, strict=True)),
-                        "controller": ctrl,
-                        "failed": failed,
-                        "cause": x,
-                        "count": k,
-                        "share": k / failed,
-                    }
-                )
+        shares = cause_shares(c, causes)
+        for ctrl, g in shares.groupby("controller", sort=False):
+            failed = int(g["failed"].iloc[0])
+            rows.append([*lab, str(ctrl), str(failed), *(_cell(k, failed) for k in g["count"])])
+        frames.append(shares.assign(**dict(zip(label_cols, lab, strict=True))))
+    data = pd.concat(frames, ignore_index=True)
+    data = data[[*label_cols, *data.columns[: -len(label_cols)]]]
     return Section(
         name,
         title,
         [*label_cols, "controller", "failed", *causes],
         rows,
-        pd.DataFrame(data),
+        data,
         left=len(label_cols) + 1,
     )

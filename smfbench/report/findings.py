@@ -3,7 +3,6 @@ studies a finding speaks about and one wording per finding, every figure compute
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import pandas as pd
@@ -11,13 +10,15 @@ import pandas as pd
 from smfbench.analysis.causes import failures
 from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
 from smfbench.analysis.certify import CERTIFIED, EXCEEDS
-from smfbench.analysis.rates import ALPHA, Paired, paired
+from smfbench.analysis.payoff import payoff_tests, significant
+from smfbench.analysis.rates import Paired, paired
 from smfbench.analysis.safety import safety_totals
+from smfbench.analysis.summaries import controller_rate
 from smfbench.config.presets import PAPER
 from smfbench.config.schema import SMFParams
 from smfbench.estimators.registry import is_set
 from smfbench.report.safety_sections import safety_rows
-from smfbench.report.sections import FILTERS, controller_rate
+from smfbench.report.sections import FILTERS
 from smfbench.sets import Box, Ellipsoid, Zonotope
 from smfbench.store.facts import ControllerFacts, controller_facts, variants
 from smfbench.store.loading import (
@@ -28,7 +29,6 @@ from smfbench.store.loading import (
     NavStudy,
     load_causes,
 )
-from smfbench.store.stats import holm
 
 SET_TYPES = (Ellipsoid.kind, Zonotope.kind, Box.kind)
 FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
@@ -68,12 +68,12 @@ def counts(study: NavStudy, name: str) -> tuple[int, int, int]:
 
 
 def success_rate(study: NavStudy, name: str) -> float:
-    return controller_rate(study, name).rate
+    return controller_rate(study.trials, name).rate
 
 
 def rate_ci(study: NavStudy, name: str) -> str:
     """`78% (69-85%)`: a controller's success rate with its Wilson 95% interval."""
-    k, n, lo, hi = controller_rate(study, name)
+    k, n, lo, hi = controller_rate(study.trials, name)
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
 
 
@@ -241,28 +241,14 @@ def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
     return out
 
 
-class PayoffTest(NamedTuple):
-    """One paired comparison of an SMF-type controller with UKF-MPC in one setting, its p
-    Holm-adjusted over every such comparison stored."""
-
-    label: str
-    study: NavStudy
-    controller: str
-    what: str  # "fewer collisions" | "more arrivals"
-    a_only: int
-    b_only: int
-    p_value: float
-    smf_better: bool
-    p_holm: float = math.nan
-
-
 class Payoff(NamedTuple):
-    """Every payoff test, those where the SMF-type controller is significantly better, and how
-    many favour UKF-MPC significantly."""
+    """Every payoff test (analysis.payoff.payoff_tests), those where the SMF-type controller is
+    significantly better, how many favour UKF-MPC significantly, and each setting's study."""
 
-    tests: list[PayoffTest]
-    wins: list[PayoffTest]
+    tests: pd.DataFrame
+    wins: pd.DataFrame
     losses: int
+    studies: dict[str, NavStudy]
 
 
 def payoff(loaded: Loaded) -> Payoff | None:
@@ -274,27 +260,15 @@ def payoff(loaded: Loaded) -> Payoff | None:
     for m in loaded.map_data():
         if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
             settings += [c.study for c in m.cells]
-    tests = []
-    for s in settings:
-        if PAPER.ukf not in s.controllers:
-            continue
-        for c in (c for c in smf_type(s) if c in s.controllers):
-            for what, flag, good in (
-                ("fewer collisions", "collision", False),
-                ("more arrivals", "success", True),
-            ):
-                t = paired_on(s, c, PAPER.ukf, flag)
-                smf_better = (t.a_only > t.b_only) if good else (t.a_only < t.b_only)
-                tests.append(
-                    PayoffTest(label(s), s, c, what, t.a_only, t.b_only, t.p_value, smf_better)
-                )
-    if not tests:
+    studies = {label(s): s for s in settings}
+    tests = payoff_tests(
+        [(k, s.trials, [c for c in smf_type(s) if c in s.controllers]) for k, s in studies.items()],
+        PAPER.ukf,
+    )
+    if tests.empty:
         return None
-    adj = holm([t.p_value for t in tests])
-    tests = [t._replace(p_holm=float(q)) for t, q in zip(tests, adj, strict=True)]
-    wins = [t for t in tests if t.smf_better and t.p_holm < ALPHA]
-    losses = sum(1 for t in tests if not t.smf_better and t.p_holm < ALPHA)
-    return Payoff(tests, wins, losses)
+    losses = len(significant(tests, better=False))
+    return Payoff(tests, significant(tests, better=True), losses, studies)
 
 
 class CertifiedSetting(NamedTuple):

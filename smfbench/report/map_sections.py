@@ -6,7 +6,7 @@ import pandas as pd
 
 from smfbench.analysis import maps
 from smfbench.analysis.maps import STATES
-from smfbench.analysis.rates import ALPHA, rate
+from smfbench.analysis.rates import ALPHA, rates
 from smfbench.errors import ResultsError
 from smfbench.report.sections import FILTERS, P_CELLS, Cell, Section, fmt_p, success_cell, table
 from smfbench.store.facts import set_and_box
@@ -30,41 +30,36 @@ def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
     ]
 
 
-def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
-    """A per-cell, per-controller rate (Wilson 95%) of trials where mask(trials) holds."""
+def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
+    """A per-cell, per-controller rate (Wilson 95%) of the trials `flag` holds for."""
     ctrls = m.controllers
-    rows, data = [], []
+    rows, frames = [], []
     for c in m.cells:
-        row = _labels(m, c)
-        for ctrl in ctrls:
-            grp = c.study.trials[c.study.trials["controller"] == ctrl]
-            if grp.empty:
-                row.append("-")
-                continue
-            k, n, lo, hi = rate(mask(grp))
-            row.append(success_cell(k, n, lo, hi))
-            data.append(
-                {
-                    "x": c.x,
-                    "y": c.y,
-                    "cell": c.name,
-                    "controller": ctrl,
-                    "n": n,
-                    "count": k,
-                    "rate": k / n,
-                    "ci_lo": lo,
-                    "ci_hi": hi,
-                }
-            )
-        rows.append(row)
+        df = rates(c.study.trials, flag).set_index("controller", drop=False)
+        df = df.loc[[k for k in ctrls if k in df.index]]
+        cells = {
+            r.controller: success_cell(r.count, r.n, r.ci_lo, r.ci_hi) for r in df.itertuples()
+        }
+        rows.append([*_labels(m, c), *(cells.get(k, "-") for k in ctrls)])
+        frames.append(df.reset_index(drop=True).assign(x=[c.x] * len(df), y=[c.y] * len(df)))
+        frames[-1]["cell"] = c.name
+    data = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if len(data):
+        data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
     return Section(
         f"map_{name}",
         f"Map {m.label}: {what} per cell and controller (Wilson 95% interval)",
         [_short(m.x_key), _short(m.y_key), *ctrls],
         rows,
-        pd.DataFrame(data),
+        data,
         left=2,
     )
+
+
+def in_cell(c: MapCell, df: pd.DataFrame) -> pd.DataFrame:
+    """df with the cell's x, y and name as its first columns."""
+    lead = pd.DataFrame({"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name}, df.index)
+    return pd.concat([lead, df], axis=1)
 
 
 def default_pair(m: MapData) -> tuple[str, str]:
@@ -171,8 +166,8 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
         return [_filter_section(m)]
     pair = pair or default_pair(m)
     sections = [
-        _rate_section(m, "success", "success rate", lambda g: g["success"].astype(bool)),
-        _rate_section(m, "collision", "collision rate", lambda g: g["outcome"] == "collision"),
+        _rate_section(m, "success", "success rate", "success"),
+        _rate_section(m, "collision", "collision rate", "collision"),
         _paired_section(m, pair),
     ]
     tube = tube_section(m)

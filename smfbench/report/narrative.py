@@ -350,7 +350,7 @@ def payoff_bullet(loaded: Loaded) -> str | None:
     wins = [
         f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
         f"UKF-MPC {t.b_only}, Holm p = {fmt_p(t.p_holm)})"
-        for t in found.wins
+        for t in found.wins.itertuples()
     ]
     head = (
         f"- *Where set-membership pays off* ({len(tests)} paired comparisons of an SMF-type "

@@ -18,7 +18,7 @@ from smfbench.analysis.safety import (
     is_bounded,
     safety_summary,
 )
-from smfbench.report.map_sections import axes_cells
+from smfbench.report.map_sections import axes_cells, in_cell
 from smfbench.report.sections import Section, fmt_p, table
 from smfbench.store.loading import MapCell, MapData
 from smfbench.store.pairing import additive_twin
@@ -33,9 +33,9 @@ def filter_pairs(m: MapData) -> list[tuple[str, str | None]]:
 
 def _in_cell(c: MapCell, df: pd.DataFrame) -> pd.DataFrame:
     """df with the cell's x, y, name and boundedness as its first columns."""
-    lead = pd.DataFrame({"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name}, df.index)
-    lead["bounded"] = is_bounded(c.study.meta.get("config", {}))
-    return pd.concat([lead, df], axis=1)
+    out = in_cell(c, df)
+    out.insert(3, "bounded", is_bounded(c.study.meta.get("config", {})))
+    return out
 
 
 def _per_cell(m: MapData, frame_of) -> pd.DataFrame:

@@ -16,15 +16,22 @@ from smfbench.analysis.rates import (
     PAIR_COLUMNS,
     Rate,
     all_pairs,
-    count_rate,
     rate_correlation,
     verdict,
     with_holm,
 )
+from smfbench.analysis.summaries import (
+    RATE_COLUMNS,
+    column_means,
+    column_means_ci,
+    controller_rate,
+    controller_rates,
+    errored,
+    outcome_counts,
+)
 from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.store.loading import FilterStudy, Loaded, NavStudy, Sweep
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import mean_ci
 
 STATE_LABELS = {
     "rmse_px": "px [m]",
@@ -96,9 +103,7 @@ def success_cell(successes: int, n: int, lo: float, hi: float, errors: int = 0) 
 
 def errored_trials(study: NavStudy) -> dict[str, int]:
     """Per controller with any: how many of the study's trials ended with outcome `error`."""
-    t = study.trials
-    counts = t.loc[t["outcome"] == "error", "controller"].value_counts()
-    return {str(c): int(k) for c, k in counts.items()}
+    return errored(study.trials)
 
 
 def errored_line(loaded: Loaded) -> str | None:
@@ -195,52 +200,25 @@ def _fmt_r(r: float | None) -> str:
     return NA_PEARSON if r is None else f"{r:+.3f}"
 
 
-def _mean_ci(values) -> tuple[float, float, float, int]:
-    """(mean, lo, hi, n) of the non-NaN values; NaNs if there are none."""
-    v = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)
-    n = int(np.count_nonzero(~np.isnan(v)))
-    if n == 0:
-        return math.nan, math.nan, math.nan, 0
-    m, lo, hi = mean_ci(v)
-    return m, lo, hi, n
-
-
 def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     if m != m:
         return "-"
     return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
 
 
-def controller_rate(study: NavStudy, name: str) -> Rate:
-    """One controller's successes of its trials, with the Wilson 95% interval."""
-    ran = study.trials["controller"] == name
-    return count_rate(study.trials.loc[ran, "success"].sum(), ran.sum())
-
-
 def success_rates(study: NavStudy) -> dict[str, Rate]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
-    return {name: controller_rate(study, name) for name in study.controllers}
+    return {name: controller_rate(study.trials, name) for name in study.controllers}
 
 
-def _rate_record(study: NavStudy, name: str) -> dict:
-    """n, successes, success rate, its Wilson interval and errored trials of one controller."""
-    k, n, lo, hi = success_rates(study)[name]
-    rate = k / n if n else math.nan
-    errors = errored_trials(study).get(name, 0)
-    return {
-        "n": n,
-        "successes": k,
-        "success_rate": rate,
-        "ci_lo": lo,
-        "ci_hi": hi,
-        "errors": errors,
-    }
+def _rates(study: NavStudy) -> pd.DataFrame:
+    """analysis.summaries.controller_rates of the study, indexed by controller."""
+    return controller_rates(study.trials, study.controllers).set_index("controller", drop=False)
 
 
-def _rate_cell(study: NavStudy, name: str) -> str:
-    """The success cell of one controller in one study, with its error marker."""
-    k, n, lo, hi = success_rates(study)[name]
-    return success_cell(k, n, lo, hi, errored_trials(study).get(name, 0))
+def _rate_cell(r) -> str:
+    """The success cell of one controller_rates row, with its error marker."""
+    return success_cell(r.successes, r.n, r.ci_lo, r.ci_hi, r.errors)
 
 
 def all_controllers(studies: list[NavStudy]) -> list[str]:
@@ -253,38 +231,43 @@ def all_controllers(studies: list[NavStudy]) -> list[str]:
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
     ctrls = all_controllers(studies)
-    rates = {s.label: success_rates(s) for s in studies}
-    rows, data = [], []
-    for c in ctrls:
-        row = [c]
-        for s in studies:
-            if c in rates[s.label]:
-                row.append(_rate_cell(s, c))
-                data.append({"scenario": s.label, "controller": c, **_rate_record(s, c)})
-            else:
-                row.append("-")
-        rows.append(row)
+    rates = {s.label: _rates(s) for s in studies}
+    rows = [
+        [c, *(_rate_cell(rates[s.label].loc[c]) if c in s.controllers else "-" for s in studies)]
+        for c in ctrls
+    ]
+    data = [
+        rates[s.label].loc[[c]].assign(scenario=s.label)
+        for c in ctrls
+        for s in studies
+        if c in s.controllers
+    ]
     return Section(
         "success",
         "Success rate per controller and scenario (Wilson 95% interval)",
         ["controller", *(s.label for s in studies)],
         rows,
-        pd.DataFrame(data),
+        _concat(data, ["scenario", *RATE_COLUMNS]),
     )
+
+
+def _concat(frames: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+    """The frames one below the other in `columns`' order (an empty frame when there are none)."""
+    return pd.concat(frames, ignore_index=True)[columns] if frames else pd.DataFrame()
+
+
+def _per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
+    """frame_of(trials, controllers) of every study, its label as the first column."""
+    frames = [frame_of(s.trials, s.controllers).assign(scenario=s.label) for s in studies]
+    return _concat(frames, ["scenario", *frames[0].columns[:-1]]) if frames else pd.DataFrame()
 
 
 def outcome_section(studies: list[NavStudy]) -> Section:
     """Outcome counts per scenario and controller."""
-    data = []
-    for s in studies:
-        for c in s.controllers:
-            grp = s.trials[s.trials["controller"] == c]
-            counts = {k: int((grp["outcome"] == k).sum()) for k in OUTCOMES}
-            data.append({"scenario": s.label, "controller": c, "n": len(grp), **counts})
     return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        pd.DataFrame(data),
+        _per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOMES))),
         [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
         + [(header, k) for k, header in OUTCOMES.items()],
         left=2,
@@ -330,51 +313,26 @@ def paired_section(
 
 def rmse_section(studies: list[NavStudy]) -> Section:
     """Estimation RMSE per state, mean over trials with a 95% t-interval."""
-    rows, data = [], []
-    for s in studies:
-        for c in s.controllers:
-            grp = s.trials[s.trials["controller"] == c]
-            row = [s.label, c]
-            for col in STATE_LABELS:
-                m, lo, hi, n = _mean_ci(grp[col]) if col in grp else (math.nan,) * 3 + (0,)
-                row.append(_fmt_ci(m, lo, hi))
-                data.append(
-                    {
-                        "scenario": s.label,
-                        "controller": c,
-                        "state": col[5:],
-                        "mean": m,
-                        "ci_lo": lo,
-                        "ci_hi": hi,
-                        "n": n,
-                    }
-                )
-            rows.append(row)
+    data = _per_study(studies, lambda t, c: column_means_ci(t, c, list(STATE_LABELS)))
+    rows = [
+        [s, c, *(_fmt_ci(r.mean, r.ci_lo, r.ci_hi) for r in g.itertuples())]
+        for (s, c), g in data.groupby(["scenario", "controller"], sort=False)
+    ]
+    if len(data):
+        data = data.assign(state=data.pop("column").str[5:])
+        data = data[["scenario", "controller", "state", "mean", "ci_lo", "ci_hi", "n"]]
     return Section(
         "rmse",
         "Estimation RMSE per state (mean over trials ± 95% t-interval)",
         ["scenario", "controller", *STATE_LABELS.values()],
         rows,
-        pd.DataFrame(data),
+        data,
         left=2,
     )
 
 
 def path_section(studies: list[NavStudy]) -> Section:
     """Path quality: deviation from the reference, time to goal, inputs, clearance."""
-    data = []
-    for s in studies:
-        for c in s.controllers:
-            grp = s.trials[s.trials["controller"] == c]
-            rec = {"scenario": s.label, "controller": c}
-            for col in PATH_METRICS:
-                if col not in grp:
-                    v = math.nan
-                else:
-                    vals = grp.loc[grp["success"], col] if col == "time_to_goal_s" else grp[col]
-                    v = pd.to_numeric(vals, errors="coerce").mean()
-                rec[col] = _nan_to_none(float(v))
-            data.append(rec)
 
     def metric(col: str, scale: float, digits: int) -> Cell:
         return lambda r: _fmt(None if getattr(r, col) is None else getattr(r, col) * scale, digits)
@@ -383,7 +341,7 @@ def path_section(studies: list[NavStudy]) -> Section:
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        pd.DataFrame(data),
+        _per_study(studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))),
         [("scenario", "scenario"), ("controller", "controller")]
         + [(h, metric(col, scale, d)) for col, (h, scale, d) in PATH_METRICS.items()],
         left=2,
@@ -582,17 +540,13 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     short = [k.rsplit(".", 1)[-1] for k in keys]
     rows, data = [], []
     for p in sweep.points:
-        rates = success_rates(p.study)
+        rates = _rates(p.study)
         row = [p.name, *(_cell_value(p.values.get(k)) for k in keys), _fmt(p.study.kl, 3)]
-        for c in ctrls:
-            if c in rates:
-                row.append(_rate_cell(p.study, c))
-                lead = {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
-                lead.update(kl_measurement=p.study.kl, controller=c)
-                data.append({**lead, **_rate_record(p.study, c)})
-            else:
-                row.append("-")
-        rows.append(row)
+        rows.append(row + [_rate_cell(rates.loc[c]) if c in rates.index else "-" for c in ctrls])
+        lead = {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
+        lead["kl_measurement"] = p.study.kl
+        ran = rates.loc[[c for c in ctrls if c in rates.index]]
+        data += [{**lead, **r} for r in ran.to_dict("records")]
     success = Section(
         f"sweep_success[{sweep.label}]",
         f"Sweep {sweep.label}: success rate (Wilson 95% interval) against {', '.join(keys)}",
