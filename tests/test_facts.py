@@ -187,3 +187,11 @@ def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries(tmp_path):
     assert set_filters(study) == ("b", "d", "a")
     assert outlier_twins(study) == [("b", "c")]
     assert set_filters(FilterStudy(tmp_path, {"filters": filters[:3]}, pd.DataFrame())) is None
+
+
+def test_a_controllers_margin_is_a_fact_and_says_where_its_guarantee_rests():
+    facts = controller_facts(_resolved(["smf_mpc", "smf_mpc_safe", "ukf_mpc", "smf_tube_mpc"]))
+    assert [f.margin for f in facts.values()] == ["support", "support", "sigma", "tube"]
+    assert [f.set_based for f in facts.values()] == [True, True, False, True]
+    # behind the safety filter the certificate uses the whole set, not the margin
+    assert [f.rests_on_margin for f in facts.values()] == [True, False, False, True]

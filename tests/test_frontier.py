@@ -22,7 +22,9 @@ from smfbench.report.frontier import (
     budget_verdicts,
     frontier_points,
     frontier_sections,
+    scale_shown,
     set_minus_covariance,
+    summary,
     with_guarantee,
 )
 from smfbench.store.loading import MapCell, MapData, NavStudy, load_map
@@ -244,7 +246,7 @@ def test_the_report_gives_the_held_out_rate_of_the_scale_chosen_on_the_tuning_tr
     m = _synthetic_frontier()
     # smf_like's chosen scale 1 arrives on 10/10 tuning trials but 3/10 held out; the summary,
     # the verdict record and the budget table print the held-out 30%, never the tuning 100%
-    (line,) = [v.summary() for v in budget_verdicts(m, 0.05)]
+    (line,) = [summary(v) for v in budget_verdicts(m, 0.05)]
     assert line == (
         "A: ukf_like 50% at scale 2, not significantly above smf_like 30% at scale 1 "
         "(Holm p = 0.7266)"
@@ -288,12 +290,12 @@ def test_a_set_based_scale_below_1_is_marked_and_the_guarantee_table_keeps_scale
     assert kept.loc["smf_like", "scale"] == 1.0 and kept.loc["smf_like", "arrival_rate"] == 0.5
     assert kept.loc["smf_safe", "scale"] == 0.5 and kept.loc["smf_safe", "arrival_rate"] == 0.75
     (v,) = budget_verdicts(m, 0.0)
-    assert (v.best.controller, v.best.scale, v.runner_up.controller) == (
+    assert (v.best.controller, scale_shown(v.best), v.runner_up.controller) == (
         "smf_like",
         "0.5†",
         "ukf_like",
     )
-    assert (v.kept.controller, v.kept.rate, v.kept.scale) == ("smf_safe", 0.75, "0.5")
+    assert (v.kept.controller, v.kept.rate, scale_shown(v.kept)) == ("smf_safe", 0.75, "0.5")
     assert v.set_minus_covariance == pytest.approx(0.0)  # 4/4 against ukf_like's 4/4
 
 
@@ -301,7 +303,7 @@ def test_a_tie_on_held_out_arrivals_is_called_a_tie():
     m = _below_1_frontier()
     (v,) = budget_verdicts(m, 0.0)
     assert v.best.rate == v.runner_up.rate == 1.0 and v.tie and not v.significant
-    assert [v.summary() for v in budget_verdicts(m, 0.0)] == [
+    assert [summary(v) for v in budget_verdicts(m, 0.0)] == [
         "A: smf_like 100% at scale 0.5†, tied with ukf_like 100% at scale 1"
     ]
 

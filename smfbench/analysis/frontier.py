@@ -10,6 +10,7 @@ setting's index), scale, controller, trial, outcome and success.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -291,3 +292,95 @@ def set_minus_covariance(
             }
         )
     return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class Choice:
+    """One controller at the scale chosen for a budget (None: no scale observed at most the
+    budget; gives_up: a scale below 1 that gives up the set's guarantee), its held-out arrivals
+    with their Wilson interval, its held-out collisions (None without a scale) and whether
+    their exact upper bound is within the budget."""
+
+    controller: str
+    scale: float | None
+    gives_up: bool
+    arrivals: int
+    n: int
+    lo: float
+    hi: float
+    collisions: int | None = None
+    certified: bool = False
+
+    @property
+    def rate(self) -> float:
+        return self.arrivals / self.n if self.n else math.nan
+
+
+@dataclass(frozen=True)
+class BudgetVerdict:
+    """One setting at one budget: the best and the runner-up on held-out arrivals, their paired
+    test, the best set-based minus the best covariance-based held-out arrival rate, and the best
+    set-based controller keeping the set's guarantee (None without set-based controllers)."""
+
+    setting: str
+    best: Choice
+    runner_up: Choice
+    best_only: int
+    runner_up_only: int
+    p_holm: float
+    significant: bool
+    set_minus_covariance: float
+    kept: Choice | None
+
+    @property
+    def tie(self) -> bool:
+        return self.best.arrivals == self.runner_up.arrivals
+
+
+def choice_of(row, unguarded: set[str]) -> Choice:
+    """The Choice of one row of `at_budget` (or `with_guarantee`)."""
+    missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
+    scale = None if missing else float(row.scale)
+    gives_up = scale is not None and scale < 1 and row.controller in unguarded
+    n, lo, hi = int(row.n_held_out), float(row.arrival_lo), float(row.arrival_hi)
+    k = None if missing else int(row.collisions)
+    ok = bool(row.certified) if not missing else False
+    return Choice(str(row.controller), scale, gives_up, int(row.arrivals), n, lo, hi, k, ok)
+
+
+def budget_verdicts(
+    chosen: pd.DataFrame,
+    kept: pd.DataFrame,
+    difference: pd.Series,
+    budget: float,
+    unguarded: set[str],
+) -> list[BudgetVerdict]:
+    """Per setting with a verdict at `budget` (in the order of `chosen`, at_budget's rows):
+    its best and runner-up, their test, the set-minus-covariance `difference` (by setting) and
+    the best of `kept` (with_guarantee's rows)."""
+    kept = kept[kept["budget"] == budget] if not kept.empty else kept
+    out = []
+    for (setting, _), g in chosen[chosen["budget"] == budget].groupby(
+        ["setting", "ix"], sort=False
+    ):
+        r = g.iloc[0]
+        if not isinstance(r.best, str):
+            continue
+        per = g.set_index("controller", drop=False)
+        kept_here = kept[kept["setting"] == setting] if not kept.empty else kept
+        out.append(
+            BudgetVerdict(
+                setting=setting,
+                best=choice_of(per.loc[r.best], unguarded),
+                runner_up=choice_of(per.loc[r.runner_up], unguarded),
+                best_only=int(r.best_only),
+                runner_up_only=int(r.runner_up_only),
+                p_holm=float(r.p_holm),
+                significant=r.verdict == r.best,
+                set_minus_covariance=float(difference.get(setting, math.nan)),
+                kept=choice_of(ranked_held_out(kept_here).iloc[0], unguarded)
+                if len(kept_here)
+                else None,
+            )
+        )
+    return out

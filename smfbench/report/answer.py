@@ -211,7 +211,16 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
 def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     """The first stored frontier at its tightest budget: a bullet with the settings where one
     controller arrives significantly most, then the table of every setting's verdict."""
-    from smfbench.report.frontier import budget_verdicts, budgets, guarantee_note, resolution_note
+    from smfbench.report.frontier import (
+        budget_verdicts,
+        budgets,
+        choice_text,
+        collision_text,
+        guarantee_note,
+        resolution_note,
+        scale_shown,
+        summary,
+    )
 
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers or not budgets(frontiers[0]):
@@ -221,7 +230,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     verdicts = budget_verdicts(m, b)
     if not verdicts:
         return None
-    won = [v.summary() for v in verdicts if v.significant]
+    won = [summary(v) for v in verdicts if v.significant]
     rest = len(verdicts) - len(won)
     text = (
         f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "
@@ -248,15 +257,15 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
         verdict = b.controller if v.significant else ("tie" if v.tie else "none significantly")
         best = (
             f"{b.controller} {100 * b.rate:.0f}% ({100 * b.lo:.0f}-{100 * b.hi:.0f}%) "
-            f"at scale {b.scale}"
+            f"at scale {scale_shown(b)}"
         )
         diff = v.set_minus_covariance
         rows.append(
-            f"| {v.setting} | {best} | {b.collision_text()} | {v.runner_up.text()} "
+            f"| {v.setting} | {best} | {collision_text(b)} | {choice_text(v.runner_up)} "
             f"| {v.best_only}:{v.runner_up_only} "
             f"| {fmt_p(v.p_holm)} | {verdict} | "
             + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
-            + f" | {v.kept.text() if v.kept else '-'} |"
+            + f" | {choice_text(v.kept) if v.kept else '-'} |"
         )
     return text + "\n\n" + "\n".join(rows) + "\n"
 

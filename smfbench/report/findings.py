@@ -20,7 +20,7 @@ from smfbench.estimators.registry import is_set
 from smfbench.report.safety_sections import safety_rows
 from smfbench.report.sections import FILTERS
 from smfbench.sets import Box, Ellipsoid, Zonotope
-from smfbench.store.facts import ControllerFacts, controller_facts, variants
+from smfbench.store.facts import variants
 from smfbench.store.loading import (
     CertifiedData,
     FilterStudy,
@@ -138,15 +138,10 @@ def filter_rows(
     return out
 
 
-def filter_facts(study: FilterStudy) -> dict[str, ControllerFacts]:
-    """name -> what each filter of a filter study is (its estimator, its set), from meta.json."""
-    return controller_facts(study.meta.get("filters") or [])
-
-
 def set_filters(study: FilterStudy) -> tuple[str, str, str] | None:
     """The study's first filter on an ellipsoid, first on a zonotope and first on a covariance
     box (the zonotope comparison, issue 13); None without all three."""
-    facts = filter_facts(study).values()
+    facts = study.facts.values()
     first = [next((f.name for f in facts if f.set_type == k), None) for k in SET_TYPES]
     return None if None in first else (first[0], first[1], first[2])
 

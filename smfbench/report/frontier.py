@@ -18,59 +18,34 @@ Holm over the settings): the verdict names it only when that holds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import pandas as pd
 
 from smfbench.analysis import frontier as analysis
 from smfbench.analysis.certify import cp_upper, pct, rate_text, trials_needed
-from smfbench.analysis.frontier import VERDICT_COLUMNS, ranked_held_out
+from smfbench.analysis.frontier import VERDICT_COLUMNS, BudgetVerdict, Choice
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.sections import (
     BEST_CELLS,
-    SET_MARGINS,
     Section,
     fmt_p,
-    guarantee_rests_on_margin,
     scale_text,
     success_cell,
     table,
 )
+from smfbench.store.facts import COVARIANCE_MARGINS
 from smfbench.store.loading import MapData, value_label
 from smfbench.store.pairing import joined
-
-COVARIANCE_BASED = ("sigma",)  # margins from a covariance (k sigma)
 
 
 def budgets(m: MapData) -> list[float]:
     return [float(b) for b in m.spec["frontier"].get("budgets", [])]
 
 
-def _entries(m: MapData) -> dict[str, dict]:
-    """controller -> its resolved entry (margin, ...), from the cells' meta."""
-    out: dict[str, dict] = {}
-    for c in m.cells:
-        for entry in c.study.meta.get("controllers") or []:
-            if isinstance(entry, dict) and "name" in entry:
-                out.setdefault(str(entry["name"]), entry)
-    return out
-
-
-def margins_of(m: MapData) -> dict[str, str]:
-    """controller -> its margin kind (support, sigma, constant, none), from the cells' meta."""
-    return {name: str(e.get("margin", "")) for name, e in _entries(m).items()}
-
-
 def unguarded_below_1(m: MapData) -> list[str]:
-    """The controllers whose only guarantee is the set's support value in the margin: set-based
-    and not behind the safety filter (whose certificate uses the whole set at every scale). A
-    scale below 1 gives their guarantee up."""
-    facts = m.facts
-    return [
-        name
-        for name, e in _entries(m).items()
-        if guarantee_rests_on_margin(str(e.get("margin", "")), facts[name].filtered)
-    ]
+    """The controllers whose only guarantee is the set's support value in the margin
+    (ControllerFacts.rests_on_margin): a scale below 1 gives their guarantee up."""
+    return [f.name for f in m.facts.values() if f.rests_on_margin]
 
 
 def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
@@ -101,7 +76,7 @@ def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
 
 
 def _set_based(m: MapData) -> set[str]:
-    return {c for c, k in margins_of(m).items() if k in SET_MARGINS}
+    return {f.name for f in m.facts.values() if f.set_based}
 
 
 def with_guarantee(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -113,7 +88,7 @@ def with_guarantee(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFra
 
 def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.DataFrame:
     """analysis.frontier.set_minus_covariance of the map's set- and covariance-based margins."""
-    cov = {c for c, k in margins_of(m).items() if k in COVARIANCE_BASED}
+    cov = {f.name for f in m.facts.values() if f.margin in COVARIANCE_MARGINS}
     return analysis.set_minus_covariance(chosen, budget, _set_based(m), cov)
 
 
@@ -125,7 +100,7 @@ def guarantee_note(m: MapData, why: bool = True) -> str:
         return ""
     if not why:
         return f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)})"
-    filtered = [c for c, k in margins_of(m).items() if k in SET_MARGINS and c not in unguarded]
+    filtered = [f.name for f in m.facts.values() if f.set_based and f.name not in unguarded]
     note = (
         f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}: the margin "
         f"is then smaller than the set's support value"
@@ -270,65 +245,33 @@ def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
     )
 
 
-@dataclass(frozen=True)
-class Choice:
-    """One controller at the scale chosen for a budget: the scale as the report prints it
-    (`0.5†`, `none`), its held-out arrivals with their Wilson interval, its held-out collisions
-    (None without a scale) and whether their exact upper bound is within the budget."""
-
-    controller: str
-    scale: str
-    arrivals: int
-    n: int
-    lo: float
-    hi: float
-    collisions: int | None = None
-    certified: bool = False
-
-    def collision_text(self) -> str:
-        """`0/50, <= 5.8%` (held out), or `-` without a scale."""
-        return "-" if self.collisions is None else rate_text(self.collisions, self.n)
-
-    @property
-    def rate(self) -> float:
-        return self.arrivals / self.n if self.n else math.nan
-
-    def text(self) -> str:
-        """`smf_zono_mpc 92% at scale 0.5†`, or `r_mpc (no scale observed at most the budget)`."""
-        if self.scale == "none":
-            return f"{self.controller} (no scale observed at most the budget)"
-        return f"{self.controller} {100 * self.rate:.0f}% at scale {self.scale}"
+def scale_shown(c: Choice) -> str:
+    """The chosen scale as the report prints it: `0.5†` where it gives up the set's guarantee,
+    `none` without one."""
+    return "none" if c.scale is None else scale_text(c.scale, c.gives_up)
 
 
-@dataclass(frozen=True)
-class BudgetVerdict:
-    """One setting at one budget: the best and the runner-up on held-out arrivals, their paired
-    test, the best set-based minus the best covariance-based held-out arrival rate, and the best
-    set-based controller keeping the set's guarantee (None without set-based controllers)."""
+def collision_text(c: Choice) -> str:
+    """`0/50, <= 5.8%` (held out), or `-` without a scale."""
+    return "-" if c.collisions is None else rate_text(c.collisions, c.n)
 
-    setting: str
-    best: Choice
-    runner_up: Choice
-    best_only: int
-    runner_up_only: int
-    p_holm: float
-    significant: bool
-    set_minus_covariance: float
-    kept: Choice | None
 
-    @property
-    def tie(self) -> bool:
-        return self.best.arrivals == self.runner_up.arrivals
+def choice_text(c: Choice) -> str:
+    """`smf_zono_mpc 92% at scale 0.5†`, or `r_mpc (no scale observed at most the budget)`."""
+    if c.scale is None:
+        return f"{c.controller} (no scale observed at most the budget)"
+    return f"{c.controller} {100 * c.rate:.0f}% at scale {scale_shown(c)}"
 
-    def summary(self) -> str:
-        """`uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p =
-        0.0030)`, `... tied with ...` or `... not significantly above ...`."""
-        best, second, p = self.best.text(), self.runner_up.text(), fmt_p(self.p_holm)
-        if self.significant:
-            return f"{self.setting}: {best}, above {second} (Holm p = {p})"
-        if self.tie:
-            return f"{self.setting}: {best}, tied with {second}"
-        return f"{self.setting}: {best}, not significantly above {second} (Holm p = {p})"
+
+def summary(v: BudgetVerdict) -> str:
+    """`uniform: smf_zono_mpc 88% at scale 1.5, above ukf_mpc 60% at scale 2 (Holm p =
+    0.0030)`, `... tied with ...` or `... not significantly above ...`."""
+    best, second, p = choice_text(v.best), choice_text(v.runner_up), fmt_p(v.p_holm)
+    if v.significant:
+        return f"{v.setting}: {best}, above {second} (Holm p = {p})"
+    if v.tie:
+        return f"{v.setting}: {best}, tied with {second}"
+    return f"{v.setting}: {best}, not significantly above {second} (Holm p = {p})"
 
 
 def budget_verdicts(
@@ -337,46 +280,13 @@ def budget_verdicts(
     points: pd.DataFrame | None = None,
     chosen: pd.DataFrame | None = None,
 ) -> list[BudgetVerdict]:
-    """Per setting (in the map's order), the verdict at one budget (`points`: frontier_points,
+    """analysis.frontier.budget_verdicts of the map at one budget (`points`: frontier_points,
     `chosen`: at_budget of them, when the caller has them already)."""
     points = frontier_points(m) if points is None else points
     chosen = at_budget(m, points) if chosen is None else chosen
-    unguarded = unguarded_below_1(m)
     diff = set_minus_covariance(m, chosen, budget).set_index("setting")["difference"]
     kept = with_guarantee(m, points)
-    kept = kept[kept["budget"] == budget] if not kept.empty else kept
-
-    def choice(row) -> Choice:
-        missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
-        scale = "none" if missing else scale_label(float(row.scale), row.controller, unguarded)
-        n, lo, hi = int(row.n_held_out), float(row.arrival_lo), float(row.arrival_hi)
-        k = None if missing else int(row.collisions)
-        ok = bool(row.certified) if not missing else False
-        return Choice(str(row.controller), scale, int(row.arrivals), n, lo, hi, k, ok)
-
-    out = []
-    for (setting, _), g in chosen[chosen["budget"] == budget].groupby(
-        ["setting", "ix"], sort=False
-    ):
-        r = g.iloc[0]
-        if not isinstance(r.best, str):
-            continue
-        per = g.set_index("controller", drop=False)
-        kept_here = kept[kept["setting"] == setting] if not kept.empty else kept
-        out.append(
-            BudgetVerdict(
-                setting=setting,
-                best=choice(per.loc[r.best]),
-                runner_up=choice(per.loc[r.runner_up]),
-                best_only=int(r.best_only),
-                runner_up_only=int(r.runner_up_only),
-                p_holm=float(r.p_holm),
-                significant=r.verdict == r.best,
-                set_minus_covariance=float(diff.get(setting, math.nan)),
-                kept=choice(ranked_held_out(kept_here).iloc[0]) if len(kept_here) else None,
-            )
-        )
-    return out
+    return analysis.budget_verdicts(chosen, kept, diff, budget, set(unguarded_below_1(m)))
 
 
 def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:

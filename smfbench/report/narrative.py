@@ -375,6 +375,7 @@ def frontier_bullet(loaded: Loaded) -> str | None:
         budgets,
         frontier_points,
         resolution_note,
+        summary,
     )
 
     parts = []
@@ -386,7 +387,7 @@ def frontier_bullet(loaded: Loaded) -> str | None:
             note = resolution_note(verdicts, b).removesuffix(".")
             parts.append(
                 f"`{m.path.name}` at a {100 * b:g}% collision budget: "
-                + "; ".join(v.summary() for v in verdicts)
+                + "; ".join(summary(v) for v in verdicts)
                 + (f" ({note[0].lower() + note[1:]})" if note else "")
             )
     if not parts:

@@ -575,20 +575,9 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     return [success, corr, paired, *([scales] if scales else [])]
 
 
-SET_MARGINS = ("support", "tube")  # margins from a set that holds the truth (SMF; the tube's
-# first stage, docs/tube.md)
-
-
-def guarantee_rests_on_margin(margin: str, filtered: bool) -> bool:
-    """Whether a controller's only guarantee is the set's support value in its margin (kind
-    `margin`): set-based and not behind the safety filter, whose certificate uses the whole set
-    at every margin scale. A margin scale below 1 gives that guarantee up."""
-    return margin in SET_MARGINS and not filtered
-
-
 def scale_text(scale: float, rests_on_margin: bool) -> str:
     """A margin scale as the report prints it: `0.5†` where a scale below 1 gives up the set's
-    guarantee (rests_on_margin: guarantee_rests_on_margin of the controller)."""
+    guarantee (rests_on_margin: ControllerFacts.rests_on_margin of the controller)."""
     return f"{scale:g}" + ("†" if scale < 1 and rests_on_margin else "")
 
 
@@ -597,15 +586,10 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
     up the set's guarantee; None when every controller runs at 1 (the default)."""
     data = []
     for s in studies:
-        for e in s.meta.get("controllers") or []:
-            if not isinstance(e, dict) or "name" not in e:
-                continue
-            scale, margin = float(e.get("margin_scale", 1.0)), str(e.get("margin", ""))
-            if scale == 1.0:
-                continue
-            rests = guarantee_rests_on_margin(margin, s.facts[str(e["name"])].filtered)
-            data.append({"study": s.label, "controller": str(e["name"]), "margin": margin})
-            data[-1].update(margin_scale=scale, guarantee_given_up=scale < 1 and rests)
+        for f in (f for f in s.facts.values() if f.margin_scale != 1.0):
+            data.append({"study": s.label, "controller": f.name, "margin": f.margin})
+            data[-1].update(margin_scale=f.margin_scale)
+            data[-1]["guarantee_given_up"] = f.margin_scale < 1 and f.rests_on_margin
     if not data:
         return None
     return table(

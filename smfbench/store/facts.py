@@ -9,6 +9,8 @@ from dataclasses import asdict, dataclass
 from smfbench.errors import ConfigError
 from smfbench.estimators import registry
 
+SET_MARGINS = ("support", "tube")  # margins from a set's support (the tube's first stage too)
+COVARIANCE_MARGINS = ("sigma",)  # margins from a covariance (k sigma)
 # keys of a resolved controller that do not make it another controller than its twin
 _TWIN_KEYS = ("name", "safety")
 # ... and what a tube controller adds to the controller it extends (mpc/tube.py, docs/tube.md)
@@ -22,7 +24,8 @@ class ControllerFacts:
     noise respects its bounds; filtered: it runs behind the safety filter; base: the controller of
     the same config without the filter (None when the study has none, or it is unfiltered);
     extends: for a tube controller (margin `tube`), the controller of the study that is the same
-    but for the tube, the workspace constraint and re-planning (the one it adds them to)."""
+    but for the tube, the workspace constraint and re-planning (the one it adds them to);
+    margin: its margin's kind (support, sigma, constant, tube, none)."""
 
     name: str
     estimator: str
@@ -32,6 +35,19 @@ class ControllerFacts:
     margin_scale: float
     base: str | None = None
     extends: str | None = None
+    margin: str = ""
+
+    @property
+    def set_based(self) -> bool:
+        """Its margin is a set's support value."""
+        return self.margin in SET_MARGINS
+
+    @property
+    def rests_on_margin(self) -> bool:
+        """Its only guarantee is the set's support value in its margin: set-based and not behind
+        the safety filter, whose certificate uses the whole set at every margin scale. A margin
+        scale below 1 gives that guarantee up."""
+        return self.set_based and not self.filtered
 
 
 def guaranteed_set(estimator: str | None) -> bool:
@@ -87,6 +103,7 @@ def controller_facts(entries: list[dict]) -> dict[str, ControllerFacts]:
                 extends=no_tube.get(_twin_key(e, _TUBE_KEYS))
                 if e.get("margin") == "tube"
                 else None,
+                margin=str(e.get("margin", "")),
             ),
         )
     return out

@@ -13,7 +13,7 @@ import yaml
 
 from smfbench.errors import ResultsError
 from smfbench.names import unsafe_reason
-from smfbench.store.facts import ControllerFacts, facts_of_meta
+from smfbench.store.facts import ControllerFacts, controller_facts, facts_of_meta
 from smfbench.store.results import read_json, read_parquet
 
 RESULTS_ROOT = Path("results")
@@ -57,6 +57,11 @@ class FilterStudy:
     meta: dict
     summary: pd.DataFrame
     label: str = ""
+
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> what each filter is (its estimator, its set), from meta.json's filters."""
+        return controller_facts(self.meta.get("filters") or [])
 
 
 @dataclass
