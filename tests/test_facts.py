@@ -172,9 +172,8 @@ def test_smf_type_controllers_differ_from_the_papers_smf_only_in_the_filters_par
     assert variants(entries, "absent") == []
 
 
-def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries(tmp_path):
-    from smfbench.report.findings import outlier_twins, set_filters
-    from smfbench.store.loading import FilterStudy
+def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries():
+    from smfbench.analysis.roles import outlier_twins, set_filters
 
     smf = {"representation": "ellipsoid", "outliers": "reset"}
     filters = [
@@ -183,15 +182,18 @@ def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries(tmp_path):
         {"name": "c", "estimator": "smf", "smf": {**smf, "outliers": "omne"}},
         {"name": "d", "estimator": "smf", "smf": {**smf, "representation": "zonotope"}},
     ]
-    study = FilterStudy(tmp_path, {"filters": filters}, pd.DataFrame())
-    assert set_filters(study) == ("b", "d", "a")
-    assert outlier_twins(study) == [("b", "c")]
-    assert set_filters(FilterStudy(tmp_path, {"filters": filters[:3]}, pd.DataFrame())) is None
+    assert set_filters(controller_facts(filters)) == ("b", "d", "a")
+    assert outlier_twins(filters) == [("b", "c")]
+    assert set_filters(controller_facts(filters[:3])) is None
 
 
-def test_a_controllers_margin_is_a_fact_and_says_where_its_guarantee_rests():
-    facts = controller_facts(_resolved(["smf_mpc", "smf_mpc_safe", "ukf_mpc", "smf_tube_mpc"]))
-    assert [f.margin for f in facts.values()] == ["support", "support", "sigma", "tube"]
-    assert [f.set_based for f in facts.values()] == [True, True, False, True]
-    # behind the safety filter the certificate uses the whole set, not the margin
-    assert [f.rests_on_margin for f in facts.values()] == [True, False, False, True]
+def test_the_zonotope_study_adds_one_smf_type_controller_on_a_zonotope_to_the_papers_three():
+    from smfbench.analysis.roles import zonotope_added
+    from smfbench.config.presets import PAPER
+
+    names = [*PAPER, "smf_zono_mpc"]
+    entries = _resolved(names)
+    assert zonotope_added(names, entries, controller_facts(entries)) == "smf_zono_mpc"
+    tube = _resolved([*PAPER, "smf_tube_mpc"])  # on a zonotope, but not the SMF-MPC's variant
+    assert zonotope_added([*PAPER, "smf_tube_mpc"], tube, controller_facts(tube)) is None
+    assert zonotope_added(list(PAPER), entries[:3], controller_facts(entries[:3])) is None

@@ -95,3 +95,18 @@ def test_payoff_tests_pair_each_smf_type_controller_with_the_baseline_and_holm_o
     assert df["p_holm"].tolist() == pytest.approx(holm(df["p_value"]).tolist())
     assert significant(df, better=True)["what"].tolist() == ["more arrivals"]
     assert significant(df, better=False).empty
+
+
+def test_filter_rows_pair_the_chosen_filters_per_noise_and_count_centre_wins():
+    from smfbench.analysis.filters import STATES, centre_wins, contained, filter_rows
+
+    rows = []
+    for noise, smf, ukf in (("gaussian", 1.0, 2.0), ("mixed", 3.0, 2.0)):
+        for name, v in (("smf", smf), ("ukf", ukf)):
+            rows.append({"filter": name, "noise": noise, **dict.fromkeys(STATES, v)})
+            rows[-1]["containment_rate"] = 1.0 if noise == "gaussian" else float("nan")
+    rows.append({"filter": "smf", "noise": "uniform", **dict.fromkeys(STATES, 0.0)})
+    got = filter_rows(pd.DataFrame(rows), ("smf", "ukf"), ["mixed", "uniform", "gaussian"])
+    assert [noise for noise, *_ in got] == ["mixed", "gaussian"]  # uniform lacks the UKF
+    assert centre_wins(got) == (4, 8)
+    assert contained(got) == [("gaussian", 1.0)]

@@ -117,3 +117,17 @@ def verdict_frame(held_out: dict[int, pd.DataFrame], alpha: float) -> pd.DataFra
     if not frames:
         return pd.DataFrame()
     return held_out_verdicts(pd.concat(frames, ignore_index=True), alpha)
+
+
+def settings_frame(
+    spec: dict, held_out: dict[int, pd.DataFrame]
+) -> list[tuple[int, pd.DataFrame, pd.DataFrame, tuple | None]]:
+    """Per setting index (in order): its choices_frame rows, those certified, and its
+    verdict_frame row (None with fewer than two certified)."""
+    choices = choices_frame(spec, points_frame(spec), held_out)
+    verdicts = verdict_frame(held_out, spec["design"]["alpha"])
+    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
+    return [
+        (int(ix), g, g[g["reason"] == CERTIFIED], won.get(int(ix)))
+        for ix, g in choices.groupby("ix", sort=True)
+    ]

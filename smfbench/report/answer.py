@@ -12,17 +12,16 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from smfbench.analysis.filters import centre_wins
 from smfbench.config.presets import PAPER
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    centre_wins,
     certified_settings,
     containment,
     counts,
     failure_phrases,
     filter_rows,
     label,
-    map_causes,
     paired_on,
     paper_scenes,
     payoff,
@@ -196,7 +195,7 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
     per = failure_phrases(m, list(default_pair(m)))
     if not per:
         return None
-    causes = map_causes(m) is not None
+    causes = m.causes() is not None
     heading = f"Map {m.label}: causes" if causes else f"Map {m.label}: collision rate"
     return (
         f"- **How they fail** on `{m.path.name}`"

@@ -7,33 +7,27 @@ from typing import NamedTuple
 
 import pandas as pd
 
+from smfbench.analysis import filters, roles
 from smfbench.analysis.causes import failures
-from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
-from smfbench.analysis.certify import CERTIFIED, EXCEEDS
+from smfbench.analysis.certified import settings_frame
+from smfbench.analysis.certify import EXCEEDS
 from smfbench.analysis.payoff import payoff_tests, significant
 from smfbench.analysis.rates import Paired, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.analysis.summaries import controller_rate
 from smfbench.config.presets import PAPER
-from smfbench.config.schema import SMFParams
-from smfbench.estimators.registry import is_set
 from smfbench.report.safety_sections import safety_rows
 from smfbench.report.sections import FILTERS
-from smfbench.sets import Box, Ellipsoid, Zonotope
-from smfbench.store.facts import variants
 from smfbench.store.loading import (
     CertifiedData,
     FilterStudy,
     Loaded,
     MapData,
     NavStudy,
-    load_causes,
 )
 
-SET_TYPES = (Ellipsoid.kind, Zonotope.kind, Box.kind)
 FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
-STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
 OUTCOME_WORDS = {  # outcome -> (one, many)
     "reached": ("reached", "reached"),
     "collision": ("collision", "collisions"),
@@ -92,20 +86,13 @@ def paper_scenes(loaded: Loaded) -> list[NavStudy]:
 
 
 def smf_type(study: NavStudy) -> list[str]:
-    """The paper's SMF-MPC of a study and the controllers that differ from it only in the
-    set-membership filter's parameters (its set, its outlier rule), the paper's first."""
-    return variants(study.meta.get("controllers") or [], PAPER.smf)
+    """analysis.roles.smf_type of a study's resolved controllers."""
+    return roles.smf_type(study.meta.get("controllers") or [])
 
 
 def zonotope_of(study: NavStudy) -> str | None:
-    """The controller a zonotope study adds to the paper's three (issue 13): an SMF-type
-    controller on a zonotope; None when the study is not such a comparison."""
-    extra = [c for c in study.controllers if c not in PAPER]
-    if len(extra) != 1 or not set(PAPER) <= set(study.controllers):
-        return None
-    f = study.facts.get(extra[0])
-    on_zonotope = f is not None and f.set_type == Zonotope.kind
-    return extra[0] if on_zonotope and extra[0] in smf_type(study) else None
+    """analysis.roles.zonotope_added of a study."""
+    return roles.zonotope_added(study.controllers, study.meta.get("controllers") or [], study.facts)
 
 
 def meas_type(study: NavStudy) -> str:
@@ -123,63 +110,30 @@ def zono_studies(loaded: Loaded) -> list[NavStudy]:
 
 
 def filter_rows(
-    study: FilterStudy, filters: tuple[str, ...] = FILTERS, noises: list[str] | None = None
+    study: FilterStudy, chosen: tuple[str, ...] = FILTERS, noises: list[str] | None = None
 ) -> list[tuple]:
-    """(noise, one summary row per filter) for every noise with all the filters, in the given
-    noise order (default: the config's)."""
+    """analysis.filters.filter_rows of a filter study, in the given noise order (default: the
+    config's)."""
     df = study.summary
     if noises is None:
         noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
-    out = []
-    for noise in noises:
-        rows = [df[(df["filter"] == f) & (df["noise"] == noise)] for f in filters]
-        if all(len(r) for r in rows):
-            out.append((noise, *(r.iloc[0].to_dict() for r in rows)))
-    return out
+    return filters.filter_rows(df, chosen, noises)
 
 
 def set_filters(study: FilterStudy) -> tuple[str, str, str] | None:
-    """The study's first filter on an ellipsoid, first on a zonotope and first on a covariance
-    box (the zonotope comparison, issue 13); None without all three."""
-    facts = study.facts.values()
-    first = [next((f.name for f in facts if f.set_type == k), None) for k in SET_TYPES]
-    return None if None in first else (first[0], first[1], first[2])
+    """analysis.roles.set_filters of a filter study."""
+    return roles.set_filters(study.facts)
 
 
 def outlier_twins(study: FilterStudy) -> list[tuple[str, str]]:
-    """(set filter under the default outlier rule, the same filter under another rule), in the
-    study's order."""
-    entries = [e for e in study.meta.get("filters") or [] if is_set(str(e.get("estimator")))]
-    by_name = {str(e["name"]): e for e in entries}
-    default = SMFParams().outliers
-
-    def but_rule(e: dict) -> dict:
-        return {k: v for k, v in e["smf"].items() if k != "outliers"}
-
-    return [
-        (str(a["name"]), b)
-        for a in entries
-        if a["smf"]["outliers"] == default
-        for b in variants(entries, str(a["name"]))[1:]
-        if by_name[b]["smf"]["outliers"] != default and but_rule(by_name[b]) == but_rule(a)
-    ]
-
-
-def centre_wins(rows: list[tuple[str, dict, dict]]) -> tuple[int, int]:
-    """(pairs where the SMF's centre has the lower RMSE than the UKF's mean, (state, noise)
-    pairs) over filter_rows."""
-    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
-    return wins, len(rows) * len(STATES)
+    """analysis.roles.outlier_twins of a filter study."""
+    return roles.outlier_twins(study.meta.get("filters") or [])
 
 
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
     """`gaussian 100%, mixed 77% (every step under gaussian; not under mixed)`: per noise the
     share of steps with the true state in the SMF's set, then where it held at every step."""
-    got = [
-        (noise, float(s["containment_rate"]))
-        for noise, s, _ in rows
-        if s.get("containment_rate") == s.get("containment_rate")
-    ]
+    got = filters.contained(rows)
     if not got:
         return None
     cells = ", ".join(f"{noise} {100 * r:.0f}%" for noise, r in got)
@@ -213,17 +167,11 @@ def safety_phrase(r) -> str:
     return text
 
 
-def map_causes(m: MapData) -> pd.DataFrame | None:
-    """Every cell's causes table of a map in one frame, None when no cell has one."""
-    tables = [t for t in (load_causes(c.study.path) for c in m.cells) if t is not None]
-    return pd.concat(tables, ignore_index=True) if tables else None
-
-
 def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
     """Per controller with failed trials on a map: `smf_mpc fails 593 of 1800: 443 timeouts
     (most blocked, 88%), ...` (the leading cause where the causes are stored)."""
     trials = pd.concat([c.study.trials for c in m.cells])
-    df = failures(trials, map_causes(m), controllers)
+    df = failures(trials, m.causes(), controllers)
     out = []
     for ctrl, g in df.groupby("controller", sort=False):
         kinds = []
@@ -303,14 +251,10 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
 
 
 def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
-    """Per setting of a certified frontier, in the settings' order: what was certified."""
-    choices = choices_frame(c.spec, points_frame(c.spec), c.held_out)
-    verdicts = verdict_frame(c.held_out, c.spec["design"]["alpha"])
-    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
-    out = []
+    """Per setting of a certified frontier, in the settings' order: what was certified
+    (analysis.certified.settings_frame)."""
     cap = int(c.spec["design"]["cap"])
-    for ix, g in choices.groupby("ix", sort=True):
-        ok = g[g["reason"] == CERTIFIED]
-        why = "" if len(ok) else none_certified_text(g, cap)
-        out.append(CertifiedSetting(c.setting(ix), ok, why, won.get(ix)))
-    return out
+    return [
+        CertifiedSetting(c.setting(ix), ok, "" if len(ok) else none_certified_text(g, cap), v)
+        for ix, g, ok, v in settings_frame(c.spec, c.held_out)
+    ]

@@ -9,11 +9,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
+from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.config.presets import PAPER
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    centre_wins,
     certified_settings,
     containment,
     counts,
@@ -21,7 +21,6 @@ from smfbench.report.findings import (
     family_studies,
     filter_rows,
     label,
-    map_causes,
     outcomes,
     outlier_twins,
     paired_on,
@@ -313,7 +312,7 @@ def causes_bullet(loaded: Loaded) -> str | None:
     for m in loaded.map_data():
         if m.kind == "filter" or m.is_frontier:
             continue
-        causes = map_causes(m)
+        causes = m.causes()
         if causes is None or causes.empty:
             continue
         per = failure_phrases(m, sorted(set(causes["controller"])))

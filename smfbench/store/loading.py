@@ -309,6 +309,11 @@ class MapData:
         """Every controller of the map's cells, in the order they first appear."""
         return list(dict.fromkeys(n for c in self.cells for n in c.study.controllers))
 
+    def causes(self) -> pd.DataFrame | None:
+        """Every cell's causes table in one frame, None when no cell has one."""
+        tables = [t for t in (load_causes(c.study.path) for c in self.cells) if t is not None]
+        return pd.concat(tables, ignore_index=True) if tables else None
+
     @property
     def is_frontier(self) -> bool:
         """A frontier (`smfbench frontier`): the margin scale is its y axis (report/frontier.py)."""
