@@ -197,3 +197,18 @@ def test_the_zonotope_study_adds_one_smf_type_controller_on_a_zonotope_to_the_pa
     tube = _resolved([*PAPER, "smf_tube_mpc"])  # on a zonotope, but not the SMF-MPC's variant
     assert zonotope_added([*PAPER, "smf_tube_mpc"], tube, controller_facts(tube)) is None
     assert zonotope_added(list(PAPER), entries[:3], controller_facts(entries[:3])) is None
+
+
+def test_a_maps_default_pair_and_tube_pairs_come_from_the_facts():
+    from smfbench.analysis.roles import default_pair, tube_pairs
+
+    facts = controller_facts(_resolved(["r_mpc", "smf_zono_mpc", "smf_tube_mpc", "smf_mpc"]))
+    assert default_pair(facts, set(facts)) == ("smf_mpc", "r_mpc")  # ellipsoid, then box
+    no_ellipsoid = {n: f for n, f in facts.items() if n != "smf_mpc"}
+    assert default_pair(no_ellipsoid, set(no_ellipsoid)) == ("r_mpc", "smf_tube_mpc")  # names
+    assert tube_pairs(facts, facts) == [("smf_tube_mpc", "smf_zono_mpc")]
+    assert tube_pairs(facts, ["smf_tube_mpc"]) == []  # what it extends is not in the map
+    safe = controller_facts(_resolved(["smf_mpc_safe", "smf_mpc"]))
+    del safe["smf_mpc"]  # no unfiltered ellipsoid, no box: the filtered one and its twin
+    assert default_pair(safe, {"smf_mpc_safe", "smf_mpc"}) == ("smf_mpc_safe", "smf_mpc")
+    assert default_pair({}, {"only"}) is None

@@ -110,3 +110,27 @@ def test_filter_rows_pair_the_chosen_filters_per_noise_and_count_centre_wins():
     assert [noise for noise, *_ in got] == ["mixed", "gaussian"]  # uniform lacks the UKF
     assert centre_wins(got) == (4, 8)
     assert contained(got) == [("gaussian", 1.0)]
+
+
+def test_worst_case_sums_each_controllers_searches_beside_the_baseline():
+    from smfbench.analysis.falsify import worst_case
+
+    rows = []
+    for opt, found in (("cma", [True, False]), ("random", [False, False])):
+        for scene, f in enumerate(found):
+            rows.append({"setting": 0, "setting_label": "s", "controller": "a", "optimizer": opt})
+            rows[-1].update(scene=scene, falsified=f, episodes=10, budget=10, filtered=False)
+            rows[-1].update(best_robustness_m=-0.1 if f else 0.2, violated_before_lapse=False)
+            rows[-1].update(worst_cert_robustness_m=0.2, episodes_to_falsify=3 if f else None)
+    df = worst_case(pd.DataFrame(rows), ["a", "b"])
+    assert df.to_dict("records")[0] | {"worst_cert_robustness_m": None} == {
+        "controller": "a",
+        "falsified": 1,
+        "searches": 2,
+        "baseline_falsified": 0,
+        "episodes": 20,
+        "filtered": False,
+        "violated_before_lapse": 0,
+        "worst_cert_robustness_m": None,
+    }
+    assert df["controller"].tolist() == ["a"]  # b was not searched

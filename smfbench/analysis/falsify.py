@@ -180,3 +180,33 @@ def monte_carlo_rates(
                         }
                     )
     return pd.DataFrame(rows)
+
+
+def worst_case(
+    searches: pd.DataFrame, order: list[str], search: str = "cma", baseline: str = "random"
+) -> pd.DataFrame:
+    """Per controller (in `order`) searched by `search`: the scenes it falsified of those it
+    searched, what `baseline` falsified on the same scenes (None where it did not run), the
+    episodes run, and for a filtered controller the scenes with a collision or exit while a
+    certificate covered the step and the worst robustness before a lapse, over both searches."""
+    rates = falsification_rates(searches, order)
+    rows = []
+    for ctrl in order:
+        a = rates[(rates["controller"] == ctrl) & (rates["optimizer"] == search)]
+        b = rates[(rates["controller"] == ctrl) & (rates["optimizer"] == baseline)]
+        if a.empty:
+            continue
+        both = rates[rates["controller"] == ctrl]
+        rows.append(
+            {
+                "controller": ctrl,
+                "falsified": int(a["falsified"].sum()),
+                "searches": int(a["searches"].sum()),
+                "baseline_falsified": int(b["falsified"].sum()) if not b.empty else None,
+                "episodes": int(a["episodes"].sum()),
+                "filtered": bool(a["filtered"].iloc[0]),
+                "violated_before_lapse": int(both["violated_before_lapse"].sum()),
+                "worst_cert_robustness_m": float(both["worst_cert_robustness_m"].min()),
+            }
+        )
+    return pd.DataFrame(rows)

@@ -1,7 +1,8 @@
 """Which stored controllers and filters play which part in a comparison, read from their
 resolved entries and facts (never from their names): the paper's SMF-MPC and its variants in
 the set-membership filter's parameters, the controller a zonotope study adds to the paper's
-three, a filter study's first filter on each set type, and its outlier-rule twins."""
+three, a filter study's first filter on each set type, and its outlier-rule twins, the pair a
+map compares unless told, each tube controller with the controller it extends."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from smfbench.config.presets import PAPER
 from smfbench.config.schema import SMFParams
 from smfbench.estimators.registry import is_set
 from smfbench.sets import Box, Ellipsoid, Zonotope
-from smfbench.store.facts import ControllerFacts, variants
+from smfbench.store.facts import ControllerFacts, set_and_box, variants
 
 SET_TYPES = (Ellipsoid.kind, Zonotope.kind, Box.kind)
 
@@ -57,4 +58,31 @@ def outlier_twins(entries: list[dict]) -> list[tuple[str, str]]:
         if a["smf"]["outliers"] == default
         for b in variants(entries, str(a["name"]))[1:]
         if by_name[b]["smf"]["outliers"] != default and but_rule(by_name[b]) == but_rule(a)
+    ]
+
+
+def default_pair(facts: dict[str, ControllerFacts], common) -> tuple[str, str] | None:
+    """The pair a map's report compares unless told, among the controllers every cell has
+    (`common`; `facts` of those): the first unfiltered one on an ellipsoidal set against the
+    first unfiltered one on a covariance box (the paper's SMF-MPC against UKF-MPC), else the
+    first filtered controller against its unfiltered twin, else the first two by name; None
+    with fewer than two."""
+    pair = set_and_box(facts, list(facts))
+    if pair is not None:
+        return pair
+    for f in sorted(facts.values(), key=lambda f: f.name):
+        if f.filtered and f.base in common:
+            return f.name, f.base
+    names = sorted(common)
+    return (names[0], names[1]) if len(names) >= 2 else None
+
+
+def tube_pairs(facts: dict[str, ControllerFacts], present) -> list[tuple[str, str]]:
+    """Each tube controller with the controller it extends (ControllerFacts.extends), both
+    in `present`."""
+    present = set(present)
+    return [
+        (f.name, f.extends)
+        for f in facts.values()
+        if f.extends is not None and f.name in present and f.extends in present
     ]

@@ -17,6 +17,7 @@ from smfbench.analysis.falsify import (
     cross_matrix,
     falsification_rates,
     monte_carlo_rates,
+    worst_case,
 )
 from smfbench.report.sections import Section, fmt_p, table
 from smfbench.store.loading import FalsifyData, Loaded, load_falsify
@@ -204,32 +205,22 @@ def worst_case_finding(fd: FalsifyData, search: str = "cma", baseline: str = "ra
     """One sentence, shared by the README and REPORT.md: per controller, the searches that found
     a collision or exit (beside the baseline's on the same scenes), those that found none in how
     many episodes, and the filtered controllers' collisions while certified."""
-    rates = falsification_rates(fd.searches, fd.order)
-    mine = rates[rates["optimizer"] == search]
-    base = rates[rates["optimizer"] == baseline]
     budget = int(fd.searches["budget"].max())
     found, none, proofs = [], [], []
-    for ctrl in fd.order:
-        a, b = mine[mine["controller"] == ctrl], base[base["controller"] == ctrl]
-        if a.empty:
-            continue
-        k, n = int(a["falsified"].sum()), int(a["searches"].sum())
-        if k:
-            versus = f" (random search {int(b['falsified'].sum())})" if not b.empty else ""
-            found.append(f"{ctrl} {k} of {n}{versus}")
+    for r in worst_case(fd.searches, fd.order, search, baseline).itertuples():
+        if r.falsified:
+            base = r.baseline_falsified
+            versus = "" if pd.isna(base) else f" (random search {int(base)})"
+            found.append(f"{r.controller} {r.falsified} of {r.searches}{versus}")
         else:
-            none.append(f"{ctrl} ({int(a['episodes'].sum())} episodes)")
-        if bool(a["filtered"].iloc[0]):
-            both = rates[rates["controller"] == ctrl]
-            v = int(both["violated_before_lapse"].sum())
-            worst = float(both["worst_cert_robustness_m"].min())
-            if v and not guaranteed(fd, ctrl):
+            none.append(f"{r.controller} ({r.episodes} episodes)")
+        if r.filtered:
+            v, proof = r.violated_before_lapse, guaranteed(fd, r.controller)
+            if v and not proof:
                 what = "its set is a heuristic: no proof"
             else:
-                what = f"least clearance while certified {worst:+.3f} m"
-            proofs.append(
-                f"{'FAILED PROOF ' if v and guaranteed(fd, ctrl) else ''}{ctrl} {v} ({what})"
-            )
+                what = f"least clearance while certified {r.worst_cert_robustness_m:+.3f} m"
+            proofs.append(f"{'FAILED PROOF ' if v and proof else ''}{r.controller} {v} ({what})")
     n_settings = fd.searches["setting"].nunique()
     scenes = fd.searches["scene"].nunique()
     parts = [

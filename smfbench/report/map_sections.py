@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import pandas as pd
 
-from smfbench.analysis import maps
+from smfbench.analysis import maps, roles
 from smfbench.analysis.maps import STATES
 from smfbench.analysis.rates import ALPHA, rates
 from smfbench.errors import ResultsError
 from smfbench.report.sections import FILTERS, P_CELLS, Cell, Section, fmt_p, success_cell, table
-from smfbench.store.facts import set_and_box
 from smfbench.store.loading import MapCell, MapData, value_label
 from smfbench.store.results import read_parquet
 
@@ -63,23 +62,14 @@ def in_cell(c: MapCell, df: pd.DataFrame) -> pd.DataFrame:
 
 
 def default_pair(m: MapData) -> tuple[str, str]:
-    """The pair a map's report compares unless told, among the controllers every cell has: the
-    first unfiltered one on an ellipsoidal set against the first unfiltered one on a covariance
-    box (the paper's SMF-MPC against UKF-MPC), else the first filtered controller against its
-    unfiltered twin, else the first two controllers (all from the controllers' facts)."""
+    """analysis.roles.default_pair among the controllers every cell has (ResultsError: fewer
+    than two)."""
     sets = [set(c.study.trials["controller"]) for c in m.cells]
     common = set.intersection(*sets) if sets else set()
-    facts = {n: f for n, f in m.facts.items() if n in common}
-    pair = set_and_box(facts, list(facts))
-    if pair is not None:
-        return pair
-    for f in sorted(facts.values(), key=lambda f: f.name):
-        if f.filtered and f.base in common:
-            return f.name, f.base
-    names = sorted(common)
-    if len(names) < 2:
+    pair = roles.default_pair({n: f for n, f in m.facts.items() if n in common}, common)
+    if pair is None:
         raise ResultsError(f"{m.path}: a map needs two controllers in every cell to compare")
-    return names[0], names[1]
+    return pair
 
 
 def _keys(c: MapCell) -> dict:
@@ -178,14 +168,8 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
 
 
 def tube_pairs(m: MapData) -> list[tuple[str, str]]:
-    """Each tube controller of the map with the controller it extends (ControllerFacts.extends),
-    both in every cell."""
-    ctrls = set(m.controllers)
-    return [
-        (f.name, f.extends)
-        for f in m.facts.values()
-        if f.extends is not None and f.name in ctrls and f.extends in ctrls
-    ]
+    """analysis.roles.tube_pairs of the map's controllers."""
+    return roles.tube_pairs(m.facts, m.controllers)
 
 
 def tube_frame(m: MapData) -> pd.DataFrame:
