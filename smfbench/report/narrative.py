@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
+from smfbench.analysis.causes import by_count
 from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.config.presets import PAPER
@@ -187,12 +188,9 @@ def ablation_bullet(loaded: Loaded) -> str | None:
         for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
             k, n, _, _ = success_rates(s)[c]
             grp = s.trials[s.trials["controller"] == c]
-            fails = grp.loc[grp["outcome"] != "reached", "outcome"].value_counts()
-            cell = f"{c} {pct(k, n)}"
-            if len(fails):
-                top = str(sorted(fails.items(), key=lambda kv: (-kv[1], kv[0]))[0][0])
-                cell += f" ({outcomes(int(fails[top]), top)})"
-            cells.append(cell)
+            fails = by_count(grp.loc[grp["outcome"] != "reached", "outcome"])
+            top = f" ({outcomes(fails[0][1], str(fails[0][0]))})" if fails else ""
+            cells.append(f"{c} {pct(k, n)}{top}")
         parts.append(f"- *Ablation* (`{s.label}`): {', '.join(cells)}.")
     return "\n".join(parts) or None
 
@@ -247,9 +245,7 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
         )
     if nav:
         parts.append("navigation (success): " + "; ".join(nav))
-    if not parts:
-        return None
-    return "- *Tight sets (zonotopic SMF).* " + ". ".join(parts) + "."
+    return _bullet("- *Tight sets (zonotopic SMF).* ", parts, ". ")
 
 
 def outliers_bullet(loaded: Loaded) -> str | None:
@@ -266,9 +262,7 @@ def outliers_bullet(loaded: Loaded) -> str | None:
                     f"{100 * float(rb['containment_rate']):.1f}%, resets per trial "
                     f"{float(ra['filter_resets']):.2f} vs {float(rb['filter_resets']):.2f}"
                 )
-    if not parts:
-        return None
-    return "- *Outlier-robust SMF* (`omne`, filter study): " + "; ".join(parts) + "."
+    return _bullet("- *Outlier-robust SMF* (`omne`, filter study): ", parts, "; ")
 
 
 def map_bullet(loaded: Loaded) -> str | None:
@@ -300,9 +294,7 @@ def map_bullet(loaded: Loaded) -> str | None:
             f"significantly better in {len(better_a)}{_which(better_a['cell'], df['cell'])}, "
             f"{b} in {len(better_b)}{_which(better_b['cell'], df['cell'], better_a['cell'])}"
         )
-    if not parts:
-        return None
-    return "- *Maps* (where each controller or filter wins): " + "; ".join(parts) + "."
+    return _bullet("- *Maps* (where each controller or filter wins): ", parts, "; ")
 
 
 def causes_bullet(loaded: Loaded) -> str | None:
@@ -317,12 +309,17 @@ def causes_bullet(loaded: Loaded) -> str | None:
             continue
         per = failure_phrases(m, sorted(set(causes["controller"])))
         parts.append(f"`{m.path.name}` ({len(m.cells)} cells) " + "; ".join(per))
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Why trials fail* (the failed trials of the controllers listed replayed, one cause "
-        "each by the rules of docs/causes.md): " + "; ".join(parts) + "."
+        "each by the rules of docs/causes.md): ",
+        parts,
+        "; ",
     )
+
+
+def _bullet(head: str, parts: list[str], sep: str) -> str | None:
+    """`head`, then the parts joined by `sep`, then a full stop; None without parts."""
+    return f"{head}{sep.join(parts)}." if parts else None
 
 
 def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = ()) -> str:
@@ -389,11 +386,11 @@ def frontier_bullet(loaded: Loaded) -> str | None:
                 + "; ".join(summary(v) for v in verdicts)
                 + (f" ({note[0].lower() + note[1:]})" if note else "")
             )
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Arrivals at a collision budget* (each controller at the margin scale chosen on the "
-        "tuning trials, rates on the held-out trials): " + ". ".join(parts) + "."
+        "tuning trials, rates on the held-out trials): ",
+        parts,
+        ". ",
     )
 
 
@@ -432,12 +429,12 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
                     f"{len(best)} of the {len(df)} settings"
                     + (f": {', '.join(best)})" if best else ")")
                 )
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *The best set-based controller that keeps its guarantee* (scales of at least 1, "
         "any scale behind the safety filter; chosen on the tuning trials; held-out arrivals "
-        "paired by trial, exact McNemar, Holm over the settings): " + ". ".join(parts) + "."
+        "paired by trial, exact McNemar, Holm over the settings): ",
+        parts,
+        ". ",
     )
 
 
@@ -466,11 +463,11 @@ def certified_bullet(loaded: Loaded) -> str | None:
             per.append(f"{st.setting}: certified {names}{tail}")
         budget = pct_of(c.spec["design"]["budget"])
         parts.append(f"`{c.path.name}` at {budget}: " + "; ".join(per))
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Certified collision budgets* (an anytime-valid sequential rule, Learn-then-Test's "
-        "fixed order, held-out confirmation; docs/statistics.md): " + ". ".join(parts) + "."
+        "fixed order, held-out confirmation; docs/statistics.md): ",
+        parts,
+        ". ",
     )
 
 
@@ -490,11 +487,11 @@ def safety_bullet(loaded: Loaded) -> str | None:
                 per = "; ".join(safety_phrase(r) for r in sub.itertuples())
                 groups.append(f"{what} ({int(sub['cells'].max())}): {per}")
         parts.append(f"`{m.path.name}` " + ". ".join(groups))
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Behind the safety filter* (safety = collisions from the true trajectories with their "
-        "Wilson 95% upper bound, liveness = arrivals, docs/safety.md): " + ". ".join(parts) + "."
+        "Wilson 95% upper bound, liveness = arrivals, docs/safety.md): ",
+        parts,
+        ". ",
     )
 
 
@@ -503,9 +500,7 @@ def falsify_bullet(loaded: Loaded) -> str | None:
     from smfbench.report.falsify_sections import worst_case_finding
 
     parts = [worst_case_finding(fd) for fd in loaded.falsifications]
-    if not parts:
-        return None
-    return "- *The worst case, by search* (docs/falsify.md): " + ". ".join(parts) + "."
+    return _bullet("- *The worst case, by search* (docs/falsify.md): ", parts, ". ")
 
 
 BULLETS: list[Callable[[Loaded], str | None]] = [
