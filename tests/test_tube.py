@@ -278,7 +278,7 @@ def test_the_guarantee_leaders_are_each_sides_most_arriving_set_based_choice():
     kept = kept[(kept["budget"] == 0.01) & kept["scale"].notna()]
     df = fr.guarantee_leaders(m, 0.01, b.controllers, a.controllers)
     assert len(df) == 6
-    trials = fr.frontier_trials(m)
+    trials = m.setting_trials()
     for r in df.itertuples():
         g = kept[kept["setting"] == r.setting]
         assert r.a_rate == g[g["controller"].isin(b.controllers)]["arrival_rate"].max()

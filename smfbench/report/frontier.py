@@ -34,7 +34,7 @@ from smfbench.report.sections import (
     table,
 )
 from smfbench.store.facts import COVARIANCE_MARGINS
-from smfbench.store.loading import MapData, value_label
+from smfbench.store.loading import MapData
 from smfbench.store.pairing import joined
 
 
@@ -53,26 +53,15 @@ def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
     return scale_text(scale, ctrl in unguarded)
 
 
-def frontier_trials(m: MapData) -> pd.DataFrame:
-    """Every cell's trials in one frame with its setting label, setting index and scale."""
-    return pd.concat(
-        [
-            c.study.trials.assign(setting=value_label(c.x), ix=c.ix, scale=float(c.y))
-            for c in m.cells
-        ],
-        ignore_index=True,
-    )
-
-
 def frontier_points(m: MapData) -> pd.DataFrame:
     """analysis.frontier.frontier_points of the map's cells."""
-    return analysis.frontier_points(frontier_trials(m), m.controllers)
+    return analysis.frontier_points(m.setting_trials(), m.controllers)
 
 
 def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
     """analysis.frontier.at_budget at the map's budgets."""
     points = frontier_points(m) if points is None else points
-    return analysis.at_budget(frontier_trials(m), points, budgets(m))
+    return analysis.at_budget(m.setting_trials(), points, budgets(m))
 
 
 def _set_based(m: MapData) -> set[str]:
@@ -345,4 +334,4 @@ def guarantee_leaders(m: MapData, budget: float, first: list[str], second: list[
     """Per setting at `budget`, among the set-based controllers keeping the set's guarantee
     (with_guarantee): the most arriving of `first` against the most arriving of `second`
     (analysis.frontier.side_leaders)."""
-    return analysis.side_leaders(with_guarantee(m), frontier_trials(m), budget, first, second)
+    return analysis.side_leaders(with_guarantee(m), m.setting_trials(), budget, first, second)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from smfbench.analysis.summaries import (
 )
 from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.store.loading import FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.store.pairing import setting_key
 from smfbench.store.results import PACKAGES
 
 STATE_LABELS = {
@@ -381,31 +381,15 @@ def kl_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def _setting_key(study: NavStudy) -> str:
-    """Scene, noise and seed of a study: two studies sharing them give the same trials."""
-    cfg = study.meta.get("config") or {}
-    if not cfg.get("noise"):  # no stored config to compare: the study stands alone
-        return f"study:{study.label}"
-    return json.dumps(
-        [
-            cfg.get("scene"),
-            cfg.get("noise"),
-            cfg.get("seed"),
-            cfg.get("model"),
-            cfg.get("mpc"),
-            study.kl,
-        ],
-        sort_keys=True,
-    )
-
-
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Pearson r of each controller's success rate with the KL over the given studies (a study
     repeating another's scene, noise and seed is one point; adversarial: KL infinite, left out)."""
     data = []
     for c in all_controllers(studies):
         ran = [s for s in studies if c in s.controllers]
-        r, used = rate_correlation((_setting_key(s), s.kl, *success_rates(s)[c][:2]) for s in ran)
+        r, used = rate_correlation(
+            (setting_key(s.meta, s.label, s.kl), s.kl, *success_rates(s)[c][:2]) for s in ran
+        )
         data.append({"controller": c, "pearson_r": r, what: used})
     cells = [("controller", "controller"), ("Pearson r", lambda r: _fmt_r(r.pearson_r))]
     return table(name, title, pd.DataFrame(data), [*cells, (what, what)], nulls=True)

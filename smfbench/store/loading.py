@@ -309,6 +309,17 @@ class MapData:
         """Every controller of the map's cells, in the order they first appear."""
         return list(dict.fromkeys(n for c in self.cells for n in c.study.controllers))
 
+    def setting_trials(self) -> pd.DataFrame:
+        """Every cell's trials in one frame with its setting (the x value's label), setting
+        index (ix) and scale (the y value: a frontier's margin scale)."""
+        return pd.concat(
+            [
+                c.study.trials.assign(setting=value_label(c.x), ix=c.ix, scale=float(c.y))
+                for c in self.cells
+            ],
+            ignore_index=True,
+        )
+
     def causes(self) -> pd.DataFrame | None:
         """Every cell's causes table in one frame, None when no cell has one."""
         tables = [t for t in (load_causes(c.study.path) for c in self.cells) if t is not None]

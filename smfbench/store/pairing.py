@@ -1,9 +1,11 @@
 """Stored studies that ran the same trials: a frontier beside another frontier's controllers
 (the same config, axis, seed and trial count), a map under motion process noise beside its
-twin under additive noise (the same cells but the process model). Joining and matching only."""
+twin under additive noise (the same cells but the process model), the key two studies of the
+same setting share. Joining and matching only."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import pandas as pd
@@ -95,3 +97,13 @@ def additive_twin(m: MapData, maps: list[MapData]) -> MapData | None:
         if theirs == mine:
             return other
     return None
+
+
+def setting_key(meta: dict, label: str, kl: float | None) -> str:
+    """Scene, noise and seed of a study (its meta, label and measurement KL): two studies
+    sharing them give the same trials; a study without a stored config stands alone."""
+    cfg = meta.get("config") or {}
+    if not cfg.get("noise"):
+        return f"study:{label}"
+    keys = [cfg.get(k) for k in ("scene", "noise", "seed", "model", "mpc")]
+    return json.dumps([*keys, kl], sort_keys=True)
