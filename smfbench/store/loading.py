@@ -121,13 +121,20 @@ def _check_dir(sub: str, path: Path, field: str) -> None:
         raise ResultsError(f"{path}: field '{field}': {reason}")
 
 
-def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
-    """Read a navigation study folder (meta.json, trials.parquet)."""
+def _read_study(
+    folder: Path, meta: dict | None, table: str, required
+) -> tuple[Path, dict, pd.DataFrame]:
+    """(folder, meta, the study's table checked for its required columns)."""
     folder = Path(folder)
     meta = meta if meta is not None else _read_meta(folder)
-    path = folder / "trials.parquet"
-    trials = read_parquet(path)
-    _require_columns(trials, NAV_REQUIRED, path)
+    df = read_parquet(folder / table)
+    _require_columns(df, required, folder / table)
+    return folder, meta, df
+
+
+def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
+    """Read a navigation study folder (meta.json, trials.parquet)."""
+    folder, meta, trials = _read_study(folder, meta, "trials.parquet", NAV_REQUIRED)
     trials = trials.assign(
         success=trials["success"].astype(bool), controller=trials["controller"].astype(str)
     )
@@ -139,11 +146,7 @@ def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
 
 def load_filter(folder: Path, meta: dict | None = None) -> FilterStudy:
     """Read a filter study folder (meta.json, filter_summary.parquet)."""
-    folder = Path(folder)
-    meta = meta if meta is not None else _read_meta(folder)
-    path = folder / "filter_summary.parquet"
-    summary = read_parquet(path)
-    _require_columns(summary, FILTER_REQUIRED, path)
+    folder, meta, summary = _read_study(folder, meta, "filter_summary.parquet", FILTER_REQUIRED)
     label = str(meta.get("config", {}).get("name") or folder.name)
     return FilterStudy(folder, meta, summary, label)
 
