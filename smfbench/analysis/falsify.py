@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from smfbench.store.stats import paired_mcnemar, wilson_interval
+from smfbench.store.summary import UNSAFE_OUTCOMES
 
 GROUP = ["setting", "setting_label", "controller", "optimizer"]
 
@@ -109,7 +110,7 @@ def cross_matrix(cross: pd.DataFrame, order: list[str] | None = None) -> pd.Data
     was replayed on; cells: replays that collided or left the workspace / replays."""
     if cross.empty:
         return pd.DataFrame()
-    hit = cross["outcome"].isin(["collision", "out_of_bounds"])
+    hit = cross["outcome"].isin(UNSAFE_OUTCOMES)
     t = cross.assign(hit=hit).groupby(["source", "controller"])["hit"].agg(["sum", "count"])
     names = order or sorted(set(cross["source"]) | set(cross["controller"]))
     out = pd.DataFrame(index=[n for n in names if n in t.index.get_level_values(0)])
@@ -164,7 +165,7 @@ def monte_carlo_rates(
                         continue
                     t = trials[trials["controller"] == ctrl]
                     if len(t) and (best is None or len(t) > best[1]):
-                        hit = int(t["outcome"].isin(["collision", "out_of_bounds"]).sum())
+                        hit = int(t["outcome"].isin(UNSAFE_OUTCOMES).sum())
                         best = (hit, len(t), name)
                 if best is not None:
                     rows.append(
@@ -178,4 +179,34 @@ def monte_carlo_rates(
                             "map": best[2],
                         }
                     )
+    return pd.DataFrame(rows)
+
+
+def worst_case(
+    searches: pd.DataFrame, order: list[str], search: str = "cma", baseline: str = "random"
+) -> pd.DataFrame:
+    """Per controller (in `order`) searched by `search`: the scenes it falsified of those it
+    searched, what `baseline` falsified on the same scenes (None where it did not run), the
+    episodes run, and for a filtered controller the scenes with a collision or exit while a
+    certificate covered the step and the worst robustness before a lapse, over both searches."""
+    rates = falsification_rates(searches, order)
+    rows = []
+    for ctrl in order:
+        a = rates[(rates["controller"] == ctrl) & (rates["optimizer"] == search)]
+        b = rates[(rates["controller"] == ctrl) & (rates["optimizer"] == baseline)]
+        if a.empty:
+            continue
+        both = rates[rates["controller"] == ctrl]
+        rows.append(
+            {
+                "controller": ctrl,
+                "falsified": int(a["falsified"].sum()),
+                "searches": int(a["searches"].sum()),
+                "baseline_falsified": int(b["falsified"].sum()) if not b.empty else None,
+                "episodes": int(a["episodes"].sum()),
+                "filtered": bool(a["filtered"].iloc[0]),
+                "violated_before_lapse": int(both["violated_before_lapse"].sum()),
+                "worst_cert_robustness_m": float(both["worst_cert_robustness_m"].min()),
+            }
+        )
     return pd.DataFrame(rows)

@@ -12,18 +12,16 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from smfbench.report.data import Loaded
+from smfbench.analysis.filters import centre_wins
+from smfbench.config.presets import PAPER
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    PRESETS,
-    centre_wins,
     certified_settings,
     containment,
     counts,
     failure_phrases,
     filter_rows,
     label,
-    map_causes,
     paired_on,
     paper_scenes,
     payoff,
@@ -33,10 +31,12 @@ from smfbench.report.findings import (
     safety_totals_of,
     success_rate,
     zono_studies,
+    zonotope_of,
 )
 from smfbench.report.map_sections import default_pair
-from smfbench.report.safety_sections import process_model
 from smfbench.report.sections import fmt_p
+from smfbench.store.loading import Loaded
+from smfbench.store.pairing import process_model
 
 MAX_BULLETS = 10
 
@@ -80,7 +80,7 @@ def paper_answer(loaded: Loaded, links: Links) -> str | None:
     mixed = {s.label: s for s in paper_scenes(loaded)}.get("mixed")
     if mixed is None:
         return None
-    smf, ukf, r = PRESETS
+    smf, ukf, r = PAPER
     n = counts(mixed, smf)[2]
     held = success_rate(mixed, smf) > PAPER_SMF_MIXED if n else False
     return (
@@ -141,7 +141,7 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
     discordant trials."""
     best = None
     for s in zono_studies(loaded):
-        t = paired_on(s, "smf_zono_mpc", "smf_mpc")
+        t = paired_on(s, str(zonotope_of(s)), PAPER.smf)
         if best is None or (t.a_only + t.b_only, label(s)) > (
             best[1].a_only + best[1].b_only,
             label(best[0]),
@@ -157,7 +157,8 @@ def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
     )
     return (
         f"- **Tight sets:** on `{label(s)}` SMF-MPC on zonotopes arrives in "
-        f"{rate_ci(s, 'smf_zono_mpc')}, on ellipsoids in {rate_ci(s, 'smf_mpc')} (paired trials "
+        f"{rate_ci(s, str(zonotope_of(s)))}, on ellipsoids in {rate_ci(s, PAPER.smf)} (paired "
+        f"trials "
         f"{t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)}). " + links.to(heading)
     )
 
@@ -172,11 +173,11 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
         f"SMF-type controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
         f"significantly better in {len(found.wins)} and worse in {found.losses}."
     )
-    safer = [t for t in found.wins if t.what == "fewer collisions"]
+    safer = [t for t in found.wins.itertuples() if t.what == "fewer collisions"]
     if safer:
         t = min(safer, key=lambda t: (t.p_holm, t.label))
-        _, col_smf, n = counts(t.study, t.controller)
-        _, col_ukf, _ = counts(t.study, PRESETS[1])
+        _, col_smf, n = counts(found.studies[t.label], t.controller)
+        _, col_ukf, _ = counts(found.studies[t.label], PAPER.ukf)
         text += (
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
             f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."
@@ -194,7 +195,7 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
     per = failure_phrases(m, list(default_pair(m)))
     if not per:
         return None
-    causes = map_causes(m) is not None
+    causes = m.causes() is not None
     heading = f"Map {m.label}: causes" if causes else f"Map {m.label}: collision rate"
     return (
         f"- **How they fail** on `{m.path.name}`"
@@ -209,7 +210,16 @@ def failures_answer(loaded: Loaded, links: Links) -> str | None:
 def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     """The first stored frontier at its tightest budget: a bullet with the settings where one
     controller arrives significantly most, then the table of every setting's verdict."""
-    from smfbench.report.frontier import budget_verdicts, budgets, guarantee_note, resolution_note
+    from smfbench.report.frontier import (
+        budget_verdicts,
+        budgets,
+        choice_text,
+        collision_text,
+        guarantee_note,
+        resolution_note,
+        scale_shown,
+        summary,
+    )
 
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers or not budgets(frontiers[0]):
@@ -219,7 +229,7 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     verdicts = budget_verdicts(m, b)
     if not verdicts:
         return None
-    won = [v.summary() for v in verdicts if v.significant]
+    won = [summary(v) for v in verdicts if v.significant]
     rest = len(verdicts) - len(won)
     text = (
         f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "
@@ -246,15 +256,15 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
         verdict = b.controller if v.significant else ("tie" if v.tie else "none significantly")
         best = (
             f"{b.controller} {100 * b.rate:.0f}% ({100 * b.lo:.0f}-{100 * b.hi:.0f}%) "
-            f"at scale {b.scale}"
+            f"at scale {scale_shown(b)}"
         )
         diff = v.set_minus_covariance
         rows.append(
-            f"| {v.setting} | {best} | {b.collision_text()} | {v.runner_up.text()} "
+            f"| {v.setting} | {best} | {collision_text(b)} | {choice_text(v.runner_up)} "
             f"| {v.best_only}:{v.runner_up_only} "
             f"| {fmt_p(v.p_holm)} | {verdict} | "
             + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
-            + f" | {v.kept.text() if v.kept else '-'} |"
+            + f" | {choice_text(v.kept) if v.kept else '-'} |"
         )
     return text + "\n\n" + "\n".join(rows) + "\n"
 

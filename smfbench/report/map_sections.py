@@ -3,22 +3,14 @@
 from __future__ import annotations
 
 import pandas as pd
-import yaml
 
-from smfbench.analysis import maps
+from smfbench.analysis import maps, roles
 from smfbench.analysis.maps import STATES
-from smfbench.analysis.rates import ALPHA, rate
+from smfbench.analysis.rates import ALPHA, rates
 from smfbench.errors import ResultsError
-from smfbench.report.data import FILTERS, MapCell, MapData
-from smfbench.report.sections import P_CELLS, Cell, Section, fmt_p, success_cell, table
-from smfbench.store.facts import set_and_box
+from smfbench.report.sections import FILTERS, P_CELLS, Cell, Section, fmt_p, success_cell, table
+from smfbench.store.loading import MapCell, MapData, value_label
 from smfbench.store.results import read_parquet
-
-
-def value_label(v: object) -> str:
-    """An axis value as a short string (`[0.1,0.1,0.05,0.1]`, `uniform`, `0.05`)."""
-    text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
-    return text.replace(" ", "")
 
 
 def _short(key: str) -> str:
@@ -37,61 +29,47 @@ def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
     ]
 
 
-def _rate_section(m: MapData, name: str, what: str, mask) -> Section:
-    """A per-cell, per-controller rate (Wilson 95%) of trials where mask(trials) holds."""
+def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
+    """A per-cell, per-controller rate (Wilson 95%) of the trials `flag` holds for."""
     ctrls = m.controllers
-    rows, data = [], []
+    rows, frames = [], []
     for c in m.cells:
-        row = _labels(m, c)
-        for ctrl in ctrls:
-            grp = c.study.trials[c.study.trials["controller"] == ctrl]
-            if grp.empty:
-                row.append("-")
-                continue
-            k, n, lo, hi = rate(mask(grp))
-            row.append(success_cell(k, n, lo, hi))
-            data.append(
-                {
-                    "x": c.x,
-                    "y": c.y,
-                    "cell": c.name,
-                    "controller": ctrl,
-                    "n": n,
-                    "count": k,
-                    "rate": k / n,
-                    "ci_lo": lo,
-                    "ci_hi": hi,
-                }
-            )
-        rows.append(row)
+        df = rates(c.study.trials, flag).set_index("controller", drop=False)
+        df = df.loc[[k for k in ctrls if k in df.index]]
+        cells = {
+            r.controller: success_cell(r.count, r.n, r.ci_lo, r.ci_hi) for r in df.itertuples()
+        }
+        rows.append([*_labels(m, c), *(cells.get(k, "-") for k in ctrls)])
+        frames.append(df.reset_index(drop=True).assign(x=[c.x] * len(df), y=[c.y] * len(df)))
+        frames[-1]["cell"] = c.name
+    data = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if len(data):
+        data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
     return Section(
         f"map_{name}",
         f"Map {m.label}: {what} per cell and controller (Wilson 95% interval)",
         [_short(m.x_key), _short(m.y_key), *ctrls],
         rows,
-        pd.DataFrame(data),
+        data,
         left=2,
     )
 
 
+def in_cell(c: MapCell, df: pd.DataFrame) -> pd.DataFrame:
+    """df with the cell's x, y and name as its first columns."""
+    lead = pd.DataFrame({"x": [c.x] * len(df), "y": [c.y] * len(df), "cell": c.name}, df.index)
+    return pd.concat([lead, df], axis=1)
+
+
 def default_pair(m: MapData) -> tuple[str, str]:
-    """The pair a map's report compares unless told, among the controllers every cell has: the
-    first unfiltered one on an ellipsoidal set against the first unfiltered one on a covariance
-    box (the paper's SMF-MPC against UKF-MPC), else the first filtered controller against its
-    unfiltered twin, else the first two controllers (all from the controllers' facts)."""
+    """analysis.roles.default_pair among the controllers every cell has (ResultsError: fewer
+    than two)."""
     sets = [set(c.study.trials["controller"]) for c in m.cells]
     common = set.intersection(*sets) if sets else set()
-    facts = {n: f for n, f in m.facts.items() if n in common}
-    pair = set_and_box(facts, list(facts))
-    if pair is not None:
-        return pair
-    for f in sorted(facts.values(), key=lambda f: f.name):
-        if f.filtered and f.base in common:
-            return f.name, f.base
-    names = sorted(common)
-    if len(names) < 2:
+    pair = roles.default_pair({n: f for n, f in m.facts.items() if n in common}, common)
+    if pair is None:
         raise ResultsError(f"{m.path}: a map needs two controllers in every cell to compare")
-    return names[0], names[1]
+    return pair
 
 
 def _keys(c: MapCell) -> dict:
@@ -178,8 +156,8 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
         return [_filter_section(m)]
     pair = pair or default_pair(m)
     sections = [
-        _rate_section(m, "success", "success rate", lambda g: g["success"].astype(bool)),
-        _rate_section(m, "collision", "collision rate", lambda g: g["outcome"] == "collision"),
+        _rate_section(m, "success", "success rate", "success"),
+        _rate_section(m, "collision", "collision rate", "collision"),
         _paired_section(m, pair),
     ]
     tube = tube_section(m)
@@ -190,14 +168,8 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
 
 
 def tube_pairs(m: MapData) -> list[tuple[str, str]]:
-    """Each tube controller of the map with the controller it extends (ControllerFacts.extends),
-    both in every cell."""
-    ctrls = set(m.controllers)
-    return [
-        (f.name, f.extends)
-        for f in m.facts.values()
-        if f.extends is not None and f.name in ctrls and f.extends in ctrls
-    ]
+    """analysis.roles.tube_pairs of the map's controllers."""
+    return roles.tube_pairs(m.facts, m.controllers)
 
 
 def tube_frame(m: MapData) -> pd.DataFrame:
@@ -205,7 +177,7 @@ def tube_frame(m: MapData) -> pd.DataFrame:
     filter is given), with each cell's causes where stored."""
     from smfbench.analysis.safety import is_bounded
     from smfbench.analysis.tube import tube_rows
-    from smfbench.report.causes import load_causes
+    from smfbench.store.loading import load_causes
 
     cells = [
         {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": load_causes(c.study.path)}
@@ -249,7 +221,8 @@ def tube_section(m: MapData) -> Section | None:
 
 def map_causes_section(m: MapData) -> Section | None:
     """Per cell and controller: the causes of the failed trials (cells with causes.parquet)."""
-    from smfbench.report.causes import causes_section, load_causes
+    from smfbench.report.causes import causes_section
+    from smfbench.store.loading import load_causes
 
     labelled = [(_labels(m, c), load_causes(c.study.path)) for c in m.cells]
     return causes_section(

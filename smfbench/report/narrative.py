@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
+from smfbench.analysis.causes import by_count
+from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.rates import ALPHA, all_pairs
-from smfbench.report.data import Loaded, NavStudy
+from smfbench.config.presets import PAPER
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    PRESETS,
-    centre_wins,
     certified_settings,
     containment,
     counts,
@@ -22,19 +22,22 @@ from smfbench.report.findings import (
     family_studies,
     filter_rows,
     label,
-    map_causes,
     outcomes,
+    outlier_twins,
     paired_on,
     paper_scenes,
     payoff,
     pct,
     safety_phrase,
     safety_totals_of,
+    set_filters,
     success_rate,
     zono_studies,
+    zonotope_of,
 )
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
 from smfbench.report.sections import all_controllers, fmt_p, success_rates
+from smfbench.store.loading import Loaded, NavStudy
 from smfbench.store.stats import pearson_or_none
 
 
@@ -46,7 +49,7 @@ def _mean(study: NavStudy, name: str, column: str) -> float:
 def _ablations(loaded: Loaded) -> list[NavStudy]:
     special = {id(s) for s in family_studies(loaded) + zono_studies(loaded)}
     return [
-        s for s in loaded.navigation if set(s.controllers) != set(PRESETS) and id(s) not in special
+        s for s in loaded.navigation if set(s.controllers) != set(PAPER) and id(s) not in special
     ]
 
 
@@ -84,7 +87,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     scenes = paper_scenes(loaded)
     if not scenes:
         return None
-    ctrls = [c for c in PRESETS if all(c in s.controllers for s in scenes)]
+    ctrls = [c for c in PAPER if all(c in s.controllers for s in scenes)]
     rates = "; ".join(
         f"{s.label} " + " / ".join(pct(*success_rates(s)[c][:2]) for c in ctrls) for s in scenes
     )
@@ -96,7 +99,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
         f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
     )
-    smf, ukf = PRESETS[:2]
+    smf, ukf = PAPER.smf, PAPER.ukf
     worst = min(scenes, key=lambda s: (success_rate(s, smf), s.label))
     if smf in ctrls and success_rate(worst, smf) < 1.0:
         grp = worst.trials[worst.trials["controller"] == smf]
@@ -125,14 +128,14 @@ def paper_claims_bullet(loaded: Loaded) -> str | None:
     claims = []
     mixed = scenes.get("mixed")
     if mixed is not None:
-        smf = success_rate(mixed, PRESETS[0])
-        worst = min(PRESETS, key=lambda c: (success_rate(mixed, c), c))
+        smf = success_rate(mixed, PAPER.smf)
+        worst = min(PAPER, key=lambda c: (success_rate(mixed, c), c))
         claims.append(
             f"SMF-MPC above {PAPER_SMF_MIXED:.0%} under mixed noise: "
             f"{'yes' if smf > PAPER_SMF_MIXED else 'no'} ({smf:.0%}); UKF-MPC degrades most: "
-            f"{'yes' if worst == PRESETS[1] else f'no ({worst} does)'}"
+            f"{'yes' if worst == PAPER.ukf else f'no ({worst} does)'}"
         )
-    pts = [(s.kl, success_rate(s, PRESETS[1])) for s in scenes.values() if s.kl is not None]
+    pts = [(s.kl, success_rate(s, PAPER.ukf)) for s in scenes.values() if s.kl is not None]
     if len(pts) >= 2:
         r = pearson_or_none([k for k, _ in pts], [v for _, v in pts])
         rates = sorted({f"{v:.0%}" for _, v in pts})
@@ -185,12 +188,9 @@ def ablation_bullet(loaded: Loaded) -> str | None:
         for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
             k, n, _, _ = success_rates(s)[c]
             grp = s.trials[s.trials["controller"] == c]
-            fails = grp.loc[grp["outcome"] != "reached", "outcome"].value_counts()
-            cell = f"{c} {pct(k, n)}"
-            if len(fails):
-                top = str(sorted(fails.items(), key=lambda kv: (-kv[1], kv[0]))[0][0])
-                cell += f" ({outcomes(int(fails[top]), top)})"
-            cells.append(cell)
+            fails = by_count(grp.loc[grp["outcome"] != "reached", "outcome"])
+            top = f" ({outcomes(fails[0][1], str(fails[0][0]))})" if fails else ""
+            cells.append(f"{c} {pct(k, n)}{top}")
         parts.append(f"- *Ablation* (`{s.label}`): {', '.join(cells)}.")
     return "\n".join(parts) or None
 
@@ -217,13 +217,14 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     """The zonotopic SMF against the ellipsoidal SMF and the UKF: filter and navigation."""
     parts = []
     for study in loaded.filters:
+        three = set_filters(study)
         rows = [
             f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
             f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
             f"{float(z['halfwidth_px_m']):.3f} m, containment "
             f"{100 * float(e['containment_rate']):.0f}% vs "
             f"{100 * float(z['containment_rate']):.1f}%"
-            for noise, e, z, u in filter_rows(study, ("smf", "smf_zonotope", "ukf"))
+            for noise, e, z, u in (filter_rows(study, three) if three else [])
         ]
         if rows:
             parts.append(
@@ -233,19 +234,18 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     nav = []
     for s in zono_studies(loaded):
         cells = []
-        for c in ("smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"):
+        zono = str(zonotope_of(s))
+        for c in (PAPER.smf, zono, PAPER.ukf, PAPER.robust):
             k, col, n = counts(s, c)
             cells.append(f"{c} {pct(k, n)}" + (f" ({outcomes(col, 'collision')})" if col else ""))
-        t = paired_on(s, "smf_zono_mpc", "smf_mpc")
+        t = paired_on(s, zono, PAPER.smf)
         nav.append(
             f"`{label(s)}` {', '.join(cells)}; zonotope vs ellipsoid McNemar "
             f"{t.a_only}:{t.b_only}, p = {fmt_p(t.p_value)}"
         )
     if nav:
         parts.append("navigation (success): " + "; ".join(nav))
-    if not parts:
-        return None
-    return "- *Tight sets (zonotopic SMF).* " + ". ".join(parts) + "."
+    return _bullet("- *Tight sets (zonotopic SMF).* ", parts, ". ")
 
 
 def outliers_bullet(loaded: Loaded) -> str | None:
@@ -253,7 +253,7 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     parts = []
     for study in loaded.filters:
         noises = sorted(set(study.summary["noise"]))
-        for a, b in (("smf", "smf_omne"), ("smf_zonotope", "smf_zonotope_omne")):
+        for a, b in outlier_twins(study):
             for noise, ra, rb in filter_rows(study, (a, b), noises):
                 parts.append(
                     f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
@@ -262,9 +262,7 @@ def outliers_bullet(loaded: Loaded) -> str | None:
                     f"{100 * float(rb['containment_rate']):.1f}%, resets per trial "
                     f"{float(ra['filter_resets']):.2f} vs {float(rb['filter_resets']):.2f}"
                 )
-    if not parts:
-        return None
-    return "- *Outlier-robust SMF* (`omne`, filter study): " + "; ".join(parts) + "."
+    return _bullet("- *Outlier-robust SMF* (`omne`, filter study): ", parts, "; ")
 
 
 def map_bullet(loaded: Loaded) -> str | None:
@@ -296,9 +294,7 @@ def map_bullet(loaded: Loaded) -> str | None:
             f"significantly better in {len(better_a)}{_which(better_a['cell'], df['cell'])}, "
             f"{b} in {len(better_b)}{_which(better_b['cell'], df['cell'], better_a['cell'])}"
         )
-    if not parts:
-        return None
-    return "- *Maps* (where each controller or filter wins): " + "; ".join(parts) + "."
+    return _bullet("- *Maps* (where each controller or filter wins): ", parts, "; ")
 
 
 def causes_bullet(loaded: Loaded) -> str | None:
@@ -308,17 +304,22 @@ def causes_bullet(loaded: Loaded) -> str | None:
     for m in loaded.map_data():
         if m.kind == "filter" or m.is_frontier:
             continue
-        causes = map_causes(m)
+        causes = m.causes()
         if causes is None or causes.empty:
             continue
         per = failure_phrases(m, sorted(set(causes["controller"])))
         parts.append(f"`{m.path.name}` ({len(m.cells)} cells) " + "; ".join(per))
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Why trials fail* (the failed trials of the controllers listed replayed, one cause "
-        "each by the rules of docs/causes.md): " + "; ".join(parts) + "."
+        "each by the rules of docs/causes.md): ",
+        parts,
+        "; ",
     )
+
+
+def _bullet(head: str, parts: list[str], sep: str) -> str | None:
+    """`head`, then the parts joined by `sep`, then a full stop; None without parts."""
+    return f"{head}{sep.join(parts)}." if parts else None
 
 
 def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = ()) -> str:
@@ -345,7 +346,7 @@ def payoff_bullet(loaded: Loaded) -> str | None:
     wins = [
         f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
         f"UKF-MPC {t.b_only}, Holm p = {fmt_p(t.p_holm)})"
-        for t in found.wins
+        for t in found.wins.itertuples()
     ]
     head = (
         f"- *Where set-membership pays off* ({len(tests)} paired comparisons of an SMF-type "
@@ -370,6 +371,7 @@ def frontier_bullet(loaded: Loaded) -> str | None:
         budgets,
         frontier_points,
         resolution_note,
+        summary,
     )
 
     parts = []
@@ -381,22 +383,23 @@ def frontier_bullet(loaded: Loaded) -> str | None:
             note = resolution_note(verdicts, b).removesuffix(".")
             parts.append(
                 f"`{m.path.name}` at a {100 * b:g}% collision budget: "
-                + "; ".join(v.summary() for v in verdicts)
+                + "; ".join(summary(v) for v in verdicts)
                 + (f" ({note[0].lower() + note[1:]})" if note else "")
             )
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Arrivals at a collision budget* (each controller at the margin scale chosen on the "
-        "tuning trials, rates on the held-out trials): " + ". ".join(parts) + "."
+        "tuning trials, rates on the held-out trials): ",
+        parts,
+        ". ",
     )
 
 
 def joint_frontier_bullet(loaded: Loaded) -> str | None:
-    """Per pair of frontiers on the same trials (report.frontier.same_trials) and budget: per
+    """Per pair of frontiers on the same trials (store.pairing.same_trials) and budget: per
     setting, the added frontier's best set-based controller keeping its guarantee against the
     first frontier's, which arrives more and whether significantly."""
-    from smfbench.report.frontier import budgets, guarantee_leaders, joined, same_trials
+    from smfbench.report.frontier import budgets, guarantee_leaders
+    from smfbench.store.pairing import joined, same_trials
 
     maps = [m for m in loaded.map_data() if m.is_frontier]
     parts = []
@@ -426,12 +429,12 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
                     f"{len(best)} of the {len(df)} settings"
                     + (f": {', '.join(best)})" if best else ")")
                 )
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *The best set-based controller that keeps its guarantee* (scales of at least 1, "
         "any scale behind the safety filter; chosen on the tuning trials; held-out arrivals "
-        "paired by trial, exact McNemar, Holm over the settings): " + ". ".join(parts) + "."
+        "paired by trial, exact McNemar, Holm over the settings): ",
+        parts,
+        ". ",
     )
 
 
@@ -460,11 +463,11 @@ def certified_bullet(loaded: Loaded) -> str | None:
             per.append(f"{st.setting}: certified {names}{tail}")
         budget = pct_of(c.spec["design"]["budget"])
         parts.append(f"`{c.path.name}` at {budget}: " + "; ".join(per))
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Certified collision budgets* (an anytime-valid sequential rule, Learn-then-Test's "
-        "fixed order, held-out confirmation; docs/statistics.md): " + ". ".join(parts) + "."
+        "fixed order, held-out confirmation; docs/statistics.md): ",
+        parts,
+        ". ",
     )
 
 
@@ -484,11 +487,11 @@ def safety_bullet(loaded: Loaded) -> str | None:
                 per = "; ".join(safety_phrase(r) for r in sub.itertuples())
                 groups.append(f"{what} ({int(sub['cells'].max())}): {per}")
         parts.append(f"`{m.path.name}` " + ". ".join(groups))
-    if not parts:
-        return None
-    return (
+    return _bullet(
         "- *Behind the safety filter* (safety = collisions from the true trajectories with their "
-        "Wilson 95% upper bound, liveness = arrivals, docs/safety.md): " + ". ".join(parts) + "."
+        "Wilson 95% upper bound, liveness = arrivals, docs/safety.md): ",
+        parts,
+        ". ",
     )
 
 
@@ -497,9 +500,7 @@ def falsify_bullet(loaded: Loaded) -> str | None:
     from smfbench.report.falsify_sections import worst_case_finding
 
     parts = [worst_case_finding(fd) for fd in loaded.falsifications]
-    if not parts:
-        return None
-    return "- *The worst case, by search* (docs/falsify.md): " + ". ".join(parts) + "."
+    return _bullet("- *The worst case, by search* (docs/falsify.md): ", parts, ". ")
 
 
 BULLETS: list[Callable[[Loaded], str | None]] = [

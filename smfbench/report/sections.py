@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,15 +15,32 @@ from smfbench.analysis.rates import (
     PAIR_COLUMNS,
     Rate,
     all_pairs,
-    count_rate,
     rate_correlation,
     verdict,
     with_holm,
 )
-from smfbench.report.data import FILTERS, STATE_LABELS, FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.analysis.summaries import (
+    RATE_COLUMNS,
+    column_means,
+    column_means_ci,
+    controller_rate,
+    controller_rates,
+    errored,
+    outcome_counts,
+)
+from smfbench.config.schema import DEFAULT_FILTERS
+from smfbench.store.loading import FilterStudy, Loaded, NavStudy, Sweep
+from smfbench.store.pairing import setting_key
 from smfbench.store.results import PACKAGES
-from smfbench.store.stats import mean_ci
 
+STATE_LABELS = {
+    "rmse_px": "px [m]",
+    "rmse_py": "py [m]",
+    "rmse_theta": "theta [rad]",
+    "rmse_v": "v [m/s]",
+    "rmse_pos": "pos [m]",
+}
+FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 
@@ -87,9 +103,7 @@ def success_cell(successes: int, n: int, lo: float, hi: float, errors: int = 0) 
 
 def errored_trials(study: NavStudy) -> dict[str, int]:
     """Per controller with any: how many of the study's trials ended with outcome `error`."""
-    t = study.trials
-    counts = t.loc[t["outcome"] == "error", "controller"].value_counts()
-    return {str(c): int(k) for c, k in counts.items()}
+    return errored(study.trials)
 
 
 def errored_line(loaded: Loaded) -> str | None:
@@ -186,52 +200,25 @@ def _fmt_r(r: float | None) -> str:
     return NA_PEARSON if r is None else f"{r:+.3f}"
 
 
-def _mean_ci(values) -> tuple[float, float, float, int]:
-    """(mean, lo, hi, n) of the non-NaN values; NaNs if there are none."""
-    v = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)
-    n = int(np.count_nonzero(~np.isnan(v)))
-    if n == 0:
-        return math.nan, math.nan, math.nan, 0
-    m, lo, hi = mean_ci(v)
-    return m, lo, hi, n
-
-
 def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     if m != m:
         return "-"
     return f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
 
 
-def controller_rate(study: NavStudy, name: str) -> Rate:
-    """One controller's successes of its trials, with the Wilson 95% interval."""
-    ran = study.trials["controller"] == name
-    return count_rate(study.trials.loc[ran, "success"].sum(), ran.sum())
-
-
 def success_rates(study: NavStudy) -> dict[str, Rate]:
     """Per controller: (successes, n, Wilson lo, Wilson hi)."""
-    return {name: controller_rate(study, name) for name in study.controllers}
+    return {name: controller_rate(study.trials, name) for name in study.controllers}
 
 
-def _rate_record(study: NavStudy, name: str) -> dict:
-    """n, successes, success rate, its Wilson interval and errored trials of one controller."""
-    k, n, lo, hi = success_rates(study)[name]
-    rate = k / n if n else math.nan
-    errors = errored_trials(study).get(name, 0)
-    return {
-        "n": n,
-        "successes": k,
-        "success_rate": rate,
-        "ci_lo": lo,
-        "ci_hi": hi,
-        "errors": errors,
-    }
+def _rates(study: NavStudy) -> pd.DataFrame:
+    """analysis.summaries.controller_rates of the study, indexed by controller."""
+    return controller_rates(study.trials, study.controllers).set_index("controller", drop=False)
 
 
-def _rate_cell(study: NavStudy, name: str) -> str:
-    """The success cell of one controller in one study, with its error marker."""
-    k, n, lo, hi = success_rates(study)[name]
-    return success_cell(k, n, lo, hi, errored_trials(study).get(name, 0))
+def _rate_cell(r) -> str:
+    """The success cell of one controller_rates row, with its error marker."""
+    return success_cell(r.successes, r.n, r.ci_lo, r.ci_hi, r.errors)
 
 
 def all_controllers(studies: list[NavStudy]) -> list[str]:
@@ -244,38 +231,43 @@ def all_controllers(studies: list[NavStudy]) -> list[str]:
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
     ctrls = all_controllers(studies)
-    rates = {s.label: success_rates(s) for s in studies}
-    rows, data = [], []
-    for c in ctrls:
-        row = [c]
-        for s in studies:
-            if c in rates[s.label]:
-                row.append(_rate_cell(s, c))
-                data.append({"scenario": s.label, "controller": c, **_rate_record(s, c)})
-            else:
-                row.append("-")
-        rows.append(row)
+    rates = {s.label: _rates(s) for s in studies}
+    rows = [
+        [c, *(_rate_cell(rates[s.label].loc[c]) if c in s.controllers else "-" for s in studies)]
+        for c in ctrls
+    ]
+    data = [
+        rates[s.label].loc[[c]].assign(scenario=s.label)
+        for c in ctrls
+        for s in studies
+        if c in s.controllers
+    ]
     return Section(
         "success",
         "Success rate per controller and scenario (Wilson 95% interval)",
         ["controller", *(s.label for s in studies)],
         rows,
-        pd.DataFrame(data),
+        _concat(data, ["scenario", *RATE_COLUMNS]),
     )
+
+
+def _concat(frames: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+    """The frames one below the other in `columns`' order (an empty frame when there are none)."""
+    return pd.concat(frames, ignore_index=True)[columns] if frames else pd.DataFrame()
+
+
+def _per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
+    """frame_of(trials, controllers) of every study, its label as the first column."""
+    frames = [frame_of(s.trials, s.controllers).assign(scenario=s.label) for s in studies]
+    return _concat(frames, ["scenario", *frames[0].columns[:-1]]) if frames else pd.DataFrame()
 
 
 def outcome_section(studies: list[NavStudy]) -> Section:
     """Outcome counts per scenario and controller."""
-    data = []
-    for s in studies:
-        for c in s.controllers:
-            grp = s.trials[s.trials["controller"] == c]
-            counts = {k: int((grp["outcome"] == k).sum()) for k in OUTCOMES}
-            data.append({"scenario": s.label, "controller": c, "n": len(grp), **counts})
     return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        pd.DataFrame(data),
+        _per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOMES))),
         [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
         + [(header, k) for k, header in OUTCOMES.items()],
         left=2,
@@ -321,51 +313,26 @@ def paired_section(
 
 def rmse_section(studies: list[NavStudy]) -> Section:
     """Estimation RMSE per state, mean over trials with a 95% t-interval."""
-    rows, data = [], []
-    for s in studies:
-        for c in s.controllers:
-            grp = s.trials[s.trials["controller"] == c]
-            row = [s.label, c]
-            for col in STATE_LABELS:
-                m, lo, hi, n = _mean_ci(grp[col]) if col in grp else (math.nan,) * 3 + (0,)
-                row.append(_fmt_ci(m, lo, hi))
-                data.append(
-                    {
-                        "scenario": s.label,
-                        "controller": c,
-                        "state": col[5:],
-                        "mean": m,
-                        "ci_lo": lo,
-                        "ci_hi": hi,
-                        "n": n,
-                    }
-                )
-            rows.append(row)
+    data = _per_study(studies, lambda t, c: column_means_ci(t, c, list(STATE_LABELS)))
+    rows = [
+        [s, c, *(_fmt_ci(r.mean, r.ci_lo, r.ci_hi) for r in g.itertuples())]
+        for (s, c), g in data.groupby(["scenario", "controller"], sort=False)
+    ]
+    if len(data):
+        data = data.assign(state=data.pop("column").str[5:])
+        data = data[["scenario", "controller", "state", "mean", "ci_lo", "ci_hi", "n"]]
     return Section(
         "rmse",
         "Estimation RMSE per state (mean over trials ± 95% t-interval)",
         ["scenario", "controller", *STATE_LABELS.values()],
         rows,
-        pd.DataFrame(data),
+        data,
         left=2,
     )
 
 
 def path_section(studies: list[NavStudy]) -> Section:
     """Path quality: deviation from the reference, time to goal, inputs, clearance."""
-    data = []
-    for s in studies:
-        for c in s.controllers:
-            grp = s.trials[s.trials["controller"] == c]
-            rec = {"scenario": s.label, "controller": c}
-            for col in PATH_METRICS:
-                if col not in grp:
-                    v = math.nan
-                else:
-                    vals = grp.loc[grp["success"], col] if col == "time_to_goal_s" else grp[col]
-                    v = pd.to_numeric(vals, errors="coerce").mean()
-                rec[col] = _nan_to_none(float(v))
-            data.append(rec)
 
     def metric(col: str, scale: float, digits: int) -> Cell:
         return lambda r: _fmt(None if getattr(r, col) is None else getattr(r, col) * scale, digits)
@@ -374,7 +341,7 @@ def path_section(studies: list[NavStudy]) -> Section:
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        pd.DataFrame(data),
+        _per_study(studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))),
         [("scenario", "scenario"), ("controller", "controller")]
         + [(h, metric(col, scale, d)) for col, (h, scale, d) in PATH_METRICS.items()],
         left=2,
@@ -414,31 +381,15 @@ def kl_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def _setting_key(study: NavStudy) -> str:
-    """Scene, noise and seed of a study: two studies sharing them give the same trials."""
-    cfg = study.meta.get("config") or {}
-    if not cfg.get("noise"):  # no stored config to compare: the study stands alone
-        return f"study:{study.label}"
-    return json.dumps(
-        [
-            cfg.get("scene"),
-            cfg.get("noise"),
-            cfg.get("seed"),
-            cfg.get("model"),
-            cfg.get("mpc"),
-            study.kl,
-        ],
-        sort_keys=True,
-    )
-
-
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Pearson r of each controller's success rate with the KL over the given studies (a study
     repeating another's scene, noise and seed is one point; adversarial: KL infinite, left out)."""
     data = []
     for c in all_controllers(studies):
         ran = [s for s in studies if c in s.controllers]
-        r, used = rate_correlation((_setting_key(s), s.kl, *success_rates(s)[c][:2]) for s in ran)
+        r, used = rate_correlation(
+            (setting_key(s.meta, s.label, s.kl), s.kl, *success_rates(s)[c][:2]) for s in ran
+        )
         data.append({"controller": c, "pearson_r": r, what: used})
     cells = [("controller", "controller"), ("Pearson r", lambda r: _fmt_r(r.pearson_r))]
     return table(name, title, pd.DataFrame(data), [*cells, (what, what)], nulls=True)
@@ -509,7 +460,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
         for _, r in smf.iterrows():
             kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
             rec = {"study": st.label, "noise": r["noise"], "kl_measurement": kl}
-            if r["filter"] != "smf":
+            if r["filter"] != FILTERS[0]:
                 rec["filter"] = r["filter"]
             cells = []
             for col in IMPROVEMENT_METRICS:
@@ -527,7 +478,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     named = any("filter" in rec for rec in imp_data)
     if named:  # more than the one SMF: say which row is which
         for rec in imp_data:
-            rec.setdefault("filter", "smf")
+            rec.setdefault("filter", FILTERS[0])
     else:  # the stored layout: one SMF per noise, no filter column
         f_at = len(lead) - 1
         imp_rows = [row[:f_at] + row[f_at + 1 :] for row in imp_rows]
@@ -573,17 +524,13 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     short = [k.rsplit(".", 1)[-1] for k in keys]
     rows, data = [], []
     for p in sweep.points:
-        rates = success_rates(p.study)
+        rates = _rates(p.study)
         row = [p.name, *(_cell_value(p.values.get(k)) for k in keys), _fmt(p.study.kl, 3)]
-        for c in ctrls:
-            if c in rates:
-                row.append(_rate_cell(p.study, c))
-                lead = {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
-                lead.update(kl_measurement=p.study.kl, controller=c)
-                data.append({**lead, **_rate_record(p.study, c)})
-            else:
-                row.append("-")
-        rows.append(row)
+        rows.append(row + [_rate_cell(rates.loc[c]) if c in rates.index else "-" for c in ctrls])
+        lead = {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
+        lead["kl_measurement"] = p.study.kl
+        ran = rates.loc[[c for c in ctrls if c in rates.index]]
+        data += [{**lead, **r} for r in ran.to_dict("records")]
     success = Section(
         f"sweep_success[{sweep.label}]",
         f"Sweep {sweep.label}: success rate (Wilson 95% interval) against {', '.join(keys)}",
@@ -612,20 +559,9 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     return [success, corr, paired, *([scales] if scales else [])]
 
 
-SET_MARGINS = ("support", "tube")  # margins from a set that holds the truth (SMF; the tube's
-# first stage, docs/tube.md)
-
-
-def guarantee_rests_on_margin(margin: str, filtered: bool) -> bool:
-    """Whether a controller's only guarantee is the set's support value in its margin (kind
-    `margin`): set-based and not behind the safety filter, whose certificate uses the whole set
-    at every margin scale. A margin scale below 1 gives that guarantee up."""
-    return margin in SET_MARGINS and not filtered
-
-
 def scale_text(scale: float, rests_on_margin: bool) -> str:
     """A margin scale as the report prints it: `0.5†` where a scale below 1 gives up the set's
-    guarantee (rests_on_margin: guarantee_rests_on_margin of the controller)."""
+    guarantee (rests_on_margin: ControllerFacts.rests_on_margin of the controller)."""
     return f"{scale:g}" + ("†" if scale < 1 and rests_on_margin else "")
 
 
@@ -634,15 +570,10 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
     up the set's guarantee; None when every controller runs at 1 (the default)."""
     data = []
     for s in studies:
-        for e in s.meta.get("controllers") or []:
-            if not isinstance(e, dict) or "name" not in e:
-                continue
-            scale, margin = float(e.get("margin_scale", 1.0)), str(e.get("margin", ""))
-            if scale == 1.0:
-                continue
-            rests = guarantee_rests_on_margin(margin, s.facts[str(e["name"])].filtered)
-            data.append({"study": s.label, "controller": str(e["name"]), "margin": margin})
-            data[-1].update(margin_scale=scale, guarantee_given_up=scale < 1 and rests)
+        for f in (f for f in s.facts.values() if f.margin_scale != 1.0):
+            data.append({"study": s.label, "controller": f.name, "margin": f.margin})
+            data[-1].update(margin_scale=f.margin_scale)
+            data[-1]["guarantee_given_up"] = f.margin_scale < 1 and f.rests_on_margin
     if not data:
         return None
     return table(

@@ -1,5 +1,5 @@
-"""Loading and validating the study folders a report covers (meta.json, parquet, sweep.json,
-map.json)."""
+"""Loading and validating stored study folders (meta.json, parquet, sweep.json, map.json,
+certify.json, causes.parquet): what the analysis, the report and the figures read."""
 
 from __future__ import annotations
 
@@ -9,24 +9,19 @@ from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
+import yaml
 
 from smfbench.errors import ResultsError
 from smfbench.names import unsafe_reason
-from smfbench.store.facts import ControllerFacts, facts_of_meta
+from smfbench.store.facts import ControllerFacts, controller_facts, facts_of_meta
 from smfbench.store.results import read_json, read_parquet
 
 RESULTS_ROOT = Path("results")
 
-STATE_LABELS = {
-    "rmse_px": "px [m]",
-    "rmse_py": "py [m]",
-    "rmse_theta": "theta [rad]",
-    "rmse_v": "v [m/s]",
-    "rmse_pos": "pos [m]",
-}
-FILTERS = ("smf", "ukf")  # the filter study's ellipsoidal SMF and its UKF (estimator names)
+STATE_COLUMNS = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v", "rmse_pos")  # a filter summary's
 NAV_REQUIRED = ("controller", "trial", "success", "outcome")
-FILTER_REQUIRED = ("filter", "noise", "n", *STATE_LABELS)
+FILTER_REQUIRED = ("filter", "noise", "n", *STATE_COLUMNS)
+CAUSES_FILE = "causes.parquet"  # the causes of a study's failed trials (`smfbench causes`)
 
 
 @dataclass
@@ -63,6 +58,11 @@ class FilterStudy:
     summary: pd.DataFrame
     label: str = ""
 
+    @cached_property
+    def facts(self) -> dict[str, ControllerFacts]:
+        """name -> what each filter is (its estimator, its set), from meta.json's filters."""
+        return controller_facts(self.meta.get("filters") or [])
+
 
 @dataclass
 class SweepPoint:
@@ -81,6 +81,12 @@ class Sweep:
     keys: list[str]
     points: list[SweepPoint]
     label: str = ""
+
+
+def load_causes(study_dir: Path) -> pd.DataFrame | None:
+    """A study's causes table, or None when it has none."""
+    path = Path(study_dir) / CAUSES_FILE
+    return read_parquet(path) if path.exists() else None
 
 
 def _read_meta(folder: Path) -> dict:
@@ -115,13 +121,20 @@ def _check_dir(sub: str, path: Path, field: str) -> None:
         raise ResultsError(f"{path}: field '{field}': {reason}")
 
 
-def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
-    """Read a navigation study folder (meta.json, trials.parquet)."""
+def _read_study(
+    folder: Path, meta: dict | None, table: str, required
+) -> tuple[Path, dict, pd.DataFrame]:
+    """(folder, meta, the study's table checked for its required columns)."""
     folder = Path(folder)
     meta = meta if meta is not None else _read_meta(folder)
-    path = folder / "trials.parquet"
-    trials = read_parquet(path)
-    _require_columns(trials, NAV_REQUIRED, path)
+    df = read_parquet(folder / table)
+    _require_columns(df, required, folder / table)
+    return folder, meta, df
+
+
+def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
+    """Read a navigation study folder (meta.json, trials.parquet)."""
+    folder, meta, trials = _read_study(folder, meta, "trials.parquet", NAV_REQUIRED)
     trials = trials.assign(
         success=trials["success"].astype(bool), controller=trials["controller"].astype(str)
     )
@@ -133,11 +146,7 @@ def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
 
 def load_filter(folder: Path, meta: dict | None = None) -> FilterStudy:
     """Read a filter study folder (meta.json, filter_summary.parquet)."""
-    folder = Path(folder)
-    meta = meta if meta is not None else _read_meta(folder)
-    path = folder / "filter_summary.parquet"
-    summary = read_parquet(path)
-    _require_columns(summary, FILTER_REQUIRED, path)
+    folder, meta, summary = _read_study(folder, meta, "filter_summary.parquet", FILTER_REQUIRED)
     label = str(meta.get("config", {}).get("name") or folder.name)
     return FilterStudy(folder, meta, summary, label)
 
@@ -253,6 +262,12 @@ def load_certified(folder: Path) -> CertifiedData:
     return CertifiedData(folder, spec, trials, confirm, folder.name)
 
 
+def value_label(v: object) -> str:
+    """An axis value as a short string (`[0.1,0.1,0.05,0.1]`, `uniform`, `0.05`)."""
+    text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+    return text.replace(" ", "")
+
+
 @dataclass
 class MapCell:
     """One cell of a map: its grid position, axis values and study."""
@@ -296,6 +311,22 @@ class MapData:
     def controllers(self) -> list[str]:
         """Every controller of the map's cells, in the order they first appear."""
         return list(dict.fromkeys(n for c in self.cells for n in c.study.controllers))
+
+    def setting_trials(self) -> pd.DataFrame:
+        """Every cell's trials in one frame with its setting (the x value's label), setting
+        index (ix) and scale (the y value: a frontier's margin scale)."""
+        return pd.concat(
+            [
+                c.study.trials.assign(setting=value_label(c.x), ix=c.ix, scale=float(c.y))
+                for c in self.cells
+            ],
+            ignore_index=True,
+        )
+
+    def causes(self) -> pd.DataFrame | None:
+        """Every cell's causes table in one frame, None when no cell has one."""
+        tables = [t for t in (load_causes(c.study.path) for c in self.cells) if t is not None]
+        return pd.concat(tables, ignore_index=True) if tables else None
 
     @property
     def is_frontier(self) -> bool:
