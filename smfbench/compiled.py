@@ -122,7 +122,8 @@ _G0 = np.array(
 
 
 def _warm_estimators() -> None:
-    """The SMF's (both Minkowski rules), the UKF's and the zonotopic SMF's steps."""
+    """The SMF's (both Minkowski rules), the UKF's and the zonotopic SMF's steps and
+    containment tests."""
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
@@ -133,6 +134,7 @@ def _warm_estimators() -> None:
         f = SetMembershipFilter(x0, b_w, b_e, 0.1, 0.5, minkowski=minkowski)
         f.predict(u)
         f.update(x0 + 0.01)
+        f.contains(x0)  # the containment test of the truth (estimators/kernels.py)
     g = UnscentedKalmanFilter(
         x0, np.diag(b_w**2), np.diag(b_e**2), bicycle_fx(0.1, 0.5), gate_prob=0.99
     )
@@ -142,6 +144,7 @@ def _warm_estimators() -> None:
     z = ZonotopeSMF(x0, b_w, b_e, 0.1, 0.5)  # estimators/zkernels.py
     z.predict(u)
     z.update(x0 + 0.01)
+    z.contains(x0)
 
 
 def _mpc_step():

@@ -842,6 +842,8 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(problem_module, "zonotope_risk_terms", margins.zonotope_risk_terms)
     monkeypatch.setattr(ZonotopeSMF, "time_update", ZonotopeSMF._time_update_numpy)
     monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
+    monkeypatch.setattr(ZonotopeSMF, "contains", ZonotopeSMF._contains_numpy)
+    monkeypatch.setattr(S, "contains", S._contains_numpy)
 
 
 def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
@@ -924,3 +926,97 @@ def test_the_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path, mo
     assert not refresh_with_cache_file() and cached.exists()  # nothing changed: kept
     (tmp_path / "estimators" / "kernels.py").write_text("# edited\n")  # a callee, another file
     assert refresh_with_cache_file() and not cached.exists()
+
+
+# ---------------------------------------------------------------- containment of the truth
+
+
+def _zonotope_fast_paths(c: np.ndarray, G: np.ndarray, x: np.ndarray, tol: float) -> int:
+    """Which of zonotope.contains' fast paths decides Zonotope(c, G).contains(x, tol), in its
+    own numpy code: the hull (OUTSIDE), the least-norm xi (INSIDE), else UNDECIDED."""
+    from smfbench.sets.base import offset
+
+    d = offset(c, x) - np.zeros(4)
+    if np.any(np.abs(d) > zono.radius(G) * (1.0 + tol) + tol):
+        return ek.OUTSIDE
+    if G.shape[1] == 0:
+        return ek.INSIDE if np.all(np.abs(d) <= tol) else ek.OUTSIDE
+    xi, *_ = np.linalg.lstsq(G, d, rcond=None)
+    if np.all(np.abs(xi) <= 1.0 + tol) and np.allclose(G @ xi, d, atol=tol, rtol=0.0):
+        return ek.INSIDE
+    return ek.UNDECIDED
+
+
+def _zonotope_cases(rng: np.random.Generator, k: int):
+    """Random zonotopes (C and F order, 0-20 generators, ranks below 4 too) and points inside,
+    on the boundary, just outside and far outside, headings around pi."""
+    for _ in range(k):
+        m = int(rng.integers(0, 21))
+        G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-3, 0, size=(4, 1))
+        if m > 1 and rng.random() < 0.2:
+            G[:, -1] = G[:, 0] * rng.uniform(-2, 2)  # a repeated direction
+        if rng.random() < 0.6:
+            G = np.asfortranarray(G)
+        c = rng.normal(size=4)
+        c[2] = rng.choice([rng.uniform(-3.2, 3.2), np.pi, -np.pi + 1e-3])
+        xi = rng.uniform(-1.0, 1.0, m)
+        if m and rng.random() < 0.4:
+            xi[rng.integers(m)] = rng.choice([-1.0, 1.0])  # on a face
+        x = c + G @ xi * rng.choice([1.0, 1.0 + 1e-9, 1.0 + 1e-6, 1.5, 3.0])
+        x = x + rng.normal(size=4) * rng.choice([0.0, 1e-12, 1e-3])
+        yield c, G, x, float(rng.choice([1e-9, 0.0, 1e-6]))
+
+
+def test_zonotope_contains_kernel_decides_as_the_numpy_fast_paths():
+    """zkernels.zonotope_contains returns the verdict of the fast path of zonotope.contains
+    that decides (hull, least-norm coordinates) or UNDECIDED where neither does; every case
+    the estimator's contains gives Zonotope.contains' answer."""
+    rng = np.random.default_rng(131)
+    seen = set()
+    for c, G, x, tol in _zonotope_cases(rng, 3000):
+        c_order = bool(G.flags.c_contiguous)
+        verdict = ezk.zonotope_contains(c, np.ascontiguousarray(G), c_order, x, tol)
+        assert verdict == _zonotope_fast_paths(c, G, x, tol)
+        seen.add(verdict)
+        f = ZonotopeSMF(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+        f.center, f.generators = c, G
+        assert (
+            f.contains(x, tol) == f._contains_numpy(x, tol) == zono.Zonotope(c, G).contains(x, tol)
+        )
+    assert seen == {ek.INSIDE, ek.OUTSIDE, ek.UNDECIDED}
+
+
+def test_zonotope_contains_kernel_leaves_non_finite_inputs_to_the_numpy_code():
+    G = np.asfortranarray(np.eye(4) * 0.1)
+    G_inf = G.copy()
+    G_inf[0, 0] = np.inf
+    for x, G_ in ((np.array([np.nan, 0.0, 0.0, 0.0]), G), (np.zeros(4), G_inf)):
+        assert ezk.zonotope_contains(np.zeros(4), np.ascontiguousarray(G_), False, x, 1e-9) == (
+            ek.UNDECIDED
+        )
+
+
+def test_ellipsoid_contains_kernel_is_the_numpy_quadratic_form_bit_for_bit():
+    """The verdict at tolerances placed on the numpy quadratic form's value and its neighbours
+    (1 + tol on either side of it): one ulp apart would show. Singular and non-finite shapes
+    are UNDECIDED (numpy then raises or decides); the filter's contains is Ellipsoid's."""
+    from smfbench.sets.base import offset
+
+    rng = np.random.default_rng(132)
+    for _ in range(1500):
+        P = rand_pd(rng, 4, float(rng.choice([1.0, 4.0, 8.0])))
+        c = rng.normal(size=4)
+        c[2] = rng.choice([rng.uniform(-3.2, 3.2), np.pi])
+        x = c + rng.normal(size=4) * rng.uniform(0.01, 2.0)
+        q = ell.quad_form(np.zeros(4), P, offset(c, x))
+        for thr in (q, np.nextafter(q, -np.inf), np.nextafter(q, np.inf), 1.0):
+            tol = float(thr - 1.0)
+            verdict = ek.ellipsoid_contains(c, P, x, tol)
+            assert verdict == (ek.INSIDE if q <= 1.0 + tol else ek.OUTSIDE)
+            assert (verdict == ek.INSIDE) == ell.Ellipsoid(c, P).contains(x, tol)
+    assert ek.ellipsoid_contains(np.zeros(4), np.zeros((4, 4)), np.ones(4), 1e-9) == ek.UNDECIDED
+    assert ek.ellipsoid_contains(np.zeros(4), np.eye(4), np.full(4, np.nan), 1e-9) == ek.UNDECIDED
+    f = SetMembershipFilter(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    f.shape = np.zeros((4, 4))
+    with pytest.raises(np.linalg.LinAlgError):  # a singular shape: numpy's error, as before
+        f.contains(np.ones(4))

@@ -38,6 +38,10 @@ _LOWER = ord("L")  # at every call); cast to the char LAPACK takes inside the ke
 OK = 0
 FALLBACK = 1  # run the numpy code instead (it handles the case, or raises its own exception)
 NON_FINITE = 2  # the shape became non-finite: the caller raises FloatingPointError
+# a containment test's verdicts (ellipsoid_contains, zkernels.zonotope_contains)
+INSIDE = 1
+OUTSIDE = 0
+UNDECIDED = -1  # the numpy test decides (its slow paths, its errors)
 
 _ZERO_TRACE = 1e-32  # as smfbench.sets.ellipsoid
 _ZERO_EIG = 1e-12
@@ -706,3 +710,31 @@ def ukf_update(
         x_new[angle] = wrap(x_new[angle])
     P_new = P - K @ S @ K.T
     return x_new, _symmetrise(P_new), n_rej
+
+
+# ----------------------------------------------------------------------------- containment
+
+
+@njit(**_NJIT)
+def ellipsoid_contains(c: np.ndarray, P: np.ndarray, x: np.ndarray, tol: float) -> int:
+    """Ellipsoid.contains(x) of E(c, P): INSIDE if (x - c)' P^-1 (x - c) <= 1 + tol (the heading
+    difference wrapped as sets.base.offset does; P^-1 (x - c) by LAPACK's dgesv as
+    np.linalg.solve, the product by BLAS's ddot as numpy's matmul), else OUTSIDE; UNDECIDED for
+    a non-finite input or a singular P (the numpy test then decides or raises)."""
+    n = c.shape[0]
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = x[i] - c[i]
+    d[_THETA] = wrap(d[_THETA])
+    if not (_finite_vec(d) and _finite_mat(P)):
+        return UNDECIDED
+    F = np.empty((n, n))  # P in Fortran order, as numpy's solve hands it to dgesv
+    for i in range(n):
+        for j in range(n):
+            F[j, i] = P[i, j]
+    X = d.copy()
+    ipiv = np.empty(n, F_INT_nptype)
+    info = _GESV(np.int8(_KIND), n, 1, F.ctypes, n, ipiv.ctypes, X.ctypes, n)
+    if info != 0:
+        return UNDECIDED
+    return INSIDE if np.dot(d, X) <= 1.0 + tol else OUTSIDE

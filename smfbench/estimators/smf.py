@@ -194,7 +194,19 @@ class SetMembershipFilter:
         return Ellipsoid(self.center, self.shape)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
-        """Whether the state x (4,) lies in the current ellipsoid (heading difference wrapped)."""
+        """Whether the state x (4,) lies in the current ellipsoid (heading difference wrapped).
+
+        Compiled (kernels.ellipsoid_contains, the same verdicts as Ellipsoid.contains:
+        tests/test_kernels.py); a singular shape or a non-finite input takes the numpy test."""
+        P, x = self.shape, np.asarray(x)
+        if P.dtype == np.float64 and P.shape == (4, 4) and x.shape == self.center.shape == (4,):
+            verdict = kernels.ellipsoid_contains(_f64(self.center), _f64(P), _f64(x), float(tol))
+            if verdict != kernels.UNDECIDED:
+                return verdict == kernels.INSIDE
+        return self._contains_numpy(x, tol)
+
+    def _contains_numpy(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        """contains in numpy (Ellipsoid.contains; the tests' reference)."""
         return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:

@@ -22,14 +22,18 @@ from smfbench.estimators.kernels import (
     _THETA,
     EMPTY,
     FALLBACK,
+    INSIDE,
     NON_FINITE,
     OK,
+    OUTSIDE,
     UNCHANGED,
+    UNDECIDED,
     UPDATED,
 )
 from smfbench.sets.zonotope import _ZERO
 
 _PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
+_EPS = float(np.finfo(np.float64).eps)  # lstsq's default rcond is _EPS * max(n, m)
 
 
 @njit(**_NJIT)
@@ -430,3 +434,54 @@ def zsmf_apply_measurement(
     G = reduce_girard(G, limit)
     status = OK if ek._finite_vec(c) and ek._finite_mat(G) else NON_FINITE
     return c, G, rejected[:n_rej].copy(), status
+
+
+# ------------------------------------------------------------------ containment of the truth
+
+
+@njit(**_NJIT)
+def _least_norm_fits(G: np.ndarray, d: np.ndarray, tol: float) -> bool:
+    """zonotope.contains' second fast path: numpy's lstsq (LAPACK's dgelsd, rcond eps max(n, m))
+    gives xi with ||xi||_inf <= 1 + tol and G xi within tol of d (G xi by BLAS's dgemv, in G's
+    memory order as numpy's matmul takes it)."""
+    n, m = G.shape
+    xi = np.linalg.lstsq(G, d, rcond=_EPS * max(n, m))[0]
+    for j in range(m):
+        if not abs(xi[j]) <= 1.0 + tol:
+            return False
+    Gx = np.dot(G, xi)
+    for i in range(n):  # noqa: SIM110 (no generator in numba); np.allclose(atol=tol, rtol=0)
+        if not abs(Gx[i] - d[i]) <= tol:
+            return False
+    return True
+
+
+@njit(**_NJIT)
+def zonotope_contains(
+    c: np.ndarray, G: np.ndarray, c_order: bool, x: np.ndarray, tol: float
+) -> int:
+    """Zonotope.contains(x) of Z(c, G) up to its slow paths: OUTSIDE beyond the interval hull,
+    INSIDE by the least-norm generator coordinates, else UNDECIDED (also for a non-finite
+    input). G (n, m) is given C-contiguous with numpy's memory order in c_order (the hull's row
+    sums and G xi follow it); the heading difference is wrapped as sets.base.offset does."""
+    n, m = G.shape
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = x[i] - c[i]
+    d[_THETA] = ek.wrap(d[_THETA])
+    if not (ek._finite_vec(d) and ek._finite_mat(G)):
+        return UNDECIDED
+    r = _row_abs_sums(G, c_order)
+    for i in range(n):
+        if abs(d[i]) > r[i] * (1.0 + tol) + tol:
+            return OUTSIDE
+    if m == 0:
+        for i in range(n):
+            if not abs(d[i]) <= tol:
+                return OUTSIDE
+        return INSIDE
+    if c_order:
+        fits = _least_norm_fits(G, d, tol)
+    else:
+        fits = _least_norm_fits(np.asfortranarray(G), d, tol)
+    return INSIDE if fits else UNDECIDED

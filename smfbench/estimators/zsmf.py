@@ -253,7 +253,34 @@ class ZonotopeSMF:
         return Zonotope(self.center, self.generators)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
-        """Whether the state x (4,) lies in the current zonotope (heading difference wrapped)."""
+        """Whether the state x (4,) lies in the current zonotope (heading difference wrapped).
+
+        The interval hull and least-norm tests compiled (zkernels.zonotope_contains, the same
+        verdicts as Zonotope.contains: tests/test_kernels.py); what they leave undecided, and a
+        generator matrix in neither memory order, the numpy test decides."""
+        G = self.generators
+        c_order = bool(G.flags.c_contiguous)
+        x = np.asarray(x)
+        if (
+            G.dtype == np.float64
+            and G.ndim == 2
+            and G.shape[0] == 4
+            and (c_order or G.flags.f_contiguous)
+            and x.shape == self.center.shape == (4,)
+        ):
+            verdict = zk.zonotope_contains(
+                np.ascontiguousarray(self.center, float),
+                np.ascontiguousarray(G),
+                c_order,
+                np.ascontiguousarray(x, float),
+                float(tol),
+            )
+            if verdict != zk.UNDECIDED:
+                return verdict == zk.INSIDE
+        return self._contains_numpy(x, tol)
+
+    def _contains_numpy(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        """contains in numpy (Zonotope.contains; the tests' reference)."""
         return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
