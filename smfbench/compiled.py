@@ -111,6 +111,7 @@ _U = np.array([0.1, 0.2])
 _B_W = np.array([0.01, 0.01, 0.005, 0.02])
 _B_E = np.array([0.1, 0.1, 0.05, 0.1])
 _P = np.diag([0.02, 0.02, 0.004, 0.01])
+_WS = ((-1.0, 3.0), (-1.0, 1.0))  # a workspace for the planner's warm-up
 _G0 = np.array(
     [
         [0.1, 0.0, 0.02, 0.01],
@@ -172,15 +173,17 @@ def _mpc_step():
 
 
 def _warm_navigation() -> None:
-    """The reference path, the MPC step (rollout, linearisation, QP assembly), the risk terms
-    and the open-loop and zonotopic margins."""
+    """The reference path (its A* too), the MPC step (rollout, linearisation, QP assembly), the
+    risk terms and the open-loop and zonotopic margins."""
     from smfbench.mpc import kernels as mk
     from smfbench.mpc import zkernels as zk
-    from smfbench.sim.planner import ReferencePath
+    from smfbench.sim.planner import ReferencePath, shortest_path
 
     path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
     path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
     path.project(_X0[:2], 0.1)
+    # the planner's A* (sim/kernels.py astar), around one obstacle on the straight line
+    shortest_path(np.zeros(2), np.array([2.0, 0.0]), np.array([[1.0, 0.0, 0.3]]), 0.1, _WS, 0.1)
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()
     mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
     # the open-loop and zonotopic margins (mpc/zkernels.py)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from smfbench.sim import planner
 from smfbench.sim.planner import ReferencePath, segment_clearance, shortest_path
 
 SCENE_OBSTACLES = np.array(
@@ -91,6 +93,58 @@ def test_random_scenes_keep_clearance_with_exact_endpoints(seed: int) -> None:
     np.testing.assert_array_equal(path[[0, -1]], [start, goal])
     assert dense_min_clearance(path, obs, inflate) >= -1e-12
     assert polyline_length(path) >= float(np.linalg.norm(goal - start))
+
+
+def _python_search(free, h, i0, i1, cols, edge_ok) -> np.ndarray:
+    """planner._grid_search by the Python A* (the reference of the compiled kernels.astar)."""
+    return np.asarray(planner._astar(free.tolist(), h.tolist(), i0, i1, cols, edge_ok), np.int64)
+
+
+def test_compiled_astar_plans_the_python_astars_paths(monkeypatch) -> None:
+    """Random scenes (dense ones that wall the goal off too, start and goal cells next to an
+    obstacle, several resolutions) and the random-scene map's drawn scenes: the same path (or
+    the same error) with kernels.astar as with planner._astar, every coordinate to the bit."""
+    from smfbench.config import load_navigation
+    from smfbench.sim import scenes
+
+    cases = []
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        k = int(rng.integers(1, 25))
+        obs = np.column_stack([rng.uniform(0.0, 10.0, (k, 2)), rng.uniform(0.1, 0.9, k)])
+        start, goal = rng.uniform(-1.0, 11.0, 2), rng.uniform(-1.0, 11.0, 2)
+        res = float(rng.choice([0.05, 0.1, 0.23]))
+        cases.append((start, goal, obs, float(rng.uniform(0.0, 0.5)), SCENE_WORKSPACE, res))
+    a = np.arange(12) * np.pi / 6
+    ring = np.column_stack([5 + 2 * np.cos(a), 5 + 2 * np.sin(a), np.full(12, 0.6)])
+    cases.append((np.zeros(2), np.full(2, 5.0), ring, 0.2, SCENE_WORKSPACE, 0.05))  # walled off
+    cfg = load_navigation(Path(__file__).resolve().parents[1] / "configs" / "map_random.yaml")
+    for trial in range(4):
+        drawn = scenes.generate(cfg.scene, cfg.seed, trial)
+        sc = cfg.scene
+        inflate = sc.vehicle_radius + sc.safety_margin
+        cases.append((drawn.start[:2], drawn.goal, drawn.obstacles, inflate, sc.workspace, 0.05))
+
+    def plans():
+        out = []
+        for case in cases:
+            try:
+                out.append(shortest_path(*case))
+            except ValueError as err:
+                out.append(str(err))
+        return out
+
+    fast = plans()
+    monkeypatch.setattr(planner, "_grid_search", _python_search)
+    slow = plans()
+    paths = 0
+    for a, b in zip(fast, slow, strict=True):
+        if isinstance(b, str):
+            assert a == b
+        else:
+            np.testing.assert_array_equal(a, b)
+            paths += len(b) > 2
+    assert paths >= 10 and any(isinstance(b, str) and "no path" in b for b in slow)
 
 
 def test_start_or_goal_just_outside_an_obstacle_is_allowed() -> None:

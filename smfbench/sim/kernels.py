@@ -1,4 +1,5 @@
-"""Compiled (numba) kernels of the reference path: the horizon and the projection of a step.
+"""Compiled (numba) kernels of the reference path: the horizon and the projection of a step,
+and the planner's grid A* (astar: planner._astar's search, the same path).
 
 Scalar loops over the 20 stages and the few segments instead of numpy calls on small arrays,
 with the numpy code's operations in its order: np.clip as max-then-min (x > lo ? x : lo, then
@@ -10,6 +11,7 @@ Arguments are float64 C-contiguous arrays, floats, an int and a bool: one signat
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
@@ -121,3 +123,65 @@ def path_project(
         if not found or dist < best_d:
             best_s, best_d, found = s, dist, True
     return best_s
+
+
+_SQRT2 = math.sqrt(2.0)
+
+
+@njit(**_NJIT)
+def astar(
+    free: np.ndarray,
+    h: np.ndarray,
+    i0: int,
+    i1: int,
+    cols: int,
+    start_ok: np.ndarray,
+    goal_ok: np.ndarray,
+) -> np.ndarray:
+    """planner._astar over the flat cells (free: bool, h: the heuristic, in cells), its edge
+    test given as start_ok (8,) (the move out of the start cell i0 is clear) and goal_ok (8,)
+    (the move into the goal cell i1 from i1 - move is clear), moves in _astar's order. The
+    cells of the path (int64), empty if there is none. The heap's entries (f, g, cell) are
+    distinct (a cell is pushed again only at a smaller g), so the pops come in one order
+    whatever the heap's layout: the same path as _astar's, the costs summed the same way."""
+    moves = np.array([1, -1, cols, -cols, cols + 1, cols - 1, -cols + 1, -cols - 1], np.int64)
+    costs = np.array([1.0, 1.0, 1.0, 1.0, _SQRT2, _SQRT2, _SQRT2, _SQRT2])
+    n = free.shape[0]
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, np.int64)
+    closed = np.zeros(n, np.bool_)
+    g[i0] = 0.0
+    heap = [(h[i0], 0.0, np.int64(i0))]
+    while len(heap) > 0:
+        _, gi, i = heapq.heappop(heap)
+        if closed[i]:
+            continue
+        if i == i1:
+            k = 1
+            c = i
+            while parent[c] >= 0:
+                c = parent[c]
+                k += 1
+            path = np.empty(k, np.int64)
+            c = i
+            for m in range(k - 1, -1, -1):
+                path[m] = c
+                c = parent[c]
+            return path
+        closed[i] = True
+        special = i == i0
+        for k in range(8):
+            j = i + moves[k]
+            if not free[j] or closed[j]:
+                continue
+            if special:
+                if not start_ok[k]:
+                    continue
+            elif j == i1 and not goal_ok[k]:
+                continue
+            gj = gi + costs[k]
+            if gj < g[j]:
+                g[j] = gj
+                parent[j] = i
+                heapq.heappush(heap, (gj + h[j], gj, j))
+    return np.empty(0, np.int64)

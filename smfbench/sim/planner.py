@@ -63,16 +63,9 @@ def _check_inputs(
     return s, g, centres, radii, xmin, xmax, ymin, ymax
 
 
-def _astar(
-    free: list[bool],
-    h: list[float],
-    i0: int,
-    i1: int,
-    cols: int,
-    edge_ok: Callable[[int, int], bool],
-) -> list[int]:
-    """8-connected A* over the flat cells of a bordered grid; costs and heuristic h in cells."""
-    moves = [
+def _moves(cols: int) -> list[tuple[int, float]]:
+    """The 8 moves (flat offset, cost in cells) of a grid with `cols` columns, in A*'s order."""
+    return [
         (1, 1.0),
         (-1, 1.0),
         (cols, 1.0),
@@ -82,6 +75,19 @@ def _astar(
         (-cols + 1, _SQRT2),
         (-cols - 1, _SQRT2),
     ]
+
+
+def _astar(
+    free: list[bool],
+    h: list[float],
+    i0: int,
+    i1: int,
+    cols: int,
+    edge_ok: Callable[[int, int], bool],
+) -> list[int]:
+    """8-connected A* over the flat cells of a bordered grid; costs and heuristic h in cells
+    (kernels.astar compiled; this is the tests' reference)."""
+    moves = _moves(cols)
     g = {i0: 0.0}
     parent = {i0: -1}
     closed = bytearray(len(free))
@@ -110,6 +116,24 @@ def _astar(
                 parent[j] = i
                 push(heap, (gj + h[j], gj, j))
     return []
+
+
+def _grid_search(
+    free: np.ndarray,
+    h: np.ndarray,
+    i0: int,
+    i1: int,
+    cols: int,
+    edge_ok: Callable[[int, int], bool],
+) -> np.ndarray:
+    """_astar's path (cells, int64; empty if none) by the compiled kernels.astar, given the
+    only edge tests _astar makes: the moves out of the start cell and into the goal cell."""
+    moves = _moves(cols)
+    start_ok = np.array([bool(free[i0 + d]) and edge_ok(i0, i0 + d) for d, _ in moves])
+    goal_ok = np.array(
+        [i1 - d != i0 and bool(free[i1 - d]) and edge_ok(i1 - d, i1) for d, _ in moves]
+    )
+    return kernels.astar(free, h, i0, i1, cols, start_ok, goal_ok)
 
 
 def _shortcut(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -189,9 +213,9 @@ def shortest_path(
         return _segments_clear(a, b, centres, radii)
 
     rr, cc = np.divmod(np.arange(free2.size), cols)
-    heur = np.hypot(rr - r1, cc - c1).tolist()  # Euclidean, in cells
-    cells = _astar(free2.ravel().tolist(), heur, i0, i1, cols, edge_ok)
-    if not cells:
+    heur = np.hypot(rr - r1, cc - c1)  # Euclidean, in cells
+    cells = _grid_search(free2.ravel(), heur, i0, i1, cols, edge_ok)
+    if len(cells) == 0:
         raise ValueError(no_path)
     rows_, cols_ = np.divmod(np.asarray(cells), cols)
     pts = np.column_stack([xs[cols_ - 1], ys[rows_ - 1]])
