@@ -1020,3 +1020,63 @@ def test_ellipsoid_contains_kernel_is_the_numpy_quadratic_form_bit_for_bit():
     f.shape = np.zeros((4, 4))
     with pytest.raises(np.linalg.LinAlgError):  # a singular shape: numpy's error, as before
         f.contains(np.ones(4))
+
+
+# ---------------------------------------------------------------- dispatch.direct call sites
+
+
+def test_direct_call_sites_run_the_kernel_or_what_replaced_it(monkeypatch):
+    """A direct call site returns the kernel's results (through its entry point once compiled);
+    a replaced module attribute (a test's reference, a benchmark's timer) is what it calls; with
+    DIRECT off it calls through numba's dispatcher."""
+    from smfbench import dispatch
+
+    call = dispatch.direct(ek, "wrap")
+    assert call(4.0) == ek.wrap(4.0) and call(-7.5) == ek.wrap(-7.5)
+    assert len(ek.wrap.signatures) == 1
+    monkeypatch.setattr(ek, "wrap", lambda a: "replaced")
+    assert call(4.0) == "replaced"
+    monkeypatch.undo()
+    seen = []
+    monkeypatch.setattr(dispatch, "DIRECT", False)
+    monkeypatch.setattr(type(ek.wrap), "__call__", lambda self, *a: seen.append(a) or 0.0)
+    call(1.0)
+    assert seen == [(1.0,)]
+
+
+def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
+    """Every kind of controller (ellipsoidal, zonotopic, UKF, robust, behind the safety filter)
+    on map_safety's scenes with DAQP: the same records with dispatch.direct's entry points as
+    through numba's dispatcher, which would compile any argument of another type anew (here:
+    none, each kernel keeps one signature)."""
+    from smfbench import dispatch
+    from smfbench.config import load_navigation
+    from smfbench.mpc import condensed, skernels
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.sim import kernels as simk
+    from smfbench.studies.episode import run_episode, trial_scene
+
+    names = ["smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc", "smf_mpc_safe", "smf_zono_mpc_safe"]
+    cfg = load_navigation(ROOT / "configs" / "map_safety.yaml", ["mpc.qp_solver=daqp"])
+    cfg = cfg.model_copy(update={"controllers": names})
+    ctrls = resolve_all(cfg)
+
+    def records():
+        out = []
+        for trial in (0, 3):
+            tcfg, path, _ = trial_scene(cfg, trial)
+            out += [run_episode(tcfg, c, trial, path)[0] for c in ctrls]
+        return out
+
+    fast = records()
+    monkeypatch.setattr(dispatch, "DIRECT", False)
+    slow = records()
+    for a, b in zip(fast, slow, strict=True):
+        for k in a:
+            if not any(t in k for t in ("_ms", "_us")):
+                assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
+    for mod in (ek, ezk, mk, skernels, simk, condensed):
+        for name in dir(mod):
+            f = getattr(mod, name)
+            if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__:
+                assert len(f.signatures) <= 1 or name.startswith("_"), (mod.__name__, name)

@@ -5,6 +5,7 @@ cold. Checked in a fresh process (one whose kernels nothing else has called)."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -73,8 +74,17 @@ def _compiled(sigs: dict, source: str) -> dict:
 
 def test_a_study_compiles_nothing_after_the_warm_up_of_its_kernel_groups():
     script = SCRIPT.replace("CONFIGS", repr(str(CONFIGS)))
+    # through numba's dispatcher (SMFBENCH_DIRECT=0): an argument of another type than the warm
+    # kernel's signature compiles a new one, which this test sees (dispatch.direct's call sites
+    # need the one signature)
+    env = {**os.environ, "SMFBENCH_DIRECT": "0"}
     proc = subprocess.run(
-        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=600
+        [sys.executable, "-c", script],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
     assert proc.returncode == 0, proc.stderr
     log = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -92,8 +102,10 @@ def test_a_study_compiles_nothing_after_the_warm_up_of_its_kernel_groups():
     assert log["safe_run"] == log["safe_warm"]
     for name in FILTER_CALLS:
         assert log["safe_warm"][f"mpc/skernels.py:{name}"], name
-    # widest_certified: with the override's arguments and with the hold's certified_only=False
-    assert len(log["safe_warm"]["mpc/skernels.py:widest_certified"]) == 2
+    # one signature each: widest_certified with certified_only given at every call (the
+    # override's True, the hold's False), so that dispatch.direct may call it
+    for name in FILTER_CALLS:
+        assert len(log["safe_run"][f"mpc/skernels.py:{name}"]) == 1, name
 
 
 def test_the_kernel_groups_follow_the_controllers_and_the_qp_backend():

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from smfbench.dispatch import direct
 from smfbench.estimators import kernels
 from smfbench.estimators.outliers import make_policy
 from smfbench.sets import ellipsoid as ell
@@ -14,6 +15,10 @@ from smfbench.sim import motion
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound, step, wrap_angle
 
 _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_SMF_TIME_UPDATE = direct(kernels, "smf_time_update")
+_SMF_SEQUENTIAL_UPDATE = direct(kernels, "smf_sequential_update")
+_ELLIPSOID_CONTAINS = direct(kernels, "ellipsoid_contains")
 
 
 class SetMembershipFilter:
@@ -85,7 +90,7 @@ class SetMembershipFilter:
             self._time_update_motion(u)
             return
         if self.minkowski in ("volume", "trace"):
-            c, P, status = kernels.smf_time_update(
+            c, P, status = _SMF_TIME_UPDATE(
                 _f64(self.center),
                 _f64(self.shape),
                 _f64(u),
@@ -141,7 +146,7 @@ class SetMembershipFilter:
         mask = np.zeros(4, np.bool_)
         for i in skip:
             mask[i] = True
-        c, P, rejected, status = kernels.smf_sequential_update(
+        c, P, rejected, status = _SMF_SEQUENTIAL_UPDATE(
             _f64(self.center), _f64(self.shape), _f64(y), self.b_meas, mask, bool(self.tighten)
         )
         if status == kernels.NON_FINITE:
@@ -200,7 +205,7 @@ class SetMembershipFilter:
         tests/test_kernels.py); a singular shape or a non-finite input takes the numpy test."""
         P, x = self.shape, np.asarray(x)
         if P.dtype == np.float64 and P.shape == (4, 4) and x.shape == self.center.shape == (4,):
-            verdict = kernels.ellipsoid_contains(_f64(self.center), _f64(P), _f64(x), float(tol))
+            verdict = _ELLIPSOID_CONTAINS(_f64(self.center), _f64(P), _f64(x), float(tol))
             if verdict != kernels.UNDECIDED:
                 return verdict == kernels.INSIDE
         return self._contains_numpy(x, tol)

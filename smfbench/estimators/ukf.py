@@ -7,10 +7,15 @@ from collections.abc import Callable
 import numpy as np
 from scipy.linalg.lapack import dgesv, dpotrf
 
+from smfbench.dispatch import direct
 from smfbench.estimators import kernels
 from smfbench.sets.box import Box
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, step, wrap_angle
+
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_UKF_PREDICT = direct(kernels, "ukf_predict")
+_UKF_UPDATE = direct(kernels, "ukf_update")
 
 
 class UnscentedKalmanFilter:
@@ -91,7 +96,7 @@ class UnscentedKalmanFilter:
             self._predict_numpy(u)
             return
         dt, wheelbase = self._bicycle
-        self.center, self.shape = kernels.ukf_predict(
+        self.center, self.shape = _UKF_PREDICT(
             _f64(self.center),
             _f64(self.shape),
             _f64(u),
@@ -119,7 +124,7 @@ class UnscentedKalmanFilter:
         if self._bicycle is None or len(self.R) != self.n:
             self._update_numpy(y)
             return
-        x, P, n_rej = kernels.ukf_update(
+        x, P, n_rej = _UKF_UPDATE(
             _f64(self.center),
             _f64(self.shape),
             _f64(y),

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from smfbench.dispatch import direct
 from smfbench.estimators import zkernels as zk
 from smfbench.estimators.outliers import make_policy
 from smfbench.sets import zonotope as zono
@@ -24,6 +25,10 @@ from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wra
 _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
 _HEADROOM = 4.0  # predict reduces only past order + this many extra generators per dimension
 _NO_SKIP = np.zeros(4, bool)  # the kernel's skip mask when none is skipped (never written)
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_ZSMF_TIME_UPDATE = direct(zk, "zsmf_time_update")
+_ZSMF_APPLY_MEASUREMENT = direct(zk, "zsmf_apply_measurement")
+_ZONOTOPE_CONTAINS = direct(zk, "zonotope_contains")
 
 
 class ZonotopeSMF:
@@ -129,7 +134,7 @@ class ZonotopeSMF:
             and u.shape == (2,)
             and self.center.shape == (4,)
         ):
-            c_new, G_new, reduced, status = zk.zsmf_time_update(
+            c_new, G_new, reduced, status = _ZSMF_TIME_UPDATE(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
                 c_order,
@@ -193,11 +198,11 @@ class ZonotopeSMF:
             and self.center.shape == (4,)
         ):
             skip_mask = np.array([i in skip for i in range(4)]) if skip else _NO_SKIP
-            c, G_red, rejected, status = zk.zsmf_apply_measurement(
+            c, G_red, rejected, status = _ZSMF_APPLY_MEASUREMENT(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
                 c_order,
-                np.ascontiguousarray(y),
+                np.ascontiguousarray(y, float),
                 skip_mask,
                 np.ascontiguousarray(self.b_meas, float),
                 bool(self.tighten),
@@ -268,7 +273,7 @@ class ZonotopeSMF:
             and (c_order or G.flags.f_contiguous)
             and x.shape == self.center.shape == (4,)
         ):
-            verdict = zk.zonotope_contains(
+            verdict = _ZONOTOPE_CONTAINS(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
                 c_order,

@@ -15,16 +15,17 @@ import time
 
 import numpy as np
 
-from smfbench.mpc.condensed import (
-    condense_into,
-    expand_solution,
-    same_weights,
-    workspace_layout,
-)
+from smfbench.dispatch import direct
+from smfbench.mpc import condensed
+from smfbench.mpc.condensed import workspace_layout
 from smfbench.mpc.qp import MPCStructure, QPSolution
 
 DAQP_INF = 1e30  # DAQP's infinity (a bound at or beyond it is absent)
 SOFT = 8  # DAQP's sense flag of a soft constraint
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+condense_into = direct(condensed, "condense_into")
+expand_solution = direct(condensed, "expand_solution")
+same_weights = direct(condensed, "same_weights")
 _EXIT = {
     1: "optimal",
     2: "soft optimal",

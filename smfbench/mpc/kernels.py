@@ -13,11 +13,13 @@ four named tuples): one compiled signature per kernel.
 from __future__ import annotations
 
 import math
+import sys
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
+from smfbench.dispatch import direct
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import _pairwise_sum
 
@@ -370,6 +372,9 @@ def assemble(
     return Pv, q, Av, lo, hi
 
 
+_RISK_DISTANCES = direct(sys.modules[__name__], "risk_distances")  # risk_prepare's call
+
+
 def major_angles(P: np.ndarray) -> np.ndarray:
     """Major-axis angles (M,) of the ellipses P (M, 2, 2) by numpy's arctan2 (not compiled: the
     kernels take them from here so that they equal batch_ellipse_distance's to the bit)."""
@@ -387,7 +392,7 @@ def risk_prepare(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """risk_finish's inputs: distances and gradients (compiled), K = w V^gamma and sc3 (numpy's
     power and arctan2, so that the risk term equals margins.risk_terms to the bit)."""
-    dist, g = risk_distances(points, P_pos, major_angles(P_pos), obstacles)
+    dist, g = _RISK_DISTANCES(points, P_pos, major_angles(P_pos), obstacles)
     det = P_pos[:, 0, 0] * P_pos[:, 1, 1] - P_pos[:, 0, 1] * P_pos[:, 1, 0]
     K = weight * (math.pi * np.sqrt(np.maximum(det, 0.0))) ** gamma
     return dist, g, K, clamped_cubes(dist, len(points), obstacles, r_vehicle, eps)

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from smfbench.config import ModelParams, SafetyParams, Scene
+from smfbench.dispatch import direct
 from smfbench.mpc import skernels as sk
 from smfbench.sets import Box, UncertaintySet
 from smfbench.sets import zonotope as zono
@@ -39,6 +40,12 @@ HOLD_PROBE_M = 0.1  # robust_target: how far the set is moved along its heading 
 # under the motion model every backup brakes at -a_max until its set is proven at rest (the
 # target speed of skernels.backup_inputs at -inf: never reached, always full braking)
 BRAKE_HOLD = -math.inf
+# the per-step kernels without numba's type dispatch (dispatch.direct; every argument given, the
+# defaults too: one signature each)
+_BACKUP_INPUTS = direct(sk, "backup_inputs")
+_PROPAGATE_CERTIFY = direct(sk, "propagate_certify")
+_FIRST_CERTIFIED = direct(sk, "first_certified")
+_WIDEST_CERTIFIED = direct(sk, "widest_certified")
 
 
 def estimate_sets(
@@ -137,7 +144,7 @@ class SafetyFilter:
         """The backup's inputs (M, 2) after applying u (2,) from the nominal state c (4,), to
         the nominal speed v_target (0: rest)."""
         v1 = float(c[3]) + self.m.dt * float(u[1])
-        return sk.backup_inputs(v1, float(u[0]), self.braking, v_target)
+        return _BACKUP_INPUTS(v1, float(u[0]), self.braking, float(v_target))
 
     def certify(
         self, c: np.ndarray, G: np.ndarray, u: np.ndarray, v_end: float = 0.0
@@ -146,7 +153,7 @@ class SafetyFilter:
         that backup (M, 2)."""
         backup = self.backup_after(c, u, v_end)
         inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
-        verdict = sk.propagate_certify(c, G, inputs, self.dynamics, self.geometry)
+        verdict = _PROPAGATE_CERTIFY(c, G, inputs, self.dynamics, self.geometry)
         return verdict == sk.CERTIFIED, backup
 
     def certify_any(
@@ -256,10 +263,10 @@ class SafetyFilter:
             return (steer_moved, abs(c0[3] + dt * cands[i][1] - target), i)
 
         ordered = cands[sorted(range(len(cands)), key=preference)]
-        i, _ = self._search(sk.first_certified, sets, ordered, v_end)
+        i, _ = self._search(_FIRST_CERTIFIED, sets, ordered, v_end)
         if i < 0:
             if self.p.uncertified == "widest":
-                j, _ = self._search(sk.widest_certified, sets, cands, v_end, False)
+                j, _ = self._search(_WIDEST_CERTIFIED, sets, cands, v_end, False)
                 return False, cands[max(j, 0)], None
             return False, ordered[0], None
         return True, ordered[i], self.backup_after(c0, ordered[i], v_end)
@@ -287,7 +294,7 @@ class SafetyFilter:
             return ok, cands[0], backup
         if abs(c0[3]) <= np.abs(G0[3]).sum():
             return self.hold(sets, cands, target, v_end)
-        i, _ = self._search(sk.widest_certified, sets, cands, v_end)
+        i, _ = self._search(_WIDEST_CERTIFIED, sets, cands, v_end, True)
         if i < 0:
             return self.hold(sets, cands, target, v_end)
         return True, cands[i], self.backup_after(c0, cands[i], v_end)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smfbench import dispatch
 from smfbench.estimators.registry import is_set
 from smfbench.mpc import kernels
 from smfbench.mpc.backends import make_backend
@@ -27,6 +28,10 @@ from smfbench.mpc.zkernels import (
 )
 from smfbench.sim.model import wrap_angle
 
+# the per-step kernels without numba's type dispatch (dispatch.direct: their arguments are
+# always of the one signature)
+_ROLLOUT_LINEARISE = dispatch.direct(kernels, "rollout_linearise")
+_ASSEMBLE = dispatch.direct(kernels, "assemble")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -307,7 +312,7 @@ class SQPController:
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
             u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
             # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase)
-            x_nom, A, B = kernels.rollout_linearise(
+            x_nom, A, B = _ROLLOUT_LINEARISE(
                 np.ascontiguousarray(x_hat, float),
                 u_nom,
                 np.tan(u_nom[:, 0]),  # numpy's tan, as rollout() and linearise() take it
@@ -384,7 +389,7 @@ class SQPController:
         margin = kernels.MarginInputs(mode, value, P_pos, G_pos)
         risk_on = bool(self.ctrl.risk) and len(self.risk_obstacles) > 0
         risk_in = kernels.RiskInputs(risk_on, *risk, self._risk_finish_args)
-        return self._tighten_inputs(*kernels.assemble(self._template, lin, margin, risk_in))
+        return self._tighten_inputs(*_ASSEMBLE(self._template, lin, margin, risk_in))
 
     def _tighten_inputs(self, Pv, q, Av, lo, hi):
         """margin: tube: each input's box shrunk by what the tube's feedback may use at its

@@ -9,11 +9,15 @@ from collections.abc import Callable
 import numpy as np
 from scipy import ndimage
 
+from smfbench.dispatch import direct
 from smfbench.sim import kernels
 
 Workspace = tuple[tuple[float, float], tuple[float, float]]
 
 _SQRT2 = math.sqrt(2.0)
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_PATH_PROJECT = direct(kernels, "path_project")
+_PATH_HORIZON = direct(kernels, "path_horizon")
 
 
 def segment_clearance(a: np.ndarray, b: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -279,9 +283,7 @@ class ReferencePath:
         if s_hint is not None:
             lo = min(max(float(s_hint) - back, 0.0), self.length)
             hi = min(max(float(s_hint) + window, lo), self.length)
-        return kernels.path_project(
-            self.points, self._d, self._seg, self._s, self.length, q0, q1, lo, hi
-        )
+        return _PATH_PROJECT(self.points, self._d, self._seg, self._s, self.length, q0, q1, lo, hi)
 
     def speed(self, s: float | np.ndarray, v_ref: float, decel: float) -> float | np.ndarray:
         """Speed, m/s: min(v_ref, sqrt(2 decel (length - s))), 0 at and beyond the end."""
@@ -311,7 +313,7 @@ class ReferencePath:
         if not (math.isfinite(v_ref) and math.isfinite(decel) and v_ref >= 0.0 and decel > 0.0):
             raise ValueError(f"need v_ref >= 0 and decel > 0, got v_ref={v_ref}, decel={decel}")
         # the arc-length recursion, the positions and the headings: kernels.path_horizon
-        out, wrapped = kernels.path_horizon(
+        out, wrapped = _PATH_HORIZON(
             self.points,
             self._d,
             self._seg,
