@@ -146,6 +146,7 @@ def _warm_estimators() -> None:
     z.predict(u)
     z.update(x0 + 0.01)
     z.contains(x0)
+    z.shape  # noqa: B018 (its outer ellipsoid, computed when read)
 
 
 def _mpc_step():

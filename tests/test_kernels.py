@@ -843,6 +843,7 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(ZonotopeSMF, "time_update", ZonotopeSMF._time_update_numpy)
     monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
     monkeypatch.setattr(ZonotopeSMF, "contains", ZonotopeSMF._contains_numpy)
+    monkeypatch.setattr(ezk, "outer_ellipsoid", zono.outer_ellipsoid)
     monkeypatch.setattr(S, "contains", S._contains_numpy)
 
 
@@ -994,6 +995,29 @@ def test_zonotope_contains_kernel_leaves_non_finite_inputs_to_the_numpy_code():
         assert ezk.zonotope_contains(np.zeros(4), np.ascontiguousarray(G_), False, x, 1e-9) == (
             ek.UNDECIDED
         )
+
+
+def test_outer_ellipsoid_kernel_equals_numpy_bit_for_bit():
+    """zkernels.outer_ellipsoid against zonotope.outer_ellipsoid: C- and F-ordered generators
+    of 0-30 columns, zero columns, scales 1e-4 to 1; the zonotopic SMF's shape along a run."""
+    rng = np.random.default_rng(133)
+    for _ in range(2000):
+        m = int(rng.integers(0, 31))
+        G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+        if m and rng.random() < 0.3:
+            G[:, rng.integers(m)] = 0.0
+        if rng.random() < 0.5:
+            G = np.asfortranarray(G)
+        want = zono.outer_ellipsoid(G)
+        np.testing.assert_array_equal(ezk.outer_ellipsoid(np.ascontiguousarray(G)), want)
+    x = np.array([0.0, 0.0, 0.3, 1.0])
+    f = ZonotopeSMF(x, B_PROC, B_MEAS, 0.1, 0.5)
+    for _ in range(60):
+        u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+        x = model.step(x, u, 0.1, 0.5) + rng.uniform(-B_PROC, B_PROC)
+        f.time_update(u)
+        f.apply_measurement(x + rng.uniform(-B_MEAS, B_MEAS))
+        np.testing.assert_array_equal(f.shape, zono.outer_ellipsoid(f.generators))
 
 
 def test_ellipsoid_contains_kernel_is_the_numpy_quadratic_form_bit_for_bit():

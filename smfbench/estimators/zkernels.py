@@ -485,3 +485,42 @@ def zonotope_contains(
     else:
         fits = _least_norm_fits(np.asfortranarray(G), d, tol)
     return INSIDE if fits else UNDECIDED
+
+
+@njit(**_NJIT)
+def outer_ellipsoid(G: np.ndarray) -> np.ndarray:
+    """zonotope.outer_ellipsoid(G) of G (n, m) (any memory order given C-contiguous: compact's
+    copy is F-ordered either way): the trace-minimising shape (sum ||g||) sum g g' / ||g||, its
+    sums as numpy's (the column norms along F's contiguous axis, their total pairwise) and the
+    product by BLAS's dgemm in numpy's memory orders (an F-ordered factor times a C-ordered)."""
+    n, m = G.shape
+    keep = np.zeros(m, np.bool_)
+    k = 0
+    for j in range(m):
+        big = 0.0
+        for i in range(n):
+            big = max(big, abs(G[i, j]))
+        if big > _ZERO:
+            keep[j] = True
+            k += 1
+    if k == 0:
+        return np.zeros((n, n))
+    Gc = np.empty((k, n)).T  # compact(G): F-ordered
+    jj = 0
+    for j in range(m):
+        if keep[j]:
+            for i in range(n):
+                Gc[i, jj] = G[i, j]
+            jj += 1
+    norms = np.empty(k)
+    for j in range(k):
+        col = np.empty(n)
+        for i in range(n):
+            col[i] = Gc[i, j] * Gc[i, j]
+        norms[j] = np.sqrt(_pairwise_sum(col, n))
+    total = _pairwise_sum(norms, k)
+    S = np.empty((k, n)).T  # float(norms.sum()) * (G / norms): F-ordered as G
+    for j in range(k):
+        for i in range(n):
+            S[i, j] = total * (Gc[i, j] / norms[j])
+    return np.dot(S, Gc.T)

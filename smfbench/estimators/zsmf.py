@@ -29,6 +29,7 @@ _NO_SKIP = np.zeros(4, bool)  # the kernel's skip mask when none is skipped (nev
 _ZSMF_TIME_UPDATE = direct(zk, "zsmf_time_update")
 _ZSMF_APPLY_MEASUREMENT = direct(zk, "zsmf_apply_measurement")
 _ZONOTOPE_CONTAINS = direct(zk, "zonotope_contains")
+_OUTER_ELLIPSOID = direct(zk, "outer_ellipsoid")
 
 
 class ZonotopeSMF:
@@ -86,9 +87,14 @@ class ZonotopeSMF:
 
     @property
     def shape(self) -> np.ndarray:
-        """An ellipsoid shape (4, 4) containing the zonotope (computed when read)."""
+        """An ellipsoid shape (4, 4) containing the zonotope (computed when read; compiled,
+        zkernels.outer_ellipsoid, bit for bit zonotope.outer_ellipsoid: tests/test_kernels.py)."""
         if self._shape is None:
-            self._shape = zono.outer_ellipsoid(self.generators)
+            G = self.generators
+            if G.dtype == np.float64 and G.ndim == 2 and G.shape[0] == 4 and np.isfinite(G).all():
+                self._shape = _OUTER_ELLIPSOID(np.ascontiguousarray(G))
+            else:
+                self._shape = zono.outer_ellipsoid(G)
         return self._shape
 
     def predict(self, u: np.ndarray) -> None:
