@@ -31,6 +31,7 @@ KERNEL_SOURCES = (
     "mpc/kernels.py",
     "mpc/zkernels.py",
     "mpc/skernels.py",
+    "sets/kernels.py",
     "sim/kernels.py",
 )
 _STAMP = _PACKAGE / "__pycache__" / "numba_kernels.sha256"

@@ -25,6 +25,7 @@ from smfbench.mpc.controllers import resolve
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.sqp import SQPController, linearise
 from smfbench.sets import ellipsoid as ell
+from smfbench.sets import kernels as set_kernels
 from smfbench.sets import zonotope as zono
 from smfbench.sim import model
 from smfbench.sim.noise import channel_model
@@ -844,6 +845,7 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
     monkeypatch.setattr(ZonotopeSMF, "contains", ZonotopeSMF._contains_numpy)
     monkeypatch.setattr(ezk, "outer_ellipsoid", zono.outer_ellipsoid)
+    monkeypatch.setattr(set_kernels, "principal_parallelotope", ell.principal_parallelotope)
     monkeypatch.setattr(S, "contains", S._contains_numpy)
 
 
@@ -1018,6 +1020,25 @@ def test_outer_ellipsoid_kernel_equals_numpy_bit_for_bit():
         f.time_update(u)
         f.apply_measurement(x + rng.uniform(-B_MEAS, B_MEAS))
         np.testing.assert_array_equal(f.shape, zono.outer_ellipsoid(f.generators))
+
+
+def test_principal_parallelotope_kernel_equals_numpy_bit_for_bit():
+    """sets/kernels.principal_parallelotope against ellipsoid.principal_parallelotope: PD,
+    semidefinite, indefinite and slightly asymmetric shapes; the Ellipsoid's outer zonotopes
+    (a non-finite shape takes the numpy code, its error)."""
+    rng = np.random.default_rng(134)
+    for _ in range(2000):
+        P = rand_pd(rng, 4, float(rng.choice([1.0, 4.0, 10.0])))
+        if rng.random() < 0.3:
+            P = not_pd(rng, P)
+        P = P + rng.normal(size=(4, 4)) * 1e-12 * rng.integers(0, 2)
+        want = ell.principal_parallelotope(P)
+        np.testing.assert_array_equal(set_kernels.principal_parallelotope(P), want)
+        (_, G), _ = ell.Ellipsoid(np.zeros(4), P).outer_zonotopes()
+        np.testing.assert_array_equal(G, want)
+        assert G.flags.c_contiguous
+    with pytest.raises(np.linalg.LinAlgError):
+        ell.Ellipsoid(np.zeros(4), np.full((4, 4), np.nan)).outer_zonotopes()
 
 
 def test_ellipsoid_contains_kernel_is_the_numpy_quadratic_form_bit_for_bit():

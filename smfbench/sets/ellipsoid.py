@@ -14,6 +14,8 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from scipy.linalg.lapack import dgesv, dpotrf, dsyevd
 
+from smfbench.dispatch import direct
+from smfbench.sets import kernels
 from smfbench.sets.base import offset
 from smfbench.sets.box import box_generators
 
@@ -513,6 +515,10 @@ def principal_parallelotope(P: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.maximum(lam, 0.0))[None, :]
 
 
+# the compiled parallelotope without numba's type dispatch (dispatch.direct)
+_PRINCIPAL_PARALLELOTOPE = direct(kernels, "principal_parallelotope")
+
+
 @dataclass(frozen=True, eq=False)
 class Ellipsoid:
     """E(center, shape); guaranteed when its estimator proves it holds the truth."""
@@ -535,11 +541,16 @@ class Ellipsoid:
         return self.center - r, self.center + r
 
     def outer_zonotopes(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The principal-axes parallelotope, then the interval hull (each contains E)."""
+        """The principal-axes parallelotope (compiled for a finite shape: sets/kernels.py, bit
+        for bit principal_parallelotope), then the interval hull (each contains E)."""
         c = np.ascontiguousarray(self.center, float).copy()
         P = np.asarray(self.shape, float)
+        if P.ndim == 2 and P.shape[0] == P.shape[1] and np.isfinite(P).all():
+            G = _PRINCIPAL_PARALLELOTOPE(np.ascontiguousarray(P))
+        else:
+            G = principal_parallelotope(P)  # numpy's own error or result
         return [
-            (c, np.ascontiguousarray(principal_parallelotope(P))),
+            (c, np.ascontiguousarray(G)),
             (c, np.ascontiguousarray(box_generators(self.half_widths()))),
         ]
 

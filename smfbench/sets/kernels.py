@@ -1,0 +1,35 @@
+"""Compiled (numba) kernels of the sets' algebra: the ellipsoid's principal parallelotope.
+
+The numpy code's operations in its order: the symmetrised shape, LAPACK's dsyevd through
+numba's np.linalg.eigh (the routine numpy's eigh calls), np.maximum's rule (a NaN or the first
+of equals kept). On this machine the results are ellipsoid.principal_parallelotope's to the last
+bit (tests/test_kernels.py). Imports nothing of smfbench (sets/ is below the estimators).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_NJIT = {"cache": True, "nogil": False, "fastmath": False, "error_model": "numpy"}
+
+
+@njit(**_NJIT)
+def principal_parallelotope(P: np.ndarray) -> np.ndarray:
+    """ellipsoid.principal_parallelotope of a finite P (n, n): V diag(sqrt(max(lam, 0))) of
+    the eigen-decomposition of 0.5 (P + P')."""
+    n = P.shape[0]
+    S = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = 0.5 * (P[i, j] + P[j, i])
+    lam, V = np.linalg.eigh(S)
+    out = np.empty((n, n))
+    for j in range(n):
+        lj = lam[j]
+        r = math.sqrt(lj if (lj >= 0.0 or math.isnan(lj)) else 0.0)
+        for i in range(n):
+            out[i, j] = V[i, j] * r
+    return out
