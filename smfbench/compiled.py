@@ -188,6 +188,7 @@ def _warm_navigation() -> None:
     shortest_path(np.zeros(2), np.array([2.0, 0.0]), np.array([[1.0, 0.0, 0.3]]), 0.1, _WS, 0.1)
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()
     mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    mk.reference_about(np.zeros((w.N, 4)), x_nom)  # the control step's reference headings
     # the open-loop and zonotopic margins (mpc/zkernels.py)
     zk.propagate_smf_shapes(_P, x_nom, A, _B_W, w.dt)
     G_pos = zk.propagate_zonotope_generators(_G0, x_nom, A, _B_W, w.dt)

@@ -819,6 +819,25 @@ def test_ukf_update_raises_linalg_error_on_a_singular_innovation_covariance_as_b
         ref.ukf_update_perf3(g, np.ones(4))
 
 
+def _reference_about_numpy(ref: np.ndarray, x_nom: np.ndarray) -> np.ndarray:
+    """SQPController.control's reference headings as numpy computed them before the kernel."""
+    ref_k = ref.copy()
+    ref_k[:, 2] = x_nom[1:, 2] + model.wrap_angle(ref[:, 2] - x_nom[1:, 2])
+    return ref_k
+
+
+def test_reference_about_equals_the_numpy_column_bit_for_bit():
+    rng = np.random.default_rng(135)
+    k = np.arange(-4, 5)
+    for _ in range(300):
+        ref = rng.uniform(-10.0, 10.0, (20, 4))
+        x_nom = rng.uniform(-10.0, 10.0, (21, 4))
+        ref[:, 2] = x_nom[1:, 2] + rng.choice(k, 20) * np.pi + rng.choice([0.0, 1e-15, -1e-15], 20)
+        np.testing.assert_array_equal(
+            mk.reference_about(ref, x_nom), _reference_about_numpy(ref, x_nom)
+        )
+
+
 def _numpy_route(monkeypatch) -> None:
     """Every class back on the numpy code the kernels replaced (main before the kernels)."""
     from smfbench.mpc import sqp as sqp_module
@@ -845,6 +864,7 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
     monkeypatch.setattr(ZonotopeSMF, "contains", ZonotopeSMF._contains_numpy)
     monkeypatch.setattr(ezk, "outer_ellipsoid", zono.outer_ellipsoid)
+    monkeypatch.setattr(mk, "reference_about", _reference_about_numpy)
     monkeypatch.setattr(set_kernels, "principal_parallelotope", ell.principal_parallelotope)
     monkeypatch.setattr(S, "contains", S._contains_numpy)
 

@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from smfbench.dispatch import direct
+from smfbench.estimators import kernels as ek
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import _pairwise_sum
 
@@ -190,6 +191,17 @@ def rollout_linearise(
         B[k, 2, 0] = dv / (wheelbase * math.cos(u[k, 0]) ** 2)
         B[k, 3, 1] = dt
     return x, A, B
+
+
+@njit(**_NJIT)
+def reference_about(ref: np.ndarray, x_nom: np.ndarray) -> np.ndarray:
+    """SQPController.control's reference (N, 4) about the nominal plan x_nom (N + 1, 4): ref with
+    each heading moved to within pi of the plan's, x_nom[k + 1, 2] + wrap_angle(ref[k, 2] -
+    x_nom[k + 1, 2]) (the same operations per stage as numpy's on the column)."""
+    out = ref.copy()
+    for k in range(ref.shape[0]):
+        out[k, 2] = x_nom[k + 1, 2] + ek.wrap(ref[k, 2] - x_nom[k + 1, 2])
+    return out
 
 
 @njit(**_NJIT)

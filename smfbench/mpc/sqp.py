@@ -26,12 +26,12 @@ from smfbench.mpc.zkernels import (
     zonotope_risk_prepare,
     zonotope_risk_terms,
 )
-from smfbench.sim.model import wrap_angle
 
 # the per-step kernels without numba's type dispatch (dispatch.direct: their arguments are
 # always of the one signature)
 _ROLLOUT_LINEARISE = dispatch.direct(kernels, "rollout_linearise")
 _ASSEMBLE = dispatch.direct(kernels, "assemble")
+_REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -238,8 +238,8 @@ class SQPController:
 
     def stage_shapes(self, P_est: np.ndarray, x_nom: np.ndarray, A: np.ndarray) -> np.ndarray:
         """Position shapes per stage (N, 2, 2): frozen posterior or open-loop propagation."""
-        if self.ctrl.propagation == "frozen":
-            return np.broadcast_to(P_est[:2, :2], (self.w.N, 2, 2)).copy()
+        if self.ctrl.propagation == "frozen":  # P_est's position block at every stage
+            return np.repeat(np.asarray(P_est)[None, :2, :2], self.w.N, axis=0)
         if self.set_based:
             full = propagate_smf_shapes(P_est, x_nom, A, self.process_bound, self.w.dt)
         else:
@@ -322,8 +322,8 @@ class SQPController:
             f_nom = x_nom[1:]
             problem.P_pos = self.stage_shapes(P_est, x_nom, A)
             problem.G_pos = self.stage_generators(generators, x_nom, A, B)
-            ref_k = ref.copy()
-            ref_k[:, 2] = x_nom[1:, 2] + wrap_angle(ref[:, 2] - x_nom[1:, 2])
+            # ref with its headings about the plan's: x_nom[1:, 2] + wrap_angle(ref[:, 2] - ...)
+            ref_k = _REFERENCE_ABOUT(np.ascontiguousarray(ref, float), x_nom)
             Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k)
             build_ms += 1e3 * (time.perf_counter() - t0)
             sol = self.backend.solve(st, Pv, q, Av, lo, hi)
