@@ -137,6 +137,7 @@ def _warm_estimators() -> None:
         f.predict(u)
         f.update(x0 + 0.01)
         f.contains(x0)  # the containment test of the truth (estimators/kernels.py)
+        f.interval_hull()
     g = UnscentedKalmanFilter(
         x0, np.diag(b_w**2), np.diag(b_e**2), bicycle_fx(0.1, 0.5), gate_prob=0.99
     )
@@ -147,6 +148,7 @@ def _warm_estimators() -> None:
     z.predict(u)
     z.update(x0 + 0.01)
     z.contains(x0)
+    z.interval_hull()
     z.shape  # noqa: B018 (its outer ellipsoid, computed when read)
 
 

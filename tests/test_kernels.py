@@ -865,6 +865,8 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(ZonotopeSMF, "contains", ZonotopeSMF._contains_numpy)
     monkeypatch.setattr(ezk, "outer_ellipsoid", zono.outer_ellipsoid)
     monkeypatch.setattr(mk, "reference_about", _reference_about_numpy)
+    monkeypatch.setattr(S, "interval_hull", lambda f: f.uncertainty_set().interval_hull())
+    monkeypatch.setattr(ZonotopeSMF, "interval_hull", lambda f: f.uncertainty_set().interval_hull())
     monkeypatch.setattr(set_kernels, "principal_parallelotope", ell.principal_parallelotope)
     monkeypatch.setattr(S, "contains", S._contains_numpy)
 
@@ -1059,6 +1061,28 @@ def test_principal_parallelotope_kernel_equals_numpy_bit_for_bit():
         assert G.flags.c_contiguous
     with pytest.raises(np.linalg.LinAlgError):
         ell.Ellipsoid(np.zeros(4), np.full((4, 4), np.nan)).outer_zonotopes()
+
+
+def test_interval_hull_kernels_equal_the_sets_bit_for_bit():
+    """The SMF's and the zonotopic SMF's interval hulls (compiled) against their sets' numpy
+    interval_hull: PD and defective shapes (a negative or NaN diagonal), C- and F-ordered
+    generators of 0-30 columns."""
+    rng = np.random.default_rng(136)
+    f = SetMembershipFilter(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    z = ZonotopeSMF(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    for _ in range(1000):
+        c = rng.normal(size=4)
+        P = rand_pd(rng, 4, 6.0)
+        P[rng.integers(4), rng.integers(4)] *= rng.choice([1.0, -1.0, np.nan])
+        f.center, f.shape = c, P
+        for a, b in zip(f.interval_hull(), ell.Ellipsoid(c, P).interval_hull(), strict=True):
+            np.testing.assert_array_equal(a, b)
+        m = int(rng.integers(0, 31))
+        G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+        z.center, z.generators = c, (np.asfortranarray(G) if rng.random() < 0.5 else G)
+        want = zono.Zonotope(c, z.generators).interval_hull()
+        for a, b in zip(z.interval_hull(), want, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_ellipsoid_contains_kernel_is_the_numpy_quadratic_form_bit_for_bit():

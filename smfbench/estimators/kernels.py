@@ -738,3 +738,17 @@ def ellipsoid_contains(c: np.ndarray, P: np.ndarray, x: np.ndarray, tol: float) 
     if info != 0:
         return UNDECIDED
     return INSIDE if np.dot(d, X) <= 1.0 + tol else OUTSIDE
+
+
+@njit(**_NJIT)
+def ellipsoid_hull(c: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Ellipsoid.interval_hull of E(c, P) as rows [lo, hi] (2, n): c -+ sqrt(max(diag P, 0))
+    (np.maximum's rule: a NaN kept)."""
+    n = c.shape[0]
+    out = np.empty((2, n))
+    for i in range(n):
+        d = P[i, i]
+        r = math.sqrt(d if (d >= 0.0 or math.isnan(d)) else 0.0)
+        out[0, i] = c[i] - r
+        out[1, i] = c[i] + r
+    return out

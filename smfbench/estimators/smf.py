@@ -19,6 +19,7 @@ _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound 
 _SMF_TIME_UPDATE = direct(kernels, "smf_time_update")
 _SMF_SEQUENTIAL_UPDATE = direct(kernels, "smf_sequential_update")
 _ELLIPSOID_CONTAINS = direct(kernels, "ellipsoid_contains")
+_ELLIPSOID_HULL = direct(kernels, "ellipsoid_hull")
 
 
 class SetMembershipFilter:
@@ -215,7 +216,12 @@ class SetMembershipFilter:
         return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
-        """The ellipsoid's interval hull c -+ sqrt(diag P) (4,), (4,) (exact)."""
+        """The ellipsoid's interval hull c -+ sqrt(diag P) (4,), (4,) (exact; compiled,
+        kernels.ellipsoid_hull, bit for bit Ellipsoid.interval_hull)."""
+        P = self.shape
+        if P.dtype == np.float64 and P.shape == (4, 4) and self.center.shape == (4,):
+            hull = _ELLIPSOID_HULL(_f64(self.center), _f64(P))
+            return hull[0], hull[1]
         return self.uncertainty_set().interval_hull()
 
 

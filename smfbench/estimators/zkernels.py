@@ -524,3 +524,16 @@ def outer_ellipsoid(G: np.ndarray) -> np.ndarray:
         for i in range(n):
             S[i, j] = total * (Gc[i, j] / norms[j])
     return np.dot(S, Gc.T)
+
+
+@njit(**_NJIT)
+def zonotope_hull(c: np.ndarray, G: np.ndarray, c_order: bool) -> np.ndarray:
+    """zonotope.interval_hull of Z(c, G) as rows [lo, hi] (2, n): c -+ np.abs(G).sum(axis=1),
+    the row sums in numpy's order for G's memory order (c_order; G given C-contiguous)."""
+    n = c.shape[0]
+    r = _row_abs_sums(G, c_order)
+    out = np.empty((2, n))
+    for i in range(n):
+        out[0, i] = c[i] - r[i]
+        out[1, i] = c[i] + r[i]
+    return out

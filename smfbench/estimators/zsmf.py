@@ -30,6 +30,7 @@ _ZSMF_TIME_UPDATE = direct(zk, "zsmf_time_update")
 _ZSMF_APPLY_MEASUREMENT = direct(zk, "zsmf_apply_measurement")
 _ZONOTOPE_CONTAINS = direct(zk, "zonotope_contains")
 _OUTER_ELLIPSOID = direct(zk, "outer_ellipsoid")
+_ZONOTOPE_HULL = direct(zk, "zonotope_hull")
 
 
 class ZonotopeSMF:
@@ -295,5 +296,19 @@ class ZonotopeSMF:
         return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
-        """The zonotope's interval hull [lo, hi] (4,), (4,) (heading about the wrapped centre)."""
+        """The zonotope's interval hull [lo, hi] (4,), (4,) (heading about the wrapped centre;
+        compiled, zkernels.zonotope_hull, bit for bit Zonotope.interval_hull)."""
+        G = self.generators
+        c_order = bool(G.flags.c_contiguous)
+        if (
+            G.dtype == np.float64
+            and G.ndim == 2
+            and G.shape[0] == 4
+            and (c_order or G.flags.f_contiguous)
+            and self.center.shape == (4,)
+        ):
+            hull = _ZONOTOPE_HULL(
+                np.ascontiguousarray(self.center, float), np.ascontiguousarray(G), c_order
+            )
+            return hull[0], hull[1]
         return self.uncertainty_set().interval_hull()
