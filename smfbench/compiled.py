@@ -191,6 +191,10 @@ def _warm_navigation() -> None:
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()
     mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
     mk.reference_about(np.zeros((w.N, 4)), x_nom)  # the control step's reference headings
+    from smfbench.mpc.sqp import project_input
+
+    project_input(_U, _U, w)
+    mk.plan_from_solution(np.zeros(4 * w.N + 2 * w.Nc), _X0, 4 * w.N, w.Nc, w.N)
     # the open-loop and zonotopic margins (mpc/zkernels.py)
     zk.propagate_smf_shapes(_P, x_nom, A, _B_W, w.dt)
     G_pos = zk.propagate_zonotope_generators(_G0, x_nom, A, _B_W, w.dt)

@@ -1169,3 +1169,35 @@ def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
             f = getattr(mod, name)
             if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__:
                 assert len(f.signatures) <= 1 or name.startswith("_"), (mod.__name__, name)
+
+
+def _project_input_python(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:
+    """sqp.project_input before its kernel (Python's min and max on floats)."""
+    delta, a, delta_prev = float(u[0]), float(u[1]), float(u_prev[0])
+    lo = max(-w.delta_max, delta_prev - w.delta_rate_max)
+    hi = min(w.delta_max, delta_prev + w.delta_rate_max)
+    return np.array([min(max(delta, lo), hi), min(max(a, -w.accel_max), w.accel_max)])
+
+
+def test_project_input_and_the_plan_equal_the_python_code_bit_for_bit():
+    """The clip with Python's min/max (NaN, signed zeros, infinities, the bounds themselves)
+    and the plan taken from a QP solution (the old reshape and concatenate)."""
+    from smfbench.mpc.sqp import project_input
+
+    rng = np.random.default_rng(137)
+    special = [0.0, -0.0, np.nan, np.inf, -np.inf, W.delta_max, -W.delta_max, W.accel_max]
+    for _ in range(3000):
+        u = rng.uniform([-1, -3], [1, 3])
+        u_prev = rng.uniform([-1, -3], [1, 3])
+        for v in (u, u_prev):
+            if rng.random() < 0.3:
+                v[rng.integers(2)] = rng.choice(special)
+        new, old = project_input(u, u_prev, W), _project_input_python(u, u_prev, W)
+        assert new.tobytes() == old.tobytes(), (u, u_prev, new, old)
+    st = SQPController(W, resolve("ukf_mpc", CFG), OBS, CFG.mpc, B_PROC, np.eye(4)).st
+    for _ in range(50):
+        z, x_hat = rng.normal(size=st.nx + st.nu + st.ns), rng.normal(size=4)
+        u_red, plan = mk.plan_from_solution(z, x_hat, st.u0, W.Nc, W.N)
+        np.testing.assert_array_equal(u_red, z[st.u0 : st.s0].reshape(W.Nc, 2))
+        want = np.concatenate((np.reshape(x_hat, (1, 4)), z[: st.nx].reshape(W.N, 4)))
+        np.testing.assert_array_equal(plan, want)

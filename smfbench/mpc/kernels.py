@@ -205,6 +205,55 @@ def reference_about(ref: np.ndarray, x_nom: np.ndarray) -> np.ndarray:
 
 
 @njit(**_NJIT)
+def plan_from_solution(
+    z: np.ndarray, x_hat: np.ndarray, u0: int, Nc: int, N: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The QP solution's inputs (Nc, 2) = z[u0 : u0 + 2 Nc] and planned states (N + 1, 4):
+    x_hat then z[: 4 N] by stage (copies: SQPController.control's reshape and concatenate)."""
+    u_red = np.empty((Nc, 2))
+    for j in range(Nc):
+        u_red[j, 0], u_red[j, 1] = z[u0 + 2 * j], z[u0 + 2 * j + 1]
+    plan = np.empty((N + 1, 4))
+    for i in range(4):
+        plan[0, i] = x_hat[i]
+    for k in range(N):
+        for i in range(4):
+            plan[k + 1, i] = z[4 * k + i]
+    return u_red, plan
+
+
+@njit(**_NJIT)
+def _py_max(a: float, b: float) -> float:
+    """Python's max(a, b) of floats: b only if b > a (a NaN a, the first of equal zeros kept)."""
+    return b if b > a else a
+
+
+@njit(**_NJIT)
+def _py_min(a: float, b: float) -> float:
+    """Python's min(a, b) of floats: b only if b < a."""
+    return b if b < a else a
+
+
+@njit(**_NJIT)
+def project_input(
+    delta: float,
+    a: float,
+    delta_prev: float,
+    delta_max: float,
+    rate_max: float,
+    accel_max: float,
+) -> np.ndarray:
+    """sqp.project_input's clip (2,): the steering onto its bound and rate bound about
+    delta_prev, the acceleration onto its bound, with Python's min and max."""
+    lo = _py_max(-delta_max, delta_prev - rate_max)
+    hi = _py_min(delta_max, delta_prev + rate_max)
+    out = np.empty(2)
+    out[0] = _py_min(_py_max(delta, lo), hi)
+    out[1] = _py_min(_py_max(a, -accel_max), accel_max)
+    return out
+
+
+@njit(**_NJIT)
 def _row_dot(A: np.ndarray, k: int, i: int, x: np.ndarray) -> float:
     """sum_j A[k, i, j] x[k, j] in the order of np.einsum("kij,kj->ki") (two accumulators)."""
     t0, t1 = A[k, i, 0] * x[k, 0], A[k, i, 1] * x[k, 1]

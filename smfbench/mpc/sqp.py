@@ -32,6 +32,8 @@ from smfbench.mpc.zkernels import (
 _ROLLOUT_LINEARISE = dispatch.direct(kernels, "rollout_linearise")
 _ASSEMBLE = dispatch.direct(kernels, "assemble")
 _REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
+_PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
+_PROJECT_INPUT = dispatch.direct(kernels, "project_input")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -82,9 +84,12 @@ def linearise(x_nom: np.ndarray, u_nom: np.ndarray, dt: float, L: float):
 def project_input(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:
     """Clip an input onto the steering, rate and acceleration bounds."""
     delta, a, delta_prev = float(u[0]), float(u[1]), float(u_prev[0])  # floats: numpy's values
-    lo = max(-w.delta_max, delta_prev - w.delta_rate_max)
-    hi = min(w.delta_max, delta_prev + w.delta_rate_max)
-    return np.array([min(max(delta, lo), hi), min(max(a, -w.accel_max), w.accel_max)])
+    # compiled (kernels.project_input, Python's min and max), bit for bit:
+    # lo = max(-delta_max, delta_prev - rate), hi = min(delta_max, delta_prev + rate),
+    # [min(max(delta, lo), hi), min(max(a, -accel_max), accel_max)]
+    return _PROJECT_INPUT(
+        delta, a, delta_prev, float(w.delta_max), float(w.delta_rate_max), float(w.accel_max)
+    )
 
 
 def reachable_speed_bounds(v0: float, w: MPCWeights) -> tuple[np.ndarray, np.ndarray]:
@@ -333,9 +338,14 @@ class SQPController:
                 found = False
                 break
             found = True
-            z = sol.z
-            u_red = z[st.u0 : st.s0].reshape(w.Nc, 2).copy()
-            plan_x = np.concatenate((np.reshape(x_hat, (1, 4)), z[: st.nx].reshape(w.N, 4)))
+            # z[u0:s0] by input pair and [x_hat; z[:nx] by stage], copied (plan_from_solution)
+            u_red, plan_x = _PLAN_FROM_SOLUTION(
+                np.ascontiguousarray(sol.z, float),
+                np.ascontiguousarray(x_hat, float),
+                int(st.u0),
+                int(w.Nc),
+                int(w.N),
+            )
         if found:
             self.u_plan = u_red
             u = project_input(u_red[0], u_prev, w)
