@@ -32,6 +32,7 @@ KERNEL_SOURCES = (
     "mpc/zkernels.py",
     "mpc/skernels.py",
     "mpc/tube.py",
+    "sets/kernels.py",
     "sim/kernels.py",
 )
 _STAMP = _PACKAGE / "__pycache__" / "numba_kernels.sha256"
@@ -117,6 +118,7 @@ _U = np.array([0.1, 0.2])
 _B_W = np.array([0.01, 0.01, 0.005, 0.02])
 _B_E = np.array([0.1, 0.1, 0.05, 0.1])
 _P = np.diag([0.02, 0.02, 0.004, 0.01])
+_WS = ((-1.0, 3.0), (-1.0, 1.0))  # a workspace for the planner's warm-up
 _G0 = np.array(
     [
         [0.1, 0.0, 0.02, 0.01],
@@ -128,7 +130,8 @@ _G0 = np.array(
 
 
 def _warm_estimators() -> None:
-    """The SMF's (both Minkowski rules), the UKF's and the zonotopic SMF's steps."""
+    """The SMF's (both Minkowski rules), the UKF's and the zonotopic SMF's steps and
+    containment tests."""
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
@@ -139,6 +142,8 @@ def _warm_estimators() -> None:
         f = SetMembershipFilter(x0, b_w, b_e, 0.1, 0.5, minkowski=minkowski)
         f.predict(u)
         f.update(x0 + 0.01)
+        f.contains(x0)  # the containment test of the truth (estimators/kernels.py)
+        f.interval_hull()
     g = UnscentedKalmanFilter(
         x0, np.diag(b_w**2), np.diag(b_e**2), bicycle_fx(0.1, 0.5), gate_prob=0.99
     )
@@ -148,6 +153,9 @@ def _warm_estimators() -> None:
     z = ZonotopeSMF(x0, b_w, b_e, 0.1, 0.5)  # estimators/zkernels.py
     z.predict(u)
     z.update(x0 + 0.01)
+    z.contains(x0)
+    z.interval_hull()
+    z.shape  # noqa: B018 (its outer ellipsoid, computed when read)
 
 
 def _mpc_step():
@@ -175,17 +183,24 @@ def _mpc_step():
 
 
 def _warm_navigation() -> None:
-    """The reference path, the MPC step (rollout, linearisation, QP assembly), the risk terms
-    and the open-loop and zonotopic margins."""
+    """The reference path (its A* too), the MPC step (rollout, linearisation, QP assembly), the
+    risk terms and the open-loop and zonotopic margins."""
     from smfbench.mpc import kernels as mk
     from smfbench.mpc import zkernels as zk
-    from smfbench.sim.planner import ReferencePath
+    from smfbench.sim.planner import ReferencePath, shortest_path
 
     path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
     path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
     path.project(_X0[:2], 0.1)
+    # the planner's A* (sim/kernels.py astar), around one obstacle on the straight line
+    shortest_path(np.zeros(2), np.array([2.0, 0.0]), np.array([[1.0, 0.0, 0.3]]), 0.1, _WS, 0.1)
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()
     mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    mk.reference_about(np.zeros((w.N, 4)), x_nom)  # the control step's reference headings
+    from smfbench.mpc.sqp import project_input
+
+    project_input(_U, _U, w)
+    mk.plan_from_solution(np.zeros(4 * w.N + 2 * w.Nc), _X0, 4 * w.N, w.Nc, w.N)
     # the open-loop and zonotopic margins (mpc/zkernels.py)
     zk.propagate_smf_shapes(_P, x_nom, A, _B_W, w.dt)
     G_pos = zk.propagate_zonotope_generators(_G0, x_nom, A, _B_W, w.dt)

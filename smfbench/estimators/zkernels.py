@@ -22,14 +22,18 @@ from smfbench.estimators.kernels import (
     _THETA,
     EMPTY,
     FALLBACK,
+    INSIDE,
     NON_FINITE,
     OK,
+    OUTSIDE,
     UNCHANGED,
+    UNDECIDED,
     UPDATED,
 )
 from smfbench.sets.zonotope import _ZERO
 
 _PW_BLOCKSIZE = 128  # numpy's pairwise-summation block
+_EPS = float(np.finfo(np.float64).eps)  # lstsq's default rcond is _EPS * max(n, m)
 
 
 @njit(**_NJIT)
@@ -430,3 +434,106 @@ def zsmf_apply_measurement(
     G = reduce_girard(G, limit)
     status = OK if ek._finite_vec(c) and ek._finite_mat(G) else NON_FINITE
     return c, G, rejected[:n_rej].copy(), status
+
+
+# ------------------------------------------------------------------ containment of the truth
+
+
+@njit(**_NJIT)
+def _least_norm_fits(G: np.ndarray, d: np.ndarray, tol: float) -> bool:
+    """zonotope.contains' second fast path: numpy's lstsq (LAPACK's dgelsd, rcond eps max(n, m))
+    gives xi with ||xi||_inf <= 1 + tol and G xi within tol of d (G xi by BLAS's dgemv, in G's
+    memory order as numpy's matmul takes it)."""
+    n, m = G.shape
+    xi = np.linalg.lstsq(G, d, rcond=_EPS * max(n, m))[0]
+    for j in range(m):
+        if not abs(xi[j]) <= 1.0 + tol:
+            return False
+    Gx = np.dot(G, xi)
+    for i in range(n):  # noqa: SIM110 (no generator in numba); np.allclose(atol=tol, rtol=0)
+        if not abs(Gx[i] - d[i]) <= tol:
+            return False
+    return True
+
+
+@njit(**_NJIT)
+def zonotope_contains(
+    c: np.ndarray, G: np.ndarray, c_order: bool, x: np.ndarray, tol: float
+) -> int:
+    """Zonotope.contains(x) of Z(c, G) up to its slow paths: OUTSIDE beyond the interval hull,
+    INSIDE by the least-norm generator coordinates, else UNDECIDED (also for a non-finite
+    input). G (n, m) is given C-contiguous with numpy's memory order in c_order (the hull's row
+    sums and G xi follow it); the heading difference is wrapped as sets.base.offset does."""
+    n, m = G.shape
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = x[i] - c[i]
+    d[_THETA] = ek.wrap(d[_THETA])
+    if not (ek._finite_vec(d) and ek._finite_mat(G)):
+        return UNDECIDED
+    r = _row_abs_sums(G, c_order)
+    for i in range(n):
+        if abs(d[i]) > r[i] * (1.0 + tol) + tol:
+            return OUTSIDE
+    if m == 0:
+        for i in range(n):
+            if not abs(d[i]) <= tol:
+                return OUTSIDE
+        return INSIDE
+    if c_order:
+        fits = _least_norm_fits(G, d, tol)
+    else:
+        fits = _least_norm_fits(np.asfortranarray(G), d, tol)
+    return INSIDE if fits else UNDECIDED
+
+
+@njit(**_NJIT)
+def outer_ellipsoid(G: np.ndarray) -> np.ndarray:
+    """zonotope.outer_ellipsoid(G) of G (n, m) (any memory order given C-contiguous: compact's
+    copy is F-ordered either way): the trace-minimising shape (sum ||g||) sum g g' / ||g||, its
+    sums as numpy's (the column norms along F's contiguous axis, their total pairwise) and the
+    product by BLAS's dgemm in numpy's memory orders (an F-ordered factor times a C-ordered)."""
+    n, m = G.shape
+    keep = np.zeros(m, np.bool_)
+    k = 0
+    for j in range(m):
+        big = 0.0
+        for i in range(n):
+            big = max(big, abs(G[i, j]))
+        if big > _ZERO:
+            keep[j] = True
+            k += 1
+    if k == 0:
+        return np.zeros((n, n))
+    Gc = np.empty((k, n)).T  # compact(G): F-ordered
+    jj = 0
+    for j in range(m):
+        if keep[j]:
+            for i in range(n):
+                Gc[i, jj] = G[i, j]
+            jj += 1
+    norms = np.empty(k)
+    for j in range(k):
+        col = np.empty(n)
+        for i in range(n):
+            col[i] = Gc[i, j] * Gc[i, j]
+        norms[j] = np.sqrt(_pairwise_sum(col, n))
+    total = _pairwise_sum(norms, k)
+    S = np.empty((k, n)).T  # float(norms.sum()) * (G / norms): F-ordered as G
+    for j in range(k):
+        for i in range(n):
+            S[i, j] = total * (Gc[i, j] / norms[j])
+    return np.dot(S, Gc.T)
+
+
+@njit(**_NJIT)
+def zonotope_hull(c: np.ndarray, G: np.ndarray, c_order: bool) -> np.ndarray:
+    """zonotope.interval_hull of Z(c, G) as rows [lo, hi] (2, n): c -+ np.abs(G).sum(axis=1),
+    the row sums in numpy's order for G's memory order (c_order; G given C-contiguous)."""
+    n = c.shape[0]
+    r = _row_abs_sums(G, c_order)
+    out = np.empty((2, n))
+    for i in range(n):
+        out[0, i] = c[i] - r[i]
+        out[1, i] = c[i] + r[i]
+    return out
