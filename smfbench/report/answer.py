@@ -352,16 +352,19 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
 
 
 def worst_case_answer(loaded: Loaded, links: Links) -> str | None:
-    """The first stored falsification: what the search found, per controller."""
+    """Every stored falsification: what the search found, per controller."""
     from smfbench.report.falsify_sections import worst_case_finding
 
-    for fd in loaded.falsifications:
-        return (
-            f'- **The worst case, by search** ({worst_case_finding(fd)}; "no counterexample '
-            'found" is the strongest wording a search earns). '
-            + links.to(f"Falsification `{fd.label}`: per setting")
+    if not loaded.falsifications:
+        return None
+    found = "; ".join(worst_case_finding(fd) for fd in loaded.falsifications)
+    return (
+        f'- **The worst case, by search** ({found}; "no counterexample found" is the strongest '
+        "wording a search earns). "
+        + " ".join(
+            links.to(f"Falsification `{fd.label}`: per setting") for fd in loaded.falsifications
         )
-    return None
+    )
 
 
 ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
