@@ -143,3 +143,72 @@ def test_tube_rows_count_arrivals_unsafe_trials_and_causes_against_scipy():
         assert (r.base_speed_underestimated, r.tube_speed_underestimated) == (2, 0)
     ps = sorted(df["p_value"])
     assert df["p_holm"].max() == pytest.approx(min(1.0, max(2 * ps[0], ps[1])))
+
+
+def test_the_papers_roles_are_the_default_controllers_and_their_facts_fit_the_roles():
+    from smfbench.config.presets import PAPER
+
+    assert NavigationConfig().controllers == list(PAPER)
+    facts = controller_facts(_resolved(list(PAPER)))
+    assert facts[PAPER.smf].set_type == "ellipsoid" and facts[PAPER.smf].guaranteed
+    assert {facts[PAPER.ukf].set_type, facts[PAPER.robust].set_type} == {"box"}
+
+
+def test_smf_type_controllers_differ_from_the_papers_smf_only_in_the_filters_parameters():
+    from smfbench.store.facts import variants
+
+    entries = _resolved(
+        [
+            "smf_mpc",
+            "ukf_mpc",
+            {"name": "open", "preset": "smf_mpc", "propagation": "open_loop"},
+            "smf_zono_mpc",
+            "smf_mpc_safe",
+            "smf_mpc_omne",
+            {"name": "no_risk", "preset": "smf_mpc", "risk": False},
+        ]
+    )
+    assert variants(entries, "smf_mpc") == ["smf_mpc", "smf_zono_mpc", "smf_mpc_omne"]
+    assert variants(entries, "absent") == []
+
+
+def test_a_filter_studys_sets_and_outlier_twins_come_from_its_entries():
+    from smfbench.analysis.roles import outlier_twins, set_filters
+
+    smf = {"representation": "ellipsoid", "outliers": "reset"}
+    filters = [
+        {"name": "a", "estimator": "ukf", "smf": smf},
+        {"name": "b", "estimator": "smf", "smf": smf},
+        {"name": "c", "estimator": "smf", "smf": {**smf, "outliers": "omne"}},
+        {"name": "d", "estimator": "smf", "smf": {**smf, "representation": "zonotope"}},
+    ]
+    assert set_filters(controller_facts(filters)) == ("b", "d", "a")
+    assert outlier_twins(filters) == [("b", "c")]
+    assert set_filters(controller_facts(filters[:3])) is None
+
+
+def test_the_zonotope_study_adds_one_smf_type_controller_on_a_zonotope_to_the_papers_three():
+    from smfbench.analysis.roles import zonotope_added
+    from smfbench.config.presets import PAPER
+
+    names = [*PAPER, "smf_zono_mpc"]
+    entries = _resolved(names)
+    assert zonotope_added(names, entries, controller_facts(entries)) == "smf_zono_mpc"
+    tube = _resolved([*PAPER, "smf_tube_mpc"])  # on a zonotope, but not the SMF-MPC's variant
+    assert zonotope_added([*PAPER, "smf_tube_mpc"], tube, controller_facts(tube)) is None
+    assert zonotope_added(list(PAPER), entries[:3], controller_facts(entries[:3])) is None
+
+
+def test_a_maps_default_pair_and_tube_pairs_come_from_the_facts():
+    from smfbench.analysis.roles import default_pair, tube_pairs
+
+    facts = controller_facts(_resolved(["r_mpc", "smf_zono_mpc", "smf_tube_mpc", "smf_mpc"]))
+    assert default_pair(facts, set(facts)) == ("smf_mpc", "r_mpc")  # ellipsoid, then box
+    no_ellipsoid = {n: f for n, f in facts.items() if n != "smf_mpc"}
+    assert default_pair(no_ellipsoid, set(no_ellipsoid)) == ("r_mpc", "smf_tube_mpc")  # names
+    assert tube_pairs(facts, facts) == [("smf_tube_mpc", "smf_zono_mpc")]
+    assert tube_pairs(facts, ["smf_tube_mpc"]) == []  # what it extends is not in the map
+    safe = controller_facts(_resolved(["smf_mpc_safe", "smf_mpc"]))
+    del safe["smf_mpc"]  # no unfiltered ellipsoid, no box: the filtered one and its twin
+    assert default_pair(safe, {"smf_mpc_safe", "smf_mpc"}) == ("smf_mpc_safe", "smf_mpc")
+    assert default_pair({}, {"only"}) is None

@@ -25,6 +25,7 @@ from smfbench.mpc.controllers import resolve
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.sqp import SQPController, linearise
 from smfbench.sets import ellipsoid as ell
+from smfbench.sets import kernels as set_kernels
 from smfbench.sets import zonotope as zono
 from smfbench.sim import model
 from smfbench.sim.noise import channel_model
@@ -829,6 +830,25 @@ def test_ukf_update_raises_linalg_error_on_a_singular_innovation_covariance_as_b
         ref.ukf_update_perf3(g, np.ones(4))
 
 
+def _reference_about_numpy(ref: np.ndarray, x_nom: np.ndarray) -> np.ndarray:
+    """SQPController.control's reference headings as numpy computed them before the kernel."""
+    ref_k = ref.copy()
+    ref_k[:, 2] = x_nom[1:, 2] + model.wrap_angle(ref[:, 2] - x_nom[1:, 2])
+    return ref_k
+
+
+def test_reference_about_equals_the_numpy_column_bit_for_bit():
+    rng = np.random.default_rng(135)
+    k = np.arange(-4, 5)
+    for _ in range(300):
+        ref = rng.uniform(-10.0, 10.0, (20, 4))
+        x_nom = rng.uniform(-10.0, 10.0, (21, 4))
+        ref[:, 2] = x_nom[1:, 2] + rng.choice(k, 20) * np.pi + rng.choice([0.0, 1e-15, -1e-15], 20)
+        np.testing.assert_array_equal(
+            mk.reference_about(ref, x_nom), _reference_about_numpy(ref, x_nom)
+        )
+
+
 def _numpy_route(monkeypatch) -> None:
     """Every class back on the numpy code the kernels replaced (main before the kernels)."""
     from smfbench.mpc import sqp as sqp_module
@@ -853,6 +873,13 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(problem_module, "zonotope_risk_terms", margins.zonotope_risk_terms)
     monkeypatch.setattr(ZonotopeSMF, "time_update", ZonotopeSMF._time_update_numpy)
     monkeypatch.setattr(ZonotopeSMF, "apply_measurement", ZonotopeSMF._apply_measurement_numpy)
+    monkeypatch.setattr(ZonotopeSMF, "contains", ZonotopeSMF._contains_numpy)
+    monkeypatch.setattr(ezk, "outer_ellipsoid", zono.outer_ellipsoid)
+    monkeypatch.setattr(mk, "reference_about", _reference_about_numpy)
+    monkeypatch.setattr(S, "interval_hull", lambda f: f.uncertainty_set().interval_hull())
+    monkeypatch.setattr(ZonotopeSMF, "interval_hull", lambda f: f.uncertainty_set().interval_hull())
+    monkeypatch.setattr(set_kernels, "principal_parallelotope", ell.principal_parallelotope)
+    monkeypatch.setattr(S, "contains", S._contains_numpy)
 
 
 def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
@@ -935,3 +962,253 @@ def test_the_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path, mo
     assert not refresh_with_cache_file() and cached.exists()  # nothing changed: kept
     (tmp_path / "estimators" / "kernels.py").write_text("# edited\n")  # a callee, another file
     assert refresh_with_cache_file() and not cached.exists()
+
+
+# ---------------------------------------------------------------- containment of the truth
+
+
+def _zonotope_fast_paths(c: np.ndarray, G: np.ndarray, x: np.ndarray, tol: float) -> int:
+    """Which of zonotope.contains' fast paths decides Zonotope(c, G).contains(x, tol), in its
+    own numpy code: the hull (OUTSIDE), the least-norm xi (INSIDE), else UNDECIDED."""
+    from smfbench.sets.base import offset
+
+    d = offset(c, x) - np.zeros(4)
+    if np.any(np.abs(d) > zono.radius(G) * (1.0 + tol) + tol):
+        return ek.OUTSIDE
+    if G.shape[1] == 0:
+        return ek.INSIDE if np.all(np.abs(d) <= tol) else ek.OUTSIDE
+    xi, *_ = np.linalg.lstsq(G, d, rcond=None)
+    if np.all(np.abs(xi) <= 1.0 + tol) and np.allclose(G @ xi, d, atol=tol, rtol=0.0):
+        return ek.INSIDE
+    return ek.UNDECIDED
+
+
+def _zonotope_cases(rng: np.random.Generator, k: int):
+    """Random zonotopes (C and F order, 0-20 generators, ranks below 4 too) and points inside,
+    on the boundary, just outside and far outside, headings around pi."""
+    for _ in range(k):
+        m = int(rng.integers(0, 21))
+        G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-3, 0, size=(4, 1))
+        if m > 1 and rng.random() < 0.2:
+            G[:, -1] = G[:, 0] * rng.uniform(-2, 2)  # a repeated direction
+        if rng.random() < 0.6:
+            G = np.asfortranarray(G)
+        c = rng.normal(size=4)
+        c[2] = rng.choice([rng.uniform(-3.2, 3.2), np.pi, -np.pi + 1e-3])
+        xi = rng.uniform(-1.0, 1.0, m)
+        if m and rng.random() < 0.4:
+            xi[rng.integers(m)] = rng.choice([-1.0, 1.0])  # on a face
+        x = c + G @ xi * rng.choice([1.0, 1.0 + 1e-9, 1.0 + 1e-6, 1.5, 3.0])
+        x = x + rng.normal(size=4) * rng.choice([0.0, 1e-12, 1e-3])
+        yield c, G, x, float(rng.choice([1e-9, 0.0, 1e-6]))
+
+
+def test_zonotope_contains_kernel_decides_as_the_numpy_fast_paths():
+    """zkernels.zonotope_contains returns the verdict of the fast path of zonotope.contains
+    that decides (hull, least-norm coordinates) or UNDECIDED where neither does; every case
+    the estimator's contains gives Zonotope.contains' answer."""
+    rng = np.random.default_rng(131)
+    seen = set()
+    for c, G, x, tol in _zonotope_cases(rng, 3000):
+        c_order = bool(G.flags.c_contiguous)
+        verdict = ezk.zonotope_contains(c, np.ascontiguousarray(G), c_order, x, tol)
+        assert verdict == _zonotope_fast_paths(c, G, x, tol)
+        seen.add(verdict)
+        f = ZonotopeSMF(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+        f.center, f.generators = c, G
+        assert (
+            f.contains(x, tol) == f._contains_numpy(x, tol) == zono.Zonotope(c, G).contains(x, tol)
+        )
+    assert seen == {ek.INSIDE, ek.OUTSIDE, ek.UNDECIDED}
+
+
+def test_zonotope_contains_kernel_leaves_non_finite_inputs_to_the_numpy_code():
+    G = np.asfortranarray(np.eye(4) * 0.1)
+    G_inf = G.copy()
+    G_inf[0, 0] = np.inf
+    for x, G_ in ((np.array([np.nan, 0.0, 0.0, 0.0]), G), (np.zeros(4), G_inf)):
+        assert ezk.zonotope_contains(np.zeros(4), np.ascontiguousarray(G_), False, x, 1e-9) == (
+            ek.UNDECIDED
+        )
+
+
+def test_outer_ellipsoid_kernel_equals_numpy_bit_for_bit():
+    """zkernels.outer_ellipsoid against zonotope.outer_ellipsoid: C- and F-ordered generators
+    of 0-30 columns, zero columns, scales 1e-4 to 1; the zonotopic SMF's shape along a run."""
+    rng = np.random.default_rng(133)
+    for _ in range(2000):
+        m = int(rng.integers(0, 31))
+        G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+        if m and rng.random() < 0.3:
+            G[:, rng.integers(m)] = 0.0
+        if rng.random() < 0.5:
+            G = np.asfortranarray(G)
+        want = zono.outer_ellipsoid(G)
+        np.testing.assert_array_equal(ezk.outer_ellipsoid(np.ascontiguousarray(G)), want)
+    x = np.array([0.0, 0.0, 0.3, 1.0])
+    f = ZonotopeSMF(x, B_PROC, B_MEAS, 0.1, 0.5)
+    for _ in range(60):
+        u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
+        x = model.step(x, u, 0.1, 0.5) + rng.uniform(-B_PROC, B_PROC)
+        f.time_update(u)
+        f.apply_measurement(x + rng.uniform(-B_MEAS, B_MEAS))
+        np.testing.assert_array_equal(f.shape, zono.outer_ellipsoid(f.generators))
+
+
+def test_principal_parallelotope_kernel_equals_numpy_bit_for_bit():
+    """sets/kernels.principal_parallelotope against ellipsoid.principal_parallelotope: PD,
+    semidefinite, indefinite and slightly asymmetric shapes; the Ellipsoid's outer zonotopes
+    (a non-finite shape takes the numpy code, its error)."""
+    rng = np.random.default_rng(134)
+    for _ in range(2000):
+        P = rand_pd(rng, 4, float(rng.choice([1.0, 4.0, 10.0])))
+        if rng.random() < 0.3:
+            P = not_pd(rng, P)
+        P = P + rng.normal(size=(4, 4)) * 1e-12 * rng.integers(0, 2)
+        want = ell.principal_parallelotope(P)
+        np.testing.assert_array_equal(set_kernels.principal_parallelotope(P), want)
+        (_, G), _ = ell.Ellipsoid(np.zeros(4), P).outer_zonotopes()
+        np.testing.assert_array_equal(G, want)
+        assert G.flags.c_contiguous
+    with pytest.raises(np.linalg.LinAlgError):
+        ell.Ellipsoid(np.zeros(4), np.full((4, 4), np.nan)).outer_zonotopes()
+
+
+def test_interval_hull_kernels_equal_the_sets_bit_for_bit():
+    """The SMF's and the zonotopic SMF's interval hulls (compiled) against their sets' numpy
+    interval_hull: PD and defective shapes (a negative or NaN diagonal), C- and F-ordered
+    generators of 0-30 columns."""
+    rng = np.random.default_rng(136)
+    f = SetMembershipFilter(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    z = ZonotopeSMF(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    for _ in range(1000):
+        c = rng.normal(size=4)
+        P = rand_pd(rng, 4, 6.0)
+        P[rng.integers(4), rng.integers(4)] *= rng.choice([1.0, -1.0, np.nan])
+        f.center, f.shape = c, P
+        for a, b in zip(f.interval_hull(), ell.Ellipsoid(c, P).interval_hull(), strict=True):
+            np.testing.assert_array_equal(a, b)
+        m = int(rng.integers(0, 31))
+        G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+        z.center, z.generators = c, (np.asfortranarray(G) if rng.random() < 0.5 else G)
+        want = zono.Zonotope(c, z.generators).interval_hull()
+        for a, b in zip(z.interval_hull(), want, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_ellipsoid_contains_kernel_is_the_numpy_quadratic_form_bit_for_bit():
+    """The verdict at tolerances placed on the numpy quadratic form's value and its neighbours
+    (1 + tol on either side of it): one ulp apart would show. Singular and non-finite shapes
+    are UNDECIDED (numpy then raises or decides); the filter's contains is Ellipsoid's."""
+    from smfbench.sets.base import offset
+
+    rng = np.random.default_rng(132)
+    for _ in range(1500):
+        P = rand_pd(rng, 4, float(rng.choice([1.0, 4.0, 8.0])))
+        c = rng.normal(size=4)
+        c[2] = rng.choice([rng.uniform(-3.2, 3.2), np.pi])
+        x = c + rng.normal(size=4) * rng.uniform(0.01, 2.0)
+        q = ell.quad_form(np.zeros(4), P, offset(c, x))
+        for thr in (q, np.nextafter(q, -np.inf), np.nextafter(q, np.inf), 1.0):
+            tol = float(thr - 1.0)
+            verdict = ek.ellipsoid_contains(c, P, x, tol)
+            assert verdict == (ek.INSIDE if q <= 1.0 + tol else ek.OUTSIDE)
+            assert (verdict == ek.INSIDE) == ell.Ellipsoid(c, P).contains(x, tol)
+    assert ek.ellipsoid_contains(np.zeros(4), np.zeros((4, 4)), np.ones(4), 1e-9) == ek.UNDECIDED
+    assert ek.ellipsoid_contains(np.zeros(4), np.eye(4), np.full(4, np.nan), 1e-9) == ek.UNDECIDED
+    f = SetMembershipFilter(np.zeros(4), B_PROC, B_MEAS, 0.1, 0.5)
+    f.shape = np.zeros((4, 4))
+    with pytest.raises(np.linalg.LinAlgError):  # a singular shape: numpy's error, as before
+        f.contains(np.ones(4))
+
+
+# ---------------------------------------------------------------- dispatch.direct call sites
+
+
+def test_direct_call_sites_run_the_kernel_or_what_replaced_it(monkeypatch):
+    """A direct call site returns the kernel's results (through its entry point once compiled);
+    a replaced module attribute (a test's reference, a benchmark's timer) is what it calls; with
+    DIRECT off it calls through numba's dispatcher."""
+    from smfbench import dispatch
+
+    call = dispatch.direct(ek, "wrap")
+    assert call(4.0) == ek.wrap(4.0) and call(-7.5) == ek.wrap(-7.5)
+    assert len(ek.wrap.signatures) == 1
+    monkeypatch.setattr(ek, "wrap", lambda a: "replaced")
+    assert call(4.0) == "replaced"
+    monkeypatch.undo()
+    seen = []
+    monkeypatch.setattr(dispatch, "DIRECT", False)
+    monkeypatch.setattr(type(ek.wrap), "__call__", lambda self, *a: seen.append(a) or 0.0)
+    call(1.0)
+    assert seen == [(1.0,)]
+
+
+def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
+    """Every kind of controller (ellipsoidal, zonotopic, UKF, robust, behind the safety filter)
+    on map_safety's scenes with DAQP: the same records with dispatch.direct's entry points as
+    through numba's dispatcher, which would compile any argument of another type anew (here:
+    none, each kernel keeps one signature)."""
+    from smfbench import dispatch
+    from smfbench.config import load_navigation
+    from smfbench.mpc import condensed, skernels
+    from smfbench.mpc.controllers import resolve_all
+    from smfbench.sim import kernels as simk
+    from smfbench.studies.episode import run_episode, trial_scene
+
+    names = ["smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc", "smf_mpc_safe", "smf_zono_mpc_safe"]
+    cfg = load_navigation(ROOT / "configs" / "map_safety.yaml", ["mpc.qp_solver=daqp"])
+    cfg = cfg.model_copy(update={"controllers": names})
+    ctrls = resolve_all(cfg)
+
+    def records():
+        out = []
+        for trial in (0, 3):
+            tcfg, path, _ = trial_scene(cfg, trial)
+            out += [run_episode(tcfg, c, trial, path)[0] for c in ctrls]
+        return out
+
+    fast = records()
+    monkeypatch.setattr(dispatch, "DIRECT", False)
+    slow = records()
+    for a, b in zip(fast, slow, strict=True):
+        for k in a:
+            if not any(t in k for t in ("_ms", "_us")):
+                assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
+    for mod in (ek, ezk, mk, skernels, simk, condensed):
+        for name in dir(mod):
+            f = getattr(mod, name)
+            if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__:
+                assert len(f.signatures) <= 1 or name.startswith("_"), (mod.__name__, name)
+
+
+def _project_input_python(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:
+    """sqp.project_input before its kernel (Python's min and max on floats)."""
+    delta, a, delta_prev = float(u[0]), float(u[1]), float(u_prev[0])
+    lo = max(-w.delta_max, delta_prev - w.delta_rate_max)
+    hi = min(w.delta_max, delta_prev + w.delta_rate_max)
+    return np.array([min(max(delta, lo), hi), min(max(a, -w.accel_max), w.accel_max)])
+
+
+def test_project_input_and_the_plan_equal_the_python_code_bit_for_bit():
+    """The clip with Python's min/max (NaN, signed zeros, infinities, the bounds themselves)
+    and the plan taken from a QP solution (the old reshape and concatenate)."""
+    from smfbench.mpc.sqp import project_input
+
+    rng = np.random.default_rng(137)
+    special = [0.0, -0.0, np.nan, np.inf, -np.inf, W.delta_max, -W.delta_max, W.accel_max]
+    for _ in range(3000):
+        u = rng.uniform([-1, -3], [1, 3])
+        u_prev = rng.uniform([-1, -3], [1, 3])
+        for v in (u, u_prev):
+            if rng.random() < 0.3:
+                v[rng.integers(2)] = rng.choice(special)
+        new, old = project_input(u, u_prev, W), _project_input_python(u, u_prev, W)
+        assert new.tobytes() == old.tobytes(), (u, u_prev, new, old)
+    st = SQPController(W, resolve("ukf_mpc", CFG), OBS, CFG.mpc, B_PROC, np.eye(4)).st
+    for _ in range(50):
+        z, x_hat = rng.normal(size=st.nx + st.nu + st.ns), rng.normal(size=4)
+        u_red, plan = mk.plan_from_solution(z, x_hat, st.u0, W.Nc, W.N)
+        np.testing.assert_array_equal(u_red, z[st.u0 : st.s0].reshape(W.Nc, 2))
+        want = np.concatenate((np.reshape(x_hat, (1, 4)), z[: st.nx].reshape(W.N, 4)))
+        np.testing.assert_array_equal(plan, want)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from smfbench.dispatch import direct
 from smfbench.estimators import kernels
 from smfbench.estimators.outliers import make_policy
 from smfbench.sets import ellipsoid as ell
@@ -14,6 +15,11 @@ from smfbench.sim import motion
 from smfbench.sim.model import THETA, jacobian_x, remainder_bound, step, wrap_angle
 
 _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_SMF_TIME_UPDATE = direct(kernels, "smf_time_update")
+_SMF_SEQUENTIAL_UPDATE = direct(kernels, "smf_sequential_update")
+_ELLIPSOID_CONTAINS = direct(kernels, "ellipsoid_contains")
+_ELLIPSOID_HULL = direct(kernels, "ellipsoid_hull")
 
 
 class SetMembershipFilter:
@@ -85,7 +91,7 @@ class SetMembershipFilter:
             self._time_update_motion(u)
             return
         if self.minkowski in ("volume", "trace"):
-            c, P, status = kernels.smf_time_update(
+            c, P, status = _SMF_TIME_UPDATE(
                 _f64(self.center),
                 _f64(self.shape),
                 _f64(u),
@@ -141,7 +147,7 @@ class SetMembershipFilter:
         mask = np.zeros(4, np.bool_)
         for i in skip:
             mask[i] = True
-        c, P, rejected, status = kernels.smf_sequential_update(
+        c, P, rejected, status = _SMF_SEQUENTIAL_UPDATE(
             _f64(self.center), _f64(self.shape), _f64(y), self.b_meas, mask, bool(self.tighten)
         )
         if status == kernels.NON_FINITE:
@@ -194,11 +200,28 @@ class SetMembershipFilter:
         return Ellipsoid(self.center, self.shape)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
-        """Whether the state x (4,) lies in the current ellipsoid (heading difference wrapped)."""
+        """Whether the state x (4,) lies in the current ellipsoid (heading difference wrapped).
+
+        Compiled (kernels.ellipsoid_contains, the same verdicts as Ellipsoid.contains:
+        tests/test_kernels.py); a singular shape or a non-finite input takes the numpy test."""
+        P, x = self.shape, np.asarray(x)
+        if P.dtype == np.float64 and P.shape == (4, 4) and x.shape == self.center.shape == (4,):
+            verdict = _ELLIPSOID_CONTAINS(_f64(self.center), _f64(P), _f64(x), float(tol))
+            if verdict != kernels.UNDECIDED:
+                return verdict == kernels.INSIDE
+        return self._contains_numpy(x, tol)
+
+    def _contains_numpy(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        """contains in numpy (Ellipsoid.contains; the tests' reference)."""
         return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
-        """The ellipsoid's interval hull c -+ sqrt(diag P) (4,), (4,) (exact)."""
+        """The ellipsoid's interval hull c -+ sqrt(diag P) (4,), (4,) (exact; compiled,
+        kernels.ellipsoid_hull, bit for bit Ellipsoid.interval_hull)."""
+        P = self.shape
+        if P.dtype == np.float64 and P.shape == (4, 4) and self.center.shape == (4,):
+            hull = _ELLIPSOID_HULL(_f64(self.center), _f64(P))
+            return hull[0], hull[1]
         return self.uncertainty_set().interval_hull()
 
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from smfbench.dispatch import direct
 from smfbench.estimators import zkernels as zk
 from smfbench.estimators.outliers import make_policy
 from smfbench.sets import zonotope as zono
@@ -24,6 +25,12 @@ from smfbench.sim.model import THETA, jacobian_x, remainder_bound_box, step, wra
 _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
 _HEADROOM = 4.0  # predict reduces only past order + this many extra generators per dimension
 _NO_SKIP = np.zeros(4, bool)  # the kernel's skip mask when none is skipped (never written)
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_ZSMF_TIME_UPDATE = direct(zk, "zsmf_time_update")
+_ZSMF_APPLY_MEASUREMENT = direct(zk, "zsmf_apply_measurement")
+_ZONOTOPE_CONTAINS = direct(zk, "zonotope_contains")
+_OUTER_ELLIPSOID = direct(zk, "outer_ellipsoid")
+_ZONOTOPE_HULL = direct(zk, "zonotope_hull")
 
 
 class ZonotopeSMF:
@@ -81,9 +88,14 @@ class ZonotopeSMF:
 
     @property
     def shape(self) -> np.ndarray:
-        """An ellipsoid shape (4, 4) containing the zonotope (computed when read)."""
+        """An ellipsoid shape (4, 4) containing the zonotope (computed when read; compiled,
+        zkernels.outer_ellipsoid, bit for bit zonotope.outer_ellipsoid: tests/test_kernels.py)."""
         if self._shape is None:
-            self._shape = zono.outer_ellipsoid(self.generators)
+            G = self.generators
+            if G.dtype == np.float64 and G.ndim == 2 and G.shape[0] == 4 and np.isfinite(G).all():
+                self._shape = _OUTER_ELLIPSOID(np.ascontiguousarray(G))
+            else:
+                self._shape = zono.outer_ellipsoid(G)
         return self._shape
 
     def predict(self, u: np.ndarray) -> None:
@@ -129,7 +141,7 @@ class ZonotopeSMF:
             and u.shape == (2,)
             and self.center.shape == (4,)
         ):
-            c_new, G_new, reduced, status = zk.zsmf_time_update(
+            c_new, G_new, reduced, status = _ZSMF_TIME_UPDATE(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
                 c_order,
@@ -193,11 +205,11 @@ class ZonotopeSMF:
             and self.center.shape == (4,)
         ):
             skip_mask = np.array([i in skip for i in range(4)]) if skip else _NO_SKIP
-            c, G_red, rejected, status = zk.zsmf_apply_measurement(
+            c, G_red, rejected, status = _ZSMF_APPLY_MEASUREMENT(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
                 c_order,
-                np.ascontiguousarray(y),
+                np.ascontiguousarray(y, float),
                 skip_mask,
                 np.ascontiguousarray(self.b_meas, float),
                 bool(self.tighten),
@@ -253,9 +265,50 @@ class ZonotopeSMF:
         return Zonotope(self.center, self.generators)
 
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool:
-        """Whether the state x (4,) lies in the current zonotope (heading difference wrapped)."""
+        """Whether the state x (4,) lies in the current zonotope (heading difference wrapped).
+
+        The interval hull and least-norm tests compiled (zkernels.zonotope_contains, the same
+        verdicts as Zonotope.contains: tests/test_kernels.py); what they leave undecided, and a
+        generator matrix in neither memory order, the numpy test decides."""
+        G = self.generators
+        c_order = bool(G.flags.c_contiguous)
+        x = np.asarray(x)
+        if (
+            G.dtype == np.float64
+            and G.ndim == 2
+            and G.shape[0] == 4
+            and (c_order or G.flags.f_contiguous)
+            and x.shape == self.center.shape == (4,)
+        ):
+            verdict = _ZONOTOPE_CONTAINS(
+                np.ascontiguousarray(self.center, float),
+                np.ascontiguousarray(G),
+                c_order,
+                np.ascontiguousarray(x, float),
+                float(tol),
+            )
+            if verdict != zk.UNDECIDED:
+                return verdict == zk.INSIDE
+        return self._contains_numpy(x, tol)
+
+    def _contains_numpy(self, x: np.ndarray, tol: float = 1e-9) -> bool:
+        """contains in numpy (Zonotope.contains; the tests' reference)."""
         return self.uncertainty_set().contains(x, tol)
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
-        """The zonotope's interval hull [lo, hi] (4,), (4,) (heading about the wrapped centre)."""
+        """The zonotope's interval hull [lo, hi] (4,), (4,) (heading about the wrapped centre;
+        compiled, zkernels.zonotope_hull, bit for bit Zonotope.interval_hull)."""
+        G = self.generators
+        c_order = bool(G.flags.c_contiguous)
+        if (
+            G.dtype == np.float64
+            and G.ndim == 2
+            and G.shape[0] == 4
+            and (c_order or G.flags.f_contiguous)
+            and self.center.shape == (4,)
+        ):
+            hull = _ZONOTOPE_HULL(
+                np.ascontiguousarray(self.center, float), np.ascontiguousarray(G), c_order
+            )
+            return hull[0], hull[1]
         return self.uncertainty_set().interval_hull()

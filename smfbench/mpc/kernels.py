@@ -13,11 +13,14 @@ four named tuples): one compiled signature per kernel.
 from __future__ import annotations
 
 import math
+import sys
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
+from smfbench.dispatch import direct
+from smfbench.estimators import kernels as ek
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import _pairwise_sum
 
@@ -188,6 +191,66 @@ def rollout_linearise(
         B[k, 2, 0] = dv / (wheelbase * math.cos(u[k, 0]) ** 2)
         B[k, 3, 1] = dt
     return x, A, B
+
+
+@njit(**_NJIT)
+def reference_about(ref: np.ndarray, x_nom: np.ndarray) -> np.ndarray:
+    """SQPController.control's reference (N, 4) about the nominal plan x_nom (N + 1, 4): ref with
+    each heading moved to within pi of the plan's, x_nom[k + 1, 2] + wrap_angle(ref[k, 2] -
+    x_nom[k + 1, 2]) (the same operations per stage as numpy's on the column)."""
+    out = ref.copy()
+    for k in range(ref.shape[0]):
+        out[k, 2] = x_nom[k + 1, 2] + ek.wrap(ref[k, 2] - x_nom[k + 1, 2])
+    return out
+
+
+@njit(**_NJIT)
+def plan_from_solution(
+    z: np.ndarray, x_hat: np.ndarray, u0: int, Nc: int, N: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The QP solution's inputs (Nc, 2) = z[u0 : u0 + 2 Nc] and planned states (N + 1, 4):
+    x_hat then z[: 4 N] by stage (copies: SQPController.control's reshape and concatenate)."""
+    u_red = np.empty((Nc, 2))
+    for j in range(Nc):
+        u_red[j, 0], u_red[j, 1] = z[u0 + 2 * j], z[u0 + 2 * j + 1]
+    plan = np.empty((N + 1, 4))
+    for i in range(4):
+        plan[0, i] = x_hat[i]
+    for k in range(N):
+        for i in range(4):
+            plan[k + 1, i] = z[4 * k + i]
+    return u_red, plan
+
+
+@njit(**_NJIT)
+def _py_max(a: float, b: float) -> float:
+    """Python's max(a, b) of floats: b only if b > a (a NaN a, the first of equal zeros kept)."""
+    return b if b > a else a
+
+
+@njit(**_NJIT)
+def _py_min(a: float, b: float) -> float:
+    """Python's min(a, b) of floats: b only if b < a."""
+    return b if b < a else a
+
+
+@njit(**_NJIT)
+def project_input(
+    delta: float,
+    a: float,
+    delta_prev: float,
+    delta_max: float,
+    rate_max: float,
+    accel_max: float,
+) -> np.ndarray:
+    """sqp.project_input's clip (2,): the steering onto its bound and rate bound about
+    delta_prev, the acceleration onto its bound, with Python's min and max."""
+    lo = _py_max(-delta_max, delta_prev - rate_max)
+    hi = _py_min(delta_max, delta_prev + rate_max)
+    out = np.empty(2)
+    out[0] = _py_min(_py_max(delta, lo), hi)
+    out[1] = _py_min(_py_max(a, -accel_max), accel_max)
+    return out
 
 
 @njit(**_NJIT)
@@ -370,6 +433,9 @@ def assemble(
     return Pv, q, Av, lo, hi
 
 
+_RISK_DISTANCES = direct(sys.modules[__name__], "risk_distances")  # risk_prepare's call
+
+
 def major_angles(P: np.ndarray) -> np.ndarray:
     """Major-axis angles (M,) of the ellipses P (M, 2, 2) by numpy's arctan2 (not compiled: the
     kernels take them from here so that they equal batch_ellipse_distance's to the bit)."""
@@ -387,7 +453,7 @@ def risk_prepare(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """risk_finish's inputs: distances and gradients (compiled), K = w V^gamma and sc3 (numpy's
     power and arctan2, so that the risk term equals margins.risk_terms to the bit)."""
-    dist, g = risk_distances(points, P_pos, major_angles(P_pos), obstacles)
+    dist, g = _RISK_DISTANCES(points, P_pos, major_angles(P_pos), obstacles)
     det = P_pos[:, 0, 0] * P_pos[:, 1, 1] - P_pos[:, 0, 1] * P_pos[:, 1, 0]
     K = weight * (math.pi * np.sqrt(np.maximum(det, 0.0))) ** gamma
     return dist, g, K, clamped_cubes(dist, len(points), obstacles, r_vehicle, eps)

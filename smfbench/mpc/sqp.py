@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smfbench import dispatch
 from smfbench.estimators.registry import is_set
 from smfbench.mpc import kernels
 from smfbench.mpc.backends import make_backend
@@ -32,8 +33,14 @@ from smfbench.mpc.zkernels import (
     zonotope_risk_prepare,
     zonotope_risk_terms,
 )
-from smfbench.sim.model import wrap_angle
 
+# the per-step kernels without numba's type dispatch (dispatch.direct: their arguments are
+# always of the one signature)
+_ROLLOUT_LINEARISE = dispatch.direct(kernels, "rollout_linearise")
+_ASSEMBLE = dispatch.direct(kernels, "assemble")
+_REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
+_PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
+_PROJECT_INPUT = dispatch.direct(kernels, "project_input")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -84,9 +91,12 @@ def linearise(x_nom: np.ndarray, u_nom: np.ndarray, dt: float, L: float):
 def project_input(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:
     """Clip an input onto the steering, rate and acceleration bounds."""
     delta, a, delta_prev = float(u[0]), float(u[1]), float(u_prev[0])  # floats: numpy's values
-    lo = max(-w.delta_max, delta_prev - w.delta_rate_max)
-    hi = min(w.delta_max, delta_prev + w.delta_rate_max)
-    return np.array([min(max(delta, lo), hi), min(max(a, -w.accel_max), w.accel_max)])
+    # compiled (kernels.project_input, Python's min and max), bit for bit:
+    # lo = max(-delta_max, delta_prev - rate), hi = min(delta_max, delta_prev + rate),
+    # [min(max(delta, lo), hi), min(max(a, -accel_max), accel_max)]
+    return _PROJECT_INPUT(
+        delta, a, delta_prev, float(w.delta_max), float(w.delta_rate_max), float(w.accel_max)
+    )
 
 
 def reachable_speed_bounds(v0: float, w: MPCWeights) -> tuple[np.ndarray, np.ndarray]:
@@ -246,8 +256,8 @@ class SQPController:
 
     def stage_shapes(self, P_est: np.ndarray, x_nom: np.ndarray, A: np.ndarray) -> np.ndarray:
         """Position shapes per stage (N, 2, 2): frozen posterior or open-loop propagation."""
-        if self.ctrl.propagation == "frozen":
-            return np.broadcast_to(P_est[:2, :2], (self.w.N, 2, 2)).copy()
+        if self.ctrl.propagation == "frozen":  # P_est's position block at every stage
+            return np.repeat(np.asarray(P_est)[None, :2, :2], self.w.N, axis=0)
         if self.set_based:
             full = propagate_smf_shapes(P_est, x_nom, A, self.process_bound, self.w.dt)
         else:
@@ -320,7 +330,7 @@ class SQPController:
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
             u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
             # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase)
-            x_nom, A, B = kernels.rollout_linearise(
+            x_nom, A, B = _ROLLOUT_LINEARISE(
                 np.ascontiguousarray(x_hat, float),
                 u_nom,
                 np.tan(u_nom[:, 0]),  # numpy's tan, as rollout() and linearise() take it
@@ -330,8 +340,8 @@ class SQPController:
             f_nom = x_nom[1:]
             problem.P_pos = self.stage_shapes(P_est, x_nom, A)
             problem.G_pos = self.stage_generators(generators, x_nom, A, B)
-            ref_k = ref.copy()
-            ref_k[:, 2] = x_nom[1:, 2] + wrap_angle(ref[:, 2] - x_nom[1:, 2])
+            # ref with its headings about the plan's: x_nom[1:, 2] + wrap_angle(ref[:, 2] - ...)
+            ref_k = _REFERENCE_ABOUT(np.ascontiguousarray(ref, float), x_nom)
             Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k)
             build_ms += 1e3 * (time.perf_counter() - t0)
             sol = self.backend.solve(st, Pv, q, Av, lo, hi)
@@ -341,9 +351,14 @@ class SQPController:
                 found = False
                 break
             found = True
-            z = sol.z
-            u_red = z[st.u0 : st.s0].reshape(w.Nc, 2).copy()
-            plan_x = np.concatenate((np.reshape(x_hat, (1, 4)), z[: st.nx].reshape(w.N, 4)))
+            # z[u0:s0] by input pair and [x_hat; z[:nx] by stage], copied (plan_from_solution)
+            u_red, plan_x = _PLAN_FROM_SOLUTION(
+                np.ascontiguousarray(sol.z, float),
+                np.ascontiguousarray(x_hat, float),
+                int(st.u0),
+                int(w.Nc),
+                int(w.N),
+            )
         if found:
             self.u_plan = u_red
             u = project_input(u_red[0], u_prev, w)
@@ -397,7 +412,7 @@ class SQPController:
         margin = kernels.MarginInputs(mode, value, P_pos, G_pos)
         risk_on = bool(self.ctrl.risk) and len(self.risk_obstacles) > 0
         risk_in = kernels.RiskInputs(risk_on, *risk, self._risk_finish_args)
-        return self._tighten_inputs(pb, *kernels.assemble(self._template, lin, margin, risk_in))
+        return self._tighten_inputs(pb, *_ASSEMBLE(self._template, lin, margin, risk_in))
 
     def _tighten_inputs(self, pb: StepProblem, Pv, q, Av, lo, hi):
         """margin: tube: each input's box shrunk by what the tube's feedback may use at its

@@ -3,28 +3,31 @@ studies a finding speaks about and one wording per finding, every figure compute
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import pandas as pd
 
+from smfbench.analysis import filters, roles
 from smfbench.analysis.causes import failures
-from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
-from smfbench.analysis.certify import CERTIFIED, EXCEEDS
-from smfbench.analysis.rates import ALPHA, Paired, paired
+from smfbench.analysis.certified import settings_frame
+from smfbench.analysis.certify import EXCEEDS
+from smfbench.analysis.payoff import payoff_tests, significant
+from smfbench.analysis.rates import Paired, paired
 from smfbench.analysis.safety import safety_totals
-from smfbench.report.causes import load_causes
-from smfbench.report.data import FILTERS, CertifiedData, FilterStudy, Loaded, MapData, NavStudy
+from smfbench.analysis.summaries import controller_rate
+from smfbench.config.presets import PAPER
 from smfbench.report.safety_sections import safety_rows
-from smfbench.report.sections import controller_rate
-from smfbench.store.stats import holm
+from smfbench.report.sections import FILTERS
+from smfbench.store.loading import (
+    CertifiedData,
+    FilterStudy,
+    Loaded,
+    MapData,
+    NavStudy,
+)
 
-PRESETS = ("smf_mpc", "ukf_mpc", "r_mpc")  # the paper's three controllers
 FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
-ZONO_SET = {"smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc"}  # the zonotope comparison (issue 13)
-SMF_TYPE = ("smf_mpc", "smf_zono_mpc", "smf_mpc_omne")
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
-STATES = ("rmse_px", "rmse_py", "rmse_theta", "rmse_v")  # the four states (not rmse_pos)
 OUTCOME_WORDS = {  # outcome -> (one, many)
     "reached": ("reached", "reached"),
     "collision": ("collision", "collisions"),
@@ -59,12 +62,12 @@ def counts(study: NavStudy, name: str) -> tuple[int, int, int]:
 
 
 def success_rate(study: NavStudy, name: str) -> float:
-    return controller_rate(study, name).rate
+    return controller_rate(study.trials, name).rate
 
 
 def rate_ci(study: NavStudy, name: str) -> str:
     """`78% (69-85%)`: a controller's success rate with its Wilson 95% interval."""
-    k, n, lo, hi = controller_rate(study, name)
+    k, n, lo, hi = controller_rate(study.trials, name)
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
 
 
@@ -78,8 +81,18 @@ def _sweep_points(loaded: Loaded) -> list[NavStudy]:
 
 
 def paper_scenes(loaded: Loaded) -> list[NavStudy]:
-    """Navigation studies that run exactly the three presets (the paper's comparison)."""
-    return [s for s in loaded.navigation if set(s.controllers) == set(PRESETS)]
+    """Navigation studies that run exactly the paper's three controllers (config.presets.PAPER)."""
+    return [s for s in loaded.navigation if set(s.controllers) == set(PAPER)]
+
+
+def smf_type(study: NavStudy) -> list[str]:
+    """analysis.roles.smf_type of a study's resolved controllers."""
+    return roles.smf_type(study.meta.get("controllers") or [])
+
+
+def zonotope_of(study: NavStudy) -> str | None:
+    """analysis.roles.zonotope_added of a study."""
+    return roles.zonotope_added(study.controllers, study.meta.get("controllers") or [], study.facts)
 
 
 def meas_type(study: NavStudy) -> str:
@@ -93,40 +106,34 @@ def family_studies(loaded: Loaded) -> list[NavStudy]:
 
 def zono_studies(loaded: Loaded) -> list[NavStudy]:
     """Studies (and sweep points) comparing SMF-MPC on both sets with UKF-MPC and R-MPC."""
-    return [s for s in loaded.navigation + _sweep_points(loaded) if set(s.controllers) == ZONO_SET]
+    return [s for s in loaded.navigation + _sweep_points(loaded) if zonotope_of(s) is not None]
 
 
 def filter_rows(
-    study: FilterStudy, filters: tuple[str, ...] = FILTERS, noises: list[str] | None = None
+    study: FilterStudy, chosen: tuple[str, ...] = FILTERS, noises: list[str] | None = None
 ) -> list[tuple]:
-    """(noise, one summary row per filter) for every noise with all the filters, in the given
-    noise order (default: the config's)."""
+    """analysis.filters.filter_rows of a filter study, in the given noise order (default: the
+    config's)."""
     df = study.summary
     if noises is None:
         noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
-    out = []
-    for noise in noises:
-        rows = [df[(df["filter"] == f) & (df["noise"] == noise)] for f in filters]
-        if all(len(r) for r in rows):
-            out.append((noise, *(r.iloc[0].to_dict() for r in rows)))
-    return out
+    return filters.filter_rows(df, chosen, noises)
 
 
-def centre_wins(rows: list[tuple[str, dict, dict]]) -> tuple[int, int]:
-    """(pairs where the SMF's centre has the lower RMSE than the UKF's mean, (state, noise)
-    pairs) over filter_rows."""
-    wins = sum(float(s[c]) < float(u[c]) for _, s, u in rows for c in STATES)
-    return wins, len(rows) * len(STATES)
+def set_filters(study: FilterStudy) -> tuple[str, str, str] | None:
+    """analysis.roles.set_filters of a filter study."""
+    return roles.set_filters(study.facts)
+
+
+def outlier_twins(study: FilterStudy) -> list[tuple[str, str]]:
+    """analysis.roles.outlier_twins of a filter study."""
+    return roles.outlier_twins(study.meta.get("filters") or [])
 
 
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
     """`gaussian 100%, mixed 77% (every step under gaussian; not under mixed)`: per noise the
     share of steps with the true state in the SMF's set, then where it held at every step."""
-    got = [
-        (noise, float(s["containment_rate"]))
-        for noise, s, _ in rows
-        if s.get("containment_rate") == s.get("containment_rate")
-    ]
+    got = filters.contained(rows)
     if not got:
         return None
     cells = ", ".join(f"{noise} {100 * r:.0f}%" for noise, r in got)
@@ -160,17 +167,11 @@ def safety_phrase(r) -> str:
     return text
 
 
-def map_causes(m: MapData) -> pd.DataFrame | None:
-    """Every cell's causes table of a map in one frame, None when no cell has one."""
-    tables = [t for t in (load_causes(c.study.path) for c in m.cells) if t is not None]
-    return pd.concat(tables, ignore_index=True) if tables else None
-
-
 def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
     """Per controller with failed trials on a map: `smf_mpc fails 593 of 1800: 443 timeouts
     (most blocked, 88%), ...` (the leading cause where the causes are stored)."""
     trials = pd.concat([c.study.trials for c in m.cells])
-    df = failures(trials, map_causes(m), controllers)
+    df = failures(trials, m.causes(), controllers)
     out = []
     for ctrl, g in df.groupby("controller", sort=False):
         kinds = []
@@ -183,28 +184,14 @@ def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
     return out
 
 
-class PayoffTest(NamedTuple):
-    """One paired comparison of an SMF-type controller with UKF-MPC in one setting, its p
-    Holm-adjusted over every such comparison stored."""
-
-    label: str
-    study: NavStudy
-    controller: str
-    what: str  # "fewer collisions" | "more arrivals"
-    a_only: int
-    b_only: int
-    p_value: float
-    smf_better: bool
-    p_holm: float = math.nan
-
-
 class Payoff(NamedTuple):
-    """Every payoff test, those where the SMF-type controller is significantly better, and how
-    many favour UKF-MPC significantly."""
+    """Every payoff test (analysis.payoff.payoff_tests), those where the SMF-type controller is
+    significantly better, how many favour UKF-MPC significantly, and each setting's study."""
 
-    tests: list[PayoffTest]
-    wins: list[PayoffTest]
+    tests: pd.DataFrame
+    wins: pd.DataFrame
     losses: int
+    studies: dict[str, NavStudy]
 
 
 def payoff(loaded: Loaded) -> Payoff | None:
@@ -216,27 +203,15 @@ def payoff(loaded: Loaded) -> Payoff | None:
     for m in loaded.map_data():
         if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
             settings += [c.study for c in m.cells]
-    tests = []
-    for s in settings:
-        if "ukf_mpc" not in s.controllers:
-            continue
-        for c in (c for c in SMF_TYPE if c in s.controllers):
-            for what, flag, good in (
-                ("fewer collisions", "collision", False),
-                ("more arrivals", "success", True),
-            ):
-                t = paired_on(s, c, "ukf_mpc", flag)
-                smf_better = (t.a_only > t.b_only) if good else (t.a_only < t.b_only)
-                tests.append(
-                    PayoffTest(label(s), s, c, what, t.a_only, t.b_only, t.p_value, smf_better)
-                )
-    if not tests:
+    studies = {label(s): s for s in settings}
+    tests = payoff_tests(
+        [(k, s.trials, [c for c in smf_type(s) if c in s.controllers]) for k, s in studies.items()],
+        PAPER.ukf,
+    )
+    if tests.empty:
         return None
-    adj = holm([t.p_value for t in tests])
-    tests = [t._replace(p_holm=float(q)) for t, q in zip(tests, adj, strict=True)]
-    wins = [t for t in tests if t.smf_better and t.p_holm < ALPHA]
-    losses = sum(1 for t in tests if not t.smf_better and t.p_holm < ALPHA)
-    return Payoff(tests, wins, losses)
+    losses = len(significant(tests, better=False))
+    return Payoff(tests, significant(tests, better=True), losses, studies)
 
 
 class CertifiedSetting(NamedTuple):
@@ -276,14 +251,10 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
 
 
 def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
-    """Per setting of a certified frontier, in the settings' order: what was certified."""
-    choices = choices_frame(c.spec, points_frame(c.spec), c.held_out)
-    verdicts = verdict_frame(c.held_out, c.spec["design"]["alpha"])
-    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
-    out = []
+    """Per setting of a certified frontier, in the settings' order: what was certified
+    (analysis.certified.settings_frame)."""
     cap = int(c.spec["design"]["cap"])
-    for ix, g in choices.groupby("ix", sort=True):
-        ok = g[g["reason"] == CERTIFIED]
-        why = "" if len(ok) else none_certified_text(g, cap)
-        out.append(CertifiedSetting(c.setting(ix), ok, why, won.get(ix)))
-    return out
+    return [
+        CertifiedSetting(c.setting(ix), ok, "" if len(ok) else none_certified_text(g, cap), v)
+        for ix, g, ok, v in settings_frame(c.spec, c.held_out)
+    ]

@@ -9,11 +9,15 @@ from collections.abc import Callable
 import numpy as np
 from scipy import ndimage
 
+from smfbench.dispatch import direct
 from smfbench.sim import kernels
 
 Workspace = tuple[tuple[float, float], tuple[float, float]]
 
 _SQRT2 = math.sqrt(2.0)
+# the per-step kernels without numba's type dispatch (dispatch.direct)
+_PATH_PROJECT = direct(kernels, "path_project")
+_PATH_HORIZON = direct(kernels, "path_horizon")
 
 
 def segment_clearance(a: np.ndarray, b: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -63,16 +67,9 @@ def _check_inputs(
     return s, g, centres, radii, xmin, xmax, ymin, ymax
 
 
-def _astar(
-    free: list[bool],
-    h: list[float],
-    i0: int,
-    i1: int,
-    cols: int,
-    edge_ok: Callable[[int, int], bool],
-) -> list[int]:
-    """8-connected A* over the flat cells of a bordered grid; costs and heuristic h in cells."""
-    moves = [
+def _moves(cols: int) -> list[tuple[int, float]]:
+    """The 8 moves (flat offset, cost in cells) of a grid with `cols` columns, in A*'s order."""
+    return [
         (1, 1.0),
         (-1, 1.0),
         (cols, 1.0),
@@ -82,6 +79,19 @@ def _astar(
         (-cols + 1, _SQRT2),
         (-cols - 1, _SQRT2),
     ]
+
+
+def _astar(
+    free: list[bool],
+    h: list[float],
+    i0: int,
+    i1: int,
+    cols: int,
+    edge_ok: Callable[[int, int], bool],
+) -> list[int]:
+    """8-connected A* over the flat cells of a bordered grid; costs and heuristic h in cells
+    (kernels.astar compiled; this is the tests' reference)."""
+    moves = _moves(cols)
     g = {i0: 0.0}
     parent = {i0: -1}
     closed = bytearray(len(free))
@@ -110,6 +120,24 @@ def _astar(
                 parent[j] = i
                 push(heap, (gj + h[j], gj, j))
     return []
+
+
+def _grid_search(
+    free: np.ndarray,
+    h: np.ndarray,
+    i0: int,
+    i1: int,
+    cols: int,
+    edge_ok: Callable[[int, int], bool],
+) -> np.ndarray:
+    """_astar's path (cells, int64; empty if none) by the compiled kernels.astar, given the
+    only edge tests _astar makes: the moves out of the start cell and into the goal cell."""
+    moves = _moves(cols)
+    start_ok = np.array([bool(free[i0 + d]) and edge_ok(i0, i0 + d) for d, _ in moves])
+    goal_ok = np.array(
+        [i1 - d != i0 and bool(free[i1 - d]) and edge_ok(i1 - d, i1) for d, _ in moves]
+    )
+    return kernels.astar(free, h, i0, i1, cols, start_ok, goal_ok)
 
 
 def _shortcut(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -189,9 +217,9 @@ def shortest_path(
         return _segments_clear(a, b, centres, radii)
 
     rr, cc = np.divmod(np.arange(free2.size), cols)
-    heur = np.hypot(rr - r1, cc - c1).tolist()  # Euclidean, in cells
-    cells = _astar(free2.ravel().tolist(), heur, i0, i1, cols, edge_ok)
-    if not cells:
+    heur = np.hypot(rr - r1, cc - c1)  # Euclidean, in cells
+    cells = _grid_search(free2.ravel(), heur, i0, i1, cols, edge_ok)
+    if len(cells) == 0:
         raise ValueError(no_path)
     rows_, cols_ = np.divmod(np.asarray(cells), cols)
     pts = np.column_stack([xs[cols_ - 1], ys[rows_ - 1]])
@@ -255,9 +283,7 @@ class ReferencePath:
         if s_hint is not None:
             lo = min(max(float(s_hint) - back, 0.0), self.length)
             hi = min(max(float(s_hint) + window, lo), self.length)
-        return kernels.path_project(
-            self.points, self._d, self._seg, self._s, self.length, q0, q1, lo, hi
-        )
+        return _PATH_PROJECT(self.points, self._d, self._seg, self._s, self.length, q0, q1, lo, hi)
 
     def speed(self, s: float | np.ndarray, v_ref: float, decel: float) -> float | np.ndarray:
         """Speed, m/s: min(v_ref, sqrt(2 decel (length - s))), 0 at and beyond the end."""
@@ -287,7 +313,7 @@ class ReferencePath:
         if not (math.isfinite(v_ref) and math.isfinite(decel) and v_ref >= 0.0 and decel > 0.0):
             raise ValueError(f"need v_ref >= 0 and decel > 0, got v_ref={v_ref}, decel={decel}")
         # the arc-length recursion, the positions and the headings: kernels.path_horizon
-        out, wrapped = kernels.path_horizon(
+        out, wrapped = _PATH_HORIZON(
             self.points,
             self._d,
             self._seg,
