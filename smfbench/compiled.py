@@ -234,6 +234,8 @@ def _warm_tube() -> None:
     """The tube's kernels (mpc/tube.py) through the tube preset's stage generators and input
     box."""
     from smfbench.config import NavigationConfig
+    from smfbench.config.presets import TUBE
+    from smfbench.config.schema import ControllerSpec
     from smfbench.mpc import kernels as mk
     from smfbench.mpc.controllers import resolve
     from smfbench.mpc.problem import MPCWeights, StepProblem
@@ -242,7 +244,8 @@ def _warm_tube() -> None:
     cfg = NavigationConfig()
     w = MPCWeights.from_config(cfg)
     obs = np.asarray(cfg.scene.obstacles, float)
-    sq = SQPController(w, resolve("smf_tube_mpc", cfg), obs, cfg.mpc, _B_W, np.diag(_B_W**2), _B_E)
+    tube = resolve(ControllerSpec(name="tube", **TUBE), cfg)  # the tube presets' fields
+    sq = SQPController(w, tube, obs, cfg.mpc, _B_W, np.diag(_B_W**2), _B_E)
     u_nom = np.zeros((w.N, 2))
     x_nom, A, B = mk.rollout_linearise(_X0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
     sq.stage_generators(_G0, x_nom, A, B)
