@@ -162,8 +162,8 @@ def _stable_argsort(key: np.ndarray) -> np.ndarray:
 
 
 @njit(**_NJIT)
-def _compact(G: np.ndarray) -> np.ndarray:
-    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
+def _kept_columns(G: np.ndarray) -> tuple[np.ndarray, int]:
+    """Which columns of G zonotope.compact keeps (largest |entry| above _ZERO), and how many."""
     n, m = G.shape
     keep = np.zeros(m, np.bool_)
     k = 0
@@ -174,6 +174,14 @@ def _compact(G: np.ndarray) -> np.ndarray:
         if big > _ZERO:
             keep[j] = True
             k += 1
+    return keep, k
+
+
+@njit(**_NJIT)
+def _compact(G: np.ndarray) -> np.ndarray:
+    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
+    n, m = G.shape
+    keep, k = _kept_columns(G)
     out = np.empty((n, k))
     c = 0
     for j in range(m):
@@ -494,15 +502,7 @@ def outer_ellipsoid(G: np.ndarray) -> np.ndarray:
     sums as numpy's (the column norms along F's contiguous axis, their total pairwise) and the
     product by BLAS's dgemm in numpy's memory orders (an F-ordered factor times a C-ordered)."""
     n, m = G.shape
-    keep = np.zeros(m, np.bool_)
-    k = 0
-    for j in range(m):
-        big = 0.0
-        for i in range(n):
-            big = max(big, abs(G[i, j]))
-        if big > _ZERO:
-            keep[j] = True
-            k += 1
+    keep, k = _kept_columns(G)
     if k == 0:
         return np.zeros((n, n))
     Gc = np.empty((k, n)).T  # compact(G): F-ordered
