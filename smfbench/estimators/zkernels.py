@@ -178,18 +178,23 @@ def _kept_columns(G: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 @njit(**_NJIT)
-def _compact(G: np.ndarray) -> np.ndarray:
-    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
-    n, m = G.shape
-    keep, k = _kept_columns(G)
-    out = np.empty((n, k))
+def _copy_kept(G: np.ndarray, keep: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out (n, k), in whatever memory order it has, filled with G's kept columns in order."""
     c = 0
-    for j in range(m):
+    for j in range(G.shape[1]):
         if keep[j]:
-            for i in range(n):
+            for i in range(G.shape[0]):
                 out[i, c] = G[i, j]
             c += 1
     return out
+
+
+@njit(**_NJIT)
+def _compact(G: np.ndarray) -> np.ndarray:
+    """zonotope.compact: G without the columns whose largest |entry| is <= _ZERO."""
+    n = G.shape[0]
+    keep, k = _kept_columns(G)
+    return _copy_kept(G, keep, np.empty((n, k)))
 
 
 @njit(**_NJIT)
@@ -501,17 +506,11 @@ def outer_ellipsoid(G: np.ndarray) -> np.ndarray:
     copy is F-ordered either way): the trace-minimising shape (sum ||g||) sum g g' / ||g||, its
     sums as numpy's (the column norms along F's contiguous axis, their total pairwise) and the
     product by BLAS's dgemm in numpy's memory orders (an F-ordered factor times a C-ordered)."""
-    n, m = G.shape
+    n = G.shape[0]
     keep, k = _kept_columns(G)
     if k == 0:
         return np.zeros((n, n))
-    Gc = np.empty((k, n)).T  # compact(G): F-ordered
-    jj = 0
-    for j in range(m):
-        if keep[j]:
-            for i in range(n):
-                Gc[i, jj] = G[i, j]
-            jj += 1
+    Gc = _copy_kept(G, keep, np.empty((k, n)).T)  # compact(G): F-ordered
     norms = np.empty(k)
     for j in range(k):
         col = np.empty(n)

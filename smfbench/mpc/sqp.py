@@ -155,7 +155,6 @@ class SQPController:
         b_meas = self.b_meas if self.b_meas is not None else np.zeros(4)
         self._b_meas_tube = np.array(np.broadcast_to(b_meas, (4,)), float)  # a writable copy
         self._input_bound = np.array([weights.delta_max, weights.accel_max], float)
-        self._u_of_stage = np.minimum(np.arange(weights.N), weights.Nc - 1).astype(np.int64)
         self.process_cov = np.asarray(process_cov, float)
         self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
         self.qp_failures = 0
@@ -428,7 +427,7 @@ class SQPController:
         lo[st.row_ubox : st.row_ubox + 2 * w.Nc] = -b
         hi[st.row_ubox : st.row_ubox + 2 * w.Nc] = b
         lo[self._row_v], hi[self._row_v] = reachable_speed_rows(
-            b, self._u_of_stage, float(pb.x0[3]), float(self.v_min), float(w.v_max), float(w.dt)
+            b, st.u_of_stage, float(pb.x0[3]), float(self.v_min), float(w.v_max), float(w.dt)
         )
         return Pv, q, Av, lo, hi
 
