@@ -812,10 +812,13 @@ def test_every_kernel_compiles_to_one_signature():
     ek.strip_update_axis(np.zeros(4), P, 1, 0.1, 0.2, True)
     ek.sanitise(P)
     ek.ensure_pd(P)
+    # a private helper that compiled kernels call with constant arguments is typed once per
+    # constant (Literal[int]) while its callers compile in this process (a cold cache, e.g.
+    # after a kernel changed; with a warm one nothing compiles): the rule is the kernels'
     for mod in (ek, mk, zk, ezk):
         for name in dir(mod):
             f = getattr(mod, name)
-            if hasattr(f, "signatures"):
+            if hasattr(f, "signatures") and not name.startswith("_"):
                 assert len(f.signatures) <= 1, (mod.__name__, name, f.signatures)
 
 
@@ -1145,18 +1148,19 @@ def test_direct_call_sites_run_the_kernel_or_what_replaced_it(monkeypatch):
 
 
 def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
-    """Every kind of controller (ellipsoidal, zonotopic, UKF, robust, behind the safety filter)
-    on map_safety's scenes with DAQP: the same records with dispatch.direct's entry points as
+    """Every kind of controller (ellipsoidal, zonotopic, UKF, robust, the tube, behind the safety
+    filter) on map_safety's scenes with DAQP: the same records with dispatch.direct's entry points as
     through numba's dispatcher, which would compile any argument of another type anew (here:
     none, each kernel keeps one signature)."""
     from smfbench import dispatch
     from smfbench.config import load_navigation
-    from smfbench.mpc import condensed, skernels
+    from smfbench.mpc import condensed, skernels, tube
     from smfbench.mpc.controllers import resolve_all
     from smfbench.sim import kernels as simk
     from smfbench.studies.episode import run_episode, trial_scene
 
     names = ["smf_mpc", "smf_zono_mpc", "ukf_mpc", "r_mpc", "smf_mpc_safe", "smf_zono_mpc_safe"]
+    names += ["smf_tube_mpc", "smf_tube_mpc_safe"]
     cfg = load_navigation(ROOT / "configs" / "map_safety.yaml", ["mpc.qp_solver=daqp"])
     cfg = cfg.model_copy(update={"controllers": names})
     ctrls = resolve_all(cfg)
@@ -1175,7 +1179,7 @@ def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
         for k in a:
             if not any(t in k for t in ("_ms", "_us")):
                 assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
-    for mod in (ek, ezk, mk, skernels, simk, condensed):
+    for mod in (ek, ezk, mk, zk, skernels, simk, condensed, tube):
         for name in dir(mod):
             f = getattr(mod, name)
             if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__:

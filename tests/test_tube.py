@@ -410,7 +410,7 @@ def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(m
     solution, and the stale plan's last input (reversing harder) was held until the vehicle
     left the workspace. With the boxes made reachable the QP solves; without, it does not."""
     from smfbench.config import NavigationConfig
-    from smfbench.mpc import sqp as sqp_module
+    from smfbench.mpc import tube as tube_module
     from smfbench.mpc.controllers import resolve
     from smfbench.mpc.problem import MPCWeights
     from smfbench.mpc.sqp import SQPController
@@ -431,9 +431,9 @@ def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(m
         return sq.control(x_hat, G @ G.T, u_prev, ref, G)
 
     assert not plan().qp_failed
-    monkeypatch.setattr(sqp_module, "rate_reachable_box", lambda b, *_: b)
+    monkeypatch.setattr(tube_module, "rate_reachable_box", lambda b, *_: b)
     monkeypatch.setattr(
-        sqp_module,
+        tube_module,
         "reachable_speed_rows",
         lambda b, u_of_stage, v0, v_lo, v_hi, dt: reachable_speed_rows(
             np.tile([w.delta_max, w.accel_max], w.Nc), u_of_stage, v0, v_lo, v_hi, dt

@@ -10,20 +10,13 @@ import numpy as np
 
 from smfbench import dispatch
 from smfbench.estimators.registry import is_set
-from smfbench.mpc import kernels
+from smfbench.mpc import kernels, tube
 from smfbench.mpc.backends import make_backend
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.qp import MPCStructure
-from smfbench.mpc.tube import (
-    TubeGains,
-    error_half_widths,
-    rate_reachable_box,
-    reachable_speed_rows,
-    tightened_input_box,
-    tube_generators,
-)
+from smfbench.mpc.tube import TubeGains
 
 # the compiled versions of margins.propagate_smf_shapes, propagate_zonotope_generators and
 # zonotope_risk_terms (bit for bit the numpy code: tests/test_kernels.py)
@@ -41,6 +34,11 @@ _ASSEMBLE = dispatch.direct(kernels, "assemble")
 _REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
 _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
+_ERROR_HALF_WIDTHS = dispatch.direct(tube, "error_half_widths")
+_TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
+_TIGHTENED_INPUT_BOX = dispatch.direct(tube, "tightened_input_box")
+_RATE_REACHABLE_BOX = dispatch.direct(tube, "rate_reachable_box")
+_REACHABLE_SPEED_ROWS = dispatch.direct(tube, "reachable_speed_rows")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -276,8 +274,8 @@ class SQPController:
             return None
         if self.tube:
             G0 = np.ascontiguousarray(G_est, float)
-            e_half = error_half_widths(G0, self._b_meas_tube)
-            pos, self.tube_reach = tube_generators(
+            e_half = _ERROR_HALF_WIDTHS(G0, self._b_meas_tube)
+            pos, self.tube_reach = _TUBE_GENERATORS(
                 G0,
                 np.ascontiguousarray(x_nom, float),
                 np.ascontiguousarray(A, float),
@@ -422,11 +420,11 @@ class SQPController:
         if not self.tube or self.tube_reach is None:
             return Pv, q, Av, lo, hi
         w, st = self.w, self.st
-        b = tightened_input_box(self.tube_reach, self._input_bound, TUBE_INPUT_KEEP, w.Nc)
-        b = rate_reachable_box(b, float(pb.u_prev[0]), float(w.delta_rate_max))
+        b = _TIGHTENED_INPUT_BOX(self.tube_reach, self._input_bound, TUBE_INPUT_KEEP, int(w.Nc))
+        b = _RATE_REACHABLE_BOX(b, float(pb.u_prev[0]), float(w.delta_rate_max))
         lo[st.row_ubox : st.row_ubox + 2 * w.Nc] = -b
         hi[st.row_ubox : st.row_ubox + 2 * w.Nc] = b
-        lo[self._row_v], hi[self._row_v] = reachable_speed_rows(
+        lo[self._row_v], hi[self._row_v] = _REACHABLE_SPEED_ROWS(
             b, st.u_of_stage, float(pb.x0[3]), float(self.v_min), float(w.v_max), float(w.dt)
         )
         return Pv, q, Av, lo, hi

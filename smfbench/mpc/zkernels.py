@@ -17,10 +17,12 @@ compiled signature per kernel.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from numba import njit
 
+from smfbench.dispatch import direct
 from smfbench.estimators import kernels as ek
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import (  # noqa: F401 (re-exported for the tests)
@@ -197,6 +199,12 @@ def zonotope_areas(G_pos: np.ndarray, frozen: bool) -> np.ndarray:
     return V
 
 
+# zonotope_risk_prepare's kernels without numba's type dispatch (dispatch.direct)
+_HELD_STAGES = direct(sys.modules[__name__], "held_stages")
+_ZONOTOPE_CLEARANCES = direct(sys.modules[__name__], "zonotope_clearances")
+_ZONOTOPE_AREAS = direct(sys.modules[__name__], "zonotope_areas")
+
+
 def upper_angles(G: np.ndarray) -> np.ndarray:
     """np.arctan2(H[1], H[0]) (n, m) for generators G (n, 2, m), H each column turned into the
     upper half-plane as vertices_2d does (numpy's arctan2, not compiled: see the docstring)."""
@@ -217,7 +225,7 @@ def zonotope_risk_prepare(
     """kernels.risk_finish's inputs for zonotopic sets (as kernels.risk_prepare's for ellipses):
     the clearances and gradients (compiled), K = w V^gamma and sc3 (numpy's power)."""
     G = np.ascontiguousarray(G_pos, float)
-    held = held_stages(G)
+    held = _HELD_STAGES(G)
     frozen = bool(held[1:].all())  # every stage equals stage 0 (np.all(G[:1] == G))
     if frozen:
         ang = upper_angles(G[:1])
@@ -226,8 +234,8 @@ def zonotope_risk_prepare(
         fresh = ~held
         ang[fresh] = upper_angles(G[fresh])
     obs = np.ascontiguousarray(obstacles, float)
-    dist, g = zonotope_clearances(np.ascontiguousarray(points, float), G, ang, obs, frozen)
-    K = weight * zonotope_areas(G, frozen) ** gamma  # numpy's power
+    dist, g = _ZONOTOPE_CLEARANCES(np.ascontiguousarray(points, float), G, ang, obs, frozen)
+    K = weight * _ZONOTOPE_AREAS(G, frozen) ** gamma  # numpy's power
     return dist, g, K, mk.clamped_cubes(dist, len(points), obs, r_vehicle, eps)
 
 
