@@ -109,7 +109,19 @@ def tube(d: dict) -> list[str]:
         "| controller | steps | whole step median / p95 [ms] | ratio |",
         "|---|---|---|---|",
     ]
-    return [*lines, *_step_rows(d["rows"], with_filter=False), ""]
+    lines += [*_step_rows(d["rows"], with_filter=False), ""]
+    if d.get("walls"):  # the same against the zonotopic SMF-MPC with the workspace constraint
+        lines += [
+            "The tube preset also constrains the workspace (four walls, 4 N more soft rows in "
+            "the QP). Against the zonotopic SMF-MPC with the same constraint, the tube's own "
+            "propagation and input box (same method, another run of the tube):",
+            "",
+            "| controller | steps | whole step median / p95 [ms] | ratio |",
+            "|---|---|---|---|",
+            *_step_rows(d["walls"], with_filter=False),
+            "",
+        ]
+    return lines
 
 
 def _no_reference() -> list[str]:

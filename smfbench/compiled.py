@@ -231,8 +231,8 @@ def _warm_safety() -> None:
 
 
 def _warm_tube() -> None:
-    """The tube's kernels (mpc/tube.py) through the tube preset's stage generators and input
-    box."""
+    """The tube's kernels (mpc/tube.py) through the tube preset's stage generators, input
+    rows and position reach (the re-planner's margin)."""
     from smfbench.config import NavigationConfig
     from smfbench.config.presets import TUBE
     from smfbench.config.schema import ControllerSpec
@@ -251,6 +251,7 @@ def _warm_tube() -> None:
     sq.stage_generators(_G0, x_nom, A, B)
     pb = StepProblem(w, sq.ctrl, _X0, np.zeros(2), np.zeros((w.N, 4)), obs, None)
     sq._tighten_inputs(pb, None, None, None, np.zeros(sq.st.m), np.zeros(sq.st.m))
+    sq.position_reach()
 
 
 def _warm_condensed() -> None:

@@ -801,25 +801,46 @@ def test_zonotope_qp_assembly_kernel_equals_the_numpy_assembly_bit_for_bit(
             np.testing.assert_array_equal(a, b)
 
 
-def test_every_kernel_compiles_to_one_signature():
-    """One signature per kernel: processes compiling at once write the same cache entries."""
-    from smfbench.compiled import warm_up
+ONE_SIGNATURE = """
+import json
+import numpy as np
+from smfbench.compiled import warm_up
+from smfbench.estimators import kernels as ek, zkernels as ezk
+from smfbench.mpc import kernels as mk, zkernels as zk
 
-    warm_up()
-    rng = np.random.default_rng(111)
-    P = rand_pd(rng, 4)
-    ek.minkowski_sum_diag(P, np.ones(4), True)
-    ek.strip_update_axis(np.zeros(4), P, 1, 0.1, 0.2, True)
-    ek.sanitise(P)
-    ek.ensure_pd(P)
-    # a private helper that compiled kernels call with constant arguments is typed once per
-    # constant (Literal[int]) while its callers compile in this process (a cold cache, e.g.
-    # after a kernel changed; with a warm one nothing compiles): the rule is the kernels'
-    for mod in (ek, mk, zk, ezk):
-        for name in dir(mod):
-            f = getattr(mod, name)
-            if hasattr(f, "signatures") and not name.startswith("_"):
-                assert len(f.signatures) <= 1, (mod.__name__, name, f.signatures)
+warm_up()
+P = np.diag([1.0, 2.0, 3.0, 4.0])
+ek.minkowski_sum_diag(P, np.ones(4), True)
+ek.strip_update_axis(np.zeros(4), P, 1, 0.1, 0.2, True)
+ek.sanitise(P)
+ek.ensure_pd(P)
+out = {}
+for mod in (ek, mk, zk, ezk):
+    for name, f in vars(mod).items():
+        if hasattr(f, "signatures") and not name.startswith("_"):
+            out[mod.__name__ + "." + name] = [str(sig) for sig in f.signatures]
+print(json.dumps(out))
+"""
+
+
+def test_every_kernel_compiles_to_one_signature():
+    """One signature per kernel after the warm-up: processes compiling at once write the same
+    cache entries. In a fresh process: in this one, other tests call kernels with arrays of
+    other layouts (their own business), and the order xdist runs them in is not fixed. A
+    private helper that compiled kernels call with constant arguments is typed once per
+    constant (Literal[int]) while its callers compile (a cold cache): the rule is the kernels'."""
+    import json
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", ONE_SIGNATURE], cwd=ROOT, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    sigs = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert sigs and all(len(v) <= 1 for v in sigs.values()), {
+        k: v for k, v in sigs.items() if len(v) > 1
+    }
 
 
 def test_ukf_update_raises_linalg_error_on_a_singular_innovation_covariance_as_before():
@@ -1148,10 +1169,10 @@ def test_direct_call_sites_run_the_kernel_or_what_replaced_it(monkeypatch):
 
 
 def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
-    """Every kind of controller (ellipsoidal, zonotopic, UKF, robust, the tube, behind the safety
-    filter) on map_safety's scenes with DAQP: the same records with dispatch.direct's entry points as
-    through numba's dispatcher, which would compile any argument of another type anew (here:
-    none, each kernel keeps one signature)."""
+    """Every kind of controller (ellipsoidal, zonotopic, UKF, robust, the tube, behind the
+    safety filter) on map_safety's scenes with DAQP: the same records with dispatch.direct's
+    entry points as through numba's dispatcher, which would compile any argument of another
+    type anew (here: none, each kernel keeps one signature)."""
     from smfbench import dispatch
     from smfbench.config import load_navigation
     from smfbench.mpc import condensed, skernels, tube
@@ -1172,18 +1193,26 @@ def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
             out += [run_episode(tcfg, c, trial, path)[0] for c in ctrls]
         return out
 
+    def signatures() -> dict[str, set[str]]:
+        return {
+            f"{mod.__name__}.{name}": {str(sig) for sig in f.signatures}
+            for mod in (ek, ezk, mk, zk, skernels, simk, condensed, tube)
+            for name, f in vars(mod).items()
+            if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__
+        }
+
     fast = records()
+    before = signatures()
     monkeypatch.setattr(dispatch, "DIRECT", False)
     slow = records()
     for a, b in zip(fast, slow, strict=True):
         for k in a:
             if not any(t in k for t in ("_ms", "_us")):
                 assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
-    for mod in (ek, ezk, mk, zk, skernels, simk, condensed, tube):
-        for name in dir(mod):
-            f = getattr(mod, name)
-            if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__:
-                assert len(f.signatures) <= 1 or name.startswith("_"), (mod.__name__, name)
+    # through the dispatcher the episodes compiled no signature the direct calls had not used
+    # (other tests' own signatures aside: test_warm_up checks a fresh worker's, one each)
+    added = {k: v - before.get(k, set()) for k, v in signatures().items()}
+    assert not any(added.values()), {k: v for k, v in added.items() if v}
 
 
 def _project_input_python(u: np.ndarray, u_prev: np.ndarray, w: MPCWeights) -> np.ndarray:

@@ -10,13 +10,16 @@ import numpy as np
 
 from smfbench.mpc import kernels as mk
 from smfbench.mpc.tube import (
+    InputRows,
     TubeGains,
     error_half_widths,
     feedback_gain,
+    position_reach,
     rate_reachable_box,
     reachable_speed_rows,
     tightened_input_box,
     tube_generators,
+    tube_input_rows,
 )
 from smfbench.sets import zonotope as zono
 from smfbench.sim.model import step
@@ -325,6 +328,50 @@ def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_
     assert np.isnan(error_half_widths(G, np.full(4, 0.1))[2])
 
 
+def test_the_compiled_position_reach_equals_its_numpy_expression_bit_for_bit():
+    """position_reach against the einsum it replaces (pairwise sums over 1-40 generators, zero
+    stages, scales apart, NaN propagated as numpy's max)."""
+    from smfbench.mpc.sqp import _REACH_NORMALS
+
+    rng = np.random.default_rng(13)
+    for _ in range(2000):
+        n, m = int(rng.integers(1, 25)), int(rng.integers(1, 40))
+        pos = rng.normal(size=(n, 2, m)) * rng.choice([1e-3, 1.0, 10.0])
+        if rng.uniform() < 0.2:
+            pos[rng.integers(n)] = 0.0
+        support = np.abs(np.einsum("dk,jkm->jdm", _REACH_NORMALS, pos)).sum(axis=2)
+        assert position_reach(pos, _REACH_NORMALS) == support.max()
+    pos[0, 1, 0] = np.nan
+    assert np.isnan(position_reach(pos, _REACH_NORMALS))
+
+
+def test_the_tube_input_rows_are_the_three_boxes_written_in_place():
+    """tube_input_rows writes the box of tightened_input_box, made reachable by
+    rate_reachable_box, into the input box rows, and reachable_speed_rows' bounds into the
+    speed rows; every other row as it was."""
+    rng = np.random.default_rng(17)
+    bound, Nc, rate = np.array([0.5, 2.0]), 10, 0.05
+    u_of_stage = np.minimum(np.arange(N), Nc - 1).astype(np.int64)
+    rows = InputRows(bound, 0.2, rate, 1.5, DT, 7, 7 + 3 * Nc, Nc, u_of_stage)
+    for _ in range(200):
+        reach = rng.uniform(0.0, 2.5, (N, 2)) * rng.choice([0.1, 1.0])
+        delta_prev, v0, v_lo = rng.uniform(-0.5, 0.5), rng.uniform(-1.5, 1.5), -0.3
+        lo, hi = rng.normal(size=7 + 3 * Nc + N + 5), rng.normal(size=7 + 3 * Nc + N + 5)
+        lo0, hi0 = lo.copy(), hi.copy()
+        tube_input_rows(reach, delta_prev, v0, v_lo, lo, hi, rows)
+        b = rate_reachable_box(tightened_input_box(reach, bound, 0.2, Nc), delta_prev, rate)
+        s_lo, s_hi = reachable_speed_rows(b, u_of_stage, v0, v_lo, 1.5, DT)
+        box, speed = slice(7, 7 + 2 * Nc), slice(7 + 3 * Nc, 7 + 3 * Nc + N)
+        np.testing.assert_array_equal(lo[box], -b)
+        np.testing.assert_array_equal(hi[box], b)
+        np.testing.assert_array_equal(lo[speed], s_lo)
+        np.testing.assert_array_equal(hi[speed], s_hi)
+        rest = np.ones(lo.size, bool)
+        rest[box] = rest[speed] = False
+        np.testing.assert_array_equal(lo[rest], lo0[rest])
+        np.testing.assert_array_equal(hi[rest], hi0[rest])
+
+
 def _chain_feasible(b: np.ndarray, delta_prev: float, rate: float) -> bool:
     """Whether some steering sequence keeps to the boxes b[0::2] and the rate limit (an LP)."""
     from scipy.optimize import linprog
@@ -431,12 +478,19 @@ def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(m
         return sq.control(x_hat, G @ G.T, u_prev, ref, G)
 
     assert not plan().qp_failed
-    monkeypatch.setattr(tube_module, "rate_reachable_box", lambda b, *_: b)
-    monkeypatch.setattr(
-        tube_module,
-        "reachable_speed_rows",
-        lambda b, u_of_stage, v0, v_lo, v_hi, dt: reachable_speed_rows(
-            np.tile([w.delta_max, w.accel_max], w.Nc), u_of_stage, v0, v_lo, v_hi, dt
-        ),
-    )
+
+    def old_rules(reach, delta_prev, v0, v_lo, lo, hi, rows):
+        """The rows before the fix: the tightened box as it is, the speed rows relaxed by the
+        whole acceleration bound."""
+        b = tightened_input_box(reach, rows.bound, rows.keep, rows.Nc)
+        lo[rows.row_ubox : rows.row_ubox + b.size], hi[rows.row_ubox : rows.row_ubox + b.size] = (
+            -b,
+            b,
+        )
+        full = np.tile(rows.bound, rows.Nc)
+        s_lo, s_hi = reachable_speed_rows(full, rows.u_of_stage, v0, v_lo, rows.v_max, rows.dt)
+        speed = slice(rows.row_speed, rows.row_speed + s_lo.size)
+        lo[speed], hi[speed] = s_lo, s_hi
+
+    monkeypatch.setattr(tube_module, "tube_input_rows", old_rules)
     assert plan().qp_failed

@@ -29,10 +29,17 @@ REPEATS = 3  # each episode run this often; a step's time is its fastest run
 
 
 def step_times(
-    episodes: int, qp: str, pairs, label: str, limit: float, repeats: int = REPEATS
+    episodes: int,
+    qp: str,
+    pairs,
+    label: str,
+    limit: float | None,
+    repeats: int = REPEATS,
+    specs: dict | None = None,
 ) -> tuple[list[dict], list[dict]]:
     """Rows (whole step median / p95 per controller, ratio to its pair's first) and one target
-    per pair (second / first <= limit) on map_random's scenes at bias x1 with QP backend qp.
+    per pair (second / first <= limit; none if limit is None) on map_random's scenes at bias x1
+    with QP backend qp. specs: the controller spec of a name that is no preset.
 
     The pair's two controllers take turns, trial by trial, each episode `repeats` times: an
     episode is the same computation every time (bit for bit), so each step's fastest run is its
@@ -54,7 +61,8 @@ def step_times(
             for name in (first, second):
                 runs, fruns = [], []
                 for _ in range(repeats):
-                    _, _, log = run_episode(tcfg, resolve(name, tcfg), trial, tpath)
+                    ctrl = resolve((specs or {}).get(name, name), tcfg)
+                    _, _, log = run_episode(tcfg, ctrl, trial, tpath)
                     n = len(log.solve_ms)
                     step = sum(
                         np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms)
@@ -78,6 +86,8 @@ def step_times(
                     "ratio": medians[name] / medians[first],
                 }
             )
+        if limit is None:
+            continue
         targets.append(
             target(
                 f"{second}: time per control step / {first}'s ({label}, {qp})",

@@ -36,9 +36,8 @@ _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
 _ERROR_HALF_WIDTHS = dispatch.direct(tube, "error_half_widths")
 _TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
-_TIGHTENED_INPUT_BOX = dispatch.direct(tube, "tightened_input_box")
-_RATE_REACHABLE_BOX = dispatch.direct(tube, "rate_reachable_box")
-_REACHABLE_SPEED_ROWS = dispatch.direct(tube, "reachable_speed_rows")
+_TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
+_POSITION_REACH = dispatch.direct(tube, "position_reach")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -203,6 +202,17 @@ class SQPController:
             [np.zeros(m_dyn), ubox, rate, np.zeros(N), np.full(2 * ns, math.inf)]
         )
         self._row_v = slice(st.row_speed, st.row_speed + N)
+        self._tube_rows = tube.InputRows(
+            self._input_bound,
+            TUBE_INPUT_KEEP,
+            float(w.delta_rate_max),
+            float(w.v_max),
+            float(w.dt),
+            int(st.row_ubox),
+            int(st.row_speed),
+            int(w.Nc),
+            np.ascontiguousarray(st.u_of_stage, np.int64),
+        )
         self._reach = np.arange(1, N + 1) * w.dt * w.accel_max
         self._dyn_flat = 4 * self._dyn_i + self._dyn_j  # the entries in A_k.ravel()
         self._shift_u = np.minimum(np.arange(1, Nc + 1), Nc - 1)  # a plan one stage ahead
@@ -301,8 +311,8 @@ class SQPController:
         the farthest point lies within that angle of a sampled direction or its opposite)."""
         if self.tube_position is None:
             return None
-        support = np.abs(np.einsum("dk,jkm->jdm", _REACH_NORMALS, self.tube_position)).sum(axis=2)
-        return float(support.max() / math.cos(math.pi / (2 * REACH_DIRECTIONS)))
+        support = _POSITION_REACH(self.tube_position, _REACH_NORMALS)  # the widest support
+        return float(support / math.cos(math.pi / (2 * REACH_DIRECTIONS)))
 
     def control(
         self,
@@ -419,13 +429,14 @@ class SQPController:
         so that the tightening never makes the QP infeasible. Other margins: unchanged."""
         if not self.tube or self.tube_reach is None:
             return Pv, q, Av, lo, hi
-        w, st = self.w, self.st
-        b = _TIGHTENED_INPUT_BOX(self.tube_reach, self._input_bound, TUBE_INPUT_KEEP, int(w.Nc))
-        b = _RATE_REACHABLE_BOX(b, float(pb.u_prev[0]), float(w.delta_rate_max))
-        lo[st.row_ubox : st.row_ubox + 2 * w.Nc] = -b
-        hi[st.row_ubox : st.row_ubox + 2 * w.Nc] = b
-        lo[self._row_v], hi[self._row_v] = _REACHABLE_SPEED_ROWS(
-            b, st.u_of_stage, float(pb.x0[3]), float(self.v_min), float(w.v_max), float(w.dt)
+        _TUBE_INPUT_ROWS(
+            self.tube_reach,
+            float(pb.u_prev[0]),
+            float(pb.x0[3]),
+            float(self.v_min),
+            lo,
+            hi,
+            self._tube_rows,
         )
         return Pv, q, Av, lo, hi
 

@@ -30,6 +30,7 @@ from numba import njit
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import (
     _box_generators,
+    _pairwise_sum,
     _row_abs_sums,
     reduce_girard,
     remainder_bound_box,
@@ -179,3 +180,61 @@ def reachable_speed_rows(
         lo[k] = min(v_lo, v0 + reach - 1e-9)
         hi[k] = max(v_hi, v0 - reach + 1e-9)
     return lo, hi
+
+
+class InputRows(NamedTuple):
+    """The episode's constants of tube_input_rows: where the QP's input box and speed rows sit
+    and what bounds them."""
+
+    bound: np.ndarray  # (2,) the steering and acceleration bounds
+    keep: float  # an input box is never tightened below this share of its bound
+    rate: float  # the steering rate limit per step
+    v_max: float  # the speed rows' upper bound
+    dt: float
+    row_ubox: int  # the first input box row
+    row_speed: int  # the first speed row
+    Nc: int  # the inputs the plan has
+    u_of_stage: np.ndarray  # (N,) int: the input each stage holds
+
+
+@njit(**_NJIT)
+def tube_input_rows(
+    reach: np.ndarray,
+    delta_prev: float,
+    v0: float,
+    v_lo: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    rows: InputRows,
+) -> None:
+    """The tube's input rows of the QP written into lo, hi in place: the input box tightened
+    by the feedback's reach (tightened_input_box), made reachable by the steering rate
+    (rate_reachable_box), and the speed rows relaxed by the accelerations it allows
+    (reachable_speed_rows), from the speed v0 with the floor v_lo."""
+    b = tightened_input_box(reach, rows.bound, rows.keep, rows.Nc)
+    b = rate_reachable_box(b, delta_prev, rows.rate)
+    for i in range(2 * rows.Nc):
+        lo[rows.row_ubox + i] = -b[i]
+        hi[rows.row_ubox + i] = b[i]
+    s_lo, s_hi = reachable_speed_rows(b, rows.u_of_stage, v0, v_lo, rows.v_max, rows.dt)
+    for k in range(s_lo.shape[0]):
+        lo[rows.row_speed + k] = s_lo[k]
+        hi[rows.row_speed + k] = s_hi[k]
+
+
+@njit(**_NJIT)
+def position_reach(pos: np.ndarray, normals: np.ndarray) -> float:
+    """The largest support of the stages' position zonotopes (N, 2, m) over the directions
+    normals (D, 2): np.abs(np.einsum("dk,jkm->jdm", normals, pos)).sum(axis=2).max() (each
+    support summed pairwise, as numpy's C-ordered sum; NaN if any is NaN, as numpy's max)."""
+    N, m = pos.shape[0], pos.shape[2]
+    row = np.empty(m)
+    best = -np.inf
+    for j in range(N):
+        for d in range(normals.shape[0]):
+            for i in range(m):
+                row[i] = abs(normals[d, 0] * pos[j, 0, i] + normals[d, 1] * pos[j, 1, i])
+            s = _pairwise_sum(row, m)
+            if s > best or s != s:
+                best = s if best == best else best
+    return best
