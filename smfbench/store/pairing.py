@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import pandas as pd
 
-from smfbench.store.loading import MapData, value_label
+from smfbench.store.loading import CertifiedData, MapData, value_label
 
 
 def _cell_key(c) -> tuple[str, float]:
@@ -60,6 +60,28 @@ def joined(a: MapData, b: MapData) -> MapData:
         cells.append(replace(c, study=study))
     label = f"{a.label} with {b.label}'s controllers (the same trials)"
     return replace(a, cells=cells, label=label)
+
+
+def _without_controllers(config: dict) -> dict:
+    return {k: v for k, v in config.items() if k != "controllers"}
+
+
+def same_held_out(a: CertifiedData, b: CertifiedData) -> bool:
+    """Whether certified frontier b held out a's trials: the same config file, axis, seeds and
+    held-out count, no controller in both, and in every setting both confirmed in the same
+    config but its controllers (trial i is then the same scene and noise in both)."""
+    if a.path == b.path or set(a.spec["controllers"]) & set(b.spec["controllers"]):
+        return False
+    if any(a.spec.get(k) != b.spec.get(k) for k in ("config_path", "x", "seeds")):
+        return False
+    if a.spec["design"]["confirm_trials"] != b.spec["design"]["confirm_trials"]:
+        return False
+    common = set(a.confirm) & set(b.confirm)
+    return bool(common) and all(
+        _without_controllers(a.confirm[ix].meta.get("config", {}))
+        == _without_controllers(b.confirm[ix].meta.get("config", {}))
+        for ix in common
+    )
 
 
 def process_model(m: MapData) -> str:
