@@ -186,6 +186,25 @@ def episode(d: dict) -> list[str]:
         for r in d["rows"]:
             shares = " | ".join(f"{100 * r['linearisation_share'][k]:.1f}%" for k, _ in split)
             lines.append(f"| {r['controller']} | {shares} |")
+    floors = [r for r in d["rows"] if "floor_over_qp" in r]
+    if floors:
+        lines += [
+            "",
+            "The compiled floor: every compiled kernel the product calls from Python, timed in a "
+            "third run of the same episodes (the A* path's shared as above), and the QP's own "
+            "time: what a control step would cost with no Python at all, the compiled work as "
+            "it is.",
+            "",
+            "| controller | QP [us/step] | compiled kernels [us/step] | (QP + kernels) / QP | "
+            "all-in / QP |",
+            "|---|---|---|---|---|",
+        ]
+        for r in floors:
+            lines.append(
+                f"| {r['controller']} | {1e3 * r['qp_ms_per_step']:.1f} | "
+                f"{1e3 * r['kernels_ms_per_step']:.1f} | {r['floor_over_qp']:.2f} | "
+                f"{r['all_in_over_qp']:.2f} |"
+            )
     return [*lines, ""]
 
 

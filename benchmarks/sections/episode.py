@@ -7,6 +7,11 @@ minus that of the wrapped functions it calls, so the parts add up; the rest is t
 time outside every wrapped function (the loop itself, its lists and small arrays, the outcome
 check). The trial's scene draw and A* path are made once per trial and shared by its
 controllers, so each controller is charged an equal part of them.
+
+A third run of each episode times every compiled kernel the product calls from Python (each
+numba dispatcher an smfbench module holds, wrapped where the module holds it; a kernel's calls
+into other kernels are inside its time): what the episode would cost with no Python at all,
+the QP and the compiled work as they are (the `compiled floor`).
 """
 
 from __future__ import annotations
@@ -73,6 +78,25 @@ class Ledger:
     def wrap_method(self, obj, name: str, part: str) -> None:
         """obj.name, timed into `part` (an attribute of this instance only)."""
         setattr(obj, name, self.wrap(part, getattr(obj, name)))
+
+
+def _kernel_timers(led: Ledger) -> list[tuple[object, str, object]]:
+    """Patches that time every numba dispatcher held by a loaded smfbench module into the part
+    "kernels" (one timer per dispatcher, shared by the modules holding it)."""
+    import sys
+
+    from numba.core.registry import CPUDispatcher
+
+    timers: dict[int, object] = {}
+    patches = []
+    for name, mod in list(sys.modules.items()):
+        if not name.startswith("smfbench") or mod is None:
+            continue
+        for attr, value in list(vars(mod).items()):
+            if isinstance(value, CPUDispatcher):
+                timer = timers.setdefault(id(value), led.wrap("kernels", value))
+                patches.append((mod, attr, timer))
+    return patches
 
 
 @contextmanager
@@ -171,6 +195,7 @@ def run(episodes: int) -> dict:
     total = defaultdict(float)
     cpu = defaultdict(float)  # the instrumented episodes' CPU time (below 1x wall: preempted)
     steps = defaultdict(int)
+    kernels = defaultdict(float)  # the compiled kernels' time (the third run)
     tcfg, path, _ = ep.trial_scene(cfg, 0)
     for ctrl in ctrls:  # warm-up, not counted: kernels loaded, first-call costs paid
         ep.run_episode(tcfg, ctrl, 0, path)
@@ -196,6 +221,14 @@ def run(episodes: int) -> dict:
                 steps[ctrl.name] += len(log.solve_ms)
                 for part, s in led.own_s.items():
                     own[ctrl.name][part] += s
+        kled = Ledger()
+        with _patched(_kernel_timers(kled)):
+            tcfg, path, _ = ep.trial_scene(cfg, trial)
+            trial_kernels = kled.own_s["kernels"] / n  # the A* path's, shared
+            for ctrl in ctrls:
+                kled.own_s.clear()
+                ep.run_episode(tcfg, ctrl, trial, path)
+                kernels[ctrl.name] += kled.own_s["kernels"] + trial_kernels
     rows, targets = [], []
     for ctrl in ctrls:
         name = ctrl.name
@@ -210,6 +243,8 @@ def run(episodes: int) -> dict:
         all_in_ms = 1e3 * all_in_s / k
         qp_ms = 1e3 * parts.get("qp", 0.0) / k
         ratio = all_in_ms / qp_ms if qp_ms > 0 else float("nan")
+        kernels_ms = 1e3 * kernels[name] / k
+        floor = (qp_ms + kernels_ms) / qp_ms if qp_ms > 0 else float("nan")
         filtered = ctrl.safety != "none"
         rows.append(
             {
@@ -219,6 +254,8 @@ def run(episodes: int) -> dict:
                 "all_in_ms_per_step": all_in_ms,
                 "qp_ms_per_step": qp_ms,
                 "all_in_over_qp": ratio,
+                "kernels_ms_per_step": kernels_ms,
+                "floor_over_qp": floor,
                 "instrumented_over_plain": total[name] / plain[name],
                 "cpu_over_wall": cpu[name] / total[name],
                 "share": {key: parts.get(key, 0.0) / all_in_s for key, _ in PARTS},
