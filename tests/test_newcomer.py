@@ -116,3 +116,26 @@ def test_the_stored_tube_frontier_held_out_the_old_frontiers_trials():
         if r.ix in old.held_out:
             t = old.held_out[r.ix]
             assert r.old_arrivals == int(t[t["controller"] == r.old_best]["success"].sum())
+
+
+def test_the_joint_section_states_what_its_rows_say():
+    """REPORT.md's joint table: a row per setting of the newer frontier, its verdicts from the
+    rows' own counts and Holm p, the title's sentence counted from them."""
+    from smfbench.report.certified_joint import joint_certified_sections
+
+    old, new = load_certified(OLD), load_certified(NEW)
+    (section,) = joint_certified_sections(old, new)
+    v = section.data
+    assert v["setting"].tolist() == [new.setting(ix) for ix in sorted(new.held_out)]
+    verdicts = [row[-1] for row in section.rows]
+    for r, said in zip(v.itertuples(), verdicts, strict=True):
+        if r.ix not in old.held_out:
+            assert said == "the only certified"
+            continue
+        side = "above" if r.new_arrivals > r.old_arrivals else "below"
+        assert said == (f"significantly {side}" if r.p_holm < 0.05 else f"not significantly {side}")
+    pairs = zip(v["setting"], verdicts, strict=True)
+    above = [s for s, said in pairs if said == "significantly above"]
+    assert f"significantly more in {len(above)} of {len(v)} settings ({', '.join(above)})" in (
+        section.title
+    )

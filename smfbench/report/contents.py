@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from smfbench.report.certified import certified_sections
+from smfbench.report.certified_joint import joint_certified_sections
 from smfbench.report.falsify_sections import falsify_sections
 from smfbench.report.frontier import frontier_sections, joint_sections
 from smfbench.report.map_sections import map_sections
@@ -22,7 +23,7 @@ from smfbench.report.sections import (
     sweep_sections,
 )
 from smfbench.store.loading import Loaded
-from smfbench.store.pairing import same_trials
+from smfbench.store.pairing import same_held_out, same_trials
 
 
 def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str, list[Section]]]:
@@ -71,8 +72,12 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
                     + _present(scales),
                 )
             )
-    for c in loaded.certified:
+    for i, c in enumerate(loaded.certified):
         groups.append((f"Certified frontier {c.path.name}", certified_sections(c)))
+        for old in loaded.certified[:i]:  # an earlier one on the same held-out trials
+            if same_held_out(old, c):
+                title = f"Certified frontier {c.path.name} beside {old.path.name}"
+                groups.append((title, joint_certified_sections(old, c)))
     for fd in loaded.falsifications:
         groups.append((f"Falsification {fd.path.name}", falsify_sections(fd, loaded)))
     return groups

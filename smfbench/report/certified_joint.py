@@ -1,0 +1,83 @@
+"""Two certified frontiers that held out the same trials (store.pairing.same_held_out): the best
+certified controller of the later one against the best of the earlier, setting by setting, on
+their held-out arrivals paired by trial (analysis.verdict.newcomer_verdicts)."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from smfbench.analysis.verdict import newcomer_verdicts
+from smfbench.report.sections import Section, fmt_p, table
+from smfbench.store.loading import CertifiedData
+
+
+def _held_out(c: CertifiedData) -> pd.DataFrame:
+    return pd.concat([t.assign(ix=ix) for ix, t in sorted(c.held_out.items())], ignore_index=True)
+
+
+def joint_verdicts(old: CertifiedData, new: CertifiedData) -> pd.DataFrame:
+    """newcomer_verdicts of new's held-out trials against old's, with each setting's label."""
+    alpha = float(new.spec["design"]["alpha"])
+    v = newcomer_verdicts(_held_out(old), _held_out(new), alpha)
+    return v.assign(setting=[new.setting(ix) for ix in v["ix"]])
+
+
+def _rate(arrivals, n) -> str:
+    return f"{int(arrivals)}/{int(n)} ({100 * arrivals / n:.1f}%)"
+
+
+def verdict_text(r) -> str:
+    """`significantly above`, `not significantly below`, `tied` ..., or `the only certified`."""
+    if pd.isna(r.old_best):
+        return "the only certified"
+    if r.new_arrivals == r.old_arrivals:
+        return "tied"
+    side = "above" if r.new_arrivals > r.old_arrivals else "below"
+    return f"significantly {side}" if r.significant else f"not significantly {side}"
+
+
+def summary(v: pd.DataFrame, old: str, new: str) -> str:
+    """One computed sentence: where new's best arrives significantly more than old's best, where
+    it is the only certified, where it is significantly below."""
+    above = v[v["significant"] & (v["new_arrivals"] > v["old_arrivals"])]["setting"].tolist()
+    below = v[v["significant"] & (v["new_arrivals"] < v["old_arrivals"])]["setting"].tolist()
+    alone = v[v["old_best"].isna()]["setting"].tolist()
+    parts = [
+        f"significantly more in {len(above)} of {len(v)} settings ({', '.join(above)})"
+        if above
+        else f"significantly more in none of the {len(v)} settings",
+    ]
+    if alone:
+        parts.append(f"the only certified controllers in {', '.join(alone)}")
+    parts.append(
+        f"significantly fewer in {', '.join(below)}" if below else "significantly fewer in none"
+    )
+    return f"{new}'s best certified controller arrives " + "; ".join(parts) + f" (against {old}'s)"
+
+
+def joint_certified_sections(old: CertifiedData, new: CertifiedData) -> list[Section]:
+    """The table of joint_verdicts, its summary sentence in the title."""
+    v = joint_verdicts(old, new)
+    budget = float(new.spec["design"]["budget"])
+    title = (
+        f"Certified frontier {new.label} beside {old.label} (the same held-out trials): per "
+        f"setting, the best controller each certified within {100 * budget:g}% against each "
+        f"other, held-out arrivals paired by trial (exact McNemar, Holm over the settings "
+        f"tested): {summary(v, old.label, new.label)}"
+    )
+    key = new.x_key.split(".")[-1]
+    cells = [
+        (key, "setting"),
+        (f"best of {new.label}", "new_best"),
+        ("its arrivals", lambda r: _rate(r.new_arrivals, r.trials)),
+        (f"best of {old.label}", lambda r: "-" if pd.isna(r.old_best) else r.old_best),
+        ("arrivals", lambda r: "-" if pd.isna(r.old_best) else _rate(r.old_arrivals, r.trials)),
+        (
+            "discordant",
+            lambda r: "-" if pd.isna(r.old_best) else f"{int(r.new_only)}:{int(r.old_only)}",
+        ),
+        ("p", lambda r: "-" if pd.isna(r.p_value) else fmt_p(r.p_value)),
+        ("Holm p", lambda r: "-" if pd.isna(r.p_holm) else fmt_p(r.p_holm)),
+        ("verdict", verdict_text),
+    ]
+    return [table("certified_joint", title, v, cells, left=3)]
