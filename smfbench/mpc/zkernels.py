@@ -91,9 +91,40 @@ def vertices_2d(G: np.ndarray, ang: np.ndarray) -> np.ndarray:
 
 
 @njit(**_NJIT)
+def _edges(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The polygon V's edges V[v+1] - V[v] (nv, 2) (the last closing it) and their squared
+    lengths (nv,), never below 1e-300: what _clearance_edges reads for every point."""
+    nv = V.shape[0]
+    E = np.empty((nv, 2))
+    L2 = np.empty(nv)
+    for v in range(nv):
+        w = v + 1 if v + 1 < nv else 0
+        ab0, ab1 = V[w, 0] - V[v, 0], V[w, 1] - V[v, 1]
+        E[v, 0], E[v, 1] = ab0, ab1
+        L2[v] = max(ab0 * ab0 + ab1 * ab1, 1e-300)
+    return E, L2
+
+
+@njit(**_NJIT)
 def _clearance(V: np.ndarray, d0: float, d1: float, out_g: np.ndarray, row: int) -> float:
     """margins.zonotope_clearance of one point: the distance from diff = o - c = (d0, d1) to the
     polygon V (zonotope.point_distance_2d), its gradient in c written to out_g[row]."""
+    E, L2 = _edges(V)
+    return _clearance_edges(V, E, L2, d0, d1, out_g, row)
+
+
+@njit(**_NJIT)
+def _clearance_edges(
+    V: np.ndarray,
+    E: np.ndarray,
+    L2: np.ndarray,
+    d0: float,
+    d1: float,
+    out_g: np.ndarray,
+    row: int,
+) -> float:
+    """_clearance with V's edges and squared lengths given (_edges: computed once a polygon,
+    the same arithmetic); the inside test stops at the first edge the point is outside of."""
     nv = V.shape[0]
     if nv == 1:
         e0, e1 = d0 - V[0, 0], d1 - V[0, 1]
@@ -105,12 +136,10 @@ def _clearance(V: np.ndarray, d0: float, d1: float, out_g: np.ndarray, row: int)
         n0 = n1 = 0.0
         inside = True
         for v in range(nv):
-            w = v + 1 if v + 1 < nv else 0
             a0, a1 = V[v, 0], V[v, 1]
-            ab0, ab1 = V[w, 0] - a0, V[w, 1] - a1
+            ab0, ab1 = E[v, 0], E[v, 1]
             ap0, ap1 = d0 - a0, d1 - a1
-            L2 = max(ab0 * ab0 + ab1 * ab1, 1e-300)
-            t = (ap0 * ab0 + ap1 * ab1) / L2
+            t = (ap0 * ab0 + ap1 * ab1) / L2[v]
             t = t if t > 0.0 else 0.0  # np.clip(t, 0, 1)
             t = t if t < 1.0 else 1.0
             p0, p1 = a0 + t * ab0, a1 + t * ab1
@@ -118,7 +147,7 @@ def _clearance(V: np.ndarray, d0: float, d1: float, out_g: np.ndarray, row: int)
             d2 = e0 * e0 + e1 * e1
             if kbest < 0 or d2 < best:  # np.argmin: the first smallest
                 best, kbest, n0, n1 = d2, v, p0, p1
-            if not ab0 * ap1 - ab1 * ap0 >= -1e-12:
+            if inside and not ab0 * ap1 - ab1 * ap0 >= -1e-12:
                 inside = False
         dist = math.sqrt(best)
         if inside:
@@ -165,13 +194,15 @@ def zonotope_clearances(
     dist = np.empty(N * J)
     g = np.empty((N * J, 2))
     V = vertices_2d(G_pos[0], ang[0])
+    E, L2 = _edges(V)
     for k in range(N):
         if k > 0 and not frozen and not _same_stage(G_pos, k):  # a held stage: its vertices
             V = vertices_2d(G_pos[k], ang[k])
+            E, L2 = _edges(V)
         for j in range(J):
             kj = k * J + j
             d0, d1 = obstacles[j, 0] - points[k, 0], obstacles[j, 1] - points[k, 1]
-            dist[kj] = _clearance(V, d0, d1, g, kj)
+            dist[kj] = _clearance_edges(V, E, L2, d0, d1, g, kj)
     return dist, g
 
 
