@@ -1153,17 +1153,29 @@ def test_direct_call_sites_run_the_kernel_or_what_replaced_it(monkeypatch):
     """A direct call site returns the kernel's results (through its entry point once compiled);
     a replaced module attribute (a test's reference, a benchmark's timer) is what it calls; with
     DIRECT off it calls through numba's dispatcher."""
+    import types
+
+    from numba import njit
+
     from smfbench import dispatch
 
-    call = dispatch.direct(ek, "wrap")
+    # a kernel of this test's own (a product kernel may hold other signatures here: other
+    # tests' calls, or its compiled callers' on a cold cache)
+    mod = types.ModuleType("direct_test")
+    mod.wrap = njit(ek.wrap.py_func)
+    call = dispatch.direct(mod, "wrap")
     assert call(4.0) == ek.wrap(4.0) and call(-7.5) == ek.wrap(-7.5)
-    assert len(ek.wrap.signatures) == 1
-    monkeypatch.setattr(ek, "wrap", lambda a: "replaced")
+    assert len(mod.wrap.signatures) == 1
+    entry = mod.wrap.overloads[mod.wrap.signatures[0]].entry_point
+    monkeypatch.setattr(type(mod.wrap), "__call__", lambda self, *a: "dispatched")
+    assert call(1.0) == entry(1.0)  # the entry point, not the dispatcher
+    monkeypatch.undo()
+    monkeypatch.setattr(mod, "wrap", lambda a: "replaced")
     assert call(4.0) == "replaced"
     monkeypatch.undo()
     seen = []
     monkeypatch.setattr(dispatch, "DIRECT", False)
-    monkeypatch.setattr(type(ek.wrap), "__call__", lambda self, *a: seen.append(a) or 0.0)
+    monkeypatch.setattr(type(mod.wrap), "__call__", lambda self, *a: seen.append(a) or 0.0)
     call(1.0)
     assert seen == [(1.0,)]
 
