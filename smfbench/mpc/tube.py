@@ -80,7 +80,8 @@ def tube_generators(
     G_w = _box_generators(b_w)
     G_e = _box_generators(e_half)
     D = G0
-    out = []
+    out = []  # the stages computed; a held stage reads the last of them (src)
+    src = np.empty(N, np.int64)
     reach = np.zeros((N, 2))
     m_max = 0
     for k in range(N):
@@ -100,13 +101,15 @@ def tube_generators(
                     reach[k, i] = s
                 M = np.hstack(((A[k] + BK) @ D, -(BK @ G_e), G_r, G_w))
             D = reduce_girard(M, limit)
+            out.append(D[:2].copy())
+            m_max = max(m_max, D.shape[1])
         elif k > 0:
             reach[k] = reach[k - 1]
-        out.append(D[:2].copy())
-        m_max = max(m_max, D.shape[1])
+        src[k] = len(out) - 1
     pos = np.zeros((N, 2, m_max))
     for k in range(N):
-        pos[k, :, : out[k].shape[1]] = out[k]
+        g = out[src[k]]
+        pos[k, :, : g.shape[1]] = g
     return pos, reach
 
 
