@@ -322,8 +322,9 @@ def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, 
     import shutil
 
     from smfbench.figures.heatmaps import _causes
+    from smfbench.report.answer import failures_answer
+    from smfbench.report.links import Links
     from smfbench.report.map_sections import MapCell, MapData, map_causes_section
-    from smfbench.report.narrative import causes_bullet
     from smfbench.store.loading import Loaded, load_navigation
     from smfbench.studies.replay import write_causes
 
@@ -339,7 +340,7 @@ def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, 
                         ["gap", "1", "r_mpc", "2", "2 (100%)", "0 (0%)"]]  # fmt: skip
     png = _causes(m, tmp_path)
     assert png.name == "map_causes.png" and png.stat().st_size > 10_000
-    text = causes_bullet(Loaded([], [], [], _map_data=[m]))
+    text = failures_answer(Loaded([], [], [], _map_data=[m]), Links("", []), every=True)
     assert "r0 fails 2 of 2: 2 collisions (most constraint_relaxed, 100%)" in text
     assert "r_mpc fails 2 of 2: 2 timeouts (most blocked, 100%)" in text
 

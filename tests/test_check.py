@@ -280,7 +280,7 @@ def _edit_first(store, name, starts):
     "doc, starts, message",
     [
         ("REPORT.md", "| smf_mpc |", "REPORT.md: the report differs"),  # a table
-        ("REPORT.md", "- *Filter study.*", "REPORT.md: the report differs"),  # the narrative
+        ("REPORT.md", "- **Point estimate:**", "REPORT.md: the report differs"),  # the narrative
         ("README.md", "- **The paper's scene", "README.md: the answer differs"),
     ],
     ids=["report-table", "report-narrative", "readme-answer"],

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from smfbench.report.answer import MAX_BULLETS, github_slug, heading_anchors
+from smfbench.report.answer import MAX_BULLETS
+from smfbench.report.links import github_slug, heading_anchors
 from smfbench.report.readme import ANSWER
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
-from smfbench.report.narrative import safety_bullet
+from smfbench.report.answer import safety_answer
+from smfbench.report.links import Links
 from smfbench.report.safety_sections import pair_rows, safety_rows, safety_sections
 from smfbench.store.loading import Loaded, MapCell, MapData, NavStudy
 
@@ -111,13 +112,14 @@ def test_sections_and_the_narrative_bullet():
     first, second = safety_sections(m)
     assert len(first.rows) == 4 and len(second.rows) == 2
     assert first.rows[0][5] == "1 (<= 40.4%)"  # 1 of 10, Wilson upper 40.4%
-    text = safety_bullet(Loaded([], [], [], []))
+    text = safety_answer(Loaded([], [], [], []), Links("", []), every=True)
     assert text is None
     loaded = Loaded([], [], [], [Path("synthetic")])
     loaded._map_data = [m]
-    bullet = safety_bullet(loaded)
-    assert "bounded cells (1): mine 1 collision in 10 (<= 40.4%" in bullet
-    assert "Cells outside the bounds (1): mine 1 collision in 10 (<= 40.4%" in bullet
+    bullet = safety_answer(loaded, Links("", []), every=True)
+    head = "(1 bounded-noise setting, additive process noise): mine 1 collision in 10 (<= 40.4%"
+    assert head in bullet
+    assert "outside the bounds (1 setting): mine 1 collision in 10 (<= 40.4%" in bullet
     # by hand: the bounded cell's collision came after the lapse, the mixed cell's before it
     assert "(<= 40.4%; 0 before a lapse of its certificate), arrives in 60%" in bullet
     assert "(<= 40.4%; 1 before a lapse of its certificate), arrives in 90%" in bullet
@@ -125,7 +127,6 @@ def test_sections_and_the_narrative_bullet():
 
 
 def test_the_answer_counts_collisions_before_a_lapse_of_the_filtered_controllers():
-    from smfbench.report.answer import Links, safety_answer
 
     m = _map()
     loaded = Loaded([], [], [], [Path("synthetic")])
@@ -224,7 +225,6 @@ def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path
     from test_map import SMALL_SCENE
 
     from smfbench.config import NavigationConfig
-    from smfbench.report.answer import Links, safety_answer
     from smfbench.store.loading import load_navigation
     from smfbench.studies.options import RunOptions
     from smfbench.studies.runner import run_study
@@ -261,5 +261,5 @@ def test_a_custom_named_filtered_controller_shows_in_every_safety_table(tmp_path
     assert [r[2] for r in second.rows] == ["mine vs smf_zono_mpc"]
     loaded = Loaded([], [], [], [tmp_path])
     loaded._map_data = [m]
-    assert "bounded cells (1): mine " in safety_bullet(loaded)
+    assert "additive process noise): mine " in safety_answer(loaded, Links("", []), every=True)
     assert "mine " in safety_answer(loaded, Links("REPORT.md", []))

@@ -1,19 +1,23 @@
-"""The README's answer: at most nine short bullets, each a measured figure and a link to the
-table of results/REPORT.md behind it; the first (the frontier's arrivals at a collision budget)
-is followed by its table. Computed from the loaded studies, never typed.
+"""The findings the README's answer and REPORT.md's "What the results say" share: one wording
+per finding, each a measured figure and a link to the table behind it, computed from the loaded
+studies, never typed.
 
-Each bullet is a function `(Loaded, Links) -> str | None` in ANSWERS; it returns None when the
-studies it speaks about are not stored.
+Each is a function `(Loaded, Links, every) -> str | None` (None when the studies it speaks
+about are not stored): the README states the headline item (`every` False: the first frontier at
+its tightest budget, the widest filter study, ...), REPORT.md every item in the same words,
+with the detail the README leaves out. ANSWERS is the README's order; the certified and
+plain frontiers' bullets are followed by their table.
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
-from dataclasses import dataclass
 
+from smfbench.analysis.certify import pct as pct_of
+from smfbench.analysis.certify import rate_text
 from smfbench.analysis.filters import centre_wins
 from smfbench.config.presets import PAPER
+from smfbench.report.falsify_sections import worst_case_finding
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     certified_settings,
@@ -33,66 +37,75 @@ from smfbench.report.findings import (
     zono_studies,
     zonotope_of,
 )
+from smfbench.report.frontier import (
+    budget_verdicts,
+    budgets,
+    choice_text,
+    collision_text,
+    guarantee_note,
+    resolution_note,
+    scale_shown,
+    summary,
+)
+from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair
-from smfbench.report.sections import fmt_p
-from smfbench.store.loading import Loaded
+from smfbench.report.sections import PAPER_R_UKF, fmt_p
+from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
 from smfbench.store.pairing import process_model
+from smfbench.store.stats import pearson_or_none
 
 MAX_BULLETS = 10
+Finding = Callable[[Loaded, Links, bool], str | None]
 
 
-def github_slug(heading: str) -> str:
-    """The anchor GitHub gives a markdown heading: lower case, punctuation dropped, spaces to -."""
-    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
-    return text.replace(" ", "-")
+def _joined(items: list[str], sep: str = "\n") -> str | None:
+    return sep.join(items) or None
 
 
-def heading_anchors(markdown: str) -> list[tuple[str, str]]:
-    """(heading text, anchor) of every heading, repeated anchors numbered as GitHub does."""
-    seen: dict[str, int] = {}
-    out = []
-    for line in markdown.splitlines():
-        m = re.match(r"^#{1,6} (.+)$", line)
-        if not m:
-            continue
-        slug = github_slug(m.group(1))
-        n = seen.get(slug, 0)
-        seen[slug] = n + 1
-        out.append((m.group(1), slug if n == 0 else f"{slug}-{n}"))
-    return out
+def _md_table(header: list[str], align: str, rows: list[list[str]]) -> str:
+    """A markdown table after its bullet (a blank line between)."""
+    lines = ["| " + " | ".join(header) + " |", align]
+    return "\n\n" + "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
 
 
-@dataclass
-class Links:
-    """Links into the report: `target` is REPORT.md as the README names it."""
-
-    target: str
-    anchors: list[tuple[str, str]]
-
-    def to(self, heading_start: str, text: str = "table") -> str:
-        """A markdown link to the first heading starting with `heading_start` (else the file)."""
-        anchor = next((a for h, a in self.anchors if h.startswith(heading_start)), None)
-        return f"[{text}]({self.target}#{anchor})" if anchor else f"[{text}]({self.target})"
-
-
-def paper_answer(loaded: Loaded, links: Links) -> str | None:
-    """The paper's headline scene (mixed noise): the three presets' success rates."""
-    mixed = {s.label: s for s in paper_scenes(loaded)}.get("mixed")
+def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """The paper's headline scene (mixed noise): the three presets' success rates; with
+    `every`, the paper's other claims too."""
+    scenes = {s.label: s for s in paper_scenes(loaded)}
+    mixed = scenes.get("mixed")
     if mixed is None:
         return None
     smf, ukf, r = PAPER
     n = counts(mixed, smf)[2]
     held = success_rate(mixed, smf) > PAPER_SMF_MIXED if n else False
-    return (
+    text = (
         f"- **The paper's scene, mixed (impulsive) noise:** SMF-MPC reaches the goal in "
         f"{rate_ci(mixed, smf)} of {n} trials, UKF-MPC in {rate_ci(mixed, ukf)}, R-MPC in "
         f"{rate_ci(mixed, r)} (Wilson 95%). The paper's \"SMF-MPC above "
         f'{PAPER_SMF_MIXED:.0%}" is {"reproduced" if held else "not reproduced"}. '
-        + links.to("Success rate per controller and scenario")
     )
+    if every:
+        worst = min(PAPER, key=lambda c: (success_rate(mixed, c), c))
+        said = "reproduced" if worst == ukf else f"not reproduced ({worst} degrades most)"
+        text += f'Its "UKF-MPC degrades most" is {said}'
+        pts = [(s.kl, success_rate(s, ukf)) for s in scenes.values() if s.kl is not None]
+        if len(pts) >= 2:
+            corr = pearson_or_none([k for k, _ in pts], [v for _, v in pts])
+            rates = ", ".join(sorted({f"{v:.0%}" for _, v in pts}))
+            text += (
+                f"; UKF-MPC's success falls with the noise's KL divergence (paper r = "
+                f"{PAPER_R_UKF}): "
+                + (
+                    f"r = {corr:+.3f}"
+                    if corr is not None
+                    else f"r undefined, its rate does not vary ({rates})"
+                )
+            )
+        text += ". "
+    return text + links.to("Success rate per controller and scenario")
 
 
-def _widest_filter_study(loaded: Loaded):
+def _widest_filter_study(loaded: Loaded) -> FilterStudy | None:
     """The filter study with most (state, noise) rows; among equals one on the paper's
     additive plant, then the last by name."""
     studies = [s for s in loaded.filters if filter_rows(s)]
@@ -104,11 +117,14 @@ def _widest_filter_study(loaded: Loaded):
     return max(studies, key=lambda s: (len(filter_rows(s)), additive(s), s.path.name), default=None)
 
 
-def estimate_answer(loaded: Loaded, links: Links) -> str | None:
-    """Which filter is the better point estimator (filter study, RMSE per state and noise)."""
-    study = _widest_filter_study(loaded)
-    if study is None:
-        return None
+def _filter_studies(loaded: Loaded, every: bool) -> list[FilterStudy]:
+    if every:
+        return [s for s in loaded.filters if filter_rows(s)]
+    widest = _widest_filter_study(loaded)
+    return [] if widest is None else [widest]
+
+
+def _estimate(study: FilterStudy, links: Links) -> str:
     rows = filter_rows(study)
     wins, pairs = centre_wins(rows)
     pos = ", ".join(
@@ -122,49 +138,71 @@ def estimate_answer(loaded: Loaded, links: Links) -> str | None:
     )
 
 
-def guarantee_answer(loaded: Loaded, links: Links) -> str | None:
-    """Where the SMF's set held the true state (filter study containment per noise)."""
-    study = _widest_filter_study(loaded)
-    if study is None:
-        return None
-    held = containment(filter_rows(study))
+def _guarantee(study: FilterStudy, links: Links, why: bool) -> str | None:
+    rows = filter_rows(study)
+    held = containment(rows)
     if held is None:
         return None
-    return (
-        f"- **The set's guarantee:** share of filter-study steps with the true state inside the "
-        f"SMF's set: {held}. " + links.to("Filter study: position-error percentiles")
+    text = (
+        f"- **The set's guarantee:** share of the steps of the filter study `{study.path.name}` "
+        f"with the true state inside the SMF's set: {held}."
     )
+    mixed = [x for n, x, _ in rows if n == "mixed" and x.get("containment_rate") is not None]
+    if why and mixed and float(mixed[0]["containment_rate"]) < 1.0:
+        text += (
+            " Under mixed noise an impulse that lands within b + sqrt(P_ii) of the centre is "
+            "not recognised as an outlier: it is fused as data and pulls the set off the truth."
+        )
+    return text + " " + links.to("Filter study: position-error percentiles")
 
 
-def zonotope_answer(loaded: Loaded, links: Links) -> str | None:
-    """The zonotopic SMF-MPC against the ellipsoidal one on the zonotope study with the most
-    discordant trials."""
-    best = None
-    for s in zono_studies(loaded):
-        t = paired_on(s, str(zonotope_of(s)), PAPER.smf)
-        if best is None or (t.a_only + t.b_only, label(s)) > (
-            best[1].a_only + best[1].b_only,
-            label(best[0]),
-        ):
-            best = (s, t)
-    if best is None:
+def estimate_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """Which filter is the better point estimator (filter study, RMSE per state and noise)."""
+    return _joined([_estimate(s, links) for s in _filter_studies(loaded, every)])
+
+
+def guarantee_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """Where the SMF's set held the true state (filter study containment per noise)."""
+    found = [_guarantee(s, links, every) for s in _filter_studies(loaded, every)]
+    return _joined([g for g in found if g])
+
+
+def filter_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """Per filter study its point estimate and its set's guarantee, one after the other."""
+    found = [
+        (_estimate(s, links), _guarantee(s, links, every)) for s in _filter_studies(loaded, every)
+    ]
+    return _joined([line for pair in found for line in pair if line])
+
+
+def zonotope_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """The zonotopic SMF-MPC against the ellipsoidal one: on the zonotope study with the most
+    discordant trials (`every`: on every zonotope study)."""
+    tested = [(s, paired_on(s, str(zonotope_of(s)), PAPER.smf)) for s in zono_studies(loaded)]
+    if not tested:
         return None
-    s, t = best
-    heading = (
-        f"Sweep {s.path.parent.name}: success rate"
-        if (s.path.parent / "sweep.json").is_file()
-        else "Success rate per controller and scenario"
-    )
-    return (
-        f"- **Tight sets:** on `{label(s)}` SMF-MPC on zonotopes arrives in "
-        f"{rate_ci(s, str(zonotope_of(s)))}, on ellipsoids in {rate_ci(s, PAPER.smf)} (paired "
-        f"trials "
-        f"{t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)}). " + links.to(heading)
-    )
+    if not every:
+        tested = [max(tested, key=lambda st: (st[1].a_only + st[1].b_only, label(st[0])))]
+    said, to = [], []
+    for s, t in tested:
+        said.append(
+            f"on `{label(s)}` SMF-MPC on zonotopes arrives in "
+            f"{rate_ci(s, str(zonotope_of(s)))}, on ellipsoids in {rate_ci(s, PAPER.smf)} (paired "
+            f"trials {t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)})"
+        )
+        sweep = (s.path.parent / "sweep.json").is_file()
+        link = links.to(
+            f"Sweep {s.path.parent.name}: success rate"
+            if sweep
+            else "Success rate per controller and scenario"
+        )
+        to += [link] if link not in to else []
+    return "- **Tight sets:** " + "; ".join(said) + ". " + " ".join(to)
 
 
-def payoff_answer(loaded: Loaded, links: Links) -> str | None:
-    """Where set membership pays off: the count, and the clearest SMF win on collisions."""
+def payoff_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """Where set membership pays off: the count, and the clearest SMF win on collisions; with
+    `every`, each significant win."""
     found = payoff(loaded)
     if found is None:
         return None
@@ -182,50 +220,48 @@ def payoff_answer(loaded: Loaded, links: Links) -> str | None:
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
             f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."
         )
+    if every and len(found.wins):
+        text += " Every one: " + "; ".join(
+            f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} "
+            f"vs UKF-MPC {t.b_only}, Holm p = {fmt_p(t.p_holm)})"
+            for t in found.wins.itertuples()
+        )
+        text += "."
     return text + " " + links.to("Paired comparisons per scenario", "tables")
 
 
-def failures_answer(loaded: Loaded, links: Links) -> str | None:
+def _navigation_maps(loaded: Loaded) -> list[MapData]:
+    return [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
+
+
+def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """How the map's default pair fails on the first random-scene map: per failure outcome its
-    count and, where the causes are stored (`smfbench causes`), the leading cause."""
-    maps = [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
-    if not maps:
-        return None
-    m = maps[0]
-    per = failure_phrases(m, list(default_pair(m)))
-    if not per:
-        return None
-    causes = m.causes() is not None
-    heading = f"Map {m.label}: causes" if causes else f"Map {m.label}: collision rate"
-    return (
-        f"- **How they fail** on `{m.path.name}`"
-        + (" (causes from replays, docs/causes.md)" if causes else "")
-        + ": "
-        + "; ".join(per)
-        + ". "
-        + links.to(heading)
-    )
+    count and, where the causes are stored (`smfbench causes`), the leading cause; with
+    `every`, every replayed controller of every map with stored causes."""
+    said = []
+    for m in _navigation_maps(loaded)[: None if every else 1]:
+        causes = m.causes()
+        if every and (causes is None or causes.empty):
+            continue
+        ctrls = sorted(set(causes["controller"])) if every else list(default_pair(m))
+        per = failure_phrases(m, ctrls)
+        if not per:
+            continue
+        heading = f"Map {m.label}: causes" if causes is not None else f"Map {m.label}: collision"
+        said.append(
+            f"on `{m.path.name}`"
+            + (" (causes from replays, docs/causes.md)" if causes is not None else "")
+            + ": "
+            + "; ".join(per)
+            + ". "
+            + links.to(heading)
+        )
+    return ("- **How they fail** " + " ".join(said)) if said else None
 
 
-def frontier_answer(loaded: Loaded, links: Links) -> str | None:
-    """The first stored frontier at its tightest budget: a bullet with the settings where one
-    controller arrives significantly most, then the table of every setting's verdict."""
-    from smfbench.report.frontier import (
-        budget_verdicts,
-        budgets,
-        choice_text,
-        collision_text,
-        guarantee_note,
-        resolution_note,
-        scale_shown,
-        summary,
-    )
-
-    frontiers = [m for m in loaded.map_data() if m.is_frontier]
-    if not frontiers or not budgets(frontiers[0]):
-        return None
-    m = frontiers[0]
-    b = min(budgets(m))
+def _frontier(m: MapData, b: float, links: Links) -> str | None:
+    """One frontier at one budget: where one controller arrives significantly most, whether
+    the held-out trials resolve the budget, then every setting's verdict as a table."""
     verdicts = budget_verdicts(m, b)
     if not verdicts:
         return None
@@ -244,60 +280,64 @@ def frontier_answer(loaded: Loaded, links: Links) -> str | None:
     note = resolution_note(verdicts, b)
     text += ". " + (note + " " if note else "")
     text += links.to(f"Frontier {m.label}: arrivals at a collision budget")
-    key = m.x_key.split(".")[-1]
-    rows = [
-        f"| {key} | most held-out arrivals (scale) | its held-out collisions | runner-up "
-        f"(scale) | discordant | Holm p | verdict | best set-based minus best covariance-based "
-        f"| best set-based keeping its guarantee |",
-        "|:---|:---|:---|:---|---:|---:|:---|---:|:---|",
-    ]
+    rows = []
     for v in verdicts:
-        b = v.best
-        verdict = b.controller if v.significant else ("tie" if v.tie else "none significantly")
-        best = (
-            f"{b.controller} {100 * b.rate:.0f}% ({100 * b.lo:.0f}-{100 * b.hi:.0f}%) "
-            f"at scale {scale_shown(b)}"
-        )
+        best = v.best
+        verdict = best.controller if v.significant else ("tie" if v.tie else "none significantly")
         diff = v.set_minus_covariance
         rows.append(
-            f"| {v.setting} | {best} | {collision_text(b)} | {choice_text(v.runner_up)} "
-            f"| {v.best_only}:{v.runner_up_only} "
-            f"| {fmt_p(v.p_holm)} | {verdict} | "
-            + ("-" if diff != diff else f"{100 * diff:+.0f} pp")
-            + f" | {choice_text(v.kept) if v.kept else '-'} |"
+            [
+                v.setting,
+                f"{best.controller} {100 * best.rate:.0f}% ({100 * best.lo:.0f}-"
+                f"{100 * best.hi:.0f}%) at scale {scale_shown(best)}",
+                collision_text(best),
+                choice_text(v.runner_up),
+                f"{v.best_only}:{v.runner_up_only}",
+                fmt_p(v.p_holm),
+                verdict,
+                "-" if diff != diff else f"{100 * diff:+.0f} pp",
+                choice_text(v.kept) if v.kept else "-",
+            ]
         )
-    return text + "\n\n" + "\n".join(rows) + "\n"
+    header = [
+        m.x_key.split(".")[-1],
+        "most held-out arrivals (scale)",
+        "its held-out collisions",
+        "runner-up (scale)",
+        "discordant",
+        "Holm p",
+        "verdict",
+        "best set-based minus best covariance-based",
+        "best set-based keeping its guarantee",
+    ]
+    return text + _md_table(header, "|:---|:---|:---|:---|---:|---:|:---|---:|:---|", rows)
 
 
-def certified_answer(loaded: Loaded, links: Links) -> str | None:
-    """The first stored certified frontier: per setting the best certified controller's
-    held-out arrivals beside its certified collision bound, or why the budget is not resolved;
-    then a table with every setting."""
-    from smfbench.analysis.certify import pct, rate_text
-
-    if not loaded.certified:
+def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """The first stored frontier at its tightest budget (`every`: every frontier at every
+    budget): its bullet and its table of every setting's verdict."""
+    frontiers = [m for m in loaded.map_data() if m.is_frontier]
+    if not frontiers:
         return None
-    c = loaded.certified[0]
+    items = [(m, b) for m in frontiers for b in budgets(m)]
+    if not every:
+        items = [(frontiers[0], min(budgets(frontiers[0])))] if budgets(frontiers[0]) else []
+    return _joined([t for t in (_frontier(m, b, links) for m, b in items) if t])
+
+
+def _certified(c: CertifiedData, links: Links) -> str:
+    """One certified frontier: how many settings have a certified controller, then per setting
+    the best certified one's rates or why the budget is not resolved."""
     d = c.spec["design"]
     settings = certified_settings(c)
-    rows = [
-        f"| {c.x_key.split('.')[-1]} | most held-out arrivals, certified (scale) | its test "
-        f"collisions (anytime bound) | its held-out collisions | runner-up | discordant | Holm p "
-        f"| verdict |",
-        "|:---|:---|:---|:---|:---|---:|---:|:---|",
-    ]
+    rows = []
     for st in settings:
         if st.certified.empty:
-            why = f"none certified: {st.why_none}"
-            rows.append(f"| {st.setting} | {why} | - | - | - | - | - | - |")
+            rows.append([st.setting, f"none certified: {st.why_none}", *["-"] * 6])
             continue
         b = st.certified.sort_values(
             ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
         ).iloc[0]
-        best = (
-            f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
-            f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}"
-        )
         v = st.verdict
         if v is not None:
             second, disc, p = str(v.runner_up), f"{v.best_only}:{v.runner_up_only}", fmt_p(v.p_holm)
@@ -305,43 +345,75 @@ def certified_answer(loaded: Loaded, links: Links) -> str | None:
         else:
             second, disc, p, verdict = "-", "-", "-", "the only one certified"
         rows.append(
-            f"| {st.setting} | {best} | {int(b.test_collisions)}/{int(b.test_trials)}, <= "
-            f"{pct(b.anytime_upper)} | "
-            f"{rate_text(int(b.held_out_collisions), int(b.held_out_n))} | {second} | {disc} "
-            f"| {p} | {verdict} |"
+            [
+                st.setting,
+                f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
+                f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}",
+                f"{int(b.test_collisions)}/{int(b.test_trials)}, <= {pct_of(b.anytime_upper)}",
+                rate_text(int(b.held_out_collisions), int(b.held_out_n)),
+                second,
+                disc,
+                p,
+                verdict,
+            ]
         )
     resolved = sum(not st.certified.empty for st in settings)
     text = (
-        f"- **Certified at a {pct(d['budget'])} collision budget** (`{c.path.name}`: each "
+        f"- **Certified at a {pct_of(d['budget'])} collision budget** (`{c.path.name}`: each "
         f"controller's scales tested most cautious first by an anytime-valid rule, at most "
         f"{d['cap']} trials a point, Learn-then-Test; the chosen scale's arrivals on "
         f"{d['confirm_trials']} fresh held-out trials, best against runner-up by exact McNemar, "
         f"Holm): {resolved} of the {len(settings)} settings have a certified controller. "
         + links.to(f"Certified frontier {c.label}: arrivals at a")
     )
-    return text + "\n\n" + "\n".join(rows) + "\n"
+    header = [
+        c.x_key.split(".")[-1],
+        "most held-out arrivals, certified (scale)",
+        "its test collisions (anytime bound)",
+        "its held-out collisions",
+        "runner-up",
+        "discordant",
+        "Holm p",
+        "verdict",
+    ]
+    return text + _md_table(header, "|:---|:---|:---|:---|:---|---:|---:|:---|", rows)
 
 
-def safety_answer(loaded: Loaded, links: Links) -> str | None:
+def certified_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
+    """The first stored certified frontier (`every`: each): its bullet and its table."""
+    return _joined([_certified(c, links) for c in loaded.certified[: None if every else 1]])
+
+
+def _settings(totals, what: str = "") -> str:
+    """`12 bounded-noise settings`: the cells a safety_totals frame sums over."""
+    n = int(totals["cells"].max())
+    return f"{n} {what}setting" + ("s" if n != 1 else "")
+
+
+def safety_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """Every map with controllers behind the safety filter: over its bounded cells, the
     controllers on a guaranteed set behind the filter and their unfiltered twins (collisions,
-    arrivals: findings.safety_phrase), with the map's process-noise model."""
+    arrivals: findings.safety_phrase), with the map's process-noise model; with `every`, every
+    controller of the tables and the cells outside the bounds too."""
     parts = []
     for m in loaded.map_data():
         df = safety_totals_of(m)
         if df.empty:
             continue
         on_set = {n for n, f in m.facts.items() if f.guaranteed}
-        bounded = df[df["bounded"] & df["controller"].isin(on_set)]
+        bounded = df[df["bounded"] & (df["controller"].isin(on_set) | every)]
         if bounded.empty:
             continue
         motion = process_model(m) == "motion"
         model = "process noise that vanishes at rest" if motion else "additive process noise"
+        text = f"`{m.path.name}` ({_settings(bounded, 'bounded-noise ')}, {model}): "
+        text += "; ".join(safety_phrase(r) for r in bounded.itertuples())
+        outside = df[~df["bounded"]]
+        if every and len(outside):
+            text += f"; outside the bounds ({_settings(outside)}): "
+            text += "; ".join(safety_phrase(r) for r in outside.itertuples())
         parts.append(
-            f"`{m.path.name}` ({int(bounded['cells'].max())} bounded-noise settings, {model}): "
-            + "; ".join(safety_phrase(r) for r in bounded.itertuples())
-            + " "
-            + links.to(f"Map {m.path.name}: safety and liveness behind the safety filter")
+            text + " " + links.to(f"Map {m.path.name}: safety and liveness behind the safety")
         )
     if not parts:
         return None
@@ -351,10 +423,8 @@ def safety_answer(loaded: Loaded, links: Links) -> str | None:
     )
 
 
-def worst_case_answer(loaded: Loaded, links: Links) -> str | None:
+def worst_case_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """Every stored falsification: what the search found, per controller."""
-    from smfbench.report.falsify_sections import worst_case_finding
-
     if not loaded.falsifications:
         return None
     found = "; ".join(worst_case_finding(fd) for fd in loaded.falsifications)
@@ -367,7 +437,7 @@ def worst_case_answer(loaded: Loaded, links: Links) -> str | None:
     )
 
 
-ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
+ANSWERS: list[Finding] = [
     certified_answer,
     frontier_answer,
     worst_case_answer,
@@ -383,5 +453,5 @@ ANSWERS: list[Callable[[Loaded, Links], str | None]] = [
 
 def answer(loaded: Loaded, links: Links) -> str:
     """The README's answer bullets (at most MAX_BULLETS), from the stored studies."""
-    bullets = [b for b in (fn(loaded, links) for fn in ANSWERS) if b][:MAX_BULLETS]
+    bullets = [b for b in (fn(loaded, links, False) for fn in ANSWERS) if b][:MAX_BULLETS]
     return "\n".join(bullets) if bullets else "No stored studies yet: run `make results`."

@@ -1,7 +1,8 @@
 """REPORT.md's "What the results say": bullets computed from the loaded studies, never typed.
 
-Each bullet is a function `(Loaded) -> str | None` in BULLETS; it returns None when the studies
-it speaks about are not stored. A new study family adds one function to BULLETS.
+The findings the README states too come from answer.py, every item in the README's words;
+the others are functions `(Loaded) -> str | None` here (None when the studies they speak about
+are not stored). A new study family adds one entry to BULLETS.
 """
 
 from __future__ import annotations
@@ -10,31 +11,34 @@ import math
 from collections.abc import Callable, Iterable
 
 from smfbench.analysis.causes import by_count
-from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.config.presets import PAPER
+from smfbench.report.answer import (
+    Finding,
+    certified_answer,
+    failures_answer,
+    filter_answer,
+    frontier_answer,
+    paper_answer,
+    payoff_answer,
+    safety_answer,
+    worst_case_answer,
+    zonotope_answer,
+)
 from smfbench.report.findings import (
-    PAPER_SMF_MIXED,
-    certified_settings,
-    containment,
     counts,
-    failure_phrases,
     family_studies,
     filter_rows,
     label,
     outcomes,
     outlier_twins,
-    paired_on,
     paper_scenes,
-    payoff,
     pct,
-    safety_phrase,
-    safety_totals_of,
     set_filters,
     success_rate,
     zono_studies,
-    zonotope_of,
 )
+from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
 from smfbench.report.sections import all_controllers, fmt_p, success_rates
 from smfbench.store.loading import Loaded, NavStudy
@@ -51,35 +55,6 @@ def _ablations(loaded: Loaded) -> list[NavStudy]:
     return [
         s for s in loaded.navigation if set(s.controllers) != set(PAPER) and id(s) not in special
     ]
-
-
-def filter_bullet(loaded: Loaded) -> str | None:
-    """SMF vs UKF estimation error per noise, and where the ellipsoid holds the true state."""
-    parts = []
-    for study in loaded.filters:
-        rows = filter_rows(study)
-        if not rows:
-            continue
-        wins, pairs = centre_wins(rows)
-        pos = ", ".join(
-            f"{float(s['rmse_pos']):.3f} vs {float(u['rmse_pos']):.3f} m {noise}"
-            for noise, s, u in rows
-        )
-        many = len(loaded.filters) > 1
-        lead = f"*Filter study* (`{study.path.name}`)." if many else "*Filter study.*"
-        why = ""
-        mixed = [x for n, x, _ in rows if n == "mixed" and x.get("containment_rate") is not None]
-        if mixed and float(mixed[0]["containment_rate"]) < 1.0:
-            why = (
-                " Under mixed noise an impulse that lands within b + sqrt(P_ii) of the centre is "
-                "not recognised as an outlier: it is fused as data and pulls the set off the truth."
-            )
-        parts.append(
-            f"- {lead} The SMF centre has the lower RMSE in {wins} of {pairs} "
-            f"(state, noise) pairs; position RMSE SMF vs UKF: {pos}. Share of steps with the true "
-            f"state in the SMF ellipsoid: {containment(rows)}.{why}"
-        )
-    return "\n".join(parts) or None
 
 
 def navigation_bullet(loaded: Loaded) -> str | None:
@@ -120,36 +95,6 @@ def navigation_bullet(loaded: Loaded) -> str | None:
                 )
         text += "."
     return text
-
-
-def paper_claims_bullet(loaded: Loaded) -> str | None:
-    """The paper's navigation claims, each marked as reproduced or not by the stored scenes."""
-    scenes = {s.label: s for s in paper_scenes(loaded)}
-    claims = []
-    mixed = scenes.get("mixed")
-    if mixed is not None:
-        smf = success_rate(mixed, PAPER.smf)
-        worst = min(PAPER, key=lambda c: (success_rate(mixed, c), c))
-        claims.append(
-            f"SMF-MPC above {PAPER_SMF_MIXED:.0%} under mixed noise: "
-            f"{'yes' if smf > PAPER_SMF_MIXED else 'no'} ({smf:.0%}); UKF-MPC degrades most: "
-            f"{'yes' if worst == PAPER.ukf else f'no ({worst} does)'}"
-        )
-    pts = [(s.kl, success_rate(s, PAPER.ukf)) for s in scenes.values() if s.kl is not None]
-    if len(pts) >= 2:
-        r = pearson_or_none([k for k, _ in pts], [v for _, v in pts])
-        rates = sorted({f"{v:.0%}" for _, v in pts})
-        claims.append(
-            "UKF-MPC's success falls with the noise's KL divergence (paper r = -0.998): "
-            + (
-                f"r = {r:+.3f}"
-                if r is not None
-                else f"r undefined, its rate does not vary ({', '.join(rates)})"
-            )
-        )
-    if not claims:
-        return None
-    return "- *The paper's claims.* " + "; ".join(claims) + "."
 
 
 def sweep_bullet(loaded: Loaded) -> str | None:
@@ -214,7 +159,8 @@ def families_bullet(loaded: Loaded) -> str | None:
 
 
 def zonotope_bullet(loaded: Loaded) -> str | None:
-    """The zonotopic SMF against the ellipsoidal SMF and the UKF: filter and navigation."""
+    """The zonotopic SMF against the ellipsoidal SMF and the UKF in the filter studies (their
+    navigation: answer.zonotope_answer)."""
     parts = []
     for study in loaded.filters:
         three = set_filters(study)
@@ -231,20 +177,6 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
                 f"filter study `{study.path.name}` (position RMSE ellipsoid / zonotope / UKF, "
                 f"x half-width ellipsoid vs zonotope): " + "; ".join(rows)
             )
-    nav = []
-    for s in zono_studies(loaded):
-        cells = []
-        zono = str(zonotope_of(s))
-        for c in (PAPER.smf, zono, PAPER.ukf, PAPER.robust):
-            k, col, n = counts(s, c)
-            cells.append(f"{c} {pct(k, n)}" + (f" ({outcomes(col, 'collision')})" if col else ""))
-        t = paired_on(s, zono, PAPER.smf)
-        nav.append(
-            f"`{label(s)}` {', '.join(cells)}; zonotope vs ellipsoid McNemar "
-            f"{t.a_only}:{t.b_only}, p = {fmt_p(t.p_value)}"
-        )
-    if nav:
-        parts.append("navigation (success): " + "; ".join(nav))
     return _bullet("- *Tight sets (zonotopic SMF).* ", parts, ". ")
 
 
@@ -297,26 +229,6 @@ def map_bullet(loaded: Loaded) -> str | None:
     return _bullet("- *Maps* (where each controller or filter wins): ", parts, "; ")
 
 
-def causes_bullet(loaded: Loaded) -> str | None:
-    """Per stored map with causes tables: how each controller replayed fails, its leading cause
-    per failure outcome (findings.failure_phrases)."""
-    parts = []
-    for m in loaded.map_data():
-        if m.kind == "filter" or m.is_frontier:
-            continue
-        causes = m.causes()
-        if causes is None or causes.empty:
-            continue
-        per = failure_phrases(m, sorted(set(causes["controller"])))
-        parts.append(f"`{m.path.name}` ({len(m.cells)} cells) " + "; ".join(per))
-    return _bullet(
-        "- *Why trials fail* (the failed trials of the controllers listed replayed, one cause "
-        "each by the rules of docs/causes.md): ",
-        parts,
-        "; ",
-    )
-
-
 def _bullet(head: str, parts: list[str], sep: str) -> str | None:
     """`head`, then the parts joined by `sep`, then a full stop; None without parts."""
     return f"{head}{sep.join(parts)}." if parts else None
@@ -334,64 +246,6 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
         rest = [c for c in every if c not in chosen]
         return f" (all but {', '.join(rest)})" if rest else " (all)"
     return f" ({', '.join(chosen)})"
-
-
-def payoff_bullet(loaded: Loaded) -> str | None:
-    """Where set-membership pays off: every stored setting where an SMF-type controller is
-    significantly safer or more often live than UKF-MPC (exact McNemar, Holm over all settings)."""
-    found = payoff(loaded)
-    if found is None:
-        return None
-    tests, losses = found.tests, found.losses
-    wins = [
-        f"`{t.label}` {t.controller} {t.what} (discordant trials {t.controller} {t.a_only} vs "
-        f"UKF-MPC {t.b_only}, Holm p = {fmt_p(t.p_holm)})"
-        for t in found.wins.itertuples()
-    ]
-    head = (
-        f"- *Where set-membership pays off* ({len(tests)} paired comparisons of an SMF-type "
-        f"controller with UKF-MPC on collisions and on arrivals, Holm-adjusted together): "
-    )
-    if not wins:
-        return head + f"nowhere significantly; UKF-MPC is significantly better in {losses}."
-    return (
-        head
-        + "SMF significantly better in "
-        + "; ".join(wins)
-        + f". UKF-MPC is significantly better in {losses}."
-    )
-
-
-def frontier_bullet(loaded: Loaded) -> str | None:
-    """Per stored frontier and budget: who arrives most at the budget, per setting, and whether
-    the held-out trials resolve the budget."""
-    from smfbench.report.frontier import (
-        at_budget,
-        budget_verdicts,
-        budgets,
-        frontier_points,
-        resolution_note,
-        summary,
-    )
-
-    parts = []
-    for m in (m for m in loaded.map_data() if m.is_frontier):
-        points = frontier_points(m)
-        chosen = at_budget(m, points)
-        for b in budgets(m):
-            verdicts = budget_verdicts(m, b, points, chosen)
-            note = resolution_note(verdicts, b).removesuffix(".")
-            parts.append(
-                f"`{m.path.name}` at a {100 * b:g}% collision budget: "
-                + "; ".join(summary(v) for v in verdicts)
-                + (f" ({note[0].lower() + note[1:]})" if note else "")
-            )
-    return _bullet(
-        "- *Arrivals at a collision budget* (each controller at the margin scale chosen on the "
-        "tuning trials, rates on the held-out trials): ",
-        parts,
-        ". ",
-    )
 
 
 def joint_frontier_bullet(loaded: Loaded) -> str | None:
@@ -438,94 +292,41 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
     )
 
 
-def certified_bullet(loaded: Loaded) -> str | None:
-    """Per stored certified frontier: per setting the certified controllers at their chosen
-    scales, the held-out verdict, or why none is certified."""
-    from smfbench.analysis.certify import pct as pct_of
-
-    parts = []
-    for c in loaded.certified:
-        per = []
-        for st in certified_settings(c):
-            if st.certified.empty:
-                per.append(f"{st.setting}: none certified, {st.why_none}")
-                continue
-            names = ", ".join(
-                f"{r.controller} at scale {r.scale:g}" for r in st.certified.itertuples()
-            )
-            v, tail = st.verdict, ""
-            if v is not None:
-                tail = (
-                    f"; {v.best} arrives most, significantly (Holm p = {fmt_p(v.p_holm)})"
-                    if v.significant
-                    else f"; no significant difference in arrivals (Holm p = {fmt_p(v.p_holm)})"
-                )
-            per.append(f"{st.setting}: certified {names}{tail}")
-        budget = pct_of(c.spec["design"]["budget"])
-        parts.append(f"`{c.path.name}` at {budget}: " + "; ".join(per))
-    return _bullet(
-        "- *Certified collision budgets* (an anytime-valid sequential rule, Learn-then-Test's "
-        "fixed order, held-out confirmation; docs/statistics.md): ",
-        parts,
-        ". ",
-    )
+def _shared(finding: Finding) -> Callable[[Loaded, Links], str | None]:
+    """A finding the README states too, every item of it in the README's words."""
+    return lambda loaded, links: finding(loaded, links, True)
 
 
-def safety_bullet(loaded: Loaded) -> str | None:
-    """Per stored map with controllers behind the safety filter: their collisions and arrivals
-    over the bounded cells (where the certificate is a proof) and over the others, beside their
-    unfiltered twins on the same trials (findings.safety_phrase)."""
-    parts = []
-    for m in loaded.map_data():
-        df = safety_totals_of(m)
-        if df.empty:
-            continue
-        groups = []
-        for bounded, what in ((True, "bounded cells"), (False, "Cells outside the bounds")):
-            sub = df[df["bounded"] == bounded]
-            if len(sub):
-                per = "; ".join(safety_phrase(r) for r in sub.itertuples())
-                groups.append(f"{what} ({int(sub['cells'].max())}): {per}")
-        parts.append(f"`{m.path.name}` " + ". ".join(groups))
-    return _bullet(
-        "- *Behind the safety filter* (safety = collisions from the true trajectories with their "
-        "Wilson 95% upper bound, liveness = arrivals, docs/safety.md): ",
-        parts,
-        ". ",
-    )
+def _own(bullet: Callable[[Loaded], str | None]) -> Callable[[Loaded, Links], str | None]:
+    """A finding only REPORT.md states."""
+    return lambda loaded, links: bullet(loaded)
 
 
-def falsify_bullet(loaded: Loaded) -> str | None:
-    """Per stored falsification: what the search found (the README's sentence)."""
-    from smfbench.report.falsify_sections import worst_case_finding
-
-    parts = [worst_case_finding(fd) for fd in loaded.falsifications]
-    return _bullet("- *The worst case, by search* (docs/falsify.md): ", parts, ". ")
-
-
-BULLETS: list[Callable[[Loaded], str | None]] = [
-    certified_bullet,
-    frontier_bullet,
-    joint_frontier_bullet,
-    paper_claims_bullet,
-    filter_bullet,
-    navigation_bullet,
-    sweep_bullet,
-    ablation_bullet,
-    families_bullet,
-    zonotope_bullet,
-    outliers_bullet,
-    map_bullet,
-    safety_bullet,
-    falsify_bullet,
-    causes_bullet,
-    payoff_bullet,
+BULLETS: list[Callable[[Loaded, Links], str | None]] = [
+    _shared(certified_answer),
+    _shared(frontier_answer),
+    _own(joint_frontier_bullet),
+    _shared(paper_answer),
+    _shared(filter_answer),
+    _own(navigation_bullet),
+    _own(sweep_bullet),
+    _own(ablation_bullet),
+    _own(families_bullet),
+    _own(zonotope_bullet),
+    _shared(zonotope_answer),
+    _own(outliers_bullet),
+    _own(map_bullet),
+    _shared(safety_answer),
+    _shared(worst_case_answer),
+    _shared(failures_answer),
+    _shared(payoff_answer),
 ]
 
 
-def narrative(loaded: Loaded) -> str:
-    """The paragraph "What the results say", one bullet per study family that is stored."""
-    bullets = [b for b in (fn(loaded) for fn in BULLETS) if b]
+def narrative(loaded: Loaded, links: Links) -> str:
+    """The paragraph "What the results say", one bullet per study family that is stored
+    (`links`: to the tables of REPORT.md itself)."""
+    bullets = [b for b in (fn(loaded, links) for fn in BULLETS) if b]
     head = (
         "**What the results say** (generated by `make readme` from the stored results; "
         "`smfbench check` verifies it):"

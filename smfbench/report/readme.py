@@ -19,17 +19,21 @@ REPORT_NOTE = (
 def report_document(loaded) -> str:
     """REPORT.md: `smfbench report --format markdown` with "What the results say" after the
     provenance line."""
+    from smfbench.report.links import Links, heading_anchors
     from smfbench.report.narrative import narrative
     from smfbench.report.render import report_markdown
 
-    lines = report_markdown(loaded).strip().splitlines()
+    tables = report_markdown(loaded)
+    said = narrative(loaded, Links("", heading_anchors(tables))).strip()
+    lines = tables.strip().splitlines()
     head, rest = lines[:3], lines[3:]  # title, blank, provenance line
-    return "\n".join([*head, "", REPORT_NOTE, "", narrative(loaded).strip(), *rest]) + "\n"
+    return "\n".join([*head, "", REPORT_NOTE, "", said, *rest]) + "\n"
 
 
 def answer_body(loaded, report_text: str, target: str) -> str:
     """The README's answer bullets, linking into report_text as `target`."""
-    from smfbench.report.answer import Links, answer, heading_anchors
+    from smfbench.report.answer import answer
+    from smfbench.report.links import Links, heading_anchors
 
     return answer(loaded, Links(target, heading_anchors(report_text))).strip()
 
