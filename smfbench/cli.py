@@ -80,9 +80,9 @@ def filter_cmd(
     set_: SetOpt = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
-    """Run the filter study (SMF vs UKF, open-loop manoeuvre) and print its summary."""
+    """Run the filter study (SMF vs UKF, open-loop manoeuvre) and print its report tables."""
     from smfbench.config import load_filter
-    from smfbench.report.render import filter_summary_table
+    from smfbench.report.render import report
     from smfbench.studies.failures import study_errors
     from smfbench.studies.filter_study import run_filter_study
     from smfbench.studies.options import RunOptions
@@ -92,10 +92,10 @@ def filter_cmd(
     )
     cfg = load_filter(config, opts.config_overrides())
     out_dir = out or Path("results") / cfg.name
-    summary = run_filter_study(cfg, out_dir, opts, str(config))
+    run_filter_study(cfg, out_dir, opts, str(config))
     errors = study_errors(out_dir)
     if not errors.nothing_measured:
-        out_console.print(filter_summary_table(summary))
+        report([out_dir], "table", out_console)
     err_console.print(f"wrote {out_dir}/filter_trials.parquet, filter_summary.parquet, meta.json")
     exit_on_trial_errors(errors)
 
@@ -118,10 +118,10 @@ def run_cmd(
     set_: SetOpt = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
-    """Run a navigation study (every controller on the same noise) and print success rates."""
+    """Run a navigation study (every controller on the same noise) and print its report tables."""
     from smfbench.config import load_navigation
     from smfbench.errors import StudyInterrupted
-    from smfbench.report.render import success_table
+    from smfbench.report.render import report
     from smfbench.studies.failures import study_errors
     from smfbench.studies.options import RunOptions
     from smfbench.studies.runner import run_study
@@ -142,13 +142,13 @@ def run_cmd(
     out_dir = out or Path("results") / cfg.name
     try:
         with _backend(backend, scheduler, jobs):
-            summary = run_study(cfg, out_dir, opts, str(config))
+            run_study(cfg, out_dir, opts, str(config))
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(interrupt_exit()) from None
     errors = study_errors(out_dir)
     if not errors.nothing_measured:
-        out_console.print(success_table(summary, title=f"{cfg.name}: success rate"))
+        report([out_dir], "table", out_console)
     err_console.print(f"wrote {out_dir}/trials.parquet, summary.parquet, meta.json")
     exit_on_trial_errors(errors)
 
@@ -212,10 +212,11 @@ def sweep_cmd(
     scheduler: Annotated[str | None, typer.Option(help="dask scheduler address")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
-    """Run one study per grid point into <out>/<point>/ and print success against the value."""
+    """Run one study per grid point into <out>/<point>/ and print its tables (`report`)."""
     from smfbench.errors import StudyInterrupted
+    from smfbench.report.render import report
     from smfbench.studies.failures import study_errors
-    from smfbench.studies.grid import run_sweep, sweep_table
+    from smfbench.studies.grid import run_sweep
     from smfbench.studies.options import RunOptions
 
     opts = RunOptions(jobs=jobs, trials=trials, resume=resume, backend=backend, progress=not quiet)
@@ -231,7 +232,7 @@ def sweep_cmd(
         raise typer.Exit(interrupt_exit()) from None
     errors = study_errors(*(out_dir / point.name for point, _ in results))
     if not errors.nothing_measured:
-        out_console.print(sweep_table(out_dir))
+        report([out_dir], "table", out_console)
     exit_on_trial_errors(errors)
 
 

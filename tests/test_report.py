@@ -12,7 +12,7 @@ import pytest
 from rich.console import Console
 
 from smfbench.errors import ResultsError
-from smfbench.report.render import report, success_table
+from smfbench.report.render import report
 from smfbench.store.summary import summarise_trials
 from smfbench.studies.filter_study import ERROR_METRICS
 
@@ -331,10 +331,10 @@ def test_table_format_prints_rich_tables_and_returns_none(tmp_path):
     assert "px [m]" in text  # units are literal text, not rich markup
 
 
-def test_success_table_keeps_units_in_headers(tmp_path):
+def test_the_terminal_tables_keep_units_in_headers(tmp_path):
     d = write_nav(tmp_path / "g", "g", {"a": [True, False]})
     console = Console(file=io.StringIO(), width=250)
-    console.print(success_table(pd.read_parquet(d / "summary.parquet")))
+    report([d], "table", console=console)
     assert "min clearance [m]" in console.file.getvalue()
     assert "50.0% [9.5, 90.5]" in console.file.getvalue()
 

@@ -17,19 +17,11 @@ import pandas as pd
 
 from smfbench.analysis.certify import cp_upper, trials_needed
 from smfbench.analysis.rates import ALPHA, paired, rate, with_holm
+from smfbench.analysis.verdict import VERDICT_COLUMNS
 from smfbench.store.stats import holm
 
-VERDICT_COLUMNS = (
-    "budget",
-    "setting",
-    "best",
-    "runner_up",
-    "best_only",
-    "runner_up_only",
-    "p_value",
-    "p_holm",
-    "verdict",
-)
+# a frontier's verdict per budget and setting (analysis.verdict's columns, then the verdict)
+FRONTIER_VERDICT_COLUMNS = ("budget", "setting", *VERDICT_COLUMNS, "verdict")
 
 
 def split_of(trials: pd.Series) -> np.ndarray:
@@ -258,7 +250,7 @@ def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
                     "verdict": best if q < ALPHA else "none significantly",
                 }
             )
-    return pd.DataFrame(rows, columns=list(VERDICT_COLUMNS))
+    return pd.DataFrame(rows, columns=list(FRONTIER_VERDICT_COLUMNS))
 
 
 def with_guarantee(

@@ -6,16 +6,8 @@ import pandas as pd
 
 from smfbench.store.stats import holm, paired_mcnemar
 
-VERDICT_COLUMNS = [
-    "ix",
-    "best",
-    "runner_up",
-    "best_only",
-    "runner_up_only",
-    "p_value",
-    "p_holm",
-    "significant",
-]
+# every verdict of the best against the runner-up: who, their discordant trials, p and Holm p
+VERDICT_COLUMNS = ("best", "runner_up", "best_only", "runner_up_only", "p_value", "p_holm")
 
 
 def held_out_verdicts(trials: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
@@ -41,7 +33,7 @@ def held_out_verdicts(trials: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame
         )
         tests.append({"ix": int(ix), "best": best, "runner_up": second, "best_only": a_only})
         tests[-1].update(runner_up_only=b_only, p_value=p)
-    out = pd.DataFrame(tests, columns=VERDICT_COLUMNS[:-2])
+    out = pd.DataFrame(tests, columns=["ix", *VERDICT_COLUMNS[:-1]])
     out["p_holm"] = holm(out["p_value"].to_numpy()) if len(out) else []
     out["significant"] = out["p_holm"] < alpha
-    return out[VERDICT_COLUMNS]
+    return out

@@ -23,7 +23,7 @@ import pandas as pd
 
 from smfbench.analysis import frontier as analysis
 from smfbench.analysis.certify import cp_upper, pct, rate_text, trials_needed
-from smfbench.analysis.frontier import VERDICT_COLUMNS, BudgetVerdict, Choice
+from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.sections import (
     BEST_CELLS,
@@ -222,7 +222,7 @@ def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
         f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
         f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
         f"settings; significance {ALPHA})",
-        v[list(VERDICT_COLUMNS)].reset_index(drop=True),
+        v[list(FRONTIER_VERDICT_COLUMNS)].reset_index(drop=True),
         [
             ("budget", lambda r: f"{100 * r.budget:g}%"),
             (m.x_key.split(".")[-1], "setting"),

@@ -16,90 +16,10 @@ from rich.text import Text
 
 from smfbench.errors import ResultsError
 from smfbench.report.contents import build
-from smfbench.report.sections import (
-    STATE_LABELS,
-    Section,
-    _fmt,
-    _nan_to_none,
-    _versions_text,
-    errored_line,
-    success_cell,
-)
+from smfbench.report.sections import Section, _versions_text, errored_line
 from smfbench.store.loading import Loaded, load
 
 FORMATS = ("table", "markdown", "csv", "json")
-
-
-def _header_text(label: str) -> Text:
-    """A literal cell for rich (no markup: `px [m]` must not be read as a style tag)."""
-    return Text(label)
-
-
-def filter_summary_table(summary: pd.DataFrame) -> Table:
-    """SMF vs UKF per noise: RMSE per state, position-error percentiles, containment."""
-    table = Table(title="Filter study: RMSE (mean over trials) and position-error percentiles")
-    cols = [
-        "noise",
-        "filter",
-        *STATE_LABELS.values(),
-        "p50 pos [m]",
-        "p95 pos [m]",
-        "contained",
-        "outliers",
-        "resets",
-        "step [us]",
-    ]
-    for c in cols:
-        table.add_column(
-            _header_text(c), justify="right" if c not in ("noise", "filter") else "left"
-        )
-    for _, r in summary.sort_values(["noise", "filter"]).iterrows():
-        contained = r.get("containment_rate")
-        table.add_row(
-            r["noise"],
-            r["filter"].upper(),
-            *(_fmt(r[k]) for k in STATE_LABELS),
-            _fmt(r["median_pos_err_m"]),
-            _fmt(r["p95_pos_err_m"]),
-            "-" if contained is None or contained != contained else f"{100 * contained:.2f}%",
-            _fmt(r["outliers_rejected"], 1),
-            _fmt(r["filter_resets"], 2),
-            _fmt(r["step_us_mean"], 0),
-        )
-    return table
-
-
-def success_table(summary: pd.DataFrame, title: str = "success rate") -> Table:
-    """Success rate per controller with its interval and outcome counts."""
-    table = Table(title=title)
-    for c in (
-        "controller",
-        "success [Wilson 95%]",
-        "reached",
-        "collision",
-        "timeout",
-        "out of bounds",
-        "error",
-        "min clearance [m]",
-        "RMSE pos [m]",
-        "step [ms]",
-    ):
-        table.add_column(_header_text(c), justify="left" if c == "controller" else "right")
-    for _, r in summary.iterrows():
-        step_ms = _nan_to_none(r["estimator_ms_mean"]), _nan_to_none(r["solve_ms_mean"])
-        table.add_row(
-            r["controller"],
-            Text(success_cell(int(r["successes"]), int(r["n"]), r["ci_lo"], r["ci_hi"])),
-            str(int(r["reached"])),
-            str(int(r["collision"])),
-            str(int(r["timeout"])),
-            str(int(r["out_of_bounds"])),
-            str(int(r["error"])),
-            _fmt(r["min_clearance_m"], 3),
-            _fmt(r["rmse_pos"], 3),
-            _fmt(None if step_ms == (None, None) else sum(v or 0.0 for v in step_ms), 2),
-        )
-    return table
 
 
 def header_line(loaded: Loaded) -> str:
@@ -120,9 +40,10 @@ def header_line(loaded: Loaded) -> str:
 
 
 def _rich_table(sec: Section) -> Table:
+    """A rich table of a section, every cell literal text (`px [m]` is no markup tag)."""
     table = Table()
     for i, c in enumerate(sec.columns):
-        table.add_column(_header_text(c), justify="left" if sec.is_left(i) else "right")
+        table.add_column(Text(c), justify="left" if sec.is_left(i) else "right")
     for row in sec.rows:
         table.add_row(*(Text(v) for v in row))
     return table

@@ -218,31 +218,3 @@ def cell_folders(map_dir: Path) -> list[Path]:
     """The study folder of every cell of a stored map, in map.json's order."""
     spec = read_json(Path(map_dir) / MAP_FILE)
     return [Path(map_dir) / c["dir"] for c in spec.get("cells", [])]
-
-
-def sweep_table(sweep_dir: Path):
-    """Success rate (Wilson 95%) per grid point (rows) and controller (columns)."""
-    from rich.table import Table
-
-    from smfbench.report.render import success_cell
-    from smfbench.store.results import read_parquet
-
-    meta = read_json(Path(sweep_dir) / SWEEP_FILE)
-    rows, names = [], []
-    for point in meta["points"]:
-        summary = read_parquet(Path(sweep_dir) / point["dir"] / "summary.parquet")
-        cells = {}
-        for _, r in summary.iterrows():
-            if r["controller"] not in names:
-                names.append(r["controller"])
-            cells[r["controller"]] = success_cell(
-                int(r["successes"]), int(r["n"]), r["ci_lo"], r["ci_hi"]
-            )
-        rows.append((point["name"], cells))
-    table = Table(title=f"{Path(sweep_dir).name}: success rate against {', '.join(meta['keys'])}")
-    table.add_column("point")
-    for n in names:
-        table.add_column(n, justify="right")
-    for name, cells in rows:
-        table.add_row(name, *(cells.get(n, "-") for n in names))
-    return table
