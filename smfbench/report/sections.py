@@ -79,6 +79,8 @@ IMPROVEMENT_METRICS = {
     "median_pos_err_m": "p50 pos",
     "p95_pos_err_m": "p95 pos",
 }
+_IMPROVEMENT_COLUMNS = [f"improvement_{c}_pct" for c in IMPROVEMENT_METRICS]
+_CI = {"mean": "", "ci_lo": "_lo", "ci_hi": "_hi"}  # a filter study's mean and t-interval
 ERROR_MARK = "ERR"  # marks a cell whose study has errored trials
 # text columns after the leading label columns
 TEXT_COLUMNS = frozenset({"verdict", "set's guarantee"})
@@ -101,11 +103,6 @@ def success_cell(successes: int, n: int, lo: float, hi: float, errors: int = 0) 
     return f"{cell} {ERROR_MARK}{errors}" if errors else cell
 
 
-def errored_trials(study: NavStudy) -> dict[str, int]:
-    """Per controller with any: how many of the study's trials ended with outcome `error`."""
-    return errored(study.trials)
-
-
 def errored_line(loaded: Loaded) -> str | None:
     """One line naming every study with errored trials, or None when there are none."""
     studies = [(s.label, s) for s in loaded.navigation] + [
@@ -113,7 +110,7 @@ def errored_line(loaded: Loaded) -> str | None:
     ]
     found = []
     for label, s in studies:
-        errs = errored_trials(s)
+        errs = errored(s.trials)
         if errs:
             n = len(s.trials)
             found.append(f"{label} ({sum(errs.values())} of {n} trials)")
@@ -415,103 +412,83 @@ def _filter_rows(study: FilterStudy) -> pd.DataFrame:
     return df.sort_values(["_o", "noise", "_f", "filter"]).drop(columns=["_o", "_f"])
 
 
+def _ci_cell(r, col: str) -> str:
+    """`0.0300 ± 0.0012`: a filter study's mean with its t-interval (the mean alone without)."""
+    m, lo, hi = (getattr(r, c, math.nan) for c in (col, f"{col}_lo", f"{col}_hi"))
+    return _fmt_ci(m, lo, hi) if lo == lo and hi == hi else _fmt(m)
+
+
+def _improvements(st: FilterStudy, df: pd.DataFrame) -> list[dict]:
+    """Every SMF-type filter's improvement over the study's first UKF entry, per noise."""
+    imp_col = "improvement_rmse_pos_pct"
+    given = st.meta.get("noise_given", {})
+    smf = df[df["filter"] == FILTERS[0]] if imp_col not in df else df[df[imp_col].notna()]
+    out = []
+    for _, r in smf.iterrows():
+        kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
+        out.append({"study": st.label, "noise": r["noise"], "kl_measurement": kl})
+        if r["filter"] != FILTERS[0]:
+            out[-1]["filter"] = r["filter"]
+        out[-1].update({c: _nan_to_none(r.get(c)) for c in _IMPROVEMENT_COLUMNS})
+    return out
+
+
 def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     """SMF vs UKF per noise: RMSE per state, error percentiles and counts, improvement."""
     many = len(studies) > 1
-    rmse_rows, rmse_data, err_rows, err_data, imp_rows, imp_data = [], [], [], [], [], []
-    for st in studies:
-        df = _filter_rows(st)
-        given = st.meta.get("noise_given", {})
-        for _, r in df.iterrows():
-            lead = ([st.label] if many else []) + [str(r["noise"]), str(r["filter"]).upper()]
-            cells = []
-            for col in STATE_LABELS:
-                m = _nan_to_none(r[col])
-                lo, hi = r.get(f"{col}_lo", math.nan), r.get(f"{col}_hi", math.nan)
-                cells.append(
-                    _fmt_ci(m if m is not None else math.nan, lo, hi)
-                    if lo == lo and hi == hi
-                    else _fmt(m)
-                )
-                rmse_data.append(
-                    {
-                        "study": st.label,
-                        "noise": r["noise"],
-                        "filter": r["filter"],
-                        "state": col[5:],
-                        "mean": m,
-                        "ci_lo": _nan_to_none(lo),
-                        "ci_hi": _nan_to_none(hi),
-                        "n": int(r["n"]),
-                    }
-                )
-            rmse_rows.append(lead + cells)
-            rec = {"study": st.label, "noise": r["noise"], "filter": r["filter"]}
-            cells = []
-            for col, (_, scale, digits) in FILTER_ERRORS.items():
-                v = _nan_to_none(r.get(col))
-                rec[col] = v
-                cells.append(_fmt(None if v is None else v * scale, digits))
-            err_rows.append(lead + cells)
-            err_data.append(rec)
-        # every SMF-type filter carries its improvement over the study's first UKF entry
-        imp_col = "improvement_rmse_pos_pct"
-        smf = df[df["filter"] == FILTERS[0]] if imp_col not in df else df[df[imp_col].notna()]
-        for _, r in smf.iterrows():
-            kl = _nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
-            rec = {"study": st.label, "noise": r["noise"], "kl_measurement": kl}
-            if r["filter"] != FILTERS[0]:
-                rec["filter"] = r["filter"]
-            cells = []
-            for col in IMPROVEMENT_METRICS:
-                v = _nan_to_none(r.get(f"improvement_{col}_pct"))
-                rec[f"improvement_{col}_pct"] = v
-                cells.append("-" if v is None else f"{v:+.1f}%")
-            imp_rows.append(
-                ([st.label] if many else [])
-                + [str(r["noise"]), str(r["filter"]).upper(), _fmt(kl, 3)]
-                + cells
-            )
-            imp_data.append(rec)
-    lead = (["study"] if many else []) + ["noise", "filter"]
-    k = len(lead)
-    named = any("filter" in rec for rec in imp_data)
-    if named:  # more than the one SMF: say which row is which
-        for rec in imp_data:
-            rec.setdefault("filter", FILTERS[0])
-    else:  # the stored layout: one SMF per noise, no filter column
-        f_at = len(lead) - 1
-        imp_rows = [row[:f_at] + row[f_at + 1 :] for row in imp_rows]
+    df = pd.concat([_filter_rows(st).assign(study=st.label) for st in studies], ignore_index=True)
+    lead: list[tuple[str, Cell]] = [("study", "study")] if many else []
+    lead += [("noise", "noise"), ("filter", lambda r: str(r.filter).upper())]
+    rmse = [
+        {"study": r.study, "noise": r.noise, "filter": r.filter, "state": c[5:]}
+        | {k: _nan_to_none(getattr(r, f"{c}{x}", math.nan)) for k, x in _CI.items()}
+        | {"n": int(r.n)}
+        for r in df.itertuples()
+        for c in STATE_LABELS
+    ]
+    imp = [rec for st in studies for rec in _improvements(st, _filter_rows(st))]
+    named = any("filter" in rec for rec in imp)  # more than the one SMF: say which row is which
+    for rec in imp if named else []:
+        rec.setdefault("filter", FILTERS[0])
+    imp_lead = lead if named else lead[:-1]
+    title = "Filter study: SMF improvement over UKF per noise (100 (UKF - SMF) / UKF; positive = "
     return [
-        Section(
+        table(
             "filter_rmse",
             "Filter study: SMF vs UKF estimation RMSE per state "
             "(mean over trials ± 95% t-interval)",
-            lead + list(STATE_LABELS.values()),
-            rmse_rows,
-            pd.DataFrame(rmse_data),
-            left=k,
+            pd.DataFrame(rmse),
+            lead + [(h, lambda r, c=c: _ci_cell(r, c)) for c, h in STATE_LABELS.items()],
+            left=len(lead),
+            shown=df,
         ),
-        Section(
+        table(
             "filter_errors",
-            "Filter study: position-error percentiles, containment of the "
-            "true state, outliers rejected, resets and time per step (means over trials)",
-            lead + [h for h, _, _ in FILTER_ERRORS.values()],
-            err_rows,
-            pd.DataFrame(err_data),
-            left=k,
+            "Filter study: position-error percentiles, containment of the true state, outliers "
+            "rejected, resets and time per step (means over trials)",
+            df.reindex(columns=["study", "noise", "filter", *FILTER_ERRORS]),
+            lead
+            + [
+                (h, lambda r, c=c, x=x, d=d: _fmt(getattr(r, c, math.nan) * x, d))
+                for c, (h, x, d) in FILTER_ERRORS.items()
+            ],
+            left=len(lead),
+            shown=df,
         ),
-        Section(
+        table(
             "filter_improvement",
-            "Filter study: SMF improvement over UKF per noise "
-            "(100 (UKF - SMF) / UKF; positive = SMF lower error"
+            title
+            + "SMF lower error"
             + ("; each SMF-type filter over the first UKF entry)" if named else ")"),
-            (lead if named else lead[:-1])
-            + ["KL measurement"]
-            + list(IMPROVEMENT_METRICS.values()),
-            imp_rows,
-            pd.DataFrame(imp_data),
-            left=k if named else k - 1,
+            pd.DataFrame(imp),
+            imp_lead
+            + [("KL measurement", lambda r: _fmt(r.kl_measurement, 3))]
+            + [
+                (h, lambda r, c=c: "-" if getattr(r, c) is None else f"{getattr(r, c):+.1f}%")
+                for c, h in zip(_IMPROVEMENT_COLUMNS, IMPROVEMENT_METRICS.values(), strict=True)
+            ],
+            left=len(imp_lead),
+            nulls=True,
         ),
     ]
 
@@ -609,7 +586,6 @@ def _cell_value(v) -> str:
 
 def studies_section(loaded: Loaded) -> Section:
     """Where the numbers come from: one row per study folder."""
-    rows, data = [], []
     items = (
         [("navigation", s.label, s.meta, s.path, s) for s in loaded.navigation]
         + [("filter", s.label, s.meta, s.path, None) for s in loaded.filters]
@@ -619,57 +595,35 @@ def studies_section(loaded: Loaded) -> Section:
             for p in sw.points
         ]
     )
+    data = []
     for kind, label, meta, path, nav in items:
-        errors = sum(errored_trials(nav).values()) if nav is not None else 0
         cfg = meta.get("config", {})
         noise = (
             cfg.get("noise", {}).get("measurement", {}).get("type", "-")
             if kind != "filter"
             else ", ".join(cfg.get("noise_types") or [])
         )
-        wall = _nan_to_none(meta.get("wall_time_s"))
-        rows.append(
-            [
-                label,
-                kind,
-                path.name,
-                noise,
-                str(meta.get("config_hash", "-")),
-                str(meta.get("trials", "-")),
-                _fmt(wall, 1),
-                f"{ERROR_MARK}{errors}" if errors else "0",
-            ]
-        )
-        data.append(
-            {
-                "study": label,
-                "kind": kind,
-                "folder": path.name,
-                "noise": noise,
-                "trials": meta.get("trials"),
-                "config_hash": meta.get("config_hash"),
-                "git_commit": meta.get("git_commit"),
-                "wall_time_s": wall,
-                "errored_trials": errors,
-                "versions": _versions_text([meta]),
-            }
-        )
-    return Section(
+        data.append({"study": label, "kind": kind, "folder": path.name, "noise": noise})
+        data[-1].update({k: meta.get(k) for k in ("trials", "config_hash", "git_commit")})
+        data[-1]["wall_time_s"] = _nan_to_none(meta.get("wall_time_s"))
+        data[-1]["errored_trials"] = sum(errored(nav.trials).values()) if nav is not None else 0
+        data[-1]["versions"] = _versions_text([meta])
+    return table(
         "studies",
         "Studies in this report",
-        [
-            "study",
-            "kind",
-            "folder",
-            "noise",
-            "config hash",
-            "trials",
-            "wall time [s]",
-            "errored trials",
-        ],
-        rows,
         pd.DataFrame(data),
+        [("study", "study"), ("kind", "kind"), ("folder", "folder"), ("noise", "noise")]
+        + [
+            ("config hash", lambda r: "-" if r.config_hash is None else str(r.config_hash)),
+            ("trials", lambda r: "-" if r.trials is None else str(r.trials)),
+            ("wall time [s]", lambda r: _fmt(r.wall_time_s, 1)),
+            (
+                "errored trials",
+                lambda r: f"{ERROR_MARK}{r.errored_trials}" if r.errored_trials else "0",
+            ),
+        ],
         left=5,
+        nulls=True,
     )
 
 
