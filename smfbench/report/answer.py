@@ -16,17 +16,17 @@ from collections.abc import Callable
 from smfbench.analysis.certify import pct as pct_of
 from smfbench.analysis.certify import rate_text
 from smfbench.analysis.filters import centre_wins
+from smfbench.analysis.rates import paired
 from smfbench.config.presets import PAPER
+from smfbench.report.certified import certified_settings
 from smfbench.report.falsify_sections import worst_case_finding
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
-    certified_settings,
     containment,
     counts,
     failure_phrases,
     filter_rows,
     label,
-    paired_on,
     paper_scenes,
     payoff,
     pct,
@@ -178,7 +178,7 @@ def filter_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
 def zonotope_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """The zonotopic SMF-MPC against the ellipsoidal one: on the zonotope study with the most
     discordant trials (`every`: on every zonotope study)."""
-    tested = [(s, paired_on(s, str(zonotope_of(s)), PAPER.smf)) for s in zono_studies(loaded)]
+    tested = [(s, paired(s.trials, str(zonotope_of(s)), PAPER.smf)) for s in zono_studies(loaded)]
     if not tested:
         return None
     if not every:

@@ -11,10 +11,11 @@ its chosen point is certified (its anytime upper bound <= the budget).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import pandas as pd
 
-from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
+from smfbench.analysis.certified import choices_frame, points_frame, settings_frame, verdict_frame
 from smfbench.analysis.certify import (
     CERTIFIED,
     EXCEEDS,
@@ -194,3 +195,49 @@ def trials_section(c: CertifiedData) -> Section:
         rows,
         data,
     )
+
+
+class CertifiedSetting(NamedTuple):
+    """One setting of a certified frontier: its certified choices (choices_frame rows, in the
+    config's order), why none is certified (`none_certified_text`; "" when one is), and the
+    held-out verdict (a verdict_frame row; None with fewer than two certified)."""
+
+    setting: str
+    certified: pd.DataFrame
+    why_none: str
+    verdict: tuple | None
+
+
+def _span(lo: int, hi: int) -> str:
+    return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
+
+
+def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
+    """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
+    the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
+    of 600)` (a count left out when 0)."""
+    reason = choices["reason"]
+    n_exceed = int((reason == EXCEEDS).sum())
+    parts = (
+        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
+    )
+    out = choices[reason != EXCEEDS]
+    if len(out):
+        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+        events = "collision" if k.max() == 1 else "collisions"
+        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
+        parts.append(
+            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
+            f"{_span(n.min(), n.max())} test trials: {where})"
+        )
+    return ", ".join(parts)
+
+
+def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
+    """Per setting of a certified frontier, in the settings' order: what was certified
+    (analysis.certified.settings_frame)."""
+    cap = int(c.spec["design"]["cap"])
+    return [
+        CertifiedSetting(c.setting(ix), ok, "" if len(ok) else none_certified_text(g, cap), v)
+        for ix, g, ok, v in settings_frame(c.spec, c.held_out)
+    ]

@@ -1,5 +1,5 @@
-"""What the README's answer (answer.py) and REPORT.md's narrative (narrative.py) both say: the
-studies a finding speaks about and one wording per finding, every figure computed."""
+"""The pieces of the findings (answer.py, narrative.py): the studies a finding speaks about,
+its counts and its recurring phrases, every figure computed."""
 
 from __future__ import annotations
 
@@ -9,17 +9,13 @@ import pandas as pd
 
 from smfbench.analysis import filters, roles
 from smfbench.analysis.causes import failures
-from smfbench.analysis.certified import settings_frame
-from smfbench.analysis.certify import EXCEEDS
 from smfbench.analysis.payoff import payoff_tests, significant
-from smfbench.analysis.rates import Paired, paired
 from smfbench.analysis.safety import safety_totals
 from smfbench.analysis.summaries import controller_rate
 from smfbench.config.presets import PAPER
 from smfbench.report.safety_sections import safety_rows
 from smfbench.report.sections import FILTERS
 from smfbench.store.loading import (
-    CertifiedData,
     FilterStudy,
     Loaded,
     MapData,
@@ -71,23 +67,9 @@ def rate_ci(study: NavStudy, name: str) -> str:
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
 
 
-def paired_on(study: NavStudy, a: str, b: str, flag: str = "success") -> Paired:
-    """The exact McNemar test of a and b on `flag` (analysis.rates.paired)."""
-    return paired(study.trials, a, b, flag)
-
-
-def _sweep_points(loaded: Loaded) -> list[NavStudy]:
-    return [p.study for sw in loaded.sweeps for p in sw.points]
-
-
 def paper_scenes(loaded: Loaded) -> list[NavStudy]:
     """Navigation studies that run exactly the paper's three controllers (config.presets.PAPER)."""
     return [s for s in loaded.navigation if set(s.controllers) == set(PAPER)]
-
-
-def smf_type(study: NavStudy) -> list[str]:
-    """analysis.roles.smf_type of a study's resolved controllers."""
-    return roles.smf_type(study.meta.get("controllers") or [])
 
 
 def zonotope_of(study: NavStudy) -> str | None:
@@ -95,18 +77,18 @@ def zonotope_of(study: NavStudy) -> str | None:
     return roles.zonotope_added(study.controllers, study.meta.get("controllers") or [], study.facts)
 
 
-def meas_type(study: NavStudy) -> str:
-    return str(study.noise.get("type"))
+def _with_points(loaded: Loaded) -> list[NavStudy]:
+    return loaded.navigation + [p.study for sw in loaded.sweeps for p in sw.points]
 
 
 def family_studies(loaded: Loaded) -> list[NavStudy]:
     """Navigation studies (and sweep points) under the bounded non-white families."""
-    return [s for s in loaded.navigation + _sweep_points(loaded) if meas_type(s) in FAMILIES]
+    return [s for s in _with_points(loaded) if str(s.noise.get("type")) in FAMILIES]
 
 
 def zono_studies(loaded: Loaded) -> list[NavStudy]:
     """Studies (and sweep points) comparing SMF-MPC on both sets with UKF-MPC and R-MPC."""
-    return [s for s in loaded.navigation + _sweep_points(loaded) if zonotope_of(s) is not None]
+    return [s for s in _with_points(loaded) if zonotope_of(s) is not None]
 
 
 def filter_rows(
@@ -118,16 +100,6 @@ def filter_rows(
     if noises is None:
         noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
     return filters.filter_rows(df, chosen, noises)
-
-
-def set_filters(study: FilterStudy) -> tuple[str, str, str] | None:
-    """analysis.roles.set_filters of a filter study."""
-    return roles.set_filters(study.facts)
-
-
-def outlier_twins(study: FilterStudy) -> list[tuple[str, str]]:
-    """analysis.roles.outlier_twins of a filter study."""
-    return roles.outlier_twins(study.meta.get("filters") or [])
 
 
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
@@ -197,64 +169,23 @@ class Payoff(NamedTuple):
 def payoff(loaded: Loaded) -> Payoff | None:
     """Every stored setting's paired tests of an SMF-type controller against UKF-MPC, on
     collisions and on arrivals (exact McNemar), Holm-adjusted over all of them."""
-    settings = list(loaded.navigation)
-    for sw in loaded.sweeps:
-        settings += [p.study for p in sw.points]
+    settings = _with_points(loaded)
     for m in loaded.map_data():
         if m.kind != "filter" and not m.is_frontier:  # a frontier's cells are tunings
             settings += [c.study for c in m.cells]
     studies = {label(s): s for s in settings}
     tests = payoff_tests(
-        [(k, s.trials, [c for c in smf_type(s) if c in s.controllers]) for k, s in studies.items()],
+        [
+            (
+                k,
+                s.trials,
+                [c for c in roles.smf_type(s.meta.get("controllers") or []) if c in s.controllers],
+            )
+            for k, s in studies.items()
+        ],
         PAPER.ukf,
     )
     if tests.empty:
         return None
     losses = len(significant(tests, better=False))
     return Payoff(tests, significant(tests, better=True), losses, studies)
-
-
-class CertifiedSetting(NamedTuple):
-    """One setting of a certified frontier: its certified choices (choices_frame rows, in the
-    config's order), why none is certified (`none_certified_text`; "" when one is), and the
-    held-out verdict (a verdict_frame row; None with fewer than two certified)."""
-
-    setting: str
-    certified: pd.DataFrame
-    why_none: str
-    verdict: tuple | None
-
-
-def _span(lo: int, hi: int) -> str:
-    return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
-
-
-def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
-    """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
-    the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
-    of 600)` (a count left out when 0)."""
-    reason = choices["reason"]
-    n_exceed = int((reason == EXCEEDS).sum())
-    parts = (
-        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
-    )
-    out = choices[reason != EXCEEDS]
-    if len(out):
-        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
-        events = "collision" if k.max() == 1 else "collisions"
-        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
-        parts.append(
-            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
-            f"{_span(n.min(), n.max())} test trials: {where})"
-        )
-    return ", ".join(parts)
-
-
-def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
-    """Per setting of a certified frontier, in the settings' order: what was certified
-    (analysis.certified.settings_frame)."""
-    cap = int(c.spec["design"]["cap"])
-    return [
-        CertifiedSetting(c.setting(ix), ok, "" if len(ok) else none_certified_text(g, cap), v)
-        for ix, g, ok, v in settings_frame(c.spec, c.held_out)
-    ]

@@ -1,23 +1,13 @@
-"""Frontiers (DESIGN.md 11): collision rate against arrival rate as each controller's margin
-scale varies, and each controller's arrivals at a collision budget chosen fairly.
-
-Trials split by index: even indices are *tuning* trials, odd ones *held out*. For a budget c a
-controller's scale is chosen on the tuning trials (the highest arrival rate among the scales
-whose collision rate is at most c; ties to the lower collision rate, then the larger scale) and
-both of its rates are reported on the held-out trials, so that picking the best of several
-tunings does not flatter anyone. A controller with no scale whose observed tuning rate is at most
-the budget gets none. An observed rate is not a certificate: every collision count is printed with
-its exact one-sided 95% upper bound (`0/50, <= 5.8%`), and a chosen scale is said to be within the
-budget only when its held-out bound is (else "not resolved", with the trials a bound at the budget
-would need; analysis/certify.py, docs/statistics.md). Per setting and budget the controller with
-the highest held-out arrival rate (ties: fewer held-out collisions, then the config's order) is
-compared with the runner-up on the same held-out trials (exact McNemar, each at its chosen scale;
-Holm over the settings): the verdict names it only when that holds.
-"""
+"""A frontier's tables (DESIGN.md 11): every controller's collisions and arrivals per margin
+scale, the scale each chooses at a collision budget on the tuning trials with its held-out rates
+and whether their exact bound resolves the budget, and the held-out verdict (analysis/frontier.py
+computes them; docs/statistics.md)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import pandas as pd
 
@@ -102,33 +92,6 @@ def guarantee_note(m: MapData, why: bool = True) -> str:
     return note + ")"
 
 
-def _budget_rows(chosen: pd.DataFrame, unguarded: list[str]) -> list[list[str]]:
-    """Rows of a budget table: the chosen scale, its tuning rates and its held-out rates, every
-    collision count with its exact upper bound, and whether the held-out bound resolves the
-    budget."""
-    rows = []
-    for r in chosen.itertuples():
-        if r.scale is None or (isinstance(r.scale, float) and math.isnan(r.scale)):
-            rows.append(
-                [f"{100 * r.budget:g}%", r.setting, r.controller, "none", "-", "-", "-", "-"]
-            )
-            continue
-        rows.append(
-            [
-                f"{100 * r.budget:g}%",
-                r.setting,
-                r.controller,
-                scale_label(r.scale, r.controller, unguarded),
-                f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
-                f"{100 * r.tuning_arrival_rate:.0f}%",
-                rate_text(int(r.collisions), int(r.n_held_out)),
-                success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
-                resolution_text(r.certified, r.budget, int(r.collisions), r.trials_needed),
-            ]
-        )
-    return rows
-
-
 def resolution_text(certified: bool, budget: float, collisions: int, needed: float) -> str:
     """`within 1% (certified)` or `not resolved (299 trials with 0 collisions needed)`."""
     if certified:
@@ -140,24 +103,62 @@ def resolution_text(certified: bool, budget: float, collisions: int, needed: flo
 
 def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
     """A budget table (`at_budget` or `with_guarantee` rows): per budget, setting and controller
-    the chosen scale, its tuning rates and its held-out rates."""
-    return Section(
+    the chosen scale, its tuning rates and its held-out rates, every collision count with its
+    exact upper bound, and whether the held-out bound resolves the budget."""
+    unguarded = unguarded_below_1(m)
+
+    def chosen_only(cell: Callable[[Any], str]) -> Callable[[Any], str]:
+        return lambda r: "-" if _no_scale(r.scale) else cell(r)
+
+    return table(
         name,
         f"Frontier {m.label}: {what}",
-        [
-            "budget",
-            m.x_key.split(".")[-1],
-            "controller",
-            "scale",
-            "tuning collisions / arrival",
-            "held-out collisions",
-            "held-out arrival",
-            "budget",
-        ],
-        _budget_rows(chosen, unguarded_below_1(m)),
         chosen.drop(columns=["ix"]),
+        [
+            ("budget", lambda r: f"{100 * r.budget:g}%"),
+            (m.x_key.split(".")[-1], "setting"),
+            ("controller", "controller"),
+            (
+                "scale",
+                lambda r: (
+                    "none" if _no_scale(r.scale) else scale_label(r.scale, r.controller, unguarded)
+                ),
+            ),
+            (
+                "tuning collisions / arrival",
+                chosen_only(
+                    lambda r: (
+                        f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
+                        f"{100 * r.tuning_arrival_rate:.0f}%"
+                    )
+                ),
+            ),
+            (
+                "held-out collisions",
+                chosen_only(lambda r: rate_text(int(r.collisions), int(r.n_held_out))),
+            ),
+            (
+                "held-out arrival",
+                chosen_only(
+                    lambda r: success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi)
+                ),
+            ),
+            (
+                "budget",
+                chosen_only(
+                    lambda r: resolution_text(
+                        r.certified, r.budget, int(r.collisions), r.trials_needed
+                    )
+                ),
+            ),
+        ],
         left=3,
     )
+
+
+def _no_scale(scale) -> bool:
+    """Whether a budget row chose no scale (no scale observed at most the budget)."""
+    return scale is None or (isinstance(scale, float) and math.isnan(scale))
 
 
 def frontier_sections(m: MapData) -> list[Section]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
+from smfbench.analysis import roles
 from smfbench.analysis.causes import by_count
 from smfbench.analysis.rates import ALPHA, all_pairs
 from smfbench.config.presets import PAPER
@@ -31,10 +32,8 @@ from smfbench.report.findings import (
     filter_rows,
     label,
     outcomes,
-    outlier_twins,
     paper_scenes,
     pct,
-    set_filters,
     success_rate,
     zono_studies,
 )
@@ -163,7 +162,7 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     navigation: answer.zonotope_answer)."""
     parts = []
     for study in loaded.filters:
-        three = set_filters(study)
+        three = roles.set_filters(study.facts)
         rows = [
             f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
             f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
@@ -185,7 +184,7 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     parts = []
     for study in loaded.filters:
         noises = sorted(set(study.summary["noise"]))
-        for a, b in outlier_twins(study):
+        for a, b in roles.outlier_twins(study.meta.get("filters") or []):
             for noise, ra, rb in filter_rows(study, (a, b), noises):
                 parts.append(
                     f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
