@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import pandas as pd
+
 from smfbench.analysis.certify import pct as pct_of
 from smfbench.analysis.certify import rate_text
 from smfbench.analysis.filters import centre_wins
@@ -49,7 +51,7 @@ from smfbench.report.frontier import (
 )
 from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair
-from smfbench.report.sections import PAPER_R_UKF, fmt_p
+from smfbench.report.sections import PAPER_R_UKF, Section, fmt_p
 from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
 from smfbench.store.pairing import process_model
 from smfbench.store.stats import pearson_or_none
@@ -62,10 +64,9 @@ def _joined(items: list[str], sep: str = "\n") -> str | None:
     return sep.join(items) or None
 
 
-def _md_table(header: list[str], align: str, rows: list[list[str]]) -> str:
+def _md_table(header: list[str], rows: list[list[str]], left: int) -> str:
     """A markdown table after its bullet (a blank line between)."""
-    lines = ["| " + " | ".join(header) + " |", align]
-    return "\n\n" + "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
+    return "\n\n" + "\n".join(Section("", "", header, rows, pd.DataFrame(), left).markdown()) + "\n"
 
 
 def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
@@ -310,7 +311,7 @@ def _frontier(m: MapData, b: float, links: Links) -> str | None:
         "best set-based minus best covariance-based",
         "best set-based keeping its guarantee",
     ]
-    return text + _md_table(header, "|:---|:---|:---|:---|---:|---:|:---|---:|:---|", rows)
+    return text + _md_table(header, rows, left=4)
 
 
 def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
@@ -376,7 +377,7 @@ def _certified(c: CertifiedData, links: Links) -> str:
         "Holm p",
         "verdict",
     ]
-    return text + _md_table(header, "|:---|:---|:---|:---|:---|---:|---:|:---|", rows)
+    return text + _md_table(header, rows, left=5)
 
 
 def certified_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:

@@ -49,10 +49,6 @@ def _rich_table(sec: Section) -> Table:
     return table
 
 
-def _md_cell(v: str) -> str:
-    return v.replace("|", "\\|").replace("\n", " ")
-
-
 def to_markdown(
     header: str, groups: list[tuple[str, list[Section]]], notes: list[str] | None = None
 ) -> str:
@@ -63,17 +59,7 @@ def to_markdown(
     for heading, sections in groups:
         out += [f"## {heading}", ""]
         for sec in sections:
-            out += [f"### {sec.title}", ""]
-            out.append("| " + " | ".join(_md_cell(c) for c in sec.columns) + " |")
-            out.append(
-                "|"
-                + "|".join(":---" if sec.is_left(i) else "---:" for i in range(len(sec.columns)))
-                + "|"
-            )
-            out += ["| " + " | ".join(_md_cell(v) for v in row) + " |" for row in sec.rows]
-            if not sec.rows:
-                out.append("| " + " | ".join("-" for _ in sec.columns) + " |")
-            out.append("")
+            out += [f"### {sec.title}", "", *sec.markdown(), ""]
     return "\n".join(out)
 
 

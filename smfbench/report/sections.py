@@ -83,7 +83,7 @@ _IMPROVEMENT_COLUMNS = [f"improvement_{c}_pct" for c in IMPROVEMENT_METRICS]
 _CI = {"mean": "", "ci_lo": "_lo", "ci_hi": "_hi"}  # a filter study's mean and t-interval
 ERROR_MARK = "ERR"  # marks a cell whose study has errored trials
 # text columns after the leading label columns
-TEXT_COLUMNS = frozenset({"verdict", "set's guarantee"})
+TEXT_COLUMNS = frozenset({"verdict", "set's guarantee", "best set-based keeping its guarantee"})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -140,6 +140,21 @@ class Section:
     def is_left(self, i: int) -> bool:
         """Whether column i holds text (left-aligned) rather than numbers."""
         return i < self.left or self.columns[i] in TEXT_COLUMNS
+
+    def markdown(self) -> list[str]:
+        """The table as GitHub markdown lines (a row of dashes when it has no rows)."""
+        rows = self.rows or [["-" for _ in self.columns]]
+        return [
+            _md_row(self.columns),
+            "|"
+            + "|".join(":---" if self.is_left(i) else "---:" for i in range(len(self.columns)))
+            + "|",
+            *(_md_row(r) for r in rows),
+        ]
+
+
+def _md_row(cells: list[str]) -> str:
+    return "| " + " | ".join(v.replace("|", "\\|").replace("\n", " ") for v in cells) + " |"
 
 
 Cell = str | Callable[[Any], str]  # a column's name (its value as text), or row -> text
