@@ -96,54 +96,62 @@ def certified_sections(c: CertifiedData) -> list[Section]:
         )
     ]
     choices = choices_frame(c.spec, points, c.held_out)
-    rows = []
-    for r in choices.itertuples():
+
+    def chosen(cell):
+        """A cell of a certified choice; "-" where none is certified."""
+        return lambda r: cell(r) if r.reason == CERTIFIED else "-"
+
+    def budget_cell(r) -> str:
+        if r.reason in (OPEN, FUTILE):
+            k, n = int(r.reason_collisions), int(r.reason_trials)
+            return not_resolved_text(k, n, budget, alpha, int(d["cap"]))
         if r.reason != CERTIFIED:
-            why = (
-                not_resolved_text(
-                    int(r.reason_collisions), int(r.reason_trials), budget, alpha, int(d["cap"])
-                )
-                if r.reason in (OPEN, FUTILE)
-                else f"scale {r.reason_scale:g} {DECISION_TEXT[r.reason]} "
+            return (
+                f"scale {r.reason_scale:g} {DECISION_TEXT[r.reason]} "
                 f"({int(r.reason_collisions)}/{int(r.reason_trials)})"
             )
-            rows.append([r.setting, r.controller, "none", "-", "-", "-", why])
-            continue
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                f"{r.scale:g}",
-                f"{int(r.test_collisions)}/{int(r.test_trials)}, <= {pct(r.anytime_upper)}",
-                rate_text(int(r.held_out_collisions), int(r.held_out_n), alpha),
-                success_cell(
-                    int(r.held_out_arrivals), int(r.held_out_n), r.arrival_lo, r.arrival_hi
-                ),
-                f"within {pct(budget)} (certified)"
-                if r.held_out_upper <= budget
-                else f"certified on the test trials; the held-out bound does not confirm "
-                f"{pct(budget)}",
-            ]
-        )
+        if r.held_out_upper <= budget:
+            return f"within {pct(budget)} (certified)"
+        return f"certified on the test trials; the held-out bound does not confirm {pct(budget)}"
+
     sections.append(
-        Section(
+        table(
             "certified_choice",
             f"Certified frontier {c.label}: arrivals at a {pct(budget)} collision budget "
             f"(Learn-then-Test: the certified scales are the prefix of the order up to the "
             f"first not certified; among them the most test arrivals; its rates on "
             f"{d['confirm_trials']} fresh held-out trials, collisions with the exact one-sided "
             f"upper bound, arrivals with Wilson 95%)",
-            [
-                key,
-                "controller",
-                "scale",
-                "test collisions",
-                "held-out collisions",
-                "held-out arrival",
-                "budget",
-            ],
-            rows,
             choices,
+            [
+                (key, "setting"),
+                ("controller", "controller"),
+                ("scale", lambda r: f"{r.scale:g}" if r.reason == CERTIFIED else "none"),
+                (
+                    "test collisions",
+                    chosen(
+                        lambda r: (
+                            f"{int(r.test_collisions)}/{int(r.test_trials)}, "
+                            f"<= {pct(r.anytime_upper)}"
+                        )
+                    ),
+                ),
+                (
+                    "held-out collisions",
+                    chosen(
+                        lambda r: rate_text(int(r.held_out_collisions), int(r.held_out_n), alpha)
+                    ),
+                ),
+                (
+                    "held-out arrival",
+                    chosen(
+                        lambda r: success_cell(
+                            int(r.held_out_arrivals), int(r.held_out_n), r.arrival_lo, r.arrival_hi
+                        )
+                    ),
+                ),
+                ("budget", budget_cell),
+            ],
             left=2,
         )
     )
