@@ -164,7 +164,6 @@ def _no_scale(scale) -> bool:
 def frontier_sections(m: MapData) -> list[Section]:
     """The frontier tables: every point, the arrivals at each budget, the verdicts."""
     points = frontier_points(m)
-    chosen = at_budget(m, points)
     unguarded = unguarded_below_1(m)
     allp = points[points["part"] == "all"]
     sections = [
@@ -186,33 +185,35 @@ def frontier_sections(m: MapData) -> list[Section]:
             left=2,
         )
     ]
-    sections.append(
-        _budget_section(
-            m,
-            "frontier_budget",
-            f"arrivals at a collision budget (scale chosen on the even-indexed tuning trials: "
-            f"most arrivals among the scales whose observed collision rate is at most the "
-            f"budget; rates of that scale on the odd-indexed held-out trials, collisions with the "
-            f"exact one-sided 95% upper bound, arrivals Wilson 95%; within the budget only where "
-            f"that bound is, else not resolved; none: no scale observed at most the budget"
-            f"{guarantee_note(m, why=False)})",
-            chosen,
-        )
+    return sections + _choice_sections(
+        m,
+        points,
+        "frontier",
+        f"arrivals at a collision budget (scale chosen on the even-indexed tuning trials: "
+        f"most arrivals among the scales whose observed collision rate is at most the "
+        f"budget; rates of that scale on the odd-indexed held-out trials, collisions with the "
+        f"exact one-sided 95% upper bound, arrivals Wilson 95%; within the budget only where "
+        f"that bound is, else not resolved; none: no scale observed at most the budget"
+        f"{guarantee_note(m, why=False)})",
+        "(chosen as above among the scales of at least 1; behind the safety filter, among all "
+        "scales)"
+        if unguarded
+        else None,
     )
+
+
+def _choice_sections(
+    m: MapData, points: pd.DataFrame, prefix: str, what: str, kept_what: str | None
+) -> list[Section]:
+    """The arrivals at each budget (`what`: their title), the set-based controllers keeping the
+    set's guarantee (`kept_what`: how they are chosen; None: no such table) and the verdicts."""
+    chosen = at_budget(m, points)
     kept = with_guarantee(m, points)
-    if not kept.empty and unguarded_below_1(m):
-        sections.append(
-            _budget_section(
-                m,
-                "frontier_guarantee",
-                "the set-based controllers at a collision budget keeping the set's guarantee "
-                "(chosen as above among the scales of at least 1; behind the safety filter, "
-                "among all scales)",
-                kept,
-            )
-        )
-    sections.append(_verdict_section(m, chosen, "frontier_verdict"))
-    return sections
+    out = [_budget_section(m, f"{prefix}_budget", what, chosen)]
+    if not kept.empty and kept_what is not None:
+        what = "the set-based controllers at a collision budget keeping the set's guarantee "
+        out.append(_budget_section(m, f"{prefix}_guarantee", what + kept_what, kept))
+    return [*out, _verdict_section(m, chosen, f"{prefix}_verdict")]
 
 
 def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
@@ -305,30 +306,14 @@ def joint_sections(a: MapData, b: MapData) -> list[Section]:
     set-based controllers keeping the set's guarantee, and the verdicts, every controller of
     both ranked together."""
     m = joined(a, b)
-    points = frontier_points(m)
-    chosen = at_budget(m, points)
-    sections = [
-        _budget_section(
-            m,
-            "frontier_joint_budget",
-            "arrivals at a collision budget, every controller of both frontiers (chosen as in "
-            f"each frontier's own table){guarantee_note(m, why=False)}",
-            chosen,
-        )
-    ]
-    kept = with_guarantee(m, points)
-    if not kept.empty:
-        sections.append(
-            _budget_section(
-                m,
-                "frontier_joint_guarantee",
-                "the set-based controllers at a collision budget keeping the set's guarantee "
-                "(among the scales of at least 1; behind the safety filter, among all scales)",
-                kept,
-            )
-        )
-    sections.append(_verdict_section(m, chosen, "frontier_joint_verdict"))
-    return sections
+    return _choice_sections(
+        m,
+        frontier_points(m),
+        "frontier_joint",
+        "arrivals at a collision budget, every controller of both frontiers (chosen as in "
+        f"each frontier's own table){guarantee_note(m, why=False)}",
+        "(among the scales of at least 1; behind the safety filter, among all scales)",
+    )
 
 
 def guarantee_leaders(m: MapData, budget: float, first: list[str], second: list[str]):
