@@ -7,12 +7,11 @@ are not stored). A new study family adds one entry to BULLETS.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable
 
 from smfbench.analysis import roles
 from smfbench.analysis.causes import by_count
-from smfbench.analysis.rates import ALPHA, all_pairs
+from smfbench.analysis.rates import ALPHA, all_pairs, rate_correlation
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
     Finding,
@@ -41,7 +40,7 @@ from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
 from smfbench.report.sections import all_controllers, fmt_p, success_rates
 from smfbench.store.loading import Loaded, NavStudy
-from smfbench.store.stats import pearson_or_none
+from smfbench.store.pairing import setting_key
 
 
 def _mean(study: NavStudy, name: str, column: str) -> float:
@@ -106,16 +105,13 @@ def sweep_bullet(loaded: Loaded) -> str | None:
         for c in ctrls:
             seq = [pct(*success_rates(s)[c][:2]) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
-        kl = [s.kl for s in studies]
-        corr = []
-        if all(k is not None and math.isfinite(k) for k in kl):  # adversarial: KL infinite
-            for c in ctrls:
-                rates = [success_rate(s, c) if c in s.controllers else math.nan for s in studies]
-                if any(r != r for r in rates):
-                    continue
-                r = pearson_or_none(kl, rates)
-                if r is not None:
-                    corr.append(f"{c} {r:+.2f}")
+        corr = []  # the sweep's KL correlation table's r (adversarial: KL infinite, none)
+        for c in (c for c in ctrls if all(c in s.controllers for s in studies)):
+            r, _ = rate_correlation(
+                (setting_key(s.meta, s.label, s.kl), s.kl, *success_rates(s)[c][:2])
+                for s in studies
+            )
+            corr += [f"{c} {r:+.2f}"] if r is not None else []
         points = ", ".join(p.name for p in sw.points)
         text = f"- *Sweep `{sw.label}`* ({points}): {'; '.join(per)}."
         if corr:
