@@ -498,10 +498,9 @@ def falsify_cmd(
     except StudyInterrupted as exc:
         err_console.print(str(exc), highlight=False, soft_wrap=True)
         raise typer.Exit(interrupt_exit()) from None
-    from smfbench.report.falsify_sections import falsify_tables
+    from smfbench.report.render import report
 
-    for title, frame in falsify_tables(out_dir):
-        out_console.print(_frame_table(frame, title))
+    report([out_dir], "table", out_console)
     err_console.print(f"wrote {out_dir}/falsify.parquet, evaluations.parquet, cross.parquet")
 
 

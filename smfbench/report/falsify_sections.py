@@ -7,8 +7,6 @@ proof and says so.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pandas as pd
 
 from smfbench.analysis.falsify import (
@@ -20,7 +18,7 @@ from smfbench.analysis.falsify import (
     worst_case,
 )
 from smfbench.report.sections import Section, fmt_p, table
-from smfbench.store.loading import FalsifyData, Loaded, load_falsify
+from smfbench.store.loading import FalsifyData, Loaded
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
@@ -189,15 +187,6 @@ def falsify_sections(fd: FalsifyData, loaded: Loaded | None = None) -> list[Sect
     for s in (monte_carlo_section(fd, loaded), baseline_section(fd), cross_section(fd)):
         if s is not None:
             out.append(s)
-    return out
-
-
-def falsify_tables(folder: Path) -> list[tuple[str, pd.DataFrame]]:
-    """(title, display frame) of each table, for the command line."""
-    fd = load_falsify(folder)
-    out = []
-    for s in falsify_sections(fd):
-        out.append((s.name, pd.DataFrame(s.rows, columns=s.columns)))
     return out
 
 
