@@ -24,6 +24,17 @@ from smfbench.report.sections import (
 from smfbench.store.loading import Loaded
 from smfbench.store.pairing import same_trials
 
+# a navigation study's tables, in the report's order
+NAVIGATION = (
+    success_section,
+    outcome_section,
+    paired_section,
+    rmse_section,
+    kl_section,
+    kl_correlation_section,
+    path_section,
+)
+
 
 def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str, list[Section]]]:
     """The report's sections, grouped under headings (`pair`: the two controllers maps compare)."""
@@ -32,21 +43,8 @@ def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str
         groups.append(("Provenance", [studies_section(loaded)]))
     nav = loaded.navigation
     if nav:
-        groups.append(
-            (
-                "Navigation studies",
-                [
-                    success_section(nav),
-                    outcome_section(nav),
-                    paired_section(nav),
-                    rmse_section(nav),
-                    kl_section(nav),
-                    kl_correlation_section(nav),
-                    path_section(nav),
-                    *_present(margin_scale_section(nav, "margin_scale", "Navigation studies")),
-                ],
-            )
-        )
+        scales = margin_scale_section(nav, "margin_scale", "Navigation studies")
+        groups.append(("Navigation studies", [t(nav) for t in NAVIGATION] + _present(scales)))
     if loaded.filters:
         groups.append(("Filter study", filter_sections(loaded.filters)))
     for sw in loaded.sweeps:

@@ -14,7 +14,7 @@ from smfbench.analysis.safety import safety_totals
 from smfbench.analysis.summaries import controller_rate
 from smfbench.config.presets import PAPER
 from smfbench.report.safety_sections import safety_rows
-from smfbench.report.sections import FILTERS
+from smfbench.report.sections import FILTERS, OUTCOME_WORDS
 from smfbench.store.loading import (
     FilterStudy,
     Loaded,
@@ -24,13 +24,6 @@ from smfbench.store.loading import (
 
 FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (issue 8)
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
-OUTCOME_WORDS = {  # outcome -> (one, many)
-    "reached": ("reached", "reached"),
-    "collision": ("collision", "collisions"),
-    "timeout": ("timeout", "timeouts"),
-    "out_of_bounds": ("out of bounds", "out of bounds"),
-    "error": ("error", "errors"),
-}
 
 
 def pct(k: int, n: int) -> str:

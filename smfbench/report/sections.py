@@ -44,12 +44,12 @@ FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 
-OUTCOMES = {
-    "reached": "reached",
-    "collision": "collision",
-    "timeout": "timeout",
-    "out_of_bounds": "out of bounds",
-    "error": "error",
+OUTCOME_WORDS = {  # outcome -> (one, many): the outcomes' table headers and their words
+    "reached": ("reached", "reached"),
+    "collision": ("collision", "collisions"),
+    "timeout": ("timeout", "timeouts"),
+    "out_of_bounds": ("out of bounds", "out of bounds"),
+    "error": ("error", "errors"),
 }
 PATH_METRICS = {  # column -> (header, scale, digits)
     "max_deviation_m": ("max dev. [m]", 1.0, 3),
@@ -279,9 +279,9 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        _per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOMES))),
+        _per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
         [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
-        + [(header, k) for k, header in OUTCOMES.items()],
+        + [(one, k) for k, (one, _) in OUTCOME_WORDS.items()],
         left=2,
     )
 
