@@ -57,6 +57,16 @@ from smfbench.store.pairing import process_model
 from smfbench.store.stats import pearson_or_none
 
 MAX_BULLETS = 10
+# the certified frontier's table after its setting column
+CERTIFIED_COLUMNS = (
+    "most held-out arrivals, certified (scale)",
+    "its test collisions (anytime bound)",
+    "its held-out collisions",
+    "runner-up",
+    "discordant",
+    "Holm p",
+    "verdict",
+)
 Finding = Callable[[Loaded, Links, bool], str | None]
 
 
@@ -64,9 +74,10 @@ def _joined(items: list[str], sep: str = "\n") -> str | None:
     return sep.join(items) or None
 
 
-def _md_table(header: list[str], rows: list[list[str]], left: int) -> str:
-    """A markdown table after its bullet (a blank line between)."""
-    return "\n\n" + "\n".join(Section("", "", header, rows, pd.DataFrame(), left).markdown()) + "\n"
+def _md_table(rows: list[dict[str, str]], left: int) -> str:
+    """A markdown table of rows {header: cell} after its bullet (a blank line between)."""
+    sec = Section("", "", list(rows[0]), [list(r.values()) for r in rows], pd.DataFrame(), left)
+    return "\n\n" + "\n".join(sec.markdown()) + "\n"
 
 
 def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
@@ -283,35 +294,26 @@ def _frontier(m: MapData, b: float, links: Links) -> str | None:
     text += links.to(f"Frontier {m.label}: arrivals at a collision budget")
     rows = []
     for v in verdicts:
-        best = v.best
-        verdict = best.controller if v.significant else ("tie" if v.tie else "none significantly")
-        diff = v.set_minus_covariance
+        best, diff = v.best, v.set_minus_covariance
         rows.append(
-            [
-                v.setting,
-                f"{best.controller} {100 * best.rate:.0f}% ({100 * best.lo:.0f}-"
-                f"{100 * best.hi:.0f}%) at scale {scale_shown(best)}",
-                collision_text(best),
-                choice_text(v.runner_up),
-                f"{v.best_only}:{v.runner_up_only}",
-                fmt_p(v.p_holm),
-                verdict,
-                "-" if diff != diff else f"{100 * diff:+.0f} pp",
-                choice_text(v.kept) if v.kept else "-",
-            ]
+            {
+                m.x_key.split(".")[-1]: v.setting,
+                "most held-out arrivals (scale)": f"{best.controller} {100 * best.rate:.0f}% "
+                f"({100 * best.lo:.0f}-{100 * best.hi:.0f}%) at scale {scale_shown(best)}",
+                "its held-out collisions": collision_text(best),
+                "runner-up (scale)": choice_text(v.runner_up),
+                "discordant": f"{v.best_only}:{v.runner_up_only}",
+                "Holm p": fmt_p(v.p_holm),
+                "verdict": best.controller
+                if v.significant
+                else ("tie" if v.tie else "none significantly"),
+                "best set-based minus best covariance-based": "-"
+                if diff != diff
+                else f"{100 * diff:+.0f} pp",
+                "best set-based keeping its guarantee": choice_text(v.kept) if v.kept else "-",
+            }
         )
-    header = [
-        m.x_key.split(".")[-1],
-        "most held-out arrivals (scale)",
-        "its held-out collisions",
-        "runner-up (scale)",
-        "discordant",
-        "Holm p",
-        "verdict",
-        "best set-based minus best covariance-based",
-        "best set-based keeping its guarantee",
-    ]
-    return text + _md_table(header, rows, left=4)
+    return text + _md_table(rows, left=4)
 
 
 def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
@@ -333,31 +335,28 @@ def _certified(c: CertifiedData, links: Links) -> str:
     settings = certified_settings(c)
     rows = []
     for st in settings:
+        row = {c.x_key.split(".")[-1]: st.setting} | dict.fromkeys(CERTIFIED_COLUMNS, "-")
         if st.certified.empty:
-            rows.append([st.setting, f"none certified: {st.why_none}", *["-"] * 6])
+            rows.append(row | {CERTIFIED_COLUMNS[0]: f"none certified: {st.why_none}"})
             continue
         b = st.certified.sort_values(
             ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
         ).iloc[0]
-        v = st.verdict
-        if v is not None:
-            second, disc, p = str(v.runner_up), f"{v.best_only}:{v.runner_up_only}", fmt_p(v.p_holm)
-            verdict = str(v.best) if v.significant else "none significantly"
-        else:
-            second, disc, p, verdict = "-", "-", "-", "the only one certified"
-        rows.append(
-            [
-                st.setting,
-                f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
-                f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}",
-                f"{int(b.test_collisions)}/{int(b.test_trials)}, <= {pct_of(b.anytime_upper)}",
-                rate_text(int(b.held_out_collisions), int(b.held_out_n)),
-                second,
-                disc,
-                p,
-                verdict,
-            ]
+        row[CERTIFIED_COLUMNS[0]] = (
+            f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
+            f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}"
         )
+        row["its test collisions (anytime bound)"] = (
+            f"{int(b.test_collisions)}/{int(b.test_trials)}, <= {pct_of(b.anytime_upper)}"
+        )
+        row["its held-out collisions"] = rate_text(int(b.held_out_collisions), int(b.held_out_n))
+        v = st.verdict
+        row["verdict"] = "the only one certified"
+        if v is not None:
+            row["runner-up"], row["Holm p"] = str(v.runner_up), fmt_p(v.p_holm)
+            row["discordant"] = f"{v.best_only}:{v.runner_up_only}"
+            row["verdict"] = str(v.best) if v.significant else "none significantly"
+        rows.append(row)
     resolved = sum(not st.certified.empty for st in settings)
     text = (
         f"- **Certified at a {pct_of(d['budget'])} collision budget** (`{c.path.name}`: each "
@@ -367,17 +366,7 @@ def _certified(c: CertifiedData, links: Links) -> str:
         f"Holm): {resolved} of the {len(settings)} settings have a certified controller. "
         + links.to(f"Certified frontier {c.label}: arrivals at a")
     )
-    header = [
-        c.x_key.split(".")[-1],
-        "most held-out arrivals, certified (scale)",
-        "its test collisions (anytime bound)",
-        "its held-out collisions",
-        "runner-up",
-        "discordant",
-        "Holm p",
-        "verdict",
-    ]
-    return text + _md_table(header, rows, left=5)
+    return text + _md_table(rows, left=5)
 
 
 def certified_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
