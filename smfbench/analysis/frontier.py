@@ -376,3 +376,15 @@ def budget_verdicts(
             )
         )
     return out
+
+
+def unresolved(best: list[Choice], budget: float) -> tuple[int, Choice | None, float, int | None]:
+    """Of the settings' best choices with a scale: how many the held-out trials leave
+    unresolved at `budget`, the one with the widest exact upper bound among them and that
+    bound, and the collision-free trials a bound at the budget needs (None at a zero budget)."""
+    left = [b for b in best if b.collisions is not None and not b.certified]
+    if not left:
+        return 0, None, math.nan, None
+    worst = max(left, key=lambda b: cp_upper(b.collisions, b.n))
+    need = trials_needed(0, budget) if budget > 0 else None
+    return len(left), worst, cp_upper(worst.collisions, worst.n), need

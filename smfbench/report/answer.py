@@ -18,7 +18,7 @@ import pandas as pd
 from smfbench.analysis.certify import pct as pct_of
 from smfbench.analysis.certify import rate_text
 from smfbench.analysis.filters import centre_wins
-from smfbench.analysis.rates import paired
+from smfbench.analysis.rates import paired, rate_correlation
 from smfbench.config.presets import PAPER
 from smfbench.report.certified import certified_settings
 from smfbench.report.falsify_sections import worst_case_finding
@@ -53,8 +53,7 @@ from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair
 from smfbench.report.sections import PAPER_R_UKF, Section, fmt_p
 from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
-from smfbench.store.pairing import process_model
-from smfbench.store.stats import pearson_or_none
+from smfbench.store.pairing import process_model, setting_key
 
 MAX_BULLETS = 10
 # the certified frontier's table after its setting column
@@ -100,10 +99,14 @@ def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | Non
         worst = min(PAPER, key=lambda c: (success_rate(mixed, c), c))
         said = "reproduced" if worst == ukf else f"not reproduced ({worst} degrades most)"
         text += f'Its "UKF-MPC degrades most" is {said}'
-        pts = [(s.kl, success_rate(s, ukf)) for s in scenes.values() if s.kl is not None]
-        if len(pts) >= 2:
-            corr = pearson_or_none([k for k, _ in pts], [v for _, v in pts])
-            rates = ", ".join(sorted({f"{v:.0%}" for _, v in pts}))
+        pts = [s for s in scenes.values() if s.kl is not None]
+        if len(pts) >= 2:  # the KL-correlation table's r over these scenes
+            corr, _ = rate_correlation(
+                (setting_key(s.meta, s.label, s.kl), s.kl, k, n)
+                for s in pts
+                for k, _, n in [counts(s, ukf)]
+            )
+            rates = ", ".join(sorted({f"{success_rate(s, ukf):.0%}" for s in pts}))
             text += (
                 f"; UKF-MPC's success falls with the noise's KL divergence (paper r = "
                 f"{PAPER_R_UKF}): "

@@ -12,7 +12,7 @@ from typing import Any
 import pandas as pd
 
 from smfbench.analysis import frontier as analysis
-from smfbench.analysis.certify import cp_upper, pct, rate_text, trials_needed
+from smfbench.analysis.certify import pct, rate_text
 from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.sections import (
@@ -286,15 +286,13 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     best = [v.best for v in verdicts if v.best.collisions is not None]
     if not best:
         return ""
-    ok = [b for b in best if b.certified]
-    if len(ok) == len(best):
+    n, worst, upper, need = analysis.unresolved(best, budget)
+    if worst is None:
         return f"Every best controller's held-out collisions are within {pct(budget)} (certified)."
-    worst = max((b for b in best if not b.certified), key=lambda b: cp_upper(b.collisions, b.n))
-    need = trials_needed(0, budget) if budget > 0 else None
     text = (
-        f"The {pct(budget)} budget is not resolved for {len(best) - len(ok)} of the "
-        f"{len(best)} best controllers: {worst.collisions} held-out collisions in {worst.n} "
-        f"trials bound a rate at {pct(cp_upper(worst.collisions, worst.n))} only"
+        f"The {pct(budget)} budget is not resolved for {n} of the {len(best)} best controllers: "
+        f"{worst.collisions} held-out collisions in {worst.n} trials bound a rate at "
+        f"{pct(upper)} only"
     )
     if need is not None:
         text += f" ({need:,} collision-free trials would bound it at {pct(budget)})"
