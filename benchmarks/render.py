@@ -109,7 +109,19 @@ def tube(d: dict) -> list[str]:
         "| controller | steps | whole step median / p95 [ms] | ratio |",
         "|---|---|---|---|",
     ]
-    return [*lines, *_step_rows(d["rows"], with_filter=False), ""]
+    lines += [*_step_rows(d["rows"], with_filter=False), ""]
+    if d.get("walls"):  # the same against the zonotopic SMF-MPC with the workspace constraint
+        lines += [
+            "The tube preset also constrains the workspace (four walls, 4 N more soft rows in "
+            "the QP). Against the zonotopic SMF-MPC with the same constraint, the tube's own "
+            "propagation and input box (same method, another run of the tube):",
+            "",
+            "| controller | steps | whole step median / p95 [ms] | ratio |",
+            "|---|---|---|---|",
+            *_step_rows(d["walls"], with_filter=False),
+            "",
+        ]
+    return lines
 
 
 def _no_reference() -> list[str]:
@@ -174,6 +186,25 @@ def episode(d: dict) -> list[str]:
         for r in d["rows"]:
             shares = " | ".join(f"{100 * r['linearisation_share'][k]:.1f}%" for k, _ in split)
             lines.append(f"| {r['controller']} | {shares} |")
+    floors = [r for r in d["rows"] if "floor_over_qp" in r]
+    if floors:
+        lines += [
+            "",
+            "The compiled floor: every compiled kernel the product calls from Python, timed in a "
+            "third run of the same episodes (the A* path's shared as above), and the QP's own "
+            "time: what a control step would cost with no Python at all, the compiled work as "
+            "it is.",
+            "",
+            "| controller | QP [us/step] | compiled kernels [us/step] | (QP + kernels) / QP | "
+            "all-in / QP |",
+            "|---|---|---|---|---|",
+        ]
+        for r in floors:
+            lines.append(
+                f"| {r['controller']} | {1e3 * r['qp_ms_per_step']:.1f} | "
+                f"{1e3 * r['kernels_ms_per_step']:.1f} | {r['floor_over_qp']:.2f} | "
+                f"{r['all_in_over_qp']:.2f} |"
+            )
     return [*lines, ""]
 
 
