@@ -17,19 +17,11 @@ import pandas as pd
 
 from smfbench.analysis.certify import cp_upper, trials_needed
 from smfbench.analysis.rates import ALPHA, paired, rate, with_holm
+from smfbench.analysis.verdict import VERDICT_COLUMNS
 from smfbench.store.stats import holm
 
-VERDICT_COLUMNS = (
-    "budget",
-    "setting",
-    "best",
-    "runner_up",
-    "best_only",
-    "runner_up_only",
-    "p_value",
-    "p_holm",
-    "verdict",
-)
+# a frontier's verdict per budget and setting (analysis.verdict's columns, then the verdict)
+FRONTIER_VERDICT_COLUMNS = ("budget", "setting", *VERDICT_COLUMNS, "verdict")
 
 
 def split_of(trials: pd.Series) -> np.ndarray:
@@ -258,7 +250,7 @@ def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
                     "verdict": best if q < ALPHA else "none significantly",
                 }
             )
-    return pd.DataFrame(rows, columns=list(VERDICT_COLUMNS))
+    return pd.DataFrame(rows, columns=list(FRONTIER_VERDICT_COLUMNS))
 
 
 def with_guarantee(
@@ -384,3 +376,15 @@ def budget_verdicts(
             )
         )
     return out
+
+
+def unresolved(best: list[Choice], budget: float) -> tuple[int, Choice | None, float, int | None]:
+    """Of the settings' best choices with a scale: how many the held-out trials leave
+    unresolved at `budget`, the one with the widest exact upper bound among them and that
+    bound, and the collision-free trials a bound at the budget needs (None at a zero budget)."""
+    left = [b for b in best if b.collisions is not None and not b.certified]
+    if not left:
+        return 0, None, math.nan, None
+    worst = max(left, key=lambda b: cp_upper(b.collisions, b.n))
+    need = trials_needed(0, budget) if budget > 0 else None
+    return len(left), worst, cp_upper(worst.collisions, worst.n), need

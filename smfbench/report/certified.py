@@ -11,10 +11,11 @@ its chosen point is certified (its anytime upper bound <= the budget).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import pandas as pd
 
-from smfbench.analysis.certified import choices_frame, points_frame, verdict_frame
+from smfbench.analysis.certified import choices_frame, points_frame, settings_frame, verdict_frame
 from smfbench.analysis.certify import (
     CERTIFIED,
     EXCEEDS,
@@ -95,54 +96,62 @@ def certified_sections(c: CertifiedData) -> list[Section]:
         )
     ]
     choices = choices_frame(c.spec, points, c.held_out)
-    rows = []
-    for r in choices.itertuples():
+
+    def chosen(cell):
+        """A cell of a certified choice; "-" where none is certified."""
+        return lambda r: cell(r) if r.reason == CERTIFIED else "-"
+
+    def budget_cell(r) -> str:
+        if r.reason in (OPEN, FUTILE):
+            k, n = int(r.reason_collisions), int(r.reason_trials)
+            return not_resolved_text(k, n, budget, alpha, int(d["cap"]))
         if r.reason != CERTIFIED:
-            why = (
-                not_resolved_text(
-                    int(r.reason_collisions), int(r.reason_trials), budget, alpha, int(d["cap"])
-                )
-                if r.reason in (OPEN, FUTILE)
-                else f"scale {r.reason_scale:g} {DECISION_TEXT[r.reason]} "
+            return (
+                f"scale {r.reason_scale:g} {DECISION_TEXT[r.reason]} "
                 f"({int(r.reason_collisions)}/{int(r.reason_trials)})"
             )
-            rows.append([r.setting, r.controller, "none", "-", "-", "-", why])
-            continue
-        rows.append(
-            [
-                r.setting,
-                r.controller,
-                f"{r.scale:g}",
-                f"{int(r.test_collisions)}/{int(r.test_trials)}, <= {pct(r.anytime_upper)}",
-                rate_text(int(r.held_out_collisions), int(r.held_out_n), alpha),
-                success_cell(
-                    int(r.held_out_arrivals), int(r.held_out_n), r.arrival_lo, r.arrival_hi
-                ),
-                f"within {pct(budget)} (certified)"
-                if r.held_out_upper <= budget
-                else f"certified on the test trials; the held-out bound does not confirm "
-                f"{pct(budget)}",
-            ]
-        )
+        if r.held_out_upper <= budget:
+            return f"within {pct(budget)} (certified)"
+        return f"certified on the test trials; the held-out bound does not confirm {pct(budget)}"
+
     sections.append(
-        Section(
+        table(
             "certified_choice",
             f"Certified frontier {c.label}: arrivals at a {pct(budget)} collision budget "
             f"(Learn-then-Test: the certified scales are the prefix of the order up to the "
             f"first not certified; among them the most test arrivals; its rates on "
             f"{d['confirm_trials']} fresh held-out trials, collisions with the exact one-sided "
             f"upper bound, arrivals with Wilson 95%)",
-            [
-                key,
-                "controller",
-                "scale",
-                "test collisions",
-                "held-out collisions",
-                "held-out arrival",
-                "budget",
-            ],
-            rows,
             choices,
+            [
+                (key, "setting"),
+                ("controller", "controller"),
+                ("scale", lambda r: f"{r.scale:g}" if r.reason == CERTIFIED else "none"),
+                (
+                    "test collisions",
+                    chosen(
+                        lambda r: (
+                            f"{int(r.test_collisions)}/{int(r.test_trials)}, "
+                            f"<= {pct(r.anytime_upper)}"
+                        )
+                    ),
+                ),
+                (
+                    "held-out collisions",
+                    chosen(
+                        lambda r: rate_text(int(r.held_out_collisions), int(r.held_out_n), alpha)
+                    ),
+                ),
+                (
+                    "held-out arrival",
+                    chosen(
+                        lambda r: success_cell(
+                            int(r.held_out_arrivals), int(r.held_out_n), r.arrival_lo, r.arrival_hi
+                        )
+                    ),
+                ),
+                ("budget", budget_cell),
+            ],
             left=2,
         )
     )
@@ -194,3 +203,49 @@ def trials_section(c: CertifiedData) -> Section:
         rows,
         data,
     )
+
+
+class CertifiedSetting(NamedTuple):
+    """One setting of a certified frontier: its certified choices (choices_frame rows, in the
+    config's order), why none is certified (`none_certified_text`; "" when one is), and the
+    held-out verdict (a verdict_frame row; None with fewer than two certified)."""
+
+    setting: str
+    certified: pd.DataFrame
+    why_none: str
+    verdict: tuple | None
+
+
+def _span(lo: int, hi: int) -> str:
+    return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
+
+
+def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
+    """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
+    the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
+    of 600)` (a count left out when 0)."""
+    reason = choices["reason"]
+    n_exceed = int((reason == EXCEEDS).sum())
+    parts = (
+        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
+    )
+    out = choices[reason != EXCEEDS]
+    if len(out):
+        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+        events = "collision" if k.max() == 1 else "collisions"
+        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
+        parts.append(
+            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
+            f"{_span(n.min(), n.max())} test trials: {where})"
+        )
+    return ", ".join(parts)
+
+
+def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
+    """Per setting of a certified frontier, in the settings' order: what was certified
+    (analysis.certified.settings_frame)."""
+    cap = int(c.spec["design"]["cap"])
+    return [
+        CertifiedSetting(c.setting(ix), ok, "" if len(ok) else none_certified_text(g, cap), v)
+        for ix, g, ok, v in settings_frame(c.spec, c.held_out)
+    ]

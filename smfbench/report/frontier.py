@@ -1,29 +1,19 @@
-"""Frontiers (DESIGN.md 11): collision rate against arrival rate as each controller's margin
-scale varies, and each controller's arrivals at a collision budget chosen fairly.
-
-Trials split by index: even indices are *tuning* trials, odd ones *held out*. For a budget c a
-controller's scale is chosen on the tuning trials (the highest arrival rate among the scales
-whose collision rate is at most c; ties to the lower collision rate, then the larger scale) and
-both of its rates are reported on the held-out trials, so that picking the best of several
-tunings does not flatter anyone. A controller with no scale whose observed tuning rate is at most
-the budget gets none. An observed rate is not a certificate: every collision count is printed with
-its exact one-sided 95% upper bound (`0/50, <= 5.8%`), and a chosen scale is said to be within the
-budget only when its held-out bound is (else "not resolved", with the trials a bound at the budget
-would need; analysis/certify.py, docs/statistics.md). Per setting and budget the controller with
-the highest held-out arrival rate (ties: fewer held-out collisions, then the config's order) is
-compared with the runner-up on the same held-out trials (exact McNemar, each at its chosen scale;
-Holm over the settings): the verdict names it only when that holds.
-"""
+"""A frontier's tables (DESIGN.md 11): every controller's collisions and arrivals per margin
+scale, the scale each chooses at a collision budget on the tuning trials with its held-out rates
+and whether their exact bound resolves the budget, and the held-out verdict (analysis/frontier.py
+computes them; docs/statistics.md)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import pandas as pd
 
 from smfbench.analysis import frontier as analysis
-from smfbench.analysis.certify import cp_upper, pct, rate_text, trials_needed
-from smfbench.analysis.frontier import VERDICT_COLUMNS, BudgetVerdict, Choice
+from smfbench.analysis.certify import pct, rate_text
+from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.sections import (
     BEST_CELLS,
@@ -102,33 +92,6 @@ def guarantee_note(m: MapData, why: bool = True) -> str:
     return note + ")"
 
 
-def _budget_rows(chosen: pd.DataFrame, unguarded: list[str]) -> list[list[str]]:
-    """Rows of a budget table: the chosen scale, its tuning rates and its held-out rates, every
-    collision count with its exact upper bound, and whether the held-out bound resolves the
-    budget."""
-    rows = []
-    for r in chosen.itertuples():
-        if r.scale is None or (isinstance(r.scale, float) and math.isnan(r.scale)):
-            rows.append(
-                [f"{100 * r.budget:g}%", r.setting, r.controller, "none", "-", "-", "-", "-"]
-            )
-            continue
-        rows.append(
-            [
-                f"{100 * r.budget:g}%",
-                r.setting,
-                r.controller,
-                scale_label(r.scale, r.controller, unguarded),
-                f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
-                f"{100 * r.tuning_arrival_rate:.0f}%",
-                rate_text(int(r.collisions), int(r.n_held_out)),
-                success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi),
-                resolution_text(r.certified, r.budget, int(r.collisions), r.trials_needed),
-            ]
-        )
-    return rows
-
-
 def resolution_text(certified: bool, budget: float, collisions: int, needed: float) -> str:
     """`within 1% (certified)` or `not resolved (299 trials with 0 collisions needed)`."""
     if certified:
@@ -140,30 +103,67 @@ def resolution_text(certified: bool, budget: float, collisions: int, needed: flo
 
 def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
     """A budget table (`at_budget` or `with_guarantee` rows): per budget, setting and controller
-    the chosen scale, its tuning rates and its held-out rates."""
-    return Section(
+    the chosen scale, its tuning rates and its held-out rates, every collision count with its
+    exact upper bound, and whether the held-out bound resolves the budget."""
+    unguarded = unguarded_below_1(m)
+
+    def chosen_only(cell: Callable[[Any], str]) -> Callable[[Any], str]:
+        return lambda r: "-" if _no_scale(r.scale) else cell(r)
+
+    return table(
         name,
         f"Frontier {m.label}: {what}",
-        [
-            "budget",
-            m.x_key.split(".")[-1],
-            "controller",
-            "scale",
-            "tuning collisions / arrival",
-            "held-out collisions",
-            "held-out arrival",
-            "budget",
-        ],
-        _budget_rows(chosen, unguarded_below_1(m)),
         chosen.drop(columns=["ix"]),
+        [
+            ("budget", lambda r: f"{100 * r.budget:g}%"),
+            (m.x_key.split(".")[-1], "setting"),
+            ("controller", "controller"),
+            (
+                "scale",
+                lambda r: (
+                    "none" if _no_scale(r.scale) else scale_label(r.scale, r.controller, unguarded)
+                ),
+            ),
+            (
+                "tuning collisions / arrival",
+                chosen_only(
+                    lambda r: (
+                        f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
+                        f"{100 * r.tuning_arrival_rate:.0f}%"
+                    )
+                ),
+            ),
+            (
+                "held-out collisions",
+                chosen_only(lambda r: rate_text(int(r.collisions), int(r.n_held_out))),
+            ),
+            (
+                "held-out arrival",
+                chosen_only(
+                    lambda r: success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi)
+                ),
+            ),
+            (
+                "budget",
+                chosen_only(
+                    lambda r: resolution_text(
+                        r.certified, r.budget, int(r.collisions), r.trials_needed
+                    )
+                ),
+            ),
+        ],
         left=3,
     )
+
+
+def _no_scale(scale) -> bool:
+    """Whether a budget row chose no scale (no scale observed at most the budget)."""
+    return scale is None or (isinstance(scale, float) and math.isnan(scale))
 
 
 def frontier_sections(m: MapData) -> list[Section]:
     """The frontier tables: every point, the arrivals at each budget, the verdicts."""
     points = frontier_points(m)
-    chosen = at_budget(m, points)
     unguarded = unguarded_below_1(m)
     allp = points[points["part"] == "all"]
     sections = [
@@ -185,33 +185,35 @@ def frontier_sections(m: MapData) -> list[Section]:
             left=2,
         )
     ]
-    sections.append(
-        _budget_section(
-            m,
-            "frontier_budget",
-            f"arrivals at a collision budget (scale chosen on the even-indexed tuning trials: "
-            f"most arrivals among the scales whose observed collision rate is at most the "
-            f"budget; rates of that scale on the odd-indexed held-out trials, collisions with the "
-            f"exact one-sided 95% upper bound, arrivals Wilson 95%; within the budget only where "
-            f"that bound is, else not resolved; none: no scale observed at most the budget"
-            f"{guarantee_note(m, why=False)})",
-            chosen,
-        )
+    return sections + _choice_sections(
+        m,
+        points,
+        "frontier",
+        f"arrivals at a collision budget (scale chosen on the even-indexed tuning trials: "
+        f"most arrivals among the scales whose observed collision rate is at most the "
+        f"budget; rates of that scale on the odd-indexed held-out trials, collisions with the "
+        f"exact one-sided 95% upper bound, arrivals Wilson 95%; within the budget only where "
+        f"that bound is, else not resolved; none: no scale observed at most the budget"
+        f"{guarantee_note(m, why=False)})",
+        "(chosen as above among the scales of at least 1; behind the safety filter, among all "
+        "scales)"
+        if unguarded
+        else None,
     )
+
+
+def _choice_sections(
+    m: MapData, points: pd.DataFrame, prefix: str, what: str, kept_what: str | None
+) -> list[Section]:
+    """The arrivals at each budget (`what`: their title), the set-based controllers keeping the
+    set's guarantee (`kept_what`: how they are chosen; None: no such table) and the verdicts."""
+    chosen = at_budget(m, points)
     kept = with_guarantee(m, points)
-    if not kept.empty and unguarded_below_1(m):
-        sections.append(
-            _budget_section(
-                m,
-                "frontier_guarantee",
-                "the set-based controllers at a collision budget keeping the set's guarantee "
-                "(chosen as above among the scales of at least 1; behind the safety filter, "
-                "among all scales)",
-                kept,
-            )
-        )
-    sections.append(_verdict_section(m, chosen, "frontier_verdict"))
-    return sections
+    out = [_budget_section(m, f"{prefix}_budget", what, chosen)]
+    if not kept.empty and kept_what is not None:
+        what = "the set-based controllers at a collision budget keeping the set's guarantee "
+        out.append(_budget_section(m, f"{prefix}_guarantee", what + kept_what, kept))
+    return [*out, _verdict_section(m, chosen, f"{prefix}_verdict")]
 
 
 def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
@@ -222,7 +224,7 @@ def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
         f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
         f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
         f"settings; significance {ALPHA})",
-        v[list(VERDICT_COLUMNS)].reset_index(drop=True),
+        v[list(FRONTIER_VERDICT_COLUMNS)].reset_index(drop=True),
         [
             ("budget", lambda r: f"{100 * r.budget:g}%"),
             (m.x_key.split(".")[-1], "setting"),
@@ -284,15 +286,13 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     best = [v.best for v in verdicts if v.best.collisions is not None]
     if not best:
         return ""
-    ok = [b for b in best if b.certified]
-    if len(ok) == len(best):
+    n, worst, upper, need = analysis.unresolved(best, budget)
+    if worst is None:
         return f"Every best controller's held-out collisions are within {pct(budget)} (certified)."
-    worst = max((b for b in best if not b.certified), key=lambda b: cp_upper(b.collisions, b.n))
-    need = trials_needed(0, budget) if budget > 0 else None
     text = (
-        f"The {pct(budget)} budget is not resolved for {len(best) - len(ok)} of the "
-        f"{len(best)} best controllers: {worst.collisions} held-out collisions in {worst.n} "
-        f"trials bound a rate at {pct(cp_upper(worst.collisions, worst.n))} only"
+        f"The {pct(budget)} budget is not resolved for {n} of the {len(best)} best controllers: "
+        f"{worst.collisions} held-out collisions in {worst.n} trials bound a rate at "
+        f"{pct(upper)} only"
     )
     if need is not None:
         text += f" ({need:,} collision-free trials would bound it at {pct(budget)})"
@@ -304,30 +304,14 @@ def joint_sections(a: MapData, b: MapData) -> list[Section]:
     set-based controllers keeping the set's guarantee, and the verdicts, every controller of
     both ranked together."""
     m = joined(a, b)
-    points = frontier_points(m)
-    chosen = at_budget(m, points)
-    sections = [
-        _budget_section(
-            m,
-            "frontier_joint_budget",
-            "arrivals at a collision budget, every controller of both frontiers (chosen as in "
-            f"each frontier's own table){guarantee_note(m, why=False)}",
-            chosen,
-        )
-    ]
-    kept = with_guarantee(m, points)
-    if not kept.empty:
-        sections.append(
-            _budget_section(
-                m,
-                "frontier_joint_guarantee",
-                "the set-based controllers at a collision budget keeping the set's guarantee "
-                "(among the scales of at least 1; behind the safety filter, among all scales)",
-                kept,
-            )
-        )
-    sections.append(_verdict_section(m, chosen, "frontier_joint_verdict"))
-    return sections
+    return _choice_sections(
+        m,
+        frontier_points(m),
+        "frontier_joint",
+        "arrivals at a collision budget, every controller of both frontiers (chosen as in "
+        f"each frontier's own table){guarantee_note(m, why=False)}",
+        "(among the scales of at least 1; behind the safety filter, among all scales)",
+    )
 
 
 def guarantee_leaders(m: MapData, budget: float, first: list[str], second: list[str]):
