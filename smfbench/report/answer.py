@@ -21,6 +21,8 @@ from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.rates import paired, rate_correlation
 from smfbench.config.presets import PAPER
 from smfbench.report.certified import certified_settings
+from smfbench.report.certified_joint import joint_verdicts
+from smfbench.report.certified_joint import summary as joint_summary
 from smfbench.report.falsify_sections import worst_case_finding
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
@@ -53,7 +55,7 @@ from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair
 from smfbench.report.sections import PAPER_R_UKF, Section, fmt_p
 from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
-from smfbench.store.pairing import process_model, setting_key
+from smfbench.store.pairing import process_model, same_held_out, setting_key
 
 MAX_BULLETS = 10
 # the certified frontier's table after its setting column
@@ -372,9 +374,27 @@ def _certified(c: CertifiedData, links: Links) -> str:
     return text + _md_table(rows, left=5)
 
 
+def _certified_beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:
+    """A certified frontier beside an earlier one on the same held-out trials: the sentence of
+    REPORT.md's joint table (report/certified_joint.py)."""
+    text = joint_summary(joint_verdicts(old, new), old.path.name, new.path.name)
+    return (
+        f"- **`{new.path.name}` beside `{old.path.name}`** (the same held-out trials; per "
+        f"setting the best controller each certified, held-out arrivals paired by trial, exact "
+        f"McNemar, Holm): {text}. " + links.to(f"Certified frontier {new.label} beside {old.label}")
+    )
+
+
 def certified_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """The first stored certified frontier (`every`: each): its bullet and its table."""
-    return _joined([_certified(c, links) for c in loaded.certified[: None if every else 1]])
+    """The first stored certified frontier (`every`: each): its bullet and its table, then each
+    later one that held out the same trials beside it."""
+    shown = loaded.certified[: None if every else 1]
+    parts = [_certified(c, links) for c in shown]
+    for i, old in enumerate(shown):
+        for new in loaded.certified[i + 1 :]:  # a later one on the same held-out trials
+            if same_held_out(old, new):
+                parts.append(_certified_beside(old, new, links))
+    return _joined(parts)
 
 
 def _settings(totals, what: str = "") -> str:
