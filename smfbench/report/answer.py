@@ -333,9 +333,9 @@ def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
     return _joined([t for t in (_frontier(m, b, links) for m, b in items) if t])
 
 
-def _certified(c: CertifiedData, links: Links) -> str:
-    """One certified frontier: how many settings have a certified controller, then per setting
-    the best certified one's rates or why the budget is not resolved."""
+def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
+    """One certified frontier: how many settings have a certified controller (then `beside`),
+    then per setting the best certified one's rates or why the budget is not resolved."""
     d = c.spec["design"]
     settings = certified_settings(c)
     rows = []
@@ -370,30 +370,29 @@ def _certified(c: CertifiedData, links: Links) -> str:
         f"{d['confirm_trials']} fresh held-out trials, best against runner-up by exact McNemar, "
         f"Holm): {resolved} of the {len(settings)} settings have a certified controller. "
         + links.to(f"Certified frontier {c.label}: arrivals at a")
+        + beside
     )
     return text + _md_table(rows, left=5)
 
 
-def _certified_beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:
-    """A certified frontier beside an earlier one on the same held-out trials: the sentence of
-    REPORT.md's joint table (report/certified_joint.py)."""
+def _beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:
+    """A later certified frontier on old's held-out trials: the sentence of REPORT.md's joint
+    table (report/certified_joint.py)."""
     text = joint_summary(joint_verdicts(old, new), old.path.name, new.path.name)
     return (
-        f"- **`{new.path.name}` beside `{old.path.name}`** (the same held-out trials; per "
-        f"setting the best controller each certified, held-out arrivals paired by trial, exact "
-        f"McNemar, Holm): {text}. " + links.to(f"Certified frontier {new.label} beside {old.label}")
+        f" Beside it on the same held-out trials (the best each certified, paired by trial, "
+        f"exact McNemar, Holm), {text}. "
+        + links.to(f"Certified frontier {new.label} beside {old.label}", "joint table")
     )
 
 
 def certified_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """The first stored certified frontier (`every`: each): its bullet and its table, then each
-    later one that held out the same trials beside it."""
-    shown = loaded.certified[: None if every else 1]
-    parts = [_certified(c, links) for c in shown]
-    for i, old in enumerate(shown):
-        for new in loaded.certified[i + 1 :]:  # a later one on the same held-out trials
-            if same_held_out(old, new):
-                parts.append(_certified_beside(old, new, links))
+    """The first stored certified frontier (`every`: each): its bullet, with each later one
+    that held out the same trials beside it, and its table."""
+    parts = []
+    for i, c in enumerate(loaded.certified[: None if every else 1]):
+        later = [b for b in loaded.certified[i + 1 :] if same_held_out(c, b)]
+        parts.append(_certified(c, links, "".join(_beside(c, b, links) for b in later)))
     return _joined(parts)
 
 
