@@ -574,7 +574,8 @@ def test_zonotope_clearance_and_area_equal_numpy_on_edge_cases():
         d = np.concatenate([d, 2.0 * V, rng.normal(size=(30, 2)) * 0.3])
         obs = np.column_stack([d, np.full(len(d), 0.4)])
         Gs = np.ascontiguousarray(G[None])
-        dist, g = zk.zonotope_clearances(np.zeros((1, 2)), Gs, zk.upper_angles(Gs), obs, True)
+        held = np.zeros(1, np.bool_)  # one stage: nothing held
+        dist, g = zk.zonotope_clearances(np.zeros((1, 2)), Gs, zk.upper_angles(Gs), obs, held)
         d_ref, g_ref = margins.zonotope_clearance(d, np.zeros((len(d), 2)), G)
         np.testing.assert_array_equal(dist, d_ref)
         np.testing.assert_array_equal(g, g_ref)

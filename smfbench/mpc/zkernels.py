@@ -185,18 +185,19 @@ def held_stages(G_pos: np.ndarray) -> np.ndarray:
 
 @njit(**_NJIT)
 def zonotope_clearances(
-    points: np.ndarray, G_pos: np.ndarray, ang: np.ndarray, obstacles: np.ndarray, frozen: bool
+    points: np.ndarray, G_pos: np.ndarray, ang: np.ndarray, obstacles: np.ndarray, held: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The clearances of margins.zonotope_risk_terms before the radii: distance (N*J,) from each
     obstacle centre o_j to points_k + Z(0, G_pos,k) and its gradient in points_k (N*J, 2),
-    stage-major; frozen: every stage's set is stage 0's (ang (1, m) then, else (N, m))."""
+    stage-major; held (N,): held_stages(G_pos), a held stage reusing the vertices before it
+    (ang's row k read only for a stage not held: ang (1, m) if every later stage is held)."""
     N, J = points.shape[0], obstacles.shape[0]
     dist = np.empty(N * J)
     g = np.empty((N * J, 2))
     V = vertices_2d(G_pos[0], ang[0])
     E, L2 = _edges(V)
     for k in range(N):
-        if k > 0 and not frozen and not _same_stage(G_pos, k):  # a held stage: its vertices
+        if k > 0 and not held[k]:  # a held stage: the vertices before it
             V = vertices_2d(G_pos[k], ang[k])
             E, L2 = _edges(V)
         for j in range(J):
@@ -220,13 +221,14 @@ def area_2d(G: np.ndarray) -> float:
 
 
 @njit(**_NJIT)
-def zonotope_areas(G_pos: np.ndarray, frozen: bool) -> np.ndarray:
-    """The areas (N,) of the stages' position zonotopes (stage 0's for all if frozen)."""
+def zonotope_areas(G_pos: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """The areas (N,) of the stages' position zonotopes (held (N,): held_stages(G_pos), a held
+    stage taking the area before it)."""
     N = G_pos.shape[0]
     V = np.empty(N)
     V[0] = area_2d(G_pos[0])
     for k in range(1, N):
-        V[k] = V[k - 1] if (frozen or _same_stage(G_pos, k)) else area_2d(G_pos[k])
+        V[k] = V[k - 1] if held[k] else area_2d(G_pos[k])
     return V
 
 
@@ -265,8 +267,8 @@ def zonotope_risk_prepare(
         fresh = ~held
         ang[fresh] = upper_angles(G[fresh])
     obs = np.ascontiguousarray(obstacles, float)
-    dist, g = _ZONOTOPE_CLEARANCES(np.ascontiguousarray(points, float), G, ang, obs, frozen)
-    K = weight * _ZONOTOPE_AREAS(G, frozen) ** gamma  # numpy's power
+    dist, g = _ZONOTOPE_CLEARANCES(np.ascontiguousarray(points, float), G, ang, obs, held)
+    K = weight * _ZONOTOPE_AREAS(G, held) ** gamma  # numpy's power
     return dist, g, K, mk.clamped_cubes(dist, len(points), obs, r_vehicle, eps)
 
 
