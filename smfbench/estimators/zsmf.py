@@ -119,6 +119,22 @@ class ZonotopeSMF:
         """Restart from the measurement: the measurement box."""
         self._initialise(np.asarray(y, float))
 
+    def _kernel_order(self) -> bool | None:
+        """The generators' memory order the kernels are told (True: C, False: F), or None where
+        they cannot take the set: not a float64 (4, m) array in either order, or a centre that
+        is not (4,)."""
+        G = self.generators
+        c_order = bool(G.flags.c_contiguous)
+        if (
+            G.dtype == np.float64
+            and G.ndim == 2
+            and G.shape[0] == 4
+            and (c_order or G.flags.f_contiguous)
+            and self.center.shape == (4,)
+        ):
+            return c_order
+        return None
+
     def time_update(self, u: np.ndarray) -> None:
         """Time update: Z+ = f(c) + F (Z - c) + box(rho) + box(b_w); under the motion model
         f(c) + F (Z - c) + F_eps box(b_eps) + box(rho over the joint box), then the speed floor
@@ -130,16 +146,12 @@ class ZonotopeSMF:
         """
         G = self.generators
         u = np.ascontiguousarray(u, float)
-        c_order = bool(G.flags.c_contiguous)
+        c_order = self._kernel_order()
         if (
-            not self.motion_model
+            c_order is not None
+            and not self.motion_model
             and self.reduction == "girard"
-            and G.dtype == np.float64
-            and G.ndim == 2
-            and G.shape[0] == 4
-            and (c_order or G.flags.f_contiguous)
             and u.shape == (2,)
-            and self.center.shape == (4,)
         ):
             c_new, G_new, reduced, status = _ZSMF_TIME_UPDATE(
                 np.ascontiguousarray(self.center, float),
@@ -193,16 +205,12 @@ class ZonotopeSMF:
         """
         y = np.asarray(y, float)
         G = self.generators
-        c_order = bool(G.flags.c_contiguous)
+        c_order = self._kernel_order()
         if (
-            self.strip_gain == "hull"
+            c_order is not None
+            and self.strip_gain == "hull"
             and self.reduction == "girard"
-            and G.dtype == np.float64
-            and G.ndim == 2
-            and G.shape[0] == 4
-            and (c_order or G.flags.f_contiguous)
             and y.shape == (4,)
-            and self.center.shape == (4,)
         ):
             skip_mask = np.array([i in skip for i in range(4)]) if skip else _NO_SKIP
             c, G_red, rejected, status = _ZSMF_APPLY_MEASUREMENT(
@@ -271,15 +279,9 @@ class ZonotopeSMF:
         verdicts as Zonotope.contains: tests/test_kernels.py); what they leave undecided, and a
         generator matrix in neither memory order, the numpy test decides."""
         G = self.generators
-        c_order = bool(G.flags.c_contiguous)
+        c_order = self._kernel_order()
         x = np.asarray(x)
-        if (
-            G.dtype == np.float64
-            and G.ndim == 2
-            and G.shape[0] == 4
-            and (c_order or G.flags.f_contiguous)
-            and x.shape == self.center.shape == (4,)
-        ):
+        if c_order is not None and x.shape == (4,):
             verdict = _ZONOTOPE_CONTAINS(
                 np.ascontiguousarray(self.center, float),
                 np.ascontiguousarray(G),
@@ -298,17 +300,12 @@ class ZonotopeSMF:
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
         """The zonotope's interval hull [lo, hi] (4,), (4,) (heading about the wrapped centre;
         compiled, zkernels.zonotope_hull, bit for bit Zonotope.interval_hull)."""
-        G = self.generators
-        c_order = bool(G.flags.c_contiguous)
-        if (
-            G.dtype == np.float64
-            and G.ndim == 2
-            and G.shape[0] == 4
-            and (c_order or G.flags.f_contiguous)
-            and self.center.shape == (4,)
-        ):
+        c_order = self._kernel_order()
+        if c_order is not None:
             hull = _ZONOTOPE_HULL(
-                np.ascontiguousarray(self.center, float), np.ascontiguousarray(G), c_order
+                np.ascontiguousarray(self.center, float),
+                np.ascontiguousarray(self.generators),
+                c_order,
             )
             return hull[0], hull[1]
         return self.uncertainty_set().interval_hull()
