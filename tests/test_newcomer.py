@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
+from smfbench.analysis.certified import pooled
 from smfbench.analysis.verdict import newcomer_verdicts, ranked
 from smfbench.store.loading import load_certified
 from smfbench.store.pairing import same_held_out
@@ -108,8 +109,7 @@ def test_the_stored_tube_frontier_held_out_the_old_frontiers_trials():
     moved = replace(new, confirm={**new.confirm, ix: replace(study, meta=meta)})
     assert not same_held_out(old, moved)
     # the stored figures: the brute-force counts of the two folders' held-out trials
-    cat = lambda c: pd.concat([t.assign(ix=i) for i, t in sorted(c.held_out.items())])  # noqa: E731
-    v = newcomer_verdicts(cat(old), cat(new))
+    v = newcomer_verdicts(pooled(old.held_out), pooled(new.held_out))
     for r in v.itertuples():
         t = new.held_out[r.ix]
         assert r.new_arrivals == int(t[t["controller"] == r.new_best]["success"].sum())

@@ -111,12 +111,17 @@ def choices_frame(
     return pd.DataFrame(rows).reindex(columns=CHOICE_COLUMNS)
 
 
+def pooled(held_out: dict[int, pd.DataFrame]) -> pd.DataFrame:
+    """Every setting's held-out trials (setting index -> trials) in one frame, the index in
+    column ix, settings in order (empty without any)."""
+    frames = [t.assign(ix=ix) for ix, t in sorted(held_out.items())]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
 def verdict_frame(held_out: dict[int, pd.DataFrame], alpha: float) -> pd.DataFrame:
     """The paired verdict per setting on its held-out trials (held_out_verdicts)."""
-    frames = [t.assign(ix=ix) for ix, t in sorted(held_out.items())]
-    if not frames:
-        return pd.DataFrame()
-    return held_out_verdicts(pd.concat(frames, ignore_index=True), alpha)
+    trials = pooled(held_out)
+    return held_out_verdicts(trials, alpha) if len(trials) else pd.DataFrame()
 
 
 def settings_frame(

@@ -6,19 +6,16 @@ from __future__ import annotations
 
 import pandas as pd
 
+from smfbench.analysis.certified import pooled
 from smfbench.analysis.verdict import newcomer_verdicts
 from smfbench.report.sections import Section, fmt_p, table
 from smfbench.store.loading import CertifiedData
 
 
-def _held_out(c: CertifiedData) -> pd.DataFrame:
-    return pd.concat([t.assign(ix=ix) for ix, t in sorted(c.held_out.items())], ignore_index=True)
-
-
 def joint_verdicts(old: CertifiedData, new: CertifiedData) -> pd.DataFrame:
     """newcomer_verdicts of new's held-out trials against old's, with each setting's label."""
     alpha = float(new.spec["design"]["alpha"])
-    v = newcomer_verdicts(_held_out(old), _held_out(new), alpha)
+    v = newcomer_verdicts(pooled(old.held_out), pooled(new.held_out), alpha)
     return v.assign(setting=[new.setting(ix) for ix in v["ix"]])
 
 
