@@ -106,18 +106,16 @@ def tube(d: dict) -> list[str]:
         "safety filter). Ratio = tube median / the zonotopic SMF-MPC's median (different "
         f"trajectories). {_step_method(d)}",
         "",
-        "| controller | steps | whole step median / p95 [ms] | ratio |",
-        "|---|---|---|---|",
     ]
-    lines += [*_step_rows(d["rows"], with_filter=False), ""]
+    header = ["| controller | steps | whole step median / p95 [ms] | ratio |", "|---|---|---|---|"]
+    lines += [*header, *_step_rows(d["rows"], with_filter=False), ""]
     if d.get("walls"):  # the same against the zonotopic SMF-MPC with the workspace constraint
         lines += [
             "The tube preset also constrains the workspace (four walls, 4 N more soft rows in "
             "the QP). Against the zonotopic SMF-MPC with the same constraint, the tube's own "
             "propagation and input box (same method, another run of the tube):",
             "",
-            "| controller | steps | whole step median / p95 [ms] | ratio |",
-            "|---|---|---|---|",
+            *header,
             *_step_rows(d["walls"], with_filter=False),
             "",
         ]
