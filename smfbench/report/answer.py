@@ -53,7 +53,8 @@ from smfbench.report.frontier import (
 )
 from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair
-from smfbench.report.sections import PAPER_R_UKF, Section, fmt_p
+from smfbench.report.sections import PAPER_R_UKF
+from smfbench.report.table import Section, fmt_p
 from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
 from smfbench.store.pairing import process_model, same_held_out, setting_key
 

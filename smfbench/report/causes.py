@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 
 from smfbench.analysis.summaries import cause_shares
-from smfbench.report.sections import Section
+from smfbench.report.table import Section
 
 
 def _cell(k: int, failed: int) -> str:

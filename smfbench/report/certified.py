@@ -26,7 +26,7 @@ from smfbench.analysis.certify import (
     rate_text,
     trials_needed,
 )
-from smfbench.report.sections import BEST_CELLS, Section, success_cell, table
+from smfbench.report.table import BEST_CELLS, Section, success_cell, table
 from smfbench.store.loading import CertifiedData
 
 DECISION_TEXT = {

@@ -8,7 +8,7 @@ import pandas as pd
 
 from smfbench.analysis.certified import pooled
 from smfbench.analysis.verdict import newcomer_verdicts
-from smfbench.report.sections import Section, fmt_p, table
+from smfbench.report.table import Section, fmt_p, table
 from smfbench.store.loading import CertifiedData
 
 

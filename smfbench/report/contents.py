@@ -7,6 +7,7 @@ from smfbench.report.certified_joint import joint_certified_sections
 from smfbench.report.falsify_sections import falsify_sections
 from smfbench.report.frontier import frontier_sections, joint_sections
 from smfbench.report.map_sections import map_sections
+from smfbench.report.provenance import studies_section
 from smfbench.report.safety_sections import safety_sections
 from smfbench.report.sections import (
     Section,
@@ -18,7 +19,6 @@ from smfbench.report.sections import (
     paired_section,
     path_section,
     rmse_section,
-    studies_section,
     success_section,
     sweep_sections,
 )

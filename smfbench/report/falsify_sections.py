@@ -17,7 +17,7 @@ from smfbench.analysis.falsify import (
     monte_carlo_rates,
     worst_case,
 )
-from smfbench.report.sections import Section, fmt_p, table
+from smfbench.report.table import Section, fmt_p, table
 from smfbench.store.loading import FalsifyData, Loaded
 
 

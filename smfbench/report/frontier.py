@@ -15,14 +15,7 @@ from smfbench.analysis import frontier as analysis
 from smfbench.analysis.certify import pct, rate_text
 from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice
 from smfbench.analysis.rates import ALPHA
-from smfbench.report.sections import (
-    BEST_CELLS,
-    Section,
-    fmt_p,
-    scale_text,
-    success_cell,
-    table,
-)
+from smfbench.report.table import BEST_CELLS, Section, fmt_p, scale_text, success_cell, table
 from smfbench.store.facts import COVARIANCE_MARGINS
 from smfbench.store.loading import MapData
 from smfbench.store.pairing import joined

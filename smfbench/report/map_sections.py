@@ -8,7 +8,8 @@ from smfbench.analysis import maps, roles
 from smfbench.analysis.maps import STATES
 from smfbench.analysis.rates import ALPHA, rates
 from smfbench.errors import ResultsError
-from smfbench.report.sections import FILTERS, P_CELLS, Cell, Section, fmt_p, success_cell, table
+from smfbench.report.sections import FILTERS
+from smfbench.report.table import P_CELLS, Cell, Section, fmt_p, success_cell, table
 from smfbench.store.loading import MapCell, MapData, value_label
 from smfbench.store.results import read_parquet
 

@@ -38,7 +38,8 @@ from smfbench.report.findings import (
 )
 from smfbench.report.links import Links
 from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
-from smfbench.report.sections import all_controllers, fmt_p, success_rates
+from smfbench.report.sections import all_controllers, rate_pct
+from smfbench.report.table import fmt_p
 from smfbench.store.loading import Loaded, NavStudy
 from smfbench.store.pairing import setting_key
 
@@ -62,7 +63,7 @@ def navigation_bullet(loaded: Loaded) -> str | None:
         return None
     ctrls = [c for c in PAPER if all(c in s.controllers for s in scenes)]
     rates = "; ".join(
-        f"{s.label} " + " / ".join(pct(*success_rates(s)[c][:2]) for c in ctrls) for s in scenes
+        f"{s.label} " + " / ".join(pct(*rate_pct(s, c)) for c in ctrls) for s in scenes
     )
     clear = []
     for c in ctrls:
@@ -103,13 +104,12 @@ def sweep_bullet(loaded: Loaded) -> str | None:
         ctrls = all_controllers(studies)
         per = []
         for c in ctrls:
-            seq = [pct(*success_rates(s)[c][:2]) if c in s.controllers else "-" for s in studies]
+            seq = [pct(*rate_pct(s, c)) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
         corr = []  # the sweep's KL correlation table's r (adversarial: KL infinite, none)
         for c in (c for c in ctrls if all(c in s.controllers for s in studies)):
             r, _ = rate_correlation(
-                (setting_key(s.meta, s.label, s.kl), s.kl, *success_rates(s)[c][:2])
-                for s in studies
+                (setting_key(s.meta, s.label, s.kl), s.kl, *rate_pct(s, c)) for s in studies
             )
             corr += [f"{c} {r:+.2f}"] if r is not None else []
         points = ", ".join(p.name for p in sw.points)
@@ -126,7 +126,7 @@ def ablation_bullet(loaded: Loaded) -> str | None:
     for s in _ablations(loaded):
         cells = []
         for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
-            k, n, _, _ = success_rates(s)[c]
+            k, n = rate_pct(s, c)
             grp = s.trials[s.trials["controller"] == c]
             fails = by_count(grp.loc[grp["outcome"] != "reached", "outcome"])
             top = f" ({outcomes(fails[0][1], str(fails[0][0]))})" if fails else ""

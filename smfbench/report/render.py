@@ -16,27 +16,11 @@ from rich.text import Text
 
 from smfbench.errors import ResultsError
 from smfbench.report.contents import build
-from smfbench.report.sections import Section, _versions_text, errored_line
+from smfbench.report.provenance import errored_line, header_line
+from smfbench.report.table import Section
 from smfbench.store.loading import Loaded, load
 
 FORMATS = ("table", "markdown", "csv", "json")
-
-
-def header_line(loaded: Loaded) -> str:
-    """Versions and git commit(s) of the studies (sweep points and map cells too), on one line."""
-    metas = (
-        [s.meta for s in loaded.navigation]
-        + [s.meta for s in loaded.filters]
-        + [p.study.meta for sw in loaded.sweeps for p in sw.points]
-        + [c.study.meta for m in loaded.map_data() for c in m.cells]
-        + [s.meta for c in loaded.certified for s in c.confirm.values()]
-    )
-    commits = sorted({str(m.get("git_commit"))[:12] for m in metas if m.get("git_commit")})
-    return f"{_versions_text(metas)}; git commit {', '.join(commits) or 'unknown'}"
-
-
-# ---------------------------------------------------------------------------------------------
-# rendering
 
 
 def _rich_table(sec: Section) -> Table:

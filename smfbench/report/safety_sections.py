@@ -19,7 +19,7 @@ from smfbench.analysis.safety import (
     safety_summary,
 )
 from smfbench.report.map_sections import axes_cells, in_cell
-from smfbench.report.sections import Section, fmt_p, table
+from smfbench.report.table import Section, fmt_p, table
 from smfbench.store.loading import MapCell, MapData
 from smfbench.store.pairing import additive_twin
 
