@@ -324,8 +324,8 @@ def test_report_tables_heatmap_and_narrative_count_the_stored_causes(gap_study, 
     from smfbench.figures.heatmaps import _causes
     from smfbench.report.answer import failures_answer
     from smfbench.report.links import Links
-    from smfbench.report.map_sections import MapCell, MapData, map_causes_section
-    from smfbench.store.loading import Loaded, load_navigation
+    from smfbench.report.map_sections import map_causes_section
+    from smfbench.store.loading import Loaded, MapCell, MapData, load_navigation
     from smfbench.studies.replay import write_causes
 
     root = tmp_path / "results"

@@ -14,19 +14,17 @@ import yaml
 from typer.testing import CliRunner
 
 from smfbench.analysis.frontier import choose_scale
-from smfbench.cli import app
-from smfbench.config import load_navigation
-from smfbench.mpc.controllers import resolve_all
-from smfbench.report.frontier import (
+from smfbench.analysis.map_frames import (
     at_budget,
     budget_verdicts,
     frontier_points,
-    frontier_sections,
-    scale_shown,
     set_minus_covariance,
-    summary,
     with_guarantee,
 )
+from smfbench.cli import app
+from smfbench.config import load_navigation
+from smfbench.mpc.controllers import resolve_all
+from smfbench.report.frontier import frontier_sections, scale_shown, summary
 from smfbench.store.loading import MapCell, MapData, NavStudy, load_map
 from smfbench.store.stats import mcnemar_exact
 

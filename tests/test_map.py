@@ -16,8 +16,8 @@ import pytest
 import yaml
 from pandas.testing import assert_frame_equal
 
+from smfbench.analysis.map_frames import filter_ratios, paired_cells
 from smfbench.config import NavigationConfig
-from smfbench.report.map_sections import filter_ratios, paired_cells
 from smfbench.sim.scenes import obstacles_of
 from smfbench.store.loading import load_map
 from smfbench.store.results import TIMING_COLUMNS

@@ -11,9 +11,10 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
+from smfbench.analysis.map_frames import pair_rows, safety_rows
 from smfbench.report.answer import safety_answer
 from smfbench.report.links import Links
-from smfbench.report.safety_sections import pair_rows, safety_rows, safety_sections
+from smfbench.report.safety_sections import safety_sections
 from smfbench.store.loading import Loaded, MapCell, MapData, NavStudy
 
 
@@ -179,7 +180,7 @@ def _with_process(m: MapData, model: str, outcomes: dict[str, list[str]], lapse=
 
 
 def test_a_motion_map_is_compared_with_its_additive_twin_on_the_same_trials():
-    from smfbench.report.safety_sections import motion_rows
+    from smfbench.analysis.map_frames import motion_rows
     from smfbench.store.pairing import additive_twin
 
     R, C, T = "reached", "collision", "timeout"

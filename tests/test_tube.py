@@ -211,7 +211,7 @@ def test_the_stored_maps_tube_table_recounts_from_its_trials_and_causes():
     tube controller against smf_zono_mpc, arrivals and unsafe outcomes counted by hand."""
     import pandas as pd
 
-    from smfbench.report.map_sections import tube_frame
+    from smfbench.analysis.map_frames import tube_frame
     from smfbench.store.loading import load_map
 
     from conftest import ROOT
@@ -242,7 +242,7 @@ def test_the_tube_frontier_joins_frontier_random_on_the_same_trials():
     the other controllers), and the best per setting has the most held-out arrivals."""
     import pandas as pd
 
-    from smfbench.report import frontier as fr
+    from smfbench.analysis import map_frames as fr
     from smfbench.store import pairing
     from smfbench.store.loading import load_map, value_label
 
@@ -276,7 +276,7 @@ def test_the_guarantee_leaders_are_each_sides_most_arriving_set_based_choice():
     """guarantee_leaders on the joined frontier: per setting, each side's arrival rate is the
     largest among that side's with_guarantee rows, and the discordant counts recount from the
     stored held-out trials (odd indices) of the two chosen points."""
-    from smfbench.report import frontier as fr
+    from smfbench.analysis import map_frames as fr
     from smfbench.store import pairing
     from smfbench.store.loading import load_map
 

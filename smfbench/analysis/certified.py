@@ -9,7 +9,7 @@ import math
 
 import pandas as pd
 
-from smfbench.analysis.certify import CERTIFIED, anytime_upper, cp_upper
+from smfbench.analysis.certify import CERTIFIED, anytime_upper, cp_upper, trials_needed
 from smfbench.analysis.verdict import held_out_verdicts
 from smfbench.store.stats import wilson_interval
 
@@ -136,3 +136,19 @@ def settings_frame(
         (int(ix), g, g[g["reason"] == CERTIFIED], won.get(int(ix)))
         for ix, g in choices.groupby("ix", sort=True)
     ]
+
+
+def best_certified(certified: pd.DataFrame) -> pd.Series | None:
+    """The certified choice (a choices_frame row) with most held-out arrivals, fewest held-out
+    collisions among equals (the first in order among ties); None without one."""
+    if certified.empty:
+        return None
+    order = ["held_out_arrivals", "held_out_collisions"]
+    return certified.sort_values(order, ascending=[False, True], kind="stable").iloc[0]
+
+
+def not_resolved(k: int, n: int, budget: float, alpha: float) -> tuple[float, int]:
+    """Of a point the sequential test left open with k collisions in n trials: its anytime upper
+    bound, and the trials a fixed design needs with at most k collisions to bound it at
+    `budget`."""
+    return anytime_upper(k, n, alpha), trials_needed(k, budget, alpha)

@@ -13,15 +13,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
-from smfbench.figures.heatmaps import _annotate  # noqa: E402
-from smfbench.report.frontier import (  # noqa: E402
+from smfbench.analysis.map_frames import (  # noqa: E402
     at_budget,
     budgets,
     frontier_points,
-    scale_label,
     set_minus_covariance,
     unguarded_below_1,
 )
+from smfbench.figures.heatmaps import _annotate  # noqa: E402
+from smfbench.report.frontier import scale_label  # noqa: E402
 from smfbench.store.loading import MapData  # noqa: E402
 
 

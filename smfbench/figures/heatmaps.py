@@ -12,12 +12,12 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, TwoSlopeNorm  # noqa: E402
 from matplotlib.ticker import FormatStrFormatter  # noqa: E402
 
-from smfbench.analysis.rates import ALPHA  # noqa: E402
-from smfbench.report.map_sections import (  # noqa: E402
+from smfbench.analysis.map_frames import (  # noqa: E402
     default_pair,
     filter_ratios,
     paired_cells,
 )
+from smfbench.analysis.rates import ALPHA  # noqa: E402
 from smfbench.store.loading import MapData, load_map, value_label  # noqa: E402
 
 SIG_NOTE = f"* Holm-adjusted p < {ALPHA}"

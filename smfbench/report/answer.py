@@ -13,14 +13,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import pandas as pd
-
 from smfbench.analysis.certify import pct as pct_of
-from smfbench.analysis.certify import rate_text
 from smfbench.analysis.filters import centre_wins
-from smfbench.analysis.rates import paired, rate_correlation
+from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_totals_of
+from smfbench.analysis.rates import paired
 from smfbench.config.presets import PAPER
-from smfbench.report.certified import certified_settings
+from smfbench.report.certified import certified_settings, test_bound
 from smfbench.report.certified_joint import joint_verdicts
 from smfbench.report.certified_joint import summary as joint_summary
 from smfbench.report.falsify_sections import worst_case_finding
@@ -36,14 +34,11 @@ from smfbench.report.findings import (
     pct,
     rate_ci,
     safety_phrase,
-    safety_totals_of,
     success_rate,
     zono_studies,
     zonotope_of,
 )
 from smfbench.report.frontier import (
-    budget_verdicts,
-    budgets,
     choice_text,
     collision_text,
     guarantee_note,
@@ -52,34 +47,17 @@ from smfbench.report.frontier import (
     summary,
 )
 from smfbench.report.links import Links
-from smfbench.report.map_sections import default_pair
-from smfbench.report.sections import PAPER_R_UKF
-from smfbench.report.table import Section, fmt_p
+from smfbench.report.sections import PAPER_R_UKF, kl_r
+from smfbench.report.table import Cell, bound, colon, fmt_p, md_table, of
 from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
-from smfbench.store.pairing import process_model, same_held_out, setting_key
+from smfbench.store.pairing import process_model, same_held_out
 
 MAX_BULLETS = 10
-# the certified frontier's table after its setting column
-CERTIFIED_COLUMNS = (
-    "most held-out arrivals, certified (scale)",
-    "its test collisions (anytime bound)",
-    "its held-out collisions",
-    "runner-up",
-    "discordant",
-    "Holm p",
-    "verdict",
-)
 Finding = Callable[[Loaded, Links, bool], str | None]
 
 
 def _joined(items: list[str], sep: str = "\n") -> str | None:
     return sep.join(items) or None
-
-
-def _md_table(rows: list[dict[str, str]], left: int) -> str:
-    """A markdown table of rows {header: cell} after its bullet (a blank line between)."""
-    sec = Section("", "", list(rows[0]), [list(r.values()) for r in rows], pd.DataFrame(), left)
-    return "\n\n" + "\n".join(sec.markdown()) + "\n"
 
 
 def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
@@ -104,11 +82,7 @@ def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | Non
         text += f'Its "UKF-MPC degrades most" is {said}'
         pts = [s for s in scenes.values() if s.kl is not None]
         if len(pts) >= 2:  # the KL-correlation table's r over these scenes
-            corr, _ = rate_correlation(
-                (setting_key(s.meta, s.label, s.kl), s.kl, k, n)
-                for s in pts
-                for k, _, n in [counts(s, ukf)]
-            )
+            corr, _ = kl_r(pts, ukf)
             rates = ", ".join(sorted({f"{success_rate(s, ukf):.0%}" for s in pts}))
             text += (
                 f"; UKF-MPC's success falls with the noise's KL divergence (paper r = "
@@ -298,28 +272,35 @@ def _frontier(m: MapData, b: float, links: Links) -> str | None:
     note = resolution_note(verdicts, b)
     text += ". " + (note + " " if note else "")
     text += links.to(f"Frontier {m.label}: arrivals at a collision budget")
-    rows = []
-    for v in verdicts:
-        best, diff = v.best, v.set_minus_covariance
-        rows.append(
-            {
-                m.x_key.split(".")[-1]: v.setting,
-                "most held-out arrivals (scale)": f"{best.controller} {100 * best.rate:.0f}% "
-                f"({100 * best.lo:.0f}-{100 * best.hi:.0f}%) at scale {scale_shown(best)}",
-                "its held-out collisions": collision_text(best),
-                "runner-up (scale)": choice_text(v.runner_up),
-                "discordant": f"{v.best_only}:{v.runner_up_only}",
-                "Holm p": fmt_p(v.p_holm),
-                "verdict": best.controller
-                if v.significant
-                else ("tie" if v.tie else "none significantly"),
-                "best set-based minus best covariance-based": "-"
-                if diff != diff
-                else f"{100 * diff:+.0f} pp",
-                "best set-based keeping its guarantee": choice_text(v.kept) if v.kept else "-",
-            }
-        )
-    return text + _md_table(rows, left=4)
+    return text + md_table(verdicts, _frontier_cells(m), left=4)
+
+
+def _frontier_cells(m: MapData) -> list[tuple[str, Cell]]:
+    """The columns of a frontier's verdict table under its bullet (a BudgetVerdict a row)."""
+
+    def most(v) -> str:
+        b = v.best
+        interval = f"({100 * b.lo:.0f}-{100 * b.hi:.0f}%)"
+        return f"{b.controller} {100 * b.rate:.0f}% {interval} at scale {scale_shown(b)}"
+
+    def said(v) -> str:
+        return v.best.controller if v.significant else ("tie" if v.tie else "none significantly")
+
+    def diff(v) -> str:
+        d = v.set_minus_covariance
+        return "-" if d != d else f"{100 * d:+.0f} pp"
+
+    return [
+        (m.x_key.split(".")[-1], "setting"),
+        ("most held-out arrivals (scale)", most),
+        ("its held-out collisions", lambda v: collision_text(v.best)),
+        ("runner-up (scale)", lambda v: choice_text(v.runner_up)),
+        ("discordant", of(colon, "best_only", "runner_up_only")),
+        ("Holm p", of(fmt_p, "p_holm")),
+        ("verdict", said),
+        ("best set-based minus best covariance-based", diff),
+        ("best set-based keeping its guarantee", lambda v: choice_text(v.kept) if v.kept else "-"),
+    ]
 
 
 def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
@@ -339,30 +320,6 @@ def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
     then per setting the best certified one's rates or why the budget is not resolved."""
     d = c.spec["design"]
     settings = certified_settings(c)
-    rows = []
-    for st in settings:
-        row = {c.x_key.split(".")[-1]: st.setting} | dict.fromkeys(CERTIFIED_COLUMNS, "-")
-        if st.certified.empty:
-            rows.append(row | {CERTIFIED_COLUMNS[0]: f"none certified: {st.why_none}"})
-            continue
-        b = st.certified.sort_values(
-            ["held_out_arrivals", "held_out_collisions"], ascending=[False, True], kind="stable"
-        ).iloc[0]
-        row[CERTIFIED_COLUMNS[0]] = (
-            f"{b.controller} {100 * b.arrival_rate:.0f}% ({100 * b.arrival_lo:.0f}-"
-            f"{100 * b.arrival_hi:.0f}%) at scale {b.scale:g}"
-        )
-        row["its test collisions (anytime bound)"] = (
-            f"{int(b.test_collisions)}/{int(b.test_trials)}, <= {pct_of(b.anytime_upper)}"
-        )
-        row["its held-out collisions"] = rate_text(int(b.held_out_collisions), int(b.held_out_n))
-        v = st.verdict
-        row["verdict"] = "the only one certified"
-        if v is not None:
-            row["runner-up"], row["Holm p"] = str(v.runner_up), fmt_p(v.p_holm)
-            row["discordant"] = f"{v.best_only}:{v.runner_up_only}"
-            row["verdict"] = str(v.best) if v.significant else "none significantly"
-        rows.append(row)
     resolved = sum(not st.certified.empty for st in settings)
     text = (
         f"- **Certified at a {pct_of(d['budget'])} collision budget** (`{c.path.name}`: each "
@@ -373,7 +330,45 @@ def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
         + links.to(f"Certified frontier {c.label}: arrivals at a")
         + beside
     )
-    return text + _md_table(rows, left=5)
+    return text + md_table(settings, _certified_cells(c), left=5)
+
+
+def _certified_cells(c: CertifiedData) -> list[tuple[str, Cell]]:
+    """The columns of a certified frontier's table under its bullet (a CertifiedSetting a row:
+    its best certified controller's rates, or why none is certified)."""
+
+    def most(st) -> str:
+        if st.best is None:
+            return f"none certified: {st.why_none}"
+        b = st.best
+        interval = f"({100 * b.arrival_lo:.0f}-{100 * b.arrival_hi:.0f}%)"
+        return f"{b.controller} {100 * b.arrival_rate:.0f}% {interval} at scale {b.scale:g}"
+
+    def best(cell) -> Cell:
+        return lambda st: "-" if st.best is None else cell(st.best)
+
+    def versus(cell) -> Cell:
+        return lambda st: "-" if st.best is None or st.verdict is None else cell(st.verdict)
+
+    def said(st) -> str:
+        if st.best is None:
+            return "-"
+        v = st.verdict
+        if v is None:
+            return "the only one certified"
+        return str(v.best) if v.significant else "none significantly"
+
+    test = of(test_bound, "test_collisions", "test_trials", "anytime_upper")
+    return [
+        (c.x_key.split(".")[-1], "setting"),
+        ("most held-out arrivals, certified (scale)", most),
+        ("its test collisions (anytime bound)", best(test)),
+        ("its held-out collisions", best(of(bound, "held_out_collisions", "held_out_n"))),
+        ("runner-up", versus(lambda v: str(v.runner_up))),
+        ("discordant", versus(of(colon, "best_only", "runner_up_only"))),
+        ("Holm p", versus(of(fmt_p, "p_holm"))),
+        ("verdict", said),
+    ]
 
 
 def _beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:

@@ -5,11 +5,16 @@ from __future__ import annotations
 import pandas as pd
 
 from smfbench.analysis.summaries import cause_shares
-from smfbench.report.table import Section
+from smfbench.report.table import Section, wide
 
 
-def _cell(k: int, failed: int) -> str:
-    return f"{k} ({100.0 * k / failed:.0f}%)" if failed else "-"
+def _share(r) -> str:
+    return f"{r.count} ({100.0 * r.count / r.failed:.0f}%)" if r.failed else "-"
+
+
+def _lead(label: list[str]):
+    """The leading cells of a row: its label, controller and failed trials."""
+    return lambda r: [*label, str(r.controller), str(int(r.failed))]
 
 
 def causes_section(
@@ -24,17 +29,9 @@ def causes_section(
     rows, frames = [], []
     for lab, c in parts:
         shares = cause_shares(c, causes)
-        for ctrl, g in shares.groupby("controller", sort=False):
-            failed = int(g["failed"].iloc[0])
-            rows.append([*lab, str(ctrl), str(failed), *(_cell(k, failed) for k in g["count"])])
+        rows += wide(shares, "controller", _lead(lab), "cause", causes, _share)
         frames.append(shares.assign(**dict(zip(label_cols, lab, strict=True))))
     data = pd.concat(frames, ignore_index=True)
     data = data[[*label_cols, *data.columns[: -len(label_cols)]]]
-    return Section(
-        name,
-        title,
-        [*label_cols, "controller", "failed", *causes],
-        rows,
-        data,
-        left=len(label_cols) + 1,
-    )
+    columns = [*label_cols, "controller", "failed", *causes]
+    return Section(name, title, columns, rows, data, left=len(label_cols) + 1)

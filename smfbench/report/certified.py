@@ -15,18 +15,16 @@ from typing import NamedTuple
 
 import pandas as pd
 
-from smfbench.analysis.certified import choices_frame, points_frame, settings_frame, verdict_frame
-from smfbench.analysis.certify import (
-    CERTIFIED,
-    EXCEEDS,
-    FUTILE,
-    OPEN,
-    anytime_upper,
-    pct,
-    rate_text,
-    trials_needed,
+from smfbench.analysis.certified import (
+    best_certified,
+    choices_frame,
+    not_resolved,
+    points_frame,
+    settings_frame,
+    verdict_frame,
 )
-from smfbench.report.table import BEST_CELLS, Section, success_cell, table
+from smfbench.analysis.certify import CERTIFIED, EXCEEDS, FUTILE, OPEN, pct
+from smfbench.report.table import BEST_CELLS, Section, bound, of, only, success_cell, table
 from smfbench.store.loading import CertifiedData
 
 DECISION_TEXT = {
@@ -38,73 +36,48 @@ DECISION_TEXT = {
 }
 
 
+def _collisions(k: int) -> str:
+    return "collision" if k == 1 else "collisions"
+
+
+def _where(n: int, cap: int) -> str:
+    return "at the cap" if n >= cap else f"out of reach by the cap of {cap}"
+
+
 def not_resolved_text(k: int, n: int, budget: float, alpha: float, cap: int) -> str:
     """`not resolved: 2/40, <= 14.1% (anytime), out of reach by the cap of 600; a fixed design
     needs 628 trials with at most 2 collisions to bound it at 1.0%` (`at the cap` once n is
     the cap)."""
-    need = trials_needed(k, budget, alpha)
-    events = "collision" if k == 1 else "collisions"
-    where = "at the cap" if n >= cap else f"out of reach by the cap of {cap}"
+    upper, need = not_resolved(k, n, budget, alpha)
     return (
-        f"not resolved: {k}/{n}, <= {pct(anytime_upper(k, n, alpha))} (anytime), {where}; a "
-        f"fixed design needs {need:,} trials with at most {k} {events} to bound it at "
-        f"{pct(budget)}"
+        f"not resolved: {k}/{n}, <= {pct(upper)} (anytime), {_where(n, cap)}; a fixed design "
+        f"needs {need:,} trials with at most {k} {_collisions(k)} to bound it at {pct(budget)}"
     )
+
+
+def test_bound(k, n, upper) -> str:
+    """`2/40, <= 14.1%`: collisions on the sequential test trials and their anytime bound."""
+    return f"{int(k)}/{int(n)}, <= {pct(upper)}"
 
 
 def certified_sections(c: CertifiedData) -> list[Section]:
     """The tables of one certified frontier."""
     d = c.spec["design"]
-    budget, alpha = float(d["budget"]), float(d["alpha"])
+    budget, alpha, cap = float(d["budget"]), float(d["alpha"]), int(d["cap"])
     key = c.x_key.split(".")[-1]
     points = points_frame(c.spec)
-
-    def tested(cell):
-        """A cell of a point the sequential test ran; "-" for one it never reached."""
-        return lambda r: cell(r) if r.trials > 0 else "-"
-
-    sections = [
-        table(
-            "certified_points",
-            f"Certified frontier {c.label}: every point in its testing order (fewest collisions "
-            f"on {d['order_trials']} ordering trials first), the sequential test at a "
-            f"{pct(budget)} budget (blocks of {d['block']}, cap {d['cap']}, alpha {alpha:g}; "
-            f"collisions with the anytime-valid upper bound, arrivals with Wilson 95%)",
-            points,
-            [
-                (key, "setting"),
-                ("controller", "controller"),
-                ("order", lambda r: str(r.rank + 1)),
-                ("scale", lambda r: f"{r.scale:g}"),
-                (
-                    "ordering collisions",
-                    lambda r: rate_text(r.order_collisions, r.order_trials, alpha),
-                ),
-                (
-                    "test collisions",
-                    tested(lambda r: f"{r.collisions}/{r.trials}, <= {pct(r.anytime_upper)}"),
-                ),
-                (
-                    "test arrivals",
-                    tested(
-                        lambda r: success_cell(r.arrivals, r.trials, r.arrival_lo, r.arrival_hi)
-                    ),
-                ),
-                ("decision", lambda r: DECISION_TEXT.get(r.decision, r.decision)),
-            ],
-            left=2,
-        )
-    ]
     choices = choices_frame(c.spec, points, c.held_out)
 
-    def chosen(cell):
-        """A cell of a certified choice; "-" where none is certified."""
-        return lambda r: cell(r) if r.reason == CERTIFIED else "-"
+    def tested(r) -> bool:
+        return r.trials > 0
+
+    def certified(r) -> bool:
+        return r.reason == CERTIFIED
 
     def budget_cell(r) -> str:
         if r.reason in (OPEN, FUTILE):
             k, n = int(r.reason_collisions), int(r.reason_trials)
-            return not_resolved_text(k, n, budget, alpha, int(d["cap"]))
+            return not_resolved_text(k, n, budget, alpha, cap)
         if r.reason != CERTIFIED:
             return (
                 f"scale {r.reason_scale:g} {DECISION_TEXT[r.reason]} "
@@ -114,7 +87,38 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             return f"within {pct(budget)} (certified)"
         return f"certified on the test trials; the held-out bound does not confirm {pct(budget)}"
 
-    sections.append(
+    held_out = ("held_out_arrivals", "held_out_n", "arrival_lo", "arrival_hi")
+    return [
+        table(
+            "certified_points",
+            f"Certified frontier {c.label}: every point in its testing order (fewest collisions "
+            f"on {d['order_trials']} ordering trials first), the sequential test at a "
+            f"{pct(budget)} budget (blocks of {d['block']}, cap {cap}, alpha {alpha:g}; "
+            f"collisions with the anytime-valid upper bound, arrivals with Wilson 95%)",
+            points,
+            [
+                (key, "setting"),
+                ("controller", "controller"),
+                ("order", of(lambda rank: str(rank + 1), "rank")),
+                ("scale", of(lambda s: f"{s:g}", "scale")),
+                (
+                    "ordering collisions",
+                    of(lambda k, n: bound(k, n, alpha), "order_collisions", "order_trials"),
+                ),
+                (
+                    "test collisions",
+                    only(tested, of(test_bound, "collisions", "trials", "anytime_upper")),
+                ),
+                (
+                    "test arrivals",
+                    only(
+                        tested, of(success_cell, "arrivals", "trials", "arrival_lo", "arrival_hi")
+                    ),
+                ),
+                ("decision", of(lambda d: DECISION_TEXT.get(d, d), "decision")),
+            ],
+            left=2,
+        ),
         table(
             "certified_choice",
             f"Certified frontier {c.label}: arrivals at a {pct(budget)} collision budget "
@@ -126,36 +130,25 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             [
                 (key, "setting"),
                 ("controller", "controller"),
-                ("scale", lambda r: f"{r.scale:g}" if r.reason == CERTIFIED else "none"),
+                ("scale", lambda r: f"{r.scale:g}" if certified(r) else "none"),
                 (
                     "test collisions",
-                    chosen(
-                        lambda r: (
-                            f"{int(r.test_collisions)}/{int(r.test_trials)}, "
-                            f"<= {pct(r.anytime_upper)}"
-                        )
+                    only(
+                        certified, of(test_bound, "test_collisions", "test_trials", "anytime_upper")
                     ),
                 ),
                 (
                     "held-out collisions",
-                    chosen(
-                        lambda r: rate_text(int(r.held_out_collisions), int(r.held_out_n), alpha)
+                    only(
+                        certified,
+                        of(lambda k, n: bound(k, n, alpha), "held_out_collisions", "held_out_n"),
                     ),
                 ),
-                (
-                    "held-out arrival",
-                    chosen(
-                        lambda r: success_cell(
-                            int(r.held_out_arrivals), int(r.held_out_n), r.arrival_lo, r.arrival_hi
-                        )
-                    ),
-                ),
+                ("held-out arrival", only(certified, of(success_cell, *held_out))),
                 ("budget", budget_cell),
             ],
             left=2,
-        )
-    )
-    sections.append(
+        ),
         table(
             "certified_verdict",
             f"Certified frontier {c.label}: verdict per setting among the certified choices "
@@ -167,26 +160,23 @@ def certified_sections(c: CertifiedData) -> list[Section]:
                 *BEST_CELLS,
                 ("verdict", lambda r: str(r.best) if r.significant else "none significantly"),
             ],
-        )
-    )
-    sections.append(trials_section(c))
-    return sections
+        ),
+        trials_section(c),
+    ]
 
 
 def trials_section(c: CertifiedData) -> Section:
     """Trials spent by the sequential test against fixed designs on the same grid."""
     t = c.spec["trials"]
     n_points = len(c.spec["points"])
-    data = pd.DataFrame([{**t, "points": n_points}])
     share = t["sequential"] / t["fixed_design"] if t["fixed_design"] else math.nan
+    fixed = (
+        f"fixed design, {t['fixed_design_per_point']} trials a point (the fewest that can "
+        f"certify the budget)"
+    )
     rows = [
         ["sequential test (this run)", f"{t['sequential']:,}", f"{100 * share:.0f}%"],
-        [
-            f"fixed design, {t['fixed_design_per_point']} trials a point (the fewest that can "
-            f"certify the budget)",
-            f"{t['fixed_design']:,}",
-            "100%",
-        ],
+        [fixed, f"{t['fixed_design']:,}", "100%"],
         [
             "fixed design at the cap",
             f"{t['cap_design']:,}",
@@ -201,17 +191,19 @@ def trials_section(c: CertifiedData) -> Section:
         f"trial of one controller at one scale in one setting)",
         ["design", "trials", "of the fixed design"],
         rows,
-        data,
+        pd.DataFrame([{**t, "points": n_points}]),
     )
 
 
 class CertifiedSetting(NamedTuple):
     """One setting of a certified frontier: its certified choices (choices_frame rows, in the
-    config's order), why none is certified (`none_certified_text`; "" when one is), and the
-    held-out verdict (a verdict_frame row; None with fewer than two certified)."""
+    config's order), the best of them (analysis.certified.best_certified; None: none), why none
+    is certified (`none_certified_text`; "" when one is), and the held-out verdict (a
+    verdict_frame row; None with fewer than two certified)."""
 
     setting: str
     certified: pd.DataFrame
+    best: pd.Series | None
     why_none: str
     verdict: tuple | None
 
@@ -226,17 +218,15 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
     of 600)` (a count left out when 0)."""
     reason = choices["reason"]
     n_exceed = int((reason == EXCEEDS).sum())
-    parts = (
-        [f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget"] if n_exceed else []
-    )
+    parts = []
+    if n_exceed:
+        parts.append(f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget")
     out = choices[reason != EXCEEDS]
     if len(out):
         k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
-        events = "collision" if k.max() == 1 else "collisions"
-        where = "at the cap" if n.min() >= cap else f"out of reach by the cap of {cap}"
         parts.append(
-            f"{len(out)} not resolved ({_span(k.min(), k.max())} {events} in "
-            f"{_span(n.min(), n.max())} test trials: {where})"
+            f"{len(out)} not resolved ({_span(k.min(), k.max())} {_collisions(k.max())} in "
+            f"{_span(n.min(), n.max())} test trials: {_where(n.min(), cap)})"
         )
     return ", ".join(parts)
 
@@ -246,6 +236,8 @@ def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
     (analysis.certified.settings_frame)."""
     cap = int(c.spec["design"]["cap"])
     return [
-        CertifiedSetting(c.setting(ix), ok, "" if len(ok) else none_certified_text(g, cap), v)
+        CertifiedSetting(
+            c.setting(ix), ok, best_certified(ok), "" if len(ok) else none_certified_text(g, cap), v
+        )
         for ix, g, ok, v in settings_frame(c.spec, c.held_out)
     ]

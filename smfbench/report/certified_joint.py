@@ -8,7 +8,7 @@ import pandas as pd
 
 from smfbench.analysis.certified import pooled
 from smfbench.analysis.verdict import newcomer_verdicts
-from smfbench.report.table import Section, fmt_p, table
+from smfbench.report.table import Section, fmt_p, of, only, table
 from smfbench.store.loading import CertifiedData
 
 
@@ -52,6 +52,10 @@ def summary(v: pd.DataFrame, old: str, new: str) -> str:
     return f"{new}'s best certified controller arrives " + "; ".join(parts) + f" (against {old}'s)"
 
 
+def _known(column: str):
+    return lambda r: not pd.isna(getattr(r, column))
+
+
 def joint_certified_sections(old: CertifiedData, new: CertifiedData) -> list[Section]:
     """The table of joint_verdicts, its summary sentence in the title."""
     v = joint_verdicts(old, new)
@@ -62,19 +66,16 @@ def joint_certified_sections(old: CertifiedData, new: CertifiedData) -> list[Sec
         f"other, held-out arrivals paired by trial (exact McNemar, Holm over the settings "
         f"tested): {summary(v, old.label, new.label)}"
     )
-    key = new.x_key.split(".")[-1]
+    rival = _known("old_best")
     cells = [
-        (key, "setting"),
+        (new.x_key.split(".")[-1], "setting"),
         (f"best of {new.label}", "new_best"),
-        ("its arrivals", lambda r: _rate(r.new_arrivals, r.trials)),
-        (f"best of {old.label}", lambda r: "-" if pd.isna(r.old_best) else r.old_best),
-        ("arrivals", lambda r: "-" if pd.isna(r.old_best) else _rate(r.old_arrivals, r.trials)),
-        (
-            "discordant",
-            lambda r: "-" if pd.isna(r.old_best) else f"{int(r.new_only)}:{int(r.old_only)}",
-        ),
-        ("p", lambda r: "-" if pd.isna(r.p_value) else fmt_p(r.p_value)),
-        ("Holm p", lambda r: "-" if pd.isna(r.p_holm) else fmt_p(r.p_holm)),
+        ("its arrivals", of(_rate, "new_arrivals", "trials")),
+        (f"best of {old.label}", only(rival, lambda r: r.old_best)),
+        ("arrivals", only(rival, of(_rate, "old_arrivals", "trials"))),
+        ("discordant", only(rival, lambda r: f"{int(r.new_only)}:{int(r.old_only)}")),
+        ("p", only(_known("p_value"), of(fmt_p, "p_value"))),
+        ("Holm p", only(_known("p_holm"), of(fmt_p, "p_holm"))),
         ("verdict", verdict_text),
     ]
     return [table("certified_joint", title, v, cells, left=3)]

@@ -17,7 +17,7 @@ from smfbench.analysis.falsify import (
     monte_carlo_rates,
     worst_case,
 )
-from smfbench.report.table import Section, fmt_p, table
+from smfbench.report.table import Section, colon, fmt_p, of, slash, table
 from smfbench.store.loading import FalsifyData, Loaded
 
 
@@ -26,13 +26,6 @@ def guaranteed(fd: FalsifyData, controller: str) -> bool:
     the truth whenever the noise is within the bounds), from the controllers' facts."""
     f = fd.facts.get(controller)
     return f is not None and f.guaranteed
-
-
-def _proof_word(fd: FalsifyData, controller: str, violated: int) -> str:
-    """What a collision while certified means: a failed proof for a guaranteed set."""
-    if not violated:
-        return ""
-    return "**FAILED PROOF** " if guaranteed(fd, controller) else "(heuristic set) "
 
 
 def _m(v) -> str:
@@ -56,8 +49,10 @@ def rates_section(fd: FalsifyData) -> Section:
         if not r.filtered:
             return ""
         v = int(r.violated_before_lapse)
-        worst = _m(r.worst_cert_robustness_m)
-        return f"{_proof_word(fd, r.controller, v)}{v}/{r.searches} (worst {worst})"
+        word = ""
+        if v:  # a collision while certified: a failed proof for a guaranteed set
+            word = "**FAILED PROOF** " if guaranteed(fd, r.controller) else "(heuristic set) "
+        return f"{word}{v}/{r.searches} (worst {_m(r.worst_cert_robustness_m)})"
 
     return table(
         f"falsify_rates[{fd.label}]",
@@ -68,16 +63,11 @@ def rates_section(fd: FalsifyData) -> Section:
         "controller the scenes where one was found while its certificate covered the step and "
         "the worst robustness before a lapse",
         df,
-        [
-            ("setting", "setting_label"),
-            ("controller", "controller"),
-            ("optimizer", "optimizer"),
-            ("falsified scenes", found),
-            ("median episodes to falsify", lambda r: _episodes(r.median_episodes_to_falsify)),
-            ("worst robustness (m)", lambda r: _m(r.worst_robustness_m)),
-            ("episodes", "episodes"),
-            ("collisions before a lapse", proof),
-        ],
+        [("setting", "setting_label"), ("controller", "controller"), ("optimizer", "optimizer")]
+        + [("falsified scenes", found)]
+        + [("median episodes to falsify", of(_episodes, "median_episodes_to_falsify"))]
+        + [("worst robustness (m)", of(_m, "worst_robustness_m")), ("episodes", "episodes")]
+        + [("collisions before a lapse", proof)],
         left=3,
     )
 
@@ -98,32 +88,24 @@ def monte_carlo_section(fd: FalsifyData, loaded: Loaded | None) -> Section | Non
     if mc.empty:
         return None
     rates = falsification_rates(fd.searches, fd.order)
+    first = rates["optimizer"].iloc[0]
     rows = []
-    for r in rates[rates["optimizer"] == rates["optimizer"].iloc[0]].itertuples(index=False):
+    for r in rates[rates["optimizer"] == first].itertuples(index=False):
         cells = mc[(mc["setting"] == r.setting) & (mc["controller"] == r.controller)]
-        if cells.empty:
-            continue
-        by = {c.family: f"{c.collisions_or_exits}/{c.trials}" for c in cells.itertuples()}
-        rows.append(
-            [r.setting_label, r.controller, f"{r.falsified}/{r.searches}"]
-            + [by.get(f, "") for f in BOUNDED_FAMILIES]
-            + [", ".join(sorted(set(cells["map"])))]
-        )
+        if len(cells):
+            by = {c.family: f"{c.collisions_or_exits}/{c.trials}" for c in cells.itertuples()}
+            rows.append([r.setting_label, r.controller, f"{r.falsified}/{r.searches}"])
+            rows[-1] += [by.get(f, "") for f in BOUNDED_FAMILIES]
+            rows[-1] += [", ".join(sorted(set(cells["map"])))]
     if not rows:
         return None
-    first = rates["optimizer"].iloc[0]
     return Section(
         f"falsify_monte_carlo[{fd.label}]",
         f"Falsification `{fd.label}` beside Monte Carlo: scenes falsified by {first} against the "
         "collisions or exits of the stored maps' trials on the same scenes and bounds, per "
         "bounded noise family (every one inside the searched box)",
-        [
-            "setting",
-            "controller",
-            f"falsified ({first})",
-            *(f"MC {f}" for f in BOUNDED_FAMILIES),
-            "map",
-        ],
+        ["setting", "controller", f"falsified ({first})", *(f"MC {f}" for f in BOUNDED_FAMILIES)]
+        + ["map"],
         rows,
         mc,
         left=2,
@@ -134,31 +116,26 @@ def baseline_section(fd: FalsifyData) -> Section | None:
     df = against_baseline(fd.searches)
     if df.empty:
         return None
+    episodes = of(
+        lambda a, b: slash(_episodes(a), _episodes(b)),
+        "cma_median_episodes",
+        "random_median_episodes",
+    )
+    worst = of(
+        lambda a, b: slash(_m(a), _m(b)), "cma_worst_robustness_m", "random_worst_robustness_m"
+    )
     return table(
         f"falsify_baseline[{fd.label}]",
         f"Falsification `{fd.label}`: CMA-ES against uniform random search with the same budget, "
         "paired by scene: scenes falsified by each, by one only (exact McNemar), median episodes "
         "to falsify, worst robustness, scenes where CMA-ES found the lower robustness",
         df,
-        [
-            ("setting", "setting_label"),
-            ("controller", "controller"),
-            ("scenes", "scenes"),
-            ("falsified (cma / random)", lambda r: f"{r.cma_falsified} / {r.random_falsified}"),
-            ("only cma : only random", lambda r: f"{r.only_cma}:{r.only_random}"),
-            ("p", lambda r: fmt_p(r.p_mcnemar)),
-            (
-                "median episodes (cma / random)",
-                lambda r: (
-                    f"{_episodes(r.cma_median_episodes)} / {_episodes(r.random_median_episodes)}"
-                ),
-            ),
-            (
-                "worst robustness m (cma / random)",
-                lambda r: f"{_m(r.cma_worst_robustness_m)} / {_m(r.random_worst_robustness_m)}",
-            ),
-            ("cma lower", lambda r: f"{r.cma_lower_robustness}/{r.scenes}"),
-        ],
+        [("setting", "setting_label"), ("controller", "controller"), ("scenes", "scenes")]
+        + [("falsified (cma / random)", of(slash, "cma_falsified", "random_falsified"))]
+        + [("only cma : only random", of(colon, "only_cma", "only_random"))]
+        + [("p", of(fmt_p, "p_mcnemar")), ("median episodes (cma / random)", episodes)]
+        + [("worst robustness m (cma / random)", worst)]
+        + [("cma lower", lambda r: f"{r.cma_lower_robustness}/{r.scenes}")],
         left=2,
     )
 
@@ -167,7 +144,6 @@ def cross_section(fd: FalsifyData) -> Section | None:
     df = cross_matrix(fd.cross, fd.order)
     if df.empty:
         return None
-    rows = [[src, *(str(v) for v in df.loc[src])] for src in df.index]
     return Section(
         f"falsify_cross[{fd.label}]",
         f"Falsification `{fd.label}`: every counterexample (the worst sequence of a search that "
@@ -175,19 +151,15 @@ def cross_section(fd: FalsifyData) -> Section | None:
         "replays that collided or left the workspace / replays, by the controller it was found on "
         "(rows) and replayed on (columns)",
         ["found on", *df.columns],
-        rows,
+        [[src, *(str(v) for v in df.loc[src])] for src in df.index],
         df.reset_index(),
-        left=1,
     )
 
 
 def falsify_sections(fd: FalsifyData, loaded: Loaded | None = None) -> list[Section]:
     """Every table of a falsification (with the Monte Carlo rates of the maps in `loaded`)."""
-    out = [rates_section(fd)]
-    for s in (monte_carlo_section(fd, loaded), baseline_section(fd), cross_section(fd)):
-        if s is not None:
-            out.append(s)
-    return out
+    more = (monte_carlo_section(fd, loaded), baseline_section(fd), cross_section(fd))
+    return [rates_section(fd), *(s for s in more if s is not None)]
 
 
 def worst_case_finding(fd: FalsifyData, search: str = "cma", baseline: str = "random") -> str:

@@ -10,10 +10,8 @@ import pandas as pd
 from smfbench.analysis import filters, roles
 from smfbench.analysis.causes import failures
 from smfbench.analysis.payoff import payoff_tests, significant
-from smfbench.analysis.safety import safety_totals
 from smfbench.analysis.summaries import controller_rate
 from smfbench.config.presets import PAPER
-from smfbench.report.safety_sections import safety_rows
 from smfbench.report.sections import FILTERS, OUTCOME_WORDS
 from smfbench.store.loading import (
     FilterStudy,
@@ -111,12 +109,6 @@ def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
 
 def _and(items: list[str]) -> str:
     return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
-
-
-def safety_totals_of(m: MapData) -> pd.DataFrame:
-    """The map's safety_rows summed per (bounded, controller) (analysis.safety.safety_totals)."""
-    rows = safety_rows(m)
-    return safety_totals(rows) if len(rows) else rows
 
 
 def safety_phrase(r) -> str:

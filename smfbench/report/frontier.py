@@ -6,62 +6,37 @@ computes them; docs/statistics.md)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
 import pandas as pd
 
-from smfbench.analysis import frontier as analysis
-from smfbench.analysis.certify import pct, rate_text
-from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice
+from smfbench.analysis.certify import pct
+from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice, unresolved
+from smfbench.analysis.map_frames import (
+    at_budget,
+    frontier_points,
+    unguarded_below_1,
+    with_guarantee,
+)
 from smfbench.analysis.rates import ALPHA
-from smfbench.report.table import BEST_CELLS, Section, fmt_p, scale_text, success_cell, table
-from smfbench.store.facts import COVARIANCE_MARGINS
+from smfbench.report.table import (
+    BEST_CELLS,
+    Section,
+    bound,
+    budget_pct,
+    fmt_p,
+    of,
+    only,
+    scale_text,
+    success_cell,
+    table,
+)
 from smfbench.store.loading import MapData
 from smfbench.store.pairing import joined
-
-
-def budgets(m: MapData) -> list[float]:
-    return [float(b) for b in m.spec["frontier"].get("budgets", [])]
-
-
-def unguarded_below_1(m: MapData) -> list[str]:
-    """The controllers whose only guarantee is the set's support value in the margin
-    (ControllerFacts.rests_on_margin): a scale below 1 gives their guarantee up."""
-    return [f.name for f in m.facts.values() if f.rests_on_margin]
 
 
 def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
     """The scale as the report prints it: `0.5†` where it gives up the set's guarantee."""
     return scale_text(scale, ctrl in unguarded)
-
-
-def frontier_points(m: MapData) -> pd.DataFrame:
-    """analysis.frontier.frontier_points of the map's cells."""
-    return analysis.frontier_points(m.setting_trials(), m.controllers)
-
-
-def at_budget(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
-    """analysis.frontier.at_budget at the map's budgets."""
-    points = frontier_points(m) if points is None else points
-    return analysis.at_budget(m.setting_trials(), points, budgets(m))
-
-
-def _set_based(m: MapData) -> set[str]:
-    return {f.name for f in m.facts.values() if f.set_based}
-
-
-def with_guarantee(m: MapData, points: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Per (budget, setting, set-based controller): as `at_budget`, but choosing only among the
-    scales that keep the set's guarantee (at least 1, any scale behind the safety filter)."""
-    points = frontier_points(m) if points is None else points
-    return analysis.with_guarantee(points, budgets(m), _set_based(m), set(unguarded_below_1(m)))
-
-
-def set_minus_covariance(m: MapData, chosen: pd.DataFrame, budget: float) -> pd.DataFrame:
-    """analysis.frontier.set_minus_covariance of the map's set- and covariance-based margins."""
-    cov = {f.name for f in m.facts.values() if f.margin in COVARIANCE_MARGINS}
-    return analysis.set_minus_covariance(chosen, budget, _set_based(m), cov)
 
 
 def guarantee_note(m: MapData, why: bool = True) -> str:
@@ -70,18 +45,14 @@ def guarantee_note(m: MapData, why: bool = True) -> str:
     unguarded = unguarded_below_1(m)
     if not unguarded:
         return ""
+    note = f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}"
     if not why:
-        return f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)})"
+        return note + ")"
+    note += ": the margin is then smaller than the set's support value"
     filtered = [f.name for f in m.facts.values() if f.set_based and f.name not in unguarded]
-    note = (
-        f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}: the margin "
-        f"is then smaller than the set's support value"
-    )
     if filtered:
-        note += (
-            f"; the safety filter of {', '.join(filtered)} certifies against the whole set at "
-            f"every scale"
-        )
+        note += f"; the safety filter of {', '.join(filtered)} certifies against the whole set at"
+        note += " every scale"
     return note + ")"
 
 
@@ -94,64 +65,43 @@ def resolution_text(certified: bool, budget: float, collisions: int, needed: flo
     return f"not resolved ({int(needed):,} trials with {collisions} collisions needed)"
 
 
+def _chose(r) -> bool:
+    """Whether a budget row chose a scale (else no scale observed at most the budget)."""
+    return not (r.scale is None or (isinstance(r.scale, float) and math.isnan(r.scale)))
+
+
 def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
     """A budget table (`at_budget` or `with_guarantee` rows): per budget, setting and controller
     the chosen scale, its tuning rates and its held-out rates, every collision count with its
     exact upper bound, and whether the held-out bound resolves the budget."""
     unguarded = unguarded_below_1(m)
 
-    def chosen_only(cell: Callable[[Any], str]) -> Callable[[Any], str]:
-        return lambda r: "-" if _no_scale(r.scale) else cell(r)
+    def tuning(r) -> str:
+        return f"{bound(r.tuning_collisions, r.tuning_n)} / {100 * r.tuning_arrival_rate:.0f}%"
 
+    def resolved(r) -> str:
+        return resolution_text(r.certified, r.budget, int(r.collisions), r.trials_needed)
+
+    held_out = of(success_cell, "arrivals", "n_held_out", "arrival_lo", "arrival_hi")
     return table(
         name,
         f"Frontier {m.label}: {what}",
         chosen.drop(columns=["ix"]),
         [
-            ("budget", lambda r: f"{100 * r.budget:g}%"),
+            ("budget", of(budget_pct, "budget")),
             (m.x_key.split(".")[-1], "setting"),
             ("controller", "controller"),
             (
                 "scale",
-                lambda r: (
-                    "none" if _no_scale(r.scale) else scale_label(r.scale, r.controller, unguarded)
-                ),
+                lambda r: scale_label(r.scale, r.controller, unguarded) if _chose(r) else "none",
             ),
-            (
-                "tuning collisions / arrival",
-                chosen_only(
-                    lambda r: (
-                        f"{rate_text(int(r.tuning_collisions), int(r.tuning_n))} / "
-                        f"{100 * r.tuning_arrival_rate:.0f}%"
-                    )
-                ),
-            ),
-            (
-                "held-out collisions",
-                chosen_only(lambda r: rate_text(int(r.collisions), int(r.n_held_out))),
-            ),
-            (
-                "held-out arrival",
-                chosen_only(
-                    lambda r: success_cell(r.arrivals, r.n_held_out, r.arrival_lo, r.arrival_hi)
-                ),
-            ),
-            (
-                "budget",
-                chosen_only(
-                    lambda r: resolution_text(
-                        r.certified, r.budget, int(r.collisions), r.trials_needed
-                    )
-                ),
-            ),
+            ("tuning collisions / arrival", only(_chose, tuning)),
+            ("held-out collisions", only(_chose, of(bound, "collisions", "n_held_out"))),
+            ("held-out arrival", only(_chose, held_out)),
+            ("budget", only(_chose, resolved)),
         ],
         left=3,
     )
-
-
-def _no_scale(scale) -> bool:
-    """Whether a budget row chose no scale (no scale observed at most the budget)."""
-    return scale is None or (isinstance(scale, float) and math.isnan(scale))
 
 
 def frontier_sections(m: MapData) -> list[Section]:
@@ -171,9 +121,9 @@ def frontier_sections(m: MapData) -> list[Section]:
                 (m.x_key.split(".")[-1], "setting"),
                 ("controller", "controller"),
                 ("scale", lambda r: scale_label(r.scale, r.controller, unguarded)),
-                ("collision", lambda r: rate_text(r.collisions, r.n)),
-                ("arrival", lambda r: success_cell(r.arrivals, r.n, r.arrival_lo, r.arrival_hi)),
-                ("Pareto", lambda r: "yes" if r.pareto else ""),
+                ("collision", of(bound, "collisions", "n")),
+                ("arrival", of(success_cell, "arrivals", "n", "arrival_lo", "arrival_hi")),
+                ("Pareto", of(lambda p: "yes" if p else "", "pareto")),
             ],
             left=2,
         )
@@ -206,20 +156,15 @@ def _choice_sections(
     if not kept.empty and kept_what is not None:
         what = "the set-based controllers at a collision budget keeping the set's guarantee "
         out.append(_budget_section(m, f"{prefix}_guarantee", what + kept_what, kept))
-    return [*out, _verdict_section(m, chosen, f"{prefix}_verdict")]
-
-
-def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
-    """Best against runner-up per setting and budget (the rows of at_budget's verdicts)."""
     v = chosen.drop_duplicates(["budget", "setting"])
-    return table(
-        name,
+    verdicts = table(
+        f"{prefix}_verdict",
         f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
         f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
         f"settings; significance {ALPHA})",
         v[list(FRONTIER_VERDICT_COLUMNS)].reset_index(drop=True),
         [
-            ("budget", lambda r: f"{100 * r.budget:g}%"),
+            ("budget", of(budget_pct, "budget")),
             (m.x_key.split(".")[-1], "setting"),
             *BEST_CELLS,
             ("verdict", "verdict"),
@@ -227,6 +172,7 @@ def _verdict_section(m: MapData, chosen: pd.DataFrame, name: str) -> Section:
         left=2,
         shown=v[[isinstance(b, str) for b in v["best"]]],
     )
+    return [*out, verdicts]
 
 
 def scale_shown(c: Choice) -> str:
@@ -237,7 +183,7 @@ def scale_shown(c: Choice) -> str:
 
 def collision_text(c: Choice) -> str:
     """`0/50, <= 5.8%` (held out), or `-` without a scale."""
-    return "-" if c.collisions is None else rate_text(c.collisions, c.n)
+    return "-" if c.collisions is None else bound(c.collisions, c.n)
 
 
 def choice_text(c: Choice) -> str:
@@ -258,28 +204,13 @@ def summary(v: BudgetVerdict) -> str:
     return f"{v.setting}: {best}, not significantly above {second} (Holm p = {p})"
 
 
-def budget_verdicts(
-    m: MapData,
-    budget: float,
-    points: pd.DataFrame | None = None,
-    chosen: pd.DataFrame | None = None,
-) -> list[BudgetVerdict]:
-    """analysis.frontier.budget_verdicts of the map at one budget (`points`: frontier_points,
-    `chosen`: at_budget of them, when the caller has them already)."""
-    points = frontier_points(m) if points is None else points
-    chosen = at_budget(m, points) if chosen is None else chosen
-    diff = set_minus_covariance(m, chosen, budget).set_index("setting")["difference"]
-    kept = with_guarantee(m, points)
-    return analysis.budget_verdicts(chosen, kept, diff, budget, set(unguarded_below_1(m)))
-
-
 def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
     """Whether the held-out trials resolve the budget for the settings' best controllers: a
     sentence from their exact upper bounds (every best certified, some, or none)."""
     best = [v.best for v in verdicts if v.best.collisions is not None]
     if not best:
         return ""
-    n, worst, upper, need = analysis.unresolved(best, budget)
+    n, worst, upper, need = unresolved(best, budget)
     if worst is None:
         return f"Every best controller's held-out collisions are within {pct(budget)} (certified)."
     text = (
@@ -305,10 +236,3 @@ def joint_sections(a: MapData, b: MapData) -> list[Section]:
         f"each frontier's own table){guarantee_note(m, why=False)}",
         "(among the scales of at least 1; behind the safety filter, among all scales)",
     )
-
-
-def guarantee_leaders(m: MapData, budget: float, first: list[str], second: list[str]):
-    """Per setting at `budget`, among the set-based controllers keeping the set's guarantee
-    (with_guarantee): the most arriving of `first` against the most arriving of `second`
-    (analysis.frontier.side_leaders)."""
-    return analysis.side_leaders(with_guarantee(m), m.setting_trials(), budget, first, second)

@@ -9,9 +9,19 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
+import pandas as pd
+
 from smfbench.analysis import roles
 from smfbench.analysis.causes import by_count
-from smfbench.analysis.rates import ALPHA, all_pairs, rate_correlation
+from smfbench.analysis.map_frames import (
+    budgets,
+    default_pair,
+    filter_ratios,
+    guarantee_leaders,
+    paired_cells,
+)
+from smfbench.analysis.rates import ALPHA, all_pairs
+from smfbench.analysis.summaries import column_means
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
     Finding,
@@ -37,16 +47,10 @@ from smfbench.report.findings import (
     zono_studies,
 )
 from smfbench.report.links import Links
-from smfbench.report.map_sections import default_pair, filter_ratios, paired_cells
-from smfbench.report.sections import all_controllers, rate_pct
+from smfbench.report.sections import all_controllers, kl_r, rate_pct
 from smfbench.report.table import fmt_p
 from smfbench.store.loading import Loaded, NavStudy
-from smfbench.store.pairing import setting_key
-
-
-def _mean(study: NavStudy, name: str, column: str) -> float:
-    t = study.trials
-    return float(t.loc[t["controller"] == name, column].mean())
+from smfbench.store.pairing import joined, same_trials
 
 
 def _ablations(loaded: Loaded) -> list[NavStudy]:
@@ -65,10 +69,9 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     rates = "; ".join(
         f"{s.label} " + " / ".join(pct(*rate_pct(s, c)) for c in ctrls) for s in scenes
     )
-    clear = []
-    for c in ctrls:
-        means = [_mean(s, c, "min_clearance_m") for s in scenes]
-        clear.append(f"{min(means):.2f}-{max(means):.2f} m {c}")
+    means = [column_means(s.trials, ctrls, ["min_clearance_m"]) for s in scenes]
+    means = pd.concat(means).groupby("controller", sort=False)["min_clearance_m"]
+    clear = [f"{lo:.2f}-{hi:.2f} m {c}" for c, (lo, hi) in means.agg(["min", "max"]).iterrows()]
     text = (
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
         f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
@@ -106,12 +109,9 @@ def sweep_bullet(loaded: Loaded) -> str | None:
         for c in ctrls:
             seq = [pct(*rate_pct(s, c)) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
-        corr = []  # the sweep's KL correlation table's r (adversarial: KL infinite, none)
-        for c in (c for c in ctrls if all(c in s.controllers for s in studies)):
-            r, _ = rate_correlation(
-                (setting_key(s.meta, s.label, s.kl), s.kl, *rate_pct(s, c)) for s in studies
-            )
-            corr += [f"{c} {r:+.2f}"] if r is not None else []
+        everywhere = [c for c in ctrls if all(c in s.controllers for s in studies)]
+        found = [(c, kl_r(studies, c)[0]) for c in everywhere]  # the sweep's KL table's r
+        corr = [f"{c} {r:+.2f}" for c, r in found if r is not None]
         points = ", ".join(p.name for p in sw.points)
         text = f"- *Sweep `{sw.label}`* ({points}): {'; '.join(per)}."
         if corr:
@@ -247,9 +247,6 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
     """Per pair of frontiers on the same trials (store.pairing.same_trials) and budget: per
     setting, the added frontier's best set-based controller keeping its guarantee against the
     first frontier's, which arrives more and whether significantly."""
-    from smfbench.report.frontier import budgets, guarantee_leaders
-    from smfbench.store.pairing import joined, same_trials
-
     maps = [m for m in loaded.map_data() if m.is_frontier]
     parts = []
     for a in maps:

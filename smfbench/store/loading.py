@@ -89,6 +89,11 @@ def load_causes(study_dir: Path) -> pd.DataFrame | None:
     return read_parquet(path) if path.exists() else None
 
 
+def load_filter_trials(study_dir: Path) -> pd.DataFrame:
+    """A filter study's per-trial errors (filter_trials.parquet)."""
+    return read_parquet(Path(study_dir) / "filter_trials.parquet")
+
+
 def _read_meta(folder: Path) -> dict:
     meta = read_json(folder / "meta.json")
     if not isinstance(meta, dict):
