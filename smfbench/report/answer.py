@@ -17,6 +17,17 @@ from smfbench.analysis.certify import pct as pct_of
 from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_totals_of
 from smfbench.analysis.rates import paired
+from smfbench.analysis.studies import (
+    counts,
+    label,
+    navigation_maps,
+    paper_scenes,
+    payoff,
+    success_rate,
+    widest_filter_study,
+    zono_studies,
+    zonotope_of,
+)
 from smfbench.config.presets import PAPER
 from smfbench.report.certified import certified_settings, test_bound
 from smfbench.report.certified_joint import joint_verdicts
@@ -25,18 +36,11 @@ from smfbench.report.falsify_sections import worst_case_finding
 from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     containment,
-    counts,
     failure_phrases,
     filter_rows,
-    label,
-    paper_scenes,
-    payoff,
     pct,
     rate_ci,
     safety_phrase,
-    success_rate,
-    zono_studies,
-    zonotope_of,
 )
 from smfbench.report.frontier import (
     choice_text,
@@ -97,23 +101,10 @@ def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | Non
     return text + links.to("Success rate per controller and scenario")
 
 
-def _widest_filter_study(loaded: Loaded) -> FilterStudy | None:
-    """The filter study with most (state, noise) rows; among equals one on the paper's
-    additive plant, then the last by name."""
-    studies = [s for s in loaded.filters if filter_rows(s)]
-
-    def additive(s) -> bool:
-        process = s.meta.get("config", {}).get("noise", {}).get("process", {})
-        return process.get("model", "additive") == "additive"
-
-    return max(studies, key=lambda s: (len(filter_rows(s)), additive(s), s.path.name), default=None)
-
-
 def _filter_studies(loaded: Loaded, every: bool) -> list[FilterStudy]:
-    if every:
-        return [s for s in loaded.filters if filter_rows(s)]
-    widest = _widest_filter_study(loaded)
-    return [] if widest is None else [widest]
+    studies = [s for s in loaded.filters if filter_rows(s)]
+    widest = widest_filter_study(studies, filter_rows)
+    return studies if every or widest is None else [widest]
 
 
 def _estimate(study: FilterStudy, links: Links) -> str:
@@ -222,16 +213,12 @@ def payoff_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
     return text + " " + links.to("Paired comparisons per scenario", "tables")
 
 
-def _navigation_maps(loaded: Loaded) -> list[MapData]:
-    return [m for m in loaded.map_data() if m.kind != "filter" and not m.is_frontier]
-
-
 def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """How the map's default pair fails on the first random-scene map: per failure outcome its
     count and, where the causes are stored (`smfbench causes`), the leading cause; with
     `every`, every replayed controller of every map with stored causes."""
     said = []
-    for m in _navigation_maps(loaded)[: None if every else 1]:
+    for m in navigation_maps(loaded)[: None if every else 1]:
         causes = m.causes()
         if every and (causes is None or causes.empty):
             continue

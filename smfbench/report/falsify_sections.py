@@ -17,6 +17,7 @@ from smfbench.analysis.falsify import (
     monte_carlo_rates,
     worst_case,
 )
+from smfbench.analysis.studies import navigation_maps
 from smfbench.report.table import Section, colon, fmt_p, of, slash, table
 from smfbench.store.loading import FalsifyData, Loaded
 
@@ -72,19 +73,12 @@ def rates_section(fd: FalsifyData) -> Section:
     )
 
 
-def _map_cells(loaded: Loaded | None) -> list[tuple[str, dict, pd.DataFrame]]:
-    """(map name, config, trials) of every cell of the stored navigation maps (no frontier)."""
-    maps = [] if loaded is None else loaded.map_data()
-    return [
-        (m.path.name, c.study.meta.get("config", {}), c.study.trials)
-        for m in maps
-        if m.kind != "filter" and not m.is_frontier
-        for c in m.cells
-    ]
-
-
 def monte_carlo_section(fd: FalsifyData, loaded: Loaded | None) -> Section | None:
-    mc = monte_carlo_rates(fd.meta.get("settings") or [], fd.order, _map_cells(loaded))
+    maps = [] if loaded is None else navigation_maps(loaded)
+    cells = [
+        (m.path.name, c.study.meta.get("config", {}), c.study.trials) for m in maps for c in m.cells
+    ]
+    mc = monte_carlo_rates(fd.meta.get("settings") or [], fd.order, cells)
     if mc.empty:
         return None
     rates = falsification_rates(fd.searches, fd.order)

@@ -21,6 +21,14 @@ from smfbench.analysis.map_frames import (
     paired_cells,
 )
 from smfbench.analysis.rates import ALPHA, all_pairs
+from smfbench.analysis.studies import (
+    ablations,
+    counts,
+    family_studies,
+    label,
+    paper_scenes,
+    success_rate,
+)
 from smfbench.analysis.summaries import column_means
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
@@ -35,29 +43,12 @@ from smfbench.report.answer import (
     worst_case_answer,
     zonotope_answer,
 )
-from smfbench.report.findings import (
-    counts,
-    family_studies,
-    filter_rows,
-    label,
-    outcomes,
-    paper_scenes,
-    pct,
-    success_rate,
-    zono_studies,
-)
+from smfbench.report.findings import filter_rows, outcomes, pct
 from smfbench.report.links import Links
 from smfbench.report.sections import all_controllers, kl_r, rate_pct
 from smfbench.report.table import fmt_p
-from smfbench.store.loading import Loaded, NavStudy
+from smfbench.store.loading import Loaded
 from smfbench.store.pairing import joined, same_trials
-
-
-def _ablations(loaded: Loaded) -> list[NavStudy]:
-    special = {id(s) for s in family_studies(loaded) + zono_studies(loaded)}
-    return [
-        s for s in loaded.navigation if set(s.controllers) != set(PAPER) and id(s) not in special
-    ]
 
 
 def navigation_bullet(loaded: Loaded) -> str | None:
@@ -123,7 +114,7 @@ def sweep_bullet(loaded: Loaded) -> str | None:
 def ablation_bullet(loaded: Loaded) -> str | None:
     """Per ablation study: every variant's success rate and its most frequent failure."""
     parts = []
-    for s in _ablations(loaded):
+    for s in ablations(loaded):
         cells = []
         for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
             k, n = rate_pct(s, c)
