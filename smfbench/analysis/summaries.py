@@ -16,6 +16,11 @@ from smfbench.store.stats import mean_ci
 RATE_COLUMNS = ["controller", "n", "successes", "success_rate", "ci_lo", "ci_hi", "errors"]
 
 
+def nan_to_none(v):
+    """None for a missing or NaN value, else the value."""
+    return None if v is None or (isinstance(v, float | np.floating) and math.isnan(v)) else v
+
+
 def controller_rate(trials: pd.DataFrame, name: str) -> Rate:
     """One controller's successes of its trials, with the Wilson 95% interval."""
     ran = trials["controller"] == name

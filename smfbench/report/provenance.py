@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from smfbench.analysis.summaries import errored
-from smfbench.report.sections import nan_to_none
+from smfbench.analysis.summaries import errored, nan_to_none
 from smfbench.report.table import ERROR_MARK, Section, num, of, table
 from smfbench.store.loading import Loaded
 from smfbench.store.results import PACKAGES

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pandas as pd
 
+from smfbench.analysis.filters import improvements, in_order, state_rmse
 from smfbench.analysis.rates import ALPHA, all_pairs, rate_correlation, verdict, with_holm
 from smfbench.analysis.summaries import (
     column_means,
     column_means_ci,
     controller_rate,
     controller_rates,
+    nan_to_none,
     outcome_counts,
 )
 from smfbench.config.schema import DEFAULT_FILTERS
@@ -78,12 +79,6 @@ IMPROVEMENT_METRICS = {
     "p95_pos_err_m": "p95 pos",
 }
 _IMPROVEMENT_COLUMNS = [f"improvement_{c}_pct" for c in IMPROVEMENT_METRICS]
-_CI = {"mean": "", "ci_lo": "_lo", "ci_hi": "_hi"}  # a filter study's mean and t-interval
-
-
-def nan_to_none(v):
-    """None for a missing or NaN value, else the value."""
-    return None if v is None or (isinstance(v, float | np.floating) and math.isnan(v)) else v
 
 
 def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
@@ -263,12 +258,8 @@ def kl_correlation_section(studies: list[NavStudy]) -> Section:
 
 
 def _filter_rows(study: FilterStudy) -> pd.DataFrame:
-    noises = study.meta.get("config", {}).get("noise_types") or []
-    order = {n: i for i, n in enumerate(noises)}
-    df = study.summary.copy()
-    df["_o"] = df["noise"].map(lambda n: order.get(n, len(order)))
-    df["_f"] = df["filter"].map(lambda f: FILTERS.index(f) if f in FILTERS else 2)
-    return df.sort_values(["_o", "noise", "_f", "filter"]).drop(columns=["_o", "_f"])
+    """The study's summary in the config's noise order, the SMF and UKF first."""
+    return in_order(study.summary, study.meta.get("config", {}).get("noise_types") or [], FILTERS)
 
 
 def _ci_cell(col: str) -> Cell:
@@ -281,19 +272,10 @@ def _ci_cell(col: str) -> Cell:
     return cell
 
 
-def _improvements(st: FilterStudy, df: pd.DataFrame) -> list[dict]:
-    """Every SMF-type filter's improvement over the study's first UKF entry, per noise."""
-    imp_col = "improvement_rmse_pos_pct"
+def _improvements(st: FilterStudy) -> list[dict]:
+    """analysis.filters.improvements of a filter study, over its first UKF entry."""
     given = st.meta.get("noise_given", {})
-    smf = df[df["filter"] == FILTERS[0]] if imp_col not in df else df[df[imp_col].notna()]
-    out = []
-    for _, r in smf.iterrows():
-        kl = nan_to_none(given.get(r["noise"], {}).get("kl_measurement"))
-        out.append({"study": st.label, "noise": r["noise"], "kl_measurement": kl})
-        if r["filter"] != FILTERS[0]:
-            out[-1]["filter"] = r["filter"]
-        out[-1].update({c: nan_to_none(r.get(c)) for c in _IMPROVEMENT_COLUMNS})
-    return out
+    return improvements(_filter_rows(st), _IMPROVEMENT_COLUMNS, given, FILTERS[0], st.label)
 
 
 def _signed(v) -> str:
@@ -305,14 +287,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     df = pd.concat([_filter_rows(st).assign(study=st.label) for st in studies], ignore_index=True)
     lead: list[tuple[str, Cell]] = [("study", "study")] if len(studies) > 1 else []
     lead += [("noise", "noise"), ("filter", lambda r: str(r.filter).upper())]
-    rmse = [
-        {"study": r.study, "noise": r.noise, "filter": r.filter, "state": c[5:]}
-        | {k: nan_to_none(getattr(r, f"{c}{x}", math.nan)) for k, x in _CI.items()}
-        | {"n": int(r.n)}
-        for r in df.itertuples()
-        for c in STATE_LABELS
-    ]
-    imp = [rec for st in studies for rec in _improvements(st, _filter_rows(st))]
+    imp = [rec for st in studies for rec in _improvements(st)]
     named = any("filter" in rec for rec in imp)  # more than the one SMF: say which row is which
     for rec in imp if named else []:
         rec.setdefault("filter", FILTERS[0])
@@ -326,7 +301,7 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
             "filter_rmse",
             "Filter study: SMF vs UKF estimation RMSE per state "
             "(mean over trials ± 95% t-interval)",
-            pd.DataFrame(rmse),
+            state_rmse(df, STATE_LABELS),
             lead + [(h, _ci_cell(c)) for c, h in STATE_LABELS.items()],
             left=len(lead),
             shown=df,
