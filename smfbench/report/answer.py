@@ -139,19 +139,9 @@ def _guarantee(study: FilterStudy, links: Links, why: bool) -> str | None:
     return text + " " + links.to("Filter study: position-error percentiles")
 
 
-def estimate_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """Which filter is the better point estimator (filter study, RMSE per state and noise)."""
-    return _joined([_estimate(s, links) for s in _filter_studies(loaded, every)])
-
-
-def guarantee_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """Where the SMF's set held the true state (filter study containment per noise)."""
-    found = [_guarantee(s, links, every) for s in _filter_studies(loaded, every)]
-    return _joined([g for g in found if g])
-
-
 def filter_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """Per filter study its point estimate and its set's guarantee, one after the other."""
+    """Per filter study (`every` False: the widest) which filter is the better point estimator
+    (RMSE per state and noise), then where the SMF's set held the true state (containment)."""
     found = [
         (_estimate(s, links), _guarantee(s, links, every)) for s in _filter_studies(loaded, every)
     ]
@@ -438,8 +428,7 @@ ANSWERS: list[Finding] = [
     worst_case_answer,
     safety_answer,
     paper_answer,
-    estimate_answer,
-    guarantee_answer,
+    filter_answer,
     zonotope_answer,
     payoff_answer,
     failures_answer,

@@ -87,7 +87,26 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             return f"within {pct(budget)} (certified)"
         return f"certified on the test trials; the held-out bound does not confirm {pct(budget)}"
 
-    held_out = ("held_out_arrivals", "held_out_n", "arrival_lo", "arrival_hi")
+    def at_alpha(k, n) -> str:
+        return bound(k, n, alpha)
+
+    points_cells = [(key, "setting"), ("controller", "controller")]
+    points_cells += [("order", of(lambda rank: str(rank + 1), "rank"))]
+    points_cells += [("scale", of(lambda s: f"{s:g}", "scale"))]
+    points_cells += [("ordering collisions", of(at_alpha, "order_collisions", "order_trials"))]
+    test = of(test_bound, "collisions", "trials", "anytime_upper")
+    arrivals = of(success_cell, "arrivals", "trials", "arrival_lo", "arrival_hi")
+    points_cells += [("test collisions", only(tested, test))]
+    points_cells += [("test arrivals", only(tested, arrivals))]
+    points_cells += [("decision", of(lambda d: DECISION_TEXT.get(d, d), "decision"))]
+    choice_cells = [(key, "setting"), ("controller", "controller")]
+    choice_cells += [("scale", lambda r: f"{r.scale:g}" if certified(r) else "none")]
+    test = of(test_bound, "test_collisions", "test_trials", "anytime_upper")
+    held_out = of(at_alpha, "held_out_collisions", "held_out_n")
+    arrivals = of(success_cell, "held_out_arrivals", "held_out_n", "arrival_lo", "arrival_hi")
+    choice_cells += [("test collisions", only(certified, test))]
+    choice_cells += [("held-out collisions", only(certified, held_out))]
+    choice_cells += [("held-out arrival", only(certified, arrivals)), ("budget", budget_cell)]
     return [
         table(
             "certified_points",
@@ -96,27 +115,7 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             f"{pct(budget)} budget (blocks of {d['block']}, cap {cap}, alpha {alpha:g}; "
             f"collisions with the anytime-valid upper bound, arrivals with Wilson 95%)",
             points,
-            [
-                (key, "setting"),
-                ("controller", "controller"),
-                ("order", of(lambda rank: str(rank + 1), "rank")),
-                ("scale", of(lambda s: f"{s:g}", "scale")),
-                (
-                    "ordering collisions",
-                    of(lambda k, n: bound(k, n, alpha), "order_collisions", "order_trials"),
-                ),
-                (
-                    "test collisions",
-                    only(tested, of(test_bound, "collisions", "trials", "anytime_upper")),
-                ),
-                (
-                    "test arrivals",
-                    only(
-                        tested, of(success_cell, "arrivals", "trials", "arrival_lo", "arrival_hi")
-                    ),
-                ),
-                ("decision", of(lambda d: DECISION_TEXT.get(d, d), "decision")),
-            ],
+            points_cells,
             left=2,
         ),
         table(
@@ -127,26 +126,7 @@ def certified_sections(c: CertifiedData) -> list[Section]:
             f"{d['confirm_trials']} fresh held-out trials, collisions with the exact one-sided "
             f"upper bound, arrivals with Wilson 95%)",
             choices,
-            [
-                (key, "setting"),
-                ("controller", "controller"),
-                ("scale", lambda r: f"{r.scale:g}" if certified(r) else "none"),
-                (
-                    "test collisions",
-                    only(
-                        certified, of(test_bound, "test_collisions", "test_trials", "anytime_upper")
-                    ),
-                ),
-                (
-                    "held-out collisions",
-                    only(
-                        certified,
-                        of(lambda k, n: bound(k, n, alpha), "held_out_collisions", "held_out_n"),
-                    ),
-                ),
-                ("held-out arrival", only(certified, of(success_cell, *held_out))),
-                ("budget", budget_cell),
-            ],
+            choice_cells,
             left=2,
         ),
         table(

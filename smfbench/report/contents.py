@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from smfbench.report import sections as nav
 from smfbench.report.certified import certified_sections
 from smfbench.report.certified_joint import joint_certified_sections
 from smfbench.report.falsify_sections import falsify_sections
@@ -9,75 +10,63 @@ from smfbench.report.frontier import frontier_sections, joint_sections
 from smfbench.report.map_sections import map_sections
 from smfbench.report.provenance import studies_section
 from smfbench.report.safety_sections import safety_sections
-from smfbench.report.sections import (
-    Section,
-    filter_sections,
-    kl_correlation_section,
-    kl_section,
-    margin_scale_section,
-    outcome_section,
-    paired_section,
-    path_section,
-    rmse_section,
-    success_section,
-    sweep_sections,
-)
+from smfbench.report.table import Section
 from smfbench.store.loading import Loaded
 from smfbench.store.pairing import same_held_out, same_trials
 
 # a navigation study's tables, in the report's order
 NAVIGATION = (
-    success_section,
-    outcome_section,
-    paired_section,
-    rmse_section,
-    kl_section,
-    kl_correlation_section,
-    path_section,
+    nav.success_section,
+    nav.outcome_section,
+    nav.paired_section,
+    nav.rmse_section,
+    nav.kl_section,
+    nav.kl_correlation_section,
+    nav.path_section,
 )
+Groups = list[tuple[str, list[Section]]]
 
 
-def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> list[tuple[str, list[Section]]]:
+def build(loaded: Loaded, pair: tuple[str, str] | None = None) -> Groups:
     """The report's sections, grouped under headings (`pair`: the two controllers maps compare)."""
-    groups: list[tuple[str, list[Section]]] = []
+    groups: Groups = []
     if loaded.navigation or loaded.filters or loaded.sweeps:  # a map's cells list their own
         groups.append(("Provenance", [studies_section(loaded)]))
-    nav = loaded.navigation
-    if nav:
-        scales = margin_scale_section(nav, "margin_scale", "Navigation studies")
-        groups.append(("Navigation studies", [t(nav) for t in NAVIGATION] + _present(scales)))
+    studies = loaded.navigation
+    if studies:
+        scales = nav.margin_scale_section(studies, "margin_scale", "Navigation studies")
+        groups.append(("Navigation studies", [t(studies) for t in NAVIGATION] + _present(scales)))
     if loaded.filters:
-        groups.append(("Filter study", filter_sections(loaded.filters)))
-    for sw in loaded.sweeps:
-        groups.append((f"Sweep {sw.label}", sweep_sections(sw)))
+        groups.append(("Filter study", nav.filter_sections(loaded.filters)))
+    groups += [(f"Sweep {sw.label}", nav.sweep_sections(sw)) for sw in loaded.sweeps]
     maps = loaded.map_data()
     for m in maps:
         if m.is_frontier:
             groups.append((f"Frontier {m.path.name}", frontier_sections(m)))
-            for other in maps:
-                if same_trials(m, other):
-                    title = f"Frontier {m.path.name} with {other.path.name}'s controllers"
-                    groups.append((title, joint_sections(m, other)))
-        else:
-            scales = margin_scale_section(
-                [c.study for c in m.cells], f"map_margin_scale[{m.label}]", f"Map {m.label}"
-            )
-            groups.append(
-                (
-                    f"Map {m.path.name}",
-                    map_sections(m, pair)
-                    + safety_sections(m, loaded.map_data())
-                    + _present(scales),
-                )
-            )
+            groups += [
+                (f"Frontier {m.path.name} with {o.path.name}'s controllers", joint_sections(m, o))
+                for o in maps
+                if same_trials(m, o)
+            ]
+            continue
+        cells = [c.study for c in m.cells]
+        scales = nav.margin_scale_section(cells, f"map_margin_scale[{m.label}]", f"Map {m.label}")
+        tables = map_sections(m, pair) + safety_sections(m, maps) + _present(scales)
+        groups.append((f"Map {m.path.name}", tables))
     for i, c in enumerate(loaded.certified):
         groups.append((f"Certified frontier {c.path.name}", certified_sections(c)))
-        for old in loaded.certified[:i]:  # an earlier one on the same held-out trials
-            if same_held_out(old, c):
-                title = f"Certified frontier {c.path.name} beside {old.path.name}"
-                groups.append((title, joint_certified_sections(old, c)))
-    for fd in loaded.falsifications:
-        groups.append((f"Falsification {fd.path.name}", falsify_sections(fd, loaded)))
+        groups += [  # an earlier one on the same held-out trials
+            (
+                f"Certified frontier {c.path.name} beside {old.path.name}",
+                joint_certified_sections(old, c),
+            )
+            for old in loaded.certified[:i]
+            if same_held_out(old, c)
+        ]
+    groups += [
+        (f"Falsification {fd.path.name}", falsify_sections(fd, loaded))
+        for fd in loaded.falsifications
+    ]
     return groups
 
 
