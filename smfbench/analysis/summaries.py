@@ -54,6 +54,12 @@ def outcome_counts(trials: pd.DataFrame, controllers: list[str], outcomes) -> pd
     return pd.DataFrame(rows, columns=["controller", "n", *outcomes])
 
 
+def failure_tally(trials: pd.DataFrame, name: str) -> pd.Series:
+    """A controller's trials per outcome other than `reached`, most frequent first."""
+    outcome = trials.loc[trials["controller"] == name, "outcome"]
+    return outcome.value_counts().drop("reached", errors="ignore")
+
+
 def mean_with_ci(values) -> tuple[float, float, float, int]:
     """(mean, lo, hi, n) of the non-NaN values, with the 95% t-interval; NaNs if none."""
     v = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)

@@ -88,15 +88,9 @@ def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | Non
         if len(pts) >= 2:  # the KL-correlation table's r over these scenes
             corr, _ = kl_r(pts, ukf)
             rates = ", ".join(sorted({f"{success_rate(s, ukf):.0%}" for s in pts}))
-            text += (
-                f"; UKF-MPC's success falls with the noise's KL divergence (paper r = "
-                f"{PAPER_R_UKF}): "
-                + (
-                    f"r = {corr:+.3f}"
-                    if corr is not None
-                    else f"r undefined, its rate does not vary ({rates})"
-                )
-            )
+            r_is = f"r undefined, its rate does not vary ({rates})" if corr is None else ""
+            text += "; UKF-MPC's success falls with the noise's KL divergence (paper r = "
+            text += f"{PAPER_R_UKF}): " + (r_is or f"r = {corr:+.3f}")
         text += ". "
     return text + links.to("Success rate per controller and scenario")
 
@@ -163,13 +157,10 @@ def zonotope_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
             f"{rate_ci(s, str(zonotope_of(s)))}, on ellipsoids in {rate_ci(s, PAPER.smf)} (paired "
             f"trials {t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)})"
         )
-        sweep = (s.path.parent / "sweep.json").is_file()
-        link = links.to(
-            f"Sweep {s.path.parent.name}: success rate"
-            if sweep
-            else "Success rate per controller and scenario"
-        )
-        to += [link] if link not in to else []
+        table = "Success rate per controller and scenario"
+        if (s.path.parent / "sweep.json").is_file():
+            table = f"Sweep {s.path.parent.name}: success rate"
+        to += [link] if (link := links.to(table)) not in to else []
     return "- **Tight sets:** " + "; ".join(said) + ". " + " ".join(to)
 
 
@@ -204,9 +195,8 @@ def payoff_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
 
 
 def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """How the map's default pair fails on the first random-scene map: per failure outcome its
-    count and, where the causes are stored (`smfbench causes`), the leading cause; with
-    `every`, every replayed controller of every map with stored causes."""
+    """How the first random-scene map's default pair fails, per outcome with its leading stored
+    cause (`every`: every replayed controller of every map with stored causes)."""
     said = []
     for m in navigation_maps(loaded)[: None if every else 1]:
         causes = m.causes()
@@ -217,20 +207,13 @@ def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
         if not per:
             continue
         heading = f"Map {m.label}: causes" if causes is not None else f"Map {m.label}: collision"
-        said.append(
-            f"on `{m.path.name}`"
-            + (" (causes from replays, docs/causes.md)" if causes is not None else "")
-            + ": "
-            + "; ".join(per)
-            + ". "
-            + links.to(heading)
-        )
+        how = " (causes from replays, docs/causes.md)" if causes is not None else ""
+        said.append(f"on `{m.path.name}`{how}: " + "; ".join(per) + ". " + links.to(heading))
     return ("- **How they fail** " + " ".join(said)) if said else None
 
 
 def _frontier(m: MapData, b: float, links: Links) -> str | None:
-    """One frontier at one budget: where one controller arrives significantly most, whether
-    the held-out trials resolve the budget, then every setting's verdict as a table."""
+    """One frontier at one budget: its significant winners and resolution, then its verdicts."""
     verdicts = budget_verdicts(m, b)
     if not verdicts:
         return None
@@ -281,8 +264,7 @@ def _frontier_cells(m: MapData) -> list[tuple[str, Cell]]:
 
 
 def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """The first stored frontier at its tightest budget (`every`: every frontier at every
-    budget): its bullet and its table of every setting's verdict."""
+    """The first frontier at its tightest budget (`every`: each at each) with its verdicts."""
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers:
         return None
@@ -293,8 +275,7 @@ def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
 
 
 def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
-    """One certified frontier: how many settings have a certified controller (then `beside`),
-    then per setting the best certified one's rates or why the budget is not resolved."""
+    """One certified frontier: its settings with a certified controller, `beside`, its table."""
     d = c.spec["design"]
     settings = certified_settings(c)
     resolved = sum(not st.certified.empty for st in settings)
@@ -311,8 +292,7 @@ def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
 
 
 def _certified_cells(c: CertifiedData) -> list[tuple[str, Cell]]:
-    """The columns of a certified frontier's table under its bullet (a CertifiedSetting a row:
-    its best certified controller's rates, or why none is certified)."""
+    """The columns of a certified frontier's table under its bullet (a CertifiedSetting a row)."""
 
     def most(st) -> str:
         if st.best is None:
@@ -349,8 +329,7 @@ def _certified_cells(c: CertifiedData) -> list[tuple[str, Cell]]:
 
 
 def _beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:
-    """A later certified frontier on old's held-out trials: the sentence of REPORT.md's joint
-    table (report/certified_joint.py)."""
+    """The joint table's sentence of a later certified frontier on old's held-out trials."""
     text = joint_summary(joint_verdicts(old, new), old.path.name, new.path.name)
     return (
         f" Beside it on the same held-out trials (the best each certified, paired by trial, "
@@ -360,8 +339,7 @@ def _beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:
 
 
 def certified_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """The first stored certified frontier (`every`: each): its bullet, with each later one
-    that held out the same trials beside it, and its table."""
+    """The first certified frontier (`every`: each), later ones on its held-out trials beside it."""
     parts = []
     for i, c in enumerate(loaded.certified[: None if every else 1]):
         later = [b for b in loaded.certified[i + 1 :] if same_held_out(c, b)]
@@ -376,10 +354,8 @@ def _settings(totals, what: str = "") -> str:
 
 
 def safety_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
-    """Every map with controllers behind the safety filter: over its bounded cells, the
-    controllers on a guaranteed set behind the filter and their unfiltered twins (collisions,
-    arrivals: findings.safety_phrase), with the map's process-noise model; with `every`, every
-    controller of the tables and the cells outside the bounds too."""
+    """Per map behind the safety filter: its bounded cells' guaranteed-set controllers and their
+    twins (`every`: every controller, and the cells outside the bounds too)."""
     parts = []
     for m in loaded.map_data():
         df = safety_totals_of(m)

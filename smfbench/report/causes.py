@@ -20,8 +20,8 @@ def _lead(label: list[str]):
 def causes_section(
     name: str, title: str, labelled: list[tuple[list[str], pd.DataFrame]], label_cols: list[str]
 ) -> Section | None:
-    """A table: per label (e.g. a map cell) and controller, its failed trials and the count
-    (share of the failed) of each cause; None when no study has a causes table."""
+    """Per label (a map cell) and controller: failed trials and each cause's count (share); None
+    without any causes table."""
     parts = [(lab, c) for lab, c in labelled if c is not None and len(c)]
     if not parts:
         return None

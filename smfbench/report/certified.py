@@ -176,10 +176,8 @@ def trials_section(c: CertifiedData) -> Section:
 
 
 class CertifiedSetting(NamedTuple):
-    """One setting of a certified frontier: its certified choices (choices_frame rows, in the
-    config's order), the best of them (analysis.certified.best_certified; None: none), why none
-    is certified (`none_certified_text`; "" when one is), and the held-out verdict (a
-    verdict_frame row; None with fewer than two certified)."""
+    """One setting of a certified frontier: its certified choices (choices_frame rows) and the best
+    of them (None: none), why none is ("" when one is), its verdict (None: fewer than two)."""
 
     setting: str
     certified: pd.DataFrame
@@ -212,8 +210,7 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
 
 
 def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
-    """Per setting of a certified frontier, in the settings' order: what was certified
-    (analysis.certified.settings_frame)."""
+    """Per setting of a certified frontier, in order: what was certified (settings_frame)."""
     cap = int(c.spec["design"]["cap"])
     return [
         CertifiedSetting(

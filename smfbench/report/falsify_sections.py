@@ -23,8 +23,7 @@ from smfbench.store.loading import FalsifyData, Loaded
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
-    """Whether the controller's certificate rests on a guaranteed set (its estimator's set bounds
-    the truth whenever the noise is within the bounds), from the controllers' facts."""
+    """Whether the controller's certificate rests on a guaranteed set (from its facts)."""
     f = fd.facts.get(controller)
     return f is not None and f.guaranteed
 
@@ -157,9 +156,8 @@ def falsify_sections(fd: FalsifyData, loaded: Loaded | None = None) -> list[Sect
 
 
 def worst_case_finding(fd: FalsifyData, search: str = "cma", baseline: str = "random") -> str:
-    """One sentence, shared by the README and REPORT.md: per controller, the searches that found
-    a collision or exit (beside the baseline's on the same scenes), those that found none in how
-    many episodes, and the filtered controllers' collisions while certified."""
+    """One sentence for the README and REPORT.md: per controller the searches that found a collision
+    or exit (beside the baseline's), those that found none, and collisions while certified."""
     budget = int(fd.searches["budget"].max())
     found, none, proofs = [], [], []
     for r in worst_case(fd.searches, fd.order, search, baseline).itertuples():

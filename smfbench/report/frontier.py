@@ -71,9 +71,8 @@ def _chose(r) -> bool:
 
 
 def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
-    """A budget table (`at_budget` or `with_guarantee` rows): per budget, setting and controller
-    the chosen scale, its tuning rates and its held-out rates, every collision count with its
-    exact upper bound, and whether the held-out bound resolves the budget."""
+    """A budget table (`at_budget` or `with_guarantee` rows): the chosen scale, its tuning and
+    held-out rates with exact bounds, and whether the held-out bound resolves the budget."""
     unguarded = unguarded_below_1(m)
 
     def tuning(r) -> str:
@@ -148,8 +147,7 @@ def frontier_sections(m: MapData) -> list[Section]:
 def _choice_sections(
     m: MapData, points: pd.DataFrame, prefix: str, what: str, kept_what: str | None
 ) -> list[Section]:
-    """The arrivals at each budget (`what`: their title), the set-based controllers keeping the
-    set's guarantee (`kept_what`: how they are chosen; None: no such table) and the verdicts."""
+    """The arrivals at each budget, those keeping the guarantee (`kept_what`), the verdicts."""
     chosen = at_budget(m, points)
     kept = with_guarantee(m, points)
     out = [_budget_section(m, f"{prefix}_budget", what, chosen)]
@@ -176,8 +174,7 @@ def _choice_sections(
 
 
 def scale_shown(c: Choice) -> str:
-    """The chosen scale as the report prints it: `0.5†` where it gives up the set's guarantee,
-    `none` without one."""
+    """The chosen scale as the report prints it (`0.5†`, `none` without one)."""
     return "none" if c.scale is None else scale_text(c.scale, c.gives_up)
 
 
@@ -205,8 +202,7 @@ def summary(v: BudgetVerdict) -> str:
 
 
 def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
-    """Whether the held-out trials resolve the budget for the settings' best controllers: a
-    sentence from their exact upper bounds (every best certified, some, or none)."""
+    """Whether the held-out trials resolve the budget for each setting's best controller."""
     best = [v.best for v in verdicts if v.best.collisions is not None]
     if not best:
         return ""
@@ -224,9 +220,7 @@ def resolution_note(verdicts: list[BudgetVerdict], budget: float) -> str:
 
 
 def joint_sections(a: MapData, b: MapData) -> list[Section]:
-    """Frontier a with b's controllers on the same trials: the arrivals at each budget, the
-    set-based controllers keeping the set's guarantee, and the verdicts, every controller of
-    both ranked together."""
+    """Frontier a with b's controllers on the same trials, every controller ranked together."""
     m = joined(a, b)
     return _choice_sections(
         m,

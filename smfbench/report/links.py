@@ -29,8 +29,7 @@ def heading_anchors(markdown: str) -> list[tuple[str, str]]:
 
 @dataclass
 class Links:
-    """Links into the report: `target` is REPORT.md as the linking document names it ("" from
-    REPORT.md itself)."""
+    """Links into the report; `target` is REPORT.md as the linking document names it ("" within)."""
 
     target: str
     anchors: list[tuple[str, str]]

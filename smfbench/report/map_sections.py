@@ -110,8 +110,7 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
 
 
 def tube_section(m: MapData) -> Section | None:
-    """Each tube controller against the controller it extends (docs/tube.md), per bounded
-    cell: arrivals paired by trial, collisions and exits, the two causes the tube removes."""
+    """Each tube controller against the controller it extends (docs/tube.md), per bounded cell."""
     df = tube_frame(m)
     if df.empty:
         return None

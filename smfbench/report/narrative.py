@@ -29,10 +29,9 @@ from smfbench.analysis.studies import (
     paper_scenes,
     success_rate,
 )
-from smfbench.analysis.summaries import column_means
+from smfbench.analysis.summaries import column_means, failure_tally
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
-    Finding,
     certified_answer,
     failures_answer,
     filter_answer,
@@ -70,15 +69,11 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     smf, ukf = PAPER.smf, PAPER.ukf
     worst = min(scenes, key=lambda s: (success_rate(s, smf), s.label))
     if smf in ctrls and success_rate(worst, smf) < 1.0:
-        grp = worst.trials[worst.trials["controller"] == smf]
-        fails = ", ".join(
-            outcomes(int((grp["outcome"] == k).sum()), k)
-            for k in ("collision", "timeout", "out_of_bounds", "error")
-            if (grp["outcome"] == k).any()
-        )
+        tally = failure_tally(worst.trials, smf)
+        kinds = ("collision", "timeout", "out_of_bounds", "error")
+        fails = ", ".join(outcomes(int(tally[k]), k) for k in kinds if k in tally)
         text += f" SMF-MPC's worst scene is {worst.label} ({fails})"
-        tally = grp["outcome"].value_counts()
-        if tally.drop("reached", errors="ignore").idxmax() == "timeout":
+        if tally.idxmax() == "timeout":
             text += ", mostly timeouts"
         for t in all_pairs(worst.trials, worst.controllers).itertuples():
             if {t.controller_a, t.controller_b} == {smf, ukf}:
@@ -145,8 +140,7 @@ def families_bullet(loaded: Loaded) -> str | None:
 
 
 def zonotope_bullet(loaded: Loaded) -> str | None:
-    """The zonotopic SMF against the ellipsoidal SMF and the UKF in the filter studies (their
-    navigation: answer.zonotope_answer)."""
+    """The zonotopic SMF against the ellipsoidal SMF and the UKF in the filter studies."""
     parts = []
     for study in loaded.filters:
         three = roles.set_filters(study.facts)
@@ -235,9 +229,8 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
 
 
 def joint_frontier_bullet(loaded: Loaded) -> str | None:
-    """Per pair of frontiers on the same trials (store.pairing.same_trials) and budget: per
-    setting, the added frontier's best set-based controller keeping its guarantee against the
-    first frontier's, which arrives more and whether significantly."""
+    """Per pair of frontiers on the same trials and budget: per setting, the added frontier's best
+    set-based controller keeping its guarantee against the first frontier's."""
     maps = [m for m in loaded.map_data() if m.is_frontier]
     parts = []
     for a in maps:
@@ -275,41 +268,33 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
     )
 
 
-def _shared(finding: Finding) -> Callable[[Loaded, Links], str | None]:
-    """A finding the README states too, every item of it in the README's words."""
-    return lambda loaded, links: finding(loaded, links, True)
-
-
-def _own(bullet: Callable[[Loaded], str | None]) -> Callable[[Loaded, Links], str | None]:
-    """A finding only REPORT.md states."""
-    return lambda loaded, links: bullet(loaded)
-
-
-BULLETS: list[Callable[[Loaded, Links], str | None]] = [
-    _shared(certified_answer),
-    _shared(frontier_answer),
-    _own(joint_frontier_bullet),
-    _shared(paper_answer),
-    _shared(filter_answer),
-    _own(navigation_bullet),
-    _own(sweep_bullet),
-    _own(ablation_bullet),
-    _own(families_bullet),
-    _own(zonotope_bullet),
-    _shared(zonotope_answer),
-    _own(outliers_bullet),
-    _own(map_bullet),
-    _shared(safety_answer),
-    _shared(worst_case_answer),
-    _shared(failures_answer),
-    _shared(payoff_answer),
+# REPORT.md's findings in order: True marks one the README states too (answer.py), every item
+# of it in the README's words; the others, `(Loaded) -> str | None`, only REPORT.md states
+BULLETS: list[tuple[Callable, bool]] = [
+    (certified_answer, True),
+    (frontier_answer, True),
+    (joint_frontier_bullet, False),
+    (paper_answer, True),
+    (filter_answer, True),
+    (navigation_bullet, False),
+    (sweep_bullet, False),
+    (ablation_bullet, False),
+    (families_bullet, False),
+    (zonotope_bullet, False),
+    (zonotope_answer, True),
+    (outliers_bullet, False),
+    (map_bullet, False),
+    (safety_answer, True),
+    (worst_case_answer, True),
+    (failures_answer, True),
+    (payoff_answer, True),
 ]
 
 
 def narrative(loaded: Loaded, links: Links) -> str:
-    """The paragraph "What the results say", one bullet per study family that is stored
-    (`links`: to the tables of REPORT.md itself)."""
-    bullets = [b for b in (fn(loaded, links) for fn in BULLETS) if b]
+    """The paragraph "What the results say", one bullet per stored study family."""
+    found = (fn(loaded, links, True) if shared else fn(loaded) for fn, shared in BULLETS)
+    bullets = [b for b in found if b]
     head = (
         "**What the results say** (generated by `make readme` from the stored results; "
         "`smfbench check` verifies it):"

@@ -7,6 +7,12 @@ import os
 from pathlib import Path
 
 from smfbench.errors import ResultsError
+from smfbench.report.answer import answer
+from smfbench.report.links import Links, heading_anchors
+from smfbench.report.narrative import narrative
+from smfbench.report.render import report_markdown
+from smfbench.store.loading import load
+from smfbench.store.results import write_text_atomic
 
 ANSWER = ("<!-- answer:start -->", "<!-- answer:end -->")
 REPORT_NAME = "REPORT.md"
@@ -19,10 +25,6 @@ REPORT_NOTE = (
 def report_document(loaded) -> str:
     """REPORT.md: `smfbench report --format markdown` with "What the results say" after the
     provenance line."""
-    from smfbench.report.links import Links, heading_anchors
-    from smfbench.report.narrative import narrative
-    from smfbench.report.render import report_markdown
-
     tables = report_markdown(loaded)
     said = narrative(loaded, Links("", heading_anchors(tables))).strip()
     lines = tables.strip().splitlines()
@@ -32,16 +34,11 @@ def report_document(loaded) -> str:
 
 def answer_body(loaded, report_text: str, target: str) -> str:
     """The README's answer bullets, linking into report_text as `target`."""
-    from smfbench.report.answer import answer
-    from smfbench.report.links import Links, heading_anchors
-
     return answer(loaded, Links(target, heading_anchors(report_text))).strip()
 
 
 def generated(readme: Path, root: Path) -> tuple[str, str]:
     """(REPORT.md text, README answer body) from the studies stored under root."""
-    from smfbench.store.loading import load
-
     loaded = load([], Path(root))
     report_text = report_document(loaded)
     target = Path(os.path.relpath(Path(root) / REPORT_NAME, Path(readme).parent)).as_posix()
@@ -59,8 +56,6 @@ def _split(text: str, markers: tuple[str, str], readme: Path) -> tuple[str, str,
 
 def update_readme(readme: Path, root: Path) -> None:
     """Write root/REPORT.md and the README's answer bullets from the stored results."""
-    from smfbench.store.results import write_text_atomic
-
     readme = Path(readme)
     text = readme.read_text(encoding="utf-8")
     report_text, body = generated(readme, root)

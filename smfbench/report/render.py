@@ -67,7 +67,7 @@ def _json_value(v):
     return v
 
 
-def to_json(header: str, groups) -> str:
+def to_json(groups) -> str:
     """A JSON object keyed by table name, each a list of records (NaN as null)."""
     obj = {
         name: [{k: _json_value(v) for k, v in rec.items()} for rec in df.to_dict(orient="records")]
@@ -76,7 +76,7 @@ def to_json(header: str, groups) -> str:
     return json.dumps(obj, indent=2, allow_nan=False) + "\n"
 
 
-def to_csv(header: str, groups) -> str:
+def to_csv(groups) -> str:
     """One long table: a `table` column naming the table, then the union of the columns."""
     frames = [df.assign(table=name) for name, df in _tidy(groups) if len(df)]
     if not frames:
@@ -88,6 +88,9 @@ def to_csv(header: str, groups) -> str:
     return buf.getvalue()
 
 
+WRITERS = {"csv": to_csv, "json": to_json}  # the tidy formats: every table's data
+
+
 def report(
     dirs: list[Path],
     fmt: str = "table",
@@ -96,12 +99,9 @@ def report(
     root: Path | None = None,
     budgets: list[float] | None = None,
 ) -> str | None:
-    """Print the tables of the given study folders (default: all under `root`, results/).
-
-    `fmt` is table (rich), markdown, csv or json; the text of the last three is also returned.
-    `budgets` replaces the collision budgets the frontiers were stored with (analysis only:
-    nothing is re-run).
-    """
+    """Print the tables of the given study folders (default: all under `root`, results/) as
+    `fmt` (FORMATS), returning the text but for `table`; `budgets` replaces the frontiers'
+    stored collision budgets (nothing is re-run)."""
     if fmt not in FORMATS:
         raise ResultsError(f"--format: unknown format {fmt!r} (one of {', '.join(FORMATS)})")
     loaded = load(list(dirs or []), root)
@@ -125,10 +125,7 @@ def report(
                 console.print(Text(sec.title, style="bold"), soft_wrap=True)
                 console.print(_rich_table(sec))
         return None
-    if fmt == "markdown":
-        text = to_markdown(header, groups, notes)
-    else:
-        text = {"csv": to_csv, "json": to_json}[fmt](header, groups)
+    text = to_markdown(header, groups, notes) if fmt == "markdown" else WRITERS[fmt](groups)
     if console is None:
         sys.stdout.write(text)
     else:

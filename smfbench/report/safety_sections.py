@@ -51,9 +51,8 @@ def _opt(fmt: str):
 
 
 def safety_sections(m: MapData, maps: list[MapData] | None = None) -> list[Section]:
-    """The two safety-filter tables of a map with filtered controllers ([] without); for a map
-    under `motion` with an additive twin among `maps`, a third: each controller against itself
-    under additive noise (motion_section)."""
+    """The safety-filter tables of a map with filtered controllers ([] without), and for a `motion`
+    map with an additive twin among `maps`, motion_section."""
     df = safety_rows(m)
     if df.empty:
         return []

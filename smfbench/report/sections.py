@@ -29,16 +29,11 @@ from smfbench.report.table import (
     table,
     wide,
 )
-from smfbench.store.loading import FilterStudy, NavStudy, Sweep
+from smfbench.store.loading import STATE_COLUMNS, FilterStudy, NavStudy, Sweep
 from smfbench.store.pairing import setting_key
 
-STATE_LABELS = {
-    "rmse_px": "px [m]",
-    "rmse_py": "py [m]",
-    "rmse_theta": "theta [rad]",
-    "rmse_v": "v [m/s]",
-    "rmse_pos": "pos [m]",
-}
+UNITS = ("px [m]", "py [m]", "theta [rad]", "v [m/s]", "pos [m]")
+STATE_LABELS = dict(zip(STATE_COLUMNS, UNITS, strict=True))  # rmse column -> its header
 FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
@@ -69,15 +64,8 @@ FILTER_ERRORS = {  # column -> (header, scale, digits)
     "filter_resets": ("resets", 1.0, 2),
     "step_us_mean": ("step [us]", 1.0, 0),
 }
-IMPROVEMENT_METRICS = {
-    "rmse_px": "px",
-    "rmse_py": "py",
-    "rmse_theta": "theta",
-    "rmse_v": "v",
-    "rmse_pos": "pos",
-    "median_pos_err_m": "p50 pos",
-    "p95_pos_err_m": "p95 pos",
-}
+IMPROVEMENT_METRICS = {c: c[5:] for c in STATE_COLUMNS}  # column -> its short name
+IMPROVEMENT_METRICS |= {"median_pos_err_m": "p50 pos", "p95_pos_err_m": "p95 pos"}
 _IMPROVEMENT_COLUMNS = [f"improvement_{c}_pct" for c in IMPROVEMENT_METRICS]
 
 
@@ -224,9 +212,8 @@ def kl_section(studies: list[NavStudy]) -> Section:
 
 
 def kl_r(studies: list[NavStudy], name: str) -> tuple[float | None, int]:
-    """The Pearson r of a controller's success rate with the KL over the studies that ran it,
-    and the points it used (a study repeating another's scene, noise and seed is one point;
-    adversarial: KL infinite, left out)."""
+    """A controller's Pearson r of success rate with the KL over the studies that ran it, and its
+    points (analysis.rates.rate_correlation: a repeated setting once, an infinite KL left out)."""
     ran = [s for s in studies if name in s.controllers]
     return rate_correlation(
         (setting_key(s.meta, s.label, s.kl), s.kl, *rate_pct(s, name)) for s in ran
@@ -377,8 +364,8 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
 
 
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
-    """The controllers run at a margin scale other than 1, with † where a scale below 1 gives
-    up the set's guarantee; None when every controller runs at 1 (the default)."""
+    """The controllers at a margin scale other than 1 († where it gives up the set's guarantee);
+    None when every one runs at 1."""
     data = [
         {
             "study": s.label,
