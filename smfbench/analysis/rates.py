@@ -136,3 +136,13 @@ def verdict(a: str, b: str, a_only: int, b_only: int, p_holm: float) -> str:
     if p_holm < ALPHA:
         return f"{a} better" if a_only > b_only else f"{b} better"
     return "no significant difference"
+
+
+def with_verdicts(pairs: pd.DataFrame, over_all: bool = False) -> pd.DataFrame:
+    """all_pairs rows (of any number of studies) with each pair's verdict on its p_holm; with
+    `over_all`, p_holm is first Holm-adjusted over every row (one family)."""
+    if not len(pairs):
+        return pairs
+    df = with_holm(pairs) if over_all else pairs
+    said = df[["controller_a", "controller_b", "a_only", "b_only", "p_holm"]]
+    return df.assign(verdict=[verdict(*r) for r in said.itertuples(index=False)])

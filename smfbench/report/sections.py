@@ -7,7 +7,7 @@ import math
 import pandas as pd
 
 from smfbench.analysis.filters import improvements, in_order, state_rmse
-from smfbench.analysis.rates import ALPHA, all_pairs, rate_correlation, verdict, with_holm
+from smfbench.analysis.rates import ALPHA, all_pairs, rate_correlation, with_verdicts
 from smfbench.analysis.summaries import (
     column_means,
     column_means_ci,
@@ -132,12 +132,7 @@ def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    df = _per_study(studies, all_pairs)
-    if len(df):
-        df = with_holm(df) if family != "scenario" else df
-        said = df[["controller_a", "controller_b", "a_only", "b_only", "p_holm"]]
-        said = [verdict(*r) for r in said.itertuples(index=False)]
-        df = df.assign(verdict=said)
+    df = with_verdicts(_per_study(studies, all_pairs), over_all=family != "scenario")
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return table(
