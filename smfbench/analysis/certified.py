@@ -6,6 +6,7 @@ DataFrame out."""
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import pandas as pd
 
@@ -124,20 +125,6 @@ def verdict_frame(held_out: dict[int, pd.DataFrame], alpha: float) -> pd.DataFra
     return held_out_verdicts(trials, alpha) if len(trials) else pd.DataFrame()
 
 
-def settings_frame(
-    spec: dict, held_out: dict[int, pd.DataFrame]
-) -> list[tuple[int, pd.DataFrame, pd.DataFrame, tuple | None]]:
-    """Per setting index (in order): its choices_frame rows, those certified, and its
-    verdict_frame row (None with fewer than two certified)."""
-    choices = choices_frame(spec, points_frame(spec), held_out)
-    verdicts = verdict_frame(held_out, spec["design"]["alpha"])
-    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
-    return [
-        (int(ix), g, g[g["reason"] == CERTIFIED], won.get(int(ix)))
-        for ix, g in choices.groupby("ix", sort=True)
-    ]
-
-
 def best_certified(certified: pd.DataFrame) -> pd.Series | None:
     """The certified choice (a choices_frame row) with most held-out arrivals, fewest held-out
     collisions among equals (the first in order among ties); None without one."""
@@ -152,3 +139,27 @@ def not_resolved(k: int, n: int, budget: float, alpha: float) -> tuple[float, in
     bound, and the trials a fixed design needs with at most k collisions to bound it at
     `budget`."""
     return anytime_upper(k, n, alpha), trials_needed(k, budget, alpha)
+
+
+class CertifiedSetting(NamedTuple):
+    """One setting of a certified frontier: its index, its choices (choices_frame rows, in the
+    config's order), those certified and the best of them (best_certified; None: none), and
+    its held-out verdict (a verdict_frame row; None with fewer than two certified)."""
+
+    ix: int
+    choices: pd.DataFrame
+    certified: pd.DataFrame
+    best: pd.Series | None
+    verdict: tuple | None
+
+
+def certified_settings(spec: dict, held_out: dict[int, pd.DataFrame]) -> list[CertifiedSetting]:
+    """Per setting index of a certified frontier, in order: what was certified."""
+    choices = choices_frame(spec, points_frame(spec), held_out)
+    verdicts = verdict_frame(held_out, spec["design"]["alpha"])
+    won = {int(v.ix): v for v in verdicts.itertuples()} if len(verdicts) else {}
+    out = []
+    for ix, g in choices.groupby("ix", sort=True):
+        ok = g[g["reason"] == CERTIFIED]
+        out.append(CertifiedSetting(int(ix), g, ok, best_certified(ok), won.get(int(ix))))
+    return out

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from smfbench.analysis.certified import certified_settings
 from smfbench.analysis.certify import pct as pct_of
 from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_totals_of
@@ -28,8 +29,9 @@ from smfbench.analysis.studies import (
     zono_studies,
     zonotope_of,
 )
+from smfbench.analysis.study_frames import kl_r
 from smfbench.config.presets import PAPER
-from smfbench.report.certified import certified_settings, test_bound
+from smfbench.report.certified import none_certified_text, test_bound
 from smfbench.report.certified_joint import joint_verdicts
 from smfbench.report.certified_joint import summary as joint_summary
 from smfbench.report.falsify_sections import worst_case_finding
@@ -51,7 +53,7 @@ from smfbench.report.frontier import (
     summary,
 )
 from smfbench.report.links import Links
-from smfbench.report.sections import PAPER_R_UKF, kl_r
+from smfbench.report.sections import PAPER_R_UKF
 from smfbench.report.table import Cell, bound, colon, fmt_p, md_table, of
 from smfbench.store.loading import CertifiedData, FilterStudy, Loaded, MapData
 from smfbench.store.pairing import process_model, same_held_out
@@ -277,7 +279,7 @@ def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
 def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
     """One certified frontier: its settings with a certified controller, `beside`, its table."""
     d = c.spec["design"]
-    settings = certified_settings(c)
+    settings = certified_settings(c.spec, c.held_out)
     resolved = sum(not st.certified.empty for st in settings)
     text = (
         f"- **Certified at a {pct_of(d['budget'])} collision budget** (`{c.path.name}`: each "
@@ -293,10 +295,11 @@ def _certified(c: CertifiedData, links: Links, beside: str = "") -> str:
 
 def _certified_cells(c: CertifiedData) -> list[tuple[str, Cell]]:
     """The columns of a certified frontier's table under its bullet (a CertifiedSetting a row)."""
+    cap = int(c.spec["design"]["cap"])
 
     def most(st) -> str:
         if st.best is None:
-            return f"none certified: {st.why_none}"
+            return f"none certified: {none_certified_text(st.choices, cap)}"
         b = st.best
         interval = f"({100 * b.arrival_lo:.0f}-{100 * b.arrival_hi:.0f}%)"
         return f"{b.controller} {100 * b.arrival_rate:.0f}% {interval} at scale {b.scale:g}"
@@ -317,7 +320,7 @@ def _certified_cells(c: CertifiedData) -> list[tuple[str, Cell]]:
 
     test = of(test_bound, "test_collisions", "test_trials", "anytime_upper")
     return [
-        (c.x_key.split(".")[-1], "setting"),
+        (c.x_key.split(".")[-1], lambda st: c.setting(st.ix)),
         ("most held-out arrivals, certified (scale)", most),
         ("its test collisions (anytime bound)", best(test)),
         ("its held-out collisions", best(of(bound, "held_out_collisions", "held_out_n"))),

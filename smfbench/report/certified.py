@@ -11,16 +11,13 @@ its chosen point is certified (its anytime upper bound <= the budget).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import pandas as pd
 
 from smfbench.analysis.certified import (
-    best_certified,
     choices_frame,
     not_resolved,
     points_frame,
-    settings_frame,
     verdict_frame,
 )
 from smfbench.analysis.certify import CERTIFIED, EXCEEDS, FUTILE, OPEN, pct
@@ -175,17 +172,6 @@ def trials_section(c: CertifiedData) -> Section:
     )
 
 
-class CertifiedSetting(NamedTuple):
-    """One setting of a certified frontier: its certified choices (choices_frame rows) and the best
-    of them (None: none), why none is ("" when one is), its verdict (None: fewer than two)."""
-
-    setting: str
-    certified: pd.DataFrame
-    best: pd.Series | None
-    why_none: str
-    verdict: tuple | None
-
-
 def _span(lo: int, hi: int) -> str:
     return f"{lo:,}" if lo == hi else f"{lo:,}-{hi:,}"
 
@@ -207,14 +193,3 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
             f"{_span(n.min(), n.max())} test trials: {_where(n.min(), cap)})"
         )
     return ", ".join(parts)
-
-
-def certified_settings(c: CertifiedData) -> list[CertifiedSetting]:
-    """Per setting of a certified frontier, in order: what was certified (settings_frame)."""
-    cap = int(c.spec["design"]["cap"])
-    return [
-        CertifiedSetting(
-            c.setting(ix), ok, best_certified(ok), "" if len(ok) else none_certified_text(g, cap), v
-        )
-        for ix, g, ok, v in settings_frame(c.spec, c.held_out)
-    ]

@@ -29,6 +29,7 @@ from smfbench.analysis.studies import (
     paper_scenes,
     success_rate,
 )
+from smfbench.analysis.study_frames import all_controllers, kl_r, rate_pct
 from smfbench.analysis.summaries import column_means, failure_tally
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
@@ -44,7 +45,6 @@ from smfbench.report.answer import (
 )
 from smfbench.report.findings import filter_rows, outcomes, pct
 from smfbench.report.links import Links
-from smfbench.report.sections import all_controllers, kl_r, rate_pct
 from smfbench.report.table import fmt_p
 from smfbench.store.loading import Loaded
 from smfbench.store.pairing import joined, same_trials

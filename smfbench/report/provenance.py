@@ -3,23 +3,10 @@ errored trials."""
 
 from __future__ import annotations
 
-import pandas as pd
-
-from smfbench.analysis.summaries import errored, nan_to_none
+from smfbench.analysis.study_frames import study_records, versions_text
+from smfbench.analysis.summaries import errored
 from smfbench.report.table import ERROR_MARK, Section, num, of, table
 from smfbench.store.loading import Loaded
-from smfbench.store.results import PACKAGES
-
-
-def versions_text(metas: list[dict]) -> str:
-    """`smfbench 0.1, python 3.11.9, numpy 1.26 / 2.0, ...`: every version the studies ran on."""
-    found: dict[str, set[str]] = {}
-    for m in metas:
-        for k, v in (m.get("versions") or {}).items():
-            found.setdefault(str(k), set()).add(str(v))
-    order = ["smfbench", "python", *(p for p in PACKAGES if p != "smfbench")]
-    names = [n for n in order if n in found] + sorted(set(found) - set(order))
-    return ", ".join(f"{n} {' / '.join(sorted(found[n]))}" for n in names) or "versions unknown"
 
 
 def header_line(loaded: Loaded) -> str:
@@ -59,33 +46,11 @@ def errored_line(loaded: Loaded) -> str | None:
 
 def studies_section(loaded: Loaded) -> Section:
     """Where the numbers come from: one row per study folder."""
-    items = (
-        [("navigation", s.label, s.meta, s.path, s) for s in loaded.navigation]
-        + [("filter", s.label, s.meta, s.path, None) for s in loaded.filters]
-        + [
-            ("sweep point", f"{sw.label}/{p.name}", p.study.meta, p.study.path, p.study)
-            for sw in loaded.sweeps
-            for p in sw.points
-        ]
-    )
-    data = []
-    for kind, label, meta, path, nav in items:
-        cfg = meta.get("config", {})
-        noise = (
-            cfg.get("noise", {}).get("measurement", {}).get("type", "-")
-            if kind != "filter"
-            else ", ".join(cfg.get("noise_types") or [])
-        )
-        data.append({"study": label, "kind": kind, "folder": path.name, "noise": noise})
-        data[-1].update({k: meta.get(k) for k in ("trials", "config_hash", "git_commit")})
-        data[-1]["wall_time_s"] = nan_to_none(meta.get("wall_time_s"))
-        data[-1]["errored_trials"] = sum(errored(nav.trials).values()) if nav is not None else 0
-        data[-1]["versions"] = versions_text([meta])
     dash = of(lambda v: "-" if v is None else str(v), "config_hash")
     return table(
         "studies",
         "Studies in this report",
-        pd.DataFrame(data),
+        study_records(loaded),
         [("study", "study"), ("kind", "kind"), ("folder", "folder"), ("noise", "noise")]
         + [("config hash", dash), ("trials", of(lambda v: "-" if v is None else str(v), "trials"))]
         + [("wall time [s]", of(num(1), "wall_time_s"))]

@@ -7,13 +7,18 @@ import math
 import pandas as pd
 
 from smfbench.analysis.filters import improvements, in_order, state_rmse
-from smfbench.analysis.rates import ALPHA, all_pairs, rate_correlation, with_verdicts
+from smfbench.analysis.rates import ALPHA, all_pairs, with_verdicts
+from smfbench.analysis.study_frames import (
+    all_controllers,
+    kl_r,
+    margin_scales,
+    noise_records,
+    sweep_rates,
+)
 from smfbench.analysis.summaries import (
     column_means,
     column_means_ci,
-    controller_rate,
     controller_rates,
-    nan_to_none,
     outcome_counts,
 )
 from smfbench.config.schema import DEFAULT_FILTERS
@@ -30,7 +35,6 @@ from smfbench.report.table import (
     wide,
 )
 from smfbench.store.loading import STATE_COLUMNS, FilterStudy, NavStudy, Sweep
-from smfbench.store.pairing import setting_key
 
 UNITS = ("px [m]", "py [m]", "theta [rad]", "v [m/s]", "pos [m]")
 STATE_LABELS = dict(zip(STATE_COLUMNS, UNITS, strict=True))  # rmse column -> its header
@@ -71,16 +75,6 @@ _IMPROVEMENT_COLUMNS = [f"improvement_{c}_pct" for c in IMPROVEMENT_METRICS]
 
 def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
     return "-" if m != m else f"{m:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
-
-
-def rate_pct(study: NavStudy, name: str) -> tuple[int, int]:
-    """(successes, n) of one controller."""
-    return controller_rate(study.trials, name)[:2]
-
-
-def all_controllers(studies: list[NavStudy]) -> list[str]:
-    """Every controller of the studies, first seen first."""
-    return list(dict.fromkeys(c for s in studies for c in s.controllers))
 
 
 RATE_CELL = of(success_cell, "successes", "n", "ci_lo", "ci_hi", "errors")
@@ -183,17 +177,11 @@ def path_section(studies: list[NavStudy]) -> Section:
 
 def kl_section(studies: list[NavStudy]) -> Section:
     """Each scenario's measurement-noise KL divergence from the equal-variance Gaussian."""
-    data = []
-    for s in studies:
-        kind = str(s.noise.get("type", s.trials["noise"].iloc[0] if "noise" in s.trials else "?"))
-        data.append({"scenario": s.label, "noise": kind})
-        data[-1]["outlier_prob"] = s.noise.get("outlier_prob") if kind == "mixed" else None
-        data[-1].update(kl_measurement=s.kl, kl_process=nan_to_none(s.meta.get("kl_process")))
     return table(
         "kl",
         "Noise KL divergence from the equal-variance Gaussian per scenario "
         "(nats, summed over the 4 components)",
-        pd.DataFrame(data),
+        noise_records(studies),
         [
             ("scenario", "scenario"),
             ("measurement noise", "noise"),
@@ -203,15 +191,6 @@ def kl_section(studies: list[NavStudy]) -> Section:
         ],
         left=2,
         nulls=True,
-    )
-
-
-def kl_r(studies: list[NavStudy], name: str) -> tuple[float | None, int]:
-    """A controller's Pearson r of success rate with the KL over the studies that ran it, and its
-    points (analysis.rates.rate_correlation: a repeated setting once, an infinite KL left out)."""
-    ran = [s for s in studies if name in s.controllers]
-    return rate_correlation(
-        (setting_key(s.meta, s.label, s.kl), s.kl, *rate_pct(s, name)) for s in ran
     )
 
 
@@ -320,16 +299,7 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     studies = [p.study for p in sweep.points]
     ctrls, keys = all_controllers(studies), sweep.keys
     points = {p.name: p for p in sweep.points}
-    data = pd.DataFrame(
-        [
-            {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in keys}}
-            | {"kl_measurement": p.study.kl, **r}
-            for p in sweep.points
-            for r in controller_rates(
-                p.study.trials, [c for c in ctrls if c in p.study.controllers]
-            ).to_dict("records")
-        ]
-    )
+    data = sweep_rates(sweep)
 
     def point_cells(r) -> list[str]:
         p = points[r.point]
@@ -361,26 +331,15 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
     """The controllers at a margin scale other than 1 († where it gives up the set's guarantee);
     None when every one runs at 1."""
-    data = [
-        {
-            "study": s.label,
-            "controller": f.name,
-            "margin": f.margin,
-            "margin_scale": f.margin_scale,
-            "guarantee_given_up": f.margin_scale < 1 and f.rests_on_margin,
-        }
-        for s in studies
-        for f in s.facts.values()
-        if f.margin_scale != 1.0
-    ]
-    if not data:
+    data = margin_scales(studies)
+    if data.empty:
         return None
     return table(
         name,
         f"{title}: controllers at a margin scale other than 1 (the scale multiplies the "
         f"controller's own margin; † below 1 a set-based margin is smaller than the set's support "
         f"value and gives up the set's guarantee)",
-        pd.DataFrame(data),
+        data,
         [("study", "study"), ("controller", "controller"), ("margin", "margin")]
         + [("scale", of(scale_text, "margin_scale", "guarantee_given_up"))]
         + [("set's guarantee", of(lambda g: "given up" if g else "", "guarantee_given_up"))],

@@ -1,0 +1,119 @@
+"""Frames of loaded studies (store.loading's types), the study-level counterpart of map_frames:
+one row per study folder with its provenance, each scenario's noise and KL, the controllers at a
+margin scale other than 1, a sweep's success rates per point, and a controller's Pearson r of
+success with the KL."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from smfbench.analysis.rates import rate_correlation
+from smfbench.analysis.summaries import controller_rate, controller_rates, errored, nan_to_none
+from smfbench.store.loading import Loaded, NavStudy, Sweep
+from smfbench.store.pairing import setting_key
+from smfbench.store.results import PACKAGES
+
+
+def all_controllers(studies: list[NavStudy]) -> list[str]:
+    """Every controller of the studies, first seen first."""
+    return list(dict.fromkeys(c for s in studies for c in s.controllers))
+
+
+def rate_pct(study: NavStudy, name: str) -> tuple[int, int]:
+    """(successes, n) of one controller."""
+    return controller_rate(study.trials, name)[:2]
+
+
+def kl_r(studies: list[NavStudy], name: str) -> tuple[float | None, int]:
+    """A controller's Pearson r of success rate with the KL over the studies that ran it, and its
+    points (analysis.rates.rate_correlation: a repeated setting once, an infinite KL left out)."""
+    ran = [s for s in studies if name in s.controllers]
+    return rate_correlation(
+        (setting_key(s.meta, s.label, s.kl), s.kl, *rate_pct(s, name)) for s in ran
+    )
+
+
+def versions_text(metas: list[dict]) -> str:
+    """`smfbench 0.1, python 3.11.9, numpy 1.26 / 2.0, ...`: every version the studies ran on."""
+    found: dict[str, set[str]] = {}
+    for m in metas:
+        for k, v in (m.get("versions") or {}).items():
+            found.setdefault(str(k), set()).add(str(v))
+    order = ["smfbench", "python", *(p for p in PACKAGES if p != "smfbench")]
+    names = [n for n in order if n in found] + sorted(set(found) - set(order))
+    return ", ".join(f"{n} {' / '.join(sorted(found[n]))}" for n in names) or "versions unknown"
+
+
+def study_records(loaded: Loaded) -> pd.DataFrame:
+    """One row per study folder (navigation, filter, sweep point): its kind, folder, noise,
+    trials, config hash, commit, wall time, errored trials and versions."""
+    items = (
+        [("navigation", s.label, s.meta, s.path, s) for s in loaded.navigation]
+        + [("filter", s.label, s.meta, s.path, None) for s in loaded.filters]
+        + [
+            ("sweep point", f"{sw.label}/{p.name}", p.study.meta, p.study.path, p.study)
+            for sw in loaded.sweeps
+            for p in sw.points
+        ]
+    )
+    data = []
+    for kind, label, meta, path, nav in items:
+        cfg = meta.get("config", {})
+        noise = (
+            cfg.get("noise", {}).get("measurement", {}).get("type", "-")
+            if kind != "filter"
+            else ", ".join(cfg.get("noise_types") or [])
+        )
+        data.append({"study": label, "kind": kind, "folder": path.name, "noise": noise})
+        data[-1].update({k: meta.get(k) for k in ("trials", "config_hash", "git_commit")})
+        data[-1]["wall_time_s"] = nan_to_none(meta.get("wall_time_s"))
+        data[-1]["errored_trials"] = sum(errored(nav.trials).values()) if nav is not None else 0
+        data[-1]["versions"] = versions_text([meta])
+    return pd.DataFrame(data)
+
+
+def noise_records(studies: list[NavStudy]) -> pd.DataFrame:
+    """Per scenario: its measurement-noise type, outlier probability (mixed noise only) and the
+    measurement and process noise's KL divergence from the equal-variance Gaussian."""
+    data = []
+    for s in studies:
+        kind = str(s.noise.get("type", s.trials["noise"].iloc[0] if "noise" in s.trials else "?"))
+        data.append({"scenario": s.label, "noise": kind})
+        data[-1]["outlier_prob"] = s.noise.get("outlier_prob") if kind == "mixed" else None
+        data[-1].update(kl_measurement=s.kl, kl_process=nan_to_none(s.meta.get("kl_process")))
+    return pd.DataFrame(data)
+
+
+def margin_scales(studies: list[NavStudy]) -> pd.DataFrame:
+    """Per study, the controllers at a margin scale other than 1: their margin, scale, and
+    whether the scale gives up the set's guarantee (below 1 on a margin that rests on it)."""
+    return pd.DataFrame(
+        [
+            {
+                "study": s.label,
+                "controller": f.name,
+                "margin": f.margin,
+                "margin_scale": f.margin_scale,
+                "guarantee_given_up": f.margin_scale < 1 and f.rests_on_margin,
+            }
+            for s in studies
+            for f in s.facts.values()
+            if f.margin_scale != 1.0
+        ]
+    )
+
+
+def sweep_rates(sweep: Sweep) -> pd.DataFrame:
+    """Per sweep point and controller (all_controllers' order): the swept values, the point's
+    measurement KL and controller_rates."""
+    ctrls = all_controllers([p.study for p in sweep.points])
+    return pd.DataFrame(
+        [
+            {"sweep": sweep.label, "point": p.name, **{k: p.values.get(k) for k in sweep.keys}}
+            | {"kl_measurement": p.study.kl, **r}
+            for p in sweep.points
+            for r in controller_rates(
+                p.study.trials, [c for c in ctrls if c in p.study.controllers]
+            ).to_dict("records")
+        ]
+    )
