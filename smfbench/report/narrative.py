@@ -123,20 +123,17 @@ def ablation_bullet(loaded: Loaded) -> str | None:
 
 def families_bullet(loaded: Loaded) -> str | None:
     """Safety (collisions) and liveness (reached) per controller under bias, drift, adversarial."""
-    studies = family_studies(loaded)
-    if not studies:
-        return None
-    parts = []
-    for s in studies:
-        cells = []
-        for c in s.controllers:
-            k, col, n = counts(s, c)
-            cells.append(f"{c} {pct(k, n)} reached, {pct(col, n)} collided")
-        parts.append(f"`{label(s)}`: {'; '.join(cells)}")
-    return (
-        "- *Bounded noise that is not white* (navigation; liveness = reached the goal, safety = "
-        "never collided, reported apart): " + ". ".join(parts) + "."
-    )
+
+    def cell(s, c) -> str:
+        k, col, n = counts(s, c)
+        return f"{c} {pct(k, n)} reached, {pct(col, n)} collided"
+
+    parts = [
+        f"`{label(s)}`: " + "; ".join(cell(s, c) for c in s.controllers)
+        for s in family_studies(loaded)
+    ]
+    head = "- *Bounded noise that is not white* (navigation; liveness = reached the goal, safety = "
+    return _bullet(head + "never collided, reported apart): ", parts, ". ")
 
 
 def zonotope_bullet(loaded: Loaded) -> str | None:
