@@ -575,12 +575,12 @@ def test_zonotope_clearance_and_area_equal_numpy_on_edge_cases():
         obs = np.column_stack([d, np.full(len(d), 0.4)])
         Gs = np.ascontiguousarray(G[None])
         held = np.zeros(1, np.bool_)  # one stage: nothing held
-        dist, g = zk.zonotope_clearances(np.zeros((1, 2)), Gs, zk.upper_angles(Gs), obs, held)
+        dist, g = zk.zonotope_clearances(np.zeros((1, 2)), Gs, zk.fresh_angles(Gs, held), obs, held)
         d_ref, g_ref = margins.zonotope_clearance(d, np.zeros((len(d), 2)), G)
         np.testing.assert_array_equal(dist, d_ref)
         np.testing.assert_array_equal(g, g_ref)
         assert (dist == 0).any() or not G.any()
-        np.testing.assert_array_equal(zk.vertices_2d(Gs[0], zk.upper_angles(Gs)[0]), V)
+        np.testing.assert_array_equal(zk.vertices_2d(Gs[0], zk.fresh_angles(Gs, held)[0]), V)
         assert zk.area_2d(Gs[0]) == zono.area_2d(G)
         for pts in (np.zeros((W.N, 2)), rng.uniform(-1, 1, (W.N, 2))):
             Gn = np.broadcast_to(G, (W.N, *G.shape)).copy()

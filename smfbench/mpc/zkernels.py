@@ -189,16 +189,18 @@ def zonotope_clearances(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The clearances of margins.zonotope_risk_terms before the radii: distance (N*J,) from each
     obstacle centre o_j to points_k + Z(0, G_pos,k) and its gradient in points_k (N*J, 2),
-    stage-major; held (N,): held_stages(G_pos), a held stage reusing the vertices before it
-    (ang's row k read only for a stage not held: ang (1, m) if every later stage is held)."""
+    stage-major; held (N,): held_stages(G_pos), a held stage reusing the vertices before it;
+    ang (F, m): fresh_angles(G_pos, held), a row per stage not held, in stage order."""
     N, J = points.shape[0], obstacles.shape[0]
     dist = np.empty(N * J)
     g = np.empty((N * J, 2))
     V = vertices_2d(G_pos[0], ang[0])
     E, L2 = _edges(V)
+    row = 0  # ang's row of the last stage not held
     for k in range(N):
         if k > 0 and not held[k]:  # a held stage: the vertices before it
-            V = vertices_2d(G_pos[k], ang[k])
+            row += 1
+            V = vertices_2d(G_pos[k], ang[row])
             E, L2 = _edges(V)
         for j in range(J):
             kj = k * J + j
@@ -232,18 +234,42 @@ def zonotope_areas(G_pos: np.ndarray, held: np.ndarray) -> np.ndarray:
     return V
 
 
+@njit(**_NJIT)
+def upper_halves(G: np.ndarray, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The generators (N, 2, m) of the stages not held (held (N,), stage 0 never), each column
+    turned into the upper half-plane as vertices_2d does: their x and y (F, m), stage order."""
+    N, m = G.shape[0], G.shape[2]
+    F = 1
+    for k in range(1, N):
+        if not held[k]:
+            F += 1
+    H0 = np.empty((F, m))
+    H1 = np.empty((F, m))
+    row = 0
+    for k in range(N):
+        if k > 0 and held[k]:
+            continue
+        for j in range(m):
+            g0, g1 = G[k, 0, j], G[k, 1, j]
+            if g1 < 0 or (g1 == 0 and g0 < 0):  # np.where(flip, -g, g): -g exactly
+                g0, g1 = -g0, -g1
+            H0[row, j], H1[row, j] = g0, g1
+        row += 1
+    return H0, H1
+
+
 # zonotope_risk_prepare's kernels without numba's type dispatch (dispatch.direct)
 _HELD_STAGES = direct(sys.modules[__name__], "held_stages")
 _ZONOTOPE_CLEARANCES = direct(sys.modules[__name__], "zonotope_clearances")
 _ZONOTOPE_AREAS = direct(sys.modules[__name__], "zonotope_areas")
+_UPPER_HALVES = direct(sys.modules[__name__], "upper_halves")
 
 
-def upper_angles(G: np.ndarray) -> np.ndarray:
-    """np.arctan2(H[1], H[0]) (n, m) for generators G (n, 2, m), H each column turned into the
-    upper half-plane as vertices_2d does (numpy's arctan2, not compiled: see the docstring)."""
-    g0, g1 = G[:, 0], G[:, 1]
-    flip = (g1 < 0) | ((g1 == 0) & (g0 < 0))
-    return np.arctan2(np.where(flip, -g1, g1), np.where(flip, -g0, g0))
+def fresh_angles(G: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """np.arctan2(H[1], H[0]) (F, m) of upper_halves(G, held): the angles zonotope_clearances
+    reads, one row per stage not held (numpy's arctan2, not compiled: see the docstring)."""
+    H0, H1 = _UPPER_HALVES(G, held)
+    return np.arctan2(H1, H0)
 
 
 def zonotope_risk_prepare(
@@ -259,13 +285,7 @@ def zonotope_risk_prepare(
     the clearances and gradients (compiled), K = w V^gamma and sc3 (numpy's power)."""
     G = np.ascontiguousarray(G_pos, float)
     held = _HELD_STAGES(G)
-    frozen = bool(held[1:].all())  # every stage equals stage 0 (np.all(G[:1] == G))
-    if frozen:
-        ang = upper_angles(G[:1])
-    else:  # the angles of the stages the kernels read: those not held (a held stage: zeros)
-        ang = np.zeros((G.shape[0], G.shape[2]))
-        fresh = ~held
-        ang[fresh] = upper_angles(G[fresh])
+    ang = fresh_angles(G, held)  # only the stages not held: the vertices the kernels build
     obs = np.ascontiguousarray(obstacles, float)
     dist, g = _ZONOTOPE_CLEARANCES(np.ascontiguousarray(points, float), G, ang, obs, held)
     K = weight * _ZONOTOPE_AREAS(G, held) ** gamma  # numpy's power
