@@ -12,8 +12,8 @@ from smfbench.mpc import kernels as mk
 from smfbench.mpc.tube import (
     InputRows,
     TubeGains,
-    error_half_widths,
     feedback_gain,
+    hull_half_widths,
     position_reach,
     rate_reachable_box,
     reachable_speed_rows,
@@ -42,7 +42,7 @@ def _tube(G0, x0, u, j_star=5):
         A,
         B,
         B_W,
-        error_half_widths(G0, B_E),
+        hull_half_widths(G0, B_E)[1],
         TubeGains(),
         j_star,
         16,
@@ -304,7 +304,7 @@ def test_the_guarantee_leaders_are_each_sides_most_arriving_set_based_choice():
 
 
 def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_for_bit():
-    """error_half_widths and tightened_input_box against the numpy they replace (pairwise row
+    """hull_half_widths and tightened_input_box against the numpy they replace (pairwise row
     sums over 1-20 generators, reaches above and below the bound, NaN propagated)."""
     rng = np.random.default_rng(11)
     bound = np.array([0.5, 2.0])
@@ -312,8 +312,10 @@ def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_
         for _ in range(20):
             G = rng.normal(scale=rng.choice([0.01, 0.1, 1.0]), size=(4, m))
             b = rng.uniform(0.0, 0.5, 4)
-            expected = np.minimum(np.abs(G).sum(axis=1), b)
-            np.testing.assert_array_equal(error_half_widths(G, b), expected)
+            hull, e_half = hull_half_widths(G, b)
+            np.testing.assert_array_equal(hull, np.abs(G).sum(axis=1))
+            np.testing.assert_array_equal(e_half, np.minimum(np.abs(G).sum(axis=1), b))
+            assert hull[3] == np.abs(G[3]).sum()  # the speed's radius, as a row sum
     for Nc in (1, 2, 10):
         for _ in range(50):
             reach = rng.uniform(0.0, 2.5, (N, 2)) * rng.choice([0.1, 1.0])
@@ -325,7 +327,7 @@ def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_
             np.testing.assert_array_equal(tightened_input_box(reach, bound, 0.2, Nc), expected)
     G = rng.normal(size=(4, 5))
     G[2, 1] = np.nan
-    assert np.isnan(error_half_widths(G, np.full(4, 0.1))[2])
+    assert np.isnan(hull_half_widths(G, np.full(4, 0.1))[1][2])
 
 
 def test_the_compiled_position_reach_equals_its_numpy_expression_bit_for_bit():

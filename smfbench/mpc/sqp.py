@@ -34,7 +34,7 @@ _ASSEMBLE = dispatch.direct(kernels, "assemble")
 _REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
 _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
-_ERROR_HALF_WIDTHS = dispatch.direct(tube, "error_half_widths")
+_HULL_HALF_WIDTHS = dispatch.direct(tube, "hull_half_widths")
 _TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
 _POSITION_REACH = dispatch.direct(tube, "position_reach")
@@ -279,12 +279,15 @@ class SQPController:
         B: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """Zonotope position generators per stage (N, 2, m) for a zonotopic SMF, else None:
-        the frozen set, its open-loop propagation, or the tube (margin: tube, mpc/tube.py)."""
+        the frozen set, its open-loop propagation, or the tube (margin: tube, mpc/tube.py; it
+        also lowers v_min to -(r_v + TUBE_SPEED_EPS), r_v the set's speed radius)."""
         if G_est is None or not self.set_based:
             return None
         if self.tube:
             G0 = np.ascontiguousarray(G_est, float)
-            e_half = _ERROR_HALF_WIDTHS(G0, self._b_meas_tube)
+            hull, e_half = _HULL_HALF_WIDTHS(G0, self._b_meas_tube)
+            # a plan may stop every speed the set allows: v_min = min(v_min, -(r_v + eps))
+            self.v_min = min(self.w.v_min, -(float(hull[3]) + TUBE_SPEED_EPS))
             pos, self.tube_reach = _TUBE_GENERATORS(
                 G0,
                 np.ascontiguousarray(x_nom, float),
@@ -325,8 +328,6 @@ class SQPController:
         """Plan from the estimate x_hat (4,) with shape P_est (4, 4) (and the generators (4, m) of
         a zonotopic SMF, whose set then gives the margins and risk); ref (N, 4) for stages 1..N."""
         w, st = self.w, self.st
-        if self.tube and generators is not None:  # a plan may stop every speed the set allows
-            self.v_min = min(w.v_min, -(float(np.abs(generators[3]).sum()) + TUBE_SPEED_EPS))
         u_red = self._nominal_inputs()
         build_ms = solve_ms = 0.0
         problem = None

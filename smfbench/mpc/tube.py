@@ -114,17 +114,19 @@ def tube_generators(
 
 
 @njit(**_NJIT)
-def error_half_widths(G: np.ndarray, b_meas: np.ndarray) -> np.ndarray:
-    """E's half-widths (4,): the set's interval hull clipped to the measurement strips.
+def hull_half_widths(G: np.ndarray, b_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The set's interval hull's half-widths (4,) and E's: the hull clipped to the measurement
+    strips.
 
-    np.minimum(np.abs(G).sum(axis=1), b_meas) for G (4, m) C-contiguous (rows summed pairwise,
-    as numpy does), b_meas (4,); a NaN on either side gives NaN, as np.minimum."""
+    np.abs(G).sum(axis=1) and np.minimum of it with b_meas for G (4, m) C-contiguous (rows
+    summed pairwise, as numpy does), b_meas (4,); a NaN on either side gives NaN, as
+    np.minimum."""
     hull = _row_abs_sums(G, True)
     out = np.empty(hull.shape[0])
     for i in range(hull.shape[0]):
         h, b = hull[i], b_meas[i]
         out[i] = h if (h < b or h != h) else b
-    return out
+    return hull, out
 
 
 @njit(**_NJIT)
