@@ -205,6 +205,8 @@ def _warm_navigation() -> None:
     zk.propagate_smf_shapes(_P, x_nom, A, _B_W, w.dt)
     G_pos = zk.propagate_zonotope_generators(_G0, x_nom, A, _B_W, w.dt)
     zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
+    # the zonotopic MPC step's finite check of its risk inputs (SQPController._assemble)
+    mk.all_finite(*zk.zonotope_risk_prepare(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05))
 
 
 def _warm_safety() -> None:

@@ -1258,3 +1258,30 @@ def test_project_input_and_the_plan_equal_the_python_code_bit_for_bit():
         np.testing.assert_array_equal(u_red, z[st.u0 : st.s0].reshape(W.Nc, 2))
         want = np.concatenate((np.reshape(x_hat, (1, 4)), z[: st.nx].reshape(W.N, 4)))
         np.testing.assert_array_equal(plan, want)
+
+
+def test_clamped_cubes_and_the_finite_check_equal_their_numpy_expressions():
+    """clamped_cubes (its clamp compiled, numpy's power) against the numpy expression it
+    replaces, bit for bit and sign of zero, over ties at -eps/2, NaN and infinities; all_finite
+    against np.isfinite over the four risk inputs."""
+    rng = np.random.default_rng(131)
+    for _ in range(1000):
+        N, J = int(rng.integers(1, 21)), int(rng.integers(1, 12))
+        obs = np.column_stack([rng.normal(size=(J, 2)), rng.uniform(0, 1, J)])
+        dist = rng.uniform(-1, 3, N * J) * rng.choice([1e-3, 1.0, 10.0])
+        eps, r = float(rng.choice([1e-3, 0.05, 1.0])), float(rng.uniform(0, 0.6))
+        k = int(rng.integers(N * J))
+        dist[k] = -0.5 * eps + r + obs[k % J, 2]  # the clamp's tie
+        if rng.uniform() < 0.2:
+            dist[rng.integers(N * J)] = rng.choice([np.nan, np.inf, -np.inf])
+        s = (dist.reshape(N, J) - r - obs[:, 2]).ravel()
+        expected = (np.maximum(s, -0.5 * eps) + eps) ** 3
+        new = mk.clamped_cubes(dist, N, obs, r, eps)
+        np.testing.assert_array_equal(new, expected)
+        assert np.array_equal(np.signbit(new), np.signbit(expected))
+        g = rng.normal(size=(N * J, 2))
+        if rng.uniform() < 0.2:
+            g[rng.integers(N * J), rng.integers(2)] = np.nan
+        K = rng.uniform(0, 2, N)
+        arrays = (dist, g, K, new)
+        assert mk.all_finite(*arrays) == all(np.isfinite(a).all() for a in arrays)

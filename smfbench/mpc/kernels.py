@@ -433,7 +433,35 @@ def assemble(
     return Pv, q, Av, lo, hi
 
 
+@njit(**_NJIT)
+def clamped_bases(dist: np.ndarray, obstacles: np.ndarray, r_vehicle: float, eps: float):
+    """max(s, -eps/2) + eps (N*J,) of the clearances s = dist - r_vehicle - r_o (stage-major,
+    J obstacles): np.maximum(s, -0.5 * eps) + eps, NaN propagated as np.maximum does."""
+    J = obstacles.shape[0]
+    floor = -0.5 * eps
+    out = np.empty(dist.shape[0])
+    for kj in range(dist.shape[0]):
+        s = dist[kj] - r_vehicle - obstacles[kj % J, 2]
+        out[kj] = (s if (s >= floor or s != s) else floor) + eps
+    return out
+
+
+@njit(**_NJIT)
+def all_finite(dist: np.ndarray, g: np.ndarray, K: np.ndarray, sc3: np.ndarray) -> bool:
+    """Whether every value of the risk inputs (risk_prepare's four arrays) is finite."""
+    for a in (dist, K, sc3):
+        for v in a:
+            if not np.isfinite(v):
+                return False
+    for i in range(g.shape[0]):
+        for j in range(g.shape[1]):
+            if not np.isfinite(g[i, j]):
+                return False
+    return True
+
+
 _RISK_DISTANCES = direct(sys.modules[__name__], "risk_distances")  # risk_prepare's call
+_CLAMPED_BASES = direct(sys.modules[__name__], "clamped_bases")
 
 
 def major_angles(P: np.ndarray) -> np.ndarray:
@@ -464,8 +492,7 @@ def clamped_cubes(
 ) -> np.ndarray:
     """risk_finish's sc3 (N*J,): (max(s, -eps/2) + eps)^3 of the clearances s = dist - r_vehicle
     - r_o, with numpy's power (as margins.risk_terms computes it)."""
-    s = (dist.reshape(N, len(obstacles)) - r_vehicle - obstacles[:, 2]).ravel()
-    return (np.maximum(s, -0.5 * eps) + eps) ** 3
+    return _CLAMPED_BASES(dist, obstacles, float(r_vehicle), float(eps)) ** 3  # numpy's power
 
 
 def risk_terms(

@@ -34,6 +34,7 @@ _ASSEMBLE = dispatch.direct(kernels, "assemble")
 _REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
 _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
+_ALL_FINITE = dispatch.direct(kernels, "all_finite")
 _HULL_HALF_WIDTHS = dispatch.direct(tube, "hull_half_widths")
 _TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
@@ -303,7 +304,9 @@ class SQPController:
             self.tube_position = pos
             return pos
         if self.ctrl.propagation == "frozen":
-            return np.broadcast_to(G_est[:2], (self.w.N, 2, G_est.shape[1])).copy()
+            frozen = np.empty((self.w.N, 2, G_est.shape[1]))
+            frozen[:] = G_est[:2]  # every stage the set's position part
+            return frozen
         return propagate_zonotope_generators(G_est, x_nom, A, self.process_bound, self.w.dt)
 
     def position_reach(self) -> float | None:
@@ -404,7 +407,7 @@ class SQPController:
                 risk = kernels.risk_prepare(points, P_pos, self._risk_obs_c, *ra)
             else:
                 risk = zonotope_risk_prepare(points, G_pos, self._risk_obs_c, *ra)
-                if not all(np.isfinite(r).all() for r in risk):
+                if not _ALL_FINITE(*risk):
                     return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         else:
             risk = self._no_risk
