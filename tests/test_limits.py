@@ -11,14 +11,13 @@ from typer.testing import CliRunner
 
 from smfbench.cli import app
 from smfbench.errors import ConfigError
-from smfbench.store.results import write_parquet
 from smfbench.studies.preflight import (
     TASK_BYTES,
     check_memory,
     memory_bytes,
     navigation_bytes,
 )
-from smfbench.studies.runner import TRIAL_KEYS, PartStore
+from smfbench.studies.runner import PartStore, TrialResult
 
 from conftest import CONFIGS, ROOT
 
@@ -66,7 +65,7 @@ def test_the_per_trial_constants_cover_the_measured_merge(tmp_path):
     n = 100
     for t in range(n):
         rows = stored[stored["trial"] == t % 100].assign(trial=t)
-        write_parquet(rows, store.dir / f"trial_{t:07d}.parquet", TRIAL_KEYS)
+        store.write(TrialResult(t, rows.to_dict("records"), None))
     tracemalloc.start()
     try:
         todo = list(range(10**6, 10**6 + n))  # trial numbers past the small-int cache

@@ -144,11 +144,11 @@ def test_map_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path):
     deadline = time.time() + 300
     stored = 0
     while time.time() < deadline and stored < 2:
-        stored = len(list(out.glob("*/parts/trial_*.parquet")))
+        stored = len(list(out.glob("*/parts/trial_*.json")))
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    stored = len(list(out.glob("*/parts/trial_*.parquet")))
+    stored = len(list(out.glob("*/parts/trial_*.json")))
     assert 2 <= stored < 6, "the kill must land mid-map"
     assert not list(out.glob("*/trials.parquet"))
     res = subprocess.run(

@@ -9,15 +9,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
 
 from smfbench.config import NavigationConfig, load_navigation
 from smfbench.errors import ResultsError
-from smfbench.store.results import TIMING_COLUMNS
+from smfbench.store.results import TIMING_COLUMNS, read_parquet, write_parquet
 from smfbench.studies.options import RunOptions
-from smfbench.studies.runner import run_study
+from smfbench.studies.runner import TRIAL_KEYS, PartStore, TrialResult, run_study
 
 from conftest import CONFIGS, ROOT, interrupt_after
 
@@ -111,11 +112,11 @@ def test_sigkill_mid_run_then_resume_loses_and_duplicates_nothing(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 120
-    while time.time() < deadline and len(list((out / "parts").glob("trial_*.parquet"))) < 2:
+    while time.time() < deadline and len(list((out / "parts").glob("trial_*.json"))) < 2:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    stored = len(list((out / "parts").glob("trial_*.parquet")))
+    stored = len(list((out / "parts").glob("trial_*.json")))
     assert 2 <= stored < 6, "the kill must land mid-run"
     assert not (out / "trials.parquet").exists()
     res = subprocess.run(
@@ -139,10 +140,10 @@ def test_ctrl_c_stops_cleanly_keeps_finished_trials_and_says_how_to_resume(tmp_p
     cfg_path = _study_file(tmp_path, 6)
     out = tmp_path / "interrupted"
     cmd = [sys.executable, "-m", "smfbench", "run", str(cfg_path), "--out", str(out), "-q"]
-    proc, err = interrupt_after(cmd, out / "parts", "trial_*.parquet", 2, timeout=120)
+    proc, err = interrupt_after(cmd, out / "parts", "trial_*.json", 2, timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "--resume" in err and "interrupted" in err
-    kept = len(list((out / "parts").glob("trial_*.parquet")))
+    kept = len(list((out / "parts").glob("trial_*.json")))
     assert kept >= 2
     res = subprocess.run(
         [
@@ -192,3 +193,63 @@ def test_sweep_runs_one_study_per_point(tmp_path):
         assert meta["config"]["mpc"]["horizon"] == 15
     cfg = load_navigation(CONFIGS / "mixed.yaml", meta["overrides"])
     assert cfg.noise.measurement.outlier_prob == 0.2
+
+
+def _awkward_trial(t: int) -> TrialResult:
+    """Records as run_trial returns them, with what a JSON round trip could get wrong: NaN,
+    infinities, -0.0, floats that need 17 digits, big ints, None beside ints, a key only some
+    controllers have, an error record; a scene with lists (an empty one too)."""
+    base = {"controller": "a", "trial": t, "outcome": "reached", "success": True, "steps": 40}
+    recs = [
+        {**base, "x": 0.1 + 0.2, "y": float("nan"), "lapse": None, "error": None},
+        {**base, "controller": "b", "x": -0.0, "y": float("inf"), "lapse": t, "error": None},
+        {**base, "controller": "c", "x": 2.0**-1074, "y": -1e308, "lapse": None, "replans": 3},
+        {"controller": "d", "trial": t, "outcome": "error", "success": False, "error": "boom"},
+    ]
+    if t % 2:
+        recs[0]["lapse"] = 2**62 + 1
+    scene = {"trial": t, "start_px": 1.0 / 3.0, "obstacles_x": [0.5, 1e-300], "path_x": []}
+    return TrialResult(t, recs, None, scene)
+
+
+def _lists(df: pd.DataFrame) -> pd.DataFrame:
+    """The frame with array cells as lists."""
+    return df.map(lambda v: list(v) if isinstance(v, np.ndarray) else v)
+
+
+def test_json_parts_load_as_the_parquet_parts_they_replace(tmp_path):
+    """The JSON part store against the Parquet parts written before (write_parquet per part,
+    read back, concatenated in trial order): the same merged frames, dtypes and values, and the
+    same final Parquet file; a store holding both kinds (a resume of a finished table splits it
+    back into Parquet parts) loads them together in trial order."""
+    trials = [_awkward_trial(t) for t in range(6)]
+    store = PartStore(tmp_path / "new")
+    store.start("h", 0)
+    for res in trials:
+        store.write(res)
+    old = tmp_path / "old"
+    old.mkdir()
+    for res in trials:
+        write_parquet(pd.DataFrame([res.scene]), old / f"scene_{res.trial}.parquet", ["trial"])
+        write_parquet(pd.DataFrame(res.records), old / f"trial_{res.trial}.parquet", TRIAL_KEYS)
+    for kind, keys in (("trial", TRIAL_KEYS), ("scene", ["trial"])):
+        expected = pd.concat(
+            [read_parquet(old / f"{kind}_{t}.parquet") for t in range(6)], ignore_index=True
+        )
+        merged = store.load(kind)
+        assert_frame_equal(  # a list cell: Parquet gives an array, JSON the list it stored
+            _lists(merged.sort_values(keys, kind="stable").reset_index(drop=True)),
+            _lists(expected.sort_values(keys, kind="stable").reset_index(drop=True)),
+            check_exact=True,
+        )
+        write_parquet(merged, tmp_path / f"{kind}_new.parquet", keys)
+        write_parquet(expected, tmp_path / f"{kind}_old.parquet", keys)
+        assert (tmp_path / f"{kind}_new.parquet").read_bytes() == (
+            tmp_path / f"{kind}_old.parquet"
+        ).read_bytes()
+    assert store.done() == set(range(6))
+    for t in (6, 7):  # a finished table's trials split back as Parquet parts
+        rows = pd.DataFrame(_awkward_trial(t).records)
+        write_parquet(rows, store.dir / f"trial_{t:07d}.parquet", TRIAL_KEYS)
+    assert store.done() == set(range(8))
+    assert store.load("trial")["trial"].tolist() == [t for t in range(8) for _ in range(4)]

@@ -104,7 +104,7 @@ def test_sigterm_is_handled_as_ctrl_c_and_leaves_no_process(tmp_path):
     )
     start = time.monotonic()
     while w.poll() and time.monotonic() < start + 600:
-        if len(list((out / "parts").glob("trial_*.parquet"))) >= 1 and w.workers() >= 2:
+        if len(list((out / "parts").glob("trial_*.json"))) >= 1 and w.workers() >= 2:
             break
         time.sleep(0.02)
     assert w.proc.poll() is None, "the run ended before it could be interrupted"
@@ -118,7 +118,7 @@ def test_sigterm_is_handled_as_ctrl_c_and_leaves_no_process(tmp_path):
     assert w.proc.returncode == 143, err
     assert "Traceback" not in err and "interrupted" in err and "--resume" in err, err
     assert left == [], {p: w.cmd[p] for p in left}
-    kept = len(list((out / "parts").glob("trial_*.parquet")))
+    kept = len(list((out / "parts").glob("trial_*.json")))
     assert kept >= 1 and f"{kept} of 40 trials are stored" in err, err
     assert kept < 40 and not (out / "trials.parquet").exists()
 

@@ -64,6 +64,12 @@ def write_json(data: dict, path: Path) -> None:
     write_text_atomic(path, text)
 
 
+def json_text(data: Any) -> str:
+    """Compact JSON in the data's own key order (floats exact, NaN and infinities as
+    Python's json writes them; numpy scalars and arrays as their Python values)."""
+    return json.dumps(data, default=_json_default, separators=(",", ":"))
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """Write a text file (UTF-8) atomically."""
     _atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

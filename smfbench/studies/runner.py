@@ -21,11 +21,13 @@ from smfbench.store.results import (
     cpu,
     file_checksums,
     git_commit,
+    json_text,
     read_json,
     read_parquet,
     versions,
     write_json,
     write_parquet,
+    write_text_atomic,
 )
 from smfbench.studies.failures import error_message
 from smfbench.studies.options import RunOptions
@@ -118,7 +120,13 @@ def error_record(cfg: NavigationConfig, ctrl: Controller, trial: int, exc: BaseE
 
 
 class PartStore:
-    """Finished trials as small atomic part files under <out>/parts/, with the config hash."""
+    """Finished trials as small atomic part files under <out>/parts/, with the config hash.
+
+    A trial's records and scene are one JSON file (trial_<i>.json: the values as the trial
+    returned them, key order kept, floats exact), written last: a stored trial has its step
+    table (steps_<i>.parquet, if kept) too. A finished table split back for a resume
+    (_store_previous) keeps Parquet parts (trial_<i>.parquet, scene_<i>.parquet); both load.
+    """
 
     def __init__(self, out_dir: Path) -> None:
         self.dir = Path(out_dir) / PARTS
@@ -140,33 +148,37 @@ class PartStore:
         shutil.rmtree(self.dir, ignore_errors=True)
 
     def write(self, res: TrialResult) -> None:
-        """Store one finished trial (steps and scene first: a stored trial has both)."""
-        import pandas as pd
-
-        if res.scene is not None:
-            write_parquet(
-                pd.DataFrame([res.scene]), self.dir / f"scene_{res.trial:07d}.parquet", SCENE_KEYS
-            )
+        """Store one finished trial (its step table first: a stored trial has both)."""
         if res.steps is not None:
             write_parquet(res.steps, self.dir / f"steps_{res.trial:07d}.parquet", STEP_KEYS)
-        write_parquet(
-            pd.DataFrame(res.records), self.dir / f"trial_{res.trial:07d}.parquet", TRIAL_KEYS
-        )
+        part = {"records": res.records, "scene": res.scene}
+        write_text_atomic(self.dir / f"trial_{res.trial:07d}.json", json_text(part))
 
     def done(self) -> set[int]:
         """Trial indices stored so far."""
         if not self.dir.exists():
             return set()
-        return {int(p.stem.split("_")[1]) for p in self.dir.glob("trial_*.parquet")}
+        parts = [*self.dir.glob("trial_*.json"), *self.dir.glob("trial_*.parquet")]
+        return {int(p.stem.split("_")[1]) for p in parts}
 
     def load(self, kind: str = "trial") -> pd.DataFrame | None:
-        """Concatenate the stored parts of one kind ("trial", "steps" or "scene")."""
-        files = sorted(self.dir.glob(f"{kind}_*.parquet"))
-        if not files:
-            return None
+        """Concatenate the stored parts of one kind ("trial", "steps" or "scene"), in trial
+        order: a JSON part's records (or scene) as one frame, as the trial's frame was built."""
         import pandas as pd
 
-        return pd.concat([read_parquet(f) for f in files], ignore_index=True)
+        frames = []
+        if kind != "steps":
+            for f in sorted(self.dir.glob("trial_*.json")):
+                part = read_json(f)
+                rows = part["records"] if kind == "trial" else [part["scene"]]
+                if rows != [None]:
+                    frames.append((f.stem, pd.DataFrame(rows)))
+        for f in sorted(self.dir.glob(f"{kind}_*.parquet")):
+            frames.append((f.stem, read_parquet(f)))
+        if not frames:
+            return None
+        frames.sort(key=lambda named: int(named[0].split("_")[1]))
+        return pd.concat([df for _, df in frames], ignore_index=True)
 
 
 def run_study(
