@@ -34,7 +34,8 @@ _ASSEMBLE = dispatch.direct(kernels, "assemble")
 _REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
 _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
-_ERROR_HALF_WIDTHS = dispatch.direct(tube, "error_half_widths")
+_ALL_FINITE = dispatch.direct(kernels, "all_finite")
+_HULL_HALF_WIDTHS = dispatch.direct(tube, "hull_half_widths")
 _TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
 _POSITION_REACH = dispatch.direct(tube, "position_reach")
@@ -279,12 +280,15 @@ class SQPController:
         B: np.ndarray | None = None,
     ) -> np.ndarray | None:
         """Zonotope position generators per stage (N, 2, m) for a zonotopic SMF, else None:
-        the frozen set, its open-loop propagation, or the tube (margin: tube, mpc/tube.py)."""
+        the frozen set, its open-loop propagation, or the tube (margin: tube, mpc/tube.py; it
+        also lowers v_min to -(r_v + TUBE_SPEED_EPS), r_v the set's speed radius)."""
         if G_est is None or not self.set_based:
             return None
         if self.tube:
             G0 = np.ascontiguousarray(G_est, float)
-            e_half = _ERROR_HALF_WIDTHS(G0, self._b_meas_tube)
+            hull, e_half = _HULL_HALF_WIDTHS(G0, self._b_meas_tube)
+            # a plan may stop every speed the set allows: v_min = min(v_min, -(r_v + eps))
+            self.v_min = min(self.w.v_min, -(float(hull[3]) + TUBE_SPEED_EPS))
             pos, self.tube_reach = _TUBE_GENERATORS(
                 G0,
                 np.ascontiguousarray(x_nom, float),
@@ -300,7 +304,9 @@ class SQPController:
             self.tube_position = pos
             return pos
         if self.ctrl.propagation == "frozen":
-            return np.broadcast_to(G_est[:2], (self.w.N, 2, G_est.shape[1])).copy()
+            frozen = np.empty((self.w.N, 2, G_est.shape[1]))
+            frozen[:] = G_est[:2]  # every stage the set's position part
+            return frozen
         return propagate_zonotope_generators(G_est, x_nom, A, self.process_bound, self.w.dt)
 
     def position_reach(self) -> float | None:
@@ -325,8 +331,6 @@ class SQPController:
         """Plan from the estimate x_hat (4,) with shape P_est (4, 4) (and the generators (4, m) of
         a zonotopic SMF, whose set then gives the margins and risk); ref (N, 4) for stages 1..N."""
         w, st = self.w, self.st
-        if self.tube and generators is not None:  # a plan may stop every speed the set allows
-            self.v_min = min(w.v_min, -(float(np.abs(generators[3]).sum()) + TUBE_SPEED_EPS))
         u_red = self._nominal_inputs()
         build_ms = solve_ms = 0.0
         problem = None
@@ -403,7 +407,7 @@ class SQPController:
                 risk = kernels.risk_prepare(points, P_pos, self._risk_obs_c, *ra)
             else:
                 risk = zonotope_risk_prepare(points, G_pos, self._risk_obs_c, *ra)
-                if not all(np.isfinite(r).all() for r in risk):
+                if not _ALL_FINITE(*risk):
                     return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         else:
             risk = self._no_risk
