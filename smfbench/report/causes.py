@@ -12,11 +12,6 @@ def _share(r) -> str:
     return f"{r.count} ({100.0 * r.count / r.failed:.0f}%)" if r.failed else "-"
 
 
-def _lead(label: list[str]):
-    """The leading cells of a row: its label, controller and failed trials."""
-    return lambda r: [*label, str(r.controller), str(int(r.failed))]
-
-
 def causes_section(
     name: str, title: str, labelled: list[tuple[list[str], pd.DataFrame]], label_cols: list[str]
 ) -> Section | None:
@@ -29,7 +24,9 @@ def causes_section(
     rows, frames = [], []
     for lab, c in parts:
         shares = cause_shares(c, causes)
-        rows += wide(shares, "controller", _lead(lab), "cause", causes, _share)
+        failed = shares.groupby("controller", sort=False)["failed"].first()
+        lead = [(ctrl, [*lab, str(ctrl), str(int(k))]) for ctrl, k in failed.items()]
+        rows += wide(shares, "controller", lead, "cause", causes, _share)
         frames.append(shares.assign(**dict(zip(label_cols, lab, strict=True))))
     data = pd.concat(frames, ignore_index=True)
     data = data[[*label_cols, *data.columns[: -len(label_cols)]]]

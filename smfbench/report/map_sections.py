@@ -44,18 +44,12 @@ def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
     if len(data):
         data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
     rate = of(success_cell, "count", "n", "ci_lo", "ci_hi")
+    cells = [(c.name, [value_label(c.x), value_label(c.y)]) for c in m.cells]
     return Section(
         f"map_{name}",
         f"Map {m.label}: {what} per cell and controller (Wilson 95% interval)",
         [_short(m.x_key), _short(m.y_key), *m.controllers],
-        wide(
-            data,
-            "cell",
-            lambda r: [value_label(r.x), value_label(r.y)],
-            "controller",
-            m.controllers,
-            rate,
-        ),
+        wide(data, "cell", cells, "controller", m.controllers, rate),
         data,
         left=2,
     )

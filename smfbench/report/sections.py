@@ -94,18 +94,12 @@ def success_section(studies: list[NavStudy]) -> Section:
     ctrls = all_controllers(studies)
     data = _per_study(studies, controller_rates)
     data = data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
+    labels = [s.label for s in studies]
     return Section(
         "success",
         "Success rate per controller and scenario (Wilson 95% interval)",
-        ["controller", *(s.label for s in studies)],
-        wide(
-            data,
-            "controller",
-            of(lambda c: [c], "controller"),
-            "scenario",
-            [s.label for s in studies],
-            RATE_CELL,
-        ),
+        ["controller", *labels],
+        wide(data, "controller", [(c, [c]) for c in ctrls], "scenario", labels, RATE_CELL),
         data.reset_index(drop=True),
     )
 
@@ -298,18 +292,17 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
     """Success rate against the swept value per controller, and its KL correlation."""
     studies = [p.study for p in sweep.points]
     ctrls, keys = all_controllers(studies), sweep.keys
-    points = {p.name: p for p in sweep.points}
     data = sweep_rates(sweep)
-
-    def point_cells(r) -> list[str]:
-        p = points[r.point]
-        return [p.name, *(_cell_value(p.values.get(k)) for k in keys), fmt(p.study.kl, 3)]
+    points = [
+        (p.name, [p.name, *(_cell_value(p.values.get(k)) for k in keys), fmt(p.study.kl, 3)])
+        for p in sweep.points
+    ]
 
     success = Section(
         f"sweep_success[{sweep.label}]",
         f"Sweep {sweep.label}: success rate (Wilson 95% interval) against {', '.join(keys)}",
         ["point", *(k.rsplit(".", 1)[-1] for k in keys), "KL measurement", *ctrls],
-        wide(data, "point", point_cells, "controller", ctrls, RATE_CELL),
+        wide(data, "point", points, "controller", ctrls, RATE_CELL),
         data,
     )
     corr = _kl_correlation(

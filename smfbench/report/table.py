@@ -71,16 +71,19 @@ def md_table(rows: Iterable[Any], cells: list[tuple[str, Cell]], left: int) -> s
 
 
 def wide(
-    data: pd.DataFrame, key: str, lead: Callable[[Any], list[str]], across: str, order, cell: Cell
+    data: pd.DataFrame,
+    key: str,
+    rows: list[tuple[Any, list[str]]],
+    across: str,
+    order,
+    cell: Callable[[Any], str],
 ) -> list[list[str]]:
-    """Display rows of tidy `data` pivoted: one per value of `key` (first seen first), its
-    lead(first row) cells, then cell(row) per value of `across` in `order` ("-" where none)."""
-    rows = []
-    for _, g in data.groupby(key, sort=False) if len(data) else []:
-        got = {getattr(r, across): r for r in g.itertuples()}
-        first = next(iter(got.values()))
-        rows.append([*lead(first), *(cell(got[k]) if k in got else "-" for k in order)])
-    return rows
+    """Display rows of tidy `data` pivoted: per (value of `key`, lead cells) of `rows`, the lead
+    cells, then cell(data row) per value of `across` in `order` ("-" where there is none)."""
+    got = {(getattr(r, key), getattr(r, across)): r for r in data.itertuples()} if len(data) else {}
+    return [
+        [*lead, *(cell(got[k, a]) if (k, a) in got else "-" for a in order)] for k, lead in rows
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
