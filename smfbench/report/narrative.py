@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-import pandas as pd
-
 from smfbench.analysis import roles
 from smfbench.analysis.causes import by_count
 from smfbench.analysis.map_frames import (
@@ -30,7 +28,7 @@ from smfbench.analysis.studies import (
     success_rate,
 )
 from smfbench.analysis.study_frames import all_controllers, kl_r, rate_pct
-from smfbench.analysis.summaries import column_means, failure_tally
+from smfbench.analysis.summaries import failure_tally
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
     certified_answer,
@@ -59,9 +57,13 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     rates = "; ".join(
         f"{s.label} " + " / ".join(pct(*rate_pct(s, c)) for c in ctrls) for s in scenes
     )
-    means = [column_means(s.trials, ctrls, ["min_clearance_m"]) for s in scenes]
-    means = pd.concat(means).groupby("controller", sort=False)["min_clearance_m"]
-    clear = [f"{lo:.2f}-{hi:.2f} m {c}" for c, (lo, hi) in means.agg(["min", "max"]).iterrows()]
+    clear = []
+    for c in ctrls:
+        means = [
+            float(s.trials.loc[s.trials["controller"] == c, "min_clearance_m"].mean())
+            for s in scenes
+        ]
+        clear.append(f"{min(means):.2f}-{max(means):.2f} m {c}")
     text = (
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
         f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
