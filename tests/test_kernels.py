@@ -1276,7 +1276,7 @@ def test_clamped_cubes_and_the_finite_check_equal_their_numpy_expressions():
             dist[rng.integers(N * J)] = rng.choice([np.nan, np.inf, -np.inf])
         s = (dist.reshape(N, J) - r - obs[:, 2]).ravel()
         expected = (np.maximum(s, -0.5 * eps) + eps) ** 3
-        new = mk.clamped_cubes(dist, N, obs, r, eps)
+        new = mk.clamped_cubes(dist, obs, r, eps)
         np.testing.assert_array_equal(new, expected)
         assert np.array_equal(np.signbit(new), np.signbit(expected))
         g = rng.normal(size=(N * J, 2))

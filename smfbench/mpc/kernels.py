@@ -434,7 +434,9 @@ def assemble(
 
 
 @njit(**_NJIT)
-def clamped_bases(dist: np.ndarray, obstacles: np.ndarray, r_vehicle: float, eps: float):
+def clamped_bases(
+    dist: np.ndarray, obstacles: np.ndarray, r_vehicle: float, eps: float
+) -> np.ndarray:
     """max(s, -eps/2) + eps (N*J,) of the clearances s = dist - r_vehicle - r_o (stage-major,
     J obstacles): np.maximum(s, -0.5 * eps) + eps, NaN propagated as np.maximum does."""
     J = obstacles.shape[0]
@@ -484,11 +486,11 @@ def risk_prepare(
     dist, g = _RISK_DISTANCES(points, P_pos, major_angles(P_pos), obstacles)
     det = P_pos[:, 0, 0] * P_pos[:, 1, 1] - P_pos[:, 0, 1] * P_pos[:, 1, 0]
     K = weight * (math.pi * np.sqrt(np.maximum(det, 0.0))) ** gamma
-    return dist, g, K, clamped_cubes(dist, len(points), obstacles, r_vehicle, eps)
+    return dist, g, K, clamped_cubes(dist, obstacles, r_vehicle, eps)
 
 
 def clamped_cubes(
-    dist: np.ndarray, N: int, obstacles: np.ndarray, r_vehicle: float, eps: float
+    dist: np.ndarray, obstacles: np.ndarray, r_vehicle: float, eps: float
 ) -> np.ndarray:
     """risk_finish's sc3 (N*J,): (max(s, -eps/2) + eps)^3 of the clearances s = dist - r_vehicle
     - r_o, with numpy's power (as margins.risk_terms computes it)."""

@@ -289,7 +289,7 @@ def zonotope_risk_prepare(
     obs = np.ascontiguousarray(obstacles, float)
     dist, g = _ZONOTOPE_CLEARANCES(np.ascontiguousarray(points, float), G, ang, obs, held)
     K = weight * _ZONOTOPE_AREAS(G, held) ** gamma  # numpy's power
-    return dist, g, K, mk.clamped_cubes(dist, len(points), obs, r_vehicle, eps)
+    return dist, g, K, mk.clamped_cubes(dist, obs, r_vehicle, eps)
 
 
 def zonotope_risk_terms(
