@@ -184,7 +184,7 @@ def _mpc_step():
 
 def _warm_navigation() -> None:
     """The reference path (its A* too), the MPC step (rollout, linearisation, QP assembly), the
-    risk terms and the open-loop and zonotopic margins."""
+    risk terms, the open-loop and zonotopic margins and the walls' check."""
     from smfbench.mpc import kernels as mk
     from smfbench.mpc import zkernels as zk
     from smfbench.sim.planner import ReferencePath, shortest_path
@@ -207,6 +207,9 @@ def _warm_navigation() -> None:
     zk.zonotope_risk_terms(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05)
     # the zonotopic MPC step's finite check of its risk inputs (SQPController._assemble)
     mk.all_finite(*zk.zonotope_risk_prepare(x_nom[1:, :2].copy(), G_pos, obs, 0.3, 1.0, 1.0, 0.05))
+    # the farther walls' check of a solution (mpc.workspace_constraint, SQPController.control)
+    margin = mk.MarginInputs(mk.MARGIN_ZONOTOPE, 1.0, np.ascontiguousarray(P_pos), G_pos)
+    mk.rows_hold(x_nom, x_nom, obs, obs[:, 2].copy(), margin)
 
 
 def _warm_safety() -> None:

@@ -17,6 +17,7 @@ from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
 from smfbench.mpc.qp import MPCStructure
 from smfbench.mpc.tube import TubeGains
+from smfbench.mpc.workspace import nearer_walls
 
 # the compiled versions of margins.propagate_smf_shapes, propagate_zonotope_generators and
 # zonotope_risk_terms (bit for bit the numpy code: tests/test_kernels.py)
@@ -35,6 +36,7 @@ _REFERENCE_ABOUT = dispatch.direct(kernels, "reference_about")
 _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
 _ALL_FINITE = dispatch.direct(kernels, "all_finite")
+_ROWS_HOLD = dispatch.direct(kernels, "rows_hold")
 _HULL_HALF_WIDTHS = dispatch.direct(tube, "hull_half_widths")
 _TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
@@ -140,13 +142,29 @@ class SQPController:
         # (mpc/workspace.py: the workspace edges as discs, appended after the obstacles)
         self.risk_obstacles = np.asarray(obstacles, float).reshape(-1, 3)
         self.obstacles = self.risk_obstacles
+        # four walls: the QP gets the nearer of each axis (workspace.nearer_walls), the farther
+        # two are checked at its solution, and the first time one would bind the controller
+        # takes all four for the rest of the episode (_take_every_wall)
+        self._walls: np.ndarray | None = None
+        self._far_walls = np.zeros((0, 3))
+        self._wall_pick: tuple[int, int] | None = None
         if walls is not None:
-            self.obstacles = np.vstack([self.risk_obstacles, np.asarray(walls, float)])
+            walls = np.asarray(walls, float).reshape(-1, 3)
+            if len(walls) == 4:
+                self._walls = walls
+                self._far_walls = walls[[1, 3]]  # until the first step picks
+                walls = walls[[0, 2]]
+            self.obstacles = np.vstack([self.risk_obstacles, walls])
+        self.wall_switches = 0  # times a farther wall would have bound (0 or 1 an episode)
         self.iterations = mpc_params.sqp_iterations
         self.st = MPCStructure(weights.N, weights.Nc, len(self.obstacles))
-        self.backend = make_backend(
-            mpc_params.qp_solver, mpc_params.eps_abs, mpc_params.eps_rel, mpc_params.max_iter
+        self._solver_args = (
+            mpc_params.qp_solver,
+            mpc_params.eps_abs,
+            mpc_params.eps_rel,
+            mpc_params.max_iter,
         )
+        self.backend = make_backend(*self._solver_args)
         self.process_bound = np.asarray(process_bound, float)
         self._process_bound_c = np.ascontiguousarray(self.process_bound, float)
         # the tube's error box is clipped to the measurement strips (none given: to 0)
@@ -226,6 +244,7 @@ class SQPController:
         )
         self._dyn_flat = self._dyn_flat.astype(np.int64)
         self._clear_j = np.ascontiguousarray(self._clear[0])
+        self._far_clear = self._far_walls[:, 2] + w.r_vehicle + w.safety_margin  # as _clear's
         self._obs_c = np.ascontiguousarray(self.obstacles)
         self._risk_obs_c = np.ascontiguousarray(self.risk_obstacles)
         c = self.ctrl
@@ -256,6 +275,32 @@ class SQPController:
             self._obs_c,
             self._clear_j,
         )
+
+    def _pick_walls(self, x_hat: np.ndarray) -> None:
+        """The QP's two wall rows a stage: the nearer wall of each axis to the estimate
+        (workspace.nearer_walls); the farther two are kept for the check of the solution."""
+        pick = nearer_walls(self._walls, x_hat)
+        if pick != self._wall_pick:
+            J = len(self.risk_obstacles)
+            ix, iy = pick
+            self.obstacles[J] = self._walls[ix]
+            self.obstacles[J + 1] = self._walls[iy]
+            self._far_walls[0] = self._walls[ix ^ 1]
+            self._far_walls[1] = self._walls[iy ^ 1]
+            self._wall_pick = pick
+
+    def _take_every_wall(self) -> None:
+        """All four walls in the QP from now on: its structure, templates and backend anew."""
+        assert self._walls is not None
+        self.obstacles = np.vstack([self.risk_obstacles, self._walls])
+        self._walls = None
+        self.st = MPCStructure(self.w.N, self.w.Nc, len(self.obstacles))
+        clock = getattr(self.backend, "cpu_clock", None)
+        self.backend = make_backend(*self._solver_args)
+        if clock is not None:
+            self.backend.cpu_clock = clock
+        self.wall_switches += 1
+        self._templates()
 
     def _nominal_inputs(self) -> np.ndarray:
         if self.u_plan is None:
@@ -336,6 +381,8 @@ class SQPController:
         problem = None
         plan_x = None
         found = False
+        if self._walls is not None:
+            self._pick_walls(x_hat)
         for _ in range(self.iterations):
             t0 = time.perf_counter()
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
@@ -370,6 +417,11 @@ class SQPController:
                 int(w.Nc),
                 int(w.N),
             )
+            if self._walls is not None and not _ROWS_HOLD(
+                x_nom, plan_x, self._far_walls, self._far_clear, self._last_margin
+            ):  # a farther wall's row would bind: this step again, with all four walls
+                self._take_every_wall()
+                return self.control(x_hat, P_est, u_prev, ref, generators)
         if found:
             self.u_plan = u_red
             u = project_input(u_red[0], u_prev, w)
@@ -396,10 +448,13 @@ class SQPController:
         G_pos = self._no_G
         if pb.G_pos is not None:
             G_pos = pb.G_pos
-            if not (G_pos.dtype == np.float64 and G_pos.ndim == 3 and G_pos.flags.c_contiguous):
-                return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
             if self.ctrl.margin == "support":  # StepProblem.margins: the zonotope's support
                 mode = kernels.MARGIN_ZONOTOPE
+            if not (G_pos.dtype == np.float64 and G_pos.ndim == 3 and G_pos.flags.c_contiguous):
+                G_c = np.ascontiguousarray(G_pos, float).reshape(self.w.N, 2, -1)
+                self._last_margin = kernels.MarginInputs(mode, value, P_pos, G_c)
+                return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
+        risk_ok = True
         if self.ctrl.risk and len(self.risk_obstacles):
             ra = self._risk_args
             points = np.ascontiguousarray(x_nom[1:, :2])
@@ -407,8 +462,7 @@ class SQPController:
                 risk = kernels.risk_prepare(points, P_pos, self._risk_obs_c, *ra)
             else:
                 risk = zonotope_risk_prepare(points, G_pos, self._risk_obs_c, *ra)
-                if not _ALL_FINITE(*risk):
-                    return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
+                risk_ok = _ALL_FINITE(*risk)
         else:
             risk = self._no_risk
         lin = kernels.Linearisation(
@@ -421,6 +475,9 @@ class SQPController:
             np.array([float(pb.x0[3]), self.v_min, self.w.v_max]),
         )
         margin = kernels.MarginInputs(mode, value, P_pos, G_pos)
+        self._last_margin = margin  # the farther walls' check of the solution (control)
+        if not risk_ok:
+            return self._assemble_numpy(pb, x_nom, u_red, A, B, f_nom, ref)
         risk_on = bool(self.ctrl.risk) and len(self.risk_obstacles) > 0
         risk_in = kernels.RiskInputs(risk_on, *risk, self._risk_finish_args)
         return self._tighten_inputs(pb, *_ASSEMBLE(self._template, lin, margin, risk_in))

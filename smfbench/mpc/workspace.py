@@ -7,6 +7,9 @@ D^2 / (2 R) over the edge's half-length D; it is moved inwards by that much, so 
 centre is inside the edge everywhere along it. The workspace bounds the vehicle's centre (an exit
 is the centre leaving it), so a wall's clearance is the scene's safety margin, not the vehicle
 radius: its stored radius is R - r_vehicle (the QP adds r_vehicle + safety_margin to a radius).
+
+The QP gets the nearer wall of each axis (nearer_walls); mpc/sqp.py checks the farther two at
+its solution and takes all four when one would bind (docs/tube.md).
 """
 
 from __future__ import annotations
@@ -32,3 +35,9 @@ def wall_discs(workspace, r_vehicle: float) -> np.ndarray:
             [xm, y0 - R + sag, r],
         ]
     )
+
+
+def nearer_walls(walls: np.ndarray, p: np.ndarray) -> tuple[int, int]:
+    """The rows of wall_discs' walls (4, 3) nearer to the position p: (0 or 1, 2 or 3), the
+    x edge then the y edge on p's side of the workspace's middle (x1, y1 on the middle)."""
+    return (0 if p[0] >= walls[2, 0] else 1), (2 if p[1] >= walls[0, 1] else 3)
