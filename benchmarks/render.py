@@ -111,8 +111,9 @@ def tube(d: dict) -> list[str]:
     lines += [*header, *_step_rows(d["rows"], with_filter=False), ""]
     if d.get("walls"):  # the same against the zonotopic SMF-MPC with the workspace constraint
         lines += [
-            "The tube preset also constrains the workspace (four walls, 4 N more soft rows in "
-            "the QP). Against the zonotopic SMF-MPC with the same constraint, the tube's own "
+            "The tube preset also constrains the workspace (the nearer wall of each axis: 2 N "
+            "more soft rows in the QP). Against the zonotopic SMF-MPC with the same constraint, "
+            "the tube's own "
             "propagation and input box (same method, another run of the tube):",
             "",
             *header,

@@ -1,7 +1,8 @@
 """Section tube: time per control step of the tube controllers against the zonotopic SMF-MPC
 they extend (issue 33: at most 1.5x), on map_random's scenes at bias x1 with DAQP (the QP of
 the stored map); and, for what the tube's own propagation costs, against the zonotopic SMF-MPC
-with the tube preset's workspace constraint (its four walls: 4 N more soft QP rows)."""
+with the tube preset's workspace constraint (the nearer wall of each axis: 2 N more soft QP
+rows)."""
 
 from __future__ import annotations
 
