@@ -151,3 +151,41 @@ def test_a_farther_wall_that_would_bind_brings_every_wall_back():
     bare = SQPController(w, ctrl, obs, cfg.mpc, b, np.diag(b**2), b, walls[[1, 2, 3]])
     crossing = bare.control(x_hat, G @ G.T, np.zeros(2), ref, G)
     assert crossing.plan_x[:, 0].max() > 1.6 - w.r_vehicle
+
+
+@pytest.mark.parametrize("preset", ["smf_tube_mpc", "smf_mpc", "ukf_mpc"])
+def test_rows_hold_reads_the_rows_that_assemble_writes(preset):
+    """For a controller's assembled QP (its margin rule, its set), rows_hold on its obstacles
+    says whether a plan keeps every obstacle row of Av, lo without slack (the rows read back)."""
+    from smfbench.config import NavigationConfig
+    from smfbench.mpc.controllers import resolve
+    from smfbench.mpc.problem import MPCWeights, StepProblem
+    from smfbench.mpc.sqp import SQPController
+
+    cfg = NavigationConfig()
+    w = MPCWeights.from_config(cfg)
+    obs = np.asarray(cfg.scene.obstacles, float)
+    b = np.array([0.01, 0.01, 0.005, 0.02])
+    ctrl = resolve(preset, cfg)
+    sq = SQPController(w, ctrl, obs, cfg.mpc, b, np.diag(b**2), b, wall_discs(WS, w.r_vehicle))
+    rng = np.random.default_rng(5)
+    verdicts = []
+    for _ in range(60):
+        x0 = np.array([*rng.uniform(0.0, 10.0, 2), rng.uniform(-np.pi, np.pi), 0.8])
+        G0 = np.diag(rng.uniform(0.01, 0.2, 4))
+        u_red = rng.uniform(-0.3, 0.3, (w.Nc, 2))
+        u_nom = np.ascontiguousarray(u_red[sq.st.u_of_stage])
+        x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
+        pb = StepProblem(w, ctrl, x0, np.zeros(2), np.zeros((w.N, 4)), sq.obstacles, None)
+        pb.P_pos = sq.stage_shapes(G0 @ G0.T, x_nom, A)
+        pb.G_pos = sq.stage_generators(G0 if sq.set_based else None, x_nom, A, B)
+        _, _, Av, lo, _ = sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
+        ns, k0, r0 = sq.st.ns, sq._av_n, sq.st.row_obs
+        n = np.stack([Av[k0 : k0 + ns], Av[k0 + ns : k0 + 2 * ns]], axis=1)  # (N J, 2)
+        plan = x_nom + rng.normal(0.0, rng.choice([0.05, 0.5, 2.0]), x_nom.shape)
+        p = np.repeat(plan[1:, :2], sq.st.n_obs, axis=0)  # stage-major, as the rows
+        want = bool(np.all(n[:, 0] * p[:, 0] + n[:, 1] * p[:, 1] >= lo[r0 : r0 + ns]))
+        got = mk.rows_hold(x_nom, plan, sq.obstacles, sq._clear_j, sq._last_margin)
+        assert got == want
+        verdicts.append(got)
+    assert 0 < sum(verdicts) < len(verdicts)

@@ -326,44 +326,6 @@ class RiskInputs(NamedTuple):
 
 
 @njit(**_NJIT)
-def obstacle_row(
-    x_nom: np.ndarray,
-    k: int,
-    obstacles: np.ndarray,
-    clear: np.ndarray,
-    j: int,
-    margin: MarginInputs,
-    buf: np.ndarray,
-) -> tuple[float, float, float]:
-    """Stage k's row of obstacle j (assemble's): its normal (nx, ny) at the plan's position
-    x_nom[k + 1, :2] and its lower bound n . o_j + (clear[j] + the margin along n): the QP asks
-    n . p_k + slack >= bound. buf: scratch of G_pos's generator count."""
-    margin_mode, margin_value, P_pos, G_pos = margin
-    dx, dy = x_nom[k + 1, 0] - obstacles[j, 0], x_nom[k + 1, 1] - obstacles[j, 1]
-    norm = math.sqrt(dx * dx + dy * dy)
-    if norm > 1e-9:
-        den = max(norm, 1e-12)
-        nx, ny = dx / den, dy / den
-    else:
-        nx, ny = 1.0, 0.0
-    n_o = nx * obstacles[j, 0] + ny * obstacles[j, 1]
-    if margin_mode == MARGIN_SUPPORT:
-        p01 = P_pos[k, 0, 1] + P_pos[k, 1, 0]
-        quad = P_pos[k, 0, 0] * nx * nx + p01 * nx * ny + P_pos[k, 1, 1] * ny * ny
-        m = margin_value * math.sqrt(max(quad, 0.0))
-    elif margin_mode == MARGIN_CONSTANT:
-        m = margin_value
-    elif margin_mode == MARGIN_ZONOTOPE:
-        mg = G_pos.shape[2]
-        for gi in range(mg):
-            buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
-        m = margin_value * _pairwise_sum(buf, mg)
-    else:
-        m = 0.0
-    return nx, ny, n_o + (clear[j] + m)
-
-
-@njit(**_NJIT)
 def rows_hold(
     x_nom: np.ndarray,
     plan: np.ndarray,
@@ -372,14 +334,38 @@ def rows_hold(
     margin: MarginInputs,
 ) -> bool:
     """Whether the planned states plan (N + 1, 4), planned about x_nom, keep every stage's row
-    of every obstacle without slack (obstacle_row's: n . plan[k + 1, :2] >= bound). Rows a QP
-    was not given that hold at its optimum are inactive there, so that optimum is also the
-    optimum of the QP with them (mpc/workspace.py)."""
-    buf = np.empty(margin[3].shape[2])
+    of every obstacle without slack: n . plan[k + 1, :2] >= the row's lower bound, each row as
+    assemble writes it (normal at x_nom[k + 1, :2], margin along it; test_workspace_walls.py
+    compares the two). Rows a QP was not given that hold at its optimum are inactive there, so
+    that optimum is also the optimum of the QP with them (mpc/workspace.py)."""
+    margin_mode, margin_value, P_pos, G_pos = margin
+    mg = G_pos.shape[2]
+    buf = np.empty(mg)
     for k in range(plan.shape[0] - 1):
+        px, py = x_nom[k + 1, 0], x_nom[k + 1, 1]
+        p00, p11 = P_pos[k, 0, 0], P_pos[k, 1, 1]
+        p01 = P_pos[k, 0, 1] + P_pos[k, 1, 0]
         for j in range(obstacles.shape[0]):
-            nx, ny, b = obstacle_row(x_nom, k, obstacles, clear, j, margin, buf)
-            if not nx * plan[k + 1, 0] + ny * plan[k + 1, 1] >= b:
+            dx, dy = px - obstacles[j, 0], py - obstacles[j, 1]
+            norm = math.sqrt(dx * dx + dy * dy)
+            if norm > 1e-9:
+                den = max(norm, 1e-12)
+                nx, ny = dx / den, dy / den
+            else:
+                nx, ny = 1.0, 0.0
+            n_o = nx * obstacles[j, 0] + ny * obstacles[j, 1]
+            if margin_mode == MARGIN_SUPPORT:
+                quad = p00 * nx * nx + p01 * nx * ny + p11 * ny * ny
+                m = margin_value * math.sqrt(max(quad, 0.0))
+            elif margin_mode == MARGIN_CONSTANT:
+                m = margin_value
+            elif margin_mode == MARGIN_ZONOTOPE:
+                for gi in range(mg):
+                    buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
+                m = margin_value * _pairwise_sum(buf, mg)
+            else:
+                m = 0.0
+            if not nx * plan[k + 1, 0] + ny * plan[k + 1, 1] >= n_o + (clear[j] + m):
                 return False
     return True
 
@@ -395,6 +381,7 @@ def assemble(
     """
     Pv_t, q_t, Av_t, lo_t, hi_t, neg2Qs, Rd, dyn_flat, layout, reach, obstacles, clear = tpl
     ref, x_nom, u_nom, A, B, u_prev, speed = lin
+    margin_mode, margin_value, P_pos, G_pos = margin
     risk, risk_dist, risk_grad, risk_K, risk_sc3, risk_args = rk
     N, J = ref.shape[0], obstacles.shape[0]
     ns = N * J
@@ -437,14 +424,36 @@ def assemble(
         Av[av_b + k] = -B[k, 2, 0]
         Av[av_b + N + k] = -B[k, 3, 1]
     lo, hi = lo_t.copy(), hi_t.copy()
-    buf = np.empty(margin[3].shape[2])  # the generators' count (G_pos)
+    mg = G_pos.shape[2]
+    buf = np.empty(mg)
     for k in range(N):
+        px, py = x_nom[k + 1, 0], x_nom[k + 1, 1]
+        p00, p11 = P_pos[k, 0, 0], P_pos[k, 1, 1]
+        p01 = P_pos[k, 0, 1] + P_pos[k, 1, 0]
         for j in range(J):
-            nx, ny, b = obstacle_row(x_nom, k, obstacles, clear, j, margin, buf)
+            dx, dy = px - obstacles[j, 0], py - obstacles[j, 1]
+            norm = math.sqrt(dx * dx + dy * dy)
+            if norm > 1e-9:
+                den = max(norm, 1e-12)
+                nx, ny = dx / den, dy / den
+            else:
+                nx, ny = 1.0, 0.0
             kj = k * J + j
             Av[av_n + kj] = nx
             Av[av_n + ns + kj] = ny
-            lo[row_obs + kj] = b
+            n_o = nx * obstacles[j, 0] + ny * obstacles[j, 1]
+            if margin_mode == MARGIN_SUPPORT:
+                quad = p00 * nx * nx + p01 * nx * ny + p11 * ny * ny
+                m = margin_value * math.sqrt(max(quad, 0.0))
+            elif margin_mode == MARGIN_CONSTANT:
+                m = margin_value
+            elif margin_mode == MARGIN_ZONOTOPE:
+                for gi in range(mg):
+                    buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
+                m = margin_value * _pairwise_sum(buf, mg)
+            else:
+                m = 0.0
+            lo[row_obs + kj] = n_o + (clear[j] + m)
     # dynamics right-hand side: f(x_k, u_k) - A_k x_k - B_k u_k (x_0 known: A_0 x_0 cancels)
     for k in range(N):
         r0 = x_nom[k + 1, 0]
