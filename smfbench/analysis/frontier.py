@@ -286,6 +286,12 @@ def set_minus_covariance(
     return pd.DataFrame(rows)
 
 
+def scale_text(scale: float, rests_on_margin: bool) -> str:
+    """A margin scale as the report prints it: `0.5†` where a scale below 1 gives up the set's
+    guarantee (rests_on_margin: ControllerFacts.rests_on_margin of the controller)."""
+    return f"{scale:g}" + ("†" if scale < 1 and rests_on_margin else "")
+
+
 @dataclass(frozen=True)
 class Choice:
     """One controller at the scale chosen for a budget (None: no scale observed at most the

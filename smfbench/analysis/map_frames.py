@@ -8,7 +8,7 @@ import pandas as pd
 
 from smfbench.analysis import frontier, maps, roles
 from smfbench.analysis.frontier import BudgetVerdict
-from smfbench.analysis.rates import with_holm
+from smfbench.analysis.rates import rates, with_holm
 from smfbench.analysis.safety import (
     against_base,
     against_other_model,
@@ -47,6 +47,20 @@ def default_pair(m: MapData) -> tuple[str, str]:
     if pair is None:
         raise ResultsError(f"{m.path}: a map needs two controllers in every cell to compare")
     return pair
+
+
+def cell_rates(m: MapData, flag: str) -> pd.DataFrame:
+    """Per cell and controller (the map's order): analysis.rates.rates of the trials `flag`
+    holds for, with the cell's x, y and name."""
+    frames = []
+    for c in m.cells:
+        df = rates(c.study.trials, flag).set_index("controller", drop=False)
+        df = df.loc[[k for k in m.controllers if k in df.index]].reset_index(drop=True)
+        frames.append(df.assign(x=[c.x] * len(df), y=[c.y] * len(df), cell=c.name))
+    data = _concat(frames)
+    if len(data):
+        data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
+    return data
 
 
 def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:

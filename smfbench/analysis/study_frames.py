@@ -19,6 +19,23 @@ def all_controllers(studies: list[NavStudy]) -> list[str]:
     return list(dict.fromkeys(c for s in studies for c in s.controllers))
 
 
+def per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
+    """frame_of(trials, controllers) of every study, its label as the first column."""
+    frames = [frame_of(s.trials, s.controllers).assign(scenario=s.label) for s in studies]
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return pd.DataFrame()
+    return pd.concat(frames, ignore_index=True)[["scenario", *frames[0].columns[:-1]]]
+
+
+def point_studies(sweep: Sweep) -> list[NavStudy]:
+    """A sweep's point studies, each labelled by its point's name (a table's scenario column)."""
+    return [
+        NavStudy(p.study.path, p.study.meta, p.study.trials, p.name, p.study.controllers)
+        for p in sweep.points
+    ]
+
+
 def rate_pct(study: NavStudy, name: str) -> tuple[int, int]:
     """(successes, n) of one controller."""
     return controller_rate(study.trials, name)[:2]
@@ -33,6 +50,16 @@ def kl_r(studies: list[NavStudy], name: str) -> tuple[float | None, int]:
     )
 
 
+def kl_correlations(studies: list[NavStudy], what: str) -> pd.DataFrame:
+    """Per controller: kl_r over the studies (pearson_r) and how many points it used (`what`)."""
+    return pd.DataFrame(
+        [
+            dict(zip(("controller", "pearson_r", what), (c, *kl_r(studies, c)), strict=True))
+            for c in all_controllers(studies)
+        ]
+    )
+
+
 def versions_text(metas: list[dict]) -> str:
     """`smfbench 0.1, python 3.11.9, numpy 1.26 / 2.0, ...`: every version the studies ran on."""
     found: dict[str, set[str]] = {}
@@ -42,6 +69,34 @@ def versions_text(metas: list[dict]) -> str:
     order = ["smfbench", "python", *(p for p in PACKAGES if p != "smfbench")]
     names = [n for n in order if n in found] + sorted(set(found) - set(order))
     return ", ".join(f"{n} {' / '.join(sorted(found[n]))}" for n in names) or "versions unknown"
+
+
+def all_metas(loaded: Loaded) -> list[dict]:
+    """The meta of every stored study: navigation, filter, sweep point, map cell, certified."""
+    return (
+        [s.meta for s in loaded.navigation]
+        + [s.meta for s in loaded.filters]
+        + [p.study.meta for sw in loaded.sweeps for p in sw.points]
+        + [c.study.meta for m in loaded.map_data() for c in m.cells]
+        + [s.meta for c in loaded.certified for s in c.confirm.values()]
+    )
+
+
+def commits(metas: list[dict]) -> list[str]:
+    """The studies' git commits, 12 characters each, sorted."""
+    return sorted({str(m.get("git_commit"))[:12] for m in metas if m.get("git_commit")})
+
+
+def errored_studies(loaded: Loaded) -> list[tuple[str, int, int]]:
+    """(label, errored trials, trials) of every navigation study and sweep point with any."""
+    studies = [(s.label, s) for s in loaded.navigation] + [
+        (f"{sw.label}/{p.name}", p.study) for sw in loaded.sweeps for p in sw.points
+    ]
+    return [
+        (label, sum(errs.values()), len(s.trials))
+        for label, s in studies
+        if (errs := errored(s.trials))
+    ]
 
 
 def study_records(loaded: Loaded) -> pd.DataFrame:

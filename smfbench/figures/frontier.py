@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import TwoSlopeNorm  # noqa: E402
 
+from smfbench.analysis.frontier import scale_text  # noqa: E402
 from smfbench.analysis.map_frames import (  # noqa: E402
     at_budget,
     budgets,
@@ -21,7 +22,6 @@ from smfbench.analysis.map_frames import (  # noqa: E402
     unguarded_below_1,
 )
 from smfbench.figures.heatmaps import _annotate  # noqa: E402
-from smfbench.report.frontier import scale_label  # noqa: E402
 from smfbench.store.loading import MapData  # noqa: E402
 
 
@@ -56,7 +56,7 @@ def _frontier_figure(m: MapData, points, setting: str, out: Path) -> Path:
         )
         for xi, yi, s in zip(x, y, gc["scale"], strict=True):
             ax.annotate(
-                scale_label(float(s), ctrl, unguarded),
+                scale_text(float(s), ctrl in unguarded),
                 (xi, yi),
                 textcoords="offset points",
                 xytext=(4, 4),

@@ -15,9 +15,15 @@ from collections.abc import Callable
 
 from smfbench.analysis.certified import certified_settings
 from smfbench.analysis.certify import pct as pct_of
+from smfbench.analysis.choices import (
+    clearest_payoff,
+    most_discordant,
+    worst_controller,
+    zonotope_tests,
+)
+from smfbench.analysis.filter_frames import filter_rows
 from smfbench.analysis.filters import centre_wins
 from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_totals_of
-from smfbench.analysis.rates import paired
 from smfbench.analysis.studies import (
     counts,
     label,
@@ -39,7 +45,6 @@ from smfbench.report.findings import (
     PAPER_SMF_MIXED,
     containment,
     failure_phrases,
-    filter_rows,
     pct,
     rate_ci,
     safety_phrase,
@@ -83,7 +88,7 @@ def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | Non
         f'{PAPER_SMF_MIXED:.0%}" is {"reproduced" if held else "not reproduced"}. '
     )
     if every:
-        worst = min(PAPER, key=lambda c: (success_rate(mixed, c), c))
+        worst = worst_controller(mixed, PAPER)
         said = "reproduced" if worst == ukf else f"not reproduced ({worst} degrades most)"
         text += f'Its "UKF-MPC degrades most" is {said}'
         pts = [s for s in scenes.values() if s.kl is not None]
@@ -147,11 +152,10 @@ def filter_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
 def zonotope_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """The zonotopic SMF-MPC against the ellipsoidal one: on the zonotope study with the most
     discordant trials (`every`: on every zonotope study)."""
-    tested = [(s, paired(s.trials, str(zonotope_of(s)), PAPER.smf)) for s in zono_studies(loaded)]
+    tested = zonotope_tests(zono_studies(loaded), PAPER.smf)
     if not tested:
         return None
-    if not every:
-        tested = [max(tested, key=lambda st: (st[1].a_only + st[1].b_only, label(st[0])))]
+    tested = tested if every else [most_discordant(tested)]
     said, to = [], []
     for s, t in tested:
         said.append(
@@ -177,14 +181,10 @@ def payoff_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
         f"SMF-type controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
         f"significantly better in {len(found.wins)} and worse in {found.losses}."
     )
-    safer = [t for t in found.wins.itertuples() if t.what == "fewer collisions"]
-    if safer:
-        t = min(safer, key=lambda t: (t.p_holm, t.label))
-        _, col_smf, n = counts(found.studies[t.label], t.controller)
-        _, col_ukf, _ = counts(found.studies[t.label], PAPER.ukf)
+    if (t := clearest_payoff(found, PAPER.ukf)) is not None:
         text += (
-            f" Clearest: `{t.label}`, {t.controller} collides in {pct(col_smf, n)}, UKF-MPC in "
-            f"{pct(col_ukf, n)} (Holm p = {fmt_p(t.p_holm)})."
+            f" Clearest: `{t.label}`, {t.controller} collides in {pct(t.collisions, t.n)}, "
+            f"UKF-MPC in {pct(t.baseline_collisions, t.n)} (Holm p = {fmt_p(t.p_holm)})."
         )
     if every and len(found.wins):
         text += " Every one: " + "; ".join(

@@ -8,8 +8,8 @@ import pandas as pd
 from smfbench.analysis import filters
 from smfbench.analysis.causes import failures
 from smfbench.analysis.summaries import controller_rate
-from smfbench.report.sections import FILTERS, OUTCOME_WORDS
-from smfbench.store.loading import FilterStudy, MapData, NavStudy
+from smfbench.report.sections import OUTCOME_WORDS
+from smfbench.store.loading import MapData, NavStudy
 
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
 
@@ -28,17 +28,6 @@ def rate_ci(study: NavStudy, name: str) -> str:
     """`78% (69-85%)`: a controller's success rate with its Wilson 95% interval."""
     k, n, lo, hi = controller_rate(study.trials, name)
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
-
-
-def filter_rows(
-    study: FilterStudy, chosen: tuple[str, ...] = FILTERS, noises: list[str] | None = None
-) -> list[tuple]:
-    """analysis.filters.filter_rows of a filter study, in the given noise order (default: the
-    config's)."""
-    df = study.summary
-    if noises is None:
-        noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
-    return filters.filter_rows(df, chosen, noises)
 
 
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:

@@ -10,7 +10,13 @@ import math
 import pandas as pd
 
 from smfbench.analysis.certify import pct
-from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, BudgetVerdict, Choice, unresolved
+from smfbench.analysis.frontier import (
+    FRONTIER_VERDICT_COLUMNS,
+    BudgetVerdict,
+    Choice,
+    scale_text,
+    unresolved,
+)
 from smfbench.analysis.map_frames import (
     at_budget,
     frontier_points,
@@ -26,17 +32,11 @@ from smfbench.report.table import (
     fmt_p,
     of,
     only,
-    scale_text,
     success_cell,
     table,
 )
 from smfbench.store.loading import MapData
 from smfbench.store.pairing import joined
-
-
-def scale_label(scale: float, ctrl: str, unguarded: list[str]) -> str:
-    """The scale as the report prints it: `0.5†` where it gives up the set's guarantee."""
-    return scale_text(scale, ctrl in unguarded)
 
 
 def guarantee_note(m: MapData, why: bool = True) -> str:
@@ -92,7 +92,7 @@ def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> S
             ("controller", "controller"),
             (
                 "scale",
-                lambda r: scale_label(r.scale, r.controller, unguarded) if _chose(r) else "none",
+                lambda r: scale_text(r.scale, r.controller in unguarded) if _chose(r) else "none",
             ),
             ("tuning collisions / arrival", only(_chose, tuning)),
             ("held-out collisions", only(_chose, of(bound, "collisions", "n_held_out"))),
@@ -119,7 +119,7 @@ def frontier_sections(m: MapData) -> list[Section]:
             [
                 (m.x_key.split(".")[-1], "setting"),
                 ("controller", "controller"),
-                ("scale", lambda r: scale_label(r.scale, r.controller, unguarded)),
+                ("scale", lambda r: scale_text(r.scale, r.controller in unguarded)),
                 ("collision", of(bound, "collisions", "n")),
                 ("arrival", of(success_cell, "arrivals", "n", "arrival_lo", "arrival_hi")),
                 ("Pareto", of(lambda p: "yes" if p else "", "pareto")),

@@ -3,11 +3,15 @@ tube pairs and the causes of the failed trials."""
 
 from __future__ import annotations
 
-import pandas as pd
-
-from smfbench.analysis.map_frames import default_pair, filter_ratios, paired_cells, tube_frame
+from smfbench.analysis.map_frames import (
+    cell_rates,
+    default_pair,
+    filter_ratios,
+    paired_cells,
+    tube_frame,
+)
 from smfbench.analysis.maps import STATES
-from smfbench.analysis.rates import ALPHA, rates
+from smfbench.analysis.rates import ALPHA
 from smfbench.report.causes import causes_section
 from smfbench.report.table import (
     P_CELLS,
@@ -35,14 +39,7 @@ def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
 
 def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
     """A per-cell, per-controller rate (Wilson 95%) of the trials `flag` holds for."""
-    frames = []
-    for c in m.cells:
-        df = rates(c.study.trials, flag).set_index("controller", drop=False)
-        df = df.loc[[k for k in m.controllers if k in df.index]].reset_index(drop=True)
-        frames.append(df.assign(x=[c.x] * len(df), y=[c.y] * len(df), cell=c.name))
-    data = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-    if len(data):
-        data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
+    data = cell_rates(m, flag)
     rate = of(success_cell, "count", "n", "ci_lo", "ci_hi")
     cells = [(c.name, [value_label(c.x), value_label(c.y)]) for c in m.cells]
     return Section(

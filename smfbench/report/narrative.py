@@ -11,6 +11,8 @@ from collections.abc import Callable, Iterable
 
 from smfbench.analysis import roles
 from smfbench.analysis.causes import by_count
+from smfbench.analysis.choices import clearance_ranges, pair_test, worst_scene
+from smfbench.analysis.filter_frames import filter_rows
 from smfbench.analysis.map_frames import (
     budgets,
     default_pair,
@@ -18,7 +20,7 @@ from smfbench.analysis.map_frames import (
     guarantee_leaders,
     paired_cells,
 )
-from smfbench.analysis.rates import ALPHA, all_pairs
+from smfbench.analysis.rates import ALPHA
 from smfbench.analysis.studies import (
     ablations,
     counts,
@@ -41,7 +43,7 @@ from smfbench.report.answer import (
     worst_case_answer,
     zonotope_answer,
 )
-from smfbench.report.findings import filter_rows, outcomes, pct
+from smfbench.report.findings import outcomes, pct
 from smfbench.report.links import Links
 from smfbench.report.table import fmt_p
 from smfbench.store.loading import Loaded
@@ -57,32 +59,23 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     rates = "; ".join(
         f"{s.label} " + " / ".join(pct(*rate_pct(s, c)) for c in ctrls) for s in scenes
     )
-    clear = []
-    for c in ctrls:
-        means = [
-            float(s.trials.loc[s.trials["controller"] == c, "min_clearance_m"].mean())
-            for s in scenes
-        ]
-        clear.append(f"{min(means):.2f}-{max(means):.2f} m {c}")
+    ranges = clearance_ranges([s.trials for s in scenes], ctrls)
+    clear = ", ".join(f"{lo:.2f}-{hi:.2f} m {c}" for c, lo, hi in ranges)
     text = (
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
-        f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
+        f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {clear}."
     )
-    smf, ukf = PAPER.smf, PAPER.ukf
-    worst = min(scenes, key=lambda s: (success_rate(s, smf), s.label))
-    if smf in ctrls and success_rate(worst, smf) < 1.0:
-        tally = failure_tally(worst.trials, smf)
+    worst = worst_scene(scenes, PAPER.smf)
+    if worst is not None:
+        tally = failure_tally(worst.trials, PAPER.smf)
         kinds = ("collision", "timeout", "out_of_bounds", "error")
         fails = ", ".join(outcomes(int(tally[k]), k) for k in kinds if k in tally)
         text += f" SMF-MPC's worst scene is {worst.label} ({fails})"
         if tally.idxmax() == "timeout":
             text += ", mostly timeouts"
-        for t in all_pairs(worst.trials, worst.controllers).itertuples():
-            if {t.controller_a, t.controller_b} == {smf, ukf}:
-                text += (
-                    f"; exact McNemar p = {fmt_p(t.p_value)} (Holm {fmt_p(t.p_holm)}) "
-                    f"against UKF-MPC"
-                )
+        if (t := pair_test(worst, PAPER.smf, PAPER.ukf)) is not None:
+            p, holm = fmt_p(t.p_value), fmt_p(t.p_holm)
+            text += f"; exact McNemar p = {p} (Holm {holm}) against UKF-MPC"
         text += "."
     return text
 

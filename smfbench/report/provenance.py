@@ -3,39 +3,26 @@ errored trials."""
 
 from __future__ import annotations
 
-from smfbench.analysis.study_frames import study_records, versions_text
-from smfbench.analysis.summaries import errored
+from smfbench.analysis.study_frames import (
+    all_metas,
+    commits,
+    errored_studies,
+    study_records,
+    versions_text,
+)
 from smfbench.report.table import ERROR_MARK, Section, num, of, table
 from smfbench.store.loading import Loaded
 
 
 def header_line(loaded: Loaded) -> str:
     """Versions and git commit(s) of the studies (sweep points and map cells too), on one line."""
-    metas = (
-        [s.meta for s in loaded.navigation]
-        + [s.meta for s in loaded.filters]
-        + [p.study.meta for sw in loaded.sweeps for p in sw.points]
-        + [c.study.meta for m in loaded.map_data() for c in m.cells]
-        + [s.meta for c in loaded.certified for s in c.confirm.values()]
-    )
-    commits = sorted({str(m.get("git_commit"))[:12] for m in metas if m.get("git_commit")})
-    return f"{versions_text(metas)}; git commit {', '.join(commits) or 'unknown'}"
-
-
-def _with_points(loaded: Loaded) -> list[tuple[str, object]]:
-    """(label, study) of the navigation studies and the sweep points."""
-    return [(s.label, s) for s in loaded.navigation] + [
-        (f"{sw.label}/{p.name}", p.study) for sw in loaded.sweeps for p in sw.points
-    ]
+    metas = all_metas(loaded)
+    return f"{versions_text(metas)}; git commit {', '.join(commits(metas)) or 'unknown'}"
 
 
 def errored_line(loaded: Loaded) -> str | None:
     """One line naming every study with errored trials, or None when there are none."""
-    found = [
-        f"{label} ({sum(errs.values())} of {len(s.trials)} trials)"
-        for label, s in _with_points(loaded)
-        if (errs := errored(s.trials))
-    ]
+    found = [f"{label} ({k} of {n} trials)" for label, k, n in errored_studies(loaded)]
     if not found:
         return None
     return (

@@ -6,13 +6,17 @@ import math
 
 import pandas as pd
 
-from smfbench.analysis.filters import improvements, in_order, state_rmse
+from smfbench.analysis.filter_frames import study_improvements, summary_in_order
+from smfbench.analysis.filters import state_rmse
+from smfbench.analysis.frontier import scale_text
 from smfbench.analysis.rates import ALPHA, all_pairs, with_verdicts
 from smfbench.analysis.study_frames import (
     all_controllers,
-    kl_r,
+    kl_correlations,
     margin_scales,
     noise_records,
+    per_study,
+    point_studies,
     sweep_rates,
 )
 from smfbench.analysis.summaries import (
@@ -29,7 +33,6 @@ from smfbench.report.table import (
     fmt_p,
     num,
     of,
-    scale_text,
     success_cell,
     table,
     wide,
@@ -38,7 +41,6 @@ from smfbench.store.loading import STATE_COLUMNS, FilterStudy, NavStudy, Sweep
 
 UNITS = ("px [m]", "py [m]", "theta [rad]", "v [m/s]", "pos [m]")
 STATE_LABELS = dict(zip(STATE_COLUMNS, UNITS, strict=True))  # rmse column -> its header
-FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 
@@ -80,19 +82,10 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
 RATE_CELL = of(success_cell, "successes", "n", "ci_lo", "ci_hi", "errors")
 
 
-def _per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
-    """frame_of(trials, controllers) of every study, its label as the first column."""
-    frames = [frame_of(s.trials, s.controllers).assign(scenario=s.label) for s in studies]
-    frames = [f for f in frames if len(f)]
-    if not frames:
-        return pd.DataFrame()
-    return pd.concat(frames, ignore_index=True)[["scenario", *frames[0].columns[:-1]]]
-
-
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
     ctrls = all_controllers(studies)
-    data = _per_study(studies, controller_rates)
+    data = per_study(studies, controller_rates)
     data = data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
     labels = [s.label for s in studies]
     return Section(
@@ -109,7 +102,7 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        _per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
+        per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
         [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
         + [(one, k) for k, (one, _) in OUTCOME_WORDS.items()],
         left=2,
@@ -120,7 +113,7 @@ def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    df = with_verdicts(_per_study(studies, all_pairs), over_all=family != "scenario")
+    df = with_verdicts(per_study(studies, all_pairs), over_all=family != "scenario")
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return table(
@@ -137,7 +130,7 @@ def paired_section(
 
 def rmse_section(studies: list[NavStudy]) -> Section:
     """Estimation RMSE per state, mean over trials with a 95% t-interval."""
-    data = _per_study(studies, lambda t, c: column_means_ci(t, c, list(STATE_LABELS)))
+    data = per_study(studies, lambda t, c: column_means_ci(t, c, list(STATE_LABELS)))
     rows = [
         [s, c, *(_fmt_ci(r.mean, r.ci_lo, r.ci_hi) for r in g.itertuples())]
         for (s, c), g in data.groupby(["scenario", "controller"], sort=False)
@@ -161,7 +154,7 @@ def path_section(studies: list[NavStudy]) -> Section:
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        _per_study(studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))),
+        per_study(studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))),
         [("scenario", "scenario"), ("controller", "controller")]
         + [(h, of(num(d, x), col)) for col, (h, x, d) in PATH_METRICS.items()],
         left=2,
@@ -190,12 +183,7 @@ def kl_section(studies: list[NavStudy]) -> Section:
 
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Per controller: kl_r over the studies, and how many points (`what`) it used."""
-    data = pd.DataFrame(
-        [
-            dict(zip(("controller", "pearson_r", what), (c, *kl_r(studies, c)), strict=True))
-            for c in all_controllers(studies)
-        ]
-    )
+    data = kl_correlations(studies, what)
     r_cell = of(lambda r: NA_PEARSON if r is None else f"{r:+.3f}", "pearson_r")
     cells = [("controller", "controller"), ("Pearson r", r_cell), (what, what)]
     return table(name, title, data, cells, nulls=True)
@@ -212,11 +200,6 @@ def kl_correlation_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def _filter_rows(study: FilterStudy) -> pd.DataFrame:
-    """The study's summary in the config's noise order, the SMF and UKF first."""
-    return in_order(study.summary, study.meta.get("config", {}).get("noise_types") or [], FILTERS)
-
-
 def _ci_cell(col: str) -> Cell:
     """`0.0300 ± 0.0012`: a filter study's mean with its t-interval (the mean alone without)."""
 
@@ -227,25 +210,21 @@ def _ci_cell(col: str) -> Cell:
     return cell
 
 
-def _improvements(st: FilterStudy) -> list[dict]:
-    """analysis.filters.improvements of a filter study, over its first UKF entry."""
-    given = st.meta.get("noise_given", {})
-    return improvements(_filter_rows(st), _IMPROVEMENT_COLUMNS, given, FILTERS[0], st.label)
-
-
 def _signed(v) -> str:
     return "-" if v is None else f"{v:+.1f}%"
 
 
 def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     """SMF vs UKF per noise: RMSE per state, error percentiles and counts, improvement."""
-    df = pd.concat([_filter_rows(st).assign(study=st.label) for st in studies], ignore_index=True)
+    df = pd.concat(
+        [summary_in_order(st).assign(study=st.label) for st in studies], ignore_index=True
+    )
     lead: list[tuple[str, Cell]] = [("study", "study")] if len(studies) > 1 else []
     lead += [("noise", "noise"), ("filter", lambda r: str(r.filter).upper())]
-    imp = [rec for st in studies for rec in _improvements(st)]
+    imp = [rec for st in studies for rec in study_improvements(st, _IMPROVEMENT_COLUMNS)]
     named = any("filter" in rec for rec in imp)  # more than the one SMF: say which row is which
     for rec in imp if named else []:
-        rec.setdefault("filter", FILTERS[0])
+        rec.setdefault("filter", DEFAULT_FILTERS[0])
     imp_lead = lead if named else lead[:-1]
     errors = [
         (h, lambda r, c=c, x=x, d=d: fmt(getattr(r, c, math.nan) * x, d))
@@ -313,7 +292,7 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
         "points",
     )
     corr.data.insert(0, "sweep", sweep.label)
-    named = [_as_point(p) for p in sweep.points]
+    named = point_studies(sweep)
     paired = paired_section(named, f"sweep_paired[{sweep.label}]", family="sweep")
     where = f"Sweep {sweep.label}"
     paired.title = f"{where}: {paired.title}"
@@ -338,12 +317,6 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
         + [("set's guarantee", of(lambda g: "given up" if g else "", "guarantee_given_up"))],
         left=3,
     )
-
-
-def _as_point(point) -> NavStudy:
-    """A sweep point's study labelled by the point's name (the scenario column of a table)."""
-    s = point.study
-    return NavStudy(s.path, s.meta, s.trials, point.name, s.controllers)
 
 
 def _cell_value(v) -> str:

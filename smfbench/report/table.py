@@ -148,12 +148,6 @@ def budget_pct(b: float) -> str:
     return f"{100 * b:g}%"
 
 
-def scale_text(scale: float, rests_on_margin: bool) -> str:
-    """A margin scale as the report prints it: `0.5†` where a scale below 1 gives up the set's
-    guarantee (rests_on_margin: ControllerFacts.rests_on_margin of the controller)."""
-    return f"{scale:g}" + ("†" if scale < 1 and rests_on_margin else "")
-
-
 # the cells every paired test prints: its p and Holm-adjusted p; a verdict of best against
 # runner-up on held-out arrivals adds both, their discordant trials first
 P_CELLS: list[tuple[str, Cell]] = [("p", of(fmt_p, "p_value")), ("Holm p", of(fmt_p, "p_holm"))]
