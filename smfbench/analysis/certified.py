@@ -11,7 +11,7 @@ from typing import NamedTuple
 import pandas as pd
 
 from smfbench.analysis.certify import CERTIFIED, anytime_upper, cp_upper, trials_needed
-from smfbench.analysis.verdict import held_out_verdicts
+from smfbench.analysis.verdict import held_out_verdicts, newcomer_verdicts
 from smfbench.store.stats import wilson_interval
 
 CHOICE_COLUMNS = [
@@ -163,3 +163,23 @@ def certified_settings(spec: dict, held_out: dict[int, pd.DataFrame]) -> list[Ce
         ok = g[g["reason"] == CERTIFIED]
         out.append(CertifiedSetting(int(ix), g, ok, best_certified(ok), won.get(int(ix))))
     return out
+
+
+def joint_verdicts(
+    old: dict[int, pd.DataFrame], new: dict[int, pd.DataFrame], spec: dict
+) -> pd.DataFrame:
+    """newcomer_verdicts of new's held-out trials against old's (the same trials; `spec`: new's
+    certify.json, its alpha and settings), with each setting's label."""
+    v = newcomer_verdicts(pooled(old), pooled(new), float(spec["design"]["alpha"]))
+    return v.assign(setting=[_setting(spec, ix) for ix in v["ix"]])
+
+
+def newcomer_sides(v: pd.DataFrame) -> tuple[list[str], list[str], list[str]]:
+    """The settings of joint_verdicts where new's best arrives significantly more than old's,
+    significantly fewer, and where only new certified a controller."""
+    more, fewer = v["new_arrivals"] > v["old_arrivals"], v["new_arrivals"] < v["old_arrivals"]
+    return (
+        v[v["significant"] & more]["setting"].tolist(),
+        v[v["significant"] & fewer]["setting"].tolist(),
+        v[v["old_best"].isna()]["setting"].tolist(),
+    )

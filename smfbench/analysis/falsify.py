@@ -182,6 +182,18 @@ def monte_carlo_rates(
     return pd.DataFrame(rows)
 
 
+FAILED, HEURISTIC = "failed proof", "heuristic"  # what a collision while certified says
+
+
+def proof_state(violated: int, guaranteed: bool) -> str | None:
+    """What collisions or exits while a filtered controller's certificate covered the step say:
+    FAILED (its set is guaranteed: a failed proof), HEURISTIC (it is not: no proof); None
+    without any."""
+    if not violated:
+        return None
+    return FAILED if guaranteed else HEURISTIC
+
+
 def worst_case(
     searches: pd.DataFrame, order: list[str], search: str = "cma", baseline: str = "random"
 ) -> pd.DataFrame:

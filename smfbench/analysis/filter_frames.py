@@ -1,4 +1,4 @@
-"""analysis.filters of a loaded filter study (store.loading.FilterStudy): its summary in the
+"""analysis.filters of loaded filter studies (store.loading.FilterStudy): a summary in the
 config's noise order, each SMF-type filter's improvement, the rows of chosen filters per noise."""
 
 from __future__ import annotations
@@ -16,11 +16,23 @@ def summary_in_order(study: FilterStudy) -> pd.DataFrame:
     return filters.in_order(study.summary, noises, DEFAULT_FILTERS)
 
 
-def study_improvements(study: FilterStudy, columns: list[str]) -> list[dict]:
-    """analysis.filters.improvements of a filter study, over its first UKF entry."""
-    given = study.meta.get("noise_given", {})
-    smf = DEFAULT_FILTERS[0]
-    return filters.improvements(summary_in_order(study), columns, given, smf, study.label)
+def summaries_in_order(studies: list[FilterStudy]) -> pd.DataFrame:
+    """Every study's summary_in_order in one frame, the study's label in column study."""
+    frames = [summary_in_order(st).assign(study=st.label) for st in studies]
+    return pd.concat(frames, ignore_index=True)
+
+
+def improvement_records(studies: list[FilterStudy], columns: list[str]) -> tuple[list[dict], bool]:
+    """analysis.filters.improvements of every study over its first UKF entry, and whether any
+    names another SMF-type filter than the SMF (then every record names its filter)."""
+    smf, recs = DEFAULT_FILTERS[0], []
+    for st in studies:
+        given = st.meta.get("noise_given", {})
+        recs += filters.improvements(summary_in_order(st), columns, given, smf, st.label)
+    named = any("filter" in rec for rec in recs)
+    for rec in recs if named else []:
+        rec.setdefault("filter", smf)
+    return recs, named
 
 
 def filter_rows(

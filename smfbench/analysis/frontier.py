@@ -196,7 +196,8 @@ def side_leaders(
 ) -> pd.DataFrame:
     """Per setting at `budget` of `kept` (chosen rows, e.g. with_guarantee's): the row with the
     most held-out arrivals (ranked_held_out) among `first` and among `second`, and their paired
-    held-out test (Holm over the settings); a_* columns of first's, b_* of second's."""
+    held-out test (Holm over the settings); a_* columns of first's, b_* of second's; side: where
+    first's rate is (`above`, `below`, `tied`), significant: Holm p < ALPHA."""
     kept = kept[(kept["budget"] == budget) & kept["scale"].notna()]
     rows = []
     for (setting, ix), g in kept.groupby(["setting", "ix"], sort=False):
@@ -219,7 +220,12 @@ def side_leaders(
                 "p_value": test.p_value,
             }
         )
-    return with_holm(pd.DataFrame(rows)) if rows else pd.DataFrame()
+    if not rows:
+        return pd.DataFrame()
+    df = with_holm(pd.DataFrame(rows))
+    above = np.where(df["a_rate"] > df["b_rate"], "above", "below")
+    side = np.where(df["a_rate"] == df["b_rate"], "tied", above)
+    return df.assign(side=side, significant=df["p_holm"] < ALPHA)
 
 
 def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
@@ -335,9 +341,15 @@ class BudgetVerdict:
         return self.best.arrivals == self.runner_up.arrivals
 
 
+def has_scale(row) -> bool:
+    """Whether a row of `at_budget` (or `with_guarantee`) chose a scale (else no scale was
+    observed at most the budget)."""
+    return not (row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale)))
+
+
 def choice_of(row, unguarded: set[str]) -> Choice:
     """The Choice of one row of `at_budget` (or `with_guarantee`)."""
-    missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
+    missing = not has_scale(row)
     scale = None if missing else float(row.scale)
     gives_up = scale is not None and scale < 1 and row.controller in unguarded
     n, lo, hi = int(row.n_held_out), float(row.arrival_lo), float(row.arrival_hi)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import pandas as pd
 
 from smfbench.analysis import frontier, maps, roles
+from smfbench.analysis.causes import failures
 from smfbench.analysis.frontier import BudgetVerdict
 from smfbench.analysis.rates import rates, with_holm
 from smfbench.analysis.safety import (
@@ -131,6 +132,21 @@ def safety_totals_of(m: MapData) -> pd.DataFrame:
     """The map's safety_rows summed per (bounded, controller) (analysis.safety.safety_totals)."""
     rows = safety_rows(m)
     return safety_totals(rows) if len(rows) else rows
+
+
+def safety_findings(m: MapData, every: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """safety_totals_of the map: its bounded rows of the controllers on a guaranteed set
+    (`every`: of every controller), and its rows outside the bounds."""
+    df = safety_totals_of(m)
+    if df.empty:
+        return df, df
+    on_set = {n for n, f in m.facts.items() if f.guaranteed}
+    return df[df["bounded"] & (df["controller"].isin(on_set) | every)], df[~df["bounded"]]
+
+
+def map_failures(m: MapData, controllers: list[str]) -> pd.DataFrame:
+    """analysis.causes.failures of every cell's trials, with the map's stored causes."""
+    return failures(pd.concat([c.study.trials for c in m.cells]), m.causes(), controllers)
 
 
 def pair_rows(m: MapData) -> pd.DataFrame:

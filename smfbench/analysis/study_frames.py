@@ -28,6 +28,13 @@ def per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)[["scenario", *frames[0].columns[:-1]]]
 
 
+def success_rates(studies: list[NavStudy]) -> pd.DataFrame:
+    """per_study of controller_rates, by controller in all_controllers' order (stable)."""
+    ctrls = all_controllers(studies)
+    data = per_study(studies, controller_rates)
+    return data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
+
+
 def point_studies(sweep: Sweep) -> list[NavStudy]:
     """A sweep's point studies, each labelled by its point's name (a table's scenario column)."""
     return [

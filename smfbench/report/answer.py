@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from smfbench.analysis.certified import certified_settings
+from smfbench.analysis.certified import certified_settings, joint_verdicts
 from smfbench.analysis.certify import pct as pct_of
 from smfbench.analysis.choices import (
     clearest_payoff,
@@ -22,8 +22,8 @@ from smfbench.analysis.choices import (
     zonotope_tests,
 )
 from smfbench.analysis.filter_frames import filter_rows
-from smfbench.analysis.filters import centre_wins
-from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_totals_of
+from smfbench.analysis.filters import centre_wins, contained
+from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_findings
 from smfbench.analysis.studies import (
     counts,
     label,
@@ -38,7 +38,6 @@ from smfbench.analysis.studies import (
 from smfbench.analysis.study_frames import kl_r
 from smfbench.config.presets import PAPER
 from smfbench.report.certified import none_certified_text, test_bound
-from smfbench.report.certified_joint import joint_verdicts
 from smfbench.report.certified_joint import summary as joint_summary
 from smfbench.report.falsify_sections import worst_case_finding
 from smfbench.report.findings import (
@@ -131,8 +130,7 @@ def _guarantee(study: FilterStudy, links: Links, why: bool) -> str | None:
         f"- **The set's guarantee:** share of the steps of the filter study `{study.path.name}` "
         f"with the true state inside the SMF's set: {held}."
     )
-    mixed = [x for n, x, _ in rows if n == "mixed" and x.get("containment_rate") is not None]
-    if why and mixed and float(mixed[0]["containment_rate"]) < 1.0:
+    if why and any(noise == "mixed" and r < 1.0 for noise, r in contained(rows)):
         text += (
             " Under mixed noise an impulse that lands within b + sqrt(P_ii) of the centre is "
             "not recognised as an outlier: it is fused as data and pulls the set off the truth."
@@ -333,7 +331,9 @@ def _certified_cells(c: CertifiedData) -> list[tuple[str, Cell]]:
 
 def _beside(old: CertifiedData, new: CertifiedData, links: Links) -> str:
     """The joint table's sentence of a later certified frontier on old's held-out trials."""
-    text = joint_summary(joint_verdicts(old, new), old.path.name, new.path.name)
+    text = joint_summary(
+        joint_verdicts(old.held_out, new.held_out, new.spec), old.path.name, new.path.name
+    )
     return (
         f" Beside it on the same held-out trials (the best each certified, paired by trial, "
         f"exact McNemar, Holm), {text}. "
@@ -361,18 +361,13 @@ def safety_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
     twins (`every`: every controller, and the cells outside the bounds too)."""
     parts = []
     for m in loaded.map_data():
-        df = safety_totals_of(m)
-        if df.empty:
-            continue
-        on_set = {n for n, f in m.facts.items() if f.guaranteed}
-        bounded = df[df["bounded"] & (df["controller"].isin(on_set) | every)]
+        bounded, outside = safety_findings(m, every)
         if bounded.empty:
             continue
         motion = process_model(m) == "motion"
         model = "process noise that vanishes at rest" if motion else "additive process noise"
         text = f"`{m.path.name}` ({_settings(bounded, 'bounded-noise ')}, {model}): "
         text += "; ".join(safety_phrase(r) for r in bounded.itertuples())
-        outside = df[~df["bounded"]]
         if every and len(outside):
             text += f"; outside the bounds ({_settings(outside)}): "
             text += "; ".join(safety_phrase(r) for r in outside.itertuples())

@@ -6,17 +6,9 @@ from __future__ import annotations
 
 import pandas as pd
 
-from smfbench.analysis.certified import pooled
-from smfbench.analysis.verdict import newcomer_verdicts
+from smfbench.analysis.certified import joint_verdicts, newcomer_sides
 from smfbench.report.table import Section, fmt_p, of, only, table
 from smfbench.store.loading import CertifiedData
-
-
-def joint_verdicts(old: CertifiedData, new: CertifiedData) -> pd.DataFrame:
-    """newcomer_verdicts of new's held-out trials against old's, with each setting's label."""
-    alpha = float(new.spec["design"]["alpha"])
-    v = newcomer_verdicts(pooled(old.held_out), pooled(new.held_out), alpha)
-    return v.assign(setting=[new.setting(ix) for ix in v["ix"]])
 
 
 def _rate(arrivals, n) -> str:
@@ -36,9 +28,7 @@ def verdict_text(r) -> str:
 def summary(v: pd.DataFrame, old: str, new: str) -> str:
     """One computed sentence: where new's best arrives significantly more than old's best, where
     it is the only certified, where it is significantly below."""
-    above = v[v["significant"] & (v["new_arrivals"] > v["old_arrivals"])]["setting"].tolist()
-    below = v[v["significant"] & (v["new_arrivals"] < v["old_arrivals"])]["setting"].tolist()
-    alone = v[v["old_best"].isna()]["setting"].tolist()
+    above, below, alone = newcomer_sides(v)
     parts = [
         f"significantly more in {len(above)} of {len(v)} settings ({', '.join(above)})"
         if above
@@ -58,7 +48,7 @@ def _known(column: str):
 
 def joint_certified_sections(old: CertifiedData, new: CertifiedData) -> list[Section]:
     """The table of joint_verdicts, its summary sentence in the title."""
-    v = joint_verdicts(old, new)
+    v = joint_verdicts(old.held_out, new.held_out, new.spec)
     budget = float(new.spec["design"]["budget"])
     title = (
         f"Certified frontier {new.label} beside {old.label} (the same held-out trials): per "

@@ -11,15 +11,20 @@ import pandas as pd
 
 from smfbench.analysis.falsify import (
     BOUNDED_FAMILIES,
+    FAILED,
+    HEURISTIC,
     against_baseline,
     cross_matrix,
     falsification_rates,
     monte_carlo_rates,
+    proof_state,
     worst_case,
 )
 from smfbench.analysis.studies import navigation_maps
 from smfbench.report.table import Section, colon, fmt_p, of, slash, table
 from smfbench.store.loading import FalsifyData, Loaded
+
+PROOF_WORDS = {FAILED: "**FAILED PROOF** ", HEURISTIC: "(heuristic set) "}  # the rates table
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
@@ -49,9 +54,7 @@ def rates_section(fd: FalsifyData) -> Section:
         if not r.filtered:
             return ""
         v = int(r.violated_before_lapse)
-        word = ""
-        if v:  # a collision while certified: a failed proof for a guaranteed set
-            word = "**FAILED PROOF** " if guaranteed(fd, r.controller) else "(heuristic set) "
+        word = PROOF_WORDS.get(proof_state(v, guaranteed(fd, r.controller)), "")
         return f"{word}{v}/{r.searches} (worst {_m(r.worst_cert_robustness_m)})"
 
     return table(
@@ -168,12 +171,13 @@ def worst_case_finding(fd: FalsifyData, search: str = "cma", baseline: str = "ra
         else:
             none.append(f"{r.controller} ({r.episodes} episodes)")
         if r.filtered:
-            v, proof = r.violated_before_lapse, guaranteed(fd, r.controller)
-            if v and not proof:
-                what = "its set is a heuristic: no proof"
-            else:
-                what = f"least clearance while certified {r.worst_cert_robustness_m:+.3f} m"
-            proofs.append(f"{'FAILED PROOF ' if v and proof else ''}{r.controller} {v} ({what})")
+            v = r.violated_before_lapse
+            state = proof_state(v, guaranteed(fd, r.controller))
+            what = f"least clearance while certified {r.worst_cert_robustness_m:+.3f} m"
+            what = "its set is a heuristic: no proof" if state == HEURISTIC else what
+            proofs.append(
+                f"{'FAILED PROOF ' if state == FAILED else ''}{r.controller} {v} ({what})"
+            )
     n_settings = fd.searches["setting"].nunique()
     scenes = fd.searches["scene"].nunique()
     parts = [

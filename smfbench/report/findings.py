@@ -3,10 +3,8 @@ studies they speak about: analysis/studies.py)."""
 
 from __future__ import annotations
 
-import pandas as pd
-
 from smfbench.analysis import filters
-from smfbench.analysis.causes import failures
+from smfbench.analysis.map_frames import map_failures
 from smfbench.analysis.summaries import controller_rate
 from smfbench.report.sections import OUTCOME_WORDS
 from smfbench.store.loading import MapData, NavStudy
@@ -64,10 +62,8 @@ def safety_phrase(r) -> str:
 def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
     """Per controller with failed trials on a map: `smf_mpc fails 593 of 1800: 443 timeouts
     (most blocked, 88%), ...` (the leading cause where the causes are stored)."""
-    trials = pd.concat([c.study.trials for c in m.cells])
-    df = failures(trials, m.causes(), controllers)
     out = []
-    for ctrl, g in df.groupby("controller", sort=False):
+    for ctrl, g in map_failures(m, controllers).groupby("controller", sort=False):
         kinds = []
         for r in g.itertuples():
             text = outcomes(r.count, r.outcome)

@@ -5,8 +5,6 @@ computes them; docs/statistics.md)."""
 
 from __future__ import annotations
 
-import math
-
 import pandas as pd
 
 from smfbench.analysis.certify import pct
@@ -14,6 +12,7 @@ from smfbench.analysis.frontier import (
     FRONTIER_VERDICT_COLUMNS,
     BudgetVerdict,
     Choice,
+    has_scale,
     scale_text,
     unresolved,
 )
@@ -65,11 +64,6 @@ def resolution_text(certified: bool, budget: float, collisions: int, needed: flo
     return f"not resolved ({int(needed):,} trials with {collisions} collisions needed)"
 
 
-def _chose(r) -> bool:
-    """Whether a budget row chose a scale (else no scale observed at most the budget)."""
-    return not (r.scale is None or (isinstance(r.scale, float) and math.isnan(r.scale)))
-
-
 def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
     """A budget table (`at_budget` or `with_guarantee` rows): the chosen scale, its tuning and
     held-out rates with exact bounds, and whether the held-out bound resolves the budget."""
@@ -92,12 +86,14 @@ def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> S
             ("controller", "controller"),
             (
                 "scale",
-                lambda r: scale_text(r.scale, r.controller in unguarded) if _chose(r) else "none",
+                lambda r: (
+                    scale_text(r.scale, r.controller in unguarded) if has_scale(r) else "none"
+                ),
             ),
-            ("tuning collisions / arrival", only(_chose, tuning)),
-            ("held-out collisions", only(_chose, of(bound, "collisions", "n_held_out"))),
-            ("held-out arrival", only(_chose, held_out)),
-            ("budget", only(_chose, resolved)),
+            ("tuning collisions / arrival", only(has_scale, tuning)),
+            ("held-out collisions", only(has_scale, of(bound, "collisions", "n_held_out"))),
+            ("held-out arrival", only(has_scale, held_out)),
+            ("budget", only(has_scale, resolved)),
         ],
         left=3,
     )

@@ -220,6 +220,13 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
     return f" ({', '.join(chosen)})"
 
 
+def _side(r) -> str:
+    """`tied with`, `significantly above`, `not significantly below`: a guarantee_leaders row."""
+    if r.side == "tied":
+        return "tied with"
+    return f"{'' if r.significant else 'not '}significantly {r.side}"
+
+
 def joint_frontier_bullet(loaded: Loaded) -> str | None:
     """Per pair of frontiers on the same trials and budget: per setting, the added frontier's best
     set-based controller keeping its guarantee against the first frontier's."""
@@ -232,19 +239,13 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
                 df = guarantee_leaders(m, budget, b.controllers, a.controllers)
                 if df.empty:
                     continue
-                per = []
-                for r in df.itertuples():
-                    if r.a_rate == r.b_rate:
-                        how = "tied with"
-                    else:
-                        sig = "significantly" if r.p_holm < ALPHA else "not significantly"
-                        how = f"{sig} {'above' if r.a_rate > r.b_rate else 'below'}"
-                    per.append(
-                        f"{r.setting}: {r.a} {100 * r.a_rate:.0f}% at scale {r.a_scale:g}, "
-                        f"{how} {r.b} {100 * r.b_rate:.0f}% at scale {r.b_scale:g} "
-                        f"({r.a_only}:{r.b_only}, Holm p = {fmt_p(r.p_holm)})"
-                    )
-                best = [r.setting for r in df.itertuples() if r.a_rate > r.b_rate]
+                per = [
+                    f"{r.setting}: {r.a} {100 * r.a_rate:.0f}% at scale {r.a_scale:g}, "
+                    f"{_side(r)} {r.b} {100 * r.b_rate:.0f}% at scale {r.b_scale:g} "
+                    f"({r.a_only}:{r.b_only}, Holm p = {fmt_p(r.p_holm)})"
+                    for r in df.itertuples()
+                ]
+                best = df.loc[df["side"] == "above", "setting"].tolist()
                 parts.append(
                     f"`{b.path.name}` against `{a.path.name}` at a {100 * budget:g}% collision "
                     f"budget: " + "; ".join(per) + f" ({b.path.name}'s controller arrives most in "

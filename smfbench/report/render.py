@@ -15,7 +15,7 @@ from rich.table import Table
 from rich.text import Text
 
 from smfbench.errors import ResultsError
-from smfbench.report.contents import build
+from smfbench.report.contents import Groups, build
 from smfbench.report.provenance import errored_line, header_line
 from smfbench.report.table import Section
 from smfbench.store.loading import Loaded, load
@@ -33,9 +33,7 @@ def _rich_table(sec: Section) -> Table:
     return table
 
 
-def to_markdown(
-    header: str, groups: list[tuple[str, list[Section]]], notes: list[str] | None = None
-) -> str:
+def to_markdown(header: str, groups: Groups, notes: list[str] | None = None) -> str:
     """GitHub markdown: a title, the provenance line and notes, a heading and title per table."""
     out = ["# smfbench results", "", header, ""]
     for note in notes or []:
@@ -47,13 +45,17 @@ def to_markdown(
     return "\n".join(out)
 
 
+def _parts(loaded: Loaded, pair: tuple[str, str] | None) -> tuple[str, Groups, list[str]]:
+    """The report's provenance line, its grouped sections and its notes."""
+    return header_line(loaded), build(loaded, pair), [n for n in [errored_line(loaded)] if n]
+
+
 def report_markdown(loaded: Loaded, pair: tuple[str, str] | None = None) -> str:
     """The markdown report of loaded studies (what `smfbench report --format markdown` prints)."""
-    notes = [n for n in [errored_line(loaded)] if n]
-    return to_markdown(header_line(loaded), build(loaded, pair), notes)
+    return to_markdown(*_parts(loaded, pair))
 
 
-def _tidy(groups: list[tuple[str, list[Section]]]) -> list[tuple[str, pd.DataFrame]]:
+def _tidy(groups: Groups) -> list[tuple[str, pd.DataFrame]]:
     return [(sec.name, sec.data) for _, secs in groups for sec in secs]
 
 
@@ -111,9 +113,7 @@ def report(
             raise ResultsError("--budget: none of the folders is a frontier (smfbench frontier)")
         for m in frontiers:
             m.spec["frontier"] = {**m.spec["frontier"], "budgets": list(budgets)}
-    header = header_line(loaded)
-    groups = build(loaded, pair)
-    notes = [n for n in [errored_line(loaded)] if n]
+    header, groups, notes = _parts(loaded, pair)
     if fmt == "table":
         console = console or Console()
         console.print(Text(header))

@@ -6,7 +6,7 @@ import math
 
 import pandas as pd
 
-from smfbench.analysis.filter_frames import study_improvements, summary_in_order
+from smfbench.analysis.filter_frames import improvement_records, summaries_in_order
 from smfbench.analysis.filters import state_rmse
 from smfbench.analysis.frontier import scale_text
 from smfbench.analysis.rates import ALPHA, all_pairs, with_verdicts
@@ -17,15 +17,14 @@ from smfbench.analysis.study_frames import (
     noise_records,
     per_study,
     point_studies,
+    success_rates,
     sweep_rates,
 )
 from smfbench.analysis.summaries import (
     column_means,
     column_means_ci,
-    controller_rates,
     outcome_counts,
 )
-from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.report.table import (
     Cell,
     Section,
@@ -85,8 +84,7 @@ RATE_CELL = of(success_cell, "successes", "n", "ci_lo", "ci_hi", "errors")
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
     ctrls = all_controllers(studies)
-    data = per_study(studies, controller_rates)
-    data = data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
+    data = success_rates(studies)
     labels = [s.label for s in studies]
     return Section(
         "success",
@@ -216,15 +214,10 @@ def _signed(v) -> str:
 
 def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     """SMF vs UKF per noise: RMSE per state, error percentiles and counts, improvement."""
-    df = pd.concat(
-        [summary_in_order(st).assign(study=st.label) for st in studies], ignore_index=True
-    )
+    df = summaries_in_order(studies)
     lead: list[tuple[str, Cell]] = [("study", "study")] if len(studies) > 1 else []
     lead += [("noise", "noise"), ("filter", lambda r: str(r.filter).upper())]
-    imp = [rec for st in studies for rec in study_improvements(st, _IMPROVEMENT_COLUMNS)]
-    named = any("filter" in rec for rec in imp)  # more than the one SMF: say which row is which
-    for rec in imp if named else []:
-        rec.setdefault("filter", DEFAULT_FILTERS[0])
+    imp, named = improvement_records(studies, _IMPROVEMENT_COLUMNS)
     imp_lead = lead if named else lead[:-1]
     errors = [
         (h, lambda r, c=c, x=x, d=d: fmt(getattr(r, c, math.nan) * x, d))
