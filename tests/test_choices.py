@@ -141,3 +141,80 @@ def test_newcomer_sides_and_proof_state():
     assert falsify.proof_state(0, True) is None
     assert falsify.proof_state(2, True) == falsify.FAILED
     assert falsify.proof_state(1, False) == falsify.HEURISTIC
+
+
+def test_a_maps_significant_cells_by_brute_force():
+    from smfbench.analysis.map_frames import default_pair, filter_ratios, paired_cells
+    from smfbench.analysis.maps import better_cells, lower_rmse_cells
+
+    m = load_map(ROOT / "results" / "map_random")
+    a, b = default_pair(m)
+    df = paired_cells(m, (a, b))
+    got = better_cells(df, a, b)
+    for side, cells in zip((a, b), got, strict=True):
+        assert cells == [r.cell for r in df.itertuples() if r.verdict == f"{side} better"]
+    assert sum(map(len, got)) and set(got[0]).isdisjoint(got[1])
+    df = filter_ratios(load_map(ROOT / "results" / "map_filter"))
+    lower, higher = lower_rmse_cells(df)
+    assert lower == [r.cell for r in df.itertuples() if r.p_holm < ALPHA and r.ratio_pos < 1]
+    assert higher == [r.cell for r in df.itertuples() if r.p_holm < ALPHA and r.ratio_pos > 1]
+
+
+def test_none_certified_counts_and_spans():
+    from smfbench.analysis.certified import none_certified
+    from smfbench.analysis.certify import EXCEEDS, FUTILE, OPEN
+
+    choices = pd.DataFrame(
+        {
+            "reason": [EXCEEDS, OPEN, FUTILE, EXCEEDS, OPEN],
+            "reason_collisions": [5, 1, 2, 7, 1],
+            "reason_trials": [40, 600, 130, 20, 600],
+        }
+    )
+    w = none_certified(choices)
+    assert (w.exceed, w.left, w.collisions, w.trials) == (2, 3, (1, 2), (130, 600))
+    w = none_certified(choices[choices["reason"] == EXCEEDS])
+    assert (w.exceed, w.left, w.collisions, w.trials) == (2, 0, (0, 0), (0, 0))
+
+
+def test_controllers_by_success_and_their_top_failure():
+    from smfbench.analysis.summaries import top_failure
+
+    s = _scenes()[1]
+    rates = {c: _rate(s, c) for c in s.controllers}
+    assert choices.by_success(s) == sorted(rates, key=lambda c: (-rates[c], c))
+    for c in s.controllers:
+        fails = s.trials[(s.trials["controller"] == c) & (s.trials["outcome"] != "reached")]
+        counts = fails["outcome"].value_counts()
+        top = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[0]
+        assert top_failure(s.trials, c) == (top[1], top[0])
+    tied = pd.DataFrame({"controller": "a", "outcome": ["timeout", "collision", "reached"]})
+    assert top_failure(tied, "a") == (1, "collision")
+    assert top_failure(tied, "b") is None
+
+
+def test_monte_carlo_beside_the_first_optimizers_rows():
+    rates = pd.DataFrame(
+        {
+            "setting": [0, 0, 1, 0],
+            "controller": ["a", "b", "a", "a"],
+            "optimizer": ["cma", "cma", "cma", "random"],
+        }
+    )
+    mc = pd.DataFrame(
+        {"setting": [0, 0, 1], "controller": ["a", "a", "b"], "family": ["u", "b", "u"]}
+    )
+    got = falsify.beside_monte_carlo(rates, mc)
+    assert [(r.setting, r.controller, list(c["family"])) for r, c in got] == [(0, "a", ["u", "b"])]
+
+
+def test_labelled_cause_shares_skip_labels_without_causes():
+    from smfbench.analysis.summaries import cause_shares, labelled_cause_shares
+
+    c1 = pd.DataFrame({"controller": ["a", "a", "b"], "cause": ["blocked", "late", "blocked"]})
+    c2 = pd.DataFrame({"controller": ["a"], "cause": ["stuck"]})
+    labelled = [(["x0"], c1), (["x1"], None), (["x2"], c1.iloc[:0]), (["x3"], c2)]
+    causes, parts = labelled_cause_shares(labelled)
+    assert causes == ["blocked", "late", "stuck"]
+    assert [lab for lab, _ in parts] == [["x0"], ["x3"]]
+    assert parts[1][1].equals(cause_shares(c2, causes))

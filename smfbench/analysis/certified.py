@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import pandas as pd
 
-from smfbench.analysis.certify import CERTIFIED, anytime_upper, cp_upper, trials_needed
+from smfbench.analysis.certify import CERTIFIED, EXCEEDS, anytime_upper, cp_upper, trials_needed
 from smfbench.analysis.verdict import held_out_verdicts, newcomer_verdicts
 from smfbench.store.stats import wilson_interval
 
@@ -139,6 +139,25 @@ def not_resolved(k: int, n: int, budget: float, alpha: float) -> tuple[float, in
     bound, and the trials a fixed design needs with at most k collisions to bound it at
     `budget`."""
     return anytime_upper(k, n, alpha), trials_needed(k, budget, alpha)
+
+
+class NoneCertified(NamedTuple):
+    """Why a setting has no certified controller: its choices that exceed the budget, those
+    left open (not resolved), and the range (least, most) of the latter's collisions and test
+    trials ((0, 0) without any)."""
+
+    exceed: int
+    left: int
+    collisions: tuple[int, int]
+    trials: tuple[int, int]
+
+
+def none_certified(choices: pd.DataFrame) -> NoneCertified:
+    """NoneCertified of a setting's rows of choices_frame."""
+    out = choices[choices["reason"] != EXCEEDS]
+    k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+    spans = [(int(v.min()), int(v.max())) if len(out) else (0, 0) for v in (k, n)]
+    return NoneCertified(len(choices) - len(out), len(out), *spans)
 
 
 class CertifiedSetting(NamedTuple):

@@ -1,6 +1,7 @@
-"""The choices a finding states, computed: a controller's worst scene and a scene's worst
-controller, each controller's clearance range over scenes, the test of one pair among all of a
-scene's, the clearest payoff, and the zonotope study with the most discordant trials."""
+"""The choices a finding states, computed: a controller's worst scene, a scene's worst
+controller and its controllers by success, each controller's clearance range over scenes, the
+test of one pair among all of a scene's, the clearest payoff, and the zonotope study with the
+most discordant trials."""
 
 from __future__ import annotations
 
@@ -25,6 +26,11 @@ def worst_scene(scenes: list[NavStudy], name: str) -> NavStudy | None:
 def worst_controller(study: NavStudy, controllers) -> str:
     """The controller of `controllers` that succeeds least in the study (ties: the first name)."""
     return min(controllers, key=lambda c: (success_rate(study, c), c))
+
+
+def by_success(study: NavStudy) -> list[str]:
+    """The study's controllers by success rate, highest first (ties: by name)."""
+    return sorted(study.controllers, key=lambda c: (-success_rate(study, c), c))
 
 
 def clearance_ranges(trials: list[pd.DataFrame], controllers: list[str]) -> list[tuple]:

@@ -182,6 +182,17 @@ def monte_carlo_rates(
     return pd.DataFrame(rows)
 
 
+def beside_monte_carlo(rates: pd.DataFrame, mc: pd.DataFrame) -> list[tuple]:
+    """Per row of falsification_rates searched by its first optimizer with Monte Carlo cells on
+    the same setting and controller: (the row, those rows of monte_carlo_rates)."""
+    first = rates[rates["optimizer"] == rates["optimizer"].iloc[0]]
+    out = []
+    for r in first.itertuples(index=False):
+        cells = mc[(mc["setting"] == r.setting) & (mc["controller"] == r.controller)]
+        out += [(r, cells)] if len(cells) else []
+    return out
+
+
 FAILED, HEURISTIC = "failed proof", "heuristic"  # what a collision while certified says
 
 

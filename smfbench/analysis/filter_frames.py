@@ -1,11 +1,12 @@
 """analysis.filters of loaded filter studies (store.loading.FilterStudy): a summary in the
-config's noise order, each SMF-type filter's improvement, the rows of chosen filters per noise."""
+config's noise order, each SMF-type filter's improvement, the rows of chosen filters per noise
+(the SMF on both sets beside the UKF, outlier-robust filters beside their twins)."""
 
 from __future__ import annotations
 
 import pandas as pd
 
-from smfbench.analysis import filters
+from smfbench.analysis import filters, roles
 from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.store.loading import FilterStudy
 
@@ -44,3 +45,18 @@ def filter_rows(
     if noises is None:
         noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
     return filters.filter_rows(df, chosen, noises)
+
+
+def set_filter_rows(study: FilterStudy) -> list[tuple]:
+    """filter_rows of the study's ellipsoidal SMF, zonotopic SMF and UKF (roles.set_filters;
+    [] without all three)."""
+    three = roles.set_filters(study.facts)
+    return filter_rows(study, three) if three else []
+
+
+def outlier_rows(study: FilterStudy) -> list[tuple]:
+    """(a, b, noise, a's row, b's row) per outlier-robust filter and its reset-rule twin
+    (roles.outlier_twins) and per noise with both, the noises by name."""
+    noises = sorted(set(study.summary["noise"]))
+    twins = roles.outlier_twins(study.meta.get("filters") or [])
+    return [(a, b, *row) for a, b in twins for row in filter_rows(study, (a, b), noises)]

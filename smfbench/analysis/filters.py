@@ -83,3 +83,9 @@ def contained(rows: list[tuple[str, dict, dict]]) -> list[tuple[str, float]]:
         for noise, s, _ in rows
         if s.get("containment_rate") == s.get("containment_rate")
     ]
+
+
+def held_or_missed(got: list[tuple[str, float]]) -> tuple[list[str], list[str]]:
+    """Of contained's (noise, share): the noises where the set held the truth at every step,
+    and those where it did not."""
+    return [noise for noise, r in got if r == 1.0], [noise for noise, r in got if r < 1.0]

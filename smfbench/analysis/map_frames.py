@@ -144,6 +144,14 @@ def safety_findings(m: MapData, every: bool = False) -> tuple[pd.DataFrame, pd.D
     return df[df["bounded"] & (df["controller"].isin(on_set) | every)], df[~df["bounded"]]
 
 
+def failure_controllers(m: MapData, causes: pd.DataFrame | None, every: bool) -> list[str]:
+    """The controllers whose failures a finding names: the map's default pair, or (`every`)
+    every controller of its stored `causes` (none without)."""
+    if not every:
+        return list(default_pair(m))
+    return [] if causes is None or causes.empty else sorted(set(causes["controller"]))
+
+
 def map_failures(m: MapData, controllers: list[str]) -> pd.DataFrame:
     """analysis.causes.failures of every cell's trials, with the map's stored causes."""
     return failures(pd.concat([c.study.trials for c in m.cells]), m.causes(), controllers)

@@ -10,7 +10,7 @@ from collections.abc import Iterable
 import numpy as np
 import pandas as pd
 
-from smfbench.analysis.rates import paired, verdict, with_holm
+from smfbench.analysis.rates import ALPHA, paired, verdict, with_holm
 
 STATES = ("px", "py", "theta", "v", "pos")
 
@@ -72,3 +72,17 @@ def wilcoxon_p(d: np.ndarray) -> float:
     from scipy import stats
 
     return float(stats.wilcoxon(d).pvalue)
+
+
+def better_cells(df: pd.DataFrame, a: str, b: str) -> tuple[list[str], list[str]]:
+    """The cells of paired_cells where a succeeds significantly more (its verdict), and b."""
+    cells = df.groupby("verdict")["cell"].agg(list)
+    return cells.get(f"{a} better", []), cells.get(f"{b} better", [])
+
+
+def lower_rmse_cells(df: pd.DataFrame) -> tuple[list[str], list[str]]:
+    """The cells of filter_ratios where the SMF's position RMSE is significantly lower (Holm
+    p < ALPHA), and those where the UKF's is."""
+    sig = df["p_holm"] < ALPHA
+    lower, higher = sig & (df["ratio_pos"] < 1), sig & (df["ratio_pos"] > 1)
+    return df.loc[lower, "cell"].tolist(), df.loc[higher, "cell"].tolist()

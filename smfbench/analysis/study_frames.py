@@ -8,7 +8,13 @@ from __future__ import annotations
 import pandas as pd
 
 from smfbench.analysis.rates import rate_correlation
-from smfbench.analysis.summaries import controller_rate, controller_rates, errored, nan_to_none
+from smfbench.analysis.summaries import (
+    column_means_ci,
+    controller_rate,
+    controller_rates,
+    errored,
+    nan_to_none,
+)
 from smfbench.store.loading import Loaded, NavStudy, Sweep
 from smfbench.store.pairing import setting_key
 from smfbench.store.results import PACKAGES
@@ -35,6 +41,16 @@ def success_rates(studies: list[NavStudy]) -> pd.DataFrame:
     return data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
 
 
+def state_means(studies: list[NavStudy], columns: list[str]) -> pd.DataFrame:
+    """per_study of column_means_ci of the RMSE `columns`, each named by its state (the name
+    after `rmse_`)."""
+    data = per_study(studies, lambda t, c: column_means_ci(t, c, columns))
+    if not len(data):
+        return data
+    data = data.assign(state=data.pop("column").str[5:])
+    return data[["scenario", "controller", "state", "mean", "ci_lo", "ci_hi", "n"]]
+
+
 def point_studies(sweep: Sweep) -> list[NavStudy]:
     """A sweep's point studies, each labelled by its point's name (a table's scenario column)."""
     return [
@@ -55,6 +71,13 @@ def kl_r(studies: list[NavStudy], name: str) -> tuple[float | None, int]:
     return rate_correlation(
         (setting_key(s.meta, s.label, s.kl), s.kl, *rate_pct(s, name)) for s in ran
     )
+
+
+def everywhere_kl_r(studies: list[NavStudy]) -> list[tuple[str, float]]:
+    """(controller, kl_r) of the controllers every study ran, where r is defined."""
+    everywhere = [c for c in all_controllers(studies) if all(c in s.controllers for s in studies)]
+    found = [(c, kl_r(studies, c)[0]) for c in everywhere]
+    return [(c, r) for c, r in found if r is not None]
 
 
 def kl_correlations(studies: list[NavStudy], what: str) -> pd.DataFrame:

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from smfbench.analysis.causes import by_count
 from smfbench.analysis.rates import Rate, count_rate
 from smfbench.store.stats import mean_ci
 
@@ -58,6 +59,14 @@ def failure_tally(trials: pd.DataFrame, name: str) -> pd.Series:
     """A controller's trials per outcome other than `reached`, most frequent first."""
     outcome = trials.loc[trials["controller"] == name, "outcome"]
     return outcome.value_counts().drop("reached", errors="ignore")
+
+
+def top_failure(trials: pd.DataFrame, name: str) -> tuple[int, str] | None:
+    """(count, outcome) of a controller's most frequent outcome other than `reached` (ties: by
+    outcome), None without a failed trial."""
+    outcome = trials.loc[trials["controller"] == name, "outcome"]
+    fails = by_count(outcome[outcome != "reached"])
+    return (fails[0][1], str(fails[0][0])) if fails else None
 
 
 def mean_with_ci(values) -> tuple[float, float, float, int]:
@@ -113,3 +122,13 @@ def cause_shares(causes: pd.DataFrame, every: list[str]) -> pd.DataFrame:
             k = int(vc.get(x, 0))
             rows.append([ctrl, failed, x, k, k / failed])
     return pd.DataFrame(rows, columns=["controller", "failed", "cause", "count", "share"])
+
+
+def labelled_cause_shares(
+    labelled: list[tuple[list[str], pd.DataFrame | None]],
+) -> tuple[list[str], list[tuple[list[str], pd.DataFrame]]]:
+    """Of (label, causes table) pairs (a label: e.g. a map cell's x and y): every cause, sorted,
+    and per label with a non-empty table its cause_shares over all of them."""
+    parts = [(lab, c) for lab, c in labelled if c is not None and len(c)]
+    causes = sorted({str(v) for _, c in parts for v in c["cause"]})
+    return causes, [(lab, cause_shares(c, causes)) for lab, c in parts]

@@ -23,7 +23,12 @@ from smfbench.analysis.choices import (
 )
 from smfbench.analysis.filter_frames import filter_rows
 from smfbench.analysis.filters import centre_wins, contained
-from smfbench.analysis.map_frames import budget_verdicts, budgets, default_pair, safety_findings
+from smfbench.analysis.map_frames import (
+    budget_verdicts,
+    budgets,
+    failure_controllers,
+    safety_findings,
+)
 from smfbench.analysis.studies import (
     counts,
     label,
@@ -200,11 +205,8 @@ def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
     said = []
     for m in navigation_maps(loaded)[: None if every else 1]:
         causes = m.causes()
-        if every and (causes is None or causes.empty):
-            continue
-        ctrls = sorted(set(causes["controller"])) if every else list(default_pair(m))
-        per = failure_phrases(m, ctrls)
-        if not per:
+        ctrls = failure_controllers(m, causes, every)
+        if not ctrls or not (per := failure_phrases(m, ctrls)):
             continue
         heading = f"Map {m.label}: causes" if causes is not None else f"Map {m.label}: collision"
         how = " (causes from replays, docs/causes.md)" if causes is not None else ""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from smfbench.analysis.summaries import cause_shares
+from smfbench.analysis.summaries import labelled_cause_shares
 from smfbench.report.table import Section, wide
 
 
@@ -17,13 +17,11 @@ def causes_section(
 ) -> Section | None:
     """Per label (a map cell) and controller: failed trials and each cause's count (share); None
     without any causes table."""
-    parts = [(lab, c) for lab, c in labelled if c is not None and len(c)]
+    causes, parts = labelled_cause_shares(labelled)
     if not parts:
         return None
-    causes = sorted({str(v) for _, c in parts for v in c["cause"]})
     rows, frames = [], []
-    for lab, c in parts:
-        shares = cause_shares(c, causes)
+    for lab, shares in parts:
         failed = shares.groupby("controller", sort=False)["failed"].first()
         lead = [(ctrl, [*lab, str(ctrl), str(int(k))]) for ctrl, k in failed.items()]
         rows += wide(shares, "controller", lead, "cause", causes, _share)

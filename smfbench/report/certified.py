@@ -16,6 +16,7 @@ import pandas as pd
 
 from smfbench.analysis.certified import (
     choices_frame,
+    none_certified,
     not_resolved,
     points_frame,
     verdict_frame,
@@ -180,16 +181,14 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
     """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
     the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
     of 600)` (a count left out when 0)."""
-    reason = choices["reason"]
-    n_exceed = int((reason == EXCEEDS).sum())
-    parts = []
-    if n_exceed:
-        parts.append(f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget")
-    out = choices[reason != EXCEEDS]
-    if len(out):
-        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+    w = none_certified(choices)
+    parts = (
+        [f"{w.exceed} {'exceeds' if w.exceed == 1 else 'exceed'} the budget"] if w.exceed else []
+    )
+    if w.left:
+        (k_lo, k_hi), (n_lo, n_hi) = w.collisions, w.trials
         parts.append(
-            f"{len(out)} not resolved ({_span(k.min(), k.max())} {_collisions(k.max())} in "
-            f"{_span(n.min(), n.max())} test trials: {_where(n.min(), cap)})"
+            f"{w.left} not resolved ({_span(k_lo, k_hi)} {_collisions(k_hi)} in "
+            f"{_span(n_lo, n_hi)} test trials: {_where(n_lo, cap)})"
         )
     return ", ".join(parts)

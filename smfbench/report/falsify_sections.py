@@ -14,6 +14,7 @@ from smfbench.analysis.falsify import (
     FAILED,
     HEURISTIC,
     against_baseline,
+    beside_monte_carlo,
     cross_matrix,
     falsification_rates,
     monte_carlo_rates,
@@ -84,15 +85,12 @@ def monte_carlo_section(fd: FalsifyData, loaded: Loaded | None) -> Section | Non
     if mc.empty:
         return None
     rates = falsification_rates(fd.searches, fd.order)
-    first = rates["optimizer"].iloc[0]
-    rows = []
-    for r in rates[rates["optimizer"] == first].itertuples(index=False):
-        cells = mc[(mc["setting"] == r.setting) & (mc["controller"] == r.controller)]
-        if len(cells):
-            by = {c.family: f"{c.collisions_or_exits}/{c.trials}" for c in cells.itertuples()}
-            rows.append([r.setting_label, r.controller, f"{r.falsified}/{r.searches}"])
-            rows[-1] += [by.get(f, "") for f in BOUNDED_FAMILIES]
-            rows[-1] += [", ".join(sorted(set(cells["map"])))]
+    first, rows = rates["optimizer"].iloc[0], []
+    for r, cells in beside_monte_carlo(rates, mc):
+        by = {c.family: f"{c.collisions_or_exits}/{c.trials}" for c in cells.itertuples()}
+        rows.append([r.setting_label, r.controller, f"{r.falsified}/{r.searches}"])
+        rows[-1] += [by.get(f, "") for f in BOUNDED_FAMILIES]
+        rows[-1] += [", ".join(sorted(set(cells["map"])))]
     if not rows:
         return None
     return Section(

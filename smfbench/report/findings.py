@@ -35,8 +35,7 @@ def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
     if not got:
         return None
     cells = ", ".join(f"{noise} {100 * r:.0f}%" for noise, r in got)
-    held = [noise for noise, r in got if r == 1.0]
-    missed = [noise for noise, r in got if r < 1.0]
+    held, missed = filters.held_or_missed(got)
     said = [f"every step under {_and(held)}"] if held else []
     said += [f"not under {_and(missed)}"] if missed else []
     return f"{cells} ({'; '.join(said)})"

@@ -9,10 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-from smfbench.analysis import roles
-from smfbench.analysis.causes import by_count
-from smfbench.analysis.choices import clearance_ranges, pair_test, worst_scene
-from smfbench.analysis.filter_frames import filter_rows
+from smfbench.analysis.choices import by_success, clearance_ranges, pair_test, worst_scene
+from smfbench.analysis.filter_frames import outlier_rows, set_filter_rows
 from smfbench.analysis.map_frames import (
     budgets,
     default_pair,
@@ -20,17 +18,16 @@ from smfbench.analysis.map_frames import (
     guarantee_leaders,
     paired_cells,
 )
-from smfbench.analysis.rates import ALPHA
+from smfbench.analysis.maps import better_cells, lower_rmse_cells
 from smfbench.analysis.studies import (
     ablations,
     counts,
     family_studies,
     label,
     paper_scenes,
-    success_rate,
 )
-from smfbench.analysis.study_frames import all_controllers, kl_r, rate_pct
-from smfbench.analysis.summaries import failure_tally
+from smfbench.analysis.study_frames import all_controllers, everywhere_kl_r, rate_pct
+from smfbench.analysis.summaries import failure_tally, top_failure
 from smfbench.config.presets import PAPER
 from smfbench.report.answer import (
     certified_answer,
@@ -90,9 +87,7 @@ def sweep_bullet(loaded: Loaded) -> str | None:
         for c in ctrls:
             seq = [pct(*rate_pct(s, c)) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
-        everywhere = [c for c in ctrls if all(c in s.controllers for s in studies)]
-        found = [(c, kl_r(studies, c)[0]) for c in everywhere]  # the sweep's KL table's r
-        corr = [f"{c} {r:+.2f}" for c, r in found if r is not None]
+        corr = [f"{c} {r:+.2f}" for c, r in everywhere_kl_r(studies)]
         points = ", ".join(p.name for p in sw.points)
         text = f"- *Sweep `{sw.label}`* ({points}): {'; '.join(per)}."
         if corr:
@@ -106,12 +101,9 @@ def ablation_bullet(loaded: Loaded) -> str | None:
     parts = []
     for s in ablations(loaded):
         cells = []
-        for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
-            k, n = rate_pct(s, c)
-            grp = s.trials[s.trials["controller"] == c]
-            fails = by_count(grp.loc[grp["outcome"] != "reached", "outcome"])
-            top = f" ({outcomes(fails[0][1], str(fails[0][0]))})" if fails else ""
-            cells.append(f"{c} {pct(k, n)}{top}")
+        for c in by_success(s):
+            top = top_failure(s.trials, c)
+            cells.append(f"{c} {pct(*rate_pct(s, c))}" + (f" ({outcomes(*top)})" if top else ""))
         parts.append(f"- *Ablation* (`{s.label}`): {', '.join(cells)}.")
     return "\n".join(parts) or None
 
@@ -135,14 +127,13 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     """The zonotopic SMF against the ellipsoidal SMF and the UKF in the filter studies."""
     parts = []
     for study in loaded.filters:
-        three = roles.set_filters(study.facts)
         rows = [
             f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
             f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
             f"{float(z['halfwidth_px_m']):.3f} m, containment "
             f"{100 * float(e['containment_rate']):.0f}% vs "
             f"{100 * float(z['containment_rate']):.1f}%"
-            for noise, e, z, u in (filter_rows(study, three) if three else [])
+            for noise, e, z, u in set_filter_rows(study)
         ]
         if rows:
             parts.append(
@@ -156,16 +147,14 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     """The outlier-robust SMF rule (omne) against today's reset rule, per set and noise."""
     parts = []
     for study in loaded.filters:
-        noises = sorted(set(study.summary["noise"]))
-        for a, b in roles.outlier_twins(study.meta.get("filters") or []):
-            for noise, ra, rb in filter_rows(study, (a, b), noises):
-                parts.append(
-                    f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
-                    f"{float(rb['rmse_pos']):.3f} m, containment "
-                    f"{100 * float(ra['containment_rate']):.1f}% vs "
-                    f"{100 * float(rb['containment_rate']):.1f}%, resets per trial "
-                    f"{float(ra['filter_resets']):.2f} vs {float(rb['filter_resets']):.2f}"
-                )
+        for a, b, noise, ra, rb in outlier_rows(study):
+            parts.append(
+                f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
+                f"{float(rb['rmse_pos']):.3f} m, containment "
+                f"{100 * float(ra['containment_rate']):.1f}% vs "
+                f"{100 * float(rb['containment_rate']):.1f}%, resets per trial "
+                f"{float(ra['filter_resets']):.2f} vs {float(rb['filter_resets']):.2f}"
+            )
     return _bullet("- *Outlier-robust SMF* (`omne`, filter study): ", parts, "; ")
 
 
@@ -179,24 +168,22 @@ def map_bullet(loaded: Loaded) -> str | None:
             df = filter_ratios(m)
             if df.empty:
                 continue
-            lower = df[(df["ratio_pos"] < 1) & (df["p_holm"] < ALPHA)]
-            higher = df[(df["ratio_pos"] > 1) & (df["p_holm"] < ALPHA)]
+            lower, higher = lower_rmse_cells(df)
             parts.append(
                 f"`{m.path.name}` (filter study, SMF/UKF position-RMSE ratio "
                 f"{df['ratio_pos'].min():.2f}"
                 f"-{df['ratio_pos'].max():.2f} over {len(df)} cells): SMF significantly lower in "
-                f"{len(lower)} cells{_which(lower['cell'], df['cell'])}, UKF in {len(higher)}"
-                + _which(higher["cell"], df["cell"], lower["cell"])
+                f"{len(lower)} cells{_which(lower, df['cell'])}, UKF in {len(higher)}"
+                + _which(higher, df["cell"], lower)
             )
             continue
         a, b = default_pair(m)
         df = paired_cells(m, (a, b))
-        better_a = df[df["verdict"] == f"{a} better"]
-        better_b = df[df["verdict"] == f"{b} better"]
+        better_a, better_b = better_cells(df, a, b)
         parts.append(
             f"`{m.path.name}` ({len(df)} cells, success {a} vs {b}, Holm over the cells): {a} "
-            f"significantly better in {len(better_a)}{_which(better_a['cell'], df['cell'])}, "
-            f"{b} in {len(better_b)}{_which(better_b['cell'], df['cell'], better_a['cell'])}"
+            f"significantly better in {len(better_a)}{_which(better_a, df['cell'])}, "
+            f"{b} in {len(better_b)}{_which(better_b, df['cell'], better_a)}"
         )
     return _bullet("- *Maps* (where each controller or filter wins): ", parts, "; ")
 

@@ -17,12 +17,12 @@ from smfbench.analysis.study_frames import (
     noise_records,
     per_study,
     point_studies,
+    state_means,
     success_rates,
     sweep_rates,
 )
 from smfbench.analysis.summaries import (
     column_means,
-    column_means_ci,
     outcome_counts,
 )
 from smfbench.report.table import (
@@ -128,14 +128,11 @@ def paired_section(
 
 def rmse_section(studies: list[NavStudy]) -> Section:
     """Estimation RMSE per state, mean over trials with a 95% t-interval."""
-    data = per_study(studies, lambda t, c: column_means_ci(t, c, list(STATE_LABELS)))
+    data = state_means(studies, list(STATE_LABELS))
     rows = [
         [s, c, *(_fmt_ci(r.mean, r.ci_lo, r.ci_hi) for r in g.itertuples())]
         for (s, c), g in data.groupby(["scenario", "controller"], sort=False)
     ]
-    if len(data):
-        data = data.assign(state=data.pop("column").str[5:])
-        data = data[["scenario", "controller", "state", "mean", "ci_lo", "ci_hi", "n"]]
     return Section(
         "rmse",
         "Estimation RMSE per state (mean over trials ± 95% t-interval)",
