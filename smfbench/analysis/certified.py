@@ -141,6 +141,14 @@ def not_resolved(k: int, n: int, budget: float, alpha: float) -> tuple[float, in
     return anytime_upper(k, n, alpha), trials_needed(k, budget, alpha)
 
 
+def design_shares(trials: dict) -> tuple[float, float]:
+    """The trials the sequential test and the fixed design at the cap spent, in percent of the
+    fixed design's (certify.json's `trials`; the first NaN without a fixed design)."""
+    fixed = trials["fixed_design"]
+    sequential = 100 * (trials["sequential"] / fixed if fixed else math.nan)
+    return sequential, 100 * trials["cap_design"] / fixed
+
+
 class NoneCertified(NamedTuple):
     """Why a setting has no certified controller: its choices that exceed the budget, those
     left open (not resolved), and the range (least, most) of the latter's collisions and test

@@ -166,6 +166,14 @@ def at_budget(trials: pd.DataFrame, points: pd.DataFrame, budgets: list[float]) 
     return df.merge(verdicts(trials, df), on=["budget", "setting"], how="left")
 
 
+def verdict_rows(chosen: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """at_budget's verdict per (budget, setting) (FRONTIER_VERDICT_COLUMNS), and its rows with
+    one (those whose setting has a best controller)."""
+    v = chosen.drop_duplicates(["budget", "setting"])
+    with_best = v[[isinstance(b, str) for b in v["best"]]]
+    return v[list(FRONTIER_VERDICT_COLUMNS)].reset_index(drop=True), with_best
+
+
 def ranked_held_out(chosen: pd.DataFrame) -> pd.DataFrame:
     """Rows of `at_budget` most held-out arrivals first; ties to fewer held-out collisions
     (none chosen last), then the config's order."""

@@ -13,22 +13,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from smfbench.analysis import choices, map_frames
 from smfbench.analysis.certified import certified_settings, joint_verdicts
 from smfbench.analysis.certify import pct as pct_of
-from smfbench.analysis.choices import (
-    clearest_payoff,
-    most_discordant,
-    worst_controller,
-    zonotope_tests,
-)
 from smfbench.analysis.filter_frames import filter_rows
 from smfbench.analysis.filters import centre_wins, contained
-from smfbench.analysis.map_frames import (
-    budget_verdicts,
-    budgets,
-    failure_controllers,
-    safety_findings,
-)
 from smfbench.analysis.studies import (
     counts,
     label,
@@ -42,6 +31,7 @@ from smfbench.analysis.studies import (
 )
 from smfbench.analysis.study_frames import kl_r
 from smfbench.config.presets import PAPER
+from smfbench.report import frontier
 from smfbench.report.certified import none_certified_text, test_bound
 from smfbench.report.certified_joint import summary as joint_summary
 from smfbench.report.falsify_sections import worst_case_finding
@@ -52,14 +42,6 @@ from smfbench.report.findings import (
     pct,
     rate_ci,
     safety_phrase,
-)
-from smfbench.report.frontier import (
-    choice_text,
-    collision_text,
-    guarantee_note,
-    resolution_note,
-    scale_shown,
-    summary,
 )
 from smfbench.report.links import Links
 from smfbench.report.sections import PAPER_R_UKF
@@ -92,7 +74,7 @@ def paper_answer(loaded: Loaded, links: Links, every: bool = False) -> str | Non
         f'{PAPER_SMF_MIXED:.0%}" is {"reproduced" if held else "not reproduced"}. '
     )
     if every:
-        worst = worst_controller(mixed, PAPER)
+        worst = choices.worst_controller(mixed, PAPER)
         said = "reproduced" if worst == ukf else f"not reproduced ({worst} degrades most)"
         text += f'Its "UKF-MPC degrades most" is {said}'
         pts = [s for s in scenes.values() if s.kl is not None]
@@ -155,10 +137,10 @@ def filter_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
 def zonotope_answer(loaded: Loaded, links: Links, every: bool = False) -> str | None:
     """The zonotopic SMF-MPC against the ellipsoidal one: on the zonotope study with the most
     discordant trials (`every`: on every zonotope study)."""
-    tested = zonotope_tests(zono_studies(loaded), PAPER.smf)
+    tested = choices.zonotope_tests(zono_studies(loaded), PAPER.smf)
     if not tested:
         return None
-    tested = tested if every else [most_discordant(tested)]
+    tested = tested if every else [choices.most_discordant(tested)]
     said, to = [], []
     for s, t in tested:
         said.append(
@@ -184,7 +166,7 @@ def payoff_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
         f"SMF-type controller with UKF-MPC (collisions and arrivals, Holm over all), the SMF is "
         f"significantly better in {len(found.wins)} and worse in {found.losses}."
     )
-    if (t := clearest_payoff(found, PAPER.ukf)) is not None:
+    if (t := choices.clearest_payoff(found, PAPER.ukf)) is not None:
         text += (
             f" Clearest: `{t.label}`, {t.controller} collides in {pct(t.collisions, t.n)}, "
             f"UKF-MPC in {pct(t.baseline_collisions, t.n)} (Holm p = {fmt_p(t.p_holm)})."
@@ -205,7 +187,7 @@ def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
     said = []
     for m in navigation_maps(loaded)[: None if every else 1]:
         causes = m.causes()
-        ctrls = failure_controllers(m, causes, every)
+        ctrls = map_frames.failure_controllers(m, causes, every)
         if not ctrls or not (per := failure_phrases(m, ctrls)):
             continue
         heading = f"Map {m.label}: causes" if causes is not None else f"Map {m.label}: collision"
@@ -216,22 +198,22 @@ def failures_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
 
 def _frontier(m: MapData, b: float, links: Links) -> str | None:
     """One frontier at one budget: its significant winners and resolution, then its verdicts."""
-    verdicts = budget_verdicts(m, b)
+    verdicts = map_frames.budget_verdicts(m, b)
     if not verdicts:
         return None
-    won = [summary(v) for v in verdicts if v.significant]
+    won = [frontier.summary(v) for v in verdicts if v.significant]
     rest = len(verdicts) - len(won)
     text = (
         f"- **At a {100 * b:g}% collision budget** (`{m.path.name}`: each controller at the "
         f"margin scale chosen on the even-indexed tuning trials, arrivals on the "
         f"{verdicts[0].best.n} odd-indexed held-out trials, Wilson 95%; best against "
         f"runner-up by exact McNemar on the held-out trials, Holm over the {len(verdicts)} "
-        f"settings{guarantee_note(m, why=False)}): "
+        f"settings{frontier.guarantee_note(m, why=False)}): "
     )
     text += "; ".join(won) if won else "no controller arrives significantly more than the rest"
     if won and rest:
         text += f"; no significant winner in the other {rest}"
-    note = resolution_note(verdicts, b)
+    note = frontier.resolution_note(verdicts, b)
     text += ". " + (note + " " if note else "")
     text += links.to(f"Frontier {m.label}: arrivals at a collision budget")
     return text + md_table(verdicts, _frontier_cells(m), left=4)
@@ -243,7 +225,7 @@ def _frontier_cells(m: MapData) -> list[tuple[str, Cell]]:
     def most(v) -> str:
         b = v.best
         interval = f"({100 * b.lo:.0f}-{100 * b.hi:.0f}%)"
-        return f"{b.controller} {100 * b.rate:.0f}% {interval} at scale {scale_shown(b)}"
+        return f"{b.controller} {100 * b.rate:.0f}% {interval} at scale {frontier.scale_shown(b)}"
 
     def said(v) -> str:
         return v.best.controller if v.significant else ("tie" if v.tie else "none significantly")
@@ -255,13 +237,16 @@ def _frontier_cells(m: MapData) -> list[tuple[str, Cell]]:
     return [
         (m.x_key.split(".")[-1], "setting"),
         ("most held-out arrivals (scale)", most),
-        ("its held-out collisions", lambda v: collision_text(v.best)),
-        ("runner-up (scale)", lambda v: choice_text(v.runner_up)),
+        ("its held-out collisions", lambda v: frontier.collision_text(v.best)),
+        ("runner-up (scale)", lambda v: frontier.choice_text(v.runner_up)),
         ("discordant", of(colon, "best_only", "runner_up_only")),
         ("Holm p", of(fmt_p, "p_holm")),
         ("verdict", said),
         ("best set-based minus best covariance-based", diff),
-        ("best set-based keeping its guarantee", lambda v: choice_text(v.kept) if v.kept else "-"),
+        (
+            "best set-based keeping its guarantee",
+            lambda v: frontier.choice_text(v.kept) if v.kept else "-",
+        ),
     ]
 
 
@@ -270,9 +255,13 @@ def frontier_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
     frontiers = [m for m in loaded.map_data() if m.is_frontier]
     if not frontiers:
         return None
-    items = [(m, b) for m in frontiers for b in budgets(m)]
+    items = [(m, b) for m in frontiers for b in map_frames.budgets(m)]
     if not every:
-        items = [(frontiers[0], min(budgets(frontiers[0])))] if budgets(frontiers[0]) else []
+        items = (
+            [(frontiers[0], min(map_frames.budgets(frontiers[0])))]
+            if map_frames.budgets(frontiers[0])
+            else []
+        )
     return _joined([t for t in (_frontier(m, b, links) for m, b in items) if t])
 
 
@@ -363,7 +352,7 @@ def safety_answer(loaded: Loaded, links: Links, every: bool = False) -> str | No
     twins (`every`: every controller, and the cells outside the bounds too)."""
     parts = []
     for m in loaded.map_data():
-        bounded, outside = safety_findings(m, every)
+        bounded, outside = map_frames.safety_findings(m, every)
         if bounded.empty:
             continue
         motion = process_model(m) == "motion"

@@ -10,12 +10,11 @@ its chosen point is certified (its anytime upper bound <= the budget).
 
 from __future__ import annotations
 
-import math
-
 import pandas as pd
 
 from smfbench.analysis.certified import (
     choices_frame,
+    design_shares,
     none_certified,
     not_resolved,
     points_frame,
@@ -147,19 +146,15 @@ def trials_section(c: CertifiedData) -> Section:
     """Trials spent by the sequential test against fixed designs on the same grid."""
     t = c.spec["trials"]
     n_points = len(c.spec["points"])
-    share = t["sequential"] / t["fixed_design"] if t["fixed_design"] else math.nan
+    sequential, cap = design_shares(t)
     fixed = (
         f"fixed design, {t['fixed_design_per_point']} trials a point (the fewest that can "
         f"certify the budget)"
     )
     rows = [
-        ["sequential test (this run)", f"{t['sequential']:,}", f"{100 * share:.0f}%"],
+        ["sequential test (this run)", f"{t['sequential']:,}", f"{sequential:.0f}%"],
         [fixed, f"{t['fixed_design']:,}", "100%"],
-        [
-            "fixed design at the cap",
-            f"{t['cap_design']:,}",
-            f"{100 * t['cap_design'] / t['fixed_design']:.0f}%",
-        ],
+        ["fixed design at the cap", f"{t['cap_design']:,}", f"{cap:.0f}%"],
         ["ordering trials (both designs)", f"{t['order']:,}", "-"],
         ["held-out confirmation (both designs)", f"{t['confirm']:,}", "-"],
     ]

@@ -7,20 +7,15 @@ from __future__ import annotations
 
 import pandas as pd
 
+from smfbench.analysis import map_frames
 from smfbench.analysis.certify import pct
 from smfbench.analysis.frontier import (
-    FRONTIER_VERDICT_COLUMNS,
     BudgetVerdict,
     Choice,
     has_scale,
     scale_text,
     unresolved,
-)
-from smfbench.analysis.map_frames import (
-    at_budget,
-    frontier_points,
-    unguarded_below_1,
-    with_guarantee,
+    verdict_rows,
 )
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.table import (
@@ -41,7 +36,7 @@ from smfbench.store.pairing import joined
 def guarantee_note(m: MapData, why: bool = True) -> str:
     """`; † a scale below 1 gives up ...`, naming the controllers it applies to ('' if none);
     with `why`, also what it means and that the safety filter keeps its certificate."""
-    unguarded = unguarded_below_1(m)
+    unguarded = map_frames.unguarded_below_1(m)
     if not unguarded:
         return ""
     note = f"; † a scale below 1 gives up the set's guarantee ({', '.join(unguarded)}"
@@ -67,7 +62,7 @@ def resolution_text(certified: bool, budget: float, collisions: int, needed: flo
 def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> Section:
     """A budget table (`at_budget` or `with_guarantee` rows): the chosen scale, its tuning and
     held-out rates with exact bounds, and whether the held-out bound resolves the budget."""
-    unguarded = unguarded_below_1(m)
+    unguarded = map_frames.unguarded_below_1(m)
 
     def tuning(r) -> str:
         return f"{bound(r.tuning_collisions, r.tuning_n)} / {100 * r.tuning_arrival_rate:.0f}%"
@@ -101,8 +96,8 @@ def _budget_section(m: MapData, name: str, what: str, chosen: pd.DataFrame) -> S
 
 def frontier_sections(m: MapData) -> list[Section]:
     """The frontier tables: every point, the arrivals at each budget, the verdicts."""
-    points = frontier_points(m)
-    unguarded = unguarded_below_1(m)
+    points = map_frames.frontier_points(m)
+    unguarded = map_frames.unguarded_below_1(m)
     allp = points[points["part"] == "all"]
     sections = [
         table(
@@ -144,19 +139,19 @@ def _choice_sections(
     m: MapData, points: pd.DataFrame, prefix: str, what: str, kept_what: str | None
 ) -> list[Section]:
     """The arrivals at each budget, those keeping the guarantee (`kept_what`), the verdicts."""
-    chosen = at_budget(m, points)
-    kept = with_guarantee(m, points)
+    chosen = map_frames.at_budget(m, points)
+    kept = map_frames.with_guarantee(m, points)
     out = [_budget_section(m, f"{prefix}_budget", what, chosen)]
     if not kept.empty and kept_what is not None:
         what = "the set-based controllers at a collision budget keeping the set's guarantee "
         out.append(_budget_section(m, f"{prefix}_guarantee", what + kept_what, kept))
-    v = chosen.drop_duplicates(["budget", "setting"])
+    data, shown = verdict_rows(chosen)
     verdicts = table(
         f"{prefix}_verdict",
         f"Frontier {m.label}: verdict per setting and budget (best vs runner-up on held-out "
         f"arrivals, exact McNemar on the held-out trials paired by index, Holm over the "
         f"settings; significance {ALPHA})",
-        v[list(FRONTIER_VERDICT_COLUMNS)].reset_index(drop=True),
+        data,
         [
             ("budget", of(budget_pct, "budget")),
             (m.x_key.split(".")[-1], "setting"),
@@ -164,7 +159,7 @@ def _choice_sections(
             ("verdict", "verdict"),
         ],
         left=2,
-        shown=v[[isinstance(b, str) for b in v["best"]]],
+        shown=shown,
     )
     return [*out, verdicts]
 
@@ -220,7 +215,7 @@ def joint_sections(a: MapData, b: MapData) -> list[Section]:
     m = joined(a, b)
     return _choice_sections(
         m,
-        frontier_points(m),
+        map_frames.frontier_points(m),
         "frontier_joint",
         "arrivals at a collision budget, every controller of both frontiers (chosen as in "
         f"each frontier's own table){guarantee_note(m, why=False)}",

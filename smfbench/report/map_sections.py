@@ -3,13 +3,7 @@ tube pairs and the causes of the failed trials."""
 
 from __future__ import annotations
 
-from smfbench.analysis.map_frames import (
-    cell_rates,
-    default_pair,
-    filter_ratios,
-    paired_cells,
-    tube_frame,
-)
+from smfbench.analysis import map_frames
 from smfbench.analysis.maps import STATES
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.causes import causes_section
@@ -39,7 +33,7 @@ def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
 
 def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
     """A per-cell, per-controller rate (Wilson 95%) of the trials `flag` holds for."""
-    data = cell_rates(m, flag)
+    data = map_frames.cell_rates(m, flag)
     rate = of(success_cell, "count", "n", "ci_lo", "ci_hi")
     cells = [(c.name, [value_label(c.x), value_label(c.y)]) for c in m.cells]
     return Section(
@@ -53,7 +47,7 @@ def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
 
 
 def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
-    df = paired_cells(m, pair)
+    df = map_frames.paired_cells(m, pair)
     a, b = pair
     return table(
         "map_paired",
@@ -68,7 +62,7 @@ def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
 
 
 def _filter_section(m: MapData) -> Section:
-    df = filter_ratios(m)
+    df = map_frames.filter_ratios(m)
 
     def said(r) -> str:
         better = "SMF lower" if r.ratio_pos < 1 else "UKF lower"
@@ -95,14 +89,14 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
     sections = [
         _rate_section(m, "success", "success rate", "success"),
         _rate_section(m, "collision", "collision rate", "collision"),
-        _paired_section(m, pair or default_pair(m)),
+        _paired_section(m, pair or map_frames.default_pair(m)),
     ]
     return sections + [s for s in (tube_section(m), map_causes_section(m)) if s is not None]
 
 
 def tube_section(m: MapData) -> Section | None:
     """Each tube controller against the controller it extends (docs/tube.md), per bounded cell."""
-    df = tube_frame(m)
+    df = map_frames.tube_frame(m)
     if df.empty:
         return None
     both = {

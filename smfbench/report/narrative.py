@@ -9,15 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
+from smfbench.analysis import map_frames
 from smfbench.analysis.choices import by_success, clearance_ranges, pair_test, worst_scene
 from smfbench.analysis.filter_frames import outlier_rows, set_filter_rows
-from smfbench.analysis.map_frames import (
-    budgets,
-    default_pair,
-    filter_ratios,
-    guarantee_leaders,
-    paired_cells,
-)
 from smfbench.analysis.maps import better_cells, lower_rmse_cells
 from smfbench.analysis.studies import (
     ablations,
@@ -29,17 +23,7 @@ from smfbench.analysis.studies import (
 from smfbench.analysis.study_frames import all_controllers, everywhere_kl_r, rate_pct
 from smfbench.analysis.summaries import failure_tally, top_failure
 from smfbench.config.presets import PAPER
-from smfbench.report.answer import (
-    certified_answer,
-    failures_answer,
-    filter_answer,
-    frontier_answer,
-    paper_answer,
-    payoff_answer,
-    safety_answer,
-    worst_case_answer,
-    zonotope_answer,
-)
+from smfbench.report import answer
 from smfbench.report.findings import outcomes, pct
 from smfbench.report.links import Links
 from smfbench.report.table import fmt_p
@@ -165,7 +149,7 @@ def map_bullet(loaded: Loaded) -> str | None:
         if m.is_frontier:  # its own section and bullet (report/frontier.py)
             continue
         if m.kind == "filter":
-            df = filter_ratios(m)
+            df = map_frames.filter_ratios(m)
             if df.empty:
                 continue
             lower, higher = lower_rmse_cells(df)
@@ -177,8 +161,8 @@ def map_bullet(loaded: Loaded) -> str | None:
                 + _which(higher, df["cell"], lower)
             )
             continue
-        a, b = default_pair(m)
-        df = paired_cells(m, (a, b))
+        a, b = map_frames.default_pair(m)
+        df = map_frames.paired_cells(m, (a, b))
         better_a, better_b = better_cells(df, a, b)
         parts.append(
             f"`{m.path.name}` ({len(df)} cells, success {a} vs {b}, Holm over the cells): {a} "
@@ -222,8 +206,8 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
     for a in maps:
         for b in (b for b in maps if same_trials(a, b)):
             m = joined(a, b)
-            for budget in budgets(m):
-                df = guarantee_leaders(m, budget, b.controllers, a.controllers)
+            for budget in map_frames.budgets(m):
+                df = map_frames.guarantee_leaders(m, budget, b.controllers, a.controllers)
                 if df.empty:
                     continue
                 per = [
@@ -251,23 +235,23 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
 # REPORT.md's findings in order: True marks one the README states too (answer.py), every item
 # of it in the README's words; the others, `(Loaded) -> str | None`, only REPORT.md states
 BULLETS: list[tuple[Callable, bool]] = [
-    (certified_answer, True),
-    (frontier_answer, True),
+    (answer.certified_answer, True),
+    (answer.frontier_answer, True),
     (joint_frontier_bullet, False),
-    (paper_answer, True),
-    (filter_answer, True),
+    (answer.paper_answer, True),
+    (answer.filter_answer, True),
     (navigation_bullet, False),
     (sweep_bullet, False),
     (ablation_bullet, False),
     (families_bullet, False),
     (zonotope_bullet, False),
-    (zonotope_answer, True),
+    (answer.zonotope_answer, True),
     (outliers_bullet, False),
     (map_bullet, False),
-    (safety_answer, True),
-    (worst_case_answer, True),
-    (failures_answer, True),
-    (payoff_answer, True),
+    (answer.safety_answer, True),
+    (answer.worst_case_answer, True),
+    (answer.failures_answer, True),
+    (answer.payoff_answer, True),
 ]
 
 

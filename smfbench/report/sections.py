@@ -6,21 +6,11 @@ import math
 
 import pandas as pd
 
+from smfbench.analysis import study_frames
 from smfbench.analysis.filter_frames import improvement_records, summaries_in_order
 from smfbench.analysis.filters import state_rmse
 from smfbench.analysis.frontier import scale_text
 from smfbench.analysis.rates import ALPHA, all_pairs, with_verdicts
-from smfbench.analysis.study_frames import (
-    all_controllers,
-    kl_correlations,
-    margin_scales,
-    noise_records,
-    per_study,
-    point_studies,
-    state_means,
-    success_rates,
-    sweep_rates,
-)
 from smfbench.analysis.summaries import (
     column_means,
     outcome_counts,
@@ -83,8 +73,8 @@ RATE_CELL = of(success_cell, "successes", "n", "ci_lo", "ci_hi", "errors")
 
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
-    ctrls = all_controllers(studies)
-    data = success_rates(studies)
+    ctrls = study_frames.all_controllers(studies)
+    data = study_frames.success_rates(studies)
     labels = [s.label for s in studies]
     return Section(
         "success",
@@ -100,7 +90,7 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
+        study_frames.per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
         [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
         + [(one, k) for k, (one, _) in OUTCOME_WORDS.items()],
         left=2,
@@ -111,7 +101,7 @@ def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    df = with_verdicts(per_study(studies, all_pairs), over_all=family != "scenario")
+    df = with_verdicts(study_frames.per_study(studies, all_pairs), over_all=family != "scenario")
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return table(
@@ -128,7 +118,7 @@ def paired_section(
 
 def rmse_section(studies: list[NavStudy]) -> Section:
     """Estimation RMSE per state, mean over trials with a 95% t-interval."""
-    data = state_means(studies, list(STATE_LABELS))
+    data = study_frames.state_means(studies, list(STATE_LABELS))
     rows = [
         [s, c, *(_fmt_ci(r.mean, r.ci_lo, r.ci_hi) for r in g.itertuples())]
         for (s, c), g in data.groupby(["scenario", "controller"], sort=False)
@@ -149,7 +139,9 @@ def path_section(studies: list[NavStudy]) -> Section:
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        per_study(studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))),
+        study_frames.per_study(
+            studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))
+        ),
         [("scenario", "scenario"), ("controller", "controller")]
         + [(h, of(num(d, x), col)) for col, (h, x, d) in PATH_METRICS.items()],
         left=2,
@@ -163,7 +155,7 @@ def kl_section(studies: list[NavStudy]) -> Section:
         "kl",
         "Noise KL divergence from the equal-variance Gaussian per scenario "
         "(nats, summed over the 4 components)",
-        noise_records(studies),
+        study_frames.noise_records(studies),
         [
             ("scenario", "scenario"),
             ("measurement noise", "noise"),
@@ -178,7 +170,7 @@ def kl_section(studies: list[NavStudy]) -> Section:
 
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Per controller: kl_r over the studies, and how many points (`what`) it used."""
-    data = kl_correlations(studies, what)
+    data = study_frames.kl_correlations(studies, what)
     r_cell = of(lambda r: NA_PEARSON if r is None else f"{r:+.3f}", "pearson_r")
     cells = [("controller", "controller"), ("Pearson r", r_cell), (what, what)]
     return table(name, title, data, cells, nulls=True)
@@ -260,8 +252,8 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
 def sweep_sections(sweep: Sweep) -> list[Section]:
     """Success rate against the swept value per controller, and its KL correlation."""
     studies = [p.study for p in sweep.points]
-    ctrls, keys = all_controllers(studies), sweep.keys
-    data = sweep_rates(sweep)
+    ctrls, keys = study_frames.all_controllers(studies), sweep.keys
+    data = study_frames.sweep_rates(sweep)
     points = [
         (p.name, [p.name, *(_cell_value(p.values.get(k)) for k in keys), fmt(p.study.kl, 3)])
         for p in sweep.points
@@ -282,7 +274,7 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
         "points",
     )
     corr.data.insert(0, "sweep", sweep.label)
-    named = point_studies(sweep)
+    named = study_frames.point_studies(sweep)
     paired = paired_section(named, f"sweep_paired[{sweep.label}]", family="sweep")
     where = f"Sweep {sweep.label}"
     paired.title = f"{where}: {paired.title}"
@@ -293,7 +285,7 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
     """The controllers at a margin scale other than 1 († where it gives up the set's guarantee);
     None when every one runs at 1."""
-    data = margin_scales(studies)
+    data = study_frames.margin_scales(studies)
     if data.empty:
         return None
     return table(
