@@ -1,6 +1,7 @@
 """analysis/'s frames of a stored map or frontier (store.loading.MapData): the one place that
 hands a loaded map's cells, trials and facts to the pure functions, for the report and the
-figures alike."""
+figures alike; what a cell stores is read by store/loading.py (MapCell.causes, filter_trials),
+never here."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from smfbench.analysis.tube import tube_rows
 from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.errors import ResultsError
 from smfbench.store.facts import COVARIANCE_MARGINS
-from smfbench.store.loading import MapCell, MapData, load_causes, load_filter_trials
+from smfbench.store.loading import MapCell, MapData
 
 # ---------------------------------------------------------------------------------------------
 # a map's cells
@@ -78,7 +79,7 @@ def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
 
 def filter_ratios(m: MapData) -> pd.DataFrame:
     """analysis.maps.filter_ratios of a filter map's cells (summaries and per-trial RMSE)."""
-    cells = [(keys(c), c.study.summary, load_filter_trials(c.study.path)) for c in m.cells]
+    cells = [(keys(c), c.study.summary, c.filter_trials()) for c in m.cells]
     return maps.filter_ratios(cells, *DEFAULT_FILTERS)
 
 
@@ -86,7 +87,7 @@ def tube_frame(m: MapData) -> pd.DataFrame:
     """analysis.tube.tube_rows over the map's bounded cells (the noise within the bounds the
     filter is given), with each cell's causes where stored."""
     cells = [
-        {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": load_causes(c.study.path)}
+        {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": c.causes()}
         for c in m.cells
         if is_bounded(c.study.meta.get("config", {}))
     ]

@@ -134,9 +134,7 @@ def _rmse_ratio(m: MapData, out: Path) -> Path:
 def _causes(m: MapData, out: Path) -> Path | None:
     """A heatmap per cause (rows) and controller (columns): the share of each cell's trials
     that failed with that cause; None when no cell has a causes table."""
-    from smfbench.store.loading import load_causes
-
-    tables = {(c.iy, c.ix): (c, load_causes(c.study.path)) for c in m.cells}
+    tables = {(c.iy, c.ix): (c, c.causes()) for c in m.cells}
     found = [t for _, t in tables.values() if t is not None and len(t)]
     if not found:
         return None

@@ -19,7 +19,7 @@ from smfbench.report.table import (
     table,
     wide,
 )
-from smfbench.store.loading import MapData, load_causes, value_label
+from smfbench.store.loading import MapData, value_label
 
 
 def _short(key: str) -> str:
@@ -125,6 +125,6 @@ def map_causes_section(m: MapData) -> Section | None:
         "map_causes",
         f"Map {m.label}: causes of the failed trials per cell and controller, count (share of "
         "the failed; `smfbench causes`, docs/causes.md)",
-        [([value_label(c.x), value_label(c.y)], load_causes(c.study.path)) for c in m.cells],
+        [([value_label(c.x), value_label(c.y)], c.causes()) for c in m.cells],
         [_short(m.x_key), _short(m.y_key)],
     )

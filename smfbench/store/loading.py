@@ -284,6 +284,14 @@ class MapCell:
     y: object
     study: NavStudy | FilterStudy
 
+    def causes(self) -> pd.DataFrame | None:
+        """The cell's causes table (`smfbench causes`), None when it has none."""
+        return load_causes(self.study.path)
+
+    def filter_trials(self) -> pd.DataFrame:
+        """A filter map cell's per-trial errors (filter_trials.parquet)."""
+        return load_filter_trials(self.study.path)
+
 
 @dataclass
 class MapData:
@@ -330,7 +338,7 @@ class MapData:
 
     def causes(self) -> pd.DataFrame | None:
         """Every cell's causes table in one frame, None when no cell has one."""
-        tables = [t for t in (load_causes(c.study.path) for c in self.cells) if t is not None]
+        tables = [t for t in (c.causes() for c in self.cells) if t is not None]
         return pd.concat(tables, ignore_index=True) if tables else None
 
     @property
