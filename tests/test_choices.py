@@ -145,7 +145,7 @@ def test_newcomer_sides_and_proof_state():
 
 def test_a_maps_significant_cells_by_brute_force():
     from smfbench.analysis.map_frames import default_pair, filter_ratios, paired_cells
-    from smfbench.analysis.maps import better_cells, lower_rmse_cells
+    from smfbench.analysis.maps import better_cells, lower_rmse_cells, ratio_verdict
 
     m = load_map(ROOT / "results" / "map_random")
     a, b = default_pair(m)
@@ -158,6 +158,10 @@ def test_a_maps_significant_cells_by_brute_force():
     lower, higher = lower_rmse_cells(df)
     assert lower == [r.cell for r in df.itertuples() if r.p_holm < ALPHA and r.ratio_pos < 1]
     assert higher == [r.cell for r in df.itertuples() if r.p_holm < ALPHA and r.ratio_pos > 1]
+    said = {r.cell: ratio_verdict(r.ratio_pos, r.p_holm) for r in df.itertuples()}
+    assert [c for c, v in said.items() if v == "SMF lower"] == lower
+    assert ratio_verdict(1.0, 0.01) == "UKF lower"
+    assert ratio_verdict(0.5, 0.5) == "no significant difference"
 
 
 def test_none_certified_counts_and_spans():
@@ -218,3 +222,18 @@ def test_labelled_cause_shares_skip_labels_without_causes():
     assert causes == ["blocked", "late", "stuck"]
     assert [lab for lab, _ in parts] == [["x0"], ["x3"]]
     assert parts[1][1].equals(cause_shares(c2, causes))
+
+
+def test_frontier_verdict_rows_and_the_certified_design_shares():
+    from smfbench.analysis import map_frames as fr
+    from smfbench.analysis.certified import design_shares
+    from smfbench.analysis.frontier import FRONTIER_VERDICT_COLUMNS, verdict_rows
+
+    chosen = fr.at_budget(load_map(ROOT / "results" / "frontier_random"))
+    data, shown = verdict_rows(chosen)
+    pairs = list(dict.fromkeys(zip(chosen["budget"], chosen["setting"], strict=True)))
+    assert list(zip(data["budget"], data["setting"], strict=True)) == pairs
+    assert list(data.columns) == list(FRONTIER_VERDICT_COLUMNS)
+    assert len(shown) == sum(isinstance(b, str) for b in data["best"])
+    t = {"fixed_design": 400, "sequential": 100, "cap_design": 900}
+    assert design_shares(t) == (25.0, 225.0)

@@ -80,6 +80,14 @@ def better_cells(df: pd.DataFrame, a: str, b: str) -> tuple[list[str], list[str]
     return cells.get(f"{a} better", []), cells.get(f"{b} better", [])
 
 
+def ratio_verdict(ratio: float, p_holm: float) -> str:
+    """`SMF lower`, `UKF lower` (Holm p < ALPHA; a ratio of 1 counts as UKF lower) or `no
+    significant difference`: a filter_ratios row's verdict on position RMSE."""
+    if p_holm < ALPHA:
+        return "SMF lower" if ratio < 1 else "UKF lower"
+    return "no significant difference"
+
+
 def lower_rmse_cells(df: pd.DataFrame) -> tuple[list[str], list[str]]:
     """The cells of filter_ratios where the SMF's position RMSE is significantly lower (Holm
     p < ALPHA), and those where the UKF's is."""

@@ -4,7 +4,7 @@ tube pairs and the causes of the failed trials."""
 from __future__ import annotations
 
 from smfbench.analysis import map_frames
-from smfbench.analysis.maps import STATES
+from smfbench.analysis.maps import STATES, ratio_verdict
 from smfbench.analysis.rates import ALPHA
 from smfbench.report.causes import causes_section
 from smfbench.report.table import (
@@ -63,11 +63,6 @@ def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
 
 def _filter_section(m: MapData) -> Section:
     df = map_frames.filter_ratios(m)
-
-    def said(r) -> str:
-        better = "SMF lower" if r.ratio_pos < 1 else "UKF lower"
-        return better if r.p_holm < ALPHA else "no significant difference"
-
     ratios = [(f"ratio {st}", of(lambda v: f"{v:.3f}", f"ratio_{st}")) for st in STATES]
     return table(
         "map_rmse_ratio",
@@ -77,7 +72,11 @@ def _filter_section(m: MapData) -> Section:
         [*axes_cells(m), ("noise", "noise")]
         + [("SMF pos [m]", of(lambda v: f"{v:.4f}", "smf_rmse_pos"))]
         + [("UKF pos [m]", of(lambda v: f"{v:.4f}", "ukf_rmse_pos"))]
-        + [*ratios, ("Holm p", of(fmt_p, "p_holm")), ("verdict", said)],
+        + [
+            *ratios,
+            ("Holm p", of(fmt_p, "p_holm")),
+            ("verdict", of(ratio_verdict, "ratio_pos", "p_holm")),
+        ],
         left=3,
     )
 
