@@ -15,7 +15,7 @@ from smfbench.store.loading import NavStudy
 
 
 def worst_scene(scenes: list[NavStudy], name: str) -> NavStudy | None:
-    """The scene where `name` succeeds least (ties: the first label); None when it does not run
+    """The scene where `name` succeeds least (ties: by label); None when it does not run
     in every scene or succeeds in every trial there."""
     if not scenes or not all(name in s.controllers for s in scenes):
         return None
@@ -24,7 +24,7 @@ def worst_scene(scenes: list[NavStudy], name: str) -> NavStudy | None:
 
 
 def worst_controller(study: NavStudy, controllers) -> str:
-    """The controller of `controllers` that succeeds least in the study (ties: the first name)."""
+    """The controller of `controllers` that succeeds least in the study (ties: by name)."""
     return min(controllers, key=lambda c: (success_rate(study, c), c))
 
 
@@ -33,7 +33,9 @@ def by_success(study: NavStudy) -> list[str]:
     return sorted(study.controllers, key=lambda c: (-success_rate(study, c), c))
 
 
-def clearance_ranges(trials: list[pd.DataFrame], controllers: list[str]) -> list[tuple]:
+def clearance_ranges(
+    trials: list[pd.DataFrame], controllers: list[str]
+) -> list[tuple[str, float, float]]:
     """Per controller: (controller, lowest, highest) of its mean minimum clearance per scene."""
     out = []
     for c in controllers:
@@ -42,7 +44,7 @@ def clearance_ranges(trials: list[pd.DataFrame], controllers: list[str]) -> list
     return out
 
 
-def pair_test(study: NavStudy, a: str, b: str):
+def pair_test(study: NavStudy, a: str, b: str) -> tuple | None:
     """The row of all_pairs of the study's controllers (Holm over every pair) testing a against
     b, None without one."""
     pairs = all_pairs(study.trials, study.controllers).itertuples()
@@ -62,7 +64,7 @@ class Clearest(NamedTuple):
 
 
 def clearest_payoff(found: Payoff, baseline: str) -> Clearest | None:
-    """The significant win on collisions with the lowest Holm p (ties: the first label)."""
+    """The significant win on collisions with the lowest Holm p (ties: by label)."""
     safer = [t for t in found.wins.itertuples() if t.what == "fewer collisions"]
     if not safer:
         return None
@@ -78,5 +80,5 @@ def zonotope_tests(studies: list[NavStudy], smf: str) -> list[tuple[NavStudy, Pa
 
 
 def most_discordant(tests: list[tuple[NavStudy, Paired]]) -> tuple[NavStudy, Paired]:
-    """The zonotope study whose test has the most discordant trials (ties: the last label)."""
+    """The zonotope study whose test has the most discordant trials (ties: the greatest label)."""
     return max(tests, key=lambda st: (st[1].a_only + st[1].b_only, label(st[0])))

@@ -182,7 +182,7 @@ def monte_carlo_rates(
     return pd.DataFrame(rows)
 
 
-def beside_monte_carlo(rates: pd.DataFrame, mc: pd.DataFrame) -> list[tuple]:
+def beside_monte_carlo(rates: pd.DataFrame, mc: pd.DataFrame) -> list[tuple[tuple, pd.DataFrame]]:
     """Per row of falsification_rates searched by its first optimizer with Monte Carlo cells on
     the same setting and controller: (the row, those rows of monte_carlo_rates)."""
     first = rates[rates["optimizer"] == rates["optimizer"].iloc[0]]
