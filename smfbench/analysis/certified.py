@@ -10,8 +10,8 @@ from typing import NamedTuple
 
 import pandas as pd
 
-from smfbench.analysis.certify import CERTIFIED, anytime_upper, cp_upper, trials_needed
-from smfbench.analysis.verdict import held_out_verdicts
+from smfbench.analysis.certify import CERTIFIED, EXCEEDS, anytime_upper, cp_upper, trials_needed
+from smfbench.analysis.verdict import held_out_verdicts, newcomer_verdicts
 from smfbench.store.stats import wilson_interval
 
 CHOICE_COLUMNS = [
@@ -141,6 +141,33 @@ def not_resolved(k: int, n: int, budget: float, alpha: float) -> tuple[float, in
     return anytime_upper(k, n, alpha), trials_needed(k, budget, alpha)
 
 
+def design_shares(trials: dict) -> tuple[float, float]:
+    """The trials the sequential test and the fixed design at the cap spent, in percent of the
+    fixed design's (certify.json's `trials`; the first NaN without a fixed design)."""
+    fixed = trials["fixed_design"]
+    sequential = 100 * (trials["sequential"] / fixed if fixed else math.nan)
+    return sequential, 100 * trials["cap_design"] / fixed
+
+
+class NoneCertified(NamedTuple):
+    """Why a setting has no certified controller: its choices that exceed the budget, those
+    left open (not resolved), and the range (least, most) of the latter's collisions and test
+    trials ((0, 0) without any)."""
+
+    exceed: int
+    left: int
+    collisions: tuple[int, int]
+    trials: tuple[int, int]
+
+
+def none_certified(choices: pd.DataFrame) -> NoneCertified:
+    """NoneCertified of a setting's rows of choices_frame."""
+    out = choices[choices["reason"] != EXCEEDS]
+    k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+    spans = [(int(v.min()), int(v.max())) if len(out) else (0, 0) for v in (k, n)]
+    return NoneCertified(len(choices) - len(out), len(out), *spans)
+
+
 class CertifiedSetting(NamedTuple):
     """One setting of a certified frontier: its index, its choices (choices_frame rows, in the
     config's order), those certified and the best of them (best_certified; None: none), and
@@ -163,3 +190,23 @@ def certified_settings(spec: dict, held_out: dict[int, pd.DataFrame]) -> list[Ce
         ok = g[g["reason"] == CERTIFIED]
         out.append(CertifiedSetting(int(ix), g, ok, best_certified(ok), won.get(int(ix))))
     return out
+
+
+def joint_verdicts(
+    old: dict[int, pd.DataFrame], new: dict[int, pd.DataFrame], spec: dict
+) -> pd.DataFrame:
+    """newcomer_verdicts of new's held-out trials against old's (the same trials; `spec`: new's
+    certify.json, its alpha and settings), with each setting's label."""
+    v = newcomer_verdicts(pooled(old), pooled(new), float(spec["design"]["alpha"]))
+    return v.assign(setting=[_setting(spec, ix) for ix in v["ix"]])
+
+
+def newcomer_sides(v: pd.DataFrame) -> tuple[list[str], list[str], list[str]]:
+    """The settings of joint_verdicts where new's best arrives significantly more than old's,
+    significantly fewer, and where only new certified a controller."""
+    more, fewer = v["new_arrivals"] > v["old_arrivals"], v["new_arrivals"] < v["old_arrivals"]
+    return (
+        v[v["significant"] & more]["setting"].tolist(),
+        v[v["significant"] & fewer]["setting"].tolist(),
+        v[v["old_best"].isna()]["setting"].tolist(),
+    )

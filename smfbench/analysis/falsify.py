@@ -182,6 +182,29 @@ def monte_carlo_rates(
     return pd.DataFrame(rows)
 
 
+def beside_monte_carlo(rates: pd.DataFrame, mc: pd.DataFrame) -> list[tuple[tuple, pd.DataFrame]]:
+    """Per row of falsification_rates searched by its first optimizer with Monte Carlo cells on
+    the same setting and controller: (the row, those rows of monte_carlo_rates)."""
+    first = rates[rates["optimizer"] == rates["optimizer"].iloc[0]]
+    out = []
+    for r in first.itertuples(index=False):
+        cells = mc[(mc["setting"] == r.setting) & (mc["controller"] == r.controller)]
+        out += [(r, cells)] if len(cells) else []
+    return out
+
+
+FAILED, HEURISTIC = "failed proof", "heuristic"  # what a collision while certified says
+
+
+def proof_state(violated: int, guaranteed: bool) -> str | None:
+    """What collisions or exits while a filtered controller's certificate covered the step say:
+    FAILED (its set is guaranteed: a failed proof), HEURISTIC (it is not: no proof); None
+    without any."""
+    if not violated:
+        return None
+    return FAILED if guaranteed else HEURISTIC
+
+
 def worst_case(
     searches: pd.DataFrame, order: list[str], search: str = "cma", baseline: str = "random"
 ) -> pd.DataFrame:

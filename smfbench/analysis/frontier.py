@@ -166,6 +166,14 @@ def at_budget(trials: pd.DataFrame, points: pd.DataFrame, budgets: list[float]) 
     return df.merge(verdicts(trials, df), on=["budget", "setting"], how="left")
 
 
+def verdict_rows(chosen: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """at_budget's verdict per (budget, setting) (FRONTIER_VERDICT_COLUMNS), and its rows with
+    one (those whose setting has a best controller)."""
+    v = chosen.drop_duplicates(["budget", "setting"])
+    with_best = v[[isinstance(b, str) for b in v["best"]]]
+    return v[list(FRONTIER_VERDICT_COLUMNS)].reset_index(drop=True), with_best
+
+
 def ranked_held_out(chosen: pd.DataFrame) -> pd.DataFrame:
     """Rows of `at_budget` most held-out arrivals first; ties to fewer held-out collisions
     (none chosen last), then the config's order."""
@@ -196,7 +204,8 @@ def side_leaders(
 ) -> pd.DataFrame:
     """Per setting at `budget` of `kept` (chosen rows, e.g. with_guarantee's): the row with the
     most held-out arrivals (ranked_held_out) among `first` and among `second`, and their paired
-    held-out test (Holm over the settings); a_* columns of first's, b_* of second's."""
+    held-out test (Holm over the settings); a_* columns of first's, b_* of second's; side: where
+    first's rate is (`above`, `below`, `tied`), significant: Holm p < ALPHA."""
     kept = kept[(kept["budget"] == budget) & kept["scale"].notna()]
     rows = []
     for (setting, ix), g in kept.groupby(["setting", "ix"], sort=False):
@@ -219,7 +228,12 @@ def side_leaders(
                 "p_value": test.p_value,
             }
         )
-    return with_holm(pd.DataFrame(rows)) if rows else pd.DataFrame()
+    if not rows:
+        return pd.DataFrame()
+    df = with_holm(pd.DataFrame(rows))
+    above = np.where(df["a_rate"] > df["b_rate"], "above", "below")
+    side = np.where(df["a_rate"] == df["b_rate"], "tied", above)
+    return df.assign(side=side, significant=df["p_holm"] < ALPHA)
 
 
 def verdicts(trials: pd.DataFrame, chosen: pd.DataFrame) -> pd.DataFrame:
@@ -286,6 +300,12 @@ def set_minus_covariance(
     return pd.DataFrame(rows)
 
 
+def scale_text(scale: float, rests_on_margin: bool) -> str:
+    """A margin scale as the report prints it: `0.5†` where a scale below 1 gives up the set's
+    guarantee (rests_on_margin: ControllerFacts.rests_on_margin of the controller)."""
+    return f"{scale:g}" + ("†" if scale < 1 and rests_on_margin else "")
+
+
 @dataclass(frozen=True)
 class Choice:
     """One controller at the scale chosen for a budget (None: no scale observed at most the
@@ -329,9 +349,15 @@ class BudgetVerdict:
         return self.best.arrivals == self.runner_up.arrivals
 
 
+def has_scale(row) -> bool:
+    """Whether a row of `at_budget` (or `with_guarantee`) chose a scale (else no scale was
+    observed at most the budget)."""
+    return not (row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale)))
+
+
 def choice_of(row, unguarded: set[str]) -> Choice:
     """The Choice of one row of `at_budget` (or `with_guarantee`)."""
-    missing = row.scale is None or (isinstance(row.scale, float) and math.isnan(row.scale))
+    missing = not has_scale(row)
     scale = None if missing else float(row.scale)
     gives_up = scale is not None and scale < 1 and row.controller in unguarded
     n, lo, hi = int(row.n_held_out), float(row.arrival_lo), float(row.arrival_hi)

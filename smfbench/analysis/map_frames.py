@@ -1,14 +1,16 @@
 """analysis/'s frames of a stored map or frontier (store.loading.MapData): the one place that
 hands a loaded map's cells, trials and facts to the pure functions, for the report and the
-figures alike."""
+figures alike; what a cell stores is read by store/loading.py (MapCell.causes, filter_trials),
+never here."""
 
 from __future__ import annotations
 
 import pandas as pd
 
 from smfbench.analysis import frontier, maps, roles
+from smfbench.analysis.causes import failures
 from smfbench.analysis.frontier import BudgetVerdict
-from smfbench.analysis.rates import with_holm
+from smfbench.analysis.rates import rates, with_holm
 from smfbench.analysis.safety import (
     against_base,
     against_other_model,
@@ -21,7 +23,7 @@ from smfbench.analysis.tube import tube_rows
 from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.errors import ResultsError
 from smfbench.store.facts import COVARIANCE_MARGINS
-from smfbench.store.loading import MapCell, MapData, load_causes, load_filter_trials
+from smfbench.store.loading import MapCell, MapData
 
 # ---------------------------------------------------------------------------------------------
 # a map's cells
@@ -49,6 +51,20 @@ def default_pair(m: MapData) -> tuple[str, str]:
     return pair
 
 
+def cell_rates(m: MapData, flag: str) -> pd.DataFrame:
+    """Per cell and controller (the map's order): analysis.rates.rates of the trials `flag`
+    holds for, with the cell's x, y and name."""
+    frames = []
+    for c in m.cells:
+        df = rates(c.study.trials, flag).set_index("controller", drop=False)
+        df = df.loc[[k for k in m.controllers if k in df.index]].reset_index(drop=True)
+        frames.append(df.assign(x=[c.x] * len(df), y=[c.y] * len(df), cell=c.name))
+    data = _concat(frames)
+    if len(data):
+        data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
+    return data
+
+
 def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
     """analysis.maps.paired_cells of the map's cells (ResultsError: a cell lacks a or b)."""
     a, b = pair
@@ -63,7 +79,7 @@ def paired_cells(m: MapData, pair: tuple[str, str]) -> pd.DataFrame:
 
 def filter_ratios(m: MapData) -> pd.DataFrame:
     """analysis.maps.filter_ratios of a filter map's cells (summaries and per-trial RMSE)."""
-    cells = [(keys(c), c.study.summary, load_filter_trials(c.study.path)) for c in m.cells]
+    cells = [(keys(c), c.study.summary, c.filter_trials()) for c in m.cells]
     return maps.filter_ratios(cells, *DEFAULT_FILTERS)
 
 
@@ -71,7 +87,7 @@ def tube_frame(m: MapData) -> pd.DataFrame:
     """analysis.tube.tube_rows over the map's bounded cells (the noise within the bounds the
     filter is given), with each cell's causes where stored."""
     cells = [
-        {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": load_causes(c.study.path)}
+        {"x": c.x, "y": c.y, "trials": c.study.trials, "causes": c.causes()}
         for c in m.cells
         if is_bounded(c.study.meta.get("config", {}))
     ]
@@ -117,6 +133,29 @@ def safety_totals_of(m: MapData) -> pd.DataFrame:
     """The map's safety_rows summed per (bounded, controller) (analysis.safety.safety_totals)."""
     rows = safety_rows(m)
     return safety_totals(rows) if len(rows) else rows
+
+
+def safety_findings(m: MapData, every: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """safety_totals_of the map: its bounded rows of the controllers on a guaranteed set
+    (`every`: of every controller), and its rows outside the bounds."""
+    df = safety_totals_of(m)
+    if df.empty:
+        return df, df
+    on_set = {n for n, f in m.facts.items() if f.guaranteed}
+    return df[df["bounded"] & (df["controller"].isin(on_set) | every)], df[~df["bounded"]]
+
+
+def failure_controllers(m: MapData, causes: pd.DataFrame | None, every: bool) -> list[str]:
+    """The controllers whose failures a finding names: the map's default pair, or (`every`)
+    every controller of its stored `causes` (none without)."""
+    if not every:
+        return list(default_pair(m))
+    return [] if causes is None or causes.empty else sorted(set(causes["controller"]))
+
+
+def map_failures(m: MapData, controllers: list[str]) -> pd.DataFrame:
+    """analysis.causes.failures of every cell's trials, with the map's stored causes."""
+    return failures(pd.concat([c.study.trials for c in m.cells]), m.causes(), controllers)
 
 
 def pair_rows(m: MapData) -> pd.DataFrame:

@@ -8,7 +8,13 @@ from __future__ import annotations
 import pandas as pd
 
 from smfbench.analysis.rates import rate_correlation
-from smfbench.analysis.summaries import controller_rate, controller_rates, errored, nan_to_none
+from smfbench.analysis.summaries import (
+    column_means_ci,
+    controller_rate,
+    controller_rates,
+    errored,
+    nan_to_none,
+)
 from smfbench.store.loading import Loaded, NavStudy, Sweep
 from smfbench.store.pairing import setting_key
 from smfbench.store.results import PACKAGES
@@ -17,6 +23,40 @@ from smfbench.store.results import PACKAGES
 def all_controllers(studies: list[NavStudy]) -> list[str]:
     """Every controller of the studies, first seen first."""
     return list(dict.fromkeys(c for s in studies for c in s.controllers))
+
+
+def per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
+    """frame_of(trials, controllers) of every study, its label as the first column."""
+    frames = [frame_of(s.trials, s.controllers).assign(scenario=s.label) for s in studies]
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return pd.DataFrame()
+    return pd.concat(frames, ignore_index=True)[["scenario", *frames[0].columns[:-1]]]
+
+
+def success_rates(studies: list[NavStudy]) -> pd.DataFrame:
+    """per_study of controller_rates, by controller in all_controllers' order (stable)."""
+    ctrls = all_controllers(studies)
+    data = per_study(studies, controller_rates)
+    return data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
+
+
+def state_means(studies: list[NavStudy], columns: list[str]) -> pd.DataFrame:
+    """per_study of column_means_ci of the RMSE `columns`, each named by its state (the name
+    after `rmse_`)."""
+    data = per_study(studies, lambda t, c: column_means_ci(t, c, columns))
+    if not len(data):
+        return data
+    data = data.assign(state=data.pop("column").str[5:])
+    return data[["scenario", "controller", "state", "mean", "ci_lo", "ci_hi", "n"]]
+
+
+def point_studies(sweep: Sweep) -> list[NavStudy]:
+    """A sweep's point studies, each labelled by its point's name (a table's scenario column)."""
+    return [
+        NavStudy(p.study.path, p.study.meta, p.study.trials, p.name, p.study.controllers)
+        for p in sweep.points
+    ]
 
 
 def rate_pct(study: NavStudy, name: str) -> tuple[int, int]:
@@ -33,6 +73,23 @@ def kl_r(studies: list[NavStudy], name: str) -> tuple[float | None, int]:
     )
 
 
+def everywhere_kl_r(studies: list[NavStudy]) -> list[tuple[str, float]]:
+    """(controller, kl_r) of the controllers every study ran, where r is defined."""
+    everywhere = [c for c in all_controllers(studies) if all(c in s.controllers for s in studies)]
+    found = [(c, kl_r(studies, c)[0]) for c in everywhere]
+    return [(c, r) for c, r in found if r is not None]
+
+
+def kl_correlations(studies: list[NavStudy], what: str) -> pd.DataFrame:
+    """Per controller: kl_r over the studies (pearson_r) and how many points it used (`what`)."""
+    return pd.DataFrame(
+        [
+            dict(zip(("controller", "pearson_r", what), (c, *kl_r(studies, c)), strict=True))
+            for c in all_controllers(studies)
+        ]
+    )
+
+
 def versions_text(metas: list[dict]) -> str:
     """`smfbench 0.1, python 3.11.9, numpy 1.26 / 2.0, ...`: every version the studies ran on."""
     found: dict[str, set[str]] = {}
@@ -42,6 +99,34 @@ def versions_text(metas: list[dict]) -> str:
     order = ["smfbench", "python", *(p for p in PACKAGES if p != "smfbench")]
     names = [n for n in order if n in found] + sorted(set(found) - set(order))
     return ", ".join(f"{n} {' / '.join(sorted(found[n]))}" for n in names) or "versions unknown"
+
+
+def all_metas(loaded: Loaded) -> list[dict]:
+    """The meta of every stored study: navigation, filter, sweep point, map cell, certified."""
+    return (
+        [s.meta for s in loaded.navigation]
+        + [s.meta for s in loaded.filters]
+        + [p.study.meta for sw in loaded.sweeps for p in sw.points]
+        + [c.study.meta for m in loaded.map_data() for c in m.cells]
+        + [s.meta for c in loaded.certified for s in c.confirm.values()]
+    )
+
+
+def commits(metas: list[dict]) -> list[str]:
+    """The studies' git commits, 12 characters each, sorted."""
+    return sorted({str(m.get("git_commit"))[:12] for m in metas if m.get("git_commit")})
+
+
+def errored_studies(loaded: Loaded) -> list[tuple[str, int, int]]:
+    """(label, errored trials, trials) of every navigation study and sweep point with any."""
+    studies = [(s.label, s) for s in loaded.navigation] + [
+        (f"{sw.label}/{p.name}", p.study) for sw in loaded.sweeps for p in sw.points
+    ]
+    return [
+        (label, sum(errs.values()), len(s.trials))
+        for label, s in studies
+        if (errs := errored(s.trials))
+    ]
 
 
 def study_records(loaded: Loaded) -> pd.DataFrame:

@@ -10,12 +10,12 @@ its chosen point is certified (its anytime upper bound <= the budget).
 
 from __future__ import annotations
 
-import math
-
 import pandas as pd
 
 from smfbench.analysis.certified import (
     choices_frame,
+    design_shares,
+    none_certified,
     not_resolved,
     points_frame,
     verdict_frame,
@@ -146,19 +146,15 @@ def trials_section(c: CertifiedData) -> Section:
     """Trials spent by the sequential test against fixed designs on the same grid."""
     t = c.spec["trials"]
     n_points = len(c.spec["points"])
-    share = t["sequential"] / t["fixed_design"] if t["fixed_design"] else math.nan
+    sequential, cap = design_shares(t)
     fixed = (
         f"fixed design, {t['fixed_design_per_point']} trials a point (the fewest that can "
         f"certify the budget)"
     )
     rows = [
-        ["sequential test (this run)", f"{t['sequential']:,}", f"{100 * share:.0f}%"],
+        ["sequential test (this run)", f"{t['sequential']:,}", f"{sequential:.0f}%"],
         [fixed, f"{t['fixed_design']:,}", "100%"],
-        [
-            "fixed design at the cap",
-            f"{t['cap_design']:,}",
-            f"{100 * t['cap_design'] / t['fixed_design']:.0f}%",
-        ],
+        ["fixed design at the cap", f"{t['cap_design']:,}", f"{cap:.0f}%"],
         ["ordering trials (both designs)", f"{t['order']:,}", "-"],
         ["held-out confirmation (both designs)", f"{t['confirm']:,}", "-"],
     ]
@@ -180,16 +176,14 @@ def none_certified_text(choices: pd.DataFrame, cap: int) -> str:
     """Why a setting has no certified controller, from its rows of `choices_frame`: `1 exceeds
     the budget, 7 not resolved (1-2 collisions in 20-130 test trials: out of reach by the cap
     of 600)` (a count left out when 0)."""
-    reason = choices["reason"]
-    n_exceed = int((reason == EXCEEDS).sum())
-    parts = []
-    if n_exceed:
-        parts.append(f"{n_exceed} {'exceeds' if n_exceed == 1 else 'exceed'} the budget")
-    out = choices[reason != EXCEEDS]
-    if len(out):
-        k, n = out["reason_collisions"].astype(int), out["reason_trials"].astype(int)
+    w = none_certified(choices)
+    parts = (
+        [f"{w.exceed} {'exceeds' if w.exceed == 1 else 'exceed'} the budget"] if w.exceed else []
+    )
+    if w.left:
+        (k_lo, k_hi), (n_lo, n_hi) = w.collisions, w.trials
         parts.append(
-            f"{len(out)} not resolved ({_span(k.min(), k.max())} {_collisions(k.max())} in "
-            f"{_span(n.min(), n.max())} test trials: {_where(n.min(), cap)})"
+            f"{w.left} not resolved ({_span(k_lo, k_hi)} {_collisions(k_hi)} in "
+            f"{_span(n_lo, n_hi)} test trials: {_where(n_lo, cap)})"
         )
     return ", ".join(parts)

@@ -11,15 +11,21 @@ import pandas as pd
 
 from smfbench.analysis.falsify import (
     BOUNDED_FAMILIES,
+    FAILED,
+    HEURISTIC,
     against_baseline,
+    beside_monte_carlo,
     cross_matrix,
     falsification_rates,
     monte_carlo_rates,
+    proof_state,
     worst_case,
 )
 from smfbench.analysis.studies import navigation_maps
 from smfbench.report.table import Section, colon, fmt_p, of, slash, table
 from smfbench.store.loading import FalsifyData, Loaded
+
+PROOF_WORDS = {FAILED: "**FAILED PROOF** ", HEURISTIC: "(heuristic set) "}  # the rates table
 
 
 def guaranteed(fd: FalsifyData, controller: str) -> bool:
@@ -49,9 +55,7 @@ def rates_section(fd: FalsifyData) -> Section:
         if not r.filtered:
             return ""
         v = int(r.violated_before_lapse)
-        word = ""
-        if v:  # a collision while certified: a failed proof for a guaranteed set
-            word = "**FAILED PROOF** " if guaranteed(fd, r.controller) else "(heuristic set) "
+        word = PROOF_WORDS.get(proof_state(v, guaranteed(fd, r.controller)), "")
         return f"{word}{v}/{r.searches} (worst {_m(r.worst_cert_robustness_m)})"
 
     return table(
@@ -81,15 +85,12 @@ def monte_carlo_section(fd: FalsifyData, loaded: Loaded | None) -> Section | Non
     if mc.empty:
         return None
     rates = falsification_rates(fd.searches, fd.order)
-    first = rates["optimizer"].iloc[0]
-    rows = []
-    for r in rates[rates["optimizer"] == first].itertuples(index=False):
-        cells = mc[(mc["setting"] == r.setting) & (mc["controller"] == r.controller)]
-        if len(cells):
-            by = {c.family: f"{c.collisions_or_exits}/{c.trials}" for c in cells.itertuples()}
-            rows.append([r.setting_label, r.controller, f"{r.falsified}/{r.searches}"])
-            rows[-1] += [by.get(f, "") for f in BOUNDED_FAMILIES]
-            rows[-1] += [", ".join(sorted(set(cells["map"])))]
+    first, rows = rates["optimizer"].iloc[0], []
+    for r, cells in beside_monte_carlo(rates, mc):
+        by = {c.family: f"{c.collisions_or_exits}/{c.trials}" for c in cells.itertuples()}
+        rows.append([r.setting_label, r.controller, f"{r.falsified}/{r.searches}"])
+        rows[-1] += [by.get(f, "") for f in BOUNDED_FAMILIES]
+        rows[-1] += [", ".join(sorted(set(cells["map"])))]
     if not rows:
         return None
     return Section(
@@ -168,12 +169,13 @@ def worst_case_finding(fd: FalsifyData, search: str = "cma", baseline: str = "ra
         else:
             none.append(f"{r.controller} ({r.episodes} episodes)")
         if r.filtered:
-            v, proof = r.violated_before_lapse, guaranteed(fd, r.controller)
-            if v and not proof:
-                what = "its set is a heuristic: no proof"
-            else:
-                what = f"least clearance while certified {r.worst_cert_robustness_m:+.3f} m"
-            proofs.append(f"{'FAILED PROOF ' if v and proof else ''}{r.controller} {v} ({what})")
+            v = r.violated_before_lapse
+            state = proof_state(v, guaranteed(fd, r.controller))
+            what = f"least clearance while certified {r.worst_cert_robustness_m:+.3f} m"
+            what = "its set is a heuristic: no proof" if state == HEURISTIC else what
+            proofs.append(
+                f"{'FAILED PROOF ' if state == FAILED else ''}{r.controller} {v} ({what})"
+            )
     n_settings = fd.searches["setting"].nunique()
     scenes = fd.searches["scene"].nunique()
     parts = [

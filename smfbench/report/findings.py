@@ -3,13 +3,11 @@ studies they speak about: analysis/studies.py)."""
 
 from __future__ import annotations
 
-import pandas as pd
-
 from smfbench.analysis import filters
-from smfbench.analysis.causes import failures
+from smfbench.analysis.map_frames import map_failures
 from smfbench.analysis.summaries import controller_rate
-from smfbench.report.sections import FILTERS, OUTCOME_WORDS
-from smfbench.store.loading import FilterStudy, MapData, NavStudy
+from smfbench.report.sections import OUTCOME_WORDS
+from smfbench.store.loading import MapData, NavStudy
 
 PAPER_SMF_MIXED = 0.80  # the paper: SMF-MPC stays above 80% under mixed noise
 
@@ -30,17 +28,6 @@ def rate_ci(study: NavStudy, name: str) -> str:
     return f"{pct(k, n)} ({100 * lo:.0f}-{100 * hi:.0f}%)"
 
 
-def filter_rows(
-    study: FilterStudy, chosen: tuple[str, ...] = FILTERS, noises: list[str] | None = None
-) -> list[tuple]:
-    """analysis.filters.filter_rows of a filter study, in the given noise order (default: the
-    config's)."""
-    df = study.summary
-    if noises is None:
-        noises = study.meta.get("config", {}).get("noise_types") or sorted(df["noise"].unique())
-    return filters.filter_rows(df, chosen, noises)
-
-
 def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
     """`gaussian 100%, mixed 77% (every step under gaussian; not under mixed)`: per noise the
     share of steps with the true state in the SMF's set, then where it held at every step."""
@@ -48,8 +35,7 @@ def containment(rows: list[tuple[str, dict, dict]]) -> str | None:
     if not got:
         return None
     cells = ", ".join(f"{noise} {100 * r:.0f}%" for noise, r in got)
-    held = [noise for noise, r in got if r == 1.0]
-    missed = [noise for noise, r in got if r < 1.0]
+    held, missed = filters.held_or_missed(got)
     said = [f"every step under {_and(held)}"] if held else []
     said += [f"not under {_and(missed)}"] if missed else []
     return f"{cells} ({'; '.join(said)})"
@@ -75,10 +61,8 @@ def safety_phrase(r) -> str:
 def failure_phrases(m: MapData, controllers: list[str]) -> list[str]:
     """Per controller with failed trials on a map: `smf_mpc fails 593 of 1800: 443 timeouts
     (most blocked, 88%), ...` (the leading cause where the causes are stored)."""
-    trials = pd.concat([c.study.trials for c in m.cells])
-    df = failures(trials, m.causes(), controllers)
     out = []
-    for ctrl, g in df.groupby("controller", sort=False):
+    for ctrl, g in map_failures(m, controllers).groupby("controller", sort=False):
         kinds = []
         for r in g.itertuples():
             text = outcomes(r.count, r.outcome)

@@ -3,11 +3,9 @@ tube pairs and the causes of the failed trials."""
 
 from __future__ import annotations
 
-import pandas as pd
-
-from smfbench.analysis.map_frames import default_pair, filter_ratios, paired_cells, tube_frame
-from smfbench.analysis.maps import STATES
-from smfbench.analysis.rates import ALPHA, rates
+from smfbench.analysis import map_frames
+from smfbench.analysis.maps import STATES, ratio_verdict
+from smfbench.analysis.rates import ALPHA
 from smfbench.report.causes import causes_section
 from smfbench.report.table import (
     P_CELLS,
@@ -21,7 +19,7 @@ from smfbench.report.table import (
     table,
     wide,
 )
-from smfbench.store.loading import MapData, load_causes, value_label
+from smfbench.store.loading import MapData, value_label
 
 
 def _short(key: str) -> str:
@@ -35,14 +33,7 @@ def axes_cells(m: MapData) -> list[tuple[str, Cell]]:
 
 def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
     """A per-cell, per-controller rate (Wilson 95%) of the trials `flag` holds for."""
-    frames = []
-    for c in m.cells:
-        df = rates(c.study.trials, flag).set_index("controller", drop=False)
-        df = df.loc[[k for k in m.controllers if k in df.index]].reset_index(drop=True)
-        frames.append(df.assign(x=[c.x] * len(df), y=[c.y] * len(df), cell=c.name))
-    data = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-    if len(data):
-        data = data[["x", "y", "cell", "controller", "n", "count", "rate", "ci_lo", "ci_hi"]]
+    data = map_frames.cell_rates(m, flag)
     rate = of(success_cell, "count", "n", "ci_lo", "ci_hi")
     cells = [(c.name, [value_label(c.x), value_label(c.y)]) for c in m.cells]
     return Section(
@@ -56,7 +47,7 @@ def _rate_section(m: MapData, name: str, what: str, flag) -> Section:
 
 
 def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
-    df = paired_cells(m, pair)
+    df = map_frames.paired_cells(m, pair)
     a, b = pair
     return table(
         "map_paired",
@@ -71,12 +62,7 @@ def _paired_section(m: MapData, pair: tuple[str, str]) -> Section:
 
 
 def _filter_section(m: MapData) -> Section:
-    df = filter_ratios(m)
-
-    def said(r) -> str:
-        better = "SMF lower" if r.ratio_pos < 1 else "UKF lower"
-        return better if r.p_holm < ALPHA else "no significant difference"
-
+    df = map_frames.filter_ratios(m)
     ratios = [(f"ratio {st}", of(lambda v: f"{v:.3f}", f"ratio_{st}")) for st in STATES]
     return table(
         "map_rmse_ratio",
@@ -86,7 +72,11 @@ def _filter_section(m: MapData) -> Section:
         [*axes_cells(m), ("noise", "noise")]
         + [("SMF pos [m]", of(lambda v: f"{v:.4f}", "smf_rmse_pos"))]
         + [("UKF pos [m]", of(lambda v: f"{v:.4f}", "ukf_rmse_pos"))]
-        + [*ratios, ("Holm p", of(fmt_p, "p_holm")), ("verdict", said)],
+        + [
+            *ratios,
+            ("Holm p", of(fmt_p, "p_holm")),
+            ("verdict", of(ratio_verdict, "ratio_pos", "p_holm")),
+        ],
         left=3,
     )
 
@@ -98,14 +88,14 @@ def map_sections(m: MapData, pair: tuple[str, str] | None = None) -> list[Sectio
     sections = [
         _rate_section(m, "success", "success rate", "success"),
         _rate_section(m, "collision", "collision rate", "collision"),
-        _paired_section(m, pair or default_pair(m)),
+        _paired_section(m, pair or map_frames.default_pair(m)),
     ]
     return sections + [s for s in (tube_section(m), map_causes_section(m)) if s is not None]
 
 
 def tube_section(m: MapData) -> Section | None:
     """Each tube controller against the controller it extends (docs/tube.md), per bounded cell."""
-    df = tube_frame(m)
+    df = map_frames.tube_frame(m)
     if df.empty:
         return None
     both = {
@@ -134,6 +124,6 @@ def map_causes_section(m: MapData) -> Section | None:
         "map_causes",
         f"Map {m.label}: causes of the failed trials per cell and controller, count (share of "
         "the failed; `smfbench causes`, docs/causes.md)",
-        [([value_label(c.x), value_label(c.y)], load_causes(c.study.path)) for c in m.cells],
+        [([value_label(c.x), value_label(c.y)], c.causes()) for c in m.cells],
         [_short(m.x_key), _short(m.y_key)],
     )

@@ -9,39 +9,22 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-from smfbench.analysis import roles
-from smfbench.analysis.causes import by_count
-from smfbench.analysis.map_frames import (
-    budgets,
-    default_pair,
-    filter_ratios,
-    guarantee_leaders,
-    paired_cells,
-)
-from smfbench.analysis.rates import ALPHA, all_pairs
+from smfbench.analysis import map_frames
+from smfbench.analysis.choices import by_success, clearance_ranges, pair_test, worst_scene
+from smfbench.analysis.filter_frames import outlier_rows, set_filter_rows
+from smfbench.analysis.maps import better_cells, lower_rmse_cells
 from smfbench.analysis.studies import (
     ablations,
     counts,
     family_studies,
     label,
     paper_scenes,
-    success_rate,
 )
-from smfbench.analysis.study_frames import all_controllers, kl_r, rate_pct
-from smfbench.analysis.summaries import failure_tally
+from smfbench.analysis.study_frames import all_controllers, everywhere_kl_r, rate_pct
+from smfbench.analysis.summaries import failure_tally, top_failure
 from smfbench.config.presets import PAPER
-from smfbench.report.answer import (
-    certified_answer,
-    failures_answer,
-    filter_answer,
-    frontier_answer,
-    paper_answer,
-    payoff_answer,
-    safety_answer,
-    worst_case_answer,
-    zonotope_answer,
-)
-from smfbench.report.findings import filter_rows, outcomes, pct
+from smfbench.report import answer
+from smfbench.report.findings import outcomes, pct
 from smfbench.report.links import Links
 from smfbench.report.table import fmt_p
 from smfbench.store.loading import Loaded
@@ -57,32 +40,23 @@ def navigation_bullet(loaded: Loaded) -> str | None:
     rates = "; ".join(
         f"{s.label} " + " / ".join(pct(*rate_pct(s, c)) for c in ctrls) for s in scenes
     )
-    clear = []
-    for c in ctrls:
-        means = [
-            float(s.trials.loc[s.trials["controller"] == c, "min_clearance_m"].mean())
-            for s in scenes
-        ]
-        clear.append(f"{min(means):.2f}-{max(means):.2f} m {c}")
+    ranges = clearance_ranges([s.trials for s in scenes], ctrls)
+    clear = ", ".join(f"{lo:.2f}-{hi:.2f} m {c}" for c, lo, hi in ranges)
     text = (
         f"- *Navigation* ({', '.join(s.label for s in scenes)}). Success rate "
-        f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {', '.join(clear)}."
+        f"{' / '.join(ctrls)}: {rates}. Mean minimum clearance over the scenes: {clear}."
     )
-    smf, ukf = PAPER.smf, PAPER.ukf
-    worst = min(scenes, key=lambda s: (success_rate(s, smf), s.label))
-    if smf in ctrls and success_rate(worst, smf) < 1.0:
-        tally = failure_tally(worst.trials, smf)
+    worst = worst_scene(scenes, PAPER.smf)
+    if worst is not None:
+        tally = failure_tally(worst.trials, PAPER.smf)
         kinds = ("collision", "timeout", "out_of_bounds", "error")
         fails = ", ".join(outcomes(int(tally[k]), k) for k in kinds if k in tally)
         text += f" SMF-MPC's worst scene is {worst.label} ({fails})"
         if tally.idxmax() == "timeout":
             text += ", mostly timeouts"
-        for t in all_pairs(worst.trials, worst.controllers).itertuples():
-            if {t.controller_a, t.controller_b} == {smf, ukf}:
-                text += (
-                    f"; exact McNemar p = {fmt_p(t.p_value)} (Holm {fmt_p(t.p_holm)}) "
-                    f"against UKF-MPC"
-                )
+        if (t := pair_test(worst, PAPER.smf, PAPER.ukf)) is not None:
+            p, holm = fmt_p(t.p_value), fmt_p(t.p_holm)
+            text += f"; exact McNemar p = {p} (Holm {holm}) against UKF-MPC"
         text += "."
     return text
 
@@ -97,9 +71,7 @@ def sweep_bullet(loaded: Loaded) -> str | None:
         for c in ctrls:
             seq = [pct(*rate_pct(s, c)) if c in s.controllers else "-" for s in studies]
             per.append(f"{c} {' → '.join(seq)}")
-        everywhere = [c for c in ctrls if all(c in s.controllers for s in studies)]
-        found = [(c, kl_r(studies, c)[0]) for c in everywhere]  # the sweep's KL table's r
-        corr = [f"{c} {r:+.2f}" for c, r in found if r is not None]
+        corr = [f"{c} {r:+.2f}" for c, r in everywhere_kl_r(studies)]
         points = ", ".join(p.name for p in sw.points)
         text = f"- *Sweep `{sw.label}`* ({points}): {'; '.join(per)}."
         if corr:
@@ -113,12 +85,9 @@ def ablation_bullet(loaded: Loaded) -> str | None:
     parts = []
     for s in ablations(loaded):
         cells = []
-        for c in sorted(s.controllers, key=lambda c: (-success_rate(s, c), c)):
-            k, n = rate_pct(s, c)
-            grp = s.trials[s.trials["controller"] == c]
-            fails = by_count(grp.loc[grp["outcome"] != "reached", "outcome"])
-            top = f" ({outcomes(fails[0][1], str(fails[0][0]))})" if fails else ""
-            cells.append(f"{c} {pct(k, n)}{top}")
+        for c in by_success(s):
+            top = top_failure(s.trials, c)
+            cells.append(f"{c} {pct(*rate_pct(s, c))}" + (f" ({outcomes(*top)})" if top else ""))
         parts.append(f"- *Ablation* (`{s.label}`): {', '.join(cells)}.")
     return "\n".join(parts) or None
 
@@ -142,14 +111,13 @@ def zonotope_bullet(loaded: Loaded) -> str | None:
     """The zonotopic SMF against the ellipsoidal SMF and the UKF in the filter studies."""
     parts = []
     for study in loaded.filters:
-        three = roles.set_filters(study.facts)
         rows = [
             f"{noise} {float(e['rmse_pos']):.3f} / {float(z['rmse_pos']):.3f} / "
             f"{float(u['rmse_pos']):.3f} m, half-width {float(e['halfwidth_px_m']):.3f} vs "
             f"{float(z['halfwidth_px_m']):.3f} m, containment "
             f"{100 * float(e['containment_rate']):.0f}% vs "
             f"{100 * float(z['containment_rate']):.1f}%"
-            for noise, e, z, u in (filter_rows(study, three) if three else [])
+            for noise, e, z, u in set_filter_rows(study)
         ]
         if rows:
             parts.append(
@@ -163,16 +131,14 @@ def outliers_bullet(loaded: Loaded) -> str | None:
     """The outlier-robust SMF rule (omne) against today's reset rule, per set and noise."""
     parts = []
     for study in loaded.filters:
-        noises = sorted(set(study.summary["noise"]))
-        for a, b in roles.outlier_twins(study.meta.get("filters") or []):
-            for noise, ra, rb in filter_rows(study, (a, b), noises):
-                parts.append(
-                    f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
-                    f"{float(rb['rmse_pos']):.3f} m, containment "
-                    f"{100 * float(ra['containment_rate']):.1f}% vs "
-                    f"{100 * float(rb['containment_rate']):.1f}%, resets per trial "
-                    f"{float(ra['filter_resets']):.2f} vs {float(rb['filter_resets']):.2f}"
-                )
+        for a, b, noise, ra, rb in outlier_rows(study):
+            parts.append(
+                f"{a} vs {b} under {noise}: position RMSE {float(ra['rmse_pos']):.3f} vs "
+                f"{float(rb['rmse_pos']):.3f} m, containment "
+                f"{100 * float(ra['containment_rate']):.1f}% vs "
+                f"{100 * float(rb['containment_rate']):.1f}%, resets per trial "
+                f"{float(ra['filter_resets']):.2f} vs {float(rb['filter_resets']):.2f}"
+            )
     return _bullet("- *Outlier-robust SMF* (`omne`, filter study): ", parts, "; ")
 
 
@@ -183,27 +149,25 @@ def map_bullet(loaded: Loaded) -> str | None:
         if m.is_frontier:  # its own section and bullet (report/frontier.py)
             continue
         if m.kind == "filter":
-            df = filter_ratios(m)
+            df = map_frames.filter_ratios(m)
             if df.empty:
                 continue
-            lower = df[(df["ratio_pos"] < 1) & (df["p_holm"] < ALPHA)]
-            higher = df[(df["ratio_pos"] > 1) & (df["p_holm"] < ALPHA)]
+            lower, higher = lower_rmse_cells(df)
             parts.append(
                 f"`{m.path.name}` (filter study, SMF/UKF position-RMSE ratio "
                 f"{df['ratio_pos'].min():.2f}"
                 f"-{df['ratio_pos'].max():.2f} over {len(df)} cells): SMF significantly lower in "
-                f"{len(lower)} cells{_which(lower['cell'], df['cell'])}, UKF in {len(higher)}"
-                + _which(higher["cell"], df["cell"], lower["cell"])
+                f"{len(lower)} cells{_which(lower, df['cell'])}, UKF in {len(higher)}"
+                + _which(higher, df["cell"], lower)
             )
             continue
-        a, b = default_pair(m)
-        df = paired_cells(m, (a, b))
-        better_a = df[df["verdict"] == f"{a} better"]
-        better_b = df[df["verdict"] == f"{b} better"]
+        a, b = map_frames.default_pair(m)
+        df = map_frames.paired_cells(m, (a, b))
+        better_a, better_b = better_cells(df, a, b)
         parts.append(
             f"`{m.path.name}` ({len(df)} cells, success {a} vs {b}, Holm over the cells): {a} "
-            f"significantly better in {len(better_a)}{_which(better_a['cell'], df['cell'])}, "
-            f"{b} in {len(better_b)}{_which(better_b['cell'], df['cell'], better_a['cell'])}"
+            f"significantly better in {len(better_a)}{_which(better_a, df['cell'])}, "
+            f"{b} in {len(better_b)}{_which(better_b, df['cell'], better_a)}"
         )
     return _bullet("- *Maps* (where each controller or filter wins): ", parts, "; ")
 
@@ -227,6 +191,13 @@ def _which(chosen: Iterable[str], every: Iterable[str], named: Iterable[str] = (
     return f" ({', '.join(chosen)})"
 
 
+def _side(r) -> str:
+    """`tied with`, `significantly above`, `not significantly below`: a guarantee_leaders row."""
+    if r.side == "tied":
+        return "tied with"
+    return f"{'' if r.significant else 'not '}significantly {r.side}"
+
+
 def joint_frontier_bullet(loaded: Loaded) -> str | None:
     """Per pair of frontiers on the same trials and budget: per setting, the added frontier's best
     set-based controller keeping its guarantee against the first frontier's."""
@@ -235,23 +206,17 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
     for a in maps:
         for b in (b for b in maps if same_trials(a, b)):
             m = joined(a, b)
-            for budget in budgets(m):
-                df = guarantee_leaders(m, budget, b.controllers, a.controllers)
+            for budget in map_frames.budgets(m):
+                df = map_frames.guarantee_leaders(m, budget, b.controllers, a.controllers)
                 if df.empty:
                     continue
-                per = []
-                for r in df.itertuples():
-                    if r.a_rate == r.b_rate:
-                        how = "tied with"
-                    else:
-                        sig = "significantly" if r.p_holm < ALPHA else "not significantly"
-                        how = f"{sig} {'above' if r.a_rate > r.b_rate else 'below'}"
-                    per.append(
-                        f"{r.setting}: {r.a} {100 * r.a_rate:.0f}% at scale {r.a_scale:g}, "
-                        f"{how} {r.b} {100 * r.b_rate:.0f}% at scale {r.b_scale:g} "
-                        f"({r.a_only}:{r.b_only}, Holm p = {fmt_p(r.p_holm)})"
-                    )
-                best = [r.setting for r in df.itertuples() if r.a_rate > r.b_rate]
+                per = [
+                    f"{r.setting}: {r.a} {100 * r.a_rate:.0f}% at scale {r.a_scale:g}, "
+                    f"{_side(r)} {r.b} {100 * r.b_rate:.0f}% at scale {r.b_scale:g} "
+                    f"({r.a_only}:{r.b_only}, Holm p = {fmt_p(r.p_holm)})"
+                    for r in df.itertuples()
+                ]
+                best = df.loc[df["side"] == "above", "setting"].tolist()
                 parts.append(
                     f"`{b.path.name}` against `{a.path.name}` at a {100 * budget:g}% collision "
                     f"budget: " + "; ".join(per) + f" ({b.path.name}'s controller arrives most in "
@@ -270,23 +235,23 @@ def joint_frontier_bullet(loaded: Loaded) -> str | None:
 # REPORT.md's findings in order: True marks one the README states too (answer.py), every item
 # of it in the README's words; the others, `(Loaded) -> str | None`, only REPORT.md states
 BULLETS: list[tuple[Callable, bool]] = [
-    (certified_answer, True),
-    (frontier_answer, True),
+    (answer.certified_answer, True),
+    (answer.frontier_answer, True),
     (joint_frontier_bullet, False),
-    (paper_answer, True),
-    (filter_answer, True),
+    (answer.paper_answer, True),
+    (answer.filter_answer, True),
     (navigation_bullet, False),
     (sweep_bullet, False),
     (ablation_bullet, False),
     (families_bullet, False),
     (zonotope_bullet, False),
-    (zonotope_answer, True),
+    (answer.zonotope_answer, True),
     (outliers_bullet, False),
     (map_bullet, False),
-    (safety_answer, True),
-    (worst_case_answer, True),
-    (failures_answer, True),
-    (payoff_answer, True),
+    (answer.safety_answer, True),
+    (answer.worst_case_answer, True),
+    (answer.failures_answer, True),
+    (answer.payoff_answer, True),
 ]
 
 

@@ -6,22 +6,15 @@ import math
 
 import pandas as pd
 
-from smfbench.analysis.filters import improvements, in_order, state_rmse
+from smfbench.analysis import study_frames
+from smfbench.analysis.filter_frames import improvement_records, summaries_in_order
+from smfbench.analysis.filters import state_rmse
+from smfbench.analysis.frontier import scale_text
 from smfbench.analysis.rates import ALPHA, all_pairs, with_verdicts
-from smfbench.analysis.study_frames import (
-    all_controllers,
-    kl_r,
-    margin_scales,
-    noise_records,
-    sweep_rates,
-)
 from smfbench.analysis.summaries import (
     column_means,
-    column_means_ci,
-    controller_rates,
     outcome_counts,
 )
-from smfbench.config.schema import DEFAULT_FILTERS
 from smfbench.report.table import (
     Cell,
     Section,
@@ -29,7 +22,6 @@ from smfbench.report.table import (
     fmt_p,
     num,
     of,
-    scale_text,
     success_cell,
     table,
     wide,
@@ -38,7 +30,6 @@ from smfbench.store.loading import STATE_COLUMNS, FilterStudy, NavStudy, Sweep
 
 UNITS = ("px [m]", "py [m]", "theta [rad]", "v [m/s]", "pos [m]")
 STATE_LABELS = dict(zip(STATE_COLUMNS, UNITS, strict=True))  # rmse column -> its header
-FILTERS = DEFAULT_FILTERS  # the filter study's SMF and UKF the report compares
 PAPER_R_UKF = -0.998  # the paper's Pearson r of UKF-MPC success rate vs KL
 NA_PEARSON = "n/a (needs >= 3 scenarios with varying rates)"
 
@@ -80,20 +71,10 @@ def _fmt_ci(m: float, lo: float, hi: float, digits: int = 4) -> str:
 RATE_CELL = of(success_cell, "successes", "n", "ci_lo", "ci_hi", "errors")
 
 
-def _per_study(studies: list[NavStudy], frame_of) -> pd.DataFrame:
-    """frame_of(trials, controllers) of every study, its label as the first column."""
-    frames = [frame_of(s.trials, s.controllers).assign(scenario=s.label) for s in studies]
-    frames = [f for f in frames if len(f)]
-    if not frames:
-        return pd.DataFrame()
-    return pd.concat(frames, ignore_index=True)[["scenario", *frames[0].columns[:-1]]]
-
-
 def success_section(studies: list[NavStudy]) -> Section:
     """Controllers x scenarios: success rate with its Wilson 95% interval."""
-    ctrls = all_controllers(studies)
-    data = _per_study(studies, controller_rates)
-    data = data.sort_values("controller", key=lambda c: c.map(ctrls.index), kind="stable")
+    ctrls = study_frames.all_controllers(studies)
+    data = study_frames.success_rates(studies)
     labels = [s.label for s in studies]
     return Section(
         "success",
@@ -109,7 +90,7 @@ def outcome_section(studies: list[NavStudy]) -> Section:
     return table(
         "outcomes",
         "Trial outcomes per scenario and controller (counts)",
-        _per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
+        study_frames.per_study(studies, lambda t, c: outcome_counts(t, c, list(OUTCOME_WORDS))),
         [("scenario", "scenario"), ("controller", "controller"), ("n", "n")]
         + [(one, k) for k, (one, _) in OUTCOME_WORDS.items()],
         left=2,
@@ -120,7 +101,7 @@ def paired_section(
     studies: list[NavStudy], name: str = "paired", family: str = "scenario"
 ) -> Section:
     """Exact McNemar tests, Holm-adjusted within each family (one scenario, or all studies)."""
-    df = with_verdicts(_per_study(studies, all_pairs), over_all=family != "scenario")
+    df = with_verdicts(study_frames.per_study(studies, all_pairs), over_all=family != "scenario")
     what = "per scenario" if family == "scenario" else "over the sweep points"
     within = "within each scenario" if family == "scenario" else "over all points of the sweep"
     return table(
@@ -137,14 +118,11 @@ def paired_section(
 
 def rmse_section(studies: list[NavStudy]) -> Section:
     """Estimation RMSE per state, mean over trials with a 95% t-interval."""
-    data = _per_study(studies, lambda t, c: column_means_ci(t, c, list(STATE_LABELS)))
+    data = study_frames.state_means(studies, list(STATE_LABELS))
     rows = [
         [s, c, *(_fmt_ci(r.mean, r.ci_lo, r.ci_hi) for r in g.itertuples())]
         for (s, c), g in data.groupby(["scenario", "controller"], sort=False)
     ]
-    if len(data):
-        data = data.assign(state=data.pop("column").str[5:])
-        data = data[["scenario", "controller", "state", "mean", "ci_lo", "ci_hi", "n"]]
     return Section(
         "rmse",
         "Estimation RMSE per state (mean over trials ± 95% t-interval)",
@@ -161,7 +139,9 @@ def path_section(studies: list[NavStudy]) -> Section:
         "path",
         "Path quality per scenario and controller (means over trials; "
         "time to goal over successful trials)",
-        _per_study(studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))),
+        study_frames.per_study(
+            studies, lambda t, c: column_means(t, c, PATH_METRICS, ("time_to_goal_s",))
+        ),
         [("scenario", "scenario"), ("controller", "controller")]
         + [(h, of(num(d, x), col)) for col, (h, x, d) in PATH_METRICS.items()],
         left=2,
@@ -175,7 +155,7 @@ def kl_section(studies: list[NavStudy]) -> Section:
         "kl",
         "Noise KL divergence from the equal-variance Gaussian per scenario "
         "(nats, summed over the 4 components)",
-        noise_records(studies),
+        study_frames.noise_records(studies),
         [
             ("scenario", "scenario"),
             ("measurement noise", "noise"),
@@ -190,12 +170,7 @@ def kl_section(studies: list[NavStudy]) -> Section:
 
 def _kl_correlation(studies: list[NavStudy], name: str, title: str, what: str) -> Section:
     """Per controller: kl_r over the studies, and how many points (`what`) it used."""
-    data = pd.DataFrame(
-        [
-            dict(zip(("controller", "pearson_r", what), (c, *kl_r(studies, c)), strict=True))
-            for c in all_controllers(studies)
-        ]
-    )
+    data = study_frames.kl_correlations(studies, what)
     r_cell = of(lambda r: NA_PEARSON if r is None else f"{r:+.3f}", "pearson_r")
     cells = [("controller", "controller"), ("Pearson r", r_cell), (what, what)]
     return table(name, title, data, cells, nulls=True)
@@ -212,11 +187,6 @@ def kl_correlation_section(studies: list[NavStudy]) -> Section:
     )
 
 
-def _filter_rows(study: FilterStudy) -> pd.DataFrame:
-    """The study's summary in the config's noise order, the SMF and UKF first."""
-    return in_order(study.summary, study.meta.get("config", {}).get("noise_types") or [], FILTERS)
-
-
 def _ci_cell(col: str) -> Cell:
     """`0.0300 ± 0.0012`: a filter study's mean with its t-interval (the mean alone without)."""
 
@@ -227,25 +197,16 @@ def _ci_cell(col: str) -> Cell:
     return cell
 
 
-def _improvements(st: FilterStudy) -> list[dict]:
-    """analysis.filters.improvements of a filter study, over its first UKF entry."""
-    given = st.meta.get("noise_given", {})
-    return improvements(_filter_rows(st), _IMPROVEMENT_COLUMNS, given, FILTERS[0], st.label)
-
-
 def _signed(v) -> str:
     return "-" if v is None else f"{v:+.1f}%"
 
 
 def filter_sections(studies: list[FilterStudy]) -> list[Section]:
     """SMF vs UKF per noise: RMSE per state, error percentiles and counts, improvement."""
-    df = pd.concat([_filter_rows(st).assign(study=st.label) for st in studies], ignore_index=True)
+    df = summaries_in_order(studies)
     lead: list[tuple[str, Cell]] = [("study", "study")] if len(studies) > 1 else []
     lead += [("noise", "noise"), ("filter", lambda r: str(r.filter).upper())]
-    imp = [rec for st in studies for rec in _improvements(st)]
-    named = any("filter" in rec for rec in imp)  # more than the one SMF: say which row is which
-    for rec in imp if named else []:
-        rec.setdefault("filter", FILTERS[0])
+    imp, named = improvement_records(studies, _IMPROVEMENT_COLUMNS)
     imp_lead = lead if named else lead[:-1]
     errors = [
         (h, lambda r, c=c, x=x, d=d: fmt(getattr(r, c, math.nan) * x, d))
@@ -291,8 +252,8 @@ def filter_sections(studies: list[FilterStudy]) -> list[Section]:
 def sweep_sections(sweep: Sweep) -> list[Section]:
     """Success rate against the swept value per controller, and its KL correlation."""
     studies = [p.study for p in sweep.points]
-    ctrls, keys = all_controllers(studies), sweep.keys
-    data = sweep_rates(sweep)
+    ctrls, keys = study_frames.all_controllers(studies), sweep.keys
+    data = study_frames.sweep_rates(sweep)
     points = [
         (p.name, [p.name, *(_cell_value(p.values.get(k)) for k in keys), fmt(p.study.kl, 3)])
         for p in sweep.points
@@ -313,7 +274,7 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
         "points",
     )
     corr.data.insert(0, "sweep", sweep.label)
-    named = [_as_point(p) for p in sweep.points]
+    named = study_frames.point_studies(sweep)
     paired = paired_section(named, f"sweep_paired[{sweep.label}]", family="sweep")
     where = f"Sweep {sweep.label}"
     paired.title = f"{where}: {paired.title}"
@@ -324,7 +285,7 @@ def sweep_sections(sweep: Sweep) -> list[Section]:
 def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Section | None:
     """The controllers at a margin scale other than 1 († where it gives up the set's guarantee);
     None when every one runs at 1."""
-    data = margin_scales(studies)
+    data = study_frames.margin_scales(studies)
     if data.empty:
         return None
     return table(
@@ -338,12 +299,6 @@ def margin_scale_section(studies: list[NavStudy], name: str, title: str) -> Sect
         + [("set's guarantee", of(lambda g: "given up" if g else "", "guarantee_given_up"))],
         left=3,
     )
-
-
-def _as_point(point) -> NavStudy:
-    """A sweep point's study labelled by the point's name (the scenario column of a table)."""
-    s = point.study
-    return NavStudy(s.path, s.meta, s.trials, point.name, s.controllers)
 
 
 def _cell_value(v) -> str:
