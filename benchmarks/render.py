@@ -75,8 +75,9 @@ def _step_method(d: dict) -> str:
     """How the paired step timer measured (sections/safety.step_times)."""
     if "repeats" not in d:  # a run stored before the timer repeated its episodes
         return ""
+    turns = "run by run" if d.get("interleaved") else "trial by trial"
     return (
-        f"The pair's controllers take turns trial by trial, each episode run {d['repeats']} "
+        f"The pair's controllers take turns {turns}, each episode run {d['repeats']} "
         "times; a step's time is its fastest run (the episode is the same computation each time)."
     )
 

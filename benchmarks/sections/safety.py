@@ -22,10 +22,16 @@ def run(episodes: int) -> dict:
         rows, tg = step_times(episodes, qp, PAIRS, "safety", SAFETY_RATIO_TARGET)
         tables.append({"qp": qp, "rows": rows})
         targets += tg
-    return {"episodes": episodes, "repeats": REPEATS, "tables": tables, "targets": targets}
+    return {
+        "episodes": episodes,
+        "repeats": REPEATS,
+        "interleaved": True,
+        "tables": tables,
+        "targets": targets,
+    }
 
 
-REPEATS = 3  # each episode run this often; a step's time is its fastest run
+REPEATS = 5  # each episode run this often; a step's time is its fastest run
 
 
 def step_times(
@@ -41,10 +47,11 @@ def step_times(
     per pair (second / first <= limit; none if limit is None) on map_random's scenes at bias x1
     with QP backend qp. specs: the controller spec of a name that is no preset.
 
-    The pair's two controllers take turns, trial by trial, each episode `repeats` times: an
-    episode is the same computation every time (bit for bit), so each step's fastest run is its
-    time with the least of what a loaded machine adds (preemption, another process's caches),
-    and a load that changes during the run falls on both controllers alike."""
+    The pair's two controllers take turns, run by run: each trial's episode of the one, then
+    of the other, `repeats` times. An episode is the same computation every time (bit for bit),
+    so each step's fastest run is its time with the least of what a loaded machine adds
+    (preemption, another process's caches), and a load that comes and goes for seconds falls
+    on both controllers alike."""
     from smfbench.config import load_navigation
     from smfbench.mpc.controllers import resolve
     from smfbench.studies.episode import run_episode, trial_scene
@@ -58,9 +65,10 @@ def step_times(
         filt: dict[str, list[float]] = {first: [], second: []}
         for trial in range(episodes):
             tcfg, tpath, _ = trial_scene(cfg, trial)
-            for name in (first, second):
-                runs, fruns = [], []
-                for _ in range(repeats):
+            runs: dict[str, list] = {first: [], second: []}
+            fruns: dict[str, list] = {first: [], second: []}
+            for _ in range(repeats):
+                for name in (first, second):
                     ctrl = resolve((specs or {}).get(name, name), tcfg)
                     _, _, log = run_episode(tcfg, ctrl, trial, tpath)
                     n = len(log.solve_ms)
@@ -68,12 +76,13 @@ def step_times(
                         np.asarray(v, float) for v in (log.est_ms[:n], log.build_ms, log.solve_ms)
                     )
                     sf = np.asarray(log.safety_ms, float) if log.safety_ms else None
-                    runs.append(step + sf if sf is not None else step)
+                    runs[name].append(step + sf if sf is not None else step)
                     if sf is not None:
-                        fruns.append(sf)
-                total[name] += np.min(runs, axis=0).tolist()
-                if fruns:
-                    filt[name] += np.min(fruns, axis=0).tolist()
+                        fruns[name].append(sf)
+            for name in (first, second):
+                total[name] += np.min(runs[name], axis=0).tolist()
+                if fruns[name]:
+                    filt[name] += np.min(fruns[name], axis=0).tolist()
         medians = {name: pct(total[name], 50) for name in (first, second)}
         for name in (first, second):
             rows.append(

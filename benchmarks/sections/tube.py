@@ -30,6 +30,7 @@ def run(episodes: int) -> dict:
     return {
         "episodes": episodes,
         "repeats": REPEATS,
+        "interleaved": True,
         "rows": rows,
         "walls": walls,
         "targets": targets,
