@@ -319,3 +319,23 @@ def test_no_controller_name_is_written_outside_config():
             if isinstance(node, ast.Constant) and node.value in PRESETS:
                 found.append(f"{module}:{node.lineno}: {node.value!r}")
     assert not found, "preset names written outside config/:\n" + "\n".join(found)
+
+
+FILE_CALLS = {"is_file", "exists", "is_dir", "open", "read_text", "read_bytes", "glob", "iterdir"}
+FILE_READERS = {"read_json", "read_parquet", "read_csv", "read_table", "print"}
+
+
+def test_analysis_reads_no_files_and_prints_nothing():
+    """docs/development.md: analysis/ is statistics as frames, no printing or files. Every call
+    in its modules (ast): no path method that touches the disk, no reader, no print; the store
+    records what a file said (e.g. NavStudy.grid: the grid folder a study is a cell of)."""
+    found = []
+    for path in sorted((ROOT / "analysis").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if name in FILE_CALLS | FILE_READERS:
+                found.append(f"{path.name}:{node.lineno} {name}")
+    assert not found, found

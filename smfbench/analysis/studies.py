@@ -19,9 +19,8 @@ FAMILIES = ("bias", "drift", "adversarial")  # bounded noise that is not white (
 
 def label(study: NavStudy) -> str:
     """The study's folder, with its sweep's or map's folder for a sweep point or map cell."""
-    parent = study.path.parent
-    if (parent / "sweep.json").is_file() or (parent / "map.json").is_file():
-        return f"{parent.name}/{study.path.name}"
+    if study.grid:
+        return f"{study.path.parent.name}/{study.path.name}"
     return study.label
 
 

@@ -5,6 +5,8 @@ success with the KL."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pandas as pd
 
 from smfbench.analysis.rates import rate_correlation
@@ -53,10 +55,7 @@ def state_means(studies: list[NavStudy], columns: list[str]) -> pd.DataFrame:
 
 def point_studies(sweep: Sweep) -> list[NavStudy]:
     """A sweep's point studies, each labelled by its point's name (a table's scenario column)."""
-    return [
-        NavStudy(p.study.path, p.study.meta, p.study.trials, p.name, p.study.controllers)
-        for p in sweep.points
-    ]
+    return [replace(p.study, label=p.name) for p in sweep.points]
 
 
 def rate_pct(study: NavStudy, name: str) -> tuple[int, int]:

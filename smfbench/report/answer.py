@@ -149,7 +149,7 @@ def zonotope_answer(loaded: Loaded, links: Links, every: bool = False) -> str | 
             f"trials {t.a_only}:{t.b_only}, exact McNemar p = {fmt_p(t.p_value)})"
         )
         table = "Success rate per controller and scenario"
-        if (s.path.parent / "sweep.json").is_file():
+        if s.grid == "sweep":
             table = f"Sweep {s.path.parent.name}: success rate"
         to += [link] if (link := links.to(table)) not in to else []
     return "- **Tight sets:** " + "; ".join(said) + ". " + " ".join(to)

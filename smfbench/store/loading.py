@@ -33,6 +33,7 @@ class NavStudy:
     trials: pd.DataFrame
     label: str = ""
     controllers: list[str] = field(default_factory=list)
+    grid: str = ""  # "sweep" or "map": the grid folder it is a point or cell of ("" if none)
 
     @property
     def kl(self) -> float | None:
@@ -144,9 +145,9 @@ def load_navigation(folder: Path, meta: dict | None = None) -> NavStudy:
         success=trials["success"].astype(bool), controller=trials["controller"].astype(str)
     )
     label = str(meta.get("scenario") or meta.get("config", {}).get("name") or folder.name)
-    return NavStudy(
-        folder, meta, trials, label, controller_order(meta, trials["controller"].unique())
-    )
+    order = controller_order(meta, trials["controller"].unique())
+    grid = next((g for g in ("sweep", "map") if (folder.parent / f"{g}.json").is_file()), "")
+    return NavStudy(folder, meta, trials, label, order, grid)
 
 
 def load_filter(folder: Path, meta: dict | None = None) -> FilterStudy:
