@@ -275,3 +275,22 @@ def test_warm_start_shift_moves_every_block_one_stage_ahead():
     obs = ys[st.row_obs : st.row_obs + st.ns].reshape(20, 5)
     y_obs = y[st.row_obs : st.row_obs + st.ns].reshape(20, 5)
     np.testing.assert_array_equal(obs, np.vstack([y_obs[1:], y_obs[-1:]]))
+
+
+@pytest.mark.parametrize("v", [-0.8, -0.05, 0.0, 0.05, 0.8])
+def test_a_first_failed_qp_brakes_to_rest_from_either_direction(v):
+    """With no plan yet to fall back on, a failed QP brakes towards rest: the acceleration
+    opposes the estimated speed, reaches rest within the step when it can (-v/dt) and never
+    goes past it; the steering moves towards straight within its rate limit."""
+    from smfbench.mpc.qp import QPSolution
+
+    sq = _controller(resolve_all(CFG)[0])
+    sq.backend.solve = lambda *args: QPSolution(False, None, "failed (test)", 0.0)
+    x_hat = np.array([0.0, 0.0, 0.0, v])
+    u_prev = np.array([0.3, 0.0])
+    res = sq.control(x_hat, np.eye(4) * 1e-3, u_prev, np.zeros((W.N, 4)))
+    assert res.qp_failed and sq.qp_failures == 1
+    a = res.u[1]
+    assert a == pytest.approx(float(np.clip(-v / W.dt, -W.accel_max, W.accel_max)))
+    assert abs(v + a * W.dt) <= abs(v) + 1e-12  # towards rest, never past it
+    assert 0.0 <= res.u[0] < u_prev[0]  # towards straight, by at most the rate limit

@@ -430,9 +430,9 @@ class SQPController:
         if self.u_plan is not None:  # previous plan, shifted
             self.u_plan = self.u_plan[self._shift_u]
             u = project_input(self.u_plan[0], u_prev, w)
-        else:  # brake to rest (never into reverse), steering towards straight
-            a = -min(w.accel_max, max(float(x_hat[3]), 0.0) / w.dt)
-            u = project_input(np.array([0.0, a]), u_prev, w)
+        else:  # brake to rest from either direction (never past it), steering towards straight
+            a = -float(x_hat[3]) / w.dt
+            u = project_input(np.array([0.0, a]), u_prev, w)  # a clipped to +-accel_max
         return ControlResult(u, None, True, build_ms, solve_ms, problem)
 
     def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
