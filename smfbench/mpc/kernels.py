@@ -326,6 +326,37 @@ class RiskInputs(NamedTuple):
 
 
 @njit(**_NJIT)
+def _row_normal_margin(
+    px: float,
+    py: float,
+    ox: float,
+    oy: float,
+    mode: int,
+    value: float,
+    p00: float,
+    p01: float,
+    p11: float,
+) -> tuple[float, float, float, float]:
+    """An obstacle row's normal (nx, ny) at the plan's position (px, py) from the obstacle's
+    centre (ox, oy), n . o, and its margin for the rules of scalars (MARGIN_SUPPORT, with
+    p01 = P01 + P10; MARGIN_CONSTANT; else 0: the zonotope's support is the caller's loop)."""
+    dx, dy = px - ox, py - oy
+    norm = math.sqrt(dx * dx + dy * dy)
+    if norm > 1e-9:
+        den = max(norm, 1e-12)
+        nx, ny = dx / den, dy / den
+    else:
+        nx, ny = 1.0, 0.0
+    n_o = nx * ox + ny * oy
+    if mode == MARGIN_SUPPORT:
+        quad = p00 * nx * nx + p01 * nx * ny + p11 * ny * ny
+        return nx, ny, n_o, value * math.sqrt(max(quad, 0.0))
+    if mode == MARGIN_CONSTANT:
+        return nx, ny, n_o, value
+    return nx, ny, n_o, 0.0
+
+
+@njit(**_NJIT)
 def rows_hold(
     x_nom: np.ndarray,
     plan: np.ndarray,
@@ -346,25 +377,14 @@ def rows_hold(
         p00, p11 = P_pos[k, 0, 0], P_pos[k, 1, 1]
         p01 = P_pos[k, 0, 1] + P_pos[k, 1, 0]
         for j in range(obstacles.shape[0]):
-            dx, dy = px - obstacles[j, 0], py - obstacles[j, 1]
-            norm = math.sqrt(dx * dx + dy * dy)
-            if norm > 1e-9:
-                den = max(norm, 1e-12)
-                nx, ny = dx / den, dy / den
-            else:
-                nx, ny = 1.0, 0.0
-            n_o = nx * obstacles[j, 0] + ny * obstacles[j, 1]
-            if margin_mode == MARGIN_SUPPORT:
-                quad = p00 * nx * nx + p01 * nx * ny + p11 * ny * ny
-                m = margin_value * math.sqrt(max(quad, 0.0))
-            elif margin_mode == MARGIN_CONSTANT:
-                m = margin_value
-            elif margin_mode == MARGIN_ZONOTOPE:
+            ox, oy = obstacles[j, 0], obstacles[j, 1]
+            nx, ny, n_o, m = _row_normal_margin(
+                px, py, ox, oy, margin_mode, margin_value, p00, p01, p11
+            )
+            if margin_mode == MARGIN_ZONOTOPE:
                 for gi in range(mg):
                     buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
                 m = margin_value * _pairwise_sum(buf, mg)
-            else:
-                m = 0.0
             if not nx * plan[k + 1, 0] + ny * plan[k + 1, 1] >= n_o + (clear[j] + m):
                 return False
     return True
@@ -431,28 +451,17 @@ def assemble(
         p00, p11 = P_pos[k, 0, 0], P_pos[k, 1, 1]
         p01 = P_pos[k, 0, 1] + P_pos[k, 1, 0]
         for j in range(J):
-            dx, dy = px - obstacles[j, 0], py - obstacles[j, 1]
-            norm = math.sqrt(dx * dx + dy * dy)
-            if norm > 1e-9:
-                den = max(norm, 1e-12)
-                nx, ny = dx / den, dy / den
-            else:
-                nx, ny = 1.0, 0.0
+            ox, oy = obstacles[j, 0], obstacles[j, 1]
+            nx, ny, n_o, m = _row_normal_margin(
+                px, py, ox, oy, margin_mode, margin_value, p00, p01, p11
+            )
             kj = k * J + j
             Av[av_n + kj] = nx
             Av[av_n + ns + kj] = ny
-            n_o = nx * obstacles[j, 0] + ny * obstacles[j, 1]
-            if margin_mode == MARGIN_SUPPORT:
-                quad = p00 * nx * nx + p01 * nx * ny + p11 * ny * ny
-                m = margin_value * math.sqrt(max(quad, 0.0))
-            elif margin_mode == MARGIN_CONSTANT:
-                m = margin_value
-            elif margin_mode == MARGIN_ZONOTOPE:
+            if margin_mode == MARGIN_ZONOTOPE:
                 for gi in range(mg):
                     buf[gi] = abs(nx * G_pos[k, 0, gi] + ny * G_pos[k, 1, gi])
                 m = margin_value * _pairwise_sum(buf, mg)
-            else:
-                m = 0.0
             lo[row_obs + kj] = n_o + (clear[j] + m)
     # dynamics right-hand side: f(x_k, u_k) - A_k x_k - B_k u_k (x_0 known: A_0 x_0 cancels)
     for k in range(N):
