@@ -421,7 +421,10 @@ class SQPController:
                 x_nom, plan_x, self._far_walls, self._far_clear, self._last_margin
             ):  # a farther wall's row would bind: this step again, with all four walls
                 self._take_every_wall()
-                return self.control(x_hat, P_est, u_prev, ref, generators)
+                res = self.control(x_hat, P_est, u_prev, ref, generators)
+                res.build_ms += build_ms  # the step's time: both attempts
+                res.solve_ms += solve_ms
+                return res
         if found:
             self.u_plan = u_red
             u = project_input(u_red[0], u_prev, w)
