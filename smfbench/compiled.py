@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 _LOADED: set[str] = set()
 _PACKAGE = Path(__file__).resolve().parent
 KERNEL_SOURCES = (
+    "array_boxing.py",
     "estimators/kernels.py",
     "estimators/zkernels.py",
     "mpc/condensed.py",

@@ -6,6 +6,7 @@ unchanged) and the copies of the replaced methods in tests/reference_impl.py (pe
 from __future__ import annotations
 
 import copy
+import math
 
 import numpy as np
 import pytest
@@ -440,6 +441,24 @@ def test_risk_terms_equal_numpy_bit_for_bit_with_points_inside_and_outside(seed,
     args = (pts, P, OBS, 0.3, rng.uniform(0.5, 2), rng.uniform(0.5, 1.5), 0.05)
     for new, old in zip(mk.risk_terms(*args), margins.risk_terms(*args), strict=True):
         np.testing.assert_array_equal(new, old)
+
+
+def test_risk_geometry_equals_the_numpy_expressions_with_degenerate_shapes():
+    """risk_geometry's arctan2 arguments and areas against margins.risk_terms' numpy lines,
+    bit for bit and sign of zero, for shapes with det > 0, = +-0, < 0 and NaN."""
+    rng = np.random.default_rng(141)
+    P = rand_pos_shapes(rng, 40)
+    P[0] = [[1.0, 1.0], [1.0, 1.0]]  # det = 0
+    P[1] = [[-0.0, 0.0], [0.0, 1.0]]  # det = -0.0
+    P[2] = [[1.0, 2.0], [2.0, 1.0]]  # det < 0
+    P[3, 0, 1] = np.nan
+    P[4] = [[0.0, 0.0], [0.0, 0.0]]
+    y, x, area = mk.risk_geometry(P)
+    det = P[:, 0, 0] * P[:, 1, 1] - P[:, 0, 1] * P[:, 1, 0]
+    want = math.pi * np.sqrt(np.maximum(det, 0.0))
+    np.testing.assert_array_equal(area, want)
+    assert np.array_equal(np.signbit(area), np.signbit(want))
+    np.testing.assert_array_equal(0.5 * np.arctan2(y, x), mk.major_angles(P))
 
 
 def test_ellipse_distance_equals_the_batch_version_bit_for_bit_inside_and_outside():

@@ -26,6 +26,8 @@ import numpy as np
 from numba import njit, types
 from numba.np.linalg import _LAPACK, F_INT_nptype
 
+from smfbench import array_boxing  # noqa: F401 - its boxer, before any kernel compiles
+
 # numba's own bindings to the LAPACK scipy ships (what numba's np.linalg calls), resolved by
 # symbol name so that the kernels stay cacheable: dpotrf and dgesv are the very routines that
 # ellipsoid.cholesky_lower and the numpy code's dgesv call, so their results are bit for bit the

@@ -96,24 +96,51 @@ def batch_ellipse_distance(
 
 
 @njit(**_NJIT)
-def risk_distances(
-    points: np.ndarray, P_pos: np.ndarray, ang_pos: np.ndarray, obstacles: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def risk_geometry(P_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the risk term needs of the stages' position ellipses P_pos (N, 2, 2) before numpy's
+    arctan2 and power: the major-axis angle's arguments 2 P_01 and P_00 - P_11 (N,) each, and
+    the areas pi sqrt(max(det P, 0)) (N,) (np.maximum's rule: NaN kept, -0.0 made 0.0)."""
+    N = P_pos.shape[0]
+    y = np.empty(N)
+    x = np.empty(N)
+    area = np.empty(N)
+    for k in range(N):
+        a, b, c, d = P_pos[k, 0, 0], P_pos[k, 0, 1], P_pos[k, 1, 0], P_pos[k, 1, 1]
+        y[k] = 2.0 * b
+        x[k] = a - d
+        det = a * d - b * c
+        area[k] = math.pi * math.sqrt(det if (det > 0.0 or det != det) else 0.0)
+    return y, x, area
+
+
+@njit(**_NJIT)
+def risk_clearances(
+    points: np.ndarray,
+    P_pos: np.ndarray,
+    atan_pos: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The risk term's clearances before the radii: distance (N*J,) from each obstacle centre
-    to each stage's ellipse E(points_k, P_pos,k) and its gradient (N*J, 2), stage-major."""
+    to each stage's ellipse E(points_k, P_pos,k) and its gradient (N*J, 2), stage-major, and
+    clamped_bases of the distances (N*J,); atan_pos (N,) is numpy's arctan2 of risk_geometry's
+    arguments (the major-axis angle is half of it)."""
     N, J = points.shape[0], obstacles.shape[0]
     o = np.empty((N * J, 2))
     c = np.empty((N * J, 2))
     P = np.empty((N * J, 2, 2))
     ang = np.empty(N * J)
     for k in range(N):
+        half = 0.5 * atan_pos[k]
         for j in range(J):
             kj = k * J + j
             o[kj, 0], o[kj, 1] = obstacles[j, 0], obstacles[j, 1]
             c[kj, 0], c[kj, 1] = points[k, 0], points[k, 1]
             P[kj] = P_pos[k]
-            ang[kj] = ang_pos[k]
-    return batch_ellipse_distance(o, c, P, ang)
+            ang[kj] = half
+    dist, g = batch_ellipse_distance(o, c, P, ang)
+    return dist, g, clamped_bases(dist, obstacles, r_vehicle, eps)
 
 
 @njit(**_NJIT)
@@ -516,7 +543,8 @@ def all_finite(dist: np.ndarray, g: np.ndarray, K: np.ndarray, sc3: np.ndarray) 
     return True
 
 
-_RISK_DISTANCES = direct(sys.modules[__name__], "risk_distances")  # risk_prepare's call
+_RISK_GEOMETRY = direct(sys.modules[__name__], "risk_geometry")  # risk_prepare's calls
+_RISK_CLEARANCES = direct(sys.modules[__name__], "risk_clearances")
 _CLAMPED_BASES = direct(sys.modules[__name__], "clamped_bases")
 
 
@@ -537,10 +565,11 @@ def risk_prepare(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """risk_finish's inputs: distances and gradients (compiled), K = w V^gamma and sc3 (numpy's
     power and arctan2, so that the risk term equals margins.risk_terms to the bit)."""
-    dist, g = _RISK_DISTANCES(points, P_pos, major_angles(P_pos), obstacles)
-    det = P_pos[:, 0, 0] * P_pos[:, 1, 1] - P_pos[:, 0, 1] * P_pos[:, 1, 0]
-    K = weight * (math.pi * np.sqrt(np.maximum(det, 0.0))) ** gamma
-    return dist, g, K, clamped_cubes(dist, obstacles, r_vehicle, eps)
+    y, x, area = _RISK_GEOMETRY(P_pos)
+    dist, g, bases = _RISK_CLEARANCES(
+        points, P_pos, np.arctan2(y, x), obstacles, float(r_vehicle), float(eps)
+    )
+    return dist, g, weight * area**gamma, bases**3  # numpy's arctan2 and powers
 
 
 def clamped_cubes(

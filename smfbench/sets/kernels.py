@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from smfbench import array_boxing  # noqa: F401 - its boxer, before any kernel compiles
+
 _NJIT = {"cache": True, "nogil": False, "fastmath": False, "error_model": "numpy"}
 
 

@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
+from smfbench import array_boxing  # noqa: F401 - its boxer, before any kernel compiles
+
 _NJIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
 
 
