@@ -156,24 +156,22 @@ def condense(
     for k in range(N):
         b = 4 * k
         nk = nz[k]
-        for i in range(4):
+        for i in range(4):  # QT = Q_k T_k: each entry's sum over h in order, j innermost
+            q0, q1, q2, q3 = Qb[k, i, 0], Qb[k, i, 1], Qb[k, i, 2], Qb[k, i, 3]
             for j in range(nk):
-                s = 0.0
-                for h in range(4):
-                    s += Qb[k, i, h] * T[b + h, j]
-                QT[i, j] = s
+                s = 0.0 + q0 * T[b, j]
+                QT[i, j] = ((s + q1 * T[b + 1, j]) + q2 * T[b + 2, j]) + q3 * T[b + 3, j]
         for i in range(4):  # f += T_k' (Q_k t_k + q_k)
             s = q[b + i]
             for h in range(4):
                 s += Qb[k, i, h] * t[b + h]
             for j in range(nk):
                 f[j] += T[b + i, j] * s
-        for a in range(nk):  # H += T_k' Q_k T_k
+        for a in range(nk):  # H += T_k' Q_k T_k (each entry's sum over i in order)
+            t0, t1, t2, t3 = T[b, a], T[b + 1, a], T[b + 2, a], T[b + 3, a]
             for j in range(a, nk):
-                s = 0.0
-                for i in range(4):
-                    s += T[b + i, a] * QT[i, j]
-                H[a, j] += s
+                s = 0.0 + t0 * QT[0, j]
+                H[a, j] += ((s + t1 * QT[1, j]) + t2 * QT[2, j]) + t3 * QT[3, j]
     for a in range(nu):
         for j in range(a + 1, nu):
             H[j, a] = H[a, j]
