@@ -188,6 +188,7 @@ def _warm_navigation() -> None:
     risk terms, the open-loop and zonotopic margins and the walls' check."""
     from smfbench.mpc import kernels as mk
     from smfbench.mpc import zkernels as zk
+    from smfbench.sim import kernels as sim_kernels
     from smfbench.sim.planner import ReferencePath, shortest_path
 
     path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
@@ -196,6 +197,8 @@ def _warm_navigation() -> None:
     # the planner's A* (sim/kernels.py astar), around one obstacle on the straight line
     shortest_path(np.zeros(2), np.array([2.0, 0.0]), np.array([[1.0, 0.0, 0.3]]), 0.1, _WS, 0.1)
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()
+    # the episode's outcome of a position (studies/episode.py _decider)
+    sim_kernels.position_outcome(_X0[:2].copy(), obs, 0.3, np.zeros(4), np.zeros(2), 0.3)
     mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
     mk.reference_about(np.zeros((w.N, 4)), x_nom)  # the control step's reference headings
     from smfbench.mpc.sqp import project_input

@@ -310,7 +310,10 @@ class SQPController:
     def stage_shapes(self, P_est: np.ndarray, x_nom: np.ndarray, A: np.ndarray) -> np.ndarray:
         """Position shapes per stage (N, 2, 2): frozen posterior or open-loop propagation."""
         if self.ctrl.propagation == "frozen":  # P_est's position block at every stage
-            return np.repeat(np.asarray(P_est)[None, :2, :2], self.w.N, axis=0)
+            P = np.asarray(P_est)
+            shapes = np.empty((self.w.N, 2, 2), P.dtype)
+            shapes[:] = P[:2, :2]
+            return shapes
         if self.set_based:
             full = propagate_smf_shapes(P_est, x_nom, A, self.process_bound, self.w.dt)
         else:
@@ -400,7 +403,7 @@ class SQPController:
             problem.G_pos = self.stage_generators(generators, x_nom, A, B)
             # ref with its headings about the plan's: x_nom[1:, 2] + wrap_angle(ref[:, 2] - ...)
             ref_k = _REFERENCE_ABOUT(np.ascontiguousarray(ref, float), x_nom)
-            Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k)
+            Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k, u_nom)
             build_ms += 1e3 * (time.perf_counter() - t0)
             sol = self.backend.solve(st, Pv, q, Av, lo, hi)
             solve_ms += sol.solve_ms
@@ -438,8 +441,9 @@ class SQPController:
             u = project_input(np.array([0.0, a]), u_prev, w)  # a clipped to +-accel_max
         return ControlResult(u, None, True, build_ms, solve_ms, problem)
 
-    def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
-        """QP values in the COO order of the fixed patterns (see MPCStructure).
+    def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref, u_nom=None):
+        """QP values in the COO order of the fixed patterns (see MPCStructure); u_nom, if given,
+        is u_red[st.u_of_stage] (the inputs by stage).
 
         The compiled kernels.assemble, for zonotopic sets with zkernels' risk inputs and the
         zonotope support margin (bit for bit _assemble_numpy); a zonotope set that is not
@@ -471,7 +475,7 @@ class SQPController:
         lin = kernels.Linearisation(
             np.ascontiguousarray(ref, float),
             np.ascontiguousarray(x_nom, float),
-            np.ascontiguousarray(u_red[self.st.u_of_stage], float),
+            np.ascontiguousarray(u_red[self.st.u_of_stage] if u_nom is None else u_nom, float),
             np.ascontiguousarray(A, float),
             np.ascontiguousarray(B, float),
             np.ascontiguousarray(pb.u_prev, float),

@@ -187,3 +187,37 @@ def astar(
                 parent[j] = i
                 heapq.heappush(heap, (gj + h[j], gj, j))
     return np.empty(0, np.int64)
+
+
+COLLISION, OUT_OF_BOUNDS, REACHED = 1, 2, 3  # position_outcome's codes (0: none yet)
+
+
+@njit(**_NJIT)
+def position_outcome(
+    p: np.ndarray,
+    obstacles: np.ndarray,
+    r_vehicle: float,
+    bounds: np.ndarray,
+    goal: np.ndarray,
+    tol: float,
+) -> int:
+    """The outcome classify() gives one true position p (2,), as a code: COLLISION (the nearest
+    obstacle's clearance sqrt(dx * dx + dy * dy) - r_o, the first smallest as Python's min
+    takes it, minus r_vehicle below 0), OUT_OF_BOUNDS (outside bounds = [x0, x1, y0, y1]),
+    REACHED (within tol of goal (2,)), else 0; obstacles (J, 3), J may be 0."""
+    px, py = p[0], p[1]
+    if obstacles.shape[0] > 0:
+        nearest = 0.0
+        for j in range(obstacles.shape[0]):
+            dx, dy = px - obstacles[j, 0], py - obstacles[j, 1]
+            d = math.sqrt(dx * dx + dy * dy) - obstacles[j, 2]
+            if j == 0 or d < nearest:
+                nearest = d
+        if nearest - r_vehicle < 0.0:
+            return COLLISION
+    if px < bounds[0] or px > bounds[1] or py < bounds[2] or py > bounds[3]:
+        return OUT_OF_BOUNDS
+    gx, gy = px - goal[0], py - goal[1]
+    if math.sqrt(gx * gx + gy * gy) <= tol:
+        return REACHED
+    return 0

@@ -12,6 +12,7 @@ import numpy as np
 
 from smfbench.compiled import ensure_loaded, navigation_kernels
 from smfbench.config import NavigationConfig
+from smfbench.dispatch import direct
 from smfbench.estimators import registry
 from smfbench.estimators.factory import make_estimator
 from smfbench.mpc.controllers import Controller
@@ -20,6 +21,7 @@ from smfbench.mpc.safety import make_safety_filter
 from smfbench.mpc.sqp import SQPController
 from smfbench.mpc.workspace import wall_discs
 from smfbench.sets import estimate_set
+from smfbench.sim import kernels as sim_kernels
 from smfbench.sim import motion
 from smfbench.sim.model import THETA, step_one, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
@@ -36,6 +38,9 @@ OUTCOMES = ("collision", "out_of_bounds", "reached", "timeout")
 def max_steps(cfg: NavigationConfig) -> int:
     """Number of control steps before a timeout."""
     return int(math.ceil(cfg.scene.max_time_s / cfg.model.dt - 1e-9))
+
+
+_POSITION_OUTCOME = direct(sim_kernels, "position_outcome")  # the decider's (_decider)
 
 
 def true_clearance(p: np.ndarray, obstacles: np.ndarray, r_vehicle: float) -> np.ndarray:
@@ -298,28 +303,18 @@ def margin_noise(cfg, proc) -> tuple[np.ndarray, np.ndarray]:
 
 def _decider(cfg: NavigationConfig) -> Callable[[np.ndarray], str | None]:
     """classify() of the newest true position (2,) alone, or None to go on: its comparisons and
-    its distances (sqrt(dx * dx + dy * dy), as np.linalg.norm) on floats."""
+    its distances (sqrt(dx * dx + dy * dy), as np.linalg.norm) on floats (compiled:
+    sim.kernels.position_outcome)."""
     sc = cfg.scene
-    obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3).tolist()
-    r_vehicle = sc.vehicle_radius
+    obstacles = np.ascontiguousarray(np.asarray(sc.obstacles, float).reshape(-1, 3))
     (x0, x1), (y0, y1) = sc.workspace
-    gx, gy = np.asarray(sc.goal).astype(float).tolist()
-    tol = sc.goal_tolerance
+    bounds = np.array([x0, x1, y0, y1], float)
+    goal = np.ascontiguousarray(np.asarray(sc.goal, float))
+    r_vehicle, tol = float(sc.vehicle_radius), float(sc.goal_tolerance)
+    outcomes = (None, "collision", "out_of_bounds", "reached")
 
     def decide(p: np.ndarray) -> str | None:
-        px, py = p.tolist()
-        if obstacles:
-            d = [
-                math.sqrt((px - ox) * (px - ox) + (py - oy) * (py - oy)) - r
-                for ox, oy, r in obstacles
-            ]
-            if min(d) - r_vehicle < 0.0:
-                return "collision"
-        if px < x0 or px > x1 or py < y0 or py > y1:
-            return "out_of_bounds"
-        if math.sqrt((px - gx) * (px - gx) + (py - gy) * (py - gy)) <= tol:
-            return "reached"
-        return None
+        return outcomes[_POSITION_OUTCOME(p, obstacles, r_vehicle, bounds, goal, tol)]
 
     return decide
 
