@@ -194,6 +194,7 @@ def _warm_navigation() -> None:
     path = ReferencePath(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
     path.horizon(0.1, 20, 0.1, 0.8, 0.5, 0.2)  # sim/kernels.py
     path.project(_X0[:2], 0.1)
+    path.track(_X0[:2], 0.1, 20, 0.1, 0.8, 0.5, 0.2)  # the episode's projection and horizon
     # the planner's A* (sim/kernels.py astar), around one obstacle on the straight line
     shortest_path(np.zeros(2), np.array([2.0, 0.0]), np.array([[1.0, 0.0, 0.3]]), 0.1, _WS, 0.1)
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()

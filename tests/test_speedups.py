@@ -497,6 +497,32 @@ def test_project_kernel_equals_the_numpy_projection_bit_for_bit():
             assert _bits(new) == _bits(old)
 
 
+def test_track_equals_project_then_horizon_bit_for_bit():
+    """ReferencePath.track (kernels.path_track): the arc length project gives and the states
+    horizon gives from it, on the paths above (U-turns included), points on, near and far from
+    them, hints clipped at both ends, windows of several widths; a non-finite point, hint or
+    heading raises as project and horizon do."""
+    rng = np.random.default_rng(74)
+    for path in _turning_paths(rng):
+        lo, hi = path.points.min(0) - 1.0, path.points.max(0) + 1.0
+        for i in range(300):
+            p = path.point(rng.uniform(0, path.length)) if i % 4 == 0 else rng.uniform(lo, hi)
+            hint = rng.uniform(-0.5, path.length + 0.5)
+            window, back = (2.0, 0.5) if i % 2 else (rng.uniform(0, 3), rng.uniform(0, 1))
+            n, dt = int(rng.integers(0, 30)), rng.uniform(0.05, 0.2)
+            v_ref, decel, theta0 = rng.uniform(0.0, 1.5), rng.uniform(0.1, 2), rng.uniform(-9, 9)
+            s, states = path.track(p, hint, n, dt, v_ref, decel, theta0, window, back)
+            s_old = path.project(p, hint, window, back)
+            assert _bits(s) == _bits(s_old)
+            assert _bits(states) == _bits(path.horizon(s_old, n, dt, v_ref, decel, theta0))
+    path = reference_path(CFG)
+    for p, hint, theta0 in ((np.array([np.nan, 0.0]), 0.0, 0.0), (np.zeros(2), np.inf, 0.0)):
+        with pytest.raises(ValueError, match="finite point and hint"):
+            path.track(p, hint, 5, 0.1, 1.0, 1.0, theta0)
+    with pytest.raises(ValueError, match="theta0 must be finite"):
+        path.track(np.zeros(2), 0.0, 5, 0.1, 1.0, 1.0, np.nan)
+
+
 def test_horizon_and_project_keep_their_errors():
     path = reference_path(CFG)
     bad_horizon = [
@@ -559,8 +585,9 @@ def test_episode_decider_equals_classify_of_the_newest_position():
 
 
 def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
-    """The path kernels, step_one, the decider, project_input and the direct osqp calls change no
-    result: every controller's episode (record and logged arrays) equals the old code's."""
+    """The path kernels (track: project then horizon), step_one, the decider, project_input and
+    the direct osqp calls change no result: every controller's episode (record and logged
+    arrays) equals the old code's."""
     from smfbench.config import load_navigation
     from smfbench.mpc import sqp as sqp_module
     from smfbench.mpc.qp import OSQPBackend
@@ -579,6 +606,10 @@ def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
             out.append((rec, arrays))
         return out
 
+    def old_track(path, p, s_hint, n, dt, v_ref, decel, theta0):
+        s = ref.project_numpy(path, p, s_hint)
+        return s, ref.horizon_numpy(path, s, n, dt, v_ref, decel, float(theta0))
+
     def old_decider(cfg):
         def decide(p):
             return ref.decide([p], cfg)[0]
@@ -589,6 +620,7 @@ def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(planner.ReferencePath, "horizon", ref.horizon_numpy)
         m.setattr(planner.ReferencePath, "project", ref.project_numpy)
+        m.setattr(planner.ReferencePath, "track", old_track)
         m.setattr(episode, "step_one", step)
         m.setattr(episode, "_decider", old_decider)
         m.setattr(OSQPBackend, "use_extension", False)

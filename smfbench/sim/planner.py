@@ -18,6 +18,7 @@ _SQRT2 = math.sqrt(2.0)
 # the per-step kernels without numba's type dispatch (dispatch.direct)
 _PATH_PROJECT = direct(kernels, "path_project")
 _PATH_HORIZON = direct(kernels, "path_horizon")
+_PATH_TRACK = direct(kernels, "path_track")
 
 
 def segment_clearance(a: np.ndarray, b: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -306,12 +307,7 @@ class ReferencePath:
         theta0: float | None = None,
     ) -> np.ndarray:
         """Reference states (n+1, 4) [px m, py m, theta rad, v m/s] for stages 0..n from s0."""
-        if n < 0 or not (math.isfinite(dt) and dt > 0.0 and math.isfinite(s0)):
-            raise ValueError(f"need n >= 0, dt > 0 and a finite s0, got n={n}, dt={dt}, s0={s0}")
-        if theta0 is not None and not math.isfinite(theta0):
-            raise ValueError(f"theta0 must be finite, got {theta0}")
-        if not (math.isfinite(v_ref) and math.isfinite(decel) and v_ref >= 0.0 and decel > 0.0):
-            raise ValueError(f"need v_ref >= 0 and decel > 0, got v_ref={v_ref}, decel={decel}")
+        _check_horizon(s0, n, dt, v_ref, decel, theta0)
         # the arc-length recursion, the positions and the headings: kernels.path_horizon
         out, wrapped = _PATH_HORIZON(
             self.points,
@@ -328,11 +324,65 @@ class ReferencePath:
             0.0 if theta0 is None else float(theta0),
             theta0 is not None,
         )
-        if wrapped:  # a jump >= pi between stages: the headings unwrapped, then on theta0's branch
-            theta = np.unwrap(out[:, 2])
-            if theta0 is not None:
-                theta = theta + 2.0 * math.pi * np.round(
-                    (float(theta0) - theta[0]) / (2.0 * math.pi)
-                )
-            out[:, 2] = theta
-        return out
+        return _unwrapped(out, theta0) if wrapped else out
+
+    def track(
+        self,
+        p: np.ndarray,
+        s_hint: float,
+        n: int,
+        dt: float,
+        v_ref: float,
+        decel: float,
+        theta0: float,
+        window: float = 2.0,
+        back: float = 0.5,
+    ) -> tuple[float, np.ndarray]:
+        """project(p, s_hint, window, back) and then horizon(that, n, dt, v_ref, decel, theta0)
+        in one compiled call (kernels.path_track): the arc length and the states (n+1, 4)."""
+        q0, q1 = np.asarray(p, dtype=float).reshape(2).tolist()
+        s_hint, theta0 = float(s_hint), float(theta0)
+        if not (math.isfinite(q0) and math.isfinite(q1) and math.isfinite(s_hint)):
+            raise ValueError(f"track needs a finite point and hint, got p={p}, s_hint={s_hint}")
+        _check_horizon(s_hint, n, dt, v_ref, decel, theta0)
+        s, out, wrapped = _PATH_TRACK(
+            self.points,
+            self._d,
+            self._seg,
+            self._s,
+            self._theta,
+            self.length,
+            q0,
+            q1,
+            s_hint,
+            float(window),
+            float(back),
+            int(n),
+            float(dt),
+            float(v_ref),
+            2.0 * decel,
+            theta0,
+        )
+        return s, (_unwrapped(out, theta0) if wrapped else out)
+
+
+def _check_horizon(
+    s0: float, n: int, dt: float, v_ref: float, decel: float, theta0: float | None
+) -> None:
+    """horizon's checks of its arguments (ValueError)."""
+    if n < 0 or not (math.isfinite(dt) and dt > 0.0 and math.isfinite(s0)):
+        raise ValueError(f"need n >= 0, dt > 0 and a finite s0, got n={n}, dt={dt}, s0={s0}")
+    if theta0 is not None and not math.isfinite(theta0):
+        raise ValueError(f"theta0 must be finite, got {theta0}")
+    if not (math.isfinite(v_ref) and math.isfinite(decel) and v_ref >= 0.0 and decel > 0.0):
+        raise ValueError(f"need v_ref >= 0 and decel > 0, got v_ref={v_ref}, decel={decel}")
+
+
+def _unwrapped(out: np.ndarray, theta0: float | None) -> np.ndarray:
+    """path_horizon's states whose headings jump by pi or more between stages: unwrapped, then
+    on theta0's branch (as horizon puts them)."""
+    theta = np.unwrap(out[:, 2])
+    if theta0 is not None:
+        theta = theta + 2.0 * math.pi * np.round((float(theta0) - theta[0]) / (2.0 * math.pi))
+    out[:, 2] = theta
+    return out

@@ -216,9 +216,11 @@ def run_episode(
             new = replanner.update(ref_path, solver, est.center, reach, s_hint)
             if new is not ref_path:
                 ref_path, s_hint = new, 0.0
-        s_hint = ref_path.project(est.center[:2], s_hint)
-        theta_hat = float(est.center[THETA])
-        ref = ref_path.horizon(s_hint, weights.N, m.dt, cfg.mpc.v_ref, cfg.mpc.decel, theta_hat)[1:]
+        # ref_path.project(est.center[:2], s_hint), then its horizon on the estimate's heading
+        s_hint, ref = ref_path.track(
+            est.center[:2], s_hint, weights.N, m.dt, cfg.mpc.v_ref, cfg.mpc.decel, est.center[THETA]
+        )
+        ref = ref[1:]
         res = solver.control(
             est.center, est.shape, u_prev, ref, generators=getattr(est, "generators", None)
         )
