@@ -294,3 +294,43 @@ def test_a_first_failed_qp_brakes_to_rest_from_either_direction(v):
     assert a == pytest.approx(float(np.clip(-v / W.dt, -W.accel_max, W.accel_max)))
     assert abs(v + a * W.dt) <= abs(v) + 1e-12  # towards rest, never past it
     assert 0.0 <= res.u[0] < u_prev[0]  # towards straight, by at most the rate limit
+
+
+def _structure_arrays(st: MPCStructure) -> dict[str, np.ndarray]:
+    """Every array of an MPCStructure (its own and its two patterns'), by name."""
+    out = {k: v for k, v in vars(st).items() if isinstance(v, np.ndarray)}
+    for name in ("P", "A"):
+        out.update(
+            {
+                f"{name}.{k}": v
+                for k, v in vars(getattr(st, name)).items()
+                if isinstance(v, np.ndarray)
+            }
+        )
+    return out
+
+
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
+def test_the_shared_mpc_structure_is_unchanged_by_the_episodes_that_use_it(qp_solver):
+    """mpc_structure builds one MPCStructure per (N, Nc, n_obs) a process; every controller's
+    episode reads it: after episodes of each controller it still equals a fresh build, array for
+    array and scalar for scalar."""
+    from smfbench.mpc.qp import mpc_structure
+    from smfbench.studies.episode import run_episode
+
+    cfg = CFG.model_copy(update={"mpc": CFG.mpc.model_copy(update={"qp_solver": qp_solver})})
+    path = reference_path(cfg)
+    n_obs = len(cfg.scene.obstacles)
+    shared = mpc_structure(W.N, W.Nc, n_obs)
+    for ctrl in resolve_all(cfg):
+        if ctrl.workspace_constraint:
+            continue  # its QP has two more rows a stage: another structure
+        run_episode(cfg, ctrl, 1, path)
+    assert mpc_structure(W.N, W.Nc, n_obs) is shared
+    fresh = MPCStructure(W.N, W.Nc, n_obs)
+    got, want = _structure_arrays(shared), _structure_arrays(fresh)
+    assert got.keys() == want.keys()
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    scalars = [k for k, v in vars(fresh).items() if isinstance(v, (int, float))]
+    assert [getattr(shared, k) for k in scalars] == [getattr(fresh, k) for k in scalars]

@@ -7,6 +7,7 @@ l <= Az <= u; P is stored upper-triangular.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -181,6 +182,13 @@ class MPCStructure:
                 self.row_slack + per_s,
             ]
         )
+
+
+@functools.lru_cache(maxsize=64)
+def mpc_structure(N: int, Nc: int, n_obs: int) -> MPCStructure:
+    """The MPCStructure of (N, Nc, n_obs), built once a process (0.5 ms: its sparsity patterns)
+    and shared by every episode's controller; nothing changes one after it is built."""
+    return MPCStructure(N, Nc, n_obs)
 
 
 class OSQPBackend:

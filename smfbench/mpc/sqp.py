@@ -15,7 +15,7 @@ from smfbench.mpc.backends import make_backend
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
 from smfbench.mpc.problem import MPCWeights, StepProblem
-from smfbench.mpc.qp import MPCStructure
+from smfbench.mpc.qp import mpc_structure
 from smfbench.mpc.tube import TubeGains
 from smfbench.mpc.workspace import nearer_walls
 
@@ -157,7 +157,7 @@ class SQPController:
             self.obstacles = np.vstack([self.risk_obstacles, walls])
         self.wall_switches = 0  # times a farther wall would have bound (0 or 1 an episode)
         self.iterations = mpc_params.sqp_iterations
-        self.st = MPCStructure(weights.N, weights.Nc, len(self.obstacles))
+        self.st = mpc_structure(weights.N, weights.Nc, len(self.obstacles))
         self._solver_args = (
             mpc_params.qp_solver,
             mpc_params.eps_abs,
@@ -294,7 +294,7 @@ class SQPController:
         assert self._walls is not None
         self.obstacles = np.vstack([self.risk_obstacles, self._walls])
         self._walls = None
-        self.st = MPCStructure(self.w.N, self.w.Nc, len(self.obstacles))
+        self.st = mpc_structure(self.w.N, self.w.Nc, len(self.obstacles))
         clock = getattr(self.backend, "cpu_clock", None)
         self.backend = make_backend(*self._solver_args)
         if clock is not None:
