@@ -508,7 +508,7 @@ class SQPController:
         )
         return Pv, q, Av, lo, hi
 
-    def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref):
+    def _assemble_numpy(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref, u_nom=None):
         """_assemble in numpy (the tests' reference; zonotopic sets it cannot take).
 
         The episode's constant values come from the templates of _templates(); only the values
@@ -553,7 +553,8 @@ class SQPController:
             n_o = n[:, :, 0] * o[:, 0] + n[:, :, 1] * o[:, 1]
             lo[st.row_obs : st.row_obs + ns] = (n_o + (self._clear + pb.margins(n))).ravel()
         # dynamics right-hand side: f(x_k, u_k) - A_k x_k - B_k u_k (x_0 known: A_0 x_0 cancels)
-        u_nom = u_red[st.u_of_stage]  # pb.expand(u_red)
+        if u_nom is None:
+            u_nom = u_red[st.u_of_stage]  # pb.expand(u_red)
         rhs = f_nom.copy()
         rhs[:, 2] -= B[:, 2, 0] * u_nom[:, 0]
         rhs[:, 3] -= B[:, 3, 1] * u_nom[:, 1]
