@@ -20,6 +20,7 @@ from smfbench.mpc.tube import (
     tightened_input_box,
     tube_generators,
     tube_input_rows,
+    tube_stage_generators,
 )
 from smfbench.sets import zonotope as zono
 from smfbench.sim.model import step
@@ -496,3 +497,26 @@ def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(m
 
     monkeypatch.setattr(tube_module, "tube_input_rows", old_rules)
     assert plan().qp_failed
+
+
+def test_the_stage_generators_are_the_hull_the_tube_and_the_speed_floor_bit_for_bit():
+    """tube_stage_generators (the control step's one call) against hull_half_widths, then
+    tube_generators with E's half-widths, then Python's min(v_min, -(r_v + eps)): equal to the
+    bit, with the floor on either side of v_min and a NaN speed half-width."""
+    rng = np.random.default_rng(12)
+    for i in range(60):
+        c = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi), rng.uniform(-1, 2)])
+        G0 = rng.normal(scale=[[0.1], [0.1], [0.05], [rng.uniform(0.01, 1)]], size=(4, 6))
+        if i == 0:
+            G0[3, 0] = np.nan
+        x_nom, A, B = _linearisation(c, np.array([rng.uniform(-0.4, 0.4), rng.uniform(-1, 1)]))
+        v_min, eps, j_star = float(rng.uniform(-1, 0)), 0.01, int(rng.integers(1, N))
+        args = (x_nom, A, B, B_W)
+        pos, reach, floor = tube_stage_generators(
+            G0, B_E, *args, TubeGains(), j_star, 16, DT, v_min, eps
+        )
+        hull, e_half = hull_half_widths(G0, B_E)
+        pos0, reach0 = tube_generators(G0, *args, e_half, TubeGains(), j_star, 16, DT)
+        assert pos.tobytes() == pos0.tobytes() and reach.tobytes() == reach0.tobytes()
+        want = min(v_min, -(float(hull[3]) + eps))
+        assert np.array(floor).tobytes() == np.array(want).tobytes()

@@ -118,7 +118,7 @@ def test_a_study_compiles_nothing_after_the_warm_up_of_its_kernel_groups():
     # the tube's kernels: cold until a tube controller runs, then compiled by its warm-up
     assert not _compiled(log["safe_warm"], "mpc/tube.py")
     assert log["tube_run"] == log["tube_warm"]
-    for name in ("tube_generators", "tube_input_rows", "position_reach"):
+    for name in ("tube_stage_generators", "tube_input_rows", "position_reach"):
         assert _compiled(log["tube_warm"], f"mpc/tube.py:{name}"), name
     assert all(len(v) == 1 for k, v in _compiled(log["tube_warm"], "mpc/tube.py").items()), log
     # one signature per kernel in a worker, everything above run (dispatch.direct's rule; a

@@ -37,8 +37,7 @@ _PLAN_FROM_SOLUTION = dispatch.direct(kernels, "plan_from_solution")
 _PROJECT_INPUT = dispatch.direct(kernels, "project_input")
 _ALL_FINITE = dispatch.direct(kernels, "all_finite")
 _ROWS_HOLD = dispatch.direct(kernels, "rows_hold")
-_HULL_HALF_WIDTHS = dispatch.direct(tube, "hull_half_widths")
-_TUBE_GENERATORS = dispatch.direct(tube, "tube_generators")
+_TUBE_STAGE_GENERATORS = dispatch.direct(tube, "tube_stage_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
 _POSITION_REACH = dispatch.direct(tube, "position_reach")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
@@ -333,21 +332,20 @@ class SQPController:
         if G_est is None or not self.set_based:
             return None
         if self.tube:
-            G0 = np.ascontiguousarray(G_est, float)
-            hull, e_half = _HULL_HALF_WIDTHS(G0, self._b_meas_tube)
-            # a plan may stop every speed the set allows: v_min = min(v_min, -(r_v + eps))
-            self.v_min = min(self.w.v_min, -(float(hull[3]) + TUBE_SPEED_EPS))
-            pos, self.tube_reach = _TUBE_GENERATORS(
-                G0,
+            # hull_half_widths, tube_generators and v_min = min(v_min, -(r_v + eps)) in one call
+            pos, self.tube_reach, self.v_min = _TUBE_STAGE_GENERATORS(
+                np.ascontiguousarray(G_est, float),
+                self._b_meas_tube,
                 np.ascontiguousarray(x_nom, float),
                 np.ascontiguousarray(A, float),
                 np.ascontiguousarray(B, float),
                 self._process_bound_c,
-                e_half,
                 TUBE_GAINS,
                 self.tube_stages,
                 self.tube_limit,
                 float(self.w.dt),
+                float(self.w.v_min),
+                TUBE_SPEED_EPS,
             )
             self.tube_position = pos
             return pos

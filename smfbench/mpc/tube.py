@@ -130,6 +130,31 @@ def hull_half_widths(G: np.ndarray, b_meas: np.ndarray) -> tuple[np.ndarray, np.
 
 
 @njit(**_NJIT)
+def tube_stage_generators(
+    G0: np.ndarray,
+    b_meas: np.ndarray,
+    x_nom: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    b_w: np.ndarray,
+    gains: TubeGains,
+    j_star: int,
+    limit: int,
+    dt: float,
+    v_min: float,
+    speed_eps: float,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """One control step's tube: hull_half_widths of the set G0 (4, m) against b_meas, then
+    tube_generators with E's half-widths (their two results), and the plan's speed floor
+    min(v_min, -(r_v + speed_eps)) (Python's min: v_min unless the other is smaller), r_v the
+    hull's speed half-width: a plan may stop every speed the set allows."""
+    hull, e_half = hull_half_widths(G0, b_meas)
+    pos, reach = tube_generators(G0, x_nom, A, B, b_w, e_half, gains, j_star, limit, dt)
+    floor = -(hull[3] + speed_eps)
+    return pos, reach, (floor if floor < v_min else v_min)
+
+
+@njit(**_NJIT)
 def tightened_input_box(reach: np.ndarray, bound: np.ndarray, keep: float, Nc: int) -> np.ndarray:
     """The input box's half-widths (2 Nc,) under the tube's feedback: the bound (2,) less the
     reach (N, 2) of stage j (the held last input: the most of stages Nc - 1 .. N - 1), never
