@@ -28,6 +28,7 @@ from smfbench.mpc.sqp import SQPController, linearise
 from smfbench.sets import ellipsoid as ell
 from smfbench.sets import kernels as set_kernels
 from smfbench.sets import zonotope as zono
+from smfbench.sets.box import box_generators
 from smfbench.sim import model
 from smfbench.sim.noise import channel_model
 
@@ -923,7 +924,16 @@ def _numpy_route(monkeypatch) -> None:
     monkeypatch.setattr(S, "interval_hull", lambda f: f.uncertainty_set().interval_hull())
     monkeypatch.setattr(ZonotopeSMF, "interval_hull", lambda f: f.uncertainty_set().interval_hull())
     monkeypatch.setattr(set_kernels, "principal_parallelotope", ell.principal_parallelotope)
+    monkeypatch.setattr(set_kernels, "outer_generators", _outer_generators_numpy)
     monkeypatch.setattr(S, "contains", S._contains_numpy)
+
+
+def _outer_generators_numpy(P: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    """sets/kernels.outer_generators in numpy: the parallelotope and the hull's box."""
+    if not np.isfinite(P).all():
+        return False, np.empty((0, 0)), np.empty((0, 0))
+    half = ell.Ellipsoid(np.zeros(len(P)), P).half_widths()
+    return True, ell.principal_parallelotope(P), box_generators(half)
 
 
 def test_closed_loop_trials_equal_the_numpy_code_bit_for_bit(monkeypatch):
@@ -1111,9 +1121,15 @@ def test_principal_parallelotope_kernel_equals_numpy_bit_for_bit():
         P = P + rng.normal(size=(4, 4)) * 1e-12 * rng.integers(0, 2)
         want = ell.principal_parallelotope(P)
         np.testing.assert_array_equal(set_kernels.principal_parallelotope(P), want)
-        (_, G), _ = ell.Ellipsoid(np.zeros(4), P).outer_zonotopes()
+        if rng.random() < 0.2:  # a diagonal entry at -0.0 or below 0: the hull's box clips it
+            P[(i := int(rng.integers(4))), i] = float(rng.choice([-0.0, -1e-3]))
+            want = ell.principal_parallelotope(P)
+        E = ell.Ellipsoid(np.zeros(4), P)
+        (_, G), (_, box) = E.outer_zonotopes()
         np.testing.assert_array_equal(G, want)
         assert G.flags.c_contiguous
+        want_box = box_generators(E.half_widths())
+        assert box.tobytes() == want_box.tobytes() and box.flags.c_contiguous
     with pytest.raises(np.linalg.LinAlgError):
         ell.Ellipsoid(np.zeros(4), np.full((4, 4), np.nan)).outer_zonotopes()
 

@@ -333,7 +333,8 @@ def test_the_compiled_error_box_and_input_box_equal_their_numpy_expressions_bit_
 
 def test_the_compiled_position_reach_equals_its_numpy_expression_bit_for_bit():
     """position_reach against the einsum it replaces (pairwise sums over 1-40 generators, zero
-    stages, scales apart, NaN propagated as numpy's max)."""
+    stages, scales apart, held stages repeated as the tube holds them, copies that differ in
+    the sign of a zero only, NaN propagated as numpy's max, in a held stage too)."""
     from smfbench.mpc.sqp import _REACH_NORMALS
 
     rng = np.random.default_rng(13)
@@ -342,10 +343,19 @@ def test_the_compiled_position_reach_equals_its_numpy_expression_bit_for_bit():
         pos = rng.normal(size=(n, 2, m)) * rng.choice([1e-3, 1.0, 10.0])
         if rng.uniform() < 0.2:
             pos[rng.integers(n)] = 0.0
+        if rng.uniform() < 0.5:  # stages from j* on hold the last one grown
+            j = int(rng.integers(n))
+            pos[j:] = pos[j]
+            if rng.uniform() < 0.3:
+                pos[j:, :, 0] = 0.0
+                pos[-1, 0, 0] = -0.0
         support = np.abs(np.einsum("dk,jkm->jdm", _REACH_NORMALS, pos)).sum(axis=2)
         assert position_reach(pos, _REACH_NORMALS) == support.max()
     pos[0, 1, 0] = np.nan
     assert np.isnan(position_reach(pos, _REACH_NORMALS))
+    held = np.repeat(rng.normal(size=(1, 2, 6)), 8, axis=0)
+    held[5:, 1, 2] = np.nan  # a NaN in the held stages: never skipped as "the same"
+    assert np.isnan(position_reach(held, _REACH_NORMALS))
 
 
 def test_the_tube_input_rows_are_the_three_boxes_written_in_place():

@@ -74,7 +74,13 @@ log["tube_run"] = signatures()
 print(json.dumps(log))
 """
 
-FILTER_CALLS = ("backup_inputs", "propagate_certify", "first_certified", "widest_certified")
+FILTER_CALLS = (
+    "backup_inputs",
+    "certify_inputs",
+    "propagate_certify",
+    "first_certified",
+    "widest_certified",
+)
 
 
 def _compiled(sigs: dict, source: str) -> dict:

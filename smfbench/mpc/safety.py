@@ -43,6 +43,7 @@ BRAKE_HOLD = -math.inf
 # the per-step kernels without numba's type dispatch (dispatch.direct; every argument given, the
 # defaults too: one signature each)
 _BACKUP_INPUTS = direct(sk, "backup_inputs")
+_CERTIFY_INPUTS = direct(sk, "certify_inputs")
 _PROPAGATE_CERTIFY = direct(sk, "propagate_certify")
 _FIRST_CERTIFIED = direct(sk, "first_certified")
 _WIDEST_CERTIFIED = direct(sk, "widest_certified")
@@ -151,10 +152,12 @@ class SafetyFilter:
     ) -> tuple[bool, np.ndarray]:
         """Whether u (2,) then its backup (to the nominal speed v_end) is safe from Z(c, G); and
         that backup (M, 2)."""
-        backup = self.backup_after(c, u, v_end)
-        inputs = np.ascontiguousarray(np.vstack([np.asarray(u, float)[None, :], backup]))
+        # u, then backup_after(c, u, v_end): one array, the backup a view of its rows after u
+        inputs = _CERTIFY_INPUTS(
+            np.ascontiguousarray(u, float), float(c[3]), self.braking, float(v_end)
+        )
         verdict = _PROPAGATE_CERTIFY(c, G, inputs, self.dynamics, self.geometry)
-        return verdict == sk.CERTIFIED, backup
+        return verdict == sk.CERTIFIED, inputs[1:]
 
     def certify_any(
         self, sets: list[tuple[np.ndarray, np.ndarray]], u: np.ndarray, v_end: float = 0.0

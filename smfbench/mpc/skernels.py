@@ -92,6 +92,17 @@ def backup_inputs(v0: float, delta0: float, bk: Backup, v_target: float = 0.0) -
 
 
 @njit(**_NJIT)
+def certify_inputs(u: np.ndarray, v_hat: float, bk: Backup, v_target: float) -> np.ndarray:
+    """The inputs (1 + M, 2) a certificate propagates: u (2,), then backup_inputs after it, from
+    the nominal speed v_hat + dt u_1 and the steering u_0 (SafetyFilter.backup_after's)."""
+    backup = backup_inputs(v_hat + bk.dt * u[1], u[0], bk, v_target)
+    out = np.empty((backup.shape[0] + 1, 2))
+    out[0, 0], out[0, 1] = u[0], u[1]
+    out[1:] = backup
+    return out
+
+
+@njit(**_NJIT)
 def _time_update(
     c: np.ndarray, G: np.ndarray, u: np.ndarray, G_w: np.ndarray, dt: float, L: float, limit: int
 ) -> tuple[np.ndarray, np.ndarray]:

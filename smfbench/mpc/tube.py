@@ -253,6 +253,16 @@ def tube_input_rows(
 
 
 @njit(**_NJIT)
+def _same_stage(pos: np.ndarray, j: int) -> bool:
+    """Whether stage j's generators (2, m) equal stage j - 1's, entry for entry (a NaN never)."""
+    for r in range(2):
+        for i in range(pos.shape[2]):
+            if pos[j, r, i] != pos[j - 1, r, i]:  # NaN: never the same
+                return False
+    return True
+
+
+@njit(**_NJIT)
 def position_reach(pos: np.ndarray, normals: np.ndarray) -> float:
     """The largest support of the stages' position zonotopes (N, 2, m) over the directions
     normals (D, 2): np.abs(np.einsum("dk,jkm->jdm", normals, pos)).sum(axis=2).max() (each
@@ -261,6 +271,8 @@ def position_reach(pos: np.ndarray, normals: np.ndarray) -> float:
     row = np.empty(m)
     best = -np.inf
     for j in range(N):
+        if j > 0 and _same_stage(pos, j):
+            continue  # a held stage: the supports of the stage before it, already taken
         for d in range(normals.shape[0]):
             for i in range(m):
                 row[i] = abs(normals[d, 0] * pos[j, 0, i] + normals[d, 1] * pos[j, 1, i])

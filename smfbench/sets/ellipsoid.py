@@ -516,7 +516,7 @@ def principal_parallelotope(P: np.ndarray) -> np.ndarray:
 
 
 # the compiled parallelotope without numba's type dispatch (dispatch.direct)
-_PRINCIPAL_PARALLELOTOPE = direct(kernels, "principal_parallelotope")
+_OUTER_GENERATORS = direct(kernels, "outer_generators")
 
 
 @dataclass(frozen=True, eq=False)
@@ -541,14 +541,16 @@ class Ellipsoid:
         return self.center - r, self.center + r
 
     def outer_zonotopes(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The principal-axes parallelotope (compiled for a finite shape: sets/kernels.py, bit
-        for bit principal_parallelotope), then the interval hull (each contains E)."""
+        """The principal-axes parallelotope, then the interval hull (each contains E); both
+        compiled for a finite shape (sets/kernels.py outer_generators, bit for bit
+        principal_parallelotope and box_generators(half_widths()))."""
         c = np.ascontiguousarray(self.center, float).copy()
         P = np.asarray(self.shape, float)
-        if P.ndim == 2 and P.shape[0] == P.shape[1] and np.isfinite(P).all():
-            G = _PRINCIPAL_PARALLELOTOPE(np.ascontiguousarray(P))
-        else:
-            G = principal_parallelotope(P)  # numpy's own error or result
+        if P.ndim == 2 and P.shape[0] == P.shape[1]:
+            finite, G, box = _OUTER_GENERATORS(np.ascontiguousarray(P))
+            if finite:
+                return [(c, G), (c, box)]
+        G = principal_parallelotope(P)  # numpy's own error or result
         return [
             (c, np.ascontiguousarray(G)),
             (c, np.ascontiguousarray(box_generators(self.half_widths()))),

@@ -35,3 +35,21 @@ def principal_parallelotope(P: np.ndarray) -> np.ndarray:
         for i in range(n):
             out[i, j] = V[i, j] * r
     return out
+
+
+@njit(**_NJIT)
+def outer_generators(P: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    """Ellipsoid.outer_zonotopes' generators of a square P (n, n): whether P is finite, its
+    principal parallelotope, and its interval hull's box diag(sqrt(max(diag P, 0))) (the
+    np.maximum of ellipsoid.half_widths: -0.0 and below made 0.0, NaN kept). A P that is not
+    finite gives (False, and empty arrays): the numpy code takes it."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if not np.isfinite(P[i, j]):
+                return False, np.empty((0, 0)), np.empty((0, 0))
+    box = np.zeros((n, n))
+    for i in range(n):
+        d = P[i, i]
+        box[i, i] = abs(math.sqrt(d if (d > 0.0 or d != d) else 0.0))
+    return True, principal_parallelotope(P), box
