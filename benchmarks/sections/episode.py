@@ -169,6 +169,7 @@ def _instrumented(led: Ledger):
         (ep, "_safety_columns", w("recording", ep._safety_columns)),
         (planner.ReferencePath, "project", w("reference", planner.ReferencePath.project)),
         (planner.ReferencePath, "horizon", w("reference", planner.ReferencePath.horizon)),
+        (planner.ReferencePath, "track", w("reference", planner.ReferencePath.track)),
     ]
 
 
