@@ -248,6 +248,8 @@ class ReferencePath:
         theta = np.arctan2(self._d[:, 1], self._d[:, 0])
         self._theta = np.where(theta == -np.pi, np.pi, theta)  # (m-1,) in (-pi, pi], rad
         self.length = float(self._s[-1])
+        # the kernels' first arguments (kernels.path_horizon, path_track): nodes, segments, length
+        self._arrays = (self.points, self._d, self._seg, self._s, self._theta, self.length)
 
     def _locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Segment index and clipped arc length for s (...), m; at a node the segment ahead."""
@@ -310,12 +312,7 @@ class ReferencePath:
         _check_horizon(s0, n, dt, v_ref, decel, theta0)
         # the arc-length recursion, the positions and the headings: kernels.path_horizon
         out, wrapped = _PATH_HORIZON(
-            self.points,
-            self._d,
-            self._seg,
-            self._s,
-            self._theta,
-            self.length,
+            *self._arrays,
             float(s0),
             int(n),
             float(dt),
@@ -346,12 +343,7 @@ class ReferencePath:
             raise ValueError(f"track needs a finite point and hint, got p={p}, s_hint={s_hint}")
         _check_horizon(s_hint, n, dt, v_ref, decel, theta0)
         s, out, wrapped = _PATH_TRACK(
-            self.points,
-            self._d,
-            self._seg,
-            self._s,
-            self._theta,
-            self.length,
+            *self._arrays,
             q0,
             q1,
             s_hint,
