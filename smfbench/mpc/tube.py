@@ -35,6 +35,7 @@ from smfbench.estimators.zkernels import (
     reduce_girard,
     remainder_bound_box,
 )
+from smfbench.mpc.zkernels import _same_stage
 
 
 class TubeGains(NamedTuple):
@@ -253,16 +254,6 @@ def tube_input_rows(
 
 
 @njit(**_NJIT)
-def _same_stage(pos: np.ndarray, j: int) -> bool:
-    """Whether stage j's generators (2, m) equal stage j - 1's, entry for entry (a NaN never)."""
-    for r in range(2):
-        for i in range(pos.shape[2]):
-            if pos[j, r, i] != pos[j - 1, r, i]:  # NaN: never the same
-                return False
-    return True
-
-
-@njit(**_NJIT)
 def position_reach(pos: np.ndarray, normals: np.ndarray) -> float:
     """The largest support of the stages' position zonotopes (N, 2, m) over the directions
     normals (D, 2): np.abs(np.einsum("dk,jkm->jdm", normals, pos)).sum(axis=2).max() (each
@@ -272,7 +263,7 @@ def position_reach(pos: np.ndarray, normals: np.ndarray) -> float:
     best = -np.inf
     for j in range(N):
         if j > 0 and _same_stage(pos, j):
-            continue  # a held stage: the supports of the stage before it, already taken
+            continue  # a held stage (equal generators, a NaN never): the supports taken before
         for d in range(normals.shape[0]):
             for i in range(m):
                 row[i] = abs(normals[d, 0] * pos[j, 0, i] + normals[d, 1] * pos[j, 1, i])
