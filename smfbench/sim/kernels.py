@@ -137,24 +137,16 @@ def path_track(
     length: float,
     q0: float,
     q1: float,
-    s_hint: float,
-    window: float,
-    back: float,
+    lo: float,
+    hi: float,
     n: int,
     dt: float,
     v_ref: float,
     two_decel: float,
     theta0: float,
 ) -> tuple[float, np.ndarray, bool]:
-    """ReferencePath.track: path_project of (q0, q1) in [s_hint - back, s_hint + window] (its
-    bounds by Python's min and max, as project takes them), then path_horizon from there with
-    theta0: the arc length and path_horizon's two results."""
-    lo = s_hint - back
-    lo = 0.0 if lo < 0.0 else lo  # max(s_hint - back, 0.0)
-    lo = length if length < lo else lo  # min(., length)
-    hi = s_hint + window
-    hi = lo if lo > hi else hi
-    hi = length if length < hi else hi
+    """ReferencePath.track: path_project of (q0, q1) in [lo, hi], then path_horizon from there
+    with theta0: the arc length and path_horizon's two results."""
     s = path_project(points, d, seg, s_nodes, length, q0, q1, lo, hi)
     out, wrapped = path_horizon(
         points, d, seg, s_nodes, theta_seg, length, s, n, dt, v_ref, two_decel, theta0, True

@@ -282,11 +282,14 @@ class ReferencePath:
             s_hint is None or math.isfinite(s_hint)
         ):
             raise ValueError(f"project needs a finite point and hint, got p={q}, s_hint={s_hint}")
-        lo, hi = 0.0, self.length
-        if s_hint is not None:
-            lo = min(max(float(s_hint) - back, 0.0), self.length)
-            hi = min(max(float(s_hint) + window, lo), self.length)
+        lo, hi = (0.0, self.length) if s_hint is None else self._window(s_hint, window, back)
         return _PATH_PROJECT(self.points, self._d, self._seg, self._s, self.length, q0, q1, lo, hi)
+
+    def _window(self, s_hint: float, window: float, back: float) -> tuple[float, float]:
+        """The arc lengths [s_hint - back, s_hint + window] a projection searches, clipped to
+        the path."""
+        lo = min(max(float(s_hint) - back, 0.0), self.length)
+        return lo, min(max(float(s_hint) + window, lo), self.length)
 
     def speed(self, s: float | np.ndarray, v_ref: float, decel: float) -> float | np.ndarray:
         """Speed, m/s: min(v_ref, sqrt(2 decel (length - s))), 0 at and beyond the end."""
@@ -346,9 +349,7 @@ class ReferencePath:
             *self._arrays,
             q0,
             q1,
-            s_hint,
-            float(window),
-            float(back),
+            *self._window(s_hint, window, back),
             int(n),
             float(dt),
             float(v_ref),
