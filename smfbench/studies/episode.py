@@ -313,7 +313,12 @@ def _decider(cfg: NavigationConfig) -> Callable[[np.ndarray], str | None]:
     bounds = np.array([x0, x1, y0, y1], float)
     goal = np.ascontiguousarray(np.asarray(sc.goal, float))
     r_vehicle, tol = float(sc.vehicle_radius), float(sc.goal_tolerance)
-    outcomes = (None, "collision", "out_of_bounds", "reached")
+    outcomes = {
+        0: None,
+        sim_kernels.COLLISION: "collision",
+        sim_kernels.OUT_OF_BOUNDS: "out_of_bounds",
+        sim_kernels.REACHED: "reached",
+    }
 
     def decide(p: np.ndarray) -> str | None:
         return outcomes[_POSITION_OUTCOME(p, obstacles, r_vehicle, bounds, goal, tol)]
