@@ -238,7 +238,6 @@ def _warm_safety() -> None:
         sf = SafetyFilter(cfg.safety, cfg.model, cfg.scene, _B_W)
         for x in (_X0, threat):
             sf.filter(make(x), _U, np.zeros(2))
-    sf.backup_after(_X0, _U)  # a certified override's backup (certify builds its own)
 
 
 def _warm_tube() -> None:

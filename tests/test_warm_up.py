@@ -74,8 +74,8 @@ log["tube_run"] = signatures()
 print(json.dumps(log))
 """
 
+# the filter's kernels called from Python (backup_inputs runs inside certify_inputs)
 FILTER_CALLS = (
-    "backup_inputs",
     "certify_inputs",
     "propagate_certify",
     "first_certified",

@@ -42,7 +42,6 @@ HOLD_PROBE_M = 0.1  # robust_target: how far the set is moved along its heading 
 BRAKE_HOLD = -math.inf
 # the per-step kernels without numba's type dispatch (dispatch.direct; every argument given, the
 # defaults too: one signature each)
-_BACKUP_INPUTS = direct(sk, "backup_inputs")
 _CERTIFY_INPUTS = direct(sk, "certify_inputs")
 _PROPAGATE_CERTIFY = direct(sk, "propagate_certify")
 _FIRST_CERTIFIED = direct(sk, "first_certified")
@@ -144,18 +143,21 @@ class SafetyFilter:
     def backup_after(self, c: np.ndarray, u: np.ndarray, v_target: float = 0.0) -> np.ndarray:
         """The backup's inputs (M, 2) after applying u (2,) from the nominal state c (4,), to
         the nominal speed v_target (0: rest)."""
-        v1 = float(c[3]) + self.m.dt * float(u[1])
-        return _BACKUP_INPUTS(v1, float(u[0]), self.braking, float(v_target))
+        return self._inputs(c, u, v_target)[1:]
+
+    def _inputs(self, c: np.ndarray, u: np.ndarray, v_target: float) -> np.ndarray:
+        """u (2,), then its backup to v_target from the nominal state c (4,): (1 + M, 2)
+        (skernels.certify_inputs: the backup from the nominal speed c_3 + dt u_1)."""
+        return _CERTIFY_INPUTS(
+            np.ascontiguousarray(u, float), float(c[3]), self.braking, float(v_target)
+        )
 
     def certify(
         self, c: np.ndarray, G: np.ndarray, u: np.ndarray, v_end: float = 0.0
     ) -> tuple[bool, np.ndarray]:
         """Whether u (2,) then its backup (to the nominal speed v_end) is safe from Z(c, G); and
         that backup (M, 2)."""
-        # u, then backup_after(c, u, v_end): one array, the backup a view of its rows after u
-        inputs = _CERTIFY_INPUTS(
-            np.ascontiguousarray(u, float), float(c[3]), self.braking, float(v_end)
-        )
+        inputs = self._inputs(c, u, v_end)  # the backup: a view of its rows after u
         verdict = _PROPAGATE_CERTIFY(c, G, inputs, self.dynamics, self.geometry)
         return verdict == sk.CERTIFIED, inputs[1:]
 
