@@ -11,7 +11,6 @@ Arguments are float64 C-contiguous arrays, floats, an int and a bool: one signat
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -158,6 +157,12 @@ _SQRT2 = math.sqrt(2.0)
 
 
 @njit(**_NJIT)
+def _before(f: float, g: float, i: int, f2: float, g2: float, i2: int) -> bool:
+    """(f, g, i) < (f2, g2, i2), as Python compares the tuples."""
+    return f < f2 or (f == f2 and (g < g2 or (g == g2 and i < i2)))
+
+
+@njit(**_NJIT)
 def astar(
     free: np.ndarray,
     h: np.ndarray,
@@ -170,21 +175,51 @@ def astar(
     """planner._astar over the flat cells (free: bool, h: the heuristic, in cells), its edge
     test given as start_ok (8,) (the move out of the start cell i0 is clear) and goal_ok (8,)
     (the move into the goal cell i1 from i1 - move is clear), moves in _astar's order. The
-    cells of the path (int64), empty if there is none. The heap's entries (f, g, cell) are
-    distinct (a cell is pushed again only at a smaller g), so the pops come in one order
-    whatever the heap's layout: the same path as _astar's, the costs summed the same way."""
+    cells of the path (int64), empty if there is none.
+
+    The open cells are an indexed binary heap keyed (f, g, cell) as _astar's entries, one entry
+    a cell, lowered in place when its g falls (_astar pushes a second entry instead, and skips
+    the first when it comes up: it has a larger key, so it comes after the second and finds the
+    cell closed). Keys are distinct, so the smallest open key is popped first whatever the
+    heap's layout, and the cells close in _astar's order: the same path, the costs summed the
+    same way, without the stale entries (about 40% of _astar's pops).
+    """
     moves = np.array([1, -1, cols, -cols, cols + 1, cols - 1, -cols + 1, -cols - 1], np.int64)
     costs = np.array([1.0, 1.0, 1.0, 1.0, _SQRT2, _SQRT2, _SQRT2, _SQRT2])
     n = free.shape[0]
     g = np.full(n, np.inf)
     parent = np.full(n, -1, np.int64)
     closed = np.zeros(n, np.bool_)
+    slot = np.full(n, -1, np.int64)  # an open cell's place in the heap
+    heap_f = np.empty(n)  # the heap: f and cell by place (g is g[cell])
+    heap_c = np.empty(n, np.int64)
     g[i0] = 0.0
-    heap = [(h[i0], 0.0, np.int64(i0))]
-    while len(heap) > 0:
-        _, gi, i = heapq.heappop(heap)
-        if closed[i]:
-            continue
+    heap_f[0], heap_c[0], slot[i0] = h[i0], i0, 0
+    size = 1
+    while size > 0:
+        i = heap_c[0]
+        gi = g[i]
+        slot[i] = -1
+        size -= 1
+        if size > 0:  # the last entry sifted down from the root
+            f_last, c_last = heap_f[size], heap_c[size]
+            g_last = g[c_last]
+            p = 0
+            while True:
+                c = 2 * p + 1
+                if c >= size:
+                    break
+                d = c + 1
+                if d < size and _before(
+                    heap_f[d], g[heap_c[d]], heap_c[d], heap_f[c], g[heap_c[c]], heap_c[c]
+                ):
+                    c = d
+                if not _before(heap_f[c], g[heap_c[c]], heap_c[c], f_last, g_last, c_last):
+                    break
+                heap_f[p], heap_c[p] = heap_f[c], heap_c[c]
+                slot[heap_c[p]] = p
+                p = c
+            heap_f[p], heap_c[p], slot[c_last] = f_last, c_last, p
         if i == i1:
             k = 1
             c = i
@@ -212,7 +247,19 @@ def astar(
             if gj < g[j]:
                 g[j] = gj
                 parent[j] = i
-                heapq.heappush(heap, (gj + h[j], gj, j))
+                fj = gj + h[j]
+                q = slot[j]
+                if q < 0:  # a new entry at the end; else the cell's entry, its key lowered
+                    q = size
+                    size += 1
+                while q > 0:  # sifted up
+                    p = (q - 1) // 2
+                    if not _before(fj, gj, j, heap_f[p], g[heap_c[p]], heap_c[p]):
+                        break
+                    heap_f[q], heap_c[q] = heap_f[p], heap_c[p]
+                    slot[heap_c[q]] = q
+                    q = p
+                heap_f[q], heap_c[q], slot[j] = fj, j, q
     return np.empty(0, np.int64)
 
 

@@ -185,10 +185,9 @@ def shortest_path(
     # keeps clearance >= r + inflate: min distance on the edge >= sqrt(R_pad^2 - h^2 / 2) = R.
     pad = np.sqrt(radii**2 + 0.5 * resolution**2) - radii
     free2 = np.zeros((ny + 2, nx + 2), dtype=bool)
-    X, Y = np.meshgrid(xs, ys)
     blocked = np.zeros((ny, nx), dtype=bool)
-    for (ox, oy), rad in zip(centres, radii + pad, strict=True):
-        blocked |= (X - ox) ** 2 + (Y - oy) ** 2 <= rad**2
+    for (ox, oy), rad in zip(centres, radii + pad, strict=True):  # cell (r, c) at (xs[c], ys[r])
+        blocked |= (xs[None, :] - ox) ** 2 + (ys[:, None] - oy) ** 2 <= rad**2
     free2[1:-1, 1:-1] = ~blocked
     cols = nx + 2
 
@@ -217,8 +216,8 @@ def shortest_path(
         b = g if j == i1 else s if j == i0 else centre(j)
         return _segments_clear(a, b, centres, radii)
 
-    rr, cc = np.divmod(np.arange(free2.size), cols)
-    heur = np.hypot(rr - r1, cc - c1)  # Euclidean, in cells
+    cell_row, cell_col = np.arange(ny + 2)[:, None], np.arange(cols)[None, :]
+    heur = np.hypot(cell_row - r1, cell_col - c1).ravel()  # Euclidean, in cells
     cells = _grid_search(free2.ravel(), heur, i0, i1, cols, edge_ok)
     if len(cells) == 0:
         raise ValueError(no_path)
