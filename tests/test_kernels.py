@@ -463,16 +463,19 @@ def test_risk_geometry_equals_the_numpy_expressions_with_degenerate_shapes():
 
 
 def test_ellipse_distance_equals_the_batch_version_bit_for_bit_inside_and_outside():
+    """kernels.ellipse_distances (each ellipse's axes once for its J points) against
+    margins.batch_ellipse_distance on the pairs as margins.risk_terms lays them out."""
     rng = np.random.default_rng(108)
     for _ in range(20):
-        M = 200
-        c = rng.normal(size=(M, 2)) * 5
-        P = rand_pos_shapes(rng, M)
-        o = c + rng.normal(size=(M, 2)) * rng.uniform(0.01, 5.0, (M, 1))
-        o[:5] = c[:5]  # at the centre
-        dist, g = margins.batch_ellipse_distance(o, c, P)
-        assert (dist == 0).sum() > 10 and (dist > 0).sum() > 100
-        d_k, g_k = mk.batch_ellipse_distance(o, c, P, mk.major_angles(P))
+        N, J = 40, 6
+        c = rng.normal(size=(N, 2)) * 5
+        P = rand_pos_shapes(rng, N)
+        pts = c[rng.integers(0, N, J)] + rng.normal(size=(J, 2)) * rng.uniform(0.01, 5.0, (J, 1))
+        pts[0] = c[3]  # at a centre
+        o = np.broadcast_to(pts, (N, J, 2)).reshape(N * J, 2)
+        dist, g = margins.batch_ellipse_distance(o, np.repeat(c, J, axis=0), np.repeat(P, J, 0))
+        assert (dist == 0).sum() >= 1 and (dist > 0).sum() > 100
+        d_k, g_k = mk.ellipse_distances(pts, c, P, mk.major_angles(P))
         np.testing.assert_array_equal(d_k, dist)
         np.testing.assert_array_equal(g_k, g)
 

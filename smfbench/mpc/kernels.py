@@ -28,48 +28,57 @@ _NEWTON_ITERS = 40  # as margins._NEWTON_ITERS
 
 
 @njit(**_NJIT)
-def batch_ellipse_distance(
-    o: np.ndarray, c: np.ndarray, P: np.ndarray, ang: np.ndarray
+def ellipse_distances(
+    points: np.ndarray, c: np.ndarray, P: np.ndarray, ang: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """margins.batch_ellipse_distance: distance (M,) from points o (M, 2) to the ellipses E(c, P)
-    (M, 2, 2) and its gradient in c (M, 2); the Newton loop runs on every outside point until
-    all have converged, as the vectorised numpy loop does (the same iterates, bit for bit).
-    ang (M,) = 0.5 * np.arctan2(2 P_01, P_00 - P_11) from the caller: numpy's SIMD arctan2 can
-    differ from libm's by an ulp."""
-    M = o.shape[0]
-    l1 = np.empty(M)
-    l2 = np.empty(M)
-    cs = np.empty(M)
-    sn = np.empty(M)
+    """margins.batch_ellipse_distance from each of the J points (J, 2) to each of the N
+    ellipses E(c_k, P_k) (c (N, 2), P (N, 2, 2)), ellipse-major (pair k J + j), as
+    margins.risk_terms calls it: distance (N*J,) and its gradient in c (N*J, 2). An ellipse's
+    axes and angle are worked out once for its J points (the same operations on the same
+    numbers as for each pair). The Newton loop runs on every outside pair until all have
+    converged, as the vectorised numpy loop does (the same iterates, bit for bit). ang (N,) =
+    0.5 * np.arctan2(2 P_01, P_00 - P_11) from the caller: numpy's SIMD arctan2 can differ from
+    libm's by an ulp."""
+    N, J = c.shape[0], points.shape[0]
+    M = N * J
+    l1 = np.empty(N)
+    l2 = np.empty(N)
+    cs = np.empty(N)
+    sn = np.empty(N)
+    for k in range(N):
+        a, b, d = P[k, 0, 0], P[k, 0, 1], P[k, 1, 1]
+        mean = 0.5 * (a + d)
+        rad = math.sqrt(0.25 * (a - d) ** 2 + b * b)
+        l1[k] = max(mean + rad, 1e-18)
+        l2[k] = max(mean - rad, 1e-18)
+        cs[k], sn[k] = math.cos(ang[k]), math.sin(ang[k])
     d1 = np.empty(M)
     d2 = np.empty(M)
     dx = np.empty(M)
     dy = np.empty(M)
     out = np.zeros(M, np.bool_)
-    for p in range(M):
-        a, b, d = P[p, 0, 0], P[p, 0, 1], P[p, 1, 1]
-        mean = 0.5 * (a + d)
-        rad = math.sqrt(0.25 * (a - d) ** 2 + b * b)
-        l1[p] = max(mean + rad, 1e-18)
-        l2[p] = max(mean - rad, 1e-18)
-        cs[p], sn[p] = math.cos(ang[p]), math.sin(ang[p])
-        dx[p], dy[p] = o[p, 0] - c[p, 0], o[p, 1] - c[p, 1]
-        d1[p] = cs[p] * dx[p] + sn[p] * dy[p]
-        d2[p] = cs[p] * dy[p] - sn[p] * dx[p]
-        out[p] = d1[p] * d1[p] / l1[p] + d2[p] * d2[p] / l2[p] > 1.0
     mu = np.zeros(M)
-    T1 = l1 * d1**2
-    T2 = l2 * d2**2
-    for p in range(M):
-        if out[p]:
-            mu[p] = max(math.sqrt(T1[p] + T2[p]) - l1[p], 0.0)
+    T1 = np.empty(M)
+    T2 = np.empty(M)
+    for k in range(N):
+        for j in range(J):
+            p = k * J + j
+            dx[p], dy[p] = points[j, 0] - c[k, 0], points[j, 1] - c[k, 1]
+            d1[p] = cs[k] * dx[p] + sn[k] * dy[p]
+            d2[p] = cs[k] * dy[p] - sn[k] * dx[p]
+            out[p] = d1[p] * d1[p] / l1[k] + d2[p] * d2[p] / l2[k] > 1.0
+            T1[p] = l1[k] * d1[p] ** 2
+            T2[p] = l2[k] * d2[p] ** 2
+            if out[p]:
+                mu[p] = max(math.sqrt(T1[p] + T2[p]) - l1[k], 0.0)
     for _ in range(_NEWTON_ITERS):
         done = True
         for p in range(M):
             if not out[p]:
                 continue
+            k = p // J
             m = mu[p]
-            w1, w2 = 1.0 / (l1[p] + m), 1.0 / (l2[p] + m)
+            w1, w2 = 1.0 / (l1[k] + m), 1.0 / (l2[k] + m)
             s1, s2 = T1[p] * w1 * w1, T2[p] * w2 * w2
             S = s1 + s2
             step = S * (math.sqrt(S) - 1.0) / (s1 * w1 + s2 * w2)
@@ -82,12 +91,13 @@ def batch_ellipse_distance(
     dist = np.zeros(M)
     g = np.empty((M, 2))
     for p in range(M):
+        k = p // J
         if out[p]:
-            w1, w2 = d1[p] / (l1[p] + mu[p]), d2[p] / (l2[p] + mu[p])
+            w1, w2 = d1[p] / (l1[k] + mu[p]), d2[p] / (l2[k] + mu[p])
             wn = math.hypot(w1, w2)
             dist[p] = mu[p] * wn
-            g[p, 0] = (sn[p] * w2 - cs[p] * w1) / wn
-            g[p, 1] = -(sn[p] * w1 + cs[p] * w2) / wn
+            g[p, 0] = (sn[k] * w2 - cs[k] * w1) / wn
+            g[p, 1] = -(sn[k] * w1 + cs[k] * w2) / wn
         else:
             centre = max(math.hypot(dx[p], dy[p]), 1e-12)
             g[p, 0] = -dx[p] / centre
@@ -126,20 +136,10 @@ def risk_clearances(
     to each stage's ellipse E(points_k, P_pos,k) and its gradient (N*J, 2), stage-major, and
     clamped_bases of the distances (N*J,); atan_pos (N,) is numpy's arctan2 of risk_geometry's
     arguments (the major-axis angle is half of it)."""
-    N, J = points.shape[0], obstacles.shape[0]
-    o = np.empty((N * J, 2))
-    c = np.empty((N * J, 2))
-    P = np.empty((N * J, 2, 2))
-    ang = np.empty(N * J)
-    for k in range(N):
-        half = 0.5 * atan_pos[k]
-        for j in range(J):
-            kj = k * J + j
-            o[kj, 0], o[kj, 1] = obstacles[j, 0], obstacles[j, 1]
-            c[kj, 0], c[kj, 1] = points[k, 0], points[k, 1]
-            P[kj] = P_pos[k]
-            ang[kj] = half
-    dist, g = batch_ellipse_distance(o, c, P, ang)
+    half = np.empty(points.shape[0])
+    for k in range(points.shape[0]):
+        half[k] = 0.5 * atan_pos[k]
+    dist, g = ellipse_distances(obstacles[:, :2], points, P_pos, half)
     return dist, g, clamped_bases(dist, obstacles, r_vehicle, eps)
 
 
