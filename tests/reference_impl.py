@@ -1039,3 +1039,29 @@ def project_input(u: np.ndarray, u_prev: np.ndarray, w) -> np.ndarray:
     lo = max(-w.delta_max, u_prev[0] - w.delta_rate_max)
     hi = min(w.delta_max, u_prev[0] + w.delta_rate_max)
     return np.array([min(max(u[0], lo), hi), min(max(u[1], -w.accel_max), w.accel_max)])
+
+
+def hull_gap(sf, cx: float, cy: float, r0: float, r1: float) -> float:
+    """SafetyFilter._hull_gap as it was (Python floats, math.hypot): the smallest gap of the
+    box [cx -+ r0] x [cy -+ r1] to the workspace edges and the obstacles' discs."""
+    x0, x1, y0, y1 = (float(v) for v in sf.workspace)
+    gap = min(cx - r0 - x0, x1 - cx - r0, cy - r1 - y0, y1 - cy - r1)
+    for ox, oy, r in sf.obstacles.tolist():
+        e0, e1 = max(abs(ox - cx) - r0, 0.0), max(abs(oy - cy) - r1, 0.0)
+        gap = min(gap, math.hypot(e0, e1) - r)
+    return gap
+
+
+def robust_target(sf, c: np.ndarray, G: np.ndarray) -> float:
+    """SafetyFilter.robust_target as it was, in Python (skernels.robust_target's oracle)."""
+    from smfbench.mpc.safety import HOLD_PROBE_M
+
+    r_v = min(float(np.abs(G[3]).sum()) + sf.p.hold_retreat, sf.p.reverse_speed)
+    r0, r1 = float(np.abs(G[0]).sum()), float(np.abs(G[1]).sum())
+    cx, cy, th = float(c[0]), float(c[1]), float(c[THETA])
+    if hull_gap(sf, cx, cy, r0, r1) >= sf.r_vehicle + sf.p.hold_range_m:
+        return 0.0
+    dx, dy = HOLD_PROBE_M * math.cos(th), HOLD_PROBE_M * math.sin(th)
+    ahead = hull_gap(sf, cx + dx, cy + dy, r0, r1)
+    behind = hull_gap(sf, cx - dx, cy - dy, r0, r1)
+    return -r_v if behind >= ahead else r_v

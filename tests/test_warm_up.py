@@ -80,6 +80,7 @@ FILTER_CALLS = (
     "propagate_certify",
     "first_certified",
     "widest_certified",
+    "robust_target",
 )
 
 

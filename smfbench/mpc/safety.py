@@ -46,6 +46,7 @@ _CERTIFY_INPUTS = direct(sk, "certify_inputs")
 _PROPAGATE_CERTIFY = direct(sk, "propagate_certify")
 _FIRST_CERTIFIED = direct(sk, "first_certified")
 _WIDEST_CERTIFIED = direct(sk, "widest_certified")
+_ROBUST_TARGET = direct(sk, "robust_target")
 
 
 def estimate_sets(
@@ -201,32 +202,24 @@ class SafetyFilter:
                     out.append(np.array([d, a]))
         return out
 
-    def _hull_gap(self, cx: float, cy: float, r0: float, r1: float) -> float:
-        """The smallest gap (m) of the box [cx -+ r0] x [cy -+ r1] to the workspace edges and
-        to the obstacles' discs."""
-        x0, x1, y0, y1 = self._workspace_list
-        gap = min(cx - r0 - x0, x1 - cx - r0, cy - r1 - y0, y1 - cy - r1)
-        for ox, oy, r in self._obstacle_list:
-            e0, e1 = max(abs(ox - cx) - r0, 0.0), max(abs(oy - cy) - r1, 0.0)
-            gap = min(gap, math.hypot(e0, e1) - r)
-        return gap
-
     def robust_target(self, c: np.ndarray, G: np.ndarray) -> float:
         """The hold's nominal speed. With an obstacle or workspace edge near the set (the gap
         of its interval hull below r_vehicle + hold_range_m): -r_v if moving the hull back along
         the heading by HOLD_PROBE_M widens its smallest gap more than moving it forward, else
         +r_v (r_v the set's speed radius, at most reverse_speed): no state of the set moves the
         other way. With none near: 0 (nominal rest). Gaps from the set, not its centre: a biased
-        centre (the adversarial error) would name another threat."""
-        r_v = min(float(np.abs(G[3]).sum()) + self.p.hold_retreat, self.p.reverse_speed)
-        r0, r1 = float(np.abs(G[0]).sum()), float(np.abs(G[1]).sum())
-        cx, cy, th = float(c[0]), float(c[1]), float(c[THETA])
-        if self._hull_gap(cx, cy, r0, r1) >= self.r_vehicle + self.p.hold_range_m:
-            return 0.0
-        dx, dy = HOLD_PROBE_M * math.cos(th), HOLD_PROBE_M * math.sin(th)
-        ahead = self._hull_gap(cx + dx, cy + dy, r0, r1)
-        behind = self._hull_gap(cx - dx, cy - dy, r0, r1)
-        return -r_v if behind >= ahead else r_v
+        centre (the adversarial error) would name another threat. Compiled
+        (skernels.robust_target; tests/reference_impl.py robust_target is the Python oracle)."""
+        return _ROBUST_TARGET(
+            np.ascontiguousarray(c, float),
+            np.ascontiguousarray(G, float),
+            self.obstacles,
+            self.workspace,
+            self.r_vehicle + self.p.hold_range_m,
+            HOLD_PROBE_M,
+            float(self.p.hold_retreat),
+            float(self.p.reverse_speed),
+        )
 
     def _search(self, kernel, sets: list[tuple[np.ndarray, np.ndarray]], cands: np.ndarray, *extra):
         """Run a compiled candidate search (skernels.first_certified / widest_certified) over

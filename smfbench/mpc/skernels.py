@@ -21,7 +21,12 @@ from numba import njit
 
 from smfbench.estimators import kernels as ek
 from smfbench.estimators.kernels import _NJIT
-from smfbench.estimators.zkernels import _box_generators, reduce_girard, remainder_bound_box
+from smfbench.estimators.zkernels import (
+    _box_generators,
+    _pairwise_sum,
+    reduce_girard,
+    remainder_bound_box,
+)
 from smfbench.mpc.zkernels import _clearance, vertices_2d
 
 CERTIFIED = -1  # propagate_certify's verdict when every set passed
@@ -517,3 +522,133 @@ def widest_certified(
             if passes and rest > -math.inf and (best_i < 0 or rest > best):
                 best_i, best = i, rest
     return best_i, best
+
+
+_VELTKAMP = 134217729.0  # 2^27 + 1: Dekker's split of a double into two 26-bit halves
+_DBL_MIN = 2.2250738585072014e-308
+
+
+@njit(**_NJIT)
+def _exact_square(x: float) -> tuple[float, float]:
+    """x * x as hi + lo exactly (Dekker's split and product, no fma)."""
+    t = x * _VELTKAMP
+    hi = t - (t - x)
+    lo = x - hi
+    p = hi * hi
+    q = hi * lo + lo * hi
+    z = p + q
+    return z, p - z + q + lo * lo
+
+
+@njit(**_NJIT)
+def _exact_product(x: float, y: float) -> tuple[float, float]:
+    """x * y as hi + lo exactly (Dekker's split and product, no fma)."""
+    t = x * _VELTKAMP
+    xh = t - (t - x)
+    xl = x - xh
+    t = y * _VELTKAMP
+    yh = t - (t - y)
+    yl = y - yh
+    p = xh * yh
+    q = xh * yl + xl * yh
+    z = p + q
+    return z, p - z + q + xl * yl
+
+
+@njit(**_NJIT)
+def python_hypot(x: float, y: float) -> float:
+    """CPython's math.hypot(x, y) to the bit (its vector_norm since 3.10: the squares summed
+    exactly in double length after a power-of-two scaling, one correction of the square root;
+    libm's hypot differs from it in about 0.5% of inputs). tests/test_safety_kernels.py checks
+    it against math.hypot on random, tiny, huge and special values."""
+    ax, ay = abs(x), abs(y)
+    mx = 0.0
+    if ax > mx:
+        mx = ax
+    if ay > mx:
+        mx = ay
+    if math.isinf(ax) or math.isinf(ay):
+        return math.inf
+    if math.isnan(ax) or math.isnan(ay):
+        return math.nan
+    if mx == 0.0:
+        return mx
+    outer = 1.0
+    if math.frexp(mx)[1] < -1023:  # subnormal: scaled to normal first, as CPython does
+        ax, ay, mx, outer = ax / _DBL_MIN, ay / _DBL_MIN, mx / _DBL_MIN, _DBL_MIN
+    scale = math.ldexp(1.0, -math.frexp(mx)[1])
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for v in (ax, ay):
+        hi, lo = _exact_square(v * scale)
+        s = csum + hi
+        frac2 += (csum - s) + hi
+        csum = s
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi, lo = _exact_product(-h, h)
+    s = csum + hi
+    frac2 += (csum - s) + hi
+    csum = s
+    frac1 += lo
+    h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h)
+    return outer * (h / scale)
+
+
+@njit(**_NJIT)
+def _hull_gap(
+    cx: float, cy: float, r0: float, r1: float, obstacles: np.ndarray, workspace: np.ndarray
+) -> float:
+    """The smallest gap (m) of the box [cx -+ r0] x [cy -+ r1] to the workspace edges and to the
+    obstacles' discs, with Python's min and max (the first of equals; a NaN never replaces)."""
+    gap = cx - r0 - workspace[0]
+    for v in (workspace[1] - cx - r0, cy - r1 - workspace[2], workspace[3] - cy - r1):
+        if v < gap:
+            gap = v
+    for k in range(obstacles.shape[0]):
+        e0 = abs(obstacles[k, 0] - cx) - r0
+        e1 = abs(obstacles[k, 1] - cy) - r1
+        if e0 < 0.0:
+            e0 = 0.0
+        if e1 < 0.0:
+            e1 = 0.0
+        v = python_hypot(e0, e1) - obstacles[k, 2]
+        if v < gap:
+            gap = v
+    return gap
+
+
+@njit(**_NJIT)
+def _abs_row_sum(G: np.ndarray, i: int) -> float:
+    """np.abs(G[i]).sum(): numpy's pairwise sum of the row's absolute values."""
+    row = np.empty(G.shape[1])
+    for j in range(G.shape[1]):
+        row[j] = abs(G[i, j])
+    return _pairwise_sum(row, G.shape[1])
+
+
+@njit(**_NJIT)
+def robust_target(
+    c: np.ndarray,
+    G: np.ndarray,
+    obstacles: np.ndarray,
+    workspace: np.ndarray,
+    near: float,
+    probe: float,
+    retreat: float,
+    reverse_speed: float,
+) -> float:
+    """SafetyFilter.robust_target of Z(c, G) (c (4,), G (4, m)) to the bit: 0 when the interval
+    hull's smallest gap (_hull_gap) is at least `near` (r_vehicle + hold_range_m); else -r_v if
+    moving the hull back along the heading by `probe` widens that gap at least as much as moving
+    it forward, +r_v otherwise, r_v = min(sum |G_3| + retreat, reverse_speed)."""
+    r_v = _abs_row_sum(G, 3) + retreat
+    if reverse_speed < r_v:
+        r_v = reverse_speed
+    r0, r1 = _abs_row_sum(G, 0), _abs_row_sum(G, 1)
+    cx, cy, th = c[0], c[1], c[2]
+    if _hull_gap(cx, cy, r0, r1, obstacles, workspace) >= near:
+        return 0.0
+    dx, dy = probe * math.cos(th), probe * math.sin(th)
+    ahead = _hull_gap(cx + dx, cy + dy, r0, r1, obstacles, workspace)
+    behind = _hull_gap(cx - dx, cy - dy, r0, r1, obstacles, workspace)
+    return -r_v if behind >= ahead else r_v
