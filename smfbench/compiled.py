@@ -119,6 +119,7 @@ _U = np.array([0.1, 0.2])
 _B_W = np.array([0.01, 0.01, 0.005, 0.02])
 _B_E = np.array([0.1, 0.1, 0.05, 0.1])
 _P = np.diag([0.02, 0.02, 0.004, 0.01])
+_B_EPS = np.array([0.1, 0.1, 0.025, 0.2, 0.2])  # the motion model's default eps box
 _WS = ((-1.0, 3.0), (-1.0, 1.0))  # a workspace for the planner's warm-up
 _G0 = np.array(
     [
@@ -131,8 +132,8 @@ _G0 = np.array(
 
 
 def _warm_estimators() -> None:
-    """The SMF's (both Minkowski rules), the UKF's and the zonotopic SMF's steps and
-    containment tests."""
+    """The SMF's (both Minkowski rules, additive and motion noise), the UKF's and the zonotopic
+    SMF's steps and containment tests."""
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
     from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
@@ -145,6 +146,9 @@ def _warm_estimators() -> None:
         f.update(x0 + 0.01)
         f.contains(x0)  # the containment test of the truth (estimators/kernels.py)
         f.interval_hull()
+        # the motion model's time update (noise.process.model: motion)
+        m = SetMembershipFilter(x0, _B_EPS, b_e, 0.1, 0.5, minkowski=minkowski, motion_model=True)
+        m.predict(u)
     g = UnscentedKalmanFilter(
         x0, np.diag(b_w**2), np.diag(b_e**2), bicycle_fx(0.1, 0.5), gate_prob=0.99
     )

@@ -756,6 +756,70 @@ def test_zonotope_smf_time_update_equals_the_numpy_method_step_by_step(order):
     assert reduced > 0 and steps == 2000
 
 
+def test_general_minkowski_sum_kernel_equals_the_numpy_sum_bit_for_bit():
+    """kernels.minkowski_sum against ellipsoid.minkowski_sum on random PSD pairs of rank 1-4
+    (a singular first operand: the reverse weight; both singular: the trace weight), both
+    weight rules: every shape to the bit, and the volume weight found by Brent's search."""
+    rng = np.random.default_rng(131)
+    for it in range(3000):
+        A = rng.normal(size=(4, int(rng.integers(1, 5)))) * 10.0 ** rng.uniform(-4, 1)
+        B = rng.normal(size=(4, int(rng.integers(1, 5)))) * 10.0 ** rng.uniform(-4, 1)
+        P1, P2 = A @ A.T, B @ B.T
+        if it % 3 == 0:
+            P1 = P1 + 1e-6 * np.eye(4)
+        for volume in (True, False):
+            got, status = ek.minkowski_sum(P1, P2, volume)
+            assert status == ek.OK
+            want = ell.minkowski_sum(P1, P2, "volume" if volume else "trace")
+            np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("minkowski", ["volume", "trace"])
+def test_smf_motion_time_update_equals_the_numpy_method_step_by_step(minkowski):
+    """SMF runs under the motion model (eps bounds from 0 to 3x the default) with measurements
+    between the steps, random shapes, inputs at rest (no noise shape), and from each run a set
+    whose speed interval straddles 0 and one wholly below 0 (the speed floor's two cases): the
+    kernel takes every step (status OK) and gives the centre and the shape of
+    _time_update_numpy (the numpy code) to the bit."""
+    from smfbench.config import DEFAULT_MOTION_BOUND
+    from smfbench.sim import motion
+
+    rng = np.random.default_rng(132)
+    steps = 0
+
+    def both(f: SetMembershipFilter, u: np.ndarray) -> None:
+        g = copy.deepcopy(f)
+        args = (f.center, f.shape, u, f.b_eps, 0.1, 0.5, minkowski == "volume")
+        c, P, status = ek.smf_motion_time_update(*args)
+        assert status == ek.OK
+        f.time_update(u)
+        g._time_update_numpy(u)
+        for got in ((c, P), (f.center, f.shape)):
+            np.testing.assert_array_equal(got[0], g.center)
+            np.testing.assert_array_equal(got[1], g.shape)
+
+    for _ in range(30):
+        x = np.array([0.0, 0.0, rng.uniform(-3.1, 3.1), rng.uniform(0.0, 1.5)])
+        b_eps = np.asarray(DEFAULT_MOTION_BOUND) * rng.uniform(0.0, 3.0)
+        y0 = x + rng.uniform(-B_MEAS, B_MEAS)
+        f = SetMembershipFilter(y0, b_eps, B_MEAS, 0.1, 0.5, minkowski, motion_model=True)
+        for _ in range(40):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0]) if rng.random() < 0.8 else np.zeros(2)
+            if rng.random() < 0.15:
+                A = rng.normal(size=(4, 4)) * 10.0 ** rng.uniform(-3, 0)
+                f.shape = A @ A.T + 1e-8 * np.eye(4)
+            both(f, u)
+            steps += 1
+            x = motion.step(x, u, rng.uniform(-b_eps, b_eps), 0.1, 0.5)
+            f.apply_measurement(x + rng.uniform(-B_MEAS, B_MEAS))
+        for v0 in (0.05, -0.4):  # after braking: the speed interval straddles 0 / lies below
+            h = copy.deepcopy(f)
+            h.center = np.array([1.0, 1.0, 0.3, v0])
+            h.shape = np.diag([0.01, 0.01, 0.01, 0.04])
+            both(h, np.array([0.1, -1.0]))
+    assert steps == 1200
+
+
 def test_zonotope_smf_kernels_leave_non_finite_inputs_to_the_numpy_code():
     """A non-finite input takes the numpy code (its own error or result); a state that turns
     non-finite raises FloatingPointError either way."""
@@ -997,6 +1061,34 @@ def test_open_loop_and_zonotope_trials_equal_the_numpy_code_bit_for_bit(monkeypa
         for k in a:
             if not any(t in k for t in ("_ms", "_us")):
                 assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
+
+
+def test_motion_noise_trials_equal_the_numpy_time_update_bit_for_bit(monkeypatch):
+    """Under noise.process.model: motion (map_safety's scene of trial 1), smf_mpc and
+    smf_mpc_safe with the motion time update compiled and on its numpy code: every record value
+    but the timings, and every logged shape."""
+    from smfbench.config import load_navigation
+    from smfbench.studies.episode import run_episode, trial_scene
+
+    overrides = ["mpc.qp_solver=daqp", "noise.process.model=motion"]
+    cfg = load_navigation(ROOT / "configs" / "map_safety.yaml", overrides)
+    tcfg, path, _ = trial_scene(cfg, 1)
+
+    def runs():
+        out = []
+        for name in ("smf_mpc", "smf_mpc_safe"):
+            rec, _, log = run_episode(tcfg, resolve(name, tcfg), 1, path)
+            out.append(({k: v for k, v in rec.items() if "_ms" not in k}, np.asarray(log.shape)))
+        return out
+
+    fast = runs()
+    with monkeypatch.context() as m:
+        m.setattr(SetMembershipFilter, "time_update", SetMembershipFilter._time_update_numpy)
+        slow = runs()
+    for (rec_a, shapes_a), (rec_b, shapes_b) in zip(fast, slow, strict=True):
+        assert rec_a == rec_b
+        np.testing.assert_array_equal(shapes_a, shapes_b)
+        assert len(shapes_a) > 50
 
 
 def test_the_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path, monkeypatch):

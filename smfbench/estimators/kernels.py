@@ -409,6 +409,303 @@ def smf_time_update(
     return c_new, P_out, status
 
 
+# ----------------------------------------------------------------------------- motion noise
+
+
+@njit(**_NJIT)
+def _brentq(ls: np.ndarray, n_zero: int, a: float, b: float, xtol: float, rtol: float) -> tuple:
+    """scipy.optimize.brentq (its C routine, maxiter 100) on ellipsoid.minkowski_weight's
+    h(p) = sum (p^2 l - 1) / (1 + p l) - n_zero over ls (Python's sum: in order, from 0):
+    (the root, whether it converged)."""
+    xpre, xcur = a, b
+    xblk, fblk, spre, scur = 0.0, 0.0, 0.0, 0.0
+    fpre = _h(ls, n_zero, xpre)
+    fcur = _h(ls, n_zero, xcur)
+    if fpre == 0.0:
+        return xpre, True
+    if fcur == 0.0:
+        return xcur, True
+    if (fpre < 0.0) == (fcur < 0.0):
+        return 0.0, False
+    for _ in range(100):
+        if fpre != 0.0 and fcur != 0.0 and (fpre < 0.0) != (fcur < 0.0):
+            xblk, fblk = xpre, fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2
+        sbis = (xblk - xcur) / 2
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur, True
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:  # interpolate
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:  # extrapolate
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
+                spre, scur = scur, stry  # a good short step
+            else:
+                spre, scur = sbis, sbis  # bisect
+        else:
+            spre, scur = sbis, sbis
+        xpre, fpre = xcur, fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0 else -delta
+        fcur = _h(ls, n_zero, xcur)
+    return xcur, False
+
+
+@njit(**_NJIT)
+def _h(ls: np.ndarray, n_zero: int, p: float) -> float:
+    """minkowski_weight's h(p), summed as Python sums the generator (in order, from 0)."""
+    s = 0.0
+    for li in ls:
+        s += (p * p * li - 1.0) / (1.0 + p * li)
+    return s - float(n_zero)
+
+
+NO_WEIGHT = 3  # _volume_weight: where minkowski_weight raises ValueError
+
+
+@njit(**_NJIT)
+def _volume_weight(P1: np.ndarray, P2: np.ndarray) -> tuple[float, int]:
+    """ellipsoid.minkowski_weight(P1, P2, "volume"): (p, OK); NO_WEIGHT where it raises
+    ValueError (P1 not PD, a zero spectrum); FALLBACK where the numpy code would meet a case
+    not restated here (a non-finite spectrum, Brent not converged: its RuntimeError)."""
+    n = P1.shape[0]
+    L, ok = cholesky(P1)
+    if not ok:
+        return 0.0, NO_WEIGHT
+    L_inv = _lower_inverse(L)
+    M = L_inv @ P2 @ L_inv.T  # BLAS, as numpy's matmul
+    if not _finite_mat(M):
+        return 0.0, FALLBACK
+    ev = np.linalg.eigvalsh(M)
+    lam = np.empty(n)
+    for i in range(n):
+        lam[i] = max(ev[i], 0.0)
+    l_max = lam[n - 1]
+    if not l_max > 0.0:
+        return 0.0, NO_WEIGHT
+    k = 0
+    for v in lam:
+        if v > l_max * _ZERO_EIG:
+            k += 1
+    ls = np.empty(k)
+    k = 0
+    for v in lam:
+        if v > l_max * _ZERO_EIG:
+            ls[k] = v
+            k += 1
+    n_zero = n - k
+    lo = 1.0 / math.sqrt(l_max)
+    if _h(ls, n_zero, lo) >= 0.0:
+        return lo, OK
+    hi = 2.0 * lo
+    while _h(ls, n_zero, hi) <= 0.0:
+        lo, hi = hi, 2.0 * hi
+        if not math.isfinite(hi):
+            return 0.0, FALLBACK
+    p, converged = _brentq(ls, n_zero, lo, hi, lo * 1e-15, 8.9e-16)
+    return p, (OK if converged else FALLBACK)
+
+
+@njit(**_NJIT)
+def minkowski_sum(P1: np.ndarray, P2: np.ndarray, volume: bool) -> tuple[np.ndarray, int]:
+    """ellipsoid.minkowski_sum(P1, P2) (n, n): the shape and OK, or FALLBACK (the numpy code
+    raises, or meets a case _volume_weight does not restate)."""
+    n = P1.shape[0]
+    t1, t2 = 0.0, 0.0
+    for i in range(n):
+        t1 += P1[i, i]
+        t2 += P2[i, i]
+    if not t2 > _ZERO_TRACE * (t1 if not t1 < 0.0 else 0.0):
+        return P1.copy(), OK
+    if not t1 > _ZERO_TRACE * t2:
+        return P2.copy(), OK
+    trace = not volume
+    p = 0.0
+    if volume:
+        p, status = _volume_weight(P1, P2)
+        if status == NO_WEIGHT:  # P1 singular: weight P2 against P1, else the trace weight
+            q, status = _volume_weight(P2, P1)
+            if status == OK:
+                p = 1.0 / q
+            elif status == NO_WEIGHT:
+                trace = True
+        if status == FALLBACK:
+            return P1.copy(), FALLBACK
+    if trace:
+        if not (t1 > 0.0 and t2 > 0.0):
+            return P1.copy(), FALLBACK
+        p = math.sqrt(t1 / t2)
+    S = (1.0 + 1.0 / p) * P1 + (1.0 + p) * P2
+    return _symmetrise(S), OK
+
+
+@njit(**_NJIT)
+def motion_remainder_box(
+    c: np.ndarray, half: np.ndarray, u: np.ndarray, b: np.ndarray, dt: float, wheelbase: float
+) -> tuple[np.ndarray, bool]:
+    """sim.motion.remainder_box with its Python-float operations (its ** 2 is libm's pow):
+    rho (4,), and False where it raises (|delta| + b_delta >= pi/2)."""
+    r_th, r_v = abs(half[2]), abs(half[3])
+    b_s, b_psi, b_d, b_v = abs(b[0]), abs(b[1]), abs(b[2]), abs(b[4])
+    V = abs(c[3]) + r_v
+    S1 = 1.0 + b_s
+    r_phi = r_th + b_psi
+    C, S = _sup_abs_cos_sin(c[2] - r_phi, c[2] + r_phi)
+    r_phi2 = py_pow(r_phi, 2.0)
+    rho = np.zeros(4)
+    rho[0] = (
+        0.5
+        * dt
+        * (
+            V * S1 * C * r_phi2
+            + 2 * S1 * S * r_phi * r_v
+            + 2 * V * S * r_phi * b_s
+            + 2 * C * r_v * b_s
+        )
+    )
+    rho[1] = (
+        0.5
+        * dt
+        * (
+            V * S1 * S * r_phi2
+            + 2 * S1 * C * r_phi * r_v
+            + 2 * V * C * r_phi * b_s
+            + 2 * S * r_v * b_s
+        )
+    )
+    d_sup = abs(u[0]) + b_d
+    if d_sup >= 0.5 * math.pi:
+        return rho, False
+    sec2, tn = 1.0 / py_pow(math.cos(d_sup), 2.0), math.tan(d_sup)
+    rho[2] = dt * sec2 / wheelbase * (r_v * b_d + V * tn * b_d * b_d)
+    rho[3] = dt * r_v * b_v
+    return rho, True
+
+
+@njit(**_NJIT)
+def motion_noise_shape(
+    c: np.ndarray, u: np.ndarray, b: np.ndarray, dt: float, wheelbase: float
+) -> np.ndarray:
+    """sim.motion.noise_shape: m M M' over the m nonzero columns M of F_eps diag(|b|) with its
+    two speed columns merged (zeros (4, 4) if none)."""
+    th, v = c[2], c[3]
+    cs, sn = math.cos(th), math.sin(th)
+    J = np.zeros((4, 5))  # motion.jacobian_eps
+    J[0, 0], J[0, 1] = dt * v * cs, -dt * v * sn
+    J[1, 0], J[1, 1] = dt * v * sn, dt * v * cs
+    J[2, 2] = dt * v / (py_pow(math.cos(u[0]), 2.0) * wheelbase)
+    J[3, 3], J[3, 4] = dt * u[1], dt * v
+    G = np.empty((4, 5))
+    for i in range(4):
+        for j in range(5):
+            G[i, j] = J[i, j] * abs(b[j])
+    cols = np.zeros((4, 4))
+    for j in range(3):
+        cols[:, j] = G[:, j]
+    cols[3, 3] = abs(G[3, 3]) + abs(G[3, 4])
+    keep = 0
+    for j in range(4):
+        if cols[0, j] != 0.0 or cols[1, j] != 0.0 or cols[2, j] != 0.0 or cols[3, j] != 0.0:
+            keep += 1
+    if keep == 0:
+        return np.zeros((4, 4))
+    M = np.empty((4, keep))
+    k = 0
+    for j in range(4):
+        if cols[0, j] != 0.0 or cols[1, j] != 0.0 or cols[2, j] != 0.0 or cols[3, j] != 0.0:
+            M[:, k] = cols[:, j]
+            k += 1
+    return keep * (M @ M.T)  # BLAS, as numpy's matmul
+
+
+@njit(**_NJIT)
+def smf_motion_time_update(
+    c: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    b_eps: np.ndarray,
+    dt: float,
+    wheelbase: float,
+    volume: bool,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """SetMembershipFilter._time_update_motion: ((F P F') (+) D) (+) Q_eps, the speed floor,
+    sanitised; status OK, FALLBACK (run the numpy code: it handles the case or raises) or
+    NON_FINITE."""
+    if not (_finite_vec(c) and _finite_mat(P) and _finite_vec(u)):
+        return c.copy(), P.copy(), FALLBACK
+    F = jacobian_x(c, u, dt, wheelbase)
+    half = np.zeros(4)
+    for i in (2, 3):
+        half[i] = math.sqrt(P[i, i] if not P[i, i] < 0.0 else 0.0)
+    rho, ok = motion_remainder_box(c, half, u, b_eps, dt, wheelbase)
+    if not ok:
+        return c.copy(), P.copy(), FALLBACK
+    nz = 0
+    for v in rho:
+        if v != 0.0:
+            nz += 1
+    P_new, status = minkowski_sum_diag(F @ P @ F.T, nz * rho * rho, volume)
+    if status != OK:
+        return c.copy(), P.copy(), status
+    Q = motion_noise_shape(c, u, b_eps, dt, wheelbase)
+    if not _all_zero(Q):
+        P_new, status = minkowski_sum(P_new, Q, volume)
+        if status != OK:
+            return c.copy(), P.copy(), status
+    th, v = c[2], c[3]  # motion.nominal
+    c_new = np.empty(4)
+    c_new[0] = c[0] + dt * v * math.cos(th)
+    c_new[1] = c[1] + dt * v * math.sin(th)
+    c_new[2] = wrap(th + dt * v * math.tan(u[0]) / wheelbase)
+    c_new[3] = v + dt * u[1]
+    P_new, status = sanitise(P_new)
+    if status != OK:
+        return c.copy(), P.copy(), status
+    # motion.speed_floor_ellipsoid (Python's max(x, 0.0): x unless 0.0 > x)
+    r_v = math.sqrt(P_new[3, 3] if not P_new[3, 3] < 0.0 else 0.0)
+    lo, hi = c_new[3] - r_v, c_new[3] + r_v
+    if not lo >= 0.0:
+        seg = np.zeros(4)
+        if hi <= 0.0:
+            c_new[3] += -lo / 2.0
+            seg[3] = py_pow(-lo / 2.0, 2.0)
+        else:
+            lam = hi / (hi - lo)
+            mu = -lam * lo / 2.0
+            c_new[3] = lam * c_new[3] + mu
+            seg[3] = mu * mu
+            D = (1.0, 1.0, 1.0, lam)
+            scaled = np.empty((4, 4))  # P * np.outer(D, D)
+            for i in range(4):
+                for j in range(4):
+                    scaled[i, j] = P_new[i, j] * (D[i] * D[j])
+            P_new = scaled
+        P_new, status = minkowski_sum_diag(P_new, seg, volume)
+        if status != OK:
+            return c.copy(), P.copy(), status
+    P_out, status = sanitise(P_new)
+    return c_new, P_out, status
+
+
+@njit(**_NJIT)
+def _all_zero(A: np.ndarray) -> bool:
+    """np.all(A == 0.0) of a (n, m)."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if A[i, j] != 0.0:
+                return False
+    return True
+
+
 # ----------------------------------------------------------------------------- strip updates
 
 

@@ -17,6 +17,7 @@ from smfbench.sim.model import THETA, jacobian_x, remainder_bound, step, wrap_an
 _MIN_BOUND = 1e-6  # a zero-width strip would collapse the set: floor the bound the filter uses
 # the per-step kernels without numba's type dispatch (dispatch.direct)
 _SMF_TIME_UPDATE = direct(kernels, "smf_time_update")
+_SMF_MOTION_TIME_UPDATE = direct(kernels, "smf_motion_time_update")
 _SMF_SEQUENTIAL_UPDATE = direct(kernels, "smf_sequential_update")
 _ELLIPSOID_CONTAINS = direct(kernels, "ellipsoid_contains")
 _ELLIPSOID_HULL = direct(kernels, "ellipsoid_hull")
@@ -42,7 +43,7 @@ class SetMembershipFilter:
     ) -> None:
         self.dt = dt
         self.motion_model = motion_model  # process_bound is then the eps box (sim/motion.py)
-        self.b_eps = np.asarray(process_bound, float) if motion_model else None
+        self.b_eps = np.ascontiguousarray(process_bound, float) if motion_model else None
         self.wheelbase = wheelbase
         self.minkowski = minkowski
         self.measurement_update = measurement_update
@@ -85,22 +86,33 @@ class SetMembershipFilter:
         self._initialise(y)
 
     def time_update(self, u: np.ndarray) -> None:
-        """Time update: centre through f; shape ((F P F') (+) D) (+) Q_box (compiled kernel);
-        under the motion model _time_update_motion."""
-        if self.motion_model:
-            self._time_update_motion(u)
-            return
+        """Time update: centre through f; shape ((F P F') (+) D) (+) Q_box; under the motion
+        model ((F P F') (+) D) (+) Q_eps and the speed floor (compiled kernels:
+        kernels.smf_time_update, kernels.smf_motion_time_update; a case they do not restate
+        runs the numpy code, _time_update_numpy)."""
         if self.minkowski in ("volume", "trace"):
-            c, P, status = _SMF_TIME_UPDATE(
-                _f64(self.center),
-                _f64(self.shape),
-                _f64(u),
-                float(self.dt),
-                float(self.wheelbase),
-                self._q_diag,
-                self.minkowski == "volume",
-                float(np.tan(u[0])),  # numpy's tan, as step() takes it
-            )
+            volume = self.minkowski == "volume"
+            if self.motion_model:
+                c, P, status = _SMF_MOTION_TIME_UPDATE(
+                    _f64(self.center),
+                    _f64(self.shape),
+                    _f64(u),
+                    self.b_eps,
+                    float(self.dt),
+                    float(self.wheelbase),
+                    volume,
+                )
+            else:
+                c, P, status = _SMF_TIME_UPDATE(
+                    _f64(self.center),
+                    _f64(self.shape),
+                    _f64(u),
+                    float(self.dt),
+                    float(self.wheelbase),
+                    self._q_diag,
+                    volume,
+                    float(np.tan(u[0])),  # numpy's tan, as step() takes it
+                )
             if status == kernels.OK:
                 self.center, self.shape = c, P
                 return
@@ -109,7 +121,10 @@ class SetMembershipFilter:
         self._time_update_numpy(u)  # the general Minkowski sum, or the numpy code's own error
 
     def _time_update_numpy(self, u: np.ndarray) -> None:
-        """time_update in numpy (the kernel's fallback and the tests' reference)."""
+        """time_update in numpy (the kernels' fallback and the tests' reference)."""
+        if self.motion_model:
+            self._time_update_motion(u)
+            return
         c, P = self.center, self.shape
         F = jacobian_x(c, u, self.dt, self.wheelbase)
         rho = remainder_bound(c, P, self.dt)
@@ -121,9 +136,10 @@ class SetMembershipFilter:
         self.center, self.shape = c_new, _sanitise(P_new)
 
     def _time_update_motion(self, u: np.ndarray) -> None:
-        """The motion model's time update: ((F P F') (+) D) (+) Q_eps, D the remainder box over
-        the joint box of (the ellipsoid's interval hull, eps), Q_eps the outer ellipsoid of the
-        linearised eps box (motion.noise_shape), then the speed floor."""
+        """The motion model's time update in numpy (kernels.smf_motion_time_update's fallback
+        and the tests' reference): ((F P F') (+) D) (+) Q_eps, D the remainder box over the joint
+        box of (the ellipsoid's interval hull, eps), Q_eps the outer ellipsoid of the linearised
+        eps box (motion.noise_shape), then the speed floor."""
         c, P = self.center, self.shape
         F = jacobian_x(c, u, self.dt, self.wheelbase)
         half = np.sqrt(np.maximum(np.diag(P), 0.0))
