@@ -136,7 +136,7 @@ def _warm_estimators() -> None:
     SMF's steps and containment tests."""
     from smfbench.estimators import kernels as ek
     from smfbench.estimators.smf import SetMembershipFilter
-    from smfbench.estimators.ukf import UnscentedKalmanFilter, bicycle_fx
+    from smfbench.estimators.ukf import MotionUKF, UnscentedKalmanFilter, bicycle_fx
     from smfbench.estimators.zsmf import ZonotopeSMF
 
     x0, u, b_w, b_e = _X0, _U, _B_W, _B_E
@@ -155,6 +155,7 @@ def _warm_estimators() -> None:
     g.predict(u)
     g.update(x0 + 0.01)
     ek.cholesky_jitter(np.diag(b_w))
+    MotionUKF(x0, np.diag(_B_EPS**2), np.diag(b_e**2), 0.1, 0.5).predict(u)  # motion noise
     z = ZonotopeSMF(x0, b_w, b_e, 0.1, 0.5)  # estimators/zkernels.py
     z.predict(u)
     z.update(x0 + 0.01)

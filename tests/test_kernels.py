@@ -1063,11 +1063,49 @@ def test_open_loop_and_zonotope_trials_equal_the_numpy_code_bit_for_bit(monkeypa
                 assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
 
 
-def test_motion_noise_trials_equal_the_numpy_time_update_bit_for_bit(monkeypatch):
-    """Under noise.process.model: motion (map_safety's scene of trial 1), smf_mpc and
-    smf_mpc_safe with the motion time update compiled and on its numpy code: every record value
-    but the timings, and every logged shape."""
+def test_motion_ukf_steps_equal_the_numpy_methods_bit_for_bit():
+    """MotionUKF runs (eps bounds from 0 to 3x the default, with and without the chi-square
+    gate, outlying measurements, inputs at rest): the compiled predict (Q(x, u) included) and
+    update give _predict_motion_numpy's and _update_numpy's mean, covariance and Q to the bit,
+    signs of zero too."""
+    from smfbench.config import DEFAULT_MOTION_BOUND
+    from smfbench.estimators.ukf import MotionUKF
+    from smfbench.sim import motion
+
+    rng = np.random.default_rng(133)
+    rejected = 0
+    for run in range(20):
+        x = np.array([0.0, 0.0, rng.uniform(-3.1, 3.1), rng.uniform(0.0, 1.5)])
+        b = np.asarray(DEFAULT_MOTION_BOUND) * rng.uniform(0.0, 3.0)
+        y0 = x + rng.uniform(-B_MEAS, B_MEAS)
+        gate = 0.99 if run % 2 else None
+        f = MotionUKF(y0, np.diag(b**2 / 3), np.diag(B_MEAS**2 / 3), 0.1, 0.5, gate_prob=gate)
+        assert f._compiled_update
+        for _ in range(50):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0]) if rng.random() < 0.8 else np.zeros(2)
+            g = copy.deepcopy(f)
+            f.predict(u)
+            g._predict_motion_numpy(u)
+            for a, b_ in ((f.center, g.center), (f.shape, g.shape), (f.Q, g.Q)):
+                assert a.tobytes() == b_.tobytes()
+            x = motion.step(x, u, rng.uniform(-b, b), 0.1, 0.5)
+            y = x + rng.uniform(-B_MEAS, B_MEAS) * (8.0 if rng.random() < 0.05 else 1.0)
+            g = copy.deepcopy(f)
+            f.update(y)
+            g._update_numpy(y)
+            assert f.center.tobytes() == g.center.tobytes()
+            assert f.shape.tobytes() == g.shape.tobytes()
+            assert f.outliers_rejected == g.outliers_rejected
+        rejected += f.outliers_rejected
+    assert rejected > 0
+
+
+def test_motion_noise_trials_equal_the_numpy_estimators_bit_for_bit(monkeypatch):
+    """Under noise.process.model: motion (map_safety's scene of trial 1), the SMF, UKF and R-MPC
+    controllers (one filtered) with the motion estimators compiled and on their numpy code: every
+    record value but the timings, and every logged shape."""
     from smfbench.config import load_navigation
+    from smfbench.estimators.ukf import MotionUKF
     from smfbench.studies.episode import run_episode, trial_scene
 
     overrides = ["mpc.qp_solver=daqp", "noise.process.model=motion"]
@@ -1076,7 +1114,7 @@ def test_motion_noise_trials_equal_the_numpy_time_update_bit_for_bit(monkeypatch
 
     def runs():
         out = []
-        for name in ("smf_mpc", "smf_mpc_safe"):
+        for name in ("smf_mpc", "smf_mpc_safe", "ukf_mpc", "r_mpc"):
             rec, _, log = run_episode(tcfg, resolve(name, tcfg), 1, path)
             out.append(({k: v for k, v in rec.items() if "_ms" not in k}, np.asarray(log.shape)))
         return out
@@ -1084,10 +1122,12 @@ def test_motion_noise_trials_equal_the_numpy_time_update_bit_for_bit(monkeypatch
     fast = runs()
     with monkeypatch.context() as m:
         m.setattr(SetMembershipFilter, "time_update", SetMembershipFilter._time_update_numpy)
+        m.setattr(MotionUKF, "predict", MotionUKF._predict_motion_numpy)
+        m.setattr(UnscentedKalmanFilter, "update", UnscentedKalmanFilter._update_numpy)
         slow = runs()
     for (rec_a, shapes_a), (rec_b, shapes_b) in zip(fast, slow, strict=True):
         assert rec_a == rec_b
-        np.testing.assert_array_equal(shapes_a, shapes_b)
+        assert shapes_a.tobytes() == shapes_b.tobytes()
         assert len(shapes_a) > 50
 
 

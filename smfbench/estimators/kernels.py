@@ -592,18 +592,25 @@ def motion_remainder_box(
 
 
 @njit(**_NJIT)
+def jacobian_eps(c: np.ndarray, u: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """sim.motion.jacobian_eps: d f / d eps at (c, u, eps = 0) (4, 5), its ** 2 libm's pow."""
+    th, v = c[2], c[3]
+    cs, sn = math.cos(th), math.sin(th)
+    J = np.zeros((4, 5))
+    J[0, 0], J[0, 1] = dt * v * cs, -dt * v * sn
+    J[1, 0], J[1, 1] = dt * v * sn, dt * v * cs
+    J[2, 2] = dt * v / (py_pow(math.cos(u[0]), 2.0) * wheelbase)
+    J[3, 3], J[3, 4] = dt * u[1], dt * v
+    return J
+
+
+@njit(**_NJIT)
 def motion_noise_shape(
     c: np.ndarray, u: np.ndarray, b: np.ndarray, dt: float, wheelbase: float
 ) -> np.ndarray:
     """sim.motion.noise_shape: m M M' over the m nonzero columns M of F_eps diag(|b|) with its
     two speed columns merged (zeros (4, 4) if none)."""
-    th, v = c[2], c[3]
-    cs, sn = math.cos(th), math.sin(th)
-    J = np.zeros((4, 5))  # motion.jacobian_eps
-    J[0, 0], J[0, 1] = dt * v * cs, -dt * v * sn
-    J[1, 0], J[1, 1] = dt * v * sn, dt * v * cs
-    J[2, 2] = dt * v / (py_pow(math.cos(u[0]), 2.0) * wheelbase)
-    J[3, 3], J[3, 4] = dt * u[1], dt * v
+    J = jacobian_eps(c, u, dt, wheelbase)
     G = np.empty((4, 5))
     for i in range(4):
         for j in range(5):
@@ -950,6 +957,45 @@ def ukf_predict(
     r = _residuals(Y, m, angle)
     P_new = _weighted_cross(r, r, Wc) + Q
     return m, _symmetrise(P_new)
+
+
+@njit(**_NJIT)
+def motion_ukf_predict(
+    x: np.ndarray,
+    P: np.ndarray,
+    u: np.ndarray,
+    eps_cov: np.ndarray,
+    floor: float,
+    Wm: np.ndarray,
+    Wc: np.ndarray,
+    scale: float,
+    angle: int,
+    dt: float,
+    wheelbase: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """MotionUKF.predict: Q(x, u) = F_eps Cov(eps) F_eps' at the mean (symmetrised, a zero
+    variance floored), then the sigma points through motion.step_many (the nominal plant,
+    speed floored as np.maximum: +0.0 for -0.0): mean (4,), covariance (4, 4) and that Q."""
+    J = jacobian_eps(x, u, dt, wheelbase)
+    Q = _symmetrise(J @ eps_cov @ J.T)  # BLAS, as numpy's matmul
+    n = Q.shape[0]
+    for i in range(n):
+        for j in range(n):  # Q + np.diag(np.where(np.diag(Q) > 0.0, 0.0, floor))
+            Q[i, j] = Q[i, j] + (0.0 if i != j or Q[i, i] > 0.0 else floor)
+    X = _sigma_points(x, P, scale)
+    Y = np.empty_like(X)
+    tn = math.tan(u[0])
+    for i in range(X.shape[0]):
+        dv = dt * X[i, 3]
+        Y[i, 0] = X[i, 0] + dv * math.cos(X[i, 2])
+        Y[i, 1] = X[i, 1] + dv * math.sin(X[i, 2])
+        Y[i, 2] = X[i, 2] + dv * tn / wheelbase
+        v = X[i, 3] + dt * u[1]
+        Y[i, 3] = v if (v > 0.0 or v != v) else 0.0
+    m = _mean(Y, Wm[1:], angle)
+    r = _residuals(Y, m, angle)
+    P_new = _weighted_cross(r, r, Wc) + Q
+    return m, _symmetrise(P_new), Q
 
 
 @njit(**_NJIT)

@@ -16,6 +16,7 @@ from smfbench.sim.model import THETA, step, wrap_angle
 # the per-step kernels without numba's type dispatch (dispatch.direct)
 _UKF_PREDICT = direct(kernels, "ukf_predict")
 _UKF_UPDATE = direct(kernels, "ukf_update")
+_MOTION_UKF_PREDICT = direct(kernels, "motion_ukf_predict")
 
 
 class UnscentedKalmanFilter:
@@ -60,6 +61,16 @@ class UnscentedKalmanFilter:
         self.gate = None if gate_prob is None else _chi2_1_quantile(gate_prob)
         # the compiled kernels run the bicycle model of bicycle_fx; any other fx runs in numpy
         self._bicycle = getattr(fx, "bicycle", None) if n == 4 else None
+        # the measurement update does not depend on fx: compiled for every 4-state filter that
+        # keeps this class's sigma points, mean, residuals and update (a subclass changing one
+        # keeps its numpy code)
+        base = UnscentedKalmanFilter
+        own = ("_sigma_points", "_mean", "_residuals", "_update_numpy", "_update_rows")
+        self._compiled_update = (
+            n == 4
+            and len(self.R) == n
+            and all(getattr(type(self), name) is getattr(base, name) for name in own)
+        )
         self._angle = -1 if angle_index is None else int(angle_index)
         self.Q = np.ascontiguousarray(self.Q)
         self.R = np.ascontiguousarray(self.R)
@@ -121,7 +132,7 @@ class UnscentedKalmanFilter:
 
     def update(self, y: np.ndarray) -> None:
         """Measurement update with y = x + e; sigma points redrawn from the prediction."""
-        if self._bicycle is None or len(self.R) != self.n:
+        if not self._compiled_update:
             self._update_numpy(y)
             return
         x, P, n_rej = _UKF_UPDATE(
@@ -248,11 +259,28 @@ class MotionUKF(UnscentedKalmanFilter):
         **kwargs,
     ) -> None:
         super().__init__(y0, np.zeros((4, 4)), R, motion_fx(dt, wheelbase), **kwargs)
-        self.eps_cov = np.asarray(eps_cov, float)
+        self.eps_cov = np.ascontiguousarray(eps_cov, float)
         self.dt, self.wheelbase, self.floor = float(dt), float(wheelbase), float(floor)
 
     def predict(self, u: np.ndarray) -> None:
-        """Q(x_hat, u) from the current mean, then the unscented prediction."""
+        """Q(x_hat, u) from the current mean, then the unscented prediction (compiled:
+        kernels.motion_ukf_predict; _predict_motion_numpy is its reference)."""
+        self.center, self.shape, self.Q = _MOTION_UKF_PREDICT(
+            _f64(self.center),
+            _f64(self.shape),
+            _f64(u),
+            self.eps_cov,
+            self.floor,
+            self.Wm,
+            self.Wc,
+            float(self.scale),
+            self._angle,
+            self.dt,
+            self.wheelbase,
+        )
+
+    def _predict_motion_numpy(self, u: np.ndarray) -> None:
+        """predict in numpy (the tests' reference)."""
         Q = motion.ukf_process_covariance(self.center, u, self.eps_cov, self.dt, self.wheelbase)
         self.Q = Q + np.diag(np.where(np.diag(Q) > 0.0, 0.0, self.floor))
         self._predict_numpy(u)
