@@ -162,6 +162,7 @@ def _warm_estimators() -> None:
     z.contains(x0)
     z.interval_hull()
     z.shape  # noqa: B018 (its outer ellipsoid, computed when read)
+    ZonotopeSMF(x0, _B_EPS, b_e, 0.1, 0.5, motion_model=True).predict(u)  # motion noise
 
 
 def _mpc_step():

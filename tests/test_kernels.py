@@ -820,6 +820,60 @@ def test_smf_motion_time_update_equals_the_numpy_method_step_by_step(minkowski):
     assert steps == 1200
 
 
+@pytest.mark.parametrize("order", [1.0, 2.0, 4.0, 8.0])
+def test_zonotope_smf_motion_time_update_equals_the_numpy_method_step_by_step(order):
+    """Zonotopic SMF runs under the motion model (eps bounds from 0 to 3x the default) with
+    measurements between the steps, random generator matrices of up to 44 columns (C and F
+    order), speeds pushed below 0 (the speed floor's copies), inputs at rest: the kernel takes
+    every step, and the centre, the generators and their memory order equal
+    _time_update_numpy's to the bit (both orders and some reductions seen)."""
+    from smfbench.config import DEFAULT_MOTION_BOUND
+    from smfbench.estimators import zsmf
+    from smfbench.sim import motion
+
+    rng = np.random.default_rng(134)
+    reduced, layouts = 0, set()
+    for _ in range(15):
+        x = np.array([0.0, 0.0, rng.uniform(-3.1, 3.1), rng.uniform(0.0, 1.5)])
+        b = np.asarray(DEFAULT_MOTION_BOUND) * rng.uniform(0.0, 3.0)
+        y0 = x + rng.uniform(-B_MEAS, B_MEAS)
+        f = ZonotopeSMF(y0, b, B_MEAS, 0.1, 0.5, order=order, motion_model=True)
+        for _ in range(40):
+            u = rng.uniform([-0.5, -1.0], [0.5, 1.0]) if rng.random() < 0.8 else np.zeros(2)
+            r = rng.random()
+            if r < 0.1:
+                m = int(rng.integers(1, 45))
+                G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+                f.generators = np.asfortranarray(G) if rng.random() < 0.5 else G
+            elif r < 0.2:
+                f.center = f.center + np.array([0.0, 0.0, 0.0, rng.uniform(-1.0, 0.2)])
+            g = copy.deepcopy(f)
+            status = zsmf._ZSMF_MOTION_TIME_UPDATE(
+                np.ascontiguousarray(f.center),
+                np.ascontiguousarray(f.generators),
+                bool(f.generators.flags.c_contiguous),
+                u,
+                f.b_eps,
+                0.1,
+                0.5,
+                (order + zsmf._HEADROOM) * 4,
+                max(int(math.floor(order * 4 + 1e-9)), 4),
+            )[3]
+            assert status == ezk.OK
+            m_before = f.generators.shape[1]
+            f.time_update(u)
+            g._time_update_numpy(u)
+            np.testing.assert_array_equal(f.center, g.center)
+            np.testing.assert_array_equal(f.generators, g.generators)
+            assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
+            assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
+            layouts.add(bool(g.generators.flags.c_contiguous))
+            reduced += g.generators.shape[1] < m_before
+            x = motion.step(x, u, rng.uniform(-b, b), 0.1, 0.5)
+            f.apply_measurement(x + rng.uniform(-B_MEAS, B_MEAS))
+    assert reduced > 0 and layouts == {True, False}
+
+
 def test_zonotope_smf_kernels_leave_non_finite_inputs_to_the_numpy_code():
     """A non-finite input takes the numpy code (its own error or result); a state that turns
     non-finite raises FloatingPointError either way."""
@@ -1101,9 +1155,9 @@ def test_motion_ukf_steps_equal_the_numpy_methods_bit_for_bit():
 
 
 def test_motion_noise_trials_equal_the_numpy_estimators_bit_for_bit(monkeypatch):
-    """Under noise.process.model: motion (map_safety's scene of trial 1), the SMF, UKF and R-MPC
-    controllers (one filtered) with the motion estimators compiled and on their numpy code: every
-    record value but the timings, and every logged shape."""
+    """Under noise.process.model: motion (map_safety's scene of trial 1), the SMF, UKF, R-MPC
+    and zonotopic SMF controllers (one filtered) with the motion estimators compiled and on their
+    numpy code: every record value but the timings, and every logged shape."""
     from smfbench.config import load_navigation
     from smfbench.estimators.ukf import MotionUKF
     from smfbench.studies.episode import run_episode, trial_scene
@@ -1114,7 +1168,7 @@ def test_motion_noise_trials_equal_the_numpy_estimators_bit_for_bit(monkeypatch)
 
     def runs():
         out = []
-        for name in ("smf_mpc", "smf_mpc_safe", "ukf_mpc", "r_mpc"):
+        for name in ("smf_mpc", "smf_mpc_safe", "ukf_mpc", "r_mpc", "smf_zono_mpc"):
             rec, _, log = run_episode(tcfg, resolve(name, tcfg), 1, path)
             out.append(({k: v for k, v in rec.items() if "_ms" not in k}, np.asarray(log.shape)))
         return out
@@ -1124,6 +1178,7 @@ def test_motion_noise_trials_equal_the_numpy_estimators_bit_for_bit(monkeypatch)
         m.setattr(SetMembershipFilter, "time_update", SetMembershipFilter._time_update_numpy)
         m.setattr(MotionUKF, "predict", MotionUKF._predict_motion_numpy)
         m.setattr(UnscentedKalmanFilter, "update", UnscentedKalmanFilter._update_numpy)
+        m.setattr(ZonotopeSMF, "time_update", ZonotopeSMF._time_update_numpy)
         slow = runs()
     for (rec_a, shapes_a), (rec_b, shapes_b) in zip(fast, slow, strict=True):
         assert rec_a == rec_b

@@ -13,6 +13,8 @@ floats, ints and bools: one compiled signature per kernel.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -314,6 +316,93 @@ def zsmf_time_update(
     if not (ek._finite_vec(c_new) and ek._finite_mat(out)):
         return c_new, out, reduced, NON_FINITE
     return c_new, out, reduced, OK
+
+
+@njit(**_NJIT)
+def zsmf_motion_time_update(
+    c: np.ndarray,
+    G: np.ndarray,
+    g_c_order: bool,
+    u: np.ndarray,
+    b_eps: np.ndarray,
+    dt: float,
+    wheelbase: float,
+    reduce_above: float,
+    limit: int,
+) -> tuple[np.ndarray, np.ndarray, bool, int]:
+    """ZonotopeSMF._time_update_numpy under the motion model (motion.time_update_zonotope, then
+    Girard's reduction past reduce_above generators): the centre, the generators, whether numpy's
+    generators are C-ordered (its column mask returns F order, the speed floor's copy and hstack
+    C order, the reduction F order), and a status (OK, FALLBACK: a non-finite input or the
+    remainder's |delta| + b_delta >= pi/2, the numpy code's own error; NON_FINITE). F G by BLAS,
+    the radii in numpy's order (g_c_order), the powers libm's, as zsmf_time_update."""
+    if not (ek._finite_vec(c) and ek._finite_mat(G) and ek._finite_vec(u)):
+        return c.copy(), G.copy(), g_c_order, FALLBACK
+    n, m = G.shape
+    F = ek.jacobian_x(c, u, dt, wheelbase)
+    rho, ok = ek.motion_remainder_box(c, _row_abs_sums(G, g_c_order), u, b_eps, dt, wheelbase)
+    if not ok:
+        return c.copy(), G.copy(), g_c_order, FALLBACK
+    J = ek.jacobian_eps(c, u, dt, wheelbase)
+    full = np.zeros((n, m + 5 + n))  # np.hstack([F @ G, F_eps diag(|b|), np.diag(rho)])
+    if m > 0:
+        FG = F @ G
+        for i in range(n):
+            for j in range(m):
+                full[i, j] = FG[i, j]
+    for i in range(n):
+        for j in range(5):
+            full[i, m + j] = J[i, j] * abs(b_eps[j])
+        full[i, m + 5 + i] = rho[i]
+    keep = np.zeros(full.shape[1], np.bool_)  # np.any(G != 0.0, axis=0)
+    k = 0
+    for j in range(full.shape[1]):
+        for i in range(n):
+            if full[i, j] != 0.0:
+                keep[j] = True
+        k += keep[j]
+    th, v = c[2], c[3]  # motion.nominal
+    c_new = np.empty(n)
+    c_new[0] = c[0] + dt * v * math.cos(th)
+    c_new[1] = c[1] + dt * v * math.sin(th)
+    c_new[2] = ek.wrap(th + dt * v * math.tan(u[0]) / wheelbase)
+    c_new[3] = v + dt * u[1]
+    row = np.empty(k)  # motion.speed_floor_zonotope: np.abs(G[3]).sum(), pairwise
+    q = 0
+    for j in range(full.shape[1]):
+        if keep[j]:
+            row[q] = abs(full[3, j])
+            q += 1
+    r_v = _pairwise_sum(row, k)
+    lo, hi = c_new[3] - r_v, c_new[3] + r_v
+    straddle = not lo >= 0.0 and not hi <= 0.0
+    out = np.zeros((n, k + 1 if straddle else k))
+    q = 0
+    for j in range(full.shape[1]):
+        if keep[j]:
+            for i in range(n):
+                out[i, q] = full[i, j]
+            q += 1
+    c_order = False  # the column mask's F order
+    if not lo >= 0.0:
+        c_order = True  # G.copy(), then np.hstack: C order
+        if hi <= 0.0:
+            c_new[3] = 0.0
+            for j in range(k):
+                out[3, j] = 0.0
+        else:
+            lam = hi / (hi - lo)
+            mu = -lam * lo / 2.0
+            c_new[3] = lam * c_new[3] + mu
+            for j in range(k):
+                out[3, j] = lam * out[3, j]
+            out[3, k] = mu
+    if out.shape[1] > reduce_above:
+        out = reduce_girard(out, limit)
+        c_order = False  # reduce_order's F order
+    if not (ek._finite_vec(c_new) and ek._finite_mat(out)):
+        return c_new, out, c_order, NON_FINITE
+    return c_new, out, c_order, OK
 
 
 # ----------------------------------------------------------------------------- ZonotopeSMF update

@@ -27,6 +27,7 @@ _HEADROOM = 4.0  # predict reduces only past order + this many extra generators 
 _NO_SKIP = np.zeros(4, bool)  # the kernel's skip mask when none is skipped (never written)
 # the per-step kernels without numba's type dispatch (dispatch.direct)
 _ZSMF_TIME_UPDATE = direct(zk, "zsmf_time_update")
+_ZSMF_MOTION_TIME_UPDATE = direct(zk, "zsmf_motion_time_update")
 _ZSMF_APPLY_MEASUREMENT = direct(zk, "zsmf_apply_measurement")
 _ZONOTOPE_CONTAINS = direct(zk, "zonotope_contains")
 _OUTER_ELLIPSOID = direct(zk, "outer_ellipsoid")
@@ -58,7 +59,7 @@ class ZonotopeSMF:
     ) -> None:
         self.dt = dt
         self.motion_model = motion_model  # process_bound is then the eps box (sim/motion.py)
-        self.b_eps = np.asarray(process_bound, float) if motion_model else None
+        self.b_eps = np.ascontiguousarray(process_bound, float) if motion_model else None
         self.wheelbase = wheelbase
         self.order = order
         self.reduction = reduction
@@ -140,40 +141,65 @@ class ZonotopeSMF:
         f(c) + F (Z - c) + F_eps box(b_eps) + box(rho over the joint box), then the speed floor
         (motion.time_update_zonotope).
 
-        The additive model with Girard's reduction runs compiled (zkernels.zsmf_time_update, bit
-        for bit _time_update_numpy, the generators' memory order too); the motion model, another
-        reduction and a non-finite input run the numpy code.
+        With Girard's reduction both models run compiled (zkernels.zsmf_time_update and
+        zsmf_motion_time_update, bit for bit _time_update_numpy, the generators' memory order
+        too); another reduction and a non-finite input run the numpy code.
         """
         G = self.generators
         u = np.ascontiguousarray(u, float)
         c_order = self._kernel_order()
-        if (
-            c_order is not None
-            and not self.motion_model
-            and self.reduction == "girard"
-            and u.shape == (2,)
-        ):
-            c_new, G_new, reduced, status = _ZSMF_TIME_UPDATE(
-                np.ascontiguousarray(self.center, float),
-                np.ascontiguousarray(G),
-                c_order,
-                u,
-                np.ascontiguousarray(self.G_proc, float),
-                self.dt,
-                self.wheelbase,
-                float(np.tan(u[0])),  # numpy's tan, as step() takes it
-                (self.order + _HEADROOM) * 4,
-                max(int(math.floor(self.order * 4 + 1e-9)), 4),  # reduce_order's limit
-            )
-            if status != zk.FALLBACK:
-                # reduce_order's (compact's) F order, else np.hstack's C order
-                self.center = c_new
-                self.generators = np.asfortranarray(G_new) if reduced else G_new
-                if status == zk.NON_FINITE:
-                    self._refresh()  # raises
-                self._shape = None
+        if c_order is not None and self.reduction == "girard" and u.shape == (2,):
+            kernel = self._motion_kernel if self.motion_model else self._additive_kernel
+            if kernel(G, c_order, u):
                 return
         self._time_update_numpy(u)
+
+    def _additive_kernel(self, G: np.ndarray, c_order: bool, u: np.ndarray) -> bool:
+        """The additive model's time update by zkernels.zsmf_time_update; False where it
+        leaves the step to numpy."""
+        c_new, G_new, reduced, status = _ZSMF_TIME_UPDATE(
+            np.ascontiguousarray(self.center, float),
+            np.ascontiguousarray(G),
+            c_order,
+            u,
+            np.ascontiguousarray(self.G_proc, float),
+            self.dt,
+            self.wheelbase,
+            float(np.tan(u[0])),  # numpy's tan, as step() takes it
+            (self.order + _HEADROOM) * 4,
+            max(int(math.floor(self.order * 4 + 1e-9)), 4),  # reduce_order's limit
+        )
+        if status == zk.FALLBACK:
+            return False
+        self.center = c_new  # reduce_order's (compact's) F order, else np.hstack's C order
+        self.generators = np.asfortranarray(G_new) if reduced else G_new
+        if status == zk.NON_FINITE:
+            self._refresh()  # raises
+        self._shape = None
+        return True
+
+    def _motion_kernel(self, G: np.ndarray, c_order: bool, u: np.ndarray) -> bool:
+        """The motion model's time update by zkernels.zsmf_motion_time_update (the generators
+        in the memory order numpy's leaves them); False where it leaves the step to numpy."""
+        c_new, G_new, new_c_order, status = _ZSMF_MOTION_TIME_UPDATE(
+            np.ascontiguousarray(self.center, float),
+            np.ascontiguousarray(G),
+            c_order,
+            u,
+            self.b_eps,
+            self.dt,
+            self.wheelbase,
+            (self.order + _HEADROOM) * 4,
+            max(int(math.floor(self.order * 4 + 1e-9)), 4),  # reduce_order's limit
+        )
+        if status == zk.FALLBACK:
+            return False
+        self.center = c_new
+        self.generators = G_new if new_c_order else np.asfortranarray(G_new)
+        if status == zk.NON_FINITE:
+            self._refresh()  # raises
+        self._shape = None
+        return True
 
     def _time_update_numpy(self, u: np.ndarray) -> None:
         """time_update in numpy (any model and reduction; the tests' reference)."""
