@@ -320,6 +320,26 @@ def filter_(d: dict) -> list[str]:
         f"**{d['wall_at_target_s']:.1f} s** (target {d['target_s']:.0f} s).",
         "",
         *_filter_zono(d.get("zono")),
+        *_filter_motion(d.get("motion")),
+    ]
+
+
+def _filter_motion(m: dict | None) -> list[str]:
+    """The filter-motion study's step time of each filter (process noise scaling with motion)."""
+    if m is None:
+        return []
+    per = m["step_us"]
+    steps = ", ".join(f"{name} {us:.0f} us" for name, us in per.items())
+    ratios = ", ".join(
+        f"{name} / ukf **{per[name] / per['ukf']:.2f}**"
+        for name in ("smf", "smf_zonotope")
+        if name in per and "ukf" in per
+    )
+    return [
+        "Under the motion model's process noise (`make filter-motion`'s study: "
+        f"configs/filter_families.yaml, {m['trials']} trials x {m['noises']} noises; "
+        f"{m['wall_s']:.1f} s wall): per step {steps}; {ratios}.",
+        "",
     ]
 
 

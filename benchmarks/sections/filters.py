@@ -1,5 +1,6 @@
 """Section filter: wall time of the filter study and its time per SMF / UKF step, then the same
-trials with the zonotopic SMF beside them (its step against the UKF's in the same run)."""
+trials with the zonotopic SMF beside them (its step against the UKF's in the same run), and each
+filter's step under the motion model's process noise (the filter-motion study, fewer trials)."""
 
 from __future__ import annotations
 
@@ -43,6 +44,20 @@ def with_zonotope(cfg):
     filters = list(cfg.filters)
     filters.insert(filters.index("smf") + 1, entry)
     return type(cfg).model_validate({**cfg.model_dump(), "filters": filters})
+
+
+# the filter-motion study of the Makefile (configs/filter_families.yaml under the motion model's
+# process noise), at a tenth of its trials: each filter's step where the noise scales with motion
+MOTION_OVERRIDES = ["noise.process.model=motion", "process_type=null", "trials=10"]
+
+
+def motion_steps(jobs: int) -> dict:
+    """The filter-motion study's wall seconds and mean step time [us] of each of its filters."""
+    from smfbench.config import load_filter
+
+    cfg = load_filter(CONFIGS / "filter_families.yaml", MOTION_OVERRIDES)
+    wall, per = _study(cfg, jobs)
+    return {"trials": cfg.trials, "noises": len(cfg.noise_types), "wall_s": wall, "step_us": per}
 
 
 def run(jobs: int) -> dict:
@@ -101,5 +116,6 @@ def run(jobs: int) -> dict:
             "zono_ratio": zono_ratio,
             "zono_ratio_target": ZONO_FILTER_RATIO_TARGET,
         },
+        "motion": motion_steps(jobs),
         "targets": targets,
     }
