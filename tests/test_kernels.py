@@ -711,13 +711,18 @@ def test_zonotope_smf_update_equals_the_numpy_method_step_by_step(tighten):
                 restored += 1
             g = copy.deepcopy(f)
             assert f.apply_measurement(x + e, skip) == g._apply_measurement_numpy(x + e, skip)
-            np.testing.assert_array_equal(f.center, g.center)
-            np.testing.assert_array_equal(f.generators, g.generators)
-            assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
-            assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
+            _assert_same_zonotope(f, g)
             rejected += f.outliers_rejected + len(g._apply_measurement_numpy(x + 3.0, skip))
             f = g
     assert rejected > 0 and restored > 0
+
+
+def _assert_same_zonotope(f: ZonotopeSMF, g: ZonotopeSMF) -> None:
+    """The same centre and generators to the bit, in the same memory order."""
+    np.testing.assert_array_equal(f.center, g.center)
+    np.testing.assert_array_equal(f.generators, g.generators)
+    assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
+    assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
 
 
 @pytest.mark.parametrize("order", [1.0, 2.0, 4.0, 8.0])
@@ -745,10 +750,7 @@ def test_zonotope_smf_time_update_equals_the_numpy_method_step_by_step(order):
             m_before = f.generators.shape[1]
             f.time_update(u)
             g._time_update_numpy(u)
-            np.testing.assert_array_equal(f.center, g.center)
-            np.testing.assert_array_equal(f.generators, g.generators)
-            assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
-            assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
+            _assert_same_zonotope(f, g)
             reduced += g.generators.shape[1] < m_before
             steps += 1
             x = model.step(x, u, 0.1, 0.5) + rng.uniform(-b_w, b_w)
@@ -863,10 +865,7 @@ def test_zonotope_smf_motion_time_update_equals_the_numpy_method_step_by_step(or
             m_before = f.generators.shape[1]
             f.time_update(u)
             g._time_update_numpy(u)
-            np.testing.assert_array_equal(f.center, g.center)
-            np.testing.assert_array_equal(f.generators, g.generators)
-            assert f.generators.flags.f_contiguous == g.generators.flags.f_contiguous
-            assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
+            _assert_same_zonotope(f, g)
             layouts.add(bool(g.generators.flags.c_contiguous))
             reduced += g.generators.shape[1] < m_before
             x = motion.step(x, u, rng.uniform(-b, b), 0.1, 0.5)

@@ -291,6 +291,23 @@ def _volume_root(ls: np.ndarray, n_zero: int) -> float:
 
 
 @njit(**_NJIT)
+def _significant(lam: np.ndarray, l_max: float) -> np.ndarray:
+    """The generalised eigenvalues above l_max * _ZERO_EIG, in order (the others count as zero
+    in the volume weight's h)."""
+    k = 0
+    for v in lam:
+        if v > l_max * _ZERO_EIG:
+            k += 1
+    ls = np.empty(k)
+    k = 0
+    for v in lam:
+        if v > l_max * _ZERO_EIG:
+            ls[k] = v
+            k += 1
+    return ls
+
+
+@njit(**_NJIT)
 def minkowski_sum_diag(P1: np.ndarray, d: np.ndarray, volume: bool) -> tuple[np.ndarray, int]:
     """ellipsoid.minkowski_sum_diag(P1 (n, n), d (n,)): the shape and OK, or FALLBACK where the
     numpy code calls the general minkowski_sum (P1 not PD, a zero generalised spectrum)."""
@@ -339,17 +356,8 @@ def minkowski_sum_diag(P1: np.ndarray, d: np.ndarray, volume: bool) -> tuple[np.
         l_max = lam.max()
         if not l_max > 0.0:
             return P1.copy(), FALLBACK
-        k = 0
-        for v in lam:
-            if v > l_max * _ZERO_EIG:
-                k += 1
-        ls = np.empty(k)
-        k = 0
-        for v in lam:
-            if v > l_max * _ZERO_EIG:
-                ls[k] = v
-                k += 1
-        p = _volume_root(ls, n - k)
+        ls = _significant(lam, l_max)
+        p = _volume_root(ls, n - ls.size)
     S = (1.0 + 1.0 / p) * P1
     for i in range(n):
         S[i, i] += (1.0 + p) * d[i]
@@ -492,17 +500,8 @@ def _volume_weight(P1: np.ndarray, P2: np.ndarray) -> tuple[float, int]:
     l_max = lam[n - 1]
     if not l_max > 0.0:
         return 0.0, NO_WEIGHT
-    k = 0
-    for v in lam:
-        if v > l_max * _ZERO_EIG:
-            k += 1
-    ls = np.empty(k)
-    k = 0
-    for v in lam:
-        if v > l_max * _ZERO_EIG:
-            ls[k] = v
-            k += 1
-    n_zero = n - k
+    ls = _significant(lam, l_max)
+    n_zero = n - ls.size
     lo = 1.0 / math.sqrt(l_max)
     if _h(ls, n_zero, lo) >= 0.0:
         return lo, OK

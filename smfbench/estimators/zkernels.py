@@ -268,6 +268,20 @@ def reduce_girard(G: np.ndarray, limit: int) -> np.ndarray:
 
 
 @njit(**_NJIT)
+def _product_first(F: np.ndarray, G: np.ndarray, width: int) -> np.ndarray:
+    """A (n, width) array with F G (BLAS's dgemm, as numpy's matmul) in its first m columns,
+    zeros in the others."""
+    n, m = G.shape
+    out = np.zeros((n, width))
+    if m > 0:
+        FG = F @ G
+        for i in range(n):
+            for j in range(m):
+                out[i, j] = FG[i, j]
+    return out
+
+
+@njit(**_NJIT)
 def zsmf_time_update(
     c: np.ndarray,
     G: np.ndarray,
@@ -297,12 +311,7 @@ def zsmf_time_update(
     rho = remainder_bound_box(c, _row_abs_sums(G, g_c_order), dt)
     G_rem = _box_generators(rho)
     mr, mp = G_rem.shape[1], G_proc.shape[1]
-    out = np.empty((n, m + mr + mp))  # np.hstack([F @ G, G_rem, G_proc])
-    if m > 0:
-        FG = F @ G
-        for i in range(n):
-            for j in range(m):
-                out[i, j] = FG[i, j]
+    out = _product_first(F, G, m + mr + mp)  # np.hstack([F @ G, G_rem, G_proc])
     for i in range(n):
         for j in range(mr):
             out[i, m + j] = G_rem[i, j]
@@ -344,12 +353,7 @@ def zsmf_motion_time_update(
     if not ok:
         return c.copy(), G.copy(), g_c_order, FALLBACK
     J = ek.jacobian_eps(c, u, dt, wheelbase)
-    full = np.zeros((n, m + 5 + n))  # np.hstack([F @ G, F_eps diag(|b|), np.diag(rho)])
-    if m > 0:
-        FG = F @ G
-        for i in range(n):
-            for j in range(m):
-                full[i, j] = FG[i, j]
+    full = _product_first(F, G, m + 5 + n)  # np.hstack([F @ G, F_eps diag(|b|), np.diag(rho)])
     for i in range(n):
         for j in range(5):
             full[i, m + j] = J[i, j] * abs(b_eps[j])

@@ -529,20 +529,8 @@ _DBL_MIN = 2.2250738585072014e-308
 
 
 @njit(**_NJIT)
-def _exact_square(x: float) -> tuple[float, float]:
-    """x * x as hi + lo exactly (Dekker's split and product, no fma)."""
-    t = x * _VELTKAMP
-    hi = t - (t - x)
-    lo = x - hi
-    p = hi * hi
-    q = hi * lo + lo * hi
-    z = p + q
-    return z, p - z + q + lo * lo
-
-
-@njit(**_NJIT)
 def _exact_product(x: float, y: float) -> tuple[float, float]:
-    """x * y as hi + lo exactly (Dekker's split and product, no fma)."""
+    """x * y as hi + lo exactly (Dekker's split and product, no fma: CPython's dl_mul)."""
     t = x * _VELTKAMP
     xh = t - (t - x)
     xl = x - xh
@@ -579,7 +567,7 @@ def python_hypot(x: float, y: float) -> float:
     scale = math.ldexp(1.0, -math.frexp(mx)[1])
     csum, frac1, frac2 = 1.0, 0.0, 0.0
     for v in (ax, ay):
-        hi, lo = _exact_square(v * scale)
+        hi, lo = _exact_product(v * scale, v * scale)
         s = csum + hi
         frac2 += (csum - s) + hi
         csum = s
