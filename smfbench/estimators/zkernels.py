@@ -358,49 +358,44 @@ def zsmf_motion_time_update(
         for j in range(5):
             full[i, m + j] = J[i, j] * abs(b_eps[j])
         full[i, m + 5 + i] = rho[i]
-    keep = np.zeros(full.shape[1], np.bool_)  # np.any(G != 0.0, axis=0)
+    keep = np.zeros(full.shape[1], np.bool_)  # G[:, np.any(G != 0.0, axis=0)]
     k = 0
     for j in range(full.shape[1]):
         for i in range(n):
             if full[i, j] != 0.0:
                 keep[j] = True
         k += keep[j]
-    th, v = c[2], c[3]  # motion.nominal
-    c_new = np.empty(n)
-    c_new[0] = c[0] + dt * v * math.cos(th)
-    c_new[1] = c[1] + dt * v * math.sin(th)
-    c_new[2] = ek.wrap(th + dt * v * math.tan(u[0]) / wheelbase)
-    c_new[3] = v + dt * u[1]
-    row = np.empty(k)  # motion.speed_floor_zonotope: np.abs(G[3]).sum(), pairwise
-    q = 0
-    for j in range(full.shape[1]):
-        if keep[j]:
-            row[q] = abs(full[3, j])
-            q += 1
-    r_v = _pairwise_sum(row, k)
-    lo, hi = c_new[3] - r_v, c_new[3] + r_v
-    straddle = not lo >= 0.0 and not hi <= 0.0
-    out = np.zeros((n, k + 1 if straddle else k))
+    out = np.empty((n, k))
     q = 0
     for j in range(full.shape[1]):
         if keep[j]:
             for i in range(n):
                 out[i, q] = full[i, j]
             q += 1
+    th, v = c[2], c[3]  # motion.nominal
+    c_new = np.empty(n)
+    c_new[0] = c[0] + dt * v * math.cos(th)
+    c_new[1] = c[1] + dt * v * math.sin(th)
+    c_new[2] = ek.wrap(th + dt * v * math.tan(u[0]) / wheelbase)
+    c_new[3] = v + dt * u[1]
+    r_v = _row_abs_sums(out, True)[3]  # motion.speed_floor_zonotope: np.abs(G[3]).sum()
+    lo, hi = c_new[3] - r_v, c_new[3] + r_v
     c_order = False  # the column mask's F order
     if not lo >= 0.0:
         c_order = True  # G.copy(), then np.hstack: C order
         if hi <= 0.0:
             c_new[3] = 0.0
-            for j in range(k):
-                out[3, j] = 0.0
+            out[3, :] = 0.0
         else:
             lam = hi / (hi - lo)
             mu = -lam * lo / 2.0
             c_new[3] = lam * c_new[3] + mu
-            for j in range(k):
-                out[3, j] = lam * out[3, j]
-            out[3, k] = mu
+            floored = np.zeros((n, k + 1))  # np.hstack([G, extra]), extra = mu e_v
+            for i in range(n):
+                for j in range(k):
+                    floored[i, j] = lam * out[i, j] if i == 3 else out[i, j]
+            floored[3, k] = mu
+            out = floored
     if out.shape[1] > reduce_above:
         out = reduce_girard(out, limit)
         c_order = False  # reduce_order's F order

@@ -23,7 +23,7 @@ from smfbench.estimators import kernels as ek
 from smfbench.estimators.kernels import _NJIT
 from smfbench.estimators.zkernels import (
     _box_generators,
-    _pairwise_sum,
+    _row_abs_sums,
     reduce_girard,
     remainder_bound_box,
 )
@@ -606,15 +606,6 @@ def _hull_gap(
 
 
 @njit(**_NJIT)
-def _abs_row_sum(G: np.ndarray, i: int) -> float:
-    """np.abs(G[i]).sum(): numpy's pairwise sum of the row's absolute values."""
-    row = np.empty(G.shape[1])
-    for j in range(G.shape[1]):
-        row[j] = abs(G[i, j])
-    return _pairwise_sum(row, G.shape[1])
-
-
-@njit(**_NJIT)
 def robust_target(
     c: np.ndarray,
     G: np.ndarray,
@@ -629,10 +620,11 @@ def robust_target(
     hull's smallest gap (_hull_gap) is at least `near` (r_vehicle + hold_range_m); else -r_v if
     moving the hull back along the heading by `probe` widens that gap at least as much as moving
     it forward, +r_v otherwise, r_v = min(sum |G_3| + retreat, reverse_speed)."""
-    r_v = _abs_row_sum(G, 3) + retreat
+    radii = _row_abs_sums(G, True)  # np.abs(G[i]).sum(): each row summed pairwise
+    r_v = radii[3] + retreat
     if reverse_speed < r_v:
         r_v = reverse_speed
-    r0, r1 = _abs_row_sum(G, 0), _abs_row_sum(G, 1)
+    r0, r1 = radii[0], radii[1]
     cx, cy, th = c[0], c[1], c[2]
     if _hull_gap(cx, cy, r0, r1, obstacles, workspace) >= near:
         return 0.0
