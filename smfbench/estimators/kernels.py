@@ -618,18 +618,14 @@ def motion_noise_shape(
     for j in range(3):
         cols[:, j] = G[:, j]
     cols[3, 3] = abs(G[3, 3]) + abs(G[3, 4])
-    keep = 0
+    keep = 0  # the nonzero columns moved to the front, in order
     for j in range(4):
         if cols[0, j] != 0.0 or cols[1, j] != 0.0 or cols[2, j] != 0.0 or cols[3, j] != 0.0:
+            cols[:, keep] = cols[:, j]
             keep += 1
     if keep == 0:
         return np.zeros((4, 4))
-    M = np.empty((4, keep))
-    k = 0
-    for j in range(4):
-        if cols[0, j] != 0.0 or cols[1, j] != 0.0 or cols[2, j] != 0.0 or cols[3, j] != 0.0:
-            M[:, k] = cols[:, j]
-            k += 1
+    M = cols[:, :keep].copy()
     return keep * (M @ M.T)  # BLAS, as numpy's matmul
 
 
