@@ -206,6 +206,7 @@ def _warm_navigation() -> None:
     _, _, x_nom, A, P_pos, w, obs = _mpc_step()
     # the episode's outcome of a position (studies/episode.py _decider)
     sim_kernels.position_outcome(_X0[:2].copy(), obs, 0.3, np.zeros(4), np.zeros(2), 0.3)
+    sim_kernels.plant_step(_X0, _U, float(np.tan(_U[0])), _B_W, 0.1, 0.5)  # the true state's step
     mk.risk_terms(x_nom[1:, :2].copy(), P_pos, obs, 0.3, 1.0, 1.0, 0.05)
     mk.reference_about(np.zeros((w.N, 4)), x_nom)  # the control step's reference headings
     from smfbench.mpc.sqp import project_input

@@ -557,6 +557,23 @@ def test_step_one_equals_step_bit_for_bit():
         assert _bits(step_one(x, u, dt, wheelbase)) == _bits(step(x, u, dt, wheelbase))
 
 
+def test_plant_step_equals_step_one_plus_the_noise_bit_for_bit():
+    """sim.kernels.plant_step (the episode's true state) is model.step_one(x, u) + w, with
+    numpy's tan of the steering passed in, at rest, at +-0.0 and at large headings too."""
+    from smfbench.sim.kernels import plant_step
+
+    rng = np.random.default_rng(75)
+    for i in range(3000):
+        x = rng.normal(size=4) * [5, 5, 10 if i % 3 else 1e4, 2]
+        u = rng.uniform([-0.7, -2], [0.7, 2])
+        w = rng.uniform(-0.05, 0.05, size=4)
+        if i % 7 == 0:
+            x[3], u[0], w[:] = (0.0, -0.0, 0.0) if i % 2 else (-0.0, 0.0, -0.0)
+        dt, wheelbase = rng.uniform(0.01, 0.5), rng.uniform(0.1, 2)
+        new = plant_step(x, u, float(np.tan(u[0])), w, dt, wheelbase)
+        assert _bits(new) == _bits(step_one(x, u, dt, wheelbase) + w)
+
+
 def test_episode_decider_equals_classify_of_the_newest_position():
     """episode._decider: the outcome classify() gives the newest true position, on positions
     near obstacles, walls and the goal, and with no obstacles."""
@@ -585,9 +602,9 @@ def test_episode_decider_equals_classify_of_the_newest_position():
 
 
 def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
-    """The path kernels (track: project then horizon), step_one, the decider, project_input and
-    the direct osqp calls change no result: every controller's episode (record and logged
-    arrays) equals the old code's."""
+    """The path kernels (track: project then horizon), the plant's step, the decider,
+    project_input and the direct osqp calls change no result: every controller's episode
+    (record and logged arrays) equals the old code's."""
     from smfbench.config import load_navigation
     from smfbench.mpc import sqp as sqp_module
     from smfbench.mpc.qp import OSQPBackend
@@ -621,7 +638,7 @@ def test_closed_loop_trials_equal_the_old_episode_code_bit_for_bit(monkeypatch):
         m.setattr(planner.ReferencePath, "horizon", ref.horizon_numpy)
         m.setattr(planner.ReferencePath, "project", ref.project_numpy)
         m.setattr(planner.ReferencePath, "track", old_track)
-        m.setattr(episode, "step_one", step)
+        m.setattr(episode, "_PLANT_STEP", lambda x, u, tan, w, dt, L: step(x, u, dt, L) + w)
         m.setattr(episode, "_decider", old_decider)
         m.setattr(OSQPBackend, "use_extension", False)
         m.setattr(sqp_module, "project_input", ref.project_input)

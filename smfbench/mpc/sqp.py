@@ -232,6 +232,9 @@ class SQPController:
             np.ascontiguousarray(st.u_of_stage, np.int64),
         )
         self._reach = np.arange(1, N + 1) * w.dt * w.accel_max
+        # the step's scalar arguments, as its kernels take them
+        self._dt_wheelbase = (float(w.dt), float(w.wheelbase))
+        self._plan_dims = (int(st.u0), int(Nc), int(N))
         self._dyn_flat = 4 * self._dyn_i + self._dyn_j  # the entries in A_k.ravel()
         self._shift_u = np.minimum(np.arange(1, Nc + 1), Nc - 1)  # a plan one stage ahead
         # StepProblem.required_distance without its margins (added last there too)
@@ -384,18 +387,14 @@ class SQPController:
         found = False
         if self._walls is not None:
             self._pick_walls(x_hat)
+        x0 = np.ascontiguousarray(x_hat, float)
         for _ in range(self.iterations):
             t0 = time.perf_counter()
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
             u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
-            # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase)
-            x_nom, A, B = _ROLLOUT_LINEARISE(
-                np.ascontiguousarray(x_hat, float),
-                u_nom,
-                np.tan(u_nom[:, 0]),  # numpy's tan, as rollout() and linearise() take it
-                float(w.dt),
-                float(w.wheelbase),
-            )
+            # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase); numpy's
+            # tan, as rollout() and linearise() take it
+            x_nom, A, B = _ROLLOUT_LINEARISE(x0, u_nom, np.tan(u_nom[:, 0]), *self._dt_wheelbase)
             f_nom = x_nom[1:]
             problem.P_pos = self.stage_shapes(P_est, x_nom, A)
             problem.G_pos = self.stage_generators(generators, x_nom, A, B)
@@ -412,11 +411,7 @@ class SQPController:
             found = True
             # z[u0:s0] by input pair and [x_hat; z[:nx] by stage], copied (plan_from_solution)
             u_red, plan_x = _PLAN_FROM_SOLUTION(
-                np.ascontiguousarray(sol.z, float),
-                np.ascontiguousarray(x_hat, float),
-                int(st.u0),
-                int(w.Nc),
-                int(w.N),
+                np.ascontiguousarray(sol.z, float), x0, *self._plan_dims
             )
             if self._walls is not None and not _ROWS_HOLD(
                 x_nom, plan_x, self._far_walls, self._far_clear, self._last_margin

@@ -295,3 +295,21 @@ def position_outcome(
     if math.sqrt(gx * gx + gy * gy) <= tol:
         return REACHED
     return 0
+
+
+@njit(**_NJIT)
+def plant_step(
+    x: np.ndarray, u: np.ndarray, tan_delta: float, w: np.ndarray, dt: float, wheelbase: float
+) -> np.ndarray:
+    """The episode's true state after one step, model.step_one(x, u, dt, wheelbase) + w, with
+    its operations in its order: cos and sin from libm (numpy's float64 cos and sin are libm's
+    here, as for mpc.kernels.rollout_linearise), tan_delta = np.tan(u[0]) from the caller
+    (numpy's SIMD tan can differ from libm's by an ulp)."""
+    th = x[2]
+    dv = dt * x[3]
+    out = np.empty(4)
+    out[0] = (x[0] + dv * math.cos(th)) + w[0]
+    out[1] = (x[1] + dv * math.sin(th)) + w[1]
+    out[2] = (th + dv * tan_delta / wheelbase) + w[2]
+    out[3] = (x[3] + dt * u[1]) + w[3]
+    return out

@@ -14,14 +14,20 @@ def estimation_errors(true: np.ndarray, est: np.ndarray) -> np.ndarray:
     return err
 
 
-def error_summary(err: np.ndarray) -> dict[str, float]:
-    """RMSE per state and of position, median and 95th-percentile position error (err: (K, 4))."""
+def rmse_summary(err: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
+    """RMSE per state and of position (err: (K, 4)), and the position errors (K,)."""
     out = {
         f"rmse_{name}": float(np.sqrt(np.mean(err[:, i] ** 2)))
         for i, name in enumerate(STATE_NAMES)
     }
     pos = np.hypot(err[:, 0], err[:, 1])
     out["rmse_pos"] = float(np.sqrt(np.mean(pos**2)))
+    return out, pos
+
+
+def error_summary(err: np.ndarray) -> dict[str, float]:
+    """RMSE per state and of position, median and 95th-percentile position error (err: (K, 4))."""
+    out, pos = rmse_summary(err)
     out["median_pos_err_m"] = float(np.median(pos))
     out["p95_pos_err_m"] = float(np.percentile(pos, 95))
     return out

@@ -23,10 +23,10 @@ from smfbench.mpc.workspace import wall_discs
 from smfbench.sets import estimate_set
 from smfbench.sim import kernels as sim_kernels
 from smfbench.sim import motion
-from smfbench.sim.model import THETA, step_one, wrap_angle
+from smfbench.sim.model import THETA, wrap_angle
 from smfbench.sim.noise import adversarial_error, channel_model, draw_trial_noise
 from smfbench.sim.planner import ReferencePath, segment_clearance
-from smfbench.store.metrics import error_summary, estimation_errors, halfwidths, step_columns
+from smfbench.store.metrics import estimation_errors, halfwidths, rmse_summary, step_columns
 from smfbench.studies.replan import Replanner
 
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
@@ -41,6 +41,7 @@ def max_steps(cfg: NavigationConfig) -> int:
 
 
 _POSITION_OUTCOME = direct(sim_kernels, "position_outcome")  # the decider's (_decider)
+_PLANT_STEP = direct(sim_kernels, "plant_step")  # step_one(x, u, dt, wheelbase) + w
 
 
 def true_clearance(p: np.ndarray, obstacles: np.ndarray, r_vehicle: float) -> np.ndarray:
@@ -167,6 +168,7 @@ def run_episode(
             raise ValueError(
                 f"noise: need w ({K}, 4) and e ({K + 1}, 4), got {w_seq.shape}, {e_seq.shape}"
             )
+    w_seq = np.ascontiguousarray(w_seq, float)  # plant_step's rows: float64, C order
     obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
     weights = MPCWeights.from_config(cfg)
     if solver is None:
@@ -181,7 +183,8 @@ def run_episode(
         def error(x: np.ndarray, k: int) -> np.ndarray:
             return e_seq[k]
 
-    x = np.asarray(sc.start, float)
+    x = np.array(sc.start, float)
+    dt, wheelbase = float(m.dt), float(m.wheelbase)
     y = x + error(x, 0)
     smf, ukf = ctrl.smf or cfg.smf, ctrl.ukf or cfg.ukf
     est = make_estimator(ctrl.estimator, y, m, proc, meas, smf, ukf)
@@ -236,7 +239,8 @@ def run_episode(
         if proc.motion:  # the odometry noise eps of sim/motion.py, vanishing at rest
             x = motion.step(x, u, w_seq[k], m.dt, m.wheelbase)
         else:
-            x = step_one(x, u, m.dt, m.wheelbase) + w_seq[k]
+            u_c = np.ascontiguousarray(u, float)  # plant_step reads float64 in C order
+            x = _PLANT_STEP(x, u_c, float(np.tan(u_c[0])), w_seq[k], dt, wheelbase)
         y = x + error(x, k + 1)
         positions.append(x[:2].copy())
         u_prev = u
@@ -353,8 +357,9 @@ def _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, es
     u = np.asarray(log.u) if log.u else np.zeros((0, 2))
     obstacles = np.asarray(sc.obstacles, float).reshape(-1, 3)
     dev = _deviation(path, p)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)  # (K,) the lengths of the steps driven
     err = estimation_errors(true[1:], est_arr[1:]) if len(true) > 1 else np.zeros((1, 4))
-    errs = error_summary(err)
+    errs, _ = rmse_summary(err)  # the record keeps the RMSEs only
     solve = np.asarray(log.solve_ms) + np.asarray(log.build_ms) if log.solve_ms else np.zeros(1)
     rec = {
         "scenario": cfg.name,
@@ -367,10 +372,10 @@ def _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, es
         "steps": int(decided),
         "time_to_goal_s": float(decided * m.dt) if outcome == "reached" else None,
         "min_clearance_m": float(true_clearance(p, obstacles, sc.vehicle_radius).min()),
-        "path_length_m": float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))),
+        "path_length_m": float(np.sum(seg)),
         "max_deviation_m": float(dev.max()),
         "mean_deviation_m": float(dev.mean()),
-        **{k: v for k, v in errs.items() if k.startswith("rmse")},
+        **errs,
         "solve_ms_mean": float(np.mean(solve)),
         "solve_ms_p95": float(np.percentile(solve, 95)),
         "estimator_ms_mean": float(np.mean(log.est_ms)),
@@ -382,12 +387,15 @@ def _record(cfg, ctrl, trial, outcome, decided, positions, path, log, solver, es
         "containment_rate": float(np.mean(log.inside)) if log.inside else None,
         **halfwidths(np.asarray(log.hull[1:]) if len(log.hull) > 1 else None),
     }
-    rec.update(path_quality(u, true, p, cfg, path))
+    rec.update(path_quality(u, true, p, seg, cfg, path))
     return rec
 
 
-def path_quality(u: np.ndarray, true: np.ndarray, p: np.ndarray, cfg, path) -> dict:
-    """The paper's path-quality figures: steering saturation, cruise speed std, braking distance."""
+def path_quality(
+    u: np.ndarray, true: np.ndarray, p: np.ndarray, seg: np.ndarray, cfg, path
+) -> dict:
+    """The paper's path-quality figures: steering saturation, cruise speed std, braking distance
+    (p (K + 1, 2) the positions, seg (K,) the lengths of the steps between them)."""
     m, mp = cfg.model, cfg.mpc
     if len(u) == 0:
         return {"steer_saturation": 0.0, "cruise_speed_std": None, "brake_distance_m": None}
@@ -395,7 +403,7 @@ def path_quality(u: np.ndarray, true: np.ndarray, p: np.ndarray, cfg, path) -> d
     v = true[: len(u), 3]
     # cruising: after first reaching 90% of v_ref, while the reference is not yet tapering
     taper_start = path.length - mp.v_ref**2 / (2.0 * mp.decel)
-    s_along = np.cumsum(np.r_[0.0, np.linalg.norm(np.diff(p[: len(u)], axis=0), axis=1)])
+    s_along = np.cumsum(np.concatenate(([0.0], seg[: len(u) - 1])))  # to each of the len(u) steps
     reached_cruise = np.flatnonzero(v >= 0.9 * mp.v_ref)
     cruise_std = None
     if reached_cruise.size:
