@@ -24,7 +24,7 @@ from smfbench.studies.grid import run_sweep
 from smfbench.studies.options import RunOptions
 from smfbench.studies.runner import run_study
 
-from conftest import CONFIGS
+from conftest import CONFIGS, ROOT
 
 runner = CliRunner()
 
@@ -410,3 +410,47 @@ def test_a_study_stored_on_another_processor_kind_is_verified_but_not_re_run(pri
         fh.write(b"x")
     (check,) = [c for c in run_check(root, trials=2, jobs=1) if c.kind == "navigation"]
     assert not check.ok and any("trials.parquet" in p for p in check.problems)
+
+
+def test_which_processor_kinds_this_machine_re_runs_as():
+    """emulation: an environment only for a stored kind that differs from this one, that it
+    knows how to compute as, on the same machine type with those features."""
+    from smfbench.store.results import EMULATIONS, cpu, emulation
+
+    here = cpu()
+    avx2 = {"machine": here["machine"], "numpy_simd": ["AVX2", "FMA3"]}
+    assert emulation({"cpu": here}) is None and emulation({}) is None
+    assert emulation({"cpu": {**avx2, "machine": "riscv64"}}) is None
+    assert emulation({"cpu": {**avx2, "numpy_simd": ["AVX2"]}}) is None  # no known emulation
+    if here["numpy_simd"] != avx2["numpy_simd"] and "AVX2" in here["numpy_simd"]:
+        assert emulation({"cpu": avx2}) == EMULATIONS[("AVX2", "FMA3")]
+
+
+def test_the_emulating_child_dispatches_numpy_as_the_stored_kind():
+    """The child process of studies/emulated.py computes numpy's float64 tan on the baseline
+    loop, as an AVX2 machine does, whatever this machine would pick (AVX-512: SVML's)."""
+    from numpy.lib.introspect import opt_func_info
+
+    from smfbench.store.results import EMULATIONS
+    from smfbench.studies.emulated import run_emulated
+
+    env = EMULATIONS[("AVX2", "FMA3")]
+    [(tag, info)] = run_emulated([("t", opt_func_info, ("^tan$", "^d"))], env, 1)
+    assert tag == "t" and info["tan"]["dd"]["current"].startswith("baseline")
+
+
+def test_a_study_stored_on_an_emulated_kind_is_re_run_bit_for_bit(tmp_path):
+    """The repository's results/mixed (stored with AVX2) re-runs bit for bit: as AVX2 computes
+    where this machine has more (numpy's dispatch and OpenBLAS's kernels of that kind), natively
+    on an AVX2 machine."""
+    from smfbench.store.results import cpu
+
+    shutil.copytree(ROOT / "results" / "mixed", tmp_path / "results" / "mixed")
+    shutil.copytree(CONFIGS, tmp_path / "configs")
+    stored = json.loads((tmp_path / "results" / "mixed" / "meta.json").read_text())["cpu"]
+    checks = run_check(tmp_path / "results", trials=2, jobs=1)
+    (check,) = [c for c in checks if c.kind == "navigation"]
+    assert check.ok and check.trials_checked == 2 and check.not_rerun is None
+    if stored != cpu():
+        assert check.rerun_as.startswith(", ".join(stored["numpy_simd"]))
+        assert "re-run as" in verdict(check)

@@ -182,6 +182,33 @@ def machine_note(meta: dict) -> str | None:
     )
 
 
+# how this machine dispatches float64 math as another processor kind did: numpy's own dispatch
+# cut down to that kind's targets (NPY_ENABLE_CPU_FEATURES, read at numpy's import) and
+# OpenBLAS's kernels of that kind (OPENBLAS_CORETYPE, read at its load); both are needed (numpy's
+# alone leaves 130 of the check's values unequal on an AVX2 study re-run on AVX-512)
+EMULATIONS = {
+    ("AVX2", "FMA3"): {"NPY_ENABLE_CPU_FEATURES": "X86_V2 X86_V3", "OPENBLAS_CORETYPE": "Haswell"},
+}
+
+
+def emulation(meta: dict) -> dict[str, str] | None:
+    """The environment under which this machine re-runs a study stored on another processor
+    kind (machine_note) bit for bit, or None: the same machine type, the stored SIMD features a
+    subset of this one's, a known emulation of them (EMULATIONS), and numpy's dispatch targets
+    named as the emulation names them (numpy >= 2.4: X86_V3)."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    stored = meta.get("cpu")
+    if machine_note(meta) is None or not isinstance(stored, dict):
+        return None
+    here = cpu()
+    simd = tuple(stored.get("numpy_simd") or ())
+    env = EMULATIONS.get(simd)
+    if env is None or stored.get("machine") != here["machine"] or "X86_V3" not in __cpu_features__:
+        return None
+    return dict(env) if set(simd) <= set(here["numpy_simd"]) else None
+
+
 def git_commit() -> str | None:
     """The commit of the source tree, if it is a git checkout."""
     try:

@@ -17,6 +17,7 @@ from smfbench.config import config_hash, load_navigation
 from smfbench.errors import ConfigError, ResultsError
 from smfbench.store.results import (
     TIMING_COLUMNS,
+    emulation,
     machine_note,
     read_json,
     read_parquet,
@@ -223,7 +224,8 @@ def plan_check(
     check = StudyCheck(name, kind, k, stale, [], problems)
     if k == 0:  # integrity and consistency only
         return check, None
-    if _other_processor(check, meta):
+    env = emulation(meta)  # another processor kind this one can compute as: re-run as that
+    if env is None and _other_processor(check, meta):
         return check, None
     stored = read_parquet(folder / study.trials_file)
     rerun = Rerun(*study.rerun(cfg, stored, k), stored, study.row_keys)
@@ -231,6 +233,10 @@ def plan_check(
         rerun.causes = _plan_causes(folder, min(k, CAUSE_TRIALS))
     rerun.stored = rerun.stored[rerun.stored["trial"] < k]
     rerun.machine = machine_note(meta)
+    rerun.env = env
+    if env is not None:
+        simd = ", ".join(meta["cpu"]["numpy_simd"])
+        check.rerun_as = f"{simd} ({' '.join(f'{k}={v!r}' for k, v in env.items())})"
     if rerun.stored.empty:
         raise ResultsError(f"{folder}: the stored table has none of the first {k} trials")
     return check, rerun
@@ -346,6 +352,7 @@ def run_check(
     from concurrent.futures import ThreadPoolExecutor
 
     from smfbench.report.readme import REPORT_NAME, document_problems
+    from smfbench.studies.emulated import run_emulated
     from smfbench.studies.parallel import run_with_progress, tagged
 
     root = Path(root)
@@ -354,18 +361,26 @@ def run_check(
     folders = find_studies(root)
     plans: list[tuple[StudyCheck, Rerun | None]] = []
 
+    emulated: dict[tuple, list[tuple]] = {}  # by environment: the tasks of studies run there
+
     def tasks():
         """Each study's re-run trials, planned (files and summary verified) as the fan-out asks
-        for more work: the workers start on the first study while the rest are verified."""
+        for more work: the workers start on the first study while the rest are verified. A
+        study stored on a processor kind this one emulates keeps its tasks for a child process
+        with that kind's dispatch (studies/emulated.py), after this fan-out."""
         for f in folders:
             k = per_cell if is_cell(f) or is_falsification(f) else trials
             plans.append(plan_check(f, k, base, _name(root, f)))
             rerun = plans[-1][1]
-            for t in rerun.tasks if rerun is not None else ():
-                yield (len(plans) - 1, 0), rerun.fn, t
-            causes = rerun.causes if rerun is not None else None
-            for t in causes.tasks if causes is not None else ():
-                yield (len(plans) - 1, 1), causes.fn, t
+            if rerun is None:
+                continue
+            planned = [((len(plans) - 1, 0), rerun.fn, t) for t in rerun.tasks]
+            if rerun.causes is not None:
+                planned += [((len(plans) - 1, 1), rerun.causes.fn, t) for t in rerun.causes.tasks]
+            if rerun.env is not None:
+                emulated.setdefault(tuple(sorted(rerun.env.items())), []).extend(planned)
+            else:
+                yield from planned
 
     readme = Path(readme) if readme is not None else base / "README.md"
     with ThreadPoolExecutor(1) as pool:  # the generated documents, beside the re-runs
@@ -373,6 +388,9 @@ def run_check(
         rows: dict[tuple[int, int], list[dict]] = {}
         for tag, res in run_with_progress(tagged, tasks(), "check", jobs, show=False):
             rows.setdefault(tag, []).extend(res.records)
+        for env, group in emulated.items():
+            for tag, res in run_emulated(group, dict(env), jobs):
+                rows.setdefault(tag, []).extend(res.records)
         checks = []
         for i, (check, rerun) in enumerate(plans):
             if rerun is not None:
@@ -424,6 +442,15 @@ def check_table(checks: list[StudyCheck], max_rows: int = 60):
                 style="yellow",
             )
         )
+    emulated = [c for c in checks if c.rerun_as]
+    if emulated:
+        lines.append(
+            Text(
+                f"NOTE {len(emulated)} studies stored on another processor kind re-run as that "
+                f"kind computes: numpy's dispatch and OpenBLAS's kernels of {emulated[0].rerun_as}",
+                style="yellow",
+            )
+        )
     diffs = [d for c in checks for d in c.differences]
     if not diffs:
         return Group(verdicts, *lines)
@@ -440,7 +467,9 @@ def check_table(checks: list[StudyCheck], max_rows: int = 60):
 def verdict(c: StudyCheck) -> str:
     """`ok`, or what failed: problems (integrity, consistency), stale config, differences."""
     if c.ok:
-        return "ok (not re-run: another processor kind)" if c.not_rerun else "ok"
+        if c.not_rerun:
+            return "ok (not re-run: another processor kind)"
+        return f"ok (re-run as {c.rerun_as.split(' (')[0]})" if c.rerun_as else "ok"
     parts = []
     if c.problems:
         parts.append(f"{len(c.problems)} problems (listed below)")

@@ -30,6 +30,7 @@ class StudyCheck:
     differences: list[Difference]
     problems: list[str] = field(default_factory=list)  # integrity and consistency, file named
     not_rerun: str | None = None  # why the re-run was not made (another processor kind)
+    rerun_as: str | None = None  # the processor kind it was re-run as (store.results.emulation)
 
     @property
     def ok(self) -> bool:
@@ -47,3 +48,4 @@ class Rerun:
     keys: list[str]
     causes: Rerun | None = None  # the causes table's re-derivation (a navigation study's)
     machine: str | None = None  # store.results.machine_note: why it may not re-run bit for bit
+    env: dict[str, str] | None = None  # store.results.emulation: the stored kind's dispatch
