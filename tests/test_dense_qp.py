@@ -278,3 +278,104 @@ def test_the_workspace_views_are_where_the_kernel_writes():
     # the slack costs: linear weight slack_linear, quadratic 1 / (2 slack_quadratic)
     np.testing.assert_array_equal(w, np.full(st.ns, CFG.mpc.slack_linear))
     np.testing.assert_array_equal(rho, np.full(st.ns, 1.0 / (2.0 * CFG.mpc.slack_quadratic)))
+
+
+def _captured_qps(names, every=7):
+    """(layout, plan, Pv, q, Av, lo, hi) of every `every`-th QP of one map_random episode of each
+    controller (ellipsoidal, zonotopic, the tube with the workspace's walls)."""
+    from pathlib import Path
+
+    from smfbench.config import load_navigation
+    from smfbench.mpc.controllers import resolve
+    from smfbench.studies.episode import run_episode, trial_scene
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_navigation(root / "configs" / "map_random.yaml", ["mpc.qp_solver=daqp"])
+    got = []
+    orig = DAQPBackend.condensed
+
+    def grab(self, st, *values):
+        out = orig(self, st, *values)
+        got.append((self._layout_ix, self._plan, *(v.copy() for v in values)))
+        return out
+
+    DAQPBackend.condensed = grab
+    try:
+        for name in names:
+            tcfg, path, _ = trial_scene(cfg, 1)
+            run_episode(tcfg, resolve(name, tcfg), 1, path)
+    finally:
+        DAQPBackend.condensed = orig
+    return got[::every]
+
+
+def _variants(rng, Pv, q, Av, lo, hi):
+    """The values as they are, then changed where the arithmetic branches: zero and -0.0 inputs'
+    coefficients (a vehicle at rest), infinite and crossed bounds, a dynamics diagonal not 1, a
+    slack coefficient 0, scaled costs."""
+    yield Pv, q, Av, lo, hi
+    for kind in range(6):
+        P2, q2, A2, l2, h2 = Pv.copy(), q.copy(), Av.copy(), lo.copy(), hi.copy()
+        pick = rng.random(len(Av)) < 0.1
+        if kind == 0:
+            A2[pick] = rng.choice([0.0, -0.0], size=int(pick.sum()))
+        elif kind == 1:
+            rows = rng.random(len(lo)) < 0.1
+            l2[rows], h2[rows] = -np.inf, np.inf
+            l2[rng.random(len(lo)) < 0.02] = 1e9  # crossed
+        elif kind == 2:
+            A2[rng.integers(len(Av))] = 0.999
+        elif kind == 3:
+            A2[-1] = 0.0
+        elif kind == 4:
+            P2 *= rng.uniform(0.5, 2.0, len(Pv))
+            q2 += rng.normal(size=len(q))
+        else:
+            A2 += pick * rng.normal(size=len(Av))
+        yield P2, q2, A2, l2, h2
+
+
+def test_the_structured_condensing_equals_condense_into_to_the_bit():
+    """condense_structured (the patterns parsed once, structured_plan) writes condense_into's
+    workspace, slacks and error code to the bit, on QPs of episodes and on their variants."""
+    from smfbench.mpc.condensed import condense_into, condense_structured, workspace_offsets
+    from smfbench.mpc.dense import DAQP_INF
+
+    rng = np.random.default_rng(91)
+    qps = _captured_qps(["smf_mpc", "smf_zono_mpc", "smf_tube_mpc"])
+    layouts = {id(layout) for layout, *_ in qps}
+    assert len(qps) > 40 and len(layouts) >= 2  # with and without the walls' rows
+    errors = set()
+    for layout, plan, *values in qps:
+        assert plan is not None
+        size, n_soft = workspace_offsets(layout)[-1], int(layout[4])
+        for Pv, q, Av, lo, hi in _variants(rng, *values):
+            ws_a, ws_b = np.full(size, np.nan), np.full(size, np.nan)
+            s_a, s_b = np.full(n_soft, -7), np.full(n_soft, -7)
+            a = condense_into(layout, Pv, q, Av, lo, hi, DAQP_INF, ws_a, s_a)
+            b = condense_structured(layout, plan, Pv, q, Av, lo, hi, DAQP_INF, ws_b, s_b)
+            assert a == b and ws_a.tobytes() == ws_b.tobytes() and (s_a == s_b).all()
+            errors.add(int(a))
+    assert {0, 1, 3, 4} <= errors
+
+
+def test_a_pattern_the_structured_condensing_does_not_take_has_no_plan():
+    """structured_plan is None (condense_into runs) for a dynamics entry outside its blocks and
+    for a row twice in the solver's order."""
+    from smfbench.mpc.condensed import _HEAD, structured_plan
+
+    _, st, _ = CASES[0]
+    be = DAQPBackend()
+    be._layout(st)
+    layout = be._layout_ix
+    assert structured_plan(layout) is not None
+    nP, nA, ms = layout[0], layout[1], layout[2]
+    bad = layout.copy()
+    a0 = _HEAD + 2 * nP
+    dyn = np.flatnonzero(bad[a0 : a0 + nA] >= 8)[0]  # a dynamics row of stage 2 or later
+    bad[a0 + nA + dyn] = 0  # its column: x_1, two stages back
+    assert structured_plan(bad) is None
+    twice = layout.copy()
+    sel = _HEAD + 2 * nP + 2 * nA
+    twice[sel + ms - 1] = twice[sel + ms - 2]
+    assert structured_plan(twice) is None

@@ -334,3 +334,11 @@ def test_the_shared_mpc_structure_is_unchanged_by_the_episodes_that_use_it(qp_so
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)
     scalars = [k for k, v in vars(fresh).items() if isinstance(v, (int, float))]
     assert [getattr(shared, k) for k in scalars] == [getattr(fresh, k) for k in scalars]
+    if qp_solver == "daqp":  # the DAQP layout cached for it (dense.daqp_layout): as built anew
+        from smfbench.mpc.dense import daqp_layout
+
+        *arrays, where, plan = daqp_layout(shared)
+        *again, where_again, plan_again = daqp_layout.__wrapped__(fresh)
+        assert where == where_again
+        for a, b in zip([*arrays, plan], [*again, plan_again], strict=True):
+            np.testing.assert_array_equal(a, b)

@@ -359,3 +359,252 @@ def same_weights(w: np.ndarray, rho: np.ndarray, w0: np.ndarray, rho0: np.ndarra
     for i in range(w.shape[0]):
         same = same and w[i] == w0[i] and rho[i] == rho0[i]
     return same
+
+
+# the header of a structured plan (structured_plan): the lengths of its entry lists
+_PLAN_LISTS = ("diag", "dprev", "du", "gin", "gx", "qb", "h", "ps", "soft")
+_PLAN_WIDTH = (1, 2, 2, 3, 3, 4, 3, 2, 2)  # ints per item of each list
+
+
+def structured_plan(layout: np.ndarray) -> np.ndarray | None:
+    """condense_into's parse of the patterns, done once for a layout (workspace_layout): each
+    sparse entry's place, in entry order, as condense_structured reads it, or None when the
+    patterns are not MPCStructure's (a structural error condense would report; a row in the
+    solver's order twice; a soft row without its one slack): condense_into then runs.
+
+    The lists: diag (A entries on the dynamics' unit diagonal), dprev (entry, flat (k, i, h) of
+    D_prev), du (entry, flat (r, j) of D_u), gin (entry, position in the solver's order, input
+    j), gx (entry, position, state index), qb (entry, k, i, h of Q_k), h (entry, i, j of H), ps
+    (entry, slack), soft (each soft row's slack entry and slack). A row outside the solver's
+    order is left out: condense_into computes it, and nothing reads it."""
+    nP, nA, ms, nb, n_soft = (int(v) for v in layout[:5])
+    N, nu, _, n_dyn, _ = (int(v) for v in layout[5:10])
+    p = _HEAD
+    Prow, Pcol = layout[p : p + nP].tolist(), layout[p + nP : p + 2 * nP].tolist()
+    p += 2 * nP
+    Arow, Acol = layout[p : p + nA].tolist(), layout[p + nA : p + 2 * nA].tolist()
+    sel = layout[p + 2 * nA : p + 2 * nA + ms].tolist()
+    nx = 4 * N
+    pos = {r: i for i, r in enumerate(sel)}
+    if len(pos) != ms or ms - n_soft < nb:
+        return None
+    lists: dict[str, list[tuple[int, ...]]] = {name: [] for name in _PLAN_LISTS}
+    slack_of: dict[int, tuple[int, int]] = {}
+    for e, (r, c) in enumerate(zip(Arow, Acol, strict=True)):
+        if r < n_dyn:
+            k = r // 4
+            if c < nx and c // 4 == k:
+                if c != r:
+                    return None
+                lists["diag"].append((e,))
+            elif c < nx and c // 4 == k - 1:
+                lists["dprev"].append((e, 16 * k + 4 * (r - 4 * k) + (c - 4 * (k - 1))))
+            elif nx <= c < nx + nu:
+                lists["du"].append((e, r * nu + c - nx))
+            else:
+                return None
+        else:
+            i = r - n_dyn
+            if c >= nx + nu:
+                if i in slack_of:
+                    return None
+                slack_of[i] = (e, c - nx - nu)
+            elif i in pos:
+                lists["gx" if c < nx else "gin"].append((e, pos[i], c if c < nx else c - nx))
+    for e, (r, c) in enumerate(zip(Prow, Pcol, strict=True)):
+        if r < nx and c < nx:
+            k = r // 4
+            if c // 4 != k:
+                return None
+            lists["qb"].append((e, k, r - 4 * k, c - 4 * k))
+        elif nx <= r < nx + nu and nx <= c < nx + nu:
+            lists["h"].append((e, r - nx, c - nx))
+        elif r >= nx + nu and r == c:
+            lists["ps"].append((e, r - nx - nu))
+        else:
+            return None
+    for i in range(n_soft):
+        r = sel[ms - n_soft + i]
+        if r not in slack_of:
+            return None
+        lists["soft"].append(slack_of[r])
+    head = [len(lists[name]) for name in _PLAN_LISTS]
+    body = [v for name in _PLAN_LISTS for item in lists[name] for v in item]
+    return np.array(head + body, np.int64)
+
+
+@njit(**_NJIT)
+def condense_structured(
+    layout: np.ndarray,
+    plan: np.ndarray,
+    Pv: np.ndarray,
+    q: np.ndarray,
+    Av: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    inf: float,
+    ws: np.ndarray,
+    slack: np.ndarray,
+) -> int:
+    """condense_into for a layout with a structured plan (structured_plan): its outputs and
+    error code to the bit, each value summed in condense's order, without parsing the patterns
+    each step, and the state map, the general rows and the cost built in the workspace itself
+    (T, A, H: no copies)."""
+    ms, nb, n_soft = layout[2], layout[3], layout[4]
+    N, nu, ns, n_dyn = layout[5], layout[6], layout[7], layout[8]
+    nx = 4 * N
+    p = _HEAD + 2 * (layout[0] + layout[1])
+    sel = layout[p : p + ms]
+    oH, of, oA, obu, obl, ow, orho, oT, ot, oG, obs, ocs, _ = workspace_offsets(layout)
+    # the plan's lists (structured_plan's order and widths)
+    n_diag, n_dprev, n_du, n_gin, n_gx, n_qb, n_h, n_ps = (
+        plan[0],
+        plan[1],
+        plan[2],
+        plan[3],
+        plan[4],
+        plan[5],
+        plan[6],
+        plan[7],
+    )
+    p_diag = 9
+    p_dprev = p_diag + n_diag
+    p_du = p_dprev + 2 * n_dprev
+    p_gin = p_du + 2 * n_du
+    p_gx = p_gin + 3 * n_gin
+    p_qb = p_gx + 3 * n_gx
+    p_h = p_qb + 4 * n_qb
+    p_ps = p_h + 3 * n_h
+    p_soft = p_ps + 2 * n_ps
+    err = 0
+    for a in range(n_diag):
+        if Av[plan[p_diag + a]] != 1.0:
+            err = 1
+    Dprev = np.zeros(16 * N)
+    for a in range(n_dprev):
+        Dprev[plan[p_dprev + 2 * a + 1]] = Av[plan[p_dprev + 2 * a]]
+    Du = np.zeros(nx * nu)
+    for a in range(n_du):
+        Du[plan[p_du + 2 * a + 1]] = Av[plan[p_du + 2 * a]]
+    # ---- x = T u + t, T and t in the workspace (condense's loops)
+    nz = np.zeros(N, np.int64)
+    for r in range(nx):
+        for j in range(nu - 1, -1, -1):
+            if Du[r * nu + j] != 0.0:
+                nz[r // 4] = max(nz[r // 4], j + 1)
+                break
+    for k in range(1, N):
+        nz[k] = max(nz[k], nz[k - 1])
+    T = np.zeros((nx, nu))
+    t = np.empty(nx)
+    for k in range(N):
+        nk = nz[k]
+        for i in range(4):
+            r = 4 * k + i
+            t[r] = lo[r]
+            for j in range(nk):
+                T[r, j] = -Du[r * nu + j]
+            if k > 0:
+                for h in range(4):
+                    d = Dprev[16 * k + 4 * i + h]
+                    if d != 0.0:
+                        pr = 4 * (k - 1) + h
+                        t[r] -= d * t[pr]
+                        for j in range(nz[k - 1]):
+                            T[r, j] -= d * T[pr, j]
+    # ---- the rows in the solver's order: the bounds' in Gb, the others in the workspace's A
+    G = np.zeros((ms, nu))
+    g0 = np.zeros(ms)
+    for a in range(n_gin):
+        e, i, j = plan[p_gin + 3 * a], plan[p_gin + 3 * a + 1], plan[p_gin + 3 * a + 2]
+        G[i, j] += Av[e]
+    for a in range(n_gx):
+        e, i, c = plan[p_gx + 3 * a], plan[p_gx + 3 * a + 1], plan[p_gx + 3 * a + 2]
+        v = Av[e]
+        g0[i] += v * t[c]
+        for j in range(nz[c // 4]):
+            G[i, j] += v * T[c, j]
+    # ---- the cost (condense's): Q_k blocks, P_uu into H, the slack diagonal
+    Qb = np.zeros(16 * N)
+    H = np.zeros((nu, nu))
+    Ps = np.zeros(ns)
+    for a in range(n_qb):
+        e, k = plan[p_qb + 4 * a], plan[p_qb + 4 * a + 1]
+        i, h = plan[p_qb + 4 * a + 2], plan[p_qb + 4 * a + 3]
+        Qb[16 * k + 4 * i + h] += Pv[e]
+        if i != h:
+            Qb[16 * k + 4 * h + i] += Pv[e]
+    for a in range(n_h):
+        e, i, j = plan[p_h + 3 * a], plan[p_h + 3 * a + 1], plan[p_h + 3 * a + 2]
+        H[i, j] += Pv[e]
+        if i != j:
+            H[j, i] += Pv[e]
+    for a in range(n_ps):
+        Ps[plan[p_ps + 2 * a + 1]] = Pv[plan[p_ps + 2 * a]]
+    f = np.empty(nu)
+    for j in range(nu):
+        f[j] = q[nx + j]
+    QT = np.empty((4, nu))
+    for k in range(N):
+        b = 4 * k
+        nk = nz[k]
+        for i in range(4):
+            q0, q1 = Qb[16 * k + 4 * i], Qb[16 * k + 4 * i + 1]
+            q2, q3 = Qb[16 * k + 4 * i + 2], Qb[16 * k + 4 * i + 3]
+            for j in range(nk):
+                s = 0.0 + q0 * T[b, j]
+                QT[i, j] = ((s + q1 * T[b + 1, j]) + q2 * T[b + 2, j]) + q3 * T[b + 3, j]
+        for i in range(4):
+            s = q[b + i]
+            for h in range(4):
+                s += Qb[16 * k + 4 * i + h] * t[b + h]
+            for j in range(nk):
+                f[j] += T[b + i, j] * s
+        for a in range(nk):
+            t0, t1, t2, t3 = T[b, a], T[b + 1, a], T[b + 2, a], T[b + 3, a]
+            for j in range(a, nk):
+                s = 0.0 + t0 * QT[0, j]
+                H[a, j] += ((s + t1 * QT[1, j]) + t2 * QT[2, j]) + t3 * QT[3, j]
+    for a in range(nu):
+        for j in range(a + 1, nu):
+            H[j, a] = H[a, j]
+    for i in range(nu):
+        for j in range(nu):
+            ws[oH + i * nu + j] = H[i, j]
+        ws[of + i] = f[i]
+    for i in range(nx):
+        for j in range(nu):
+            ws[oT + i * nu + j] = T[i, j]
+        ws[ot + i] = t[i]
+    # ---- bounds clipped to +-inf, the simple bounds' unit rows, the soft rows' weights
+    for i in range(ms):
+        r = sel[i]
+        b_lo = max(lo[n_dyn + r] - g0[i], -inf)
+        b_hi = min(hi[n_dyn + r] - g0[i], inf)
+        ws[obl + i] = b_lo
+        ws[obu + i] = b_hi
+        if b_lo > b_hi:
+            err = 4
+        if i < nb:
+            for j in range(nu):
+                if G[i, j] != (1.0 if j == i else 0.0):
+                    err = 3
+        else:
+            for j in range(nu):
+                ws[oA + (i - nb) * nu + j] = G[i, j]
+    for i in range(n_soft):
+        pos = ms - n_soft + i
+        r = sel[pos]
+        for j in range(nu):
+            ws[oG + i * nu + j] = G[pos, j]
+        ws[obs + i] = lo[n_dyn + r] - g0[pos]
+        e, si = plan[p_soft + 2 * i], plan[p_soft + 2 * i + 1]
+        c = Av[e]
+        if c == 0.0:
+            err = 3
+            c = 1.0
+        ws[ocs + i] = c
+        slack[i] = si
+        ws[ow + i] = q[nx + nu + si] / c
+        ws[orho + i] = c * c / Ps[si]
+    return err

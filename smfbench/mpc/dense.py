@@ -11,19 +11,21 @@ model up afresh.
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
 
 from smfbench.dispatch import direct
 from smfbench.mpc import condensed
-from smfbench.mpc.condensed import workspace_layout
+from smfbench.mpc.condensed import structured_plan, workspace_layout
 from smfbench.mpc.qp import MPCStructure, QPSolution
 
 DAQP_INF = 1e30  # DAQP's infinity (a bound at or beyond it is absent)
 SOFT = 8  # DAQP's sense flag of a soft constraint
 # the per-step kernels without numba's type dispatch (dispatch.direct)
 condense_into = direct(condensed, "condense_into")
+condense_structured = direct(condensed, "condense_structured")
 expand_solution = direct(condensed, "expand_solution")
 same_weights = direct(condensed, "same_weights")
 _EXIT = {
@@ -36,6 +38,32 @@ _EXIT = {
     -5: "nonconvex",
     -6: "initial working set overdetermined",
 }
+
+
+@functools.lru_cache(maxsize=64)
+def daqp_layout(
+    st: MPCStructure,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict, np.ndarray | None]:
+    """DAQP's constraint order for a structure, once a process (st is mpc_structure's, shared
+    by every episode; nothing changes it): the sparse rows in that order (input box as simple
+    bounds, rate, speed, obstacles as soft rows), their sense template, and condense_into's
+    layout with its workspace offsets (workspace_layout), and its structured plan
+    (structured_plan: condense_structured's, or None). Never written: the sense is copied to be
+    set."""
+    d = st.n_dyn
+    box = np.arange(st.row_ubox, st.row_ubox + st.nu) - d
+    rate = np.arange(st.row_rate, st.row_rate + st.Nc)
+    hard = np.concatenate([rate, np.arange(st.row_speed, st.row_speed + st.N)]) - d
+    obs = np.arange(st.row_obs, st.row_obs + st.ns) - d
+    rows = np.concatenate([box, hard, obs]).astype(np.int64)
+    sense = np.zeros(len(rows), np.int32)
+    sense[len(rows) - st.ns :] = SOFT
+    dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
+    layout_ix, where = workspace_layout(
+        st.P.rows, st.P.cols, st.A.rows, st.A.cols, dims, rows, st.nu, st.ns
+    )
+    plan = structured_plan(layout_ix)
+    return rows, sense, layout_ix, where, plan  # writable: the kernels take C arrays, not read-only
 
 
 class DAQPBackend:
@@ -53,19 +81,8 @@ class DAQPBackend:
         self.last_solver_ms = self.last_solver_cpu_ms = 0.0
 
     def _layout(self, st: MPCStructure) -> None:
-        """DAQP's constraint order: input box (simple bounds), rate, speed, obstacles (soft)."""
-        d = st.n_dyn
-        box = np.arange(st.row_ubox, st.row_ubox + st.nu) - d
-        rate = np.arange(st.row_rate, st.row_rate + st.Nc)
-        hard = np.concatenate([rate, np.arange(st.row_speed, st.row_speed + st.N)]) - d
-        obs = np.arange(st.row_obs, st.row_obs + st.ns) - d
-        self._rows = np.concatenate([box, hard, obs]).astype(np.int64)
-        self._sense = np.zeros(len(self._rows), np.int32)
-        self._sense[len(self._rows) - st.ns :] = SOFT
-        dims = np.array([st.N, st.nu, st.ns, st.n_dyn, st.m], np.int64)
-        self._layout_ix, where = workspace_layout(
-            st.P.rows, st.P.cols, st.A.rows, st.A.cols, dims, self._rows, st.nu, st.ns
-        )
+        """The structure's DAQP layout (daqp_layout) and this backend's workspace for it."""
+        self._rows, self._sense, self._layout_ix, where, self._plan = daqp_layout(st)
         size = sum(int(np.prod(shape)) for _, shape in where.values())
         self._ws = np.empty(size)
         self._slack = np.empty(st.ns, np.int64)
@@ -82,7 +99,11 @@ class DAQPBackend:
         next call) and condense_into's code (0, or 4: a lower bound above its upper)."""
         if self._st is not st:
             self._layout(st)
-        err = condense_into(self._layout_ix, Pv, q, Av, lo, hi, DAQP_INF, self._ws, self._slack)
+        if self._plan is not None:  # condense_into's outputs, without parsing the patterns
+            args = (self._layout_ix, self._plan, Pv, q, Av, lo, hi, DAQP_INF, self._ws, self._slack)
+            err = condense_structured(*args)
+        else:
+            err = condense_into(self._layout_ix, Pv, q, Av, lo, hi, DAQP_INF, self._ws, self._slack)
         if err and err != 4:
             raise ValueError(f"the QP is not MPCStructure's (condense error {err})")
         return (*self._out, err)
