@@ -161,7 +161,7 @@ def _instrumented(led: Ledger):
         (ep, "estimate_set", w("safety", ep.estimate_set)),  # the set handed to the filter
         (ep, "draw_trial_noise", w("plant", ep.draw_trial_noise)),
         (ep, "adversarial_error", w("plant", ep.adversarial_error)),
-        (ep, "step_one", w("plant", ep.step_one)),
+        (ep, "_PLANT_STEP", w("plant", ep._PLANT_STEP)),
         (motion, "step", w("plant", motion.step)),
         (sqp.kernels, "rollout_linearise", w("lin_rollout", sqp.kernels.rollout_linearise)),
         (ep, "_log_state", w("recording", ep._log_state)),
