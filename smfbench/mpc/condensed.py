@@ -18,6 +18,120 @@ from numba import njit
 from smfbench.estimators.kernels import _NJIT
 
 
+# condense's steps, shared by condense and condense_structured; inlined (numba's inline:
+# 2 us a QP faster than called, measured), which leaves every operation and its order as is
+@njit(inline="always", **_NJIT)
+def _state_map(
+    Du: np.ndarray, Dprev: np.ndarray, lo: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x_{k+1} = c_k - D_prev,k x_k - D_u,k u as x = T u + t (x_1 from x_0 known: c_0 carries
+    it), and nz (N,): block k depends on the inputs before nz[k] only (causality: the loops
+    skip the zeros). Du (4N, nu), Dprev (N, 4, 4), c = lo[:4N]."""
+    nx, nu = Du.shape
+    N = nx // 4
+    nz = np.zeros(N, np.int64)
+    for r in range(nx):
+        for j in range(nu - 1, -1, -1):
+            if Du[r, j] != 0.0:
+                nz[r // 4] = max(nz[r // 4], j + 1)
+                break
+    for k in range(1, N):
+        nz[k] = max(nz[k], nz[k - 1])
+    T = np.zeros((nx, nu))
+    t = np.empty(nx)
+    for k in range(N):
+        nk = nz[k]
+        for i in range(4):
+            r = 4 * k + i
+            t[r] = lo[r]
+            for j in range(nk):
+                T[r, j] = -Du[r, j]
+            if k > 0:
+                for h in range(4):
+                    d = Dprev[k, i, h]
+                    if d != 0.0:
+                        p = 4 * (k - 1) + h
+                        t[r] -= d * t[p]
+                        for j in range(nz[k - 1]):
+                            T[r, j] -= d * T[p, j]
+    return T, t, nz
+
+
+@njit(inline="always", **_NJIT)
+def _stage_costs(
+    Qb: np.ndarray,
+    T: np.ndarray,
+    t: np.ndarray,
+    nz: np.ndarray,
+    q: np.ndarray,
+    H: np.ndarray,
+    f: np.ndarray,
+) -> None:
+    """H += sum_k T_k' Q_k T_k and f += sum_k T_k' (Q_k t_k + q_k), then H's lower triangle
+    from its upper (Qb (N, 4, 4) the stage blocks, q the sparse cost's linear term)."""
+    nu = H.shape[0]
+    QT = np.empty((4, nu))
+    for k in range(Qb.shape[0]):
+        b = 4 * k
+        nk = nz[k]
+        for i in range(4):  # QT = Q_k T_k: each entry's sum over h in order, j innermost
+            q0, q1, q2, q3 = Qb[k, i, 0], Qb[k, i, 1], Qb[k, i, 2], Qb[k, i, 3]
+            for j in range(nk):
+                s = 0.0 + q0 * T[b, j]
+                QT[i, j] = ((s + q1 * T[b + 1, j]) + q2 * T[b + 2, j]) + q3 * T[b + 3, j]
+        for i in range(4):  # f += T_k' (Q_k t_k + q_k)
+            s = q[b + i]
+            for h in range(4):
+                s += Qb[k, i, h] * t[b + h]
+            for j in range(nk):
+                f[j] += T[b + i, j] * s
+        for a in range(nk):  # H += T_k' Q_k T_k (each entry's sum over i in order)
+            t0, t1, t2, t3 = T[b, a], T[b + 1, a], T[b + 2, a], T[b + 3, a]
+            for j in range(a, nk):
+                s = 0.0 + t0 * QT[0, j]
+                H[a, j] += ((s + t1 * QT[1, j]) + t2 * QT[2, j]) + t3 * QT[3, j]
+    for a in range(nu):
+        for j in range(a + 1, nu):
+            H[j, a] = H[a, j]
+
+
+@njit(inline="always", **_NJIT)
+def _solver_rows(
+    layout: np.ndarray,
+    G: np.ndarray,
+    g0: np.ndarray,
+    row_of: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    inf: float,
+    ws: np.ndarray,
+    err: int,
+) -> int:
+    """The layout's rows in the solver's order into the workspace (row i of the order is
+    G[row_of[i]] u + g0[row_of[i]]): the bounds clipped to +-inf, the general rows' G; the
+    error code after err: 4 for a lower bound above its upper, 3 for a simple bound that is not
+    a unit row on its input (the last found)."""
+    ms, nb, nu, n_dyn = layout[2], layout[3], layout[6], layout[8]
+    p = _HEAD + 2 * (layout[0] + layout[1])
+    _, _, oA, obu, obl, _, _, _, _, _, _, _, _ = workspace_offsets(layout)
+    for i in range(ms):
+        r, g = layout[p + i], row_of[i]
+        b_lo = max(lo[n_dyn + r] - g0[g], -inf)
+        b_hi = min(hi[n_dyn + r] - g0[g], inf)
+        ws[obl + i] = b_lo
+        ws[obu + i] = b_hi
+        if b_lo > b_hi:
+            err = 4
+        if i < nb:
+            for j in range(nu):
+                if G[g, j] != (1.0 if j == i else 0.0):
+                    err = 3
+        else:
+            for j in range(nu):
+                ws[oA + (i - nb) * nu + j] = G[g, j]
+    return err
+
+
 @njit(**_NJIT)
 def condense(
     Prow: np.ndarray,
@@ -96,33 +210,7 @@ def condense(
                     err = 1
                 srow[i] = c - nx - nu
                 scoef[i] = a
-    # ---- x_{k+1} = c_k - D_prev,k x_k - D_u,k u  (x_1 from x_0 known: c_0 carries it); block
-    # k depends on the inputs before nz[k] only (causality: the loops below skip the zeros)
-    nz = np.zeros(N, np.int64)
-    for r in range(nx):
-        for j in range(nu - 1, -1, -1):
-            if Du[r, j] != 0.0:
-                nz[r // 4] = max(nz[r // 4], j + 1)
-                break
-    for k in range(1, N):
-        nz[k] = max(nz[k], nz[k - 1])
-    T = np.zeros((nx, nu))
-    t = np.empty(nx)
-    for k in range(N):
-        nk = nz[k]
-        for i in range(4):
-            r = 4 * k + i
-            t[r] = lo[r]
-            for j in range(nk):
-                T[r, j] = -Du[r, j]
-            if k > 0:
-                for h in range(4):
-                    d = Dprev[k, i, h]
-                    if d != 0.0:
-                        p = 4 * (k - 1) + h
-                        t[r] -= d * t[p]
-                        for j in range(nz[k - 1]):
-                            T[r, j] -= d * T[p, j]
+    T, t, nz = _state_map(Du, Dprev, lo)
     for e in range(n_gx):
         i, c, a = gx_r[e], gx_c[e], gx_v[e]
         g0[i] += a * t[c]
@@ -152,29 +240,7 @@ def condense(
     f = np.zeros(nu)
     for j in range(nu):
         f[j] = q[nx + j]
-    QT = np.empty((4, nu))
-    for k in range(N):
-        b = 4 * k
-        nk = nz[k]
-        for i in range(4):  # QT = Q_k T_k: each entry's sum over h in order, j innermost
-            q0, q1, q2, q3 = Qb[k, i, 0], Qb[k, i, 1], Qb[k, i, 2], Qb[k, i, 3]
-            for j in range(nk):
-                s = 0.0 + q0 * T[b, j]
-                QT[i, j] = ((s + q1 * T[b + 1, j]) + q2 * T[b + 2, j]) + q3 * T[b + 3, j]
-        for i in range(4):  # f += T_k' (Q_k t_k + q_k)
-            s = q[b + i]
-            for h in range(4):
-                s += Qb[k, i, h] * t[b + h]
-            for j in range(nk):
-                f[j] += T[b + i, j] * s
-        for a in range(nk):  # H += T_k' Q_k T_k (each entry's sum over i in order)
-            t0, t1, t2, t3 = T[b, a], T[b + 1, a], T[b + 2, a], T[b + 3, a]
-            for j in range(a, nk):
-                s = 0.0 + t0 * QT[0, j]
-                H[a, j] += ((s + t1 * QT[1, j]) + t2 * QT[2, j]) + t3 * QT[3, j]
-    for a in range(nu):
-        for j in range(a + 1, nu):
-            H[j, a] = H[a, j]
+    _stage_costs(Qb, T, t, nz, q, H, f)
     qs = np.empty(ns)
     for j in range(ns):
         qs[j] = q[nx + nu + j]
@@ -269,7 +335,7 @@ def condense_into(
     rows' G, b_lo and slack coefficients) and slack (n_soft,: their slack indices). Returns
     condense's error code, or 3 (a simple bound that is not a unit row on its input, a soft row
     without a slack), or 4 (a lower bound above its upper: infeasible as it stands)."""
-    nP, nA, ms, nb, n_soft = layout[0], layout[1], layout[2], layout[3], layout[4]
+    nP, nA, ms, n_soft = layout[0], layout[1], layout[2], layout[4]
     p = _HEAD
     Prow, Pcol = layout[p : p + nP], layout[p + nP : p + 2 * nP]
     p += 2 * nP
@@ -286,21 +352,7 @@ def condense_into(
         for j in range(nu):
             ws[oH + i * nu + j] = H0[i, j]
         ws[of + i] = f0[i]
-    for i in range(ms):
-        r = sel[i]
-        b_lo = max(lo[n_dyn + r] - g0[r], -inf)
-        b_hi = min(hi[n_dyn + r] - g0[r], inf)
-        ws[obl + i] = b_lo
-        ws[obu + i] = b_hi
-        if b_lo > b_hi:
-            err = 4
-        if i < nb:
-            for j in range(nu):
-                if G[r, j] != (1.0 if j == i else 0.0):
-                    err = 3
-        else:
-            for j in range(nu):
-                ws[oA + (i - nb) * nu + j] = G[r, j]
+    err = _solver_rows(layout, G, g0, sel, lo, hi, inf, ws, err)  # G and g0 by sparse row
     for i in range(4 * dims[0]):
         for j in range(nu):
             ws[oT + i * nu + j] = T0[i, j]
@@ -363,7 +415,6 @@ def same_weights(w: np.ndarray, rho: np.ndarray, w0: np.ndarray, rho0: np.ndarra
 
 # the header of a structured plan (structured_plan): the lengths of its entry lists
 _PLAN_LISTS = ("diag", "dprev", "du", "gin", "gx", "qb", "h", "ps", "soft")
-_PLAN_WIDTH = (1, 2, 2, 3, 3, 4, 3, 2, 2)  # ints per item of each list
 
 
 def structured_plan(layout: np.ndarray) -> np.ndarray | None:
@@ -447,10 +498,10 @@ def condense_structured(
     slack: np.ndarray,
 ) -> int:
     """condense_into for a layout with a structured plan (structured_plan): its outputs and
-    error code to the bit, each value summed in condense's order, without parsing the patterns
-    each step, and the state map, the general rows and the cost built in the workspace itself
-    (T, A, H: no copies)."""
-    ms, nb, n_soft = layout[2], layout[3], layout[4]
+    error code to the bit, each value summed in condense's order (the same _state_map and
+    _stage_costs), without parsing the patterns each step and with only the rows the solver
+    gets condensed."""
+    ms, n_soft = layout[2], layout[4]
     N, nu, ns, n_dyn = layout[5], layout[6], layout[7], layout[8]
     nx = 4 * N
     p = _HEAD + 2 * (layout[0] + layout[1])
@@ -480,39 +531,17 @@ def condense_structured(
     for a in range(n_diag):
         if Av[plan[p_diag + a]] != 1.0:
             err = 1
-    Dprev = np.zeros(16 * N)
+    Dprev = np.zeros((N, 4, 4))
+    Dflat = Dprev.reshape(16 * N)
     for a in range(n_dprev):
-        Dprev[plan[p_dprev + 2 * a + 1]] = Av[plan[p_dprev + 2 * a]]
-    Du = np.zeros(nx * nu)
+        Dflat[plan[p_dprev + 2 * a + 1]] = Av[plan[p_dprev + 2 * a]]
+    Du = np.zeros((nx, nu))
+    Duflat = Du.reshape(nx * nu)
     for a in range(n_du):
-        Du[plan[p_du + 2 * a + 1]] = Av[plan[p_du + 2 * a]]
-    # ---- x = T u + t, T and t in the workspace (condense's loops)
-    nz = np.zeros(N, np.int64)
-    for r in range(nx):
-        for j in range(nu - 1, -1, -1):
-            if Du[r * nu + j] != 0.0:
-                nz[r // 4] = max(nz[r // 4], j + 1)
-                break
-    for k in range(1, N):
-        nz[k] = max(nz[k], nz[k - 1])
-    T = np.zeros((nx, nu))
-    t = np.empty(nx)
-    for k in range(N):
-        nk = nz[k]
-        for i in range(4):
-            r = 4 * k + i
-            t[r] = lo[r]
-            for j in range(nk):
-                T[r, j] = -Du[r * nu + j]
-            if k > 0:
-                for h in range(4):
-                    d = Dprev[16 * k + 4 * i + h]
-                    if d != 0.0:
-                        pr = 4 * (k - 1) + h
-                        t[r] -= d * t[pr]
-                        for j in range(nz[k - 1]):
-                            T[r, j] -= d * T[pr, j]
-    # ---- the rows in the solver's order: the bounds' in Gb, the others in the workspace's A
+        Duflat[plan[p_du + 2 * a + 1]] = Av[plan[p_du + 2 * a]]
+    T, t, nz = _state_map(Du, Dprev, lo)
+    # ---- the rows in the solver's order (G and g0 by position in it), summed as condense sums
+    # them: the inputs' entries, then the states' through T
     G = np.zeros((ms, nu))
     g0 = np.zeros(ms)
     for a in range(n_gin):
@@ -525,15 +554,15 @@ def condense_structured(
         for j in range(nz[c // 4]):
             G[i, j] += v * T[c, j]
     # ---- the cost (condense's): Q_k blocks, P_uu into H, the slack diagonal
-    Qb = np.zeros(16 * N)
+    Qb = np.zeros((N, 4, 4))
     H = np.zeros((nu, nu))
     Ps = np.zeros(ns)
     for a in range(n_qb):
         e, k = plan[p_qb + 4 * a], plan[p_qb + 4 * a + 1]
         i, h = plan[p_qb + 4 * a + 2], plan[p_qb + 4 * a + 3]
-        Qb[16 * k + 4 * i + h] += Pv[e]
+        Qb[k, i, h] += Pv[e]
         if i != h:
-            Qb[16 * k + 4 * h + i] += Pv[e]
+            Qb[k, h, i] += Pv[e]
     for a in range(n_h):
         e, i, j = plan[p_h + 3 * a], plan[p_h + 3 * a + 1], plan[p_h + 3 * a + 2]
         H[i, j] += Pv[e]
@@ -544,30 +573,7 @@ def condense_structured(
     f = np.empty(nu)
     for j in range(nu):
         f[j] = q[nx + j]
-    QT = np.empty((4, nu))
-    for k in range(N):
-        b = 4 * k
-        nk = nz[k]
-        for i in range(4):
-            q0, q1 = Qb[16 * k + 4 * i], Qb[16 * k + 4 * i + 1]
-            q2, q3 = Qb[16 * k + 4 * i + 2], Qb[16 * k + 4 * i + 3]
-            for j in range(nk):
-                s = 0.0 + q0 * T[b, j]
-                QT[i, j] = ((s + q1 * T[b + 1, j]) + q2 * T[b + 2, j]) + q3 * T[b + 3, j]
-        for i in range(4):
-            s = q[b + i]
-            for h in range(4):
-                s += Qb[16 * k + 4 * i + h] * t[b + h]
-            for j in range(nk):
-                f[j] += T[b + i, j] * s
-        for a in range(nk):
-            t0, t1, t2, t3 = T[b, a], T[b + 1, a], T[b + 2, a], T[b + 3, a]
-            for j in range(a, nk):
-                s = 0.0 + t0 * QT[0, j]
-                H[a, j] += ((s + t1 * QT[1, j]) + t2 * QT[2, j]) + t3 * QT[3, j]
-    for a in range(nu):
-        for j in range(a + 1, nu):
-            H[j, a] = H[a, j]
+    _stage_costs(Qb, T, t, nz, q, H, f)
     for i in range(nu):
         for j in range(nu):
             ws[oH + i * nu + j] = H[i, j]
@@ -576,22 +582,7 @@ def condense_structured(
         for j in range(nu):
             ws[oT + i * nu + j] = T[i, j]
         ws[ot + i] = t[i]
-    # ---- bounds clipped to +-inf, the simple bounds' unit rows, the soft rows' weights
-    for i in range(ms):
-        r = sel[i]
-        b_lo = max(lo[n_dyn + r] - g0[i], -inf)
-        b_hi = min(hi[n_dyn + r] - g0[i], inf)
-        ws[obl + i] = b_lo
-        ws[obu + i] = b_hi
-        if b_lo > b_hi:
-            err = 4
-        if i < nb:
-            for j in range(nu):
-                if G[i, j] != (1.0 if j == i else 0.0):
-                    err = 3
-        else:
-            for j in range(nu):
-                ws[oA + (i - nb) * nu + j] = G[i, j]
+    err = _solver_rows(layout, G, g0, np.arange(ms), lo, hi, inf, ws, err)  # G by position
     for i in range(n_soft):
         pos = ms - n_soft + i
         r = sel[pos]
