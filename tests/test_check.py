@@ -454,3 +454,28 @@ def test_a_study_stored_on_an_emulated_kind_is_re_run_bit_for_bit(tmp_path):
     if stored != cpu():
         assert check.rerun_as.startswith(", ".join(stored["numpy_simd"]))
         assert "re-run as" in verdict(check)
+
+
+def test_a_failed_emulated_re_run_fails_its_studies_only(pristine, tmp_path, monkeypatch):
+    """A child process that fails (studies/emulated.py) fails the studies it was re-running,
+    with its message; a study stored on this machine is still re-run and compared."""
+    from smfbench.errors import ResultsError
+    from smfbench.store.results import cpu
+    from smfbench.studies import emulated
+
+    stored = json.loads((ROOT / "results" / "mixed" / "meta.json").read_text())["cpu"]
+    if stored == cpu():
+        pytest.skip("this machine is the stored kind: nothing is emulated")
+    shutil.copytree(ROOT / "results" / "mixed", tmp_path / "results" / "stored_elsewhere")
+    shutil.copytree(pristine / "mixed", tmp_path / "results" / "stored_here")
+    shutil.copytree(CONFIGS, tmp_path / "configs")
+
+    def fail(tasks, env, jobs):
+        raise ResultsError("the re-run under that environment failed: boom")
+
+    monkeypatch.setattr(emulated, "run_emulated", fail)
+    checks = run_check(tmp_path / "results", trials=1, jobs=1)
+    by_name = {Path(c.study).name: c for c in checks if c.kind == "navigation"}
+    elsewhere, here = by_name["stored_elsewhere"], by_name["stored_here"]
+    assert not elsewhere.ok and any("boom" in p for p in elsewhere.problems)
+    assert here.ok and here.trials_checked == 1

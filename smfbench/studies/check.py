@@ -389,7 +389,15 @@ def run_check(
         for tag, res in run_with_progress(tagged, tasks(), "check", jobs, show=False):
             rows.setdefault(tag, []).extend(res.records)
         for env, group in emulated.items():
-            for tag, res in run_emulated(group, dict(env), jobs):
+            try:
+                results = run_emulated(group, dict(env), jobs)
+            except ResultsError as exc:  # its studies fail, the others are still checked
+                for i in sorted({tag[0] for tag, _, _ in group}):
+                    check = plans[i][0]
+                    check.problems.append(f"{check.study}: {exc}")
+                    plans[i] = (check, None)
+                continue
+            for tag, res in results:
                 rows.setdefault(tag, []).extend(res.records)
         checks = []
         for i, (check, rerun) in enumerate(plans):
