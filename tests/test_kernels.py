@@ -725,6 +725,13 @@ def _assert_same_zonotope(f: ZonotopeSMF, g: ZonotopeSMF) -> None:
     assert f.generators.flags.c_contiguous == g.generators.flags.c_contiguous
 
 
+def _random_generators(rng) -> np.ndarray:
+    """A zonotope's generators (4, m), m in 1..44, rows of mixed scale, in C or Fortran order."""
+    m = int(rng.integers(1, 45))
+    G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
+    return np.asfortranarray(G) if rng.random() < 0.5 else G
+
+
 @pytest.mark.parametrize("order", [1.0, 2.0, 4.0, 8.0])
 def test_zonotope_smf_time_update_equals_the_numpy_method_step_by_step(order):
     """Filter runs with measurements between the steps (F-ordered generators), restored
@@ -741,9 +748,7 @@ def test_zonotope_smf_time_update_equals_the_numpy_method_step_by_step(order):
             u = rng.uniform([-0.5, -1.0], [0.5, 1.0])
             r = rng.random()
             if r < 0.1:
-                m = int(rng.integers(1, 45))
-                G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
-                f.generators = np.asfortranarray(G) if rng.random() < 0.5 else G
+                f.generators = _random_generators(rng)
             elif r < 0.2:
                 f.restore(f.snapshot())
             g = copy.deepcopy(f)
@@ -844,9 +849,7 @@ def test_zonotope_smf_motion_time_update_equals_the_numpy_method_step_by_step(or
             u = rng.uniform([-0.5, -1.0], [0.5, 1.0]) if rng.random() < 0.8 else np.zeros(2)
             r = rng.random()
             if r < 0.1:
-                m = int(rng.integers(1, 45))
-                G = rng.normal(size=(4, m)) * 10.0 ** rng.uniform(-4, 0, size=(4, 1))
-                f.generators = np.asfortranarray(G) if rng.random() < 0.5 else G
+                f.generators = _random_generators(rng)
             elif r < 0.2:
                 f.center = f.center + np.array([0.0, 0.0, 0.0, rng.uniform(-1.0, 0.2)])
             g = copy.deepcopy(f)

@@ -96,24 +96,41 @@ def _stage_costs(
 
 
 @njit(inline="always", **_NJIT)
-def _solver_rows(
+def _solver_form(
     layout: np.ndarray,
+    H: np.ndarray,
+    f: np.ndarray,
+    T: np.ndarray,
+    t: np.ndarray,
     G: np.ndarray,
     g0: np.ndarray,
     row_of: np.ndarray,
+    coef: np.ndarray,
+    soft_slack: np.ndarray,
+    no_slack: np.ndarray,
+    qs: np.ndarray,
+    Ps: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
     inf: float,
     ws: np.ndarray,
+    slack: np.ndarray,
     err: int,
 ) -> int:
-    """The layout's rows in the solver's order into the workspace (row i of the order is
-    G[row_of[i]] u + g0[row_of[i]]): the bounds clipped to +-inf, the general rows' G; the
-    error code after err: 4 for a lower bound above its upper, 3 for a simple bound that is not
-    a unit row on its input (the last found)."""
-    ms, nb, nu, n_dyn = layout[2], layout[3], layout[6], layout[8]
+    """The condensed QP in the solver's form, into the workspace (workspace_layout's views) and
+    slack: H, f, T, t; the layout's rows in the solver's order (row i is G[row_of[i]] u +
+    g0[row_of[i]]): the bounds clipped to +-inf, the general rows' G; each soft row's G, b_lo,
+    slack coefficient coef, slack soft_slack and weights w = qs / c, rho = c^2 / Ps. The error
+    code after err: 4 for a lower bound above its upper, 3 for a simple bound that is not a unit
+    row on its input or a soft row without its slack (no_slack) or with coefficient 0 (then
+    taken as 1), the last found."""
+    ms, nb, n_soft, nu, n_dyn = layout[2], layout[3], layout[4], layout[6], layout[8]
     p = _HEAD + 2 * (layout[0] + layout[1])
-    _, _, oA, obu, obl, _, _, _, _, _, _, _, _ = workspace_offsets(layout)
+    oH, of, oA, obu, obl, ow, orho, oT, ot, oG, obs, ocs, _ = workspace_offsets(layout)
+    for i in range(nu):
+        for j in range(nu):
+            ws[oH + i * nu + j] = H[i, j]
+        ws[of + i] = f[i]
     for i in range(ms):
         r, g = layout[p + i], row_of[i]
         b_lo = max(lo[n_dyn + r] - g0[g], -inf)
@@ -129,6 +146,24 @@ def _solver_rows(
         else:
             for j in range(nu):
                 ws[oA + (i - nb) * nu + j] = G[g, j]
+    for i in range(T.shape[0]):
+        for j in range(nu):
+            ws[oT + i * nu + j] = T[i, j]
+        ws[ot + i] = t[i]
+    for i in range(n_soft):
+        pos = ms - n_soft + i
+        r, g = layout[p + pos], row_of[pos]
+        for j in range(nu):
+            ws[oG + i * nu + j] = G[g, j]
+        ws[obs + i] = lo[n_dyn + r] - g0[g]
+        c = coef[i]
+        if no_slack[i] or c == 0.0:
+            err = 3
+            c = 1.0
+        ws[ocs + i] = c
+        slack[i] = soft_slack[i]
+        ws[ow + i] = qs[slack[i]] / c
+        ws[orho + i] = c * c / Ps[slack[i]]
     return err
 
 
@@ -346,31 +381,29 @@ def condense_into(
     T0, t0, H0, f0, G, g0, srow, scoef, Ps, qs, err = condense(
         Prow, Pcol, Pv, q, Arow, Acol, Av, lo, dims
     )
-    n_dyn, nu = dims[3], dims[1]
-    oH, of, oA, obu, obl, ow, orho, oT, ot, oG, obs, ocs, _ = workspace_offsets(layout)
-    for i in range(nu):
-        for j in range(nu):
-            ws[oH + i * nu + j] = H0[i, j]
-        ws[of + i] = f0[i]
-    err = _solver_rows(layout, G, g0, sel, lo, hi, inf, ws, err)  # G and g0 by sparse row
-    for i in range(4 * dims[0]):
-        for j in range(nu):
-            ws[oT + i * nu + j] = T0[i, j]
-        ws[ot + i] = t0[i]
-    for i in range(n_soft):
-        r = sel[ms - n_soft + i]
-        for j in range(nu):
-            ws[oG + i * nu + j] = G[r, j]
-        ws[obs + i] = lo[n_dyn + r] - g0[r]
-        c = scoef[r]
-        if srow[r] < 0 or c == 0.0:
-            err = 3
-            c = 1.0
-        ws[ocs + i] = c
-        slack[i] = max(srow[r], 0)
-        ws[ow + i] = qs[slack[i]] / c
-        ws[orho + i] = c * c / Ps[slack[i]]
-    return err
+    soft = sel[ms - n_soft :]  # the soft rows' sparse rows: their slack and its coefficient
+    coef, soft_slack, no_slack = scoef[soft], np.maximum(srow[soft], 0), srow[soft] < 0
+    return _solver_form(
+        layout,
+        H0,
+        f0,
+        T0,
+        t0,
+        G,
+        g0,
+        sel,
+        coef,
+        soft_slack,
+        no_slack,
+        qs,
+        Ps,
+        lo,
+        hi,
+        inf,
+        ws,
+        slack,
+        err,
+    )  # G and g0 by sparse row
 
 
 @njit(**_NJIT)
@@ -502,11 +535,8 @@ def condense_structured(
     _stage_costs), without parsing the patterns each step and with only the rows the solver
     gets condensed."""
     ms, n_soft = layout[2], layout[4]
-    N, nu, ns, n_dyn = layout[5], layout[6], layout[7], layout[8]
+    N, nu, ns = layout[5], layout[6], layout[7]
     nx = 4 * N
-    p = _HEAD + 2 * (layout[0] + layout[1])
-    sel = layout[p : p + ms]
-    oH, of, oA, obu, obl, ow, orho, oT, ot, oG, obs, ocs, _ = workspace_offsets(layout)
     # the plan's lists (structured_plan's order and widths)
     n_diag, n_dprev, n_du, n_gin, n_gx, n_qb, n_h, n_ps = (
         plan[0],
@@ -574,28 +604,28 @@ def condense_structured(
     for j in range(nu):
         f[j] = q[nx + j]
     _stage_costs(Qb, T, t, nz, q, H, f)
-    for i in range(nu):
-        for j in range(nu):
-            ws[oH + i * nu + j] = H[i, j]
-        ws[of + i] = f[i]
-    for i in range(nx):
-        for j in range(nu):
-            ws[oT + i * nu + j] = T[i, j]
-        ws[ot + i] = t[i]
-    err = _solver_rows(layout, G, g0, np.arange(ms), lo, hi, inf, ws, err)  # G by position
-    for i in range(n_soft):
-        pos = ms - n_soft + i
-        r = sel[pos]
-        for j in range(nu):
-            ws[oG + i * nu + j] = G[pos, j]
-        ws[obs + i] = lo[n_dyn + r] - g0[pos]
-        e, si = plan[p_soft + 2 * i], plan[p_soft + 2 * i + 1]
-        c = Av[e]
-        if c == 0.0:
-            err = 3
-            c = 1.0
-        ws[ocs + i] = c
-        slack[i] = si
-        ws[ow + i] = q[nx + nu + si] / c
-        ws[orho + i] = c * c / Ps[si]
-    return err
+    soft = plan[p_soft : p_soft + 2 * n_soft]  # each soft row's slack entry and slack
+    coef, soft_slack = Av[soft[0::2]], soft[1::2]
+    no_slack = np.zeros(n_soft, np.bool_)  # structured_plan gave every soft row its slack
+    rows = np.arange(ms)  # G and g0 by position in the solver's order
+    return _solver_form(
+        layout,
+        H,
+        f,
+        T,
+        t,
+        G,
+        g0,
+        rows,
+        coef,
+        soft_slack,
+        no_slack,
+        q[nx + nu :],
+        Ps,
+        lo,
+        hi,
+        inf,
+        ws,
+        slack,
+        err,
+    )
