@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+# first, before numpy loads: importing smfbench chooses the portable arithmetic of every
+# process of the run (smfbench/arithmetic.py), pytest-xdist's workers included
+import smfbench  # noqa: F401
+
+# isort: split
 import os
 import signal
 from pathlib import Path

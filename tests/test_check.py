@@ -415,7 +415,8 @@ def test_a_study_stored_on_another_processor_kind_is_verified_but_not_re_run(pri
 def test_which_processor_kinds_this_machine_re_runs_as():
     """emulation: an environment only for a stored kind that differs from this one, that it
     knows how to compute as, on the same machine type with those features."""
-    from smfbench.store.results import EMULATIONS, cpu, emulation
+    from smfbench.arithmetic import CHOICE_VAR, native_env
+    from smfbench.store.results import EMULATIONS, cpu, emulation, native_cpu
 
     here = cpu()
     avx2 = {"machine": here["machine"], "numpy_simd": ["AVX2", "FMA3"]}
@@ -423,7 +424,12 @@ def test_which_processor_kinds_this_machine_re_runs_as():
     assert emulation({"cpu": {**avx2, "machine": "riscv64"}}) is None
     assert emulation({"cpu": {**avx2, "numpy_simd": ["AVX2"]}}) is None  # no known emulation
     if here["numpy_simd"] != avx2["numpy_simd"] and "AVX2" in here["numpy_simd"]:
-        assert emulation({"cpu": avx2}) == EMULATIONS[("AVX2", "FMA3")]
+        assert emulation({"cpu": avx2}) == {**EMULATIONS[("AVX2", "FMA3")], CHOICE_VAR: None}
+    native = native_cpu()  # a portable process re-runs what this processor stored natively
+    if native != here:
+        assert emulation({"cpu": native}) == native_env()
+        more = {**native, "numpy_simd": ["AVX512_SPR", *native["numpy_simd"]]}
+        assert emulation({"cpu": more}) is None  # a kind this processor is not
 
 
 def test_the_emulating_child_dispatches_numpy_as_the_stored_kind():
@@ -437,6 +443,23 @@ def test_the_emulating_child_dispatches_numpy_as_the_stored_kind():
     env = EMULATIONS[("AVX2", "FMA3")]
     [(tag, info)] = run_emulated([("t", opt_func_info, ("^tan$", "^d"))], env, 1)
     assert tag == "t" and info["tan"]["dd"]["current"].startswith("baseline")
+
+
+def test_the_native_child_dispatches_numpy_as_the_processor_does():
+    """From a portable process, the child for a study stored natively computes with the
+    processor's own dispatch: on AVX-512, numpy's tan on its X86_V4 (SVML) loop."""
+    from numpy.lib.introspect import opt_func_info
+
+    from smfbench.arithmetic import native_env
+    from smfbench.store.results import native_cpu
+    from smfbench.studies.emulated import run_emulated
+
+    [(_, info)] = run_emulated([("t", opt_func_info, ("^tan$", "^d"))], native_env(), 1)
+    current = info["tan"]["dd"]["current"]
+    if "AVX512_SKX" in native_cpu()["numpy_simd"]:
+        assert current == "X86_V4"
+    else:
+        assert current.startswith("baseline")
 
 
 def test_a_study_stored_on_an_emulated_kind_is_re_run_bit_for_bit(tmp_path):
@@ -460,13 +483,22 @@ def test_a_failed_emulated_re_run_fails_its_studies_only(pristine, tmp_path, mon
     """A child process that fails (studies/emulated.py) fails the studies it was re-running,
     with its message; a study stored on this machine is still re-run and compared."""
     from smfbench.errors import ResultsError
-    from smfbench.store.results import cpu
+    from smfbench.store.results import cpu, emulation
     from smfbench.studies import emulated
 
-    stored = json.loads((ROOT / "results" / "mixed" / "meta.json").read_text())["cpu"]
-    if stored == cpu():
-        pytest.skip("this machine is the stored kind: nothing is emulated")
-    shutil.copytree(ROOT / "results" / "mixed", tmp_path / "results" / "stored_elsewhere")
+    # a stored navigation study of another kind that this machine computes as: the AVX2
+    # results/mixed, or (from a portable process) a map cell stored natively on AVX-512
+    elsewhere = [ROOT / "results" / "mixed", *sorted((ROOT / "results" / "map_random").glob("*/"))]
+    elsewhere = [
+        f
+        for f in elsewhere
+        if (f / "meta.json").is_file()
+        and json.loads((f / "meta.json").read_text()).get("cpu") != cpu()
+        and emulation(json.loads((f / "meta.json").read_text())) is not None
+    ]
+    if not elsewhere:
+        pytest.skip("every stored kind is this machine's: nothing is emulated")
+    shutil.copytree(elsewhere[0], tmp_path / "results" / "stored_elsewhere")
     shutil.copytree(pristine / "mixed", tmp_path / "results" / "stored_here")
     shutil.copytree(CONFIGS, tmp_path / "configs")
 

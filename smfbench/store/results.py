@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
 import platform
 import subprocess
+import sys
 import tempfile
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from smfbench import arithmetic
 from smfbench.errors import ResultsError
 
 if TYPE_CHECKING:  # pandas and pyarrow are imported where used: a worker needs neither
@@ -155,13 +158,18 @@ SIMD_FEATURES = ("AVX512_SKX", "AVX512F", "AVX2", "FMA3")  # they select numpy's
 def cpu() -> dict:
     """What of the processor shapes the last bits: the machine and the SIMD features numpy
     dispatches its float64 transcendental functions on (AVX512_SKX brings SVML's sin, cos, tan,
-    arctan2, exp, log and power, which differ from libm's by an ulp)."""
-    from numpy._core._multiarray_umath import __cpu_features__
+    arctan2, exp, log and power, which differ from libm's by an ulp). The features of the
+    dispatch this process uses: a portable one (smfbench/arithmetic.py) records an AVX-512
+    processor as the AVX2 kind it computes as."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
-    return {
-        "machine": platform.machine(),
-        "numpy_simd": [f for f in SIMD_FEATURES if __cpu_features__.get(f)],
-    }
+    def active(f: str) -> bool:
+        # numpy >= 2.4 has no AVX512F-only target: AVX512F selects code only with AVX512_SKX
+        if f == "AVX512F" and "AVX512F" not in __cpu_dispatch__:
+            return bool(__cpu_features__.get("AVX512_SKX"))
+        return bool(__cpu_features__.get(f))
+
+    return {"machine": platform.machine(), "numpy_simd": [f for f in SIMD_FEATURES if active(f)]}
 
 
 def machine_note(meta: dict) -> str | None:
@@ -182,31 +190,50 @@ def machine_note(meta: dict) -> str | None:
     )
 
 
-# how this machine dispatches float64 math as another processor kind did: numpy's own dispatch
-# cut down to that kind's targets (NPY_ENABLE_CPU_FEATURES, read at numpy's import) and
-# OpenBLAS's kernels of that kind (OPENBLAS_CORETYPE, read at its load); both are needed (numpy's
-# alone leaves 130 of the check's values unequal on an AVX2 study re-run on AVX-512)
-EMULATIONS = {
-    ("AVX2", "FMA3"): {"NPY_ENABLE_CPU_FEATURES": "X86_V2 X86_V3", "OPENBLAS_CORETYPE": "Haswell"},
-}
+# how this machine dispatches float64 math as another processor kind did: the portable
+# arithmetic (smfbench/arithmetic.py) is the AVX2 kind's; both of its variables are needed
+# (numpy's alone leaves 130 of the check's values unequal on an AVX2 study re-run on AVX-512)
+EMULATIONS = {("AVX2", "FMA3"): dict(arithmetic.PORTABLE_ENV)}
 
 
-def emulation(meta: dict) -> dict[str, str] | None:
-    """The environment under which this machine re-runs a study stored on another processor
-    kind (machine_note) bit for bit, or None: the same machine type, the stored SIMD features a
-    subset of this one's, a known emulation of them (EMULATIONS), and numpy's dispatch targets
-    named as the emulation names them (numpy >= 2.4: X86_V3)."""
+def emulation(meta: dict) -> dict[str, str | None] | None:
+    """The environment changes (None: unset) under which a child process of this machine
+    re-runs a study stored on another processor kind (machine_note) bit for bit, or None: the
+    same machine type and either the processor's own dispatch (a study stored natively on this
+    kind, re-run from a portable process) or a known emulation (EMULATIONS) this processor runs
+    with numpy's dispatch targets named as it names them (numpy >= 2.4: X86_V3)."""
     from numpy._core._multiarray_umath import __cpu_features__
 
     stored = meta.get("cpu")
     if machine_note(meta) is None or not isinstance(stored, dict):
         return None
-    here = cpu()
-    simd = tuple(stored.get("numpy_simd") or ())
-    env = EMULATIONS.get(simd)
-    if env is None or stored.get("machine") != here["machine"] or "X86_V3" not in __cpu_features__:
+    if stored.get("machine") != platform.machine():
         return None
-    return dict(env) if set(simd) <= set(here["numpy_simd"]) else None
+    if stored == native_cpu():
+        return arithmetic.native_env()
+    env = EMULATIONS.get(tuple(stored.get("numpy_simd") or ()))
+    if env is None or "X86_V3" not in __cpu_features__ or not arithmetic.can_be_portable():
+        return None
+    return {**env, arithmetic.CHOICE_VAR: None}
+
+
+@functools.lru_cache(maxsize=1)
+def native_cpu() -> dict:
+    """cpu() as this processor computes with its own dispatch: this process's, or (from a
+    portable one) a child's started with the native environment."""
+    from smfbench import ARITHMETIC
+
+    if ARITHMETIC != "portable":
+        return cpu()
+    code = "import json, smfbench.store.results as r; print(json.dumps(r.cpu()))"
+    env = {k: v for k, v in {**os.environ, **arithmetic.native_env()}.items() if v is not None}
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+        )
+        return json.loads(out.stdout) if out.returncode == 0 else {}
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return {}
 
 
 def git_commit() -> str | None:

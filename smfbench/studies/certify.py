@@ -40,6 +40,7 @@ from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import (
     check_writable,
+    cpu,
     file_checksums,
     read_json,
     read_parquet,
@@ -260,6 +261,7 @@ def run_certified(
             "earlier_wall_time_s", 0.0
         )
         spec["backend"] = opts.backend
+        spec["cpu"] = cpu()  # the processor kind the trials computed as (the check's re-run)
         names = [f"{SEQUENTIAL}/{c.name}/trials.parquet" for c in cells]
         spec["files"] = file_checksums(out_dir, names)
         write_json(spec, out_dir / CERTIFY_FILE)

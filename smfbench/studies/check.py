@@ -17,12 +17,12 @@ from smfbench.config import config_hash, load_navigation
 from smfbench.errors import ConfigError, ResultsError
 from smfbench.store.results import (
     TIMING_COLUMNS,
-    emulation,
     machine_note,
     read_json,
     read_parquet,
     sha256_file,
 )
+from smfbench.studies.check_processor import processor_env
 from smfbench.studies.check_verdicts import Difference, Rerun, StudyCheck
 from smfbench.studies.kinds import KINDS, NAVIGATION
 
@@ -224,8 +224,8 @@ def plan_check(
     check = StudyCheck(name, kind, k, stale, [], problems)
     if k == 0:  # integrity and consistency only
         return check, None
-    env = emulation(meta)  # another processor kind this one can compute as: re-run as that
-    if env is None and _other_processor(check, meta):
+    rerunnable, env = processor_env(check, meta)
+    if not rerunnable:
         return check, None
     stored = read_parquet(folder / study.trials_file)
     rerun = Rerun(*study.rerun(cfg, stored, k), stored, study.row_keys)
@@ -234,9 +234,6 @@ def plan_check(
     rerun.stored = rerun.stored[rerun.stored["trial"] < k]
     rerun.machine = machine_note(meta)
     rerun.env = env
-    if env is not None:
-        simd = ", ".join(meta["cpu"]["numpy_simd"])
-        check.rerun_as = f"{simd} ({' '.join(f'{k}={v!r}' for k, v in env.items())})"
     if rerun.stored.empty:
         raise ResultsError(f"{folder}: the stored table has none of the first {k} trials")
     return check, rerun
@@ -251,10 +248,14 @@ def _plan_falsify(folder: Path, meta: dict, scenes: int, base: Path, name: str):
     stored, tasks, problems = falsify.plan_check(folder, meta, scenes)
     stale = _falsify_stale_reason(meta, base)
     check = StudyCheck(name, "falsify", len(tasks), stale, [], problems)
-    if not tasks or _other_processor(check, meta):
+    if not tasks:
+        return check, None
+    rerunnable, env = processor_env(check, meta)
+    if not rerunnable:
         return check, None
     rerun = Rerun(falsify.check_task, tasks, stored, falsify.CHECK_KEYS)
     rerun.machine = machine_note(meta)
+    rerun.env = env
     return check, rerun
 
 
@@ -275,18 +276,6 @@ def _falsify_stale_reason(meta: dict, base: Path) -> str | None:
                 f"{config_hash(cfg)}, the stored searches to {setting.get('config_hash')}"
             )
     return None
-
-
-def _other_processor(check: StudyCheck, meta: dict) -> bool:
-    """A study stored on another processor kind is not re-run: a closed loop amplifies the ulp
-    by which numpy's (and the compiled kernels') float64 math differs between kinds, so its
-    re-run cannot be compared; its files, summaries and documents are still verified."""
-    note = machine_note(meta)
-    if note is None:
-        return False
-    check.not_rerun = note
-    check.trials_checked = 0
-    return True
 
 
 CAUSE_TRIALS = 2  # failed trials per study whose stored cause is re-derived (at most)
@@ -450,12 +439,15 @@ def check_table(checks: list[StudyCheck], max_rows: int = 60):
                 style="yellow",
             )
         )
-    emulated = [c for c in checks if c.rerun_as]
-    if emulated:
+    kinds: dict[str, int] = {}
+    for c in checks:
+        if c.rerun_as:
+            kinds[c.rerun_as] = kinds.get(c.rerun_as, 0) + 1
+    for kind, n in kinds.items():
         lines.append(
             Text(
-                f"NOTE {len(emulated)} studies stored on another processor kind re-run as that "
-                f"kind computes: numpy's dispatch and OpenBLAS's kernels of {emulated[0].rerun_as}",
+                f"NOTE {n} studies stored on another processor kind re-run as that kind "
+                f"computes: numpy's dispatch and OpenBLAS's kernels of {kind}",
                 style="yellow",
             )
         )

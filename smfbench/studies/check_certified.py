@@ -11,7 +11,7 @@ import pandas as pd
 
 from smfbench.config import config_hash, load_navigation
 from smfbench.errors import ConfigError, ResultsError
-from smfbench.store.results import read_json, read_parquet, sha256_file
+from smfbench.store.results import machine_note, read_json, read_parquet, sha256_file
 from smfbench.studies.axes import dump_value
 from smfbench.studies.certify import (
     CERTIFY_FILE,
@@ -21,6 +21,7 @@ from smfbench.studies.certify import (
     Design,
     advance,
 )
+from smfbench.studies.check_processor import processor_env
 from smfbench.studies.check_verdicts import Rerun, StudyCheck
 
 
@@ -128,5 +129,22 @@ def plan_certified(folder: Path, trials: int, base: Path, name: str):
     check = StudyCheck(name, "certified", k, stale, [], problems)
     if not tasks:
         return check, None
+    meta = {"cpu": spec.get("cpu") or _parts_cpu(folder)}
+    rerunnable, env = processor_env(check, meta)
+    if not rerunnable:
+        return check, None
     table = pd.concat(stored, ignore_index=True)
-    return check, Rerun(_certified_trial, tasks, table, ["cell", "controller", "trial"])
+    rerun = Rerun(_certified_trial, tasks, table, ["cell", "controller", "trial"])
+    rerun.machine = machine_note(meta)
+    rerun.env = env
+    return check, rerun
+
+
+def _parts_cpu(folder: Path) -> dict | None:
+    """The processor kind a certified frontier from before certify.json recorded it ran on:
+    its ordering map's, made by the same run (None if none says)."""
+    for meta in sorted((folder / "order").glob("*/meta.json")):
+        cpu = read_json(meta).get("cpu")
+        if isinstance(cpu, dict):
+            return cpu
+    return None

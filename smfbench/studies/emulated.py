@@ -18,16 +18,18 @@ from pathlib import Path
 from smfbench.errors import ResultsError
 
 
-def run_emulated(tasks: list[tuple], env: dict[str, str], jobs: int | None) -> list:
-    """tagged(*task) for every task (tag, fn, args), in a child process with env set; the
-    results in finishing order. A child that fails raises ResultsError with its last words."""
+def run_emulated(tasks: list[tuple], env: dict[str, str | None], jobs: int | None) -> list:
+    """tagged(*task) for every task (tag, fn, args), in a child process with env set (None:
+    unset); the results in finishing order. A child that fails raises ResultsError with its
+    last words."""
     if not tasks:
         return []
     with tempfile.TemporaryDirectory(prefix="smfbench-emulated-") as tmp:
         inp, out = Path(tmp) / "tasks.pkl", Path(tmp) / "results.pkl"
         inp.write_bytes(pickle.dumps((tasks, jobs)))
         cmd = [sys.executable, "-m", "smfbench.studies.emulated", str(inp), str(out)]
-        proc = subprocess.run(cmd, env={**os.environ, **env}, capture_output=True, text=True)
+        child = {k: v for k, v in {**os.environ, **env}.items() if v is not None}
+        proc = subprocess.run(cmd, env=child, capture_output=True, text=True)
         if proc.returncode != 0 or not out.exists():
             tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
             raise ResultsError(f"the re-run under {env} failed: {' / '.join(tail)}")
