@@ -22,6 +22,10 @@ met". Timings are of this machine.
 
 from __future__ import annotations
 
+# first, before numpy loads: the arithmetic the product runs with (smfbench/arithmetic.py)
+import smfbench
+
+# isort: split
 import argparse
 import json
 import os
@@ -142,6 +146,7 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "load": load,
         "probe_s": speed_probe(),
+        "arithmetic": smfbench.ARITHMETIC,  # smfbench/arithmetic.py
         "sections": [],
     }
     _write_json(run_dir / render.RUN_FILE, run)
