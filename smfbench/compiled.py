@@ -29,6 +29,7 @@ KERNEL_SOURCES = (
     "estimators/kernels.py",
     "estimators/zkernels.py",
     "mpc/condensed.py",
+    "mpc/fused.py",
     "mpc/kernels.py",
     "mpc/zkernels.py",
     "mpc/skernels.py",
@@ -186,6 +187,8 @@ def _mpc_step():
         x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
         pb.P_pos = sq.stage_shapes(_P, x_nom, A)
         qp = sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
+        if sq.fused:  # the same step's QP in one call (mpc/fused.py: a portable process)
+            sq._frozen_step_qp(x0, u_red, _P, np.zeros(2), np.zeros((w.N, 4)))
     return sq.st, qp, x_nom, A, pb.P_pos, w, obs
 
 

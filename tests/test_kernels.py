@@ -1415,7 +1415,7 @@ def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
     type anew (here: none, each kernel keeps one signature)."""
     from smfbench import dispatch
     from smfbench.config import load_navigation
-    from smfbench.mpc import condensed, skernels, tube
+    from smfbench.mpc import condensed, fused, skernels, tube
     from smfbench.mpc.controllers import resolve_all
     from smfbench.sim import kernels as simk
     from smfbench.studies.episode import run_episode, trial_scene
@@ -1436,7 +1436,7 @@ def test_episodes_through_direct_call_sites_equal_the_dispatchers(monkeypatch):
     def signatures() -> dict[str, set[str]]:
         return {
             f"{mod.__name__}.{name}": {str(sig) for sig in f.signatures}
-            for mod in (ek, ezk, mk, zk, skernels, simk, condensed, tube)
+            for mod in (ek, ezk, mk, zk, skernels, simk, condensed, tube, fused)
             for name, f in vars(mod).items()
             if hasattr(f, "signatures") and f.py_func.__module__ == mod.__name__
         }

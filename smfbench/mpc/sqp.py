@@ -10,7 +10,7 @@ import numpy as np
 
 from smfbench import dispatch
 from smfbench.estimators.registry import is_set
-from smfbench.mpc import kernels, tube
+from smfbench.mpc import fused, kernels, tube
 from smfbench.mpc.backends import make_backend
 from smfbench.mpc.controllers import Controller
 from smfbench.mpc.margins import normals, propagate_covariance, risk_terms
@@ -40,6 +40,7 @@ _ROWS_HOLD = dispatch.direct(kernels, "rows_hold")
 _TUBE_STAGE_GENERATORS = dispatch.direct(tube, "tube_stage_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
 _POSITION_REACH = dispatch.direct(tube, "position_reach")
+_FROZEN_STEP_QP = dispatch.direct(fused, "frozen_step_qp")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -177,6 +178,10 @@ class SQPController:
         # failure diagnostics (studies/diagnostics.py), never by the controller itself
         self.last_x_nom: np.ndarray | None = None
         self.last_sol = None
+        # the build of a frozen ellipsoid's or covariance's step in one compiled call where
+        # numpy's float64 functions are libm's (mpc/fused.py; a zonotope's steps, the tube and
+        # the open-loop propagation keep the kernels one by one)
+        self.fused = fused.ENABLED and ctrl.propagation == "frozen" and not self.tube
         self._Qs = weights.stage_Q()
         self._u_count = np.ones(weights.Nc)
         self._u_count[-1] = weights.N - weights.Nc + 1
@@ -263,6 +268,12 @@ class SQPController:
         self._no_risk = (np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
         self._Rd = np.ascontiguousarray(w.Rd, float)
         self._no_G = np.zeros((1, 2, 0))  # kernels.assemble's G_pos for ellipsoidal sets
+        # the frozen step's QP in one call (mpc/fused.py): its scalars, in its order
+        self._fused_scalars = np.array(
+            [w.dt, w.wheelbase, self._margin_rule[1], self.v_min, w.v_max, *self._risk_args]
+        )
+        self._u_of_stage = np.ascontiguousarray(st.u_of_stage, np.int64)
+        self._risk_on = bool(c.risk) and len(self.risk_obstacles) > 0
         self._template = kernels.QPTemplate(
             self._Pv,
             self._q,
@@ -388,20 +399,29 @@ class SQPController:
         if self._walls is not None:
             self._pick_walls(x_hat)
         x0 = np.ascontiguousarray(x_hat, float)
+        one_call = self.fused and (generators is None or not self.set_based)
         for _ in range(self.iterations):
             t0 = time.perf_counter()
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
-            u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
-            # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase); numpy's
-            # tan, as rollout() and linearise() take it
-            x_nom, A, B = _ROLLOUT_LINEARISE(x0, u_nom, np.tan(u_nom[:, 0]), *self._dt_wheelbase)
-            f_nom = x_nom[1:]
-            problem.P_pos = self.stage_shapes(P_est, x_nom, A)
-            problem.G_pos = self.stage_generators(generators, x_nom, A, B)
-            # ref with its headings about the plan's: x_nom[1:, 2] + wrap_angle(ref[:, 2] - ...)
-            ref_k = _REFERENCE_ABOUT(np.ascontiguousarray(ref, float), x_nom)
-            Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k, u_nom)
-            build_ms += 1e3 * (time.perf_counter() - t0)
+            if one_call:  # the lines below in one compiled call (mpc/fused.py)
+                x_nom, A, problem.P_pos, Pv, q, Av, lo, hi = self._frozen_step_qp(
+                    x0, u_red, P_est, u_prev, ref
+                )
+                build_ms += 1e3 * (time.perf_counter() - t0)
+            else:
+                u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
+                # problem.rollout(u_red), then linearise(x_nom, u_nom, w.dt, w.wheelbase);
+                # numpy's tan, as rollout() and linearise() take it
+                x_nom, A, B = _ROLLOUT_LINEARISE(
+                    x0, u_nom, np.tan(u_nom[:, 0]), *self._dt_wheelbase
+                )
+                f_nom = x_nom[1:]
+                problem.P_pos = self.stage_shapes(P_est, x_nom, A)
+                problem.G_pos = self.stage_generators(generators, x_nom, A, B)
+                # ref, its headings about the plan's: x_nom[1:, 2] + wrap_angle(ref[:, 2] - ...)
+                ref_k = _REFERENCE_ABOUT(np.ascontiguousarray(ref, float), x_nom)
+                Pv, q, Av, lo, hi = self._assemble(problem, x_nom, u_red, A, B, f_nom, ref_k, u_nom)
+                build_ms += 1e3 * (time.perf_counter() - t0)
             sol = self.backend.solve(st, Pv, q, Av, lo, hi)
             solve_ms += sol.solve_ms
             self.last_x_nom, self.last_sol = x_nom, sol
@@ -433,6 +453,30 @@ class SQPController:
             a = -float(x_hat[3]) / w.dt
             u = project_input(np.array([0.0, a]), u_prev, w)  # a clipped to +-accel_max
         return ControlResult(u, None, True, build_ms, solve_ms, problem)
+
+    def _frozen_step_qp(self, x0, u_red, P_est, u_prev, ref) -> tuple:
+        """fused.frozen_step_qp: (x_nom, A, P_pos, Pv, q, Av, lo, hi) of the frozen shape
+        P_est (4, 4), as the kernels one by one give them; the farther walls' check keeps its
+        margin inputs."""
+        mode, value = self._margin_rule
+        out = _FROZEN_STEP_QP(
+            x0,
+            u_red,
+            self._u_of_stage,
+            np.ascontiguousarray(P_est, float),
+            np.ascontiguousarray(u_prev, float),
+            np.ascontiguousarray(ref, float),
+            self._template,
+            self._fused_scalars,
+            mode,
+            self._risk_on,
+            self._risk_obs_c,
+            self._risk_finish_args,
+            self._no_G,
+        )
+        if self._walls is not None:
+            self._last_margin = kernels.MarginInputs(mode, value, out[2], self._no_G)
+        return out
 
     def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref, u_nom=None):
         """QP values in the COO order of the fixed patterns (see MPCStructure); u_nom, if given,
