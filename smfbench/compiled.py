@@ -188,7 +188,9 @@ def _mpc_step():
         pb.P_pos = sq.stage_shapes(_P, x_nom, A)
         qp = sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], np.zeros((w.N, 4)))
         if sq.fused:  # the same step's QP in one call (mpc/fused.py: a portable process)
-            sq._frozen_step_qp(x0, u_red, _P, np.zeros(2), np.zeros((w.N, 4)))
+            sq._frozen_step_qp(pb, x0, u_red, _P, None)
+            if sq.set_based:  # a zonotopic set's: its generators
+                sq._frozen_step_qp(pb, x0, u_red, _P, _G0)
     return sq.st, qp, x_nom, A, pb.P_pos, w, obs
 
 

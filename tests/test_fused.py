@@ -73,6 +73,7 @@ def test_the_kernels_libm_functions_equal_numpys_here():
 
 
 SMF = "controllers=[{name: smf_mpc, preset: smf_mpc, %s}]"  # the preset with some keys changed
+ZONO = "controllers=[{name: smf_zono_mpc, preset: smf_zono_mpc, %s}]"
 
 
 def _controller(name: str, overrides: list[str] | None = None):
@@ -101,16 +102,20 @@ def _controller(name: str, overrides: list[str] | None = None):
         ("r_mpc", None),
         ("smf_mpc", [SMF % "risk_gamma: 2.0, margin_scale: 1.5"]),  # numpy's square
         ("smf_mpc", [SMF % "risk_gamma: 0.5, risk_eps: 0.2"]),  # numpy's sqrt
+        ("smf_zono_mpc", None),  # a zonotope's generators
+        ("smf_zono_mpc", [ZONO % "risk_gamma: 2.0, margin_scale: 0.75"]),
     ],
 )
 def test_the_one_call_build_equals_the_kernels_one_by_one(name, overrides):
-    """300 random steps (estimate, shape, plan, last input, reference; near and inside the
-    obstacles, at rest and backwards): x_nom, A, the stage shapes and the QP values to the bit
-    against rollout_linearise, stage_shapes, reference_about and _assemble."""
+    """300 random steps (estimate, shape and a zonotope's generators, plan, last input,
+    reference; near and inside the obstacles, at rest and backwards): x_nom, A, the stage
+    shapes (and generators) and the QP values to the bit against rollout_linearise,
+    stage_shapes, stage_generators, reference_about and _assemble."""
     from smfbench.mpc import kernels as mk
     from smfbench.mpc.problem import StepProblem
 
     sq, w = _controller(name, overrides)
+    zonotope = name == "smf_zono_mpc"
     assert sq.fused
     if overrides:  # the changed keys took effect
         assert sq.ctrl.risk_gamma != 1.0 and sq._risk_args[2] == sq.ctrl.risk_gamma
@@ -131,24 +136,63 @@ def test_the_one_call_build_equals_the_kernels_one_by_one(name, overrides):
         ref = np.column_stack(
             [rng.uniform(-1, 11, (w.N, 2)), rng.uniform(-7, 7, w.N), rng.uniform(0, 1.5, w.N)]
         )
-        got = sq._frozen_step_qp(x0, u_red, P_est, u_prev, ref)
+        G_est = None
+        if zonotope:  # 4 to 16 generators, some degenerate (zero, parallel, position-free)
+            G_est = rng.normal(0, 0.1, (4, rng.integers(4, 17)))
+            G_est[:, 0] *= rng.choice([0.0, 1.0])
+            G_est[:2, -1] = 0.0
+        pb = StepProblem(w, sq.ctrl, x0, u_prev, ref, sq.obstacles, None)
+        got = sq._frozen_step_qp(pb, x0, u_red, P_est, G_est)
+        got_shapes = (pb.P_pos, pb.G_pos)
         u_nom = u_red[sq.st.u_of_stage]
         x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
         pb = StepProblem(w, sq.ctrl, x0, u_prev, ref, sq.obstacles, None)
         pb.P_pos = sq.stage_shapes(P_est, x_nom, A)
+        pb.G_pos = sq.stage_generators(G_est, x_nom, A, B)
         ref_k = mk.reference_about(ref, x_nom)
-        want = (x_nom, A, pb.P_pos, *sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], ref_k))
-        for g, e in zip(got, want, strict=True):
+        want = (x_nom, A, *sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], ref_k))
+        assert got is not None
+        for g, e in zip((*got, *got_shapes), (*want, pb.P_pos, pb.G_pos), strict=True):
+            if e is None:
+                assert g is None
+                continue
             assert g.shape == e.shape and g.tobytes() == np.ascontiguousarray(e).tobytes(), i
 
 
-def test_only_the_frozen_ellipsoid_or_covariance_step_takes_it():
-    """The zonotopic SMF's step (its generators), the tube and the open-loop propagation keep
-    the kernels one by one; switched off, no controller takes it."""
+def test_a_zonotope_with_non_finite_risk_inputs_takes_the_kernels_one_by_one():
+    """Generators with an infinite entry: the one call declines (None) and the step's QP comes
+    from the numpy code, as the kernels one by one give it."""
+    sq, w = _controller("smf_zono_mpc")
+    from smfbench.mpc.problem import StepProblem
+
+    G_est = np.eye(4) * 0.1
+    G_est[0, 1] = np.inf
+    pb = StepProblem(
+        w,
+        sq.ctrl,
+        np.array([2.0, 2.0, 0.5, 0.5]),
+        np.zeros(2),
+        np.zeros((w.N, 4)),
+        sq.obstacles,
+        None,
+    )
+    assert sq._frozen_step_qp(pb, pb.x0, np.zeros((w.Nc, 2)), np.eye(4) * 0.01, G_est) is None
+    step = (pb.x0, np.eye(4) * 0.01, np.zeros(2), np.zeros((w.N, 4)))
+    one_by_one = _controller("smf_zono_mpc")[0]
+    one_by_one.fused = False
+    with np.errstate(all="ignore"):  # the numpy code's NaN of an infinite set
+        res = sq.control(*step, generators=G_est)
+        want = one_by_one.control(*step, generators=G_est)
+    assert res.u.tobytes() == want.u.tobytes() and res.qp_failed == want.qp_failed
+
+
+def test_only_the_frozen_step_takes_it():
+    """The tube and the open-loop propagation keep the kernels one by one; switched off, no
+    controller takes it."""
     assert not _controller("smf_tube_mpc")[0].fused
     open_loop, _ = _controller("smf_mpc", [SMF % "propagation: open_loop"])
     assert open_loop.ctrl.propagation == "open_loop" and not open_loop.fused
-    assert _controller("smf_zono_mpc")[0].fused  # the controller may; its generators do not
+    assert _controller("smf_zono_mpc")[0].fused  # frozen generators: one call too
     import smfbench.mpc.fused as f
 
     old, f.ENABLED = f.ENABLED, False

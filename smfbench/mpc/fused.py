@@ -9,9 +9,9 @@ processor's own dispatch (SVML). Where numpy's are libm's, those calls can be th
 the nominal inputs to the QP values in COO order, is one call: the same operations in the same
 order as the seven kernels (it calls them), without the Python between them.
 
-It covers the frozen set's step (propagation: frozen) of an ellipsoid or covariance shape: the
-paper's SMF-MPC, UKF-MPC and R-MPC. A zonotope's generators, the tube, the walls and the
-open-loop propagation keep the kernels one by one.
+It covers the frozen set's step (propagation: frozen): of an ellipsoid or covariance shape
+(the paper's SMF-MPC, UKF-MPC and R-MPC) and of a zonotope's generators (the zonotopic
+SMF-MPC). The tube and the open-loop propagation keep the kernels one by one.
 """
 
 from __future__ import annotations
@@ -28,12 +28,15 @@ from smfbench.mpc.kernels import (
     MarginInputs,
     QPTemplate,
     RiskInputs,
+    all_finite,
     assemble,
+    clamped_bases,
     reference_about,
     risk_clearances,
     risk_geometry,
     rollout_linearise,
 )
+from smfbench.mpc.zkernels import held_stages, upper_halves, zonotope_areas, zonotope_clearances
 
 # whether SQPController builds a frozen step's QP here: only where numpy's float64 functions
 # are libm's (a test or a benchmark may switch it off to compare the two builds)
@@ -51,6 +54,79 @@ def numpy_power(x: float, g: float) -> float:
     if g == -1.0:
         return 1.0 / x
     return math.pow(x, g)
+
+
+@njit(inline="always", **_NJIT)
+def _nominal(
+    x0: np.ndarray,
+    u_red: np.ndarray,
+    u_of_stage: np.ndarray,
+    P_est: np.ndarray,
+    ref: np.ndarray,
+    dt: float,
+    wheelbase: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """u_nom = u_red[u_of_stage] (N, 2), then rollout_linearise with tan(u_nom[:, 0]): x_nom,
+    A, B; every stage's position shape P_est[:2, :2] (N, 2, 2) and reference_about(ref)."""
+    N = u_of_stage.shape[0]
+    u_nom = np.empty((N, 2))
+    tan_u = np.empty(N)
+    for k in range(N):
+        u_nom[k, 0] = u_red[u_of_stage[k], 0]
+        u_nom[k, 1] = u_red[u_of_stage[k], 1]
+        tan_u[k] = math.tan(u_nom[k, 0])
+    x_nom, A, B = rollout_linearise(x0, u_nom, tan_u, dt, wheelbase)
+    P_pos = np.empty((N, 2, 2))
+    for k in range(N):
+        for i in range(2):
+            for j in range(2):
+                P_pos[k, i, j] = P_est[i, j]
+    return u_nom, x_nom, A, B, P_pos, reference_about(ref, x_nom)
+
+
+@njit(inline="always", **_NJIT)
+def _stage_points(x_nom: np.ndarray) -> np.ndarray:
+    """The stages' nominal positions x_nom[1:, :2] (N, 2), C-contiguous."""
+    N = x_nom.shape[0] - 1
+    points = np.empty((N, 2))
+    for k in range(N):
+        points[k, 0], points[k, 1] = x_nom[k + 1, 0], x_nom[k + 1, 1]
+    return points
+
+
+@njit(inline="always", **_NJIT)
+def _cubes(bases: np.ndarray) -> np.ndarray:
+    """bases ** 3 (numpy's: pow)."""
+    out = np.empty(bases.shape[0])
+    for i in range(bases.shape[0]):
+        out[i] = math.pow(bases[i], 3.0)
+    return out
+
+
+@njit(inline="always", **_NJIT)
+def _qp_values(
+    tpl: QPTemplate,
+    ref_k: np.ndarray,
+    x_nom: np.ndarray,
+    u_nom: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    u_prev: np.ndarray,
+    x0: np.ndarray,
+    scalars: np.ndarray,
+    margin_mode: int,
+    P_pos: np.ndarray,
+    G_pos: np.ndarray,
+    risk: tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    finish_args: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """kernels.assemble of the step (speed = [v0, v_min, v_max]): Pv, q, Av, lo, hi."""
+    speed = np.empty(3)
+    speed[0], speed[1], speed[2] = x0[3], scalars[3], scalars[4]
+    lin = Linearisation(ref_k, x_nom, u_nom, A, B, u_prev, speed)
+    margin = MarginInputs(margin_mode, scalars[2], P_pos, G_pos)
+    rk = RiskInputs(risk[0], risk[1], risk[2], risk[3], risk[4], finish_args)
+    return assemble(tpl, lin, margin, rk)
 
 
 @njit(**_NJIT)
@@ -76,54 +152,126 @@ def frozen_step_qp(
     reference ref (N, 4): (x_nom (N + 1, 4), A (N, 4, 4), P_pos (N, 2, 2), Pv, q, Av, lo, hi).
 
     scalars = [dt, wheelbase, margin value, v_min, v_max, r_vehicle, risk weight, risk gamma,
-    risk eps]. As SQPController.control then _assemble compute them: u_nom = u_red[u_of_stage],
-    rollout_linearise with tan(u_nom[:, 0]), every stage's position shape P_est[:2, :2],
-    reference_about, risk_prepare (risk_geometry, arctan2, risk_clearances, w V^gamma and
-    sc3 = bases^3) and assemble."""
-    dt, wheelbase, margin_value, v_min, v_max = (
-        scalars[0],
-        scalars[1],
-        scalars[2],
-        scalars[3],
-        scalars[4],
-    )
+    risk eps]. As SQPController.control then _assemble compute them: _nominal, then
+    risk_prepare (risk_geometry, arctan2, risk_clearances, w V^gamma and sc3 = bases^3) and
+    assemble."""
     r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
-    N = u_of_stage.shape[0]
-    u_nom = np.empty((N, 2))
-    tan_u = np.empty(N)
-    for k in range(N):
-        u_nom[k, 0] = u_red[u_of_stage[k], 0]
-        u_nom[k, 1] = u_red[u_of_stage[k], 1]
-        tan_u[k] = math.tan(u_nom[k, 0])
-    x_nom, A, B = rollout_linearise(x0, u_nom, tan_u, dt, wheelbase)
-    P_pos = np.empty((N, 2, 2))
-    for k in range(N):
-        for i in range(2):
-            for j in range(2):
-                P_pos[k, i, j] = P_est[i, j]
-    ref_k = reference_about(ref, x_nom)
+    u_nom, x_nom, A, B, P_pos, ref_k = _nominal(
+        x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1]
+    )
     if risk_on:
-        points = np.empty((N, 2))
-        for k in range(N):
-            points[k, 0], points[k, 1] = x_nom[k + 1, 0], x_nom[k + 1, 1]
+        N = P_pos.shape[0]
         y, x, area = risk_geometry(P_pos)
         atan_pos = np.empty(N)
         for k in range(N):
             atan_pos[k] = math.atan2(y[k], x[k])
+        points = _stage_points(x_nom)
         dist, g, bases = risk_clearances(points, P_pos, atan_pos, risk_obstacles, r_vehicle, eps)
         K = np.empty(N)
         for k in range(N):
             K[k] = weight * numpy_power(area[k], gamma)
-        sc3 = np.empty(bases.shape[0])
-        for i in range(bases.shape[0]):
-            sc3[i] = math.pow(bases[i], 3.0)  # numpy's ** 3: pow
+        risk = (True, dist, g, K, _cubes(bases))
     else:
-        dist, g = np.zeros(0), np.zeros((0, 2))
-        K, sc3 = np.zeros(0), np.zeros(0)
-    speed = np.empty(3)
-    speed[0], speed[1], speed[2] = x0[3], v_min, v_max
-    lin = Linearisation(ref_k, x_nom, u_nom, A, B, u_prev, speed)
-    margin = MarginInputs(margin_mode, margin_value, P_pos, no_G)
-    rk = RiskInputs(risk_on, dist, g, K, sc3, finish_args)
-    Pv, q, Av, lo, hi = assemble(tpl, lin, margin, rk)
+        risk = (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    Pv, q, Av, lo, hi = _qp_values(
+        tpl,
+        ref_k,
+        x_nom,
+        u_nom,
+        A,
+        B,
+        u_prev,
+        x0,
+        scalars,
+        margin_mode,
+        P_pos,
+        no_G,
+        risk,
+        finish_args,
+    )
     return x_nom, A, P_pos, Pv, q, Av, lo, hi
+
+
+@njit(**_NJIT)
+def frozen_zonotope_step_qp(
+    x0: np.ndarray,
+    u_red: np.ndarray,
+    u_of_stage: np.ndarray,
+    P_est: np.ndarray,
+    G_est: np.ndarray,
+    u_prev: np.ndarray,
+    ref: np.ndarray,
+    tpl: QPTemplate,
+    scalars: np.ndarray,
+    margin_mode: int,
+    risk_on: bool,
+    risk_obstacles: np.ndarray,
+    finish_args: np.ndarray,
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    bool,
+]:
+    """frozen_step_qp for a zonotopic set with generators G_est (4, m) (P_est its outer
+    ellipsoid's shape): every stage's position generators G_est[:2] (N, 2, m), and the risk
+    of zkernels.zonotope_risk_prepare (held_stages, arctan2 of upper_halves,
+    zonotope_clearances, w V^gamma and clamped_cubes); margin_mode the zonotope support's when
+    the margin is support. Returns (x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, finite): finite
+    False (risk inputs not all finite) means the QP values are not to be used
+    (SQPController._assemble takes its numpy code then)."""
+    r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
+    u_nom, x_nom, A, B, P_pos, ref_k = _nominal(
+        x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1]
+    )
+    N, m = P_pos.shape[0], G_est.shape[1]
+    G_pos = np.empty((N, 2, m))
+    for k in range(N):
+        for i in range(2):
+            for j in range(m):
+                G_pos[k, i, j] = G_est[i, j]
+    finite = True
+    if risk_on:
+        held = held_stages(G_pos)
+        H0, H1 = upper_halves(G_pos, held)
+        ang = np.empty(H0.shape)
+        for f in range(H0.shape[0]):
+            for j in range(H0.shape[1]):
+                ang[f, j] = math.atan2(H1[f, j], H0[f, j])
+        points = _stage_points(x_nom)
+        dist, g = zonotope_clearances(points, G_pos, ang, risk_obstacles, held)
+        area = zonotope_areas(G_pos, held)
+        K = np.empty(N)
+        for k in range(N):
+            K[k] = weight * numpy_power(area[k], gamma)
+        sc3 = _cubes(clamped_bases(dist, risk_obstacles, r_vehicle, eps))
+        finite = all_finite(dist, g, K, sc3)
+        risk = (True, dist, g, K, sc3)
+    else:
+        risk = (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    if not finite:
+        z = np.zeros(0)
+        return x_nom, A, P_pos, G_pos, z, z, z, z, z, False
+    Pv, q, Av, lo, hi = _qp_values(
+        tpl,
+        ref_k,
+        x_nom,
+        u_nom,
+        A,
+        B,
+        u_prev,
+        x0,
+        scalars,
+        margin_mode,
+        P_pos,
+        G_pos,
+        risk,
+        finish_args,
+    )
+    return x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, True

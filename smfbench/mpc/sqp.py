@@ -41,6 +41,7 @@ _TUBE_STAGE_GENERATORS = dispatch.direct(tube, "tube_stage_generators")
 _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
 _POSITION_REACH = dispatch.direct(tube, "position_reach")
 _FROZEN_STEP_QP = dispatch.direct(fused, "frozen_step_qp")
+_FROZEN_ZONOTOPE_STEP_QP = dispatch.direct(fused, "frozen_zonotope_step_qp")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -399,14 +400,15 @@ class SQPController:
         if self._walls is not None:
             self._pick_walls(x_hat)
         x0 = np.ascontiguousarray(x_hat, float)
-        one_call = self.fused and (generators is None or not self.set_based)
         for _ in range(self.iterations):
             t0 = time.perf_counter()
             problem = StepProblem(w, self.ctrl, x_hat, u_prev, ref, self.obstacles, None)
-            if one_call:  # the lines below in one compiled call (mpc/fused.py)
-                x_nom, A, problem.P_pos, Pv, q, Av, lo, hi = self._frozen_step_qp(
-                    x0, u_red, P_est, u_prev, ref
-                )
+            # the lines below in one compiled call (mpc/fused.py), where it takes the step
+            built = (
+                self._frozen_step_qp(problem, x0, u_red, P_est, generators) if self.fused else None
+            )
+            if built is not None:
+                x_nom, A, Pv, q, Av, lo, hi = built
                 build_ms += 1e3 * (time.perf_counter() - t0)
             else:
                 u_nom = u_red[st.u_of_stage]  # problem.expand(u_red)
@@ -454,29 +456,34 @@ class SQPController:
             u = project_input(np.array([0.0, a]), u_prev, w)  # a clipped to +-accel_max
         return ControlResult(u, None, True, build_ms, solve_ms, problem)
 
-    def _frozen_step_qp(self, x0, u_red, P_est, u_prev, ref) -> tuple:
-        """fused.frozen_step_qp: (x_nom, A, P_pos, Pv, q, Av, lo, hi) of the frozen shape
-        P_est (4, 4), as the kernels one by one give them; the farther walls' check keeps its
-        margin inputs."""
+    def _frozen_step_qp(self, pb: StepProblem, x0, u_red, P_est, G_est) -> tuple | None:
+        """fused.frozen_step_qp, or frozen_zonotope_step_qp with a zonotopic set's generators
+        G_est (4, m): (x_nom, A, Pv, q, Av, lo, hi) as the kernels one by one give them, pb's
+        stage shapes (and generators) set; None where a zonotope's risk inputs are not all
+        finite (the numpy code's case: the kernels one by one take the step)."""
         mode, value = self._margin_rule
-        out = _FROZEN_STEP_QP(
-            x0,
-            u_red,
-            self._u_of_stage,
-            np.ascontiguousarray(P_est, float),
-            np.ascontiguousarray(u_prev, float),
-            np.ascontiguousarray(ref, float),
-            self._template,
-            self._fused_scalars,
-            mode,
-            self._risk_on,
-            self._risk_obs_c,
-            self._risk_finish_args,
-            self._no_G,
-        )
+        u_prev = np.ascontiguousarray(pb.u_prev, float)
+        ref = np.ascontiguousarray(pb.ref, float)
+        P = np.ascontiguousarray(P_est, float)
+        common = (self._template, self._fused_scalars)
+        risk = (self._risk_on, self._risk_obs_c, self._risk_finish_args)
+        if G_est is None or not self.set_based:
+            x_nom, A, pb.P_pos, Pv, q, Av, lo, hi = _FROZEN_STEP_QP(
+                x0, u_red, self._u_of_stage, P, u_prev, ref, *common, mode, *risk, self._no_G
+            )
+            G_pos = self._no_G
+        else:
+            if self.ctrl.margin == "support":  # StepProblem.margins: the zonotope's support
+                mode = kernels.MARGIN_ZONOTOPE
+            G = np.ascontiguousarray(G_est, float)
+            args = (x0, u_red, self._u_of_stage, P, G, u_prev, ref, *common, mode, *risk)
+            x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, finite = _FROZEN_ZONOTOPE_STEP_QP(*args)
+            if not finite:
+                return None
+            pb.P_pos, pb.G_pos = P_pos, G_pos
         if self._walls is not None:
-            self._last_margin = kernels.MarginInputs(mode, value, out[2], self._no_G)
-        return out
+            self._last_margin = kernels.MarginInputs(mode, value, pb.P_pos, G_pos)
+        return x_nom, A, Pv, q, Av, lo, hi
 
     def _assemble(self, pb: StepProblem, x_nom, u_red, A, B, f_nom, ref, u_nom=None):
         """QP values in the COO order of the fixed patterns (see MPCStructure); u_nom, if given,
