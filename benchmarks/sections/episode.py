@@ -40,6 +40,7 @@ PARTS = (
 )
 # linearisation + condensing, split: (key, heading); "linearise" is the MPC step's own code
 LINEARISATION = (
+    ("lin_fused", "the frozen step's build in one call (mpc/fused.py)"),
     ("lin_rollout", "rollout + linearisation"),
     ("lin_margins", "margins (stage shapes / generators)"),
     ("lin_assembly", "QP assembly"),
@@ -133,6 +134,7 @@ def _instrumented(led: Ledger):
             ("stage_shapes", "lin_margins"),
             ("stage_generators", "lin_margins"),
             ("_assemble", "lin_assembly"),
+            ("_frozen_step_qp", "lin_fused"),
         ):
             if hasattr(solver, name):
                 led.wrap_method(solver, name, part)
