@@ -112,6 +112,33 @@ def test_bad_arguments_are_one_line_and_write_nothing(tmp_path, monkeypatch, arg
     assert not (tmp_path / "out").exists() and not (tmp_path / "results").exists()
 
 
+def test_a_cluster_whose_workers_compute_another_arithmetic_is_refused():
+    """A worker of another processor kind or dispatch (a remote worker started without the
+    portable arithmetic) would compute other trials than this process: refused, naming the
+    worker, both kinds and the environment to start it with; alike workers pass."""
+    from smfbench.errors import UserError
+    from smfbench.store.results import cpu
+    from smfbench.studies.distributed import same_arithmetic, worker_cpu
+
+    class Cluster:  # client.run(fn): {worker address: fn() there}
+        def __init__(self, kinds: dict) -> None:
+            self.kinds = kinds
+
+        def run(self, fn):
+            assert fn is worker_cpu
+            return self.kinds
+
+    here = cpu()
+    assert worker_cpu() == here
+    same_arithmetic(Cluster({"tcp://a:1": here, "tcp://b:1": dict(here)}), "--scheduler s")
+    other = {**here, "numpy_simd": ["AVX512_SKX", *here["numpy_simd"]]}
+    with pytest.raises(UserError) as err:
+        same_arithmetic(Cluster({"tcp://a:1": here, "tcp://b:1": other}), "--scheduler s")
+    msg = str(err.value)
+    assert msg.startswith("--scheduler s: worker tcp://b:1 computes as ['AVX512_SKX'")
+    assert "NPY_ENABLE_CPU_FEATURES='X86_V2 X86_V3'" in msg and "OPENBLAS_CORETYPE" in msg
+
+
 def test_a_dask_scheduler_that_does_not_answer_is_refused_quickly(tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
     import smfbench.studies.distributed as distributed
