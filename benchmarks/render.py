@@ -24,8 +24,8 @@ def header(run: dict) -> list[str]:
         "# smfbench benchmarks",
         "",
         f"{run['processor']}, {run['cores']} cores, Python {run['python']}, {run['date']}, "
-        f"load average at start {run['load']:.2f}, machine-speed probe {run['probe_s']:.2f} s, "
-        f"arithmetic {run.get('arithmetic', 'native')}",
+        f"load average at start {run['load']:.2f}, machine-speed probe {run['probe_s']:.2f} s"
+        + (f", arithmetic {run['arithmetic']}" if "arithmetic" in run else ""),
         "",
     ]
 

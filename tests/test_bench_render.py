@@ -55,6 +55,8 @@ def test_last_run_md_is_rendered_from_the_json_of_the_sections_run(tmp_path):
         "x86_64, 2 cores, Python 3.11.7, 2026-12-20 22:00, load average at start 0.50, "
         "machine-speed probe 0.35 s"
     )
+    # a run that recorded its arithmetic (smfbench/arithmetic.py) says which
+    assert render.header({**RUN, "arithmetic": "portable"})[2].endswith(", arithmetic portable")
     assert "Shortest path of the mixed scene at 0.05 m: **0.123 s** (best of 3)." in lines
     assert "**200.0 s** wall, exit code 0; last line: `ok`" in lines
     assert lines[-4:] == [
