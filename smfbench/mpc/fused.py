@@ -106,21 +106,18 @@ def _cubes(bases: np.ndarray) -> np.ndarray:
 @njit(inline="always", **_NJIT)
 def _qp_values(
     tpl: QPTemplate,
-    ref_k: np.ndarray,
-    x_nom: np.ndarray,
-    u_nom: np.ndarray,
-    A: np.ndarray,
-    B: np.ndarray,
+    nominal: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     u_prev: np.ndarray,
     x0: np.ndarray,
     scalars: np.ndarray,
     margin_mode: int,
-    P_pos: np.ndarray,
     G_pos: np.ndarray,
     risk: tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     finish_args: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """kernels.assemble of the step (speed = [v0, v_min, v_max]): Pv, q, Av, lo, hi."""
+    """kernels.assemble of the step (nominal: _nominal's; speed = [v0, v_min, v_max]): Pv, q,
+    Av, lo, hi."""
+    u_nom, x_nom, A, B, P_pos, ref_k = nominal
     speed = np.empty(3)
     speed[0], speed[1], speed[2] = x0[3], scalars[3], scalars[4]
     lin = Linearisation(ref_k, x_nom, u_nom, A, B, u_prev, speed)
@@ -156,9 +153,8 @@ def frozen_step_qp(
     risk_prepare (risk_geometry, arctan2, risk_clearances, w V^gamma and sc3 = bases^3) and
     assemble."""
     r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
-    u_nom, x_nom, A, B, P_pos, ref_k = _nominal(
-        x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1]
-    )
+    nominal = _nominal(x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1])
+    x_nom, A, P_pos = nominal[1], nominal[2], nominal[4]
     if risk_on:
         N = P_pos.shape[0]
         y, x, area = risk_geometry(P_pos)
@@ -174,20 +170,7 @@ def frozen_step_qp(
     else:
         risk = (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     Pv, q, Av, lo, hi = _qp_values(
-        tpl,
-        ref_k,
-        x_nom,
-        u_nom,
-        A,
-        B,
-        u_prev,
-        x0,
-        scalars,
-        margin_mode,
-        P_pos,
-        no_G,
-        risk,
-        finish_args,
+        tpl, nominal, u_prev, x0, scalars, margin_mode, no_G, risk, finish_args
     )
     return x_nom, A, P_pos, Pv, q, Av, lo, hi
 
@@ -227,9 +210,8 @@ def frozen_zonotope_step_qp(
     False (risk inputs not all finite) means the QP values are not to be used
     (SQPController._assemble takes its numpy code then)."""
     r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
-    u_nom, x_nom, A, B, P_pos, ref_k = _nominal(
-        x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1]
-    )
+    nominal = _nominal(x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1])
+    x_nom, A, P_pos = nominal[1], nominal[2], nominal[4]
     N, m = P_pos.shape[0], G_est.shape[1]
     G_pos = np.empty((N, 2, m))
     for k in range(N):
@@ -259,19 +241,6 @@ def frozen_zonotope_step_qp(
         z = np.zeros(0)
         return x_nom, A, P_pos, G_pos, z, z, z, z, z, False
     Pv, q, Av, lo, hi = _qp_values(
-        tpl,
-        ref_k,
-        x_nom,
-        u_nom,
-        A,
-        B,
-        u_prev,
-        x0,
-        scalars,
-        margin_mode,
-        P_pos,
-        G_pos,
-        risk,
-        finish_args,
+        tpl, nominal, u_prev, x0, scalars, margin_mode, G_pos, risk, finish_args
     )
     return x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, True
