@@ -104,6 +104,7 @@ def _controller(name: str, overrides: list[str] | None = None):
         ("smf_mpc", [SMF % "risk_gamma: 0.5, risk_eps: 0.2"]),  # numpy's sqrt
         ("smf_zono_mpc", None),  # a zonotope's generators
         ("smf_zono_mpc", [ZONO % "risk_gamma: 2.0, margin_scale: 0.75"]),
+        ("smf_tube_mpc", None),  # the tube's generators, speed floor and input rows
     ],
 )
 def test_the_one_call_build_equals_the_kernels_one_by_one(name, overrides):
@@ -115,7 +116,7 @@ def test_the_one_call_build_equals_the_kernels_one_by_one(name, overrides):
     from smfbench.mpc.problem import StepProblem
 
     sq, w = _controller(name, overrides)
-    zonotope = name == "smf_zono_mpc"
+    zonotope = name in ("smf_zono_mpc", "smf_tube_mpc")
     assert sq.fused
     if overrides:  # the changed keys took effect
         assert sq.ctrl.risk_gamma != 1.0 and sq._risk_args[2] == sq.ctrl.risk_gamma
@@ -144,6 +145,8 @@ def test_the_one_call_build_equals_the_kernels_one_by_one(name, overrides):
         pb = StepProblem(w, sq.ctrl, x0, u_prev, ref, sq.obstacles, None)
         got = sq._frozen_step_qp(pb, x0, u_red, P_est, G_est)
         got_shapes = (pb.P_pos, pb.G_pos)
+        got_tube = (sq.tube_position, sq.tube_reach, sq.v_min)
+        sq.v_min = w.v_min  # as the step before left it: stage_generators sets it anew
         u_nom = u_red[sq.st.u_of_stage]
         x_nom, A, B = mk.rollout_linearise(x0, u_nom, np.tan(u_nom[:, 0]), w.dt, w.wheelbase)
         pb = StepProblem(w, sq.ctrl, x0, u_prev, ref, sq.obstacles, None)
@@ -152,11 +155,16 @@ def test_the_one_call_build_equals_the_kernels_one_by_one(name, overrides):
         ref_k = mk.reference_about(ref, x_nom)
         want = (x_nom, A, *sq._assemble(pb, x_nom, u_red, A, B, x_nom[1:], ref_k))
         assert got is not None
+        want_tube = (sq.tube_position, sq.tube_reach, sq.v_min)
         for g, e in zip((*got, *got_shapes), (*want, pb.P_pos, pb.G_pos), strict=True):
             if e is None:
                 assert g is None
                 continue
             assert g.shape == e.shape and g.tobytes() == np.ascontiguousarray(e).tobytes(), i
+        if sq.tube:  # the tube's position part, reach and speed floor, as the step keeps them
+            assert got_tube[0].tobytes() == want_tube[0].tobytes()
+            assert got_tube[1].tobytes() == want_tube[1].tobytes()
+            assert got_tube[2] == want_tube[2]
 
 
 def test_a_zonotope_with_non_finite_risk_inputs_takes_the_kernels_one_by_one():
@@ -187,9 +195,9 @@ def test_a_zonotope_with_non_finite_risk_inputs_takes_the_kernels_one_by_one():
 
 
 def test_only_the_frozen_step_takes_it():
-    """The tube and the open-loop propagation keep the kernels one by one; switched off, no
-    controller takes it."""
-    assert not _controller("smf_tube_mpc")[0].fused
+    """The open-loop propagation keeps the kernels one by one; switched off, no controller
+    takes it."""
+    assert _controller("smf_tube_mpc")[0].fused
     open_loop, _ = _controller("smf_mpc", [SMF % "propagation: open_loop"])
     assert open_loop.ctrl.propagation == "open_loop" and not open_loop.fused
     assert _controller("smf_zono_mpc")[0].fused  # frozen generators: one call too
@@ -203,14 +211,15 @@ def test_only_the_frozen_step_takes_it():
 
 
 def test_episodes_with_the_one_call_build_equal_the_kernels_one_by_one(monkeypatch):
-    """Five controllers (the paper's three, the filtered SMF-MPC, the zonotopic one whose
-    steps keep the kernels) on map_random's scenes, two noises: every record value and every
-    logged array equal, with the build in one call and without it."""
+    """Seven controllers (the paper's three, the filtered SMF-MPC, the zonotopic one, the tube
+    with its walls and re-planning, the SMF-MPC with the walls) on map_random's scenes, two
+    noises: every record value and every logged array equal, with the build in one call and
+    without it."""
     from smfbench.config import load_navigation
     from smfbench.mpc.controllers import resolve_all
     from smfbench.studies.episode import run_episode, trial_scene
 
-    names = ["smf_mpc", "ukf_mpc", "r_mpc", "smf_mpc_safe", "smf_zono_mpc"]
+    names = ["smf_mpc", "ukf_mpc", "r_mpc", "smf_mpc_safe", "smf_zono_mpc", "smf_tube_mpc"]
     walled = "{name: smf_walls, preset: smf_mpc, workspace_constraint: true}"  # its wall check
 
     def episodes() -> list:

@@ -36,6 +36,7 @@ from smfbench.mpc.kernels import (
     risk_geometry,
     rollout_linearise,
 )
+from smfbench.mpc.tube import InputRows, TubeGains, tube_input_rows, tube_stage_generators
 from smfbench.mpc.zkernels import held_stages, upper_halves, zonotope_areas, zonotope_clearances
 
 # whether SQPController builds a frozen step's QP here: only where numpy's float64 functions
@@ -109,6 +110,7 @@ def _qp_values(
     nominal: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     u_prev: np.ndarray,
     x0: np.ndarray,
+    v_min: float,
     scalars: np.ndarray,
     margin_mode: int,
     G_pos: np.ndarray,
@@ -119,11 +121,42 @@ def _qp_values(
     Av, lo, hi."""
     u_nom, x_nom, A, B, P_pos, ref_k = nominal
     speed = np.empty(3)
-    speed[0], speed[1], speed[2] = x0[3], scalars[3], scalars[4]
+    speed[0], speed[1], speed[2] = x0[3], v_min, scalars[4]
     lin = Linearisation(ref_k, x_nom, u_nom, A, B, u_prev, speed)
     margin = MarginInputs(margin_mode, scalars[2], P_pos, G_pos)
     rk = RiskInputs(risk[0], risk[1], risk[2], risk[3], risk[4], finish_args)
     return assemble(tpl, lin, margin, rk)
+
+
+@njit(inline="always", **_NJIT)
+def _zonotope_risk(
+    risk_on: bool,
+    x_nom: np.ndarray,
+    G_pos: np.ndarray,
+    risk_obstacles: np.ndarray,
+    scalars: np.ndarray,
+) -> tuple[tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray], bool]:
+    """zkernels.zonotope_risk_prepare's inputs of the risk term for the stages' generators
+    G_pos (N, 2, m) (held_stages, arctan2 of upper_halves, zonotope_clearances, w V^gamma,
+    clamped_cubes), and whether they are all finite (SQPController._assemble's check)."""
+    if not risk_on:
+        return (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0)), True
+    r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
+    N = G_pos.shape[0]
+    held = held_stages(G_pos)
+    H0, H1 = upper_halves(G_pos, held)
+    ang = np.empty(H0.shape)
+    for f in range(H0.shape[0]):
+        for j in range(H0.shape[1]):
+            ang[f, j] = math.atan2(H1[f, j], H0[f, j])
+    points = _stage_points(x_nom)
+    dist, g = zonotope_clearances(points, G_pos, ang, risk_obstacles, held)
+    area = zonotope_areas(G_pos, held)
+    K = np.empty(N)
+    for k in range(N):
+        K[k] = weight * numpy_power(area[k], gamma)
+    sc3 = _cubes(clamped_bases(dist, risk_obstacles, r_vehicle, eps))
+    return (True, dist, g, K, sc3), all_finite(dist, g, K, sc3)
 
 
 @njit(**_NJIT)
@@ -170,7 +203,7 @@ def frozen_step_qp(
     else:
         risk = (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     Pv, q, Av, lo, hi = _qp_values(
-        tpl, nominal, u_prev, x0, scalars, margin_mode, no_G, risk, finish_args
+        tpl, nominal, u_prev, x0, scalars[3], scalars, margin_mode, no_G, risk, finish_args
     )
     return x_nom, A, P_pos, Pv, q, Av, lo, hi
 
@@ -209,7 +242,6 @@ def frozen_zonotope_step_qp(
     the margin is support. Returns (x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, finite): finite
     False (risk inputs not all finite) means the QP values are not to be used
     (SQPController._assemble takes its numpy code then)."""
-    r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
     nominal = _nominal(x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1])
     x_nom, A, P_pos = nominal[1], nominal[2], nominal[4]
     N, m = P_pos.shape[0], G_est.shape[1]
@@ -218,29 +250,65 @@ def frozen_zonotope_step_qp(
         for i in range(2):
             for j in range(m):
                 G_pos[k, i, j] = G_est[i, j]
-    finite = True
-    if risk_on:
-        held = held_stages(G_pos)
-        H0, H1 = upper_halves(G_pos, held)
-        ang = np.empty(H0.shape)
-        for f in range(H0.shape[0]):
-            for j in range(H0.shape[1]):
-                ang[f, j] = math.atan2(H1[f, j], H0[f, j])
-        points = _stage_points(x_nom)
-        dist, g = zonotope_clearances(points, G_pos, ang, risk_obstacles, held)
-        area = zonotope_areas(G_pos, held)
-        K = np.empty(N)
-        for k in range(N):
-            K[k] = weight * numpy_power(area[k], gamma)
-        sc3 = _cubes(clamped_bases(dist, risk_obstacles, r_vehicle, eps))
-        finite = all_finite(dist, g, K, sc3)
-        risk = (True, dist, g, K, sc3)
-    else:
-        risk = (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    risk, finite = _zonotope_risk(risk_on, x_nom, G_pos, risk_obstacles, scalars)
     if not finite:
         z = np.zeros(0)
         return x_nom, A, P_pos, G_pos, z, z, z, z, z, False
     Pv, q, Av, lo, hi = _qp_values(
-        tpl, nominal, u_prev, x0, scalars, margin_mode, G_pos, risk, finish_args
+        tpl, nominal, u_prev, x0, scalars[3], scalars, margin_mode, G_pos, risk, finish_args
     )
     return x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, True
+
+
+@njit(**_NJIT)
+def tube_step_qp(
+    x0: np.ndarray,
+    u_red: np.ndarray,
+    u_of_stage: np.ndarray,
+    P_est: np.ndarray,
+    G_est: np.ndarray,
+    u_prev: np.ndarray,
+    ref: np.ndarray,
+    tpl: QPTemplate,
+    scalars: np.ndarray,
+    margin_mode: int,
+    risk_on: bool,
+    risk_obstacles: np.ndarray,
+    finish_args: np.ndarray,
+    tube_in: tuple[np.ndarray, np.ndarray, TubeGains, int, int, float],
+    rows: InputRows,
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    float,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    bool,
+]:
+    """frozen_zonotope_step_qp with the tube's generators (margin: tube): the stages' position
+    generators and the feedback's input reach from tube.tube_stage_generators (tube_in =
+    (b_meas, the process box, gains, stages, order limit, speed eps); from the weights' v_min,
+    the plan's speed floor it returns), then the QP's input rows tightened by that reach
+    (tube.tube_input_rows with rows, in place). Returns (x_nom, A, P_pos, G_pos, reach, v_min,
+    Pv, q, Av, lo, hi, finite), as the kernels one by one give them."""
+    nominal = _nominal(x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1])
+    x_nom, A, B, P_pos = nominal[1], nominal[2], nominal[3], nominal[4]
+    b_meas, b_w, gains, stages, limit, speed_eps = tube_in
+    G_pos, reach, v_min = tube_stage_generators(
+        G_est, b_meas, x_nom, A, B, b_w, gains, stages, limit, scalars[0], scalars[3], speed_eps
+    )
+    risk, finite = _zonotope_risk(risk_on, x_nom, G_pos, risk_obstacles, scalars)
+    if not finite:
+        z = np.zeros(0)
+        return x_nom, A, P_pos, G_pos, reach, v_min, z, z, z, z, z, False
+    Pv, q, Av, lo, hi = _qp_values(
+        tpl, nominal, u_prev, x0, v_min, scalars, margin_mode, G_pos, risk, finish_args
+    )
+    tube_input_rows(reach, u_prev[0], x0[3], v_min, lo, hi, rows)
+    return x_nom, A, P_pos, G_pos, reach, v_min, Pv, q, Av, lo, hi, True

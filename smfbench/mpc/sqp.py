@@ -42,6 +42,7 @@ _TUBE_INPUT_ROWS = dispatch.direct(tube, "tube_input_rows")
 _POSITION_REACH = dispatch.direct(tube, "position_reach")
 _FROZEN_STEP_QP = dispatch.direct(fused, "frozen_step_qp")
 _FROZEN_ZONOTOPE_STEP_QP = dispatch.direct(fused, "frozen_zonotope_step_qp")
+_TUBE_STEP_QP = dispatch.direct(fused, "tube_step_qp")
 TUBE_GAINS = TubeGains()  # the tube's ancillary feedback (mpc/tube.py, docs/tube.md)
 TUBE_SPEED_EPS = 0.01  # m/s below -r_v the nominal speed may go (margin: tube)
 REACH_DIRECTIONS = 16  # over a half turn: the tube's position reach (position_reach)
@@ -179,10 +180,10 @@ class SQPController:
         # failure diagnostics (studies/diagnostics.py), never by the controller itself
         self.last_x_nom: np.ndarray | None = None
         self.last_sol = None
-        # the build of a frozen ellipsoid's or covariance's step in one compiled call where
-        # numpy's float64 functions are libm's (mpc/fused.py; a zonotope's steps, the tube and
-        # the open-loop propagation keep the kernels one by one)
-        self.fused = fused.ENABLED and ctrl.propagation == "frozen" and not self.tube
+        # the build of a frozen set's step (an ellipsoid's or covariance's, a zonotope's, the
+        # tube's) in one compiled call where numpy's float64 functions are libm's
+        # (mpc/fused.py; the open-loop propagation keeps the kernels one by one)
+        self.fused = fused.ENABLED and ctrl.propagation == "frozen"
         self._Qs = weights.stage_Q()
         self._u_count = np.ones(weights.Nc)
         self._u_count[-1] = weights.N - weights.Nc + 1
@@ -271,7 +272,7 @@ class SQPController:
         self._no_G = np.zeros((1, 2, 0))  # kernels.assemble's G_pos for ellipsoidal sets
         # the frozen step's QP in one call (mpc/fused.py): its scalars, in its order
         self._fused_scalars = np.array(
-            [w.dt, w.wheelbase, self._margin_rule[1], self.v_min, w.v_max, *self._risk_args]
+            [w.dt, w.wheelbase, self._margin_rule[1], w.v_min, w.v_max, *self._risk_args]
         )
         self._u_of_stage = np.ascontiguousarray(st.u_of_stage, np.int64)
         self._risk_on = bool(c.risk) and len(self.risk_obstacles) > 0
@@ -458,16 +459,30 @@ class SQPController:
 
     def _frozen_step_qp(self, pb: StepProblem, x0, u_red, P_est, G_est) -> tuple | None:
         """fused.frozen_step_qp, or frozen_zonotope_step_qp with a zonotopic set's generators
-        G_est (4, m): (x_nom, A, Pv, q, Av, lo, hi) as the kernels one by one give them, pb's
-        stage shapes (and generators) set; None where a zonotope's risk inputs are not all
-        finite (the numpy code's case: the kernels one by one take the step)."""
+        G_est (4, m), or tube_step_qp (margin: tube, its tube and speed floor kept as
+        stage_generators keeps them): (x_nom, A, Pv, q, Av, lo, hi) as the kernels one by one
+        give them, pb's stage shapes (and generators) set; None where a zonotope's risk inputs
+        are not all finite (the numpy code's case: the kernels one by one take the step)."""
         mode, value = self._margin_rule
         u_prev = np.ascontiguousarray(pb.u_prev, float)
         ref = np.ascontiguousarray(pb.ref, float)
         P = np.ascontiguousarray(P_est, float)
         common = (self._template, self._fused_scalars)
         risk = (self._risk_on, self._risk_obs_c, self._risk_finish_args)
-        if G_est is None or not self.set_based:
+        if self.tube:
+            if G_est is None:
+                return None
+            tube_in = (self._b_meas_tube, self._process_bound_c, TUBE_GAINS, self.tube_stages)
+            tube_in += (self.tube_limit, TUBE_SPEED_EPS)
+            G = np.ascontiguousarray(G_est, float)
+            args = (x0, u_red, self._u_of_stage, P, G, u_prev, ref, *common, mode, *risk)
+            out = _TUBE_STEP_QP(*args, tube_in, self._tube_rows)
+            x_nom, A, P_pos, G_pos, reach, v_min, Pv, q, Av, lo, hi, finite = out
+            self.tube_position, self.tube_reach, self.v_min = G_pos, reach, v_min
+            if not finite:
+                return None
+            pb.P_pos, pb.G_pos = P_pos, G_pos
+        elif G_est is None or not self.set_based:
             x_nom, A, pb.P_pos, Pv, q, Av, lo, hi = _FROZEN_STEP_QP(
                 x0, u_red, self._u_of_stage, P, u_prev, ref, *common, mode, *risk, self._no_G
             )
