@@ -10,8 +10,9 @@ the nominal inputs to the QP values in COO order, is one call: the same operatio
 order as the seven kernels (it calls them), without the Python between them.
 
 It covers the frozen set's step (propagation: frozen): of an ellipsoid or covariance shape
-(the paper's SMF-MPC, UKF-MPC and R-MPC) and of a zonotope's generators (the zonotopic
-SMF-MPC). The tube and the open-loop propagation keep the kernels one by one.
+(the paper's SMF-MPC, UKF-MPC and R-MPC), of a zonotope's generators (the zonotopic SMF-MPC)
+and of the tube (margin: tube, its propagation and input rows). The open-loop propagation keeps
+the kernels one by one.
 """
 
 from __future__ import annotations
