@@ -254,7 +254,7 @@ def _warm_safety() -> None:
 
 def _warm_tube() -> None:
     """The tube's kernels (mpc/tube.py) through the tube preset's stage generators, input
-    rows and position reach (the re-planner's margin)."""
+    rows and position reach (the re-planner's margin), and its one-call build."""
     from smfbench.config import NavigationConfig
     from smfbench.config.presets import TUBE
     from smfbench.config.schema import ControllerSpec
@@ -274,6 +274,8 @@ def _warm_tube() -> None:
     pb = StepProblem(w, sq.ctrl, _X0, np.zeros(2), np.zeros((w.N, 4)), obs, None)
     sq._tighten_inputs(pb, None, None, None, np.zeros(sq.st.m), np.zeros(sq.st.m))
     sq.position_reach()
+    if sq.fused:  # the tube's step in one call (mpc/fused.py: a portable process)
+        sq._frozen_step_qp(pb, _X0, np.zeros((w.Nc, 2)), _P, _G0)
 
 
 def _warm_condensed() -> None:

@@ -470,6 +470,7 @@ def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(m
     solution, and the stale plan's last input (reversing harder) was held until the vehicle
     left the workspace. With the boxes made reachable the QP solves; without, it does not."""
     from smfbench.config import NavigationConfig
+    from smfbench.mpc import fused
     from smfbench.mpc import tube as tube_module
     from smfbench.mpc.controllers import resolve
     from smfbench.mpc.problem import MPCWeights
@@ -506,6 +507,9 @@ def test_a_tube_plan_exists_when_reversing_fast_with_the_steering_at_its_limit(m
         lo[speed], hi[speed] = s_lo, s_hi
 
     monkeypatch.setattr(tube_module, "tube_input_rows", old_rules)
+    # the rows are the tube's Python call site's: the one-call build (mpc/fused.py) compiles
+    # tube_input_rows in, so the old rules go through the kernels one by one
+    monkeypatch.setattr(fused, "ENABLED", False)
     assert plan().qp_failed
 
 
