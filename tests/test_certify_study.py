@@ -283,3 +283,26 @@ def test_certified_report_says_within_only_where_certified_and_how_many_trials_o
     assert text[0] == f"0/350, <= {rule.pct(rule.anytime_upper(0, 350))}"
     trials = secs["certified_trials"].rows
     assert trials[0][1] == "1,050" and trials[1][1] == "1,196"
+
+
+def test_a_resume_refuses_a_certified_frontier_computed_with_another_arithmetic(tmp_path):
+    """certify.json records the arithmetic from its start (smfbench/arithmetic.py): a resume
+    under another is refused, naming both kinds; one from before it was recorded is compared
+    on its design only."""
+    import json
+
+    from smfbench.errors import ResultsError
+    from smfbench.store.results import cpu
+    from smfbench.studies.certify import CERTIFY_FILE, _check_resume
+
+    spec = {"design": {"block": 1}, "x": 1, "scales": [1.0], "controllers": ["a"], "cpu": cpu()}
+    spec |= {"seeds": {}, "config_hashes": ["h"]}
+    path = tmp_path / CERTIFY_FILE
+    path.write_text(json.dumps(spec))
+    assert _check_resume(tmp_path, spec, True) == spec
+    other = {**cpu(), "numpy_simd": ["AVX512_SPR", *cpu()["numpy_simd"]]}
+    path.write_text(json.dumps({**spec, "cpu": other}))
+    with pytest.raises(ResultsError, match=r"computed as \['AVX512_SPR'.*refusing to mix"):
+        _check_resume(tmp_path, spec, True)
+    path.write_text(json.dumps({k: v for k, v in spec.items() if k != "cpu"}))
+    _check_resume(tmp_path, spec, True)  # from before the arithmetic was recorded

@@ -380,3 +380,28 @@ def test_check_calls_a_falsification_stale_when_its_config_file_changed(tmp_path
     cfg.write_text(cfg.read_text().replace("goal_tolerance: 0.3", "goal_tolerance: 0.35"))
     (check,) = [c for c in run_check(root, trials=0, cell_trials=0, jobs=1) if c.kind == "falsify"]
     assert check.stale is not None and "now hashes to" in check.stale
+
+
+def test_a_resume_refuses_searches_computed_with_another_arithmetic(tmp_path):
+    """The searches' manifest records the arithmetic (smfbench/arithmetic.py): a resume under
+    another refuses, naming both kinds; one from before it was recorded resumes; alike resume."""
+    import json
+
+    from smfbench.errors import ResultsError
+    from smfbench.store.results import cpu
+    from smfbench.studies.falsify import SearchStore
+
+    store = SearchStore(tmp_path)
+    fingerprint = {"settings": [["a", "h"]], "controllers": ["smf_mpc"], "options": {}}
+    store.start(fingerprint, resume=False)
+    manifest = store.dir / "manifest.json"
+    assert json.loads(manifest.read_text())["cpu"] == cpu()
+    store.start(fingerprint, resume=True)  # the same arithmetic
+    other = {**cpu(), "numpy_simd": ["AVX512_SPR", *cpu()["numpy_simd"]]}
+    manifest.write_text(json.dumps({**fingerprint, "cpu": other}))
+    with pytest.raises(ResultsError, match=r"computed as \['AVX512_SPR'.*refusing to mix"):
+        store.start(fingerprint, resume=True)
+    manifest.write_text(json.dumps(fingerprint))  # recorded before the arithmetic was
+    store.start(fingerprint, resume=True)
+    with pytest.raises(ResultsError, match="other settings"):
+        store.start({**fingerprint, "controllers": ["ukf_mpc"]}, resume=True)

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
 
-from smfbench.config import NavigationConfig, load_navigation
+from smfbench.config import NavigationConfig, config_hash, load_navigation
 from smfbench.errors import ResultsError
 from smfbench.store.results import TIMING_COLUMNS, read_parquet, write_parquet
 from smfbench.studies.options import RunOptions
@@ -89,6 +89,42 @@ def test_resume_refuses_a_changed_config_unless_forced(tmp_path):
         run_study(changed, out, RunOptions(jobs=1, resume=True, progress=False))
     run_study(changed, out, RunOptions(jobs=1, resume=True, force=True, progress=False))
     assert (pd.read_parquet(out / "trials.parquet")["seed"] == 99).all()
+
+
+def test_resume_refuses_trials_computed_with_another_arithmetic_unless_forced(tmp_path):
+    """Parts or a finished table made by another processor kind or dispatch (their recorded
+    cpu, smfbench/arithmetic.py) are not mixed with this process's trials: refused, naming both
+    kinds; --force starts over; a store from before the cpu was recorded resumes."""
+    import json
+
+    from smfbench.store.results import cpu
+
+    other = {**cpu(), "numpy_simd": ["AVX512_SPR", *cpu()["numpy_simd"]]}
+    one = SMALL.model_copy(update={"trials": 1})
+    out = tmp_path / "s"
+    run_study(one, out, RunOptions(jobs=1, progress=False))
+    assert json.loads((out / "meta.json").read_text())["cpu"] == cpu()
+    meta = json.loads((out / "meta.json").read_text())
+    (out / "meta.json").write_text(json.dumps({**meta, "cpu": other}))
+    with pytest.raises(ResultsError, match=r"computed as \['AVX512_SPR'.*refusing to mix"):
+        run_study(SMALL.model_copy(update={"trials": 2}), out, RunOptions(jobs=1, resume=True))
+    # an interrupted run's parts: their manifest says how they were computed
+    parts = tmp_path / "p"
+    store = PartStore(parts)
+    store.start(config_hash(SMALL), SMALL.seed)
+    manifest = json.loads((store.dir / "manifest.json").read_text())
+    assert manifest["cpu"] == cpu()
+    (store.dir / "manifest.json").write_text(json.dumps({**manifest, "cpu": other}))
+    with pytest.raises(ResultsError, match="refusing to mix"):
+        run_study(SMALL, parts, RunOptions(jobs=1, resume=True, progress=False))
+    run_study(one, parts, RunOptions(jobs=1, resume=True, force=True, progress=False))
+    assert len(pd.read_parquet(parts / "trials.parquet")) > 0
+    del manifest["cpu"]  # recorded before it was: resumed as this process's
+    store.start(config_hash(one), one.seed)
+    (store.dir / "manifest.json").write_text(
+        json.dumps(manifest | {"config_hash": config_hash(one)})
+    )
+    run_study(one, parts, RunOptions(jobs=1, resume=True, progress=False))
 
 
 def _study_file(tmp_path: Path, trials: int) -> Path:

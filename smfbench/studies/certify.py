@@ -243,6 +243,7 @@ def run_certified(
         "seeds": {"order": cfg0.seed, "test": test_seed, "confirm": confirm_seed},
         "config_hashes": [config_hash(cfg) for cfg in cfgs],
         "cells": [{"name": c.name, "ix": c.ix, "iy": c.iy, "x": c.x, "y": c.y} for c in cells],
+        "cpu": cpu(),  # the arithmetic the trials compute with (a resume's, the check's re-run)
     }
     hint = f"smfbench frontier {config} --certify ... --out {out_dir} --resume"
     with folder_lock(out_dir):
@@ -261,7 +262,6 @@ def run_certified(
             "earlier_wall_time_s", 0.0
         )
         spec["backend"] = opts.backend
-        spec["cpu"] = cpu()  # the processor kind the trials computed as (the check's re-run)
         names = [f"{SEQUENTIAL}/{c.name}/trials.parquet" for c in cells]
         spec["files"] = file_checksums(out_dir, names)
         write_json(spec, out_dir / CERTIFY_FILE)
@@ -286,6 +286,13 @@ def _check_resume(out_dir: Path, spec: dict, resume: bool) -> dict:
             shutil.rmtree(out_dir / sub, ignore_errors=True)
         return {}
     old = read_json(path)
+    if isinstance(old.get("cpu"), dict) and old["cpu"] != spec["cpu"]:
+        raise ResultsError(
+            f"{path}: the stored trials were computed as {old['cpu'].get('numpy_simd')}, this "
+            f"process computes as {spec['cpu']['numpy_simd']} (docs/usage.md: the portable "
+            "arithmetic); refusing to mix them (resume with the arithmetic they were made with, "
+            "or run without --resume to start over)"
+        )
     keys = ("design", "x", "scales", "controllers", "seeds", "config_hashes")
     changed = [k for k in keys if _without_block(old.get(k), k) != _without_block(spec[k], k)]
     if changed:

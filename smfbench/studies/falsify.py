@@ -269,8 +269,18 @@ class SearchStore:
         import shutil
 
         manifest = self.dir / "manifest.json"
+        fingerprint = {**fingerprint, "cpu": cpu()}  # the arithmetic (smfbench/arithmetic.py)
         if resume and manifest.exists():
             stored = read_json(manifest)
+            if stored.get("cpu", fingerprint["cpu"]) != fingerprint["cpu"]:
+                here, was = fingerprint["cpu"], stored["cpu"]
+                raise ResultsError(
+                    f"{self.dir}: the stored searches were computed as {was.get('numpy_simd')}, "
+                    f"this process computes as {here['numpy_simd']} (docs/usage.md: the portable "
+                    "arithmetic); refusing to mix them (resume with the arithmetic they were made "
+                    "with, or run without --resume to start over)"
+                )
+            stored.setdefault("cpu", fingerprint["cpu"])  # a search from before it was recorded
             if stored != fingerprint:
                 raise ResultsError(
                     f"{self.dir}: the stored searches were run with other settings, controllers "

@@ -141,7 +141,8 @@ class PartStore:
         self.dir.mkdir(parents=True, exist_ok=True)
         for tmp in self.dir.glob(".*.tmp"):
             tmp.unlink(missing_ok=True)
-        write_json({"config_hash": cfg_hash, "seed": seed}, self.dir / "manifest.json")
+        manifest = {"config_hash": cfg_hash, "seed": seed, "cpu": cpu()}  # cpu: the arithmetic
+        write_json(manifest, self.dir / "manifest.json")
 
     def clear(self) -> None:
         """Forget every stored part."""
@@ -340,6 +341,9 @@ def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.Dat
             )
         store.clear()
         return []
+    if manifest is not None and other_arithmetic(store.dir, manifest.get("cpu"), force):
+        store.clear()
+        return []
     meta_path = out_dir / "meta.json"
     if manifest is None and meta_path.exists() and (out_dir / "trials.parquet").exists():
         meta = read_json(meta_path)
@@ -350,12 +354,32 @@ def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.Dat
                     f"config has {cfg_hash}; refusing to mix them (use --force to start over)"
                 )
             return []
+        if other_arithmetic(out_dir, meta.get("cpu"), force):
+            return []
         rows = [read_parquet(out_dir / "trials.parquet")]
         for extra in ("steps.parquet", "scenes.parquet"):
             if (out_dir / extra).exists():
                 rows.append(read_parquet(out_dir / extra))
         return rows
     return []
+
+
+def other_arithmetic(where: Path, stored_cpu: dict | None, force: bool) -> bool:
+    """Whether trials stored at `where` were computed with another arithmetic than this
+    process's (store.results.cpu: the processor kind or numpy's dispatch, smfbench/arithmetic.py;
+    None: not recorded, taken as this one's): True to start over under --force, else
+    ResultsError. Mixed, a study's trials would not be one run's bit for bit."""
+    here = cpu()
+    if not isinstance(stored_cpu, dict) or stored_cpu == here:
+        return False
+    if force:
+        return True
+    raise ResultsError(
+        f"{where}: the stored trials were computed as {stored_cpu.get('numpy_simd')} on "
+        f"{stored_cpu.get('machine')}, this process computes as {here['numpy_simd']} on "
+        f"{here['machine']} (docs/usage.md: the portable arithmetic); refusing to mix them "
+        "(resume with the arithmetic they were made with, or use --force to start over)"
+    )
 
 
 def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
