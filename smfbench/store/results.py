@@ -172,6 +172,20 @@ def cpu() -> dict:
     return {"machine": platform.machine(), "numpy_simd": [f for f in SIMD_FEATURES if active(f)]}
 
 
+def other_arithmetic(stored_cpu: dict | None) -> str | None:
+    """Why stored trials may not be resumed here: they were computed as another kind than this
+    process computes as (their cpu(); None when the same or not recorded)."""
+    here = cpu()
+    if not isinstance(stored_cpu, dict) or stored_cpu == here:
+        return None
+    return (
+        f"computed as {stored_cpu.get('numpy_simd')} on {stored_cpu.get('machine')}, this "
+        f"process computes as {here['numpy_simd']} on {here['machine']} (docs/usage.md: the "
+        "portable arithmetic); refusing to mix them (resume with the arithmetic they were made "
+        "with, or start over"
+    )
+
+
 def machine_note(meta: dict) -> str | None:
     """Why a stored run may not re-run bit for bit here: its `cpu` differs from this one's (None
     when it is the same or the stored run did not record it)."""

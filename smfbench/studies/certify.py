@@ -42,6 +42,7 @@ from smfbench.store.results import (
     check_writable,
     cpu,
     file_checksums,
+    other_arithmetic,
     read_json,
     read_parquet,
     write_json,
@@ -286,13 +287,9 @@ def _check_resume(out_dir: Path, spec: dict, resume: bool) -> dict:
             shutil.rmtree(out_dir / sub, ignore_errors=True)
         return {}
     old = read_json(path)
-    if isinstance(old.get("cpu"), dict) and old["cpu"] != spec["cpu"]:
-        raise ResultsError(
-            f"{path}: the stored trials were computed as {old['cpu'].get('numpy_simd')}, this "
-            f"process computes as {spec['cpu']['numpy_simd']} (docs/usage.md: the portable "
-            "arithmetic); refusing to mix them (resume with the arithmetic they were made with, "
-            "or run without --resume to start over)"
-        )
+    why = other_arithmetic(old.get("cpu"))
+    if why is not None:
+        raise ResultsError(f"{path}: the stored trials were {why}: run without --resume)")
     keys = ("design", "x", "scales", "controllers", "seeds", "config_hashes")
     changed = [k for k in keys if _without_block(old.get(k), k) != _without_block(spec[k], k)]
     if changed:

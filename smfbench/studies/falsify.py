@@ -34,6 +34,7 @@ from smfbench.store.results import (
     cpu,
     file_checksums,
     git_commit,
+    other_arithmetic,
     read_json,
     read_parquet,
     versions,
@@ -272,13 +273,10 @@ class SearchStore:
         fingerprint = {**fingerprint, "cpu": cpu()}  # the arithmetic (smfbench/arithmetic.py)
         if resume and manifest.exists():
             stored = read_json(manifest)
-            if stored.get("cpu", fingerprint["cpu"]) != fingerprint["cpu"]:
-                here, was = fingerprint["cpu"], stored["cpu"]
+            why = other_arithmetic(stored.get("cpu"))
+            if why is not None:
                 raise ResultsError(
-                    f"{self.dir}: the stored searches were computed as {was.get('numpy_simd')}, "
-                    f"this process computes as {here['numpy_simd']} (docs/usage.md: the portable "
-                    "arithmetic); refusing to mix them (resume with the arithmetic they were made "
-                    "with, or run without --resume to start over)"
+                    f"{self.dir}: the stored searches were {why}: run without --resume)"
                 )
             stored.setdefault("cpu", fingerprint["cpu"])  # a search from before it was recorded
             if stored != fingerprint:

@@ -22,6 +22,7 @@ from smfbench.store.results import (
     file_checksums,
     git_commit,
     json_text,
+    other_arithmetic,
     read_json,
     read_parquet,
     versions,
@@ -341,7 +342,7 @@ def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.Dat
             )
         store.clear()
         return []
-    if manifest is not None and other_arithmetic(store.dir, manifest.get("cpu"), force):
+    if manifest is not None and _other_arithmetic(store.dir, manifest.get("cpu"), force):
         store.clear()
         return []
     meta_path = out_dir / "meta.json"
@@ -354,7 +355,7 @@ def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.Dat
                     f"config has {cfg_hash}; refusing to mix them (use --force to start over)"
                 )
             return []
-        if other_arithmetic(out_dir, meta.get("cpu"), force):
+        if _other_arithmetic(out_dir, meta.get("cpu"), force):
             return []
         rows = [read_parquet(out_dir / "trials.parquet")]
         for extra in ("steps.parquet", "scenes.parquet"):
@@ -364,22 +365,14 @@ def _previous_rows(out_dir, store, cfg_hash, seed, resume, force) -> list[pd.Dat
     return []
 
 
-def other_arithmetic(where: Path, stored_cpu: dict | None, force: bool) -> bool:
+def _other_arithmetic(where: Path, stored_cpu: dict | None, force: bool) -> bool:
     """Whether trials stored at `where` were computed with another arithmetic than this
-    process's (store.results.cpu: the processor kind or numpy's dispatch, smfbench/arithmetic.py;
-    None: not recorded, taken as this one's): True to start over under --force, else
+    process's (store.results.other_arithmetic): True to start over under --force, else
     ResultsError. Mixed, a study's trials would not be one run's bit for bit."""
-    here = cpu()
-    if not isinstance(stored_cpu, dict) or stored_cpu == here:
-        return False
-    if force:
-        return True
-    raise ResultsError(
-        f"{where}: the stored trials were computed as {stored_cpu.get('numpy_simd')} on "
-        f"{stored_cpu.get('machine')}, this process computes as {here['numpy_simd']} on "
-        f"{here['machine']} (docs/usage.md: the portable arithmetic); refusing to mix them "
-        "(resume with the arithmetic they were made with, or use --force to start over)"
-    )
+    why = other_arithmetic(stored_cpu)
+    if why is None or force:
+        return why is not None
+    raise ResultsError(f"{where}: the stored trials were {why}: --force)")
 
 
 def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
