@@ -106,6 +106,15 @@ def _cubes(bases: np.ndarray) -> np.ndarray:
 
 
 @njit(inline="always", **_NJIT)
+def _risk_weights(area: np.ndarray, weight: float, gamma: float) -> np.ndarray:
+    """K = w V^gamma (N,) of the stages' set areas V (numpy's power rule, numpy_power)."""
+    K = np.empty(area.shape[0])
+    for k in range(area.shape[0]):
+        K[k] = weight * numpy_power(area[k], gamma)
+    return K
+
+
+@njit(inline="always", **_NJIT)
 def _qp_values(
     tpl: QPTemplate,
     nominal: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
@@ -143,7 +152,6 @@ def _zonotope_risk(
     if not risk_on:
         return (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0)), True
     r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
-    N = G_pos.shape[0]
     held = held_stages(G_pos)
     H0, H1 = upper_halves(G_pos, held)
     ang = np.empty(H0.shape)
@@ -152,12 +160,57 @@ def _zonotope_risk(
             ang[f, j] = math.atan2(H1[f, j], H0[f, j])
     points = _stage_points(x_nom)
     dist, g = zonotope_clearances(points, G_pos, ang, risk_obstacles, held)
-    area = zonotope_areas(G_pos, held)
-    K = np.empty(N)
-    for k in range(N):
-        K[k] = weight * numpy_power(area[k], gamma)
+    K = _risk_weights(zonotope_areas(G_pos, held), weight, gamma)
     sc3 = _cubes(clamped_bases(dist, risk_obstacles, r_vehicle, eps))
     return (True, dist, g, K, sc3), all_finite(dist, g, K, sc3)
+
+
+@njit(inline="always", **_NJIT)
+def _ellipse_risk(
+    risk_on: bool,
+    x_nom: np.ndarray,
+    P_pos: np.ndarray,
+    risk_obstacles: np.ndarray,
+    scalars: np.ndarray,
+) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """kernels.risk_prepare's inputs of the risk term for the stages' ellipses P_pos (N, 2, 2)
+    (risk_geometry, arctan2, risk_clearances, w V^gamma, sc3 = bases^3)."""
+    if not risk_on:
+        return False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
+    y, x, area = risk_geometry(P_pos)
+    atan_pos = np.empty(y.shape[0])
+    for k in range(y.shape[0]):
+        atan_pos[k] = math.atan2(y[k], x[k])
+    points = _stage_points(x_nom)
+    dist, g, bases = risk_clearances(points, P_pos, atan_pos, risk_obstacles, r_vehicle, eps)
+    return True, dist, g, _risk_weights(area, weight, gamma), _cubes(bases)
+
+
+@njit(inline="always", **_NJIT)
+def _zonotope_qp_values(
+    tpl: QPTemplate,
+    nominal: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    u_prev: np.ndarray,
+    x0: np.ndarray,
+    v_min: float,
+    scalars: np.ndarray,
+    margin_mode: int,
+    G_pos: np.ndarray,
+    risk_on: bool,
+    risk_obstacles: np.ndarray,
+    finish_args: np.ndarray,
+) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """_zonotope_risk, then _qp_values of the stages' generators G_pos: (finite, Pv, q, Av,
+    lo, hi); not finite, the QP values are empty (the numpy code takes the step)."""
+    risk, finite = _zonotope_risk(risk_on, nominal[1], G_pos, risk_obstacles, scalars)
+    if not finite:
+        z = np.zeros(0)
+        return False, z, z, z, z, z
+    Pv, q, Av, lo, hi = _qp_values(
+        tpl, nominal, u_prev, x0, v_min, scalars, margin_mode, G_pos, risk, finish_args
+    )
+    return True, Pv, q, Av, lo, hi
 
 
 @njit(**_NJIT)
@@ -186,23 +239,9 @@ def frozen_step_qp(
     risk eps]. As SQPController.control then _assemble compute them: _nominal, then
     risk_prepare (risk_geometry, arctan2, risk_clearances, w V^gamma and sc3 = bases^3) and
     assemble."""
-    r_vehicle, weight, gamma, eps = scalars[5], scalars[6], scalars[7], scalars[8]
     nominal = _nominal(x0, u_red, u_of_stage, P_est, ref, scalars[0], scalars[1])
     x_nom, A, P_pos = nominal[1], nominal[2], nominal[4]
-    if risk_on:
-        N = P_pos.shape[0]
-        y, x, area = risk_geometry(P_pos)
-        atan_pos = np.empty(N)
-        for k in range(N):
-            atan_pos[k] = math.atan2(y[k], x[k])
-        points = _stage_points(x_nom)
-        dist, g, bases = risk_clearances(points, P_pos, atan_pos, risk_obstacles, r_vehicle, eps)
-        K = np.empty(N)
-        for k in range(N):
-            K[k] = weight * numpy_power(area[k], gamma)
-        risk = (True, dist, g, K, _cubes(bases))
-    else:
-        risk = (False, np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    risk = _ellipse_risk(risk_on, x_nom, P_pos, risk_obstacles, scalars)
     Pv, q, Av, lo, hi = _qp_values(
         tpl, nominal, u_prev, x0, scalars[3], scalars, margin_mode, no_G, risk, finish_args
     )
@@ -251,14 +290,20 @@ def frozen_zonotope_step_qp(
         for i in range(2):
             for j in range(m):
                 G_pos[k, i, j] = G_est[i, j]
-    risk, finite = _zonotope_risk(risk_on, x_nom, G_pos, risk_obstacles, scalars)
-    if not finite:
-        z = np.zeros(0)
-        return x_nom, A, P_pos, G_pos, z, z, z, z, z, False
-    Pv, q, Av, lo, hi = _qp_values(
-        tpl, nominal, u_prev, x0, scalars[3], scalars, margin_mode, G_pos, risk, finish_args
+    finite, Pv, q, Av, lo, hi = _zonotope_qp_values(
+        tpl,
+        nominal,
+        u_prev,
+        x0,
+        scalars[3],
+        scalars,
+        margin_mode,
+        G_pos,
+        risk_on,
+        risk_obstacles,
+        finish_args,
     )
-    return x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, True
+    return x_nom, A, P_pos, G_pos, Pv, q, Av, lo, hi, finite
 
 
 @njit(**_NJIT)
@@ -304,12 +349,19 @@ def tube_step_qp(
     G_pos, reach, v_min = tube_stage_generators(
         G_est, b_meas, x_nom, A, B, b_w, gains, stages, limit, scalars[0], scalars[3], speed_eps
     )
-    risk, finite = _zonotope_risk(risk_on, x_nom, G_pos, risk_obstacles, scalars)
-    if not finite:
-        z = np.zeros(0)
-        return x_nom, A, P_pos, G_pos, reach, v_min, z, z, z, z, z, False
-    Pv, q, Av, lo, hi = _qp_values(
-        tpl, nominal, u_prev, x0, v_min, scalars, margin_mode, G_pos, risk, finish_args
+    finite, Pv, q, Av, lo, hi = _zonotope_qp_values(
+        tpl,
+        nominal,
+        u_prev,
+        x0,
+        v_min,
+        scalars,
+        margin_mode,
+        G_pos,
+        risk_on,
+        risk_obstacles,
+        finish_args,
     )
-    tube_input_rows(reach, u_prev[0], x0[3], v_min, lo, hi, rows)
-    return x_nom, A, P_pos, G_pos, reach, v_min, Pv, q, Av, lo, hi, True
+    if finite:
+        tube_input_rows(reach, u_prev[0], x0[3], v_min, lo, hi, rows)
+    return x_nom, A, P_pos, G_pos, reach, v_min, Pv, q, Av, lo, hi, finite

@@ -173,6 +173,9 @@ class SQPController:
         b_meas = self.b_meas if self.b_meas is not None else np.zeros(4)
         self._b_meas_tube = np.array(np.broadcast_to(b_meas, (4,)), float)  # a writable copy
         self._input_bound = np.array([weights.delta_max, weights.accel_max], float)
+        # the tube's constants of its one-call build (fused.tube_step_qp's tube_in)
+        self._tube_in = (self._b_meas_tube, self._process_bound_c, TUBE_GAINS, self.tube_stages)
+        self._tube_in += (self.tube_limit, TUBE_SPEED_EPS)
         self.process_cov = np.asarray(process_cov, float)
         self.u_plan: np.ndarray | None = None  # (Nc, 2) last successful plan, reduced
         self.qp_failures = 0
@@ -472,11 +475,9 @@ class SQPController:
         if self.tube:
             if G_est is None:
                 return None
-            tube_in = (self._b_meas_tube, self._process_bound_c, TUBE_GAINS, self.tube_stages)
-            tube_in += (self.tube_limit, TUBE_SPEED_EPS)
             G = np.ascontiguousarray(G_est, float)
             args = (x0, u_red, self._u_of_stage, P, G, u_prev, ref, *common, mode, *risk)
-            out = _TUBE_STEP_QP(*args, tube_in, self._tube_rows)
+            out = _TUBE_STEP_QP(*args, self._tube_in, self._tube_rows)
             x_nom, A, P_pos, G_pos, reach, v_min, Pv, q, Av, lo, hi, finite = out
             self.tube_position, self.tube_reach, self.v_min = G_pos, reach, v_min
             if not finite:

@@ -48,4 +48,4 @@ class Rerun:
     keys: list[str]
     causes: Rerun | None = None  # the causes table's re-derivation (a navigation study's)
     machine: str | None = None  # store.results.machine_note: why it may not re-run bit for bit
-    env: dict[str, str] | None = None  # store.results.emulation: the stored kind's dispatch
+    env: dict[str, str | None] | None = None  # store.results.emulation (None: unset)
