@@ -124,3 +124,16 @@ def test_both_smfs_contained_the_truth_in_every_bounded_family_under_motion_nois
         for name in ("smf", "smf_zonotope"):
             rows = t[(t["filter"] == name) & (t["noise"] == family)]
             assert len(rows) == 100 and (rows["containment_rate"] == 1.0).all(), (family, name)
+
+
+def test_every_stored_cause_replay_reproduced_its_trial():
+    """docs/causes.md: every replay behind a stored causes table reproduced the stored trial's
+    outcome and deciding step (the studies are stored under the arithmetic the check re-runs
+    them with: a replay is the same computation)."""
+    tables = sorted(RESULTS.rglob("causes.parquet"))
+    assert tables  # map_random's cells hold them
+    for path in tables:
+        t = pd.read_parquet(path)
+        assert len(t) and t["reproduced"].all(), path.parent.name
+        assert (t["outcome"] == t["replay_outcome"]).all()
+        assert (t["steps"] == t["replay_steps"]).all()
