@@ -3,6 +3,8 @@ its centre and shape."""
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 
 from smfbench.sets.base import SetValued, UncertaintySet
@@ -18,9 +20,17 @@ def estimate_set(est, uncertainty: str, kappa_sigma: float) -> UncertaintySet:
     estimator's shape is a guaranteed ellipsoid, a covariance gives the kappa-sigma box (a
     heuristic).
     """
-    if isinstance(est, SetValued):
+    if _returns_own_set(type(est)):
         return est.uncertainty_set(kappa_sigma)
     center = np.asarray(est.center, float)
     if uncertainty == "covariance":
         return Box.k_sigma(center, est.shape, kappa_sigma)
     return Ellipsoid(center, np.asarray(est.shape, float))
+
+
+@cache
+def _returns_own_set(cls: type) -> bool:
+    """Whether the estimator class is SetValued (it defines uncertainty_set), asked once per
+    class: a runtime-checkable protocol's isinstance costs 4 us, and the safety filter asks
+    every control step."""
+    return issubclass(cls, SetValued)
