@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import platform
 import shutil
 from pathlib import Path
 
@@ -483,22 +484,19 @@ def test_a_failed_emulated_re_run_fails_its_studies_only(pristine, tmp_path, mon
     """A child process that fails (studies/emulated.py) fails the studies it was re-running,
     with its message; a study stored on this machine is still re-run and compared."""
     from smfbench.errors import ResultsError
-    from smfbench.store.results import cpu, emulation
+    from smfbench.store.results import cpu, emulation, native_cpu
     from smfbench.studies import emulated
 
-    # a stored navigation study of another kind that this machine computes as: the AVX2
-    # results/mixed, or (from a portable process) a map cell stored natively on AVX-512
-    elsewhere = [ROOT / "results" / "mixed", *sorted((ROOT / "results" / "map_random").glob("*/"))]
-    elsewhere = [
-        f
-        for f in elsewhere
-        if (f / "meta.json").is_file()
-        and json.loads((f / "meta.json").read_text()).get("cpu") != cpu()
-        and emulation(json.loads((f / "meta.json").read_text())) is not None
-    ]
-    if not elsewhere:
-        pytest.skip("every stored kind is this machine's: nothing is emulated")
-    shutil.copytree(elsewhere[0], tmp_path / "results" / "stored_elsewhere")
+    # results/mixed, recorded as stored on a kind that this machine computes as in a child
+    # (from a portable process its own native kind; from a native one the portable AVX2 kind)
+    meta = json.loads((pristine / "mixed" / "meta.json").read_text())
+    kinds = [native_cpu(), {"machine": platform.machine(), "numpy_simd": ["AVX2", "FMA3"]}]
+    other = [k for k in kinds if k and k != cpu() and emulation({**meta, "cpu": k}) is not None]
+    if not other:
+        pytest.skip("this machine computes no other stored kind: nothing is emulated")
+    elsewhere = tmp_path / "results" / "stored_elsewhere"
+    shutil.copytree(pristine / "mixed", elsewhere)
+    (elsewhere / "meta.json").write_text(json.dumps({**meta, "cpu": other[0]}))
     shutil.copytree(pristine / "mixed", tmp_path / "results" / "stored_here")
     shutil.copytree(CONFIGS, tmp_path / "configs")
 
