@@ -463,6 +463,34 @@ def test_the_native_child_dispatches_numpy_as_the_processor_does():
         assert current.startswith("baseline")
 
 
+def test_a_study_stored_natively_is_re_run_bit_for_bit_in_the_native_child(tmp_path):
+    """A study a native process stored on this processor (SMFBENCH_ARITHMETIC=native) is
+    re-run by a portable check in the native child (arithmetic.native_env) and equals itself:
+    the path the studies of other processors' native kinds take, end to end."""
+    import os
+    import subprocess
+    import sys
+
+    from smfbench.arithmetic import native_env
+    from smfbench.store.results import cpu, native_cpu
+
+    native = native_cpu()
+    if not native or native == cpu():
+        pytest.skip("this process computes natively: a native study is re-run in it")
+    shutil.copytree(CONFIGS, tmp_path / "configs")
+    env = {k: v for k, v in {**os.environ, **native_env()}.items() if v is not None}
+    out = tmp_path / "results" / "native_mixed"
+    cmd = [sys.executable, "-m", "smfbench", "run", "configs/mixed.yaml", "--out", str(out)]
+    cmd += ["--trials", "3", "--jobs", "1", "--quiet"]
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads((out / "meta.json").read_text())["cpu"] == native
+    checks = run_check(tmp_path / "results", trials=3, jobs=1)
+    (check,) = [c for c in checks if c.kind == "navigation"]
+    assert check.ok and check.trials_checked == 3, check.problems
+    assert check.rerun_as.startswith(", ".join(native["numpy_simd"]))
+
+
 def test_a_study_stored_on_an_emulated_kind_is_re_run_bit_for_bit(tmp_path):
     """The repository's results/mixed (stored with AVX2) re-runs bit for bit: as AVX2 computes
     where this machine has more (numpy's dispatch and OpenBLAS's kernels of that kind), natively
