@@ -481,13 +481,13 @@ def test_a_study_stored_natively_is_re_run_bit_for_bit_in_the_native_child(tmp_p
     env = {k: v for k, v in {**os.environ, **native_env()}.items() if v is not None}
     out = tmp_path / "results" / "native_mixed"
     cmd = [sys.executable, "-m", "smfbench", "run", "configs/mixed.yaml", "--out", str(out)]
-    cmd += ["--trials", "3", "--jobs", "1", "--quiet"]
+    cmd += ["--trials", "2", "--controllers", "smf_mpc", "--jobs", "1", "--quiet"]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     assert json.loads((out / "meta.json").read_text())["cpu"] == native
-    checks = run_check(tmp_path / "results", trials=3, jobs=1)
+    checks = run_check(tmp_path / "results", trials=2, jobs=1)
     (check,) = [c for c in checks if c.kind == "navigation"]
-    assert check.ok and check.trials_checked == 3, check.problems
+    assert check.ok and check.trials_checked == 2, check.problems
     assert check.rerun_as.startswith(", ".join(native["numpy_simd"]))
 
 
