@@ -172,9 +172,10 @@ def cpu() -> dict:
     return {"machine": platform.machine(), "numpy_simd": [f for f in SIMD_FEATURES if active(f)]}
 
 
-def other_arithmetic(stored_cpu: dict | None) -> str | None:
+def other_arithmetic(stored_cpu: dict | None, start_over: str) -> str | None:
     """Why stored trials may not be resumed here: they were computed as another kind than this
-    process computes as (their cpu(); None when the same or not recorded)."""
+    process computes as (their cpu(); None when the same or not recorded). start_over: how the
+    caller's command starts over instead (its option), named at the message's end."""
     here = cpu()
     if not isinstance(stored_cpu, dict) or stored_cpu == here:
         return None
@@ -182,7 +183,7 @@ def other_arithmetic(stored_cpu: dict | None) -> str | None:
         f"computed as {stored_cpu.get('numpy_simd')} on {stored_cpu.get('machine')}, this "
         f"process computes as {here['numpy_simd']} on {here['machine']} (docs/usage.md: the "
         "portable arithmetic); refusing to mix them (resume with the arithmetic they were made "
-        "with, or start over"
+        f"with, or start over: {start_over})"
     )
 
 

@@ -287,9 +287,9 @@ def _check_resume(out_dir: Path, spec: dict, resume: bool) -> dict:
             shutil.rmtree(out_dir / sub, ignore_errors=True)
         return {}
     old = read_json(path)
-    why = other_arithmetic(old.get("cpu"))
+    why = other_arithmetic(old.get("cpu"), "run without --resume")
     if why is not None:
-        raise ResultsError(f"{path}: the stored trials were {why}: run without --resume)")
+        raise ResultsError(f"{path}: the stored trials were {why}")
     keys = ("design", "x", "scales", "controllers", "seeds", "config_hashes")
     changed = [k for k in keys if _without_block(old.get(k), k) != _without_block(spec[k], k)]
     if changed:

@@ -273,11 +273,9 @@ class SearchStore:
         fingerprint = {**fingerprint, "cpu": cpu()}  # the arithmetic (smfbench/arithmetic.py)
         if resume and manifest.exists():
             stored = read_json(manifest)
-            why = other_arithmetic(stored.get("cpu"))
+            why = other_arithmetic(stored.get("cpu"), "run without --resume")
             if why is not None:
-                raise ResultsError(
-                    f"{self.dir}: the stored searches were {why}: run without --resume)"
-                )
+                raise ResultsError(f"{self.dir}: the stored searches were {why}")
             stored.setdefault("cpu", fingerprint["cpu"])  # a search from before it was recorded
             if stored != fingerprint:
                 raise ResultsError(

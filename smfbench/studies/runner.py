@@ -369,10 +369,10 @@ def _other_arithmetic(where: Path, stored_cpu: dict | None, force: bool) -> bool
     """Whether trials stored at `where` were computed with another arithmetic than this
     process's (store.results.other_arithmetic): True to start over under --force, else
     ResultsError. Mixed, a study's trials would not be one run's bit for bit."""
-    why = other_arithmetic(stored_cpu)
+    why = other_arithmetic(stored_cpu, "--force")
     if why is None or force:
         return why is not None
-    raise ResultsError(f"{where}: the stored trials were {why}: --force)")
+    raise ResultsError(f"{where}: the stored trials were {why}")
 
 
 def _store_previous(store: PartStore, df: pd.DataFrame) -> None:
