@@ -137,3 +137,115 @@ def test_every_stored_cause_replay_reproduced_its_trial():
         assert len(t) and t["reproduced"].all(), path.parent.name
         assert (t["outcome"] == t["replay_outcome"]).all()
         assert (t["steps"] == t["replay_steps"]).all()
+
+
+MAP_ADDITIVE = RESULTS / "map_safety"
+SAFETY_DOC = ROOT / "docs" / "safety.md"
+FAMILY_ORDER = ("uniform", "bias", "drift", "adversarial")  # the doc's order
+
+
+def _bounded_cells(root: Path) -> dict[tuple[str, int], pd.DataFrame]:
+    """{(family, bound multiple 1..3): trials} over a map's bounded cells; the multiple is the
+    cell's bound over the family's smallest."""
+    cells = {}
+    for meta_path in sorted(root.glob("*/meta.json")):
+        noise = json.loads(meta_path.read_text())["config"]["noise"]
+        if not (_bounded(noise["process"]) and _bounded(noise["measurement"])):
+            continue
+        family = noise["measurement"]["type"]
+        cells[(family, noise["measurement"]["bound"][0])] = pd.read_parquet(
+            meta_path.parent / "trials.parquet"
+        )
+    smallest = {f: min(b for g, b in cells if g == f) for f, _ in cells}
+    return {(f, round(b / smallest[f])): t for (f, b), t in cells.items()}
+
+
+def _per_cell(cells: dict, name: str, per) -> list[int]:
+    return [int(per(t[t["controller"] == name])) for t in cells.values()]
+
+
+def _arrival_pct(cells: dict, name: str) -> str:
+    pct = [
+        round(100 * (t[t["controller"] == name]["outcome"] == "reached").mean())
+        for t in cells.values()
+    ]
+    return f"{min(pct)}-{max(pct)}%"
+
+
+def _wilson_upper(n: int) -> float:
+    """The Wilson 95% upper bound on a rate with 0 events in n (z = 1.96): z^2 / (n + z^2)."""
+    z2 = 1.959963984540054**2
+    return z2 / (n + z2)
+
+
+@pytest.mark.skipif(
+    not ((MOTION_MAP / "map.json").exists() and (MAP_ADDITIVE / "map.json").exists()),
+    reason="map_safety_motion or map_safety not stored",
+)
+def test_the_safety_docs_motion_map_figures_are_the_stored_ones():
+    """docs/safety.md's paragraph on the stored motion-noise map types its figures (arrival
+    ranges, McNemar, the UKF preset's collisions, the additive map's lapses, skipped strips):
+    each is recomputed here from the stored trials and must be the one the doc states."""
+    from scipy.stats import binomtest
+
+    doc = " ".join(SAFETY_DOC.read_text(encoding="utf-8").split())
+    motion, additive = _bounded_cells(MOTION_MAP), _bounded_cells(MAP_ADDITIVE)
+    assert len(motion) == len(additive) == 12
+    n = 100 * len(motion)
+    stated = [
+        f"Measured on the 12 bounded cells (uniform, bias, drift and adversarial at bound x1-x3; "
+        f"{n:,} episodes per preset)",
+        f"(Wilson upper bound {100 * _wilson_upper(100):.1f}% per cell, "
+        f"{100 * _wilson_upper(n):.2f}% over the {n:,})",
+    ]
+    lapses = _per_cell(
+        additive, "smf_zono_mpc_safe", lambda r: r["safety_lapse_step"].notna().sum()
+    )
+    hits = {
+        cell: int((t[t["controller"] == "smf_zono_mpc_safe"]["outcome"] == "collision").sum())
+        for cell, t in additive.items()
+    }
+    where: dict[str, list[str]] = {}
+    for family, times in sorted(hits, key=lambda c: (FAMILY_ORDER.index(c[0]), c[1])):
+        if hits[(family, times)]:
+            where.setdefault(family, []).append(f"x{times}: {hits[(family, times)]}")
+    places = "; ".join(f"{f} {', '.join(v)}" for f, v in where.items())
+    stated.append(
+        f"has {min(lapses)}-{max(lapses)} lapsed trials per cell for `smf_zono_mpc_safe` and "
+        f"{sum(hits.values())} collisions ({places})"
+    )
+    p_values = []
+    for t in motion.values():
+        safe = t[t["controller"] == "smf_zono_mpc_safe"].sort_values("trial")
+        base = t[t["controller"] == "smf_zono_mpc"].sort_values("trial")
+        a, b = safe["outcome"].to_numpy() == "reached", base["outcome"].to_numpy() == "reached"
+        x, y = int((a & ~b).sum()), int((~a & b).sum())
+        p_values.append(binomtest(x, x + y, 0.5).pvalue if x + y else 1.0)
+    below = sum(p < 0.05 for p in p_values)
+    stated.append(
+        f"`smf_zono_mpc_safe` reaches the goal in {_arrival_pct(motion, 'smf_zono_mpc_safe')} "
+        f"of a cell's trials against {_arrival_pct(motion, 'smf_zono_mpc')} for `smf_zono_mpc` "
+        f"(exact McNemar p < 0.05 in {'each' if below == 12 else below} of the 12 cells before "
+        f"Holm), `smf_mpc_safe` in {_arrival_pct(motion, 'smf_mpc_safe')} against "
+        f"{_arrival_pct(motion, 'smf_mpc')}"
+    )
+    ukf = [
+        k
+        for k in _per_cell(motion, "ukf_mpc_safe", lambda r: (r["outcome"] == "collision").sum())
+        if k
+    ]
+    stated.append(
+        f"`ukf_mpc_safe` collides in {len(ukf)} of those cells ({min(ukf)}-{max(ukf)} of 100)"
+    )
+    adversarial = {c: t for c, t in motion.items() if c[0] == "adversarial"}
+    skips = {
+        name: _per_cell(adversarial, name, lambda r: r["outliers_rejected"].sum())
+        for name in ("smf_zono_mpc_safe", "smf_zono_mpc")
+    }
+    stated.append(
+        f"({min(skips['smf_zono_mpc_safe'])}-{max(skips['smf_zono_mpc_safe'])} per cell for "
+        f"`smf_zono_mpc_safe`, {min(skips['smf_zono_mpc'])}-{max(skips['smf_zono_mpc'])} for "
+        "`smf_zono_mpc`; none under any other bounded family"
+    )
+    for sentence in stated:
+        assert sentence in doc, sentence
