@@ -85,7 +85,7 @@ maps: $(STAMP)         ## the stored maps: the filter-study map, then the naviga
 	$(BIN)/smfbench plot results/map_filter
 	$(MAKE) --no-print-directory map-random
 
-map-random: $(STAMP)   ## the navigation map on random scenes (5,400 episodes; QP by DAQP, docs/condensed_qp.md)
+map-random: $(STAMP)   ## the navigation map on random scenes (10,800 episodes; QP by DAQP, docs/condensed_qp.md)
 	$(BIN)/smfbench map configs/map_random.yaml --out results/map_random --resume \
 	    --x "noise.measurement.type=$(MAP_FAMILIES)" --y "noise.measurement.bound=$(MAP_BOUNDS)" \
 	    --set mpc.qp_solver=$(MAP_RANDOM_QP) \
