@@ -358,3 +358,16 @@ def test_the_safety_docs_hold_table_note_gives_the_stored_defaults():
             f"the default)** | **{session_7}** |",
         ],
     )
+
+
+@_stored("frontier_random_certified/certify.json")
+def test_the_statistics_docs_certified_run_certified_more_than_planned_at_310_trials_each():
+    """docs/statistics.md: the stored certified run "certified many more" points than the plan's
+    expected count (its cost table, test_statistics_doc.py), "and each costs 310 trials"."""
+    doc = _doc("statistics.md")
+    planned = int(doc.split("points certified in at least half the runs: ", 1)[1].split(";")[0])
+    points = json.loads((RESULTS / "frontier_random_certified" / "certify.json").read_text())
+    certified = [p for p in points["points"] if p["decision"] == "certified"]
+    assert "certified many more, and each costs 310 trials" in doc
+    assert len(certified) >= 2 * planned, (len(certified), planned)
+    assert {p["trials"] for p in certified} == {310}

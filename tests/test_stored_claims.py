@@ -137,4 +137,3 @@ def test_every_stored_cause_replay_reproduced_its_trial():
         assert len(t) and t["reproduced"].all(), path.parent.name
         assert (t["outcome"] == t["replay_outcome"]).all()
         assert (t["steps"] == t["replay_steps"]).all()
-
