@@ -371,3 +371,19 @@ def test_the_statistics_docs_certified_run_certified_more_than_planned_at_310_tr
     assert "certified many more, and each costs 310 trials" in doc
     assert len(certified) >= 2 * planned, (len(certified), planned)
     assert {p["trials"] for p in certified} == {310}
+
+
+@_stored("map_safety/map.json")
+def test_the_safety_docs_stored_map_size_and_wall_time_are_its_records():
+    spec = json.loads((RESULTS / "map_safety" / "map.json").read_text())
+    metas = [json.loads(p.read_text()) for p in (RESULTS / "map_safety").glob("*/meta.json")]
+    (trials,) = {m["trials"] for m in metas}
+    (controllers,) = {len(m["controllers"]) for m in metas}
+    minutes, seconds = divmod(round(spec["wall_time_s"]), 60)
+    _assert_stated(
+        _doc("safety.md"),
+        [
+            f"{len(metas) * controllers * trials:,} episodes ({len(metas)} cells x {controllers} "
+            f"controllers x {trials} trials), {minutes} min {seconds} s on {spec['jobs']} cores"
+        ],
+    )
