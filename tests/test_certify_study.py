@@ -198,12 +198,16 @@ def test_certified_frontier_end_to_end_resumed_after_an_interrupt_equals_a_strai
     monkeypatch.setattr(study, "run_with_progress", interrupting)
     res = runner.invoke(app, ["frontier", str(config), *ARGS, "--jobs", "1", "--out", str(stopped)])
     assert res.exit_code == 130 and "--resume" in res.output, res.output
+    # the stopped invocation's own wall time is kept for the resumed run's record
+    halted = json.loads((stopped / "certify.json").read_text())
+    assert "wall_time_s" not in halted and halted["earlier_wall_time_s"] > 0
     monkeypatch.setattr(study, "run_with_progress", real)
     res = runner.invoke(
         app, ["frontier", str(config), *ARGS, "--jobs", "1", "--out", str(stopped), "--resume"]
     )
     assert res.exit_code == 0, res.output
     again = json.loads((stopped / "certify.json").read_text())
+    assert again["earlier_wall_time_s"] == halted["earlier_wall_time_s"]
     for key in ("points", "chosen", "trials", "seeds", "design"):
         assert again[key] == spec[key]
     for cell in spec["cells"]:  # bit for bit but the timings, whatever --jobs and the interrupt
@@ -225,6 +229,8 @@ def test_certified_frontier_end_to_end_resumed_after_an_interrupt_equals_a_strai
     assert res.exit_code == 0, res.output
     a, b = (json.loads((root / "certify.json").read_text()) for root in (stopped, fresh))
     assert a["design"]["block"] == 4
+    assert a["earlier_wall_time_s"] == again["wall_time_s"] + again["earlier_wall_time_s"]
+    assert b["earlier_wall_time_s"] == 0.0
     for key in ("points", "chosen", "trials", "rounds", "design"):
         assert a[key] == b[key], key
     for cell in spec["cells"]:

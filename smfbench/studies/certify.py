@@ -250,18 +250,23 @@ def run_certified(
     with folder_lock(out_dir):
         check_writable(out_dir)
         before = _check_resume(out_dir, spec, opts.resume)
-        write_json(spec, out_dir / CERTIFY_FILE)
+        # a resumed run's earlier invocations, their own wall time summed: the finished ones'
+        # and the stopped ones' (recorded when they stopped)
+        earlier = before.get("wall_time_s", 0.0) + before.get("earlier_wall_time_s", 0.0)
+        write_json({**spec, "earlier_wall_time_s": earlier}, out_dir / CERTIFY_FILE)
         t0 = time.perf_counter()
         run = _Run(config, spec, cells, cfgs, d, out_dir, opts, hint)
-        run.order(x_item, scales)
-        run.sequential()
-        run.confirm(x)
+        try:
+            run.order(x_item, scales)
+            run.sequential()
+            run.confirm(x)
+        except BaseException:  # an interrupt or a failure: this invocation's time is kept
+            stopped = {**spec, "earlier_wall_time_s": earlier + time.perf_counter() - t0}
+            write_json(stopped, out_dir / CERTIFY_FILE)
+            raise
         spec.update(run.summary())
         spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
-        # a resumed run's earlier invocations (their own wall time, summed)
-        spec["earlier_wall_time_s"] = before.get("wall_time_s", 0.0) + before.get(
-            "earlier_wall_time_s", 0.0
-        )
+        spec["earlier_wall_time_s"] = earlier
         spec["backend"] = opts.backend
         names = [f"{SEQUENTIAL}/{c.name}/trials.parquet" for c in cells]
         spec["files"] = file_checksums(out_dir, names)
