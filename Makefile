@@ -13,7 +13,7 @@ MAP_BOUNDS          ?= [0.1,0.1,0.05,0.1],[0.2,0.2,0.1,0.2],[0.3,0.3,0.15,0.3]
 MAP_FILTER_FAMILIES ?= [gaussian],[uniform],[mixed],[bias],[drift]
 MAP_PROCESS         ?= [0.01,0.01,0.005,0.02],[0.03,0.03,0.015,0.06],[0.1,0.1,0.05,0.2]
 # The QP backend of the random-scene maps (map_random, map_safety, frontier_random): DAQP solves OSQP's problem exactly and is 2x faster per
-# study; on all 18 cells its success rates equal OSQP's (exact McNemar, Holm p = 1; docs/condensed_qp.md)
+# study; on all 18 cells its success rates do not differ significantly from OSQP's (exact McNemar, Holm p = 1; docs/condensed_qp.md)
 MAP_RANDOM_QP       ?= daqp
 # The frontier (issue 20): every controller at every margin scale, per measurement-noise family.
 FRONTIER_SCALES     ?= 0.5,0.75,1,1.5,2,3
