@@ -17,6 +17,7 @@ design, the testing orders, every point's decision and trials, the choices and t
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -262,7 +263,8 @@ def run_certified(
             run.confirm(x)
         except BaseException:  # an interrupt or a failure: this invocation's time is kept
             stopped = {**spec, "earlier_wall_time_s": earlier + time.perf_counter() - t0}
-            write_json(stopped, out_dir / CERTIFY_FILE)
+            with contextlib.suppress(OSError):  # the first error is the one to report
+                write_json(stopped, out_dir / CERTIFY_FILE)
             raise
         spec.update(run.summary())
         spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
