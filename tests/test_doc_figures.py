@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from functools import cache
 from pathlib import Path
 
 import pandas as pd
@@ -30,6 +31,7 @@ def _stored(*paths: str):
     )
 
 
+@cache  # read once for the tests that share a map (none of them writes into the frames)
 def _cells(study: str) -> dict[tuple[str, int], pd.DataFrame]:
     """{(measurement family, bound multiple): trials} over a stored map's cells; the multiple is
     the cell's bound over the family's smallest."""
@@ -54,9 +56,17 @@ def _count(rows: pd.DataFrame, outcome: str) -> int:
     return int((rows["outcome"] == outcome).sum())
 
 
-def _before_lapse(rows: pd.DataFrame) -> pd.Series:
-    """Trials whose end came while still certified: no lapse, or the lapse after the end."""
-    return ~(rows["steps"] > rows["safety_lapse_step"])
+def _collided_while_certified(rows: pd.DataFrame) -> int:
+    """Collisions that came while still certified: no lapse, or the lapse after the end."""
+    return _count(rows[~(rows["steps"] > rows["safety_lapse_step"])], "collision")
+
+
+def _tally(rows: pd.DataFrame) -> str:
+    """'collisions + exits / arrivals / trials with a lapse', as the doc's tables give them."""
+    return (
+        f"{_count(rows, 'collision')} + {_count(rows, 'out_of_bounds')} / "
+        f"{_count(rows, 'reached')} / {int(rows['safety_lapse_step'].notna().sum())}"
+    )
 
 
 def _wilson_upper(k: int, n: int) -> float:
@@ -134,7 +144,7 @@ def test_the_safety_docs_stored_map_figures_are_the_stored_ones():
         for (f, _), t in cells.items()
         if f in BOUNDED
     )
-    assert not (_before_lapse(zono) & (zono["outcome"] == "collision")).any()
+    assert _collided_while_certified(zono) == 0
     stated = [
         f"over the 12 bounded-noise cells ({n:,} episodes each)",
         f"`smf_zono_mpc_safe`: {_count(zono, 'collision')} collisions, "
@@ -170,11 +180,10 @@ def test_the_safety_docs_stored_map_figures_are_the_stored_ones():
     heuristic = {}  # name: (collisions, exits, its twin's collisions, exits, inside a certificate)
     for name in ("ukf_mpc_safe", "r_mpc_safe"):
         rows, base = _of(cells, name), _of(cells, name.removesuffix("_safe"))
-        early = int((_before_lapse(rows) & (rows["outcome"] == "collision")).sum())
         heuristic[name] = [
             _count(r, o) for r in (rows, base) for o in ("collision", "out_of_bounds")
         ]
-        heuristic[name].append(early)
+        heuristic[name].append(_collided_while_certified(rows))
     u, r = heuristic["ukf_mpc_safe"], heuristic["r_mpc_safe"]
     stated.append(
         f"`ukf_mpc_safe` {u[0]} + {u[1]} (against {u[2]} + {u[3]}), {u[4]} of the {u[0]} inside "
@@ -182,9 +191,7 @@ def test_the_safety_docs_stored_map_figures_are_the_stored_ones():
         f"({r[2]} + {r[3]}), {r[4]} inside one."
     )
     mixed = {name: _of(cells, name, ("mixed",)) for name in ("smf_zono_mpc_safe", "smf_mpc_safe")}
-    assert not (
-        _before_lapse(mixed["smf_mpc_safe"]) & (mixed["smf_mpc_safe"]["outcome"] == "collision")
-    ).any()
+    assert _collided_while_certified(mixed["smf_mpc_safe"]) == 0
     others = [
         _count(_of(cells, c, ("mixed",)), "collision") for c in ("ukf_mpc_safe", "r_mpc_safe")
     ]
@@ -331,20 +338,11 @@ def test_the_safety_docs_hold_table_note_gives_the_stored_defaults():
         rows = pd.concat([t for (f, x), t in cells.items() if f in BOUNDED and x in bounds])
         return rows[(rows["controller"] == name) & (rows["trial"] < 20)]
 
-    wide = [first_20(n, (2, 3)) for n in ("smf_zono_mpc_safe", "smf_mpc_safe")]
-    zono, ell = (
-        f"{_count(g, 'collision')} + {_count(g, 'out_of_bounds')} / {_count(g, 'reached')} / "
-        f"{int(g['safety_lapse_step'].notna().sum())}"
-        for g in wide
-    )
+    zono, ell = (_tally(first_20(n, (2, 3))) for n in ("smf_zono_mpc_safe", "smf_mpc_safe"))
     lapse_cells = pd.concat(
         [t for (f, x), t in cells.items() if f in ("drift", "adversarial") and x > 1]
     )
-    g = lapse_cells[lapse_cells["controller"] == "smf_zono_mpc_safe"]
-    session_7 = (
-        f"{_count(g, 'collision')} + {_count(g, 'out_of_bounds')} / {_count(g, 'reached')} / "
-        f"{int(g['safety_lapse_step'].notna().sum())}"
-    )
+    session_7 = _tally(lapse_cells[lapse_cells["controller"] == "smf_zono_mpc_safe"])
     narrow = [first_20(n, (1,)) for n in ("smf_zono_mpc_safe", "smf_mpc_safe")]
     assert [_count(g, "collision") for g in narrow] == [0, 0]
     _assert_stated(
