@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from smfbench.errors import UserError
-from smfbench.stop import interrupt_exit, request_stop
+from smfbench.stop import Stopped, interrupt_exit, request_stop
 
 if TYPE_CHECKING:
     from smfbench.studies.failures import TrialErrors
@@ -652,7 +652,7 @@ def _stop(signum: int, frame) -> None:  # noqa: ANN001 - signal's handler signat
     request_stop(signum)
     if signum == signal.SIGTERM:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise KeyboardInterrupt
+    raise Stopped
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -3,13 +3,22 @@ the CLI's handler and the fan-in loops.
 
 A handler's KeyboardInterrupt lands in whatever frame the main thread is running, and a frame
 may swallow it (a library's `except BaseException`, a finaliser); the recorded signal does not
-get lost: the fan-in loops raise KeyboardInterrupt again at their next result."""
+get lost: the fan-in loops raise KeyboardInterrupt again at their next result.
+
+Both raise `Stopped`, a KeyboardInterrupt of the command's own: CPython marks a plain
+KeyboardInterrupt that leaves a string `exec`/`eval` (cma's options, dataclass and namedtuple
+creation) as unhandled even when it is caught later, and `python -m` then ends the process
+by SIGINT in place of the exit code chosen; it asks the exception's exact type."""
 
 from __future__ import annotations
 
 import signal
 
 _received: list[int] = []
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal's KeyboardInterrupt (caught as any KeyboardInterrupt)."""
 
 
 def request_stop(signum: int) -> None:
@@ -20,7 +29,7 @@ def request_stop(signum: int) -> None:
 def raise_if_stopped() -> None:
     """KeyboardInterrupt if a stop signal has been received."""
     if _received:
-        raise KeyboardInterrupt
+        raise Stopped
 
 
 def interrupt_exit() -> int:

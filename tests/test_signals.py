@@ -8,6 +8,7 @@ measured times are printed (`pytest -s`)."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -265,3 +266,44 @@ def test_a_stop_that_surfaces_as_another_exception_in_a_serial_run_is_a_stop(mon
 
     with pytest.raises(SystemError):  # without a recorded stop the error is the error
         list(imap_unordered(fails, [(1,)], jobs=1))
+
+
+_IN_A_STRING_EVAL = """
+import os, signal, sys
+import smfbench.cli as cli
+from smfbench.studies.runner import PartStore
+
+write = PartStore.write
+
+def write_then_ctrl_c_inside_exec(self, res):  # Ctrl-C lands in code a library string-evals
+    write(self, res)
+    exec("os.kill(os.getpid(), signal.SIGINT)\\nimport time\\ntime.sleep(30)",
+         {{"os": os, "signal": signal}})
+
+PartStore.write = write_then_ctrl_c_inside_exec
+sys.argv = ["smfbench", "run", {config!r}, "-n", "4", "--jobs", "1", "-q", "--out", {out!r},
+            "--set", "scene.max_time_s=2"]
+cli.main()
+"""
+
+
+def test_ctrl_c_inside_a_string_eval_still_exits_130_under_python_m(tmp_path):
+    """CPython marks a KeyboardInterrupt that leaves a string `exec`/`eval` (cma's options,
+    dataclass and namedtuple creation) as unhandled even when caught later, and `python -m`
+    then dies by SIGINT (-2) after our exit 130: the study's stop must not look like one."""
+    out = tmp_path / "study"
+    (tmp_path / "ctrl_c_in_exec.py").write_text(
+        _IN_A_STRING_EVAL.format(config=GAUSSIAN, out=str(out))
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "ctrl_c_in_exec"],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=as_a_terminal_foreground_job,
+    )
+    assert proc.returncode == 130, proc.stderr
+    assert "interrupted: 1 of 4 trials are stored" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
