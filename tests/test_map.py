@@ -248,6 +248,48 @@ def test_filter_map_cells_run_the_filter_study_and_report_the_rmse_ratio(tmp_pat
     assert plot_map(out)[0].stat().st_size > 0
 
 
+def test_a_resumed_map_keeps_the_time_of_its_earlier_invocations(tmp_path, monkeypatch):
+    """map.json's wall_time_s is the last invocation's and earlier_wall_time_s the earlier ones'
+    summed: a finished map resumed (nothing left to run) and a stopped invocation lose none."""
+    from smfbench.studies import grid
+
+    args = (
+        CONFIGS / "map_filter.yaml",
+        "noise_types=[gaussian]",
+        "noise.process.bound=[0.01,0.01,0.005,0.02]",
+        tmp_path / "fmap",
+    )
+    overrides = ["steps=20", "phases=[{steps: [1, 20], delta_amplitude: 0.2}]"]
+
+    def run(resume: bool) -> dict:
+        opts = RunOptions(jobs=1, trials=2, resume=resume, progress=False, overrides=overrides)
+        grid.run_map(*args, opts)
+        return json.loads((tmp_path / "fmap" / "map.json").read_text())
+
+    first = run(False)
+    assert first["earlier_wall_time_s"] == 0.0 and first["wall_time_s"] > 0
+    again = run(True)  # every cell kept as it is
+    assert again["earlier_wall_time_s"] == first["wall_time_s"]
+    run_cells = grid.run_cells
+
+    def stopped(*a, **k):
+        run_cells(*a, **k)
+        time.sleep(0.2)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(grid, "run_cells", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        run(True)
+    stop = json.loads((tmp_path / "fmap" / "map.json").read_text())
+    assert "wall_time_s" not in stop  # the stopped invocation's time went into the sum
+    assert stop["earlier_wall_time_s"] >= first["wall_time_s"] + again["wall_time_s"] + 0.2
+    monkeypatch.setattr(grid, "run_cells", run_cells)
+    last = run(True)
+    assert last["earlier_wall_time_s"] == stop["earlier_wall_time_s"]
+    fresh = run(False)  # not a resume: a new run's time alone
+    assert fresh["earlier_wall_time_s"] == 0.0
+
+
 def test_map_input_errors_exit_2_with_one_line(tmp_path):
     for args in (
         ["--x", "noise.measurement.type", "--y", Y],

@@ -17,7 +17,6 @@ design, the testing orders, every point's decision and trials, the choices and t
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -38,6 +37,7 @@ from smfbench.analysis.certify import (
 )
 from smfbench.config import config_hash, load_navigation
 from smfbench.errors import ConfigError, ResultsError, StudyInterrupted
+from smfbench.store.invocations import earlier_wall_time, timed_invocation
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import (
     check_writable,
@@ -250,22 +250,12 @@ def run_certified(
     hint = f"smfbench frontier {config} --certify ... --out {out_dir} --resume"
     with folder_lock(out_dir):
         check_writable(out_dir)
-        before = _check_resume(out_dir, spec, opts.resume)
-        # a resumed run's earlier invocations, their own wall time summed: the finished ones'
-        # and the stopped ones' (recorded when they stopped)
-        earlier = before.get("wall_time_s", 0.0) + before.get("earlier_wall_time_s", 0.0)
-        write_json({**spec, "earlier_wall_time_s": earlier}, out_dir / CERTIFY_FILE)
-        t0 = time.perf_counter()
+        earlier = earlier_wall_time(_check_resume(out_dir, spec, opts.resume))
         run = _Run(config, spec, cells, cfgs, d, out_dir, opts, hint)
-        try:
+        with timed_invocation(spec, earlier, out_dir / CERTIFY_FILE) as t0:
             run.order(x_item, scales)
             run.sequential()
             run.confirm(x)
-        except BaseException:  # an interrupt or a failure: this invocation's time is kept
-            stopped = {**spec, "earlier_wall_time_s": earlier + time.perf_counter() - t0}
-            with contextlib.suppress(OSError):  # the first error is the one to report
-                write_json(stopped, out_dir / CERTIFY_FILE)
-            raise
         spec.update(run.summary())
         spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
         spec["earlier_wall_time_s"] = earlier

@@ -18,6 +18,7 @@ from pathlib import Path
 from smfbench.config import load_navigation
 from smfbench.errors import ConfigError, StudyInterrupted
 from smfbench.names import unsafe_reason
+from smfbench.store.invocations import earlier_wall_time, timed_invocation
 from smfbench.store.lock import folder_lock
 from smfbench.store.results import check_writable, file_checksums, read_json, write_json
 from smfbench.studies.axes import (
@@ -126,15 +127,27 @@ def run_map(
                 for c in cells
             ],
         }
-        write_json(spec, out_dir / MAP_FILE)
-        t0 = time.perf_counter()
+        earlier = _earlier_map_time(out_dir, spec, opts.resume)
         planned = list(zip(cells, cfgs, overrides, strict=True))
-        run_cells(config, kind, planned, out_dir, opts, hint, t0)
+        with timed_invocation(spec, earlier, out_dir / MAP_FILE) as t0:
+            run_cells(config, kind, planned, out_dir, opts, hint, t0)
         spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
+        spec["earlier_wall_time_s"] = earlier
         spec["backend"] = opts.backend
         write_json(spec, out_dir / MAP_FILE)
         _write_meta(out_dir, "map", MAP_FILE)  # its cells are ordinary study folders
     return out_dir
+
+
+def _earlier_map_time(out_dir: Path, spec: dict, resume: bool) -> float:
+    """A resumed map's earlier invocations, their time summed (earlier_wall_time); 0 for a new
+    run, or a folder whose map.json is another map's (other axes, config or overrides)."""
+    path = out_dir / MAP_FILE
+    if not (resume and path.exists()):
+        return 0.0
+    before = read_json(path)
+    same = ("study", "config_path", "overrides", "x", "y", "cells")
+    return earlier_wall_time(before) if all(before.get(k) == spec[k] for k in same) else 0.0
 
 
 def run_cells(
