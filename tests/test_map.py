@@ -81,6 +81,37 @@ def test_every_controller_sees_the_same_scene_in_trial_i(tmp_path, monkeypatch):
     assert len({str(seen[(t, "smf_mpc")][0]) for t in range(3)}) == 3  # trials differ
 
 
+def test_the_cells_of_a_map_share_each_trials_scene_drawn_once(monkeypatch):
+    """trial i's scene depends on the scene, the seed and i alone: cells of other noise draw it
+    once per process, and each cell's trial config keeps its own noise (against the uncached
+    trial_scene)."""
+    from smfbench.config import load_navigation
+    from smfbench.sim import scenes
+    from smfbench.studies import runner
+    from smfbench.studies.episode import trial_scene
+
+    runner._cached_scene.cache_clear()
+    cells = [load_navigation(CONFIGS / "map_random.yaml", [f"noise.measurement.type={t}"])
+             for t in ("uniform", "bias")]  # fmt: skip
+    refs = [[trial_scene(cfg, trial) for trial in range(3)] for cfg in cells]
+    calls = []
+    real = scenes.generate
+
+    def counted(scene, seed, trial, resolution=None):
+        calls.append(trial)
+        return real(scene, seed, trial, resolution)
+
+    monkeypatch.setattr(scenes, "generate", counted)
+    for cfg, cell_refs in zip(cells, refs, strict=True):
+        for trial, (ref_cfg, ref_path, ref_row) in enumerate(cell_refs):
+            tcfg, path, row = runner.trial_setup(cfg, trial)
+            assert tcfg == ref_cfg and tcfg.noise == cfg.noise
+            assert np.array_equal(path.points, ref_path.points) and row == ref_row
+    assert calls == [0, 1, 2]  # the first cell's draws; the second cell drew none
+    assert cells[0].noise != cells[1].noise
+    runner._cached_scene.cache_clear()
+
+
 def test_min_clearance_recomputed_from_the_stored_scene_and_steps(tmp_path):
     run_study(SMALL, tmp_path, RunOptions(jobs=1, save_steps=3, progress=False))
     trials, steps = _table(tmp_path), _table(tmp_path, "steps.parquet")

@@ -32,6 +32,8 @@ from smfbench.studies.replan import Replanner
 if TYPE_CHECKING:  # pandas is imported where used: a worker runs its trials without it
     import pandas as pd
 
+    from smfbench.sim.scenes import GeneratedScene
+
 OUTCOMES = ("collision", "out_of_bounds", "reached", "timeout")
 
 
@@ -124,9 +126,18 @@ def trial_scene(cfg: NavigationConfig, trial: int) -> tuple[NavigationConfig, Re
 
     The scene comes from its own child of the trial's seed: the same for every controller.
     """
-    from smfbench.sim.scenes import concrete, generate, scene_row
+    from smfbench.sim.scenes import generate
 
-    drawn = generate(cfg.scene, cfg.seed, trial)
+    return scene_setup(cfg, trial, generate(cfg.scene, cfg.seed, trial))
+
+
+def scene_setup(
+    cfg: NavigationConfig, trial: int, drawn: GeneratedScene
+) -> tuple[NavigationConfig, ReferencePath, dict]:
+    """trial_scene's result for the scene `drawn` of trial `trial` (generate's, for cfg.scene,
+    cfg.seed and trial): new objects, nothing shared with `drawn`'s arrays."""
+    from smfbench.sim.scenes import concrete, scene_row
+
     tcfg = cfg.model_copy(update={"scene": concrete(cfg.scene, drawn)})
     return tcfg, ReferencePath(drawn.path), scene_row(trial, drawn)
 

@@ -62,18 +62,23 @@ def _cached_path(cfg_json: str):
     return reference_path(NavigationConfig.model_validate_json(cfg_json))
 
 
-@lru_cache(maxsize=8)
-def _cached_scene(cfg_json: str, trial: int):
-    from smfbench.studies.episode import trial_scene
+# a drawn scene depends on the scene section, the seed and the trial alone: the cells of a map
+# (other noise, other bounds) share trial i's, drawn and planned once per process
+@lru_cache(maxsize=2048)
+def _cached_scene(scene_json: str, seed: int, trial: int):
+    from smfbench.config.schema import Scene
+    from smfbench.sim.scenes import generate
 
-    return trial_scene(NavigationConfig.model_validate_json(cfg_json), trial)
+    return generate(Scene.model_validate_json(scene_json), seed, trial)
 
 
 def trial_setup(cfg: NavigationConfig, trial: int):
     """(trial config, reference path, scene row or None): planned once per scene, cached."""
+    from smfbench.studies.episode import scene_setup
+
     if cfg.scene.generator is None:
         return cfg, _cached_path(cfg.model_dump_json()), None
-    return _cached_scene(cfg.model_dump_json(), trial)
+    return scene_setup(cfg, trial, _cached_scene(cfg.scene.model_dump_json(), cfg.seed, trial))
 
 
 def run_trial(
