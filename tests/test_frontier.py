@@ -411,9 +411,11 @@ def test_frontier_runs_every_controller_at_every_scale_on_paired_trials(tmp_path
     monkeypatch.setattr(protocol, "run_with_progress", counting)
     done = out / "type=mixed,margin_scale=2" / "trials.parquet"
     before = done.read_bytes()
+    metas = {m: m.read_bytes() for m in out.glob("*/meta.json")}
     res = runner.invoke(app, [*args, "--trials", str(n), "--out", str(out), "--resume", "-q"])
     assert res.exit_code == 0, res.output
     assert fanned_out == [0] and done.read_bytes() == before  # no trial run again, same table
+    assert metas and {m: m.read_bytes() for m in metas} == metas  # every cell kept as it is
 
 
 def test_report_budget_reanalyses_the_stored_frontier_as_brute_force_does():

@@ -81,6 +81,38 @@ def test_a_rerun_without_steps_drops_the_old_step_table(tmp_path):
     assert not (tmp_path / "steps.parquet").exists()
 
 
+def test_a_finished_study_resumed_is_kept_as_it_is_and_more_trials_run_only_the_new(tmp_path):
+    """--resume on a study finished as asked runs nothing and rewrites nothing (meta.json keeps
+    its wall time and commit); asked for more trials, only the new ones run; a table that is
+    not the one meta.json names is not taken as finished."""
+    import json
+
+    out = tmp_path / "s"
+    two = SMALL.model_copy(update={"trials": 2})
+    run_study(two, out, RunOptions(jobs=1, progress=False))
+    stored = {f: (out / f).read_bytes() for f in ("meta.json", "trials.parquet", "summary.parquet")}
+    ran = []
+
+    def count(ctrl, trial):
+        ran.append(trial)
+
+    summary = run_study(two, out, RunOptions(jobs=1, resume=True, progress=False), inject=count)
+    assert ran == [] and {f: (out / f).read_bytes() for f in stored} == stored
+    assert_frame_equal(summary, pd.read_parquet(out / "summary.parquet"))
+    run_study(SMALL, out, RunOptions(jobs=1, resume=True, progress=False), inject=count)
+    assert sorted(set(ran)) == list(range(2, SMALL.trials))
+    assert json.loads((out / "meta.json").read_text())["trials"] == SMALL.trials
+    ran.clear()
+    table = (out / "trials.parquet").read_bytes()
+    write_parquet(pd.read_parquet(out / "trials.parquet"), out / "trials.parquet")  # same rows
+    meta = json.loads((out / "meta.json").read_text())
+    meta["files"]["trials.parquet"] = "0" * 64  # not the table it names: merged again
+    (out / "meta.json").write_text(json.dumps(meta))
+    run_study(SMALL, out, RunOptions(jobs=1, resume=True, progress=False), inject=count)
+    assert ran == [] and (out / "trials.parquet").read_bytes() == table
+    assert json.loads((out / "meta.json").read_text())["trials_resumed"] == SMALL.trials
+
+
 def test_resume_refuses_a_changed_config_unless_forced(tmp_path):
     out = tmp_path / "s"
     run_study(SMALL.model_copy(update={"trials": 1}), out, RunOptions(jobs=1, progress=False))

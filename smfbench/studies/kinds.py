@@ -21,7 +21,7 @@ from smfbench.studies.filter_study import FilterStudy, run_filter_trial, summari
 from smfbench.studies.options import RunOptions
 from smfbench.studies.preflight import check_filter, filter_bytes, navigation_bytes
 from smfbench.studies.protocol import Study
-from smfbench.studies.runner import NavigationStudy, check_study, run_trial
+from smfbench.studies.runner import NavigationStudy, check_study, finished_as_asked, run_trial
 
 
 class NavigationKind:
@@ -48,7 +48,10 @@ class NavigationKind:
     def open(
         self, cfg, folder: Path, opts: RunOptions, config_path: str, overrides: list[str]
     ) -> Study | None:
-        """The cell's study, its finished trials kept on --resume."""
+        """The cell's study, its finished trials kept on --resume; None on --resume for a cell
+        finished as asked (runner.finished_as_asked), kept as it is."""
+        if finished_as_asked(cfg, folder, opts):
+            return None
         return NavigationStudy(cfg, folder, opts, config_path, overrides)
 
     def summarise(self, folder: Path, trials: pd.DataFrame, stored: pd.DataFrame) -> pd.DataFrame:

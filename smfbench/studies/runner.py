@@ -25,6 +25,7 @@ from smfbench.store.results import (
     other_arithmetic,
     read_json,
     read_parquet,
+    sha256_file,
     versions,
     write_json,
     write_parquet,
@@ -206,6 +207,8 @@ def run_study(
     controllers = opts.controller_names()
     check_study(cfg, controllers, config_path)  # before the lock: a bad input writes nothing
     with folder_lock(Path(out_dir)):
+        if finished_as_asked(cfg, out_dir, opts):
+            return read_parquet(Path(out_dir) / "summary.parquet")
         study = NavigationStudy(cfg, out_dir, opts, config_path, opts.config_overrides(), inject)
         try:
             (summary,) = run_studies([study], f"{cfg.name}", opts)
@@ -289,6 +292,28 @@ class PreparedStudy:
     store: PartStore
     done: set[int]
     todo: list[int]
+
+
+def finished_as_asked(cfg: NavigationConfig, out_dir: Path, opts: RunOptions) -> bool:
+    """Whether --resume finds the study finished as cfg and opts ask: no parts pending, and
+    meta.json's config hash, seed, trials, controllers and arithmetic this run's, its
+    trials.parquet the one it names. Such a study is kept as it is: there is nothing to run,
+    and meta.json keeps its wall time, commit and the checksums of files added later."""
+    out_dir = Path(out_dir)
+    meta_path, trials_path = out_dir / "meta.json", out_dir / "trials.parquet"
+    if not opts.resume or opts.force or PartStore(out_dir).manifest() is not None:
+        return False
+    if not (meta_path.exists() and trials_path.exists() and (out_dir / "summary.parquet").exists()):
+        return False
+    meta = read_json(meta_path)
+    names = [c.name for c in resolve_all(cfg, opts.controller_names())]
+    return (
+        (meta.get("config_hash"), meta.get("seed"), meta.get("trials"))
+        == (config_hash(cfg), cfg.seed, cfg.trials)
+        and [c.get("name") for c in meta.get("controllers") or []] == names
+        and other_arithmetic(meta.get("cpu"), "--force") is None
+        and (meta.get("files") or {}).get("trials.parquet") == sha256_file(trials_path)
+    )
 
 
 def prepare_study(cfg: NavigationConfig, out_dir: Path, opts: RunOptions) -> PreparedStudy:
