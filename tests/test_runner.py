@@ -104,7 +104,6 @@ def test_a_finished_study_resumed_is_kept_as_it_is_and_more_trials_run_only_the_
     assert json.loads((out / "meta.json").read_text())["trials"] == SMALL.trials
     ran.clear()
     table = (out / "trials.parquet").read_bytes()
-    write_parquet(pd.read_parquet(out / "trials.parquet"), out / "trials.parquet")  # same rows
     meta = json.loads((out / "meta.json").read_text())
     meta["files"]["trials.parquet"] = "0" * 64  # not the table it names: merged again
     (out / "meta.json").write_text(json.dumps(meta))
