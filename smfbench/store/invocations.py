@@ -17,17 +17,32 @@ def earlier_wall_time(before: dict) -> float:
     return float(before.get("wall_time_s", 0.0)) + float(before.get("earlier_wall_time_s", 0.0))
 
 
+class Invocation:
+    """This invocation's start (perf_counter) and the earlier ones' time."""
+
+    def __init__(self, earlier: float) -> None:
+        self.earlier = earlier
+        self.start = time.perf_counter()
+
+    def times(self) -> dict[str, float]:
+        """The record's two fields, as the invocation finishes."""
+        return {
+            "wall_time_s": time.perf_counter() - self.start,
+            "earlier_wall_time_s": self.earlier,
+        }
+
+
 @contextlib.contextmanager
-def timed_invocation(spec: dict, earlier: float, path: Path) -> Iterator[float]:
-    """Write spec with `earlier` to path, then run the block (yields its start, perf_counter);
-    if the block stops (an interrupt or a failure), path records this invocation's time too,
-    and the error that stopped it is the one raised."""
+def timed_invocation(spec: dict, earlier: float, path: Path) -> Iterator[Invocation]:
+    """Write spec with `earlier` to path, then run the block (yields the Invocation); if the
+    block stops (an interrupt or a failure), path records this invocation's time too, and the
+    error that stopped it is the one raised."""
     write_json({**spec, "earlier_wall_time_s": earlier}, path)
-    t0 = time.perf_counter()
+    run = Invocation(earlier)
     try:
-        yield t0
+        yield run
     except BaseException:
-        stopped = {**spec, "earlier_wall_time_s": earlier + time.perf_counter() - t0}
+        stopped = {**spec, "earlier_wall_time_s": earlier + time.perf_counter() - run.start}
         with contextlib.suppress(OSError):  # the first error is the one to report
             write_json(stopped, path)
         raise

@@ -18,7 +18,6 @@ design, the testing orders, every point's decision and trials, the choices and t
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -252,13 +251,12 @@ def run_certified(
         check_writable(out_dir)
         earlier = earlier_wall_time(_check_resume(out_dir, spec, opts.resume))
         run = _Run(config, spec, cells, cfgs, d, out_dir, opts, hint)
-        with timed_invocation(spec, earlier, out_dir / CERTIFY_FILE) as t0:
+        with timed_invocation(spec, earlier, out_dir / CERTIFY_FILE) as invocation:
             run.order(x_item, scales)
             run.sequential()
             run.confirm(x)
         spec.update(run.summary())
-        spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
-        spec["earlier_wall_time_s"] = earlier
+        spec.update({**invocation.times(), "jobs": resolve_jobs(opts.jobs)})
         spec["backend"] = opts.backend
         names = [f"{SEQUENTIAL}/{c.name}/trials.parquet" for c in cells]
         spec["files"] = file_checksums(out_dir, names)

@@ -129,10 +129,9 @@ def run_map(
         }
         earlier = _earlier_map_time(out_dir, spec, opts.resume)
         planned = list(zip(cells, cfgs, overrides, strict=True))
-        with timed_invocation(spec, earlier, out_dir / MAP_FILE) as t0:
-            run_cells(config, kind, planned, out_dir, opts, hint, t0)
-        spec.update({"wall_time_s": time.perf_counter() - t0, "jobs": resolve_jobs(opts.jobs)})
-        spec["earlier_wall_time_s"] = earlier
+        with timed_invocation(spec, earlier, out_dir / MAP_FILE) as run:
+            run_cells(config, kind, planned, out_dir, opts, hint, run.start)
+        spec.update({**run.times(), "jobs": resolve_jobs(opts.jobs)})
         spec["backend"] = opts.backend
         write_json(spec, out_dir / MAP_FILE)
         _write_meta(out_dir, "map", MAP_FILE)  # its cells are ordinary study folders
